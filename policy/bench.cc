@@ -1,0 +1,131 @@
+#include "policy/bench.h"
+
+#include <omp.h>
+
+#include <chrono>
+#include <cstdio>
+
+#include "policy/optim.h"
+#include "policy/tokenizer.h"
+
+namespace sieve::policy {
+namespace {
+
+double now_s() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch())
+      .count();
+}
+
+// Median-free simple timing: repeat fn until min_seconds have passed; seconds per call.
+template <typename F>
+double time_it(F&& fn, double min_seconds) {
+  fn();  // warm-up (allocations, caches)
+  int n = 0;
+  double t0 = now_s(), t = t0;
+  do {
+    fn();
+    ++n;
+    t = now_s();
+  } while (t - t0 < min_seconds || n < 3);
+  return (t - t0) / n;
+}
+
+}  // namespace
+
+double bench_gemm(int n, int threads, double min_seconds) {
+  int old = Eigen::nbThreads();
+  Eigen::setNbThreads(threads);
+  MatR<float> a = MatR<float>::Random(n, n), b = MatR<float>::Random(n, n), c(n, n);
+  double s = time_it([&] { c.noalias() = a * b; }, min_seconds);
+  Eigen::setNbThreads(old);
+  volatile float sink = c(0, 0);
+  (void)sink;
+  return 2.0 * n * n * n / s / 1e9;
+}
+
+ModelBenchResult bench_model(const ModelBenchOptions& opt, void (*log)(const std::string&)) {
+  ModelBenchResult res;
+  res.threads = opt.threads > 0 ? opt.threads : omp_get_max_threads();
+  omp_set_num_threads(res.threads);
+  Eigen::setNbThreads(res.threads);
+  res.gemm_gflops_1t = bench_gemm(512, 1, opt.min_seconds);
+  res.gemm_gflops_nt = bench_gemm(512, res.threads, opt.min_seconds);
+  if (log) {
+    char buf[160];
+    std::snprintf(buf, sizeof buf, "Eigen GEMM 512^3: %.1f GFLOP/s (1 thread), %.1f (%d threads)",
+                  res.gemm_gflops_1t, res.gemm_gflops_nt, res.threads);
+    log(buf);
+  }
+  Policy policy(opt.config, opt.seed);
+  res.num_params = policy.params().size();
+  AdamW adam(policy.params());
+  const PolicyConfig& c = opt.config;
+  const int n_words = static_cast<int>(Tokenizer::split(opt.instruction_words).size());
+  Rng rng(opt.seed + 7);
+  for (int B : opt.batches) {
+    PolicyBatch batch;
+    batch.batch = B;
+    batch.images_u8.resize(static_cast<size_t>(B) * c.num_views * c.image_size * c.image_size * 3);
+    for (auto& p : batch.images_u8) p = static_cast<uint8_t>(rng.next_u64() & 255);
+    for (int b = 0; b < B; ++b) {
+      std::vector<int32_t> t;
+      for (int i = 0; i < n_words; ++i)
+        t.push_back(2 + static_cast<int32_t>(rng.next_u64() % (c.vocab_size - 2)));
+      batch.tokens.push_back(t);
+    }
+    batch.state.resize(static_cast<size_t>(B) * c.state_dim);
+    for (auto& s : batch.state) s = static_cast<float>(rng.uniform());
+    batch.pref.resize(static_cast<size_t>(B) * c.pref_dim, 1.0f / c.pref_dim);
+    for (double keep : opt.keeps) {
+      PruneConfig pc;
+      pc.keep_ratio = keep;
+      pc.noise = true;
+      pc.sigma = 0.01;
+      pc.seed = 42;
+      batch.prune = {pc};
+      Activations<float> act;
+      OutputGrad<float> g;
+      g.d_mean.resize(static_cast<size_t>(B) * c.act_dim());
+      for (auto& v : g.d_mean) v = static_cast<float>(rng.uniform() - 0.5);
+      ModelBenchRow row;
+      row.keep = keep;
+      row.batch = B;
+      row.kept = pc.resolve_k(c.num_visual());
+      auto out = policy.forward(batch, act);
+      row.seq_len = act.seq_off[1] - act.seq_off[0];
+      double fwd_flops = act.flops;
+      row.forward_ms = 1e3 * time_it([&] { policy.forward(batch, act); }, opt.min_seconds);
+      row.update_ms = 1e3 * time_it(
+                                [&] {
+                                  policy.forward(batch, act);
+                                  policy.backward(act, g);
+                                },
+                                opt.min_seconds);
+      row.train_step_ms = 1e3 * time_it(
+                                    [&] {
+                                      policy.zero_grad();
+                                      policy.forward(batch, act);
+                                      policy.backward(act, g);
+                                      adam.step(policy.params(), 1e-6);
+                                    },
+                                    opt.min_seconds);
+      row.forward_gflop = fwd_flops / 1e9;
+      row.update_gflop = 3.0 * fwd_flops / 1e9;
+      row.forward_gflops = row.forward_gflop / (row.forward_ms / 1e3);
+      row.update_gflops = row.update_gflop / (row.update_ms / 1e3);
+      if (log) {
+        char buf[256];
+        std::snprintf(buf, sizeof buf,
+                      "batch %2d keep %.2f (k=%3d, T=%3d): forward %8.3f ms (%5.1f GFLOP/s)  "
+                      "update %8.3f ms (%5.1f GFLOP/s)  train step %8.3f ms",
+                      B, keep, row.kept, row.seq_len, row.forward_ms, row.forward_gflops,
+                      row.update_ms, row.update_gflops, row.train_step_ms);
+        log(buf);
+      }
+      res.rows.push_back(row);
+    }
+  }
+  return res;
+}
+
+}  // namespace sieve::policy

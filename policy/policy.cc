@@ -1,0 +1,768 @@
+// The Sieve policy's forward and backward passes. See policy.h for the architecture.
+// Packed layout: every sample's sequence occupies consecutive rows of one (rows, d) matrix,
+// so the linear layers are single large GEMMs (Eigen spreads them over the cores) while
+// attention, scoring and selection run per sample (and per head) in OpenMP loops.
+#include "policy/policy.h"
+
+#include <omp.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <stdexcept>
+
+namespace sieve::policy {
+
+// ---------------------------------------------------------------------------------------
+// Config
+
+void PolicyConfig::validate() const {
+  auto need = [](bool ok, const char* what) {
+    if (!ok) throw std::invalid_argument(std::string("PolicyConfig: ") + what);
+  };
+  need(image_size > 0 && patch_size > 0 && image_size % patch_size == 0,
+       "image_size must be a positive multiple of patch_size");
+  need(num_views >= 1, "num_views must be >= 1");
+  need(d_model > 0 && num_heads > 0 && d_model % num_heads == 0,
+       "d_model must be a positive multiple of num_heads");
+  need(num_layers >= 0 && mlp_ratio >= 1, "num_layers >= 0 and mlp_ratio >= 1");
+  need(vocab_size >= 2, "vocab_size must be >= 2");
+  need(max_instr_len >= 0, "max_instr_len must be >= 0");
+  need(state_dim >= 1 && action_dim >= 1 && chunk >= 1 && pref_dim >= 1,
+       "state_dim, action_dim, chunk, pref_dim must be >= 1");
+  need(prune_dim >= 1 && prune_tau > 0, "prune_dim >= 1 and prune_tau > 0");
+  need(pref_embed >= 1 && head_hidden1 >= 1 && head_hidden2 >= 1, "head widths must be >= 1");
+  need(head == HeadKind::kFilm || head == HeadKind::kConcat, "unknown head kind");
+  need(fastv_layer >= 1 && fastv_layer <= std::max(1, num_layers),
+       "fastv_layer must be in [1, num_layers]");
+}
+
+bool PolicyConfig::operator==(const PolicyConfig& o) const {
+  return image_size == o.image_size && patch_size == o.patch_size && num_views == o.num_views &&
+         d_model == o.d_model && num_layers == o.num_layers && num_heads == o.num_heads &&
+         mlp_ratio == o.mlp_ratio && vocab_size == o.vocab_size &&
+         max_instr_len == o.max_instr_len && state_dim == o.state_dim &&
+         action_dim == o.action_dim && chunk == o.chunk && pref_dim == o.pref_dim &&
+         prune_dim == o.prune_dim && prune_tau == o.prune_tau && head == o.head &&
+         pref_embed == o.pref_embed && head_hidden1 == o.head_hidden1 &&
+         head_hidden2 == o.head_hidden2 && log_std_init == o.log_std_init &&
+         fastv_layer == o.fastv_layer;
+}
+
+int PruneConfig::resolve_k(int n) const {
+  if (k >= 0) return std::clamp(k, 1, n);
+  if (!(keep_ratio > 0.0 && keep_ratio <= 1.0))
+    throw std::invalid_argument("PruneConfig: keep_ratio must be in (0, 1]");
+  int kk = static_cast<int>(std::floor(keep_ratio * n + 1e-9));
+  return std::clamp(kk, 1, n);
+}
+
+// ---------------------------------------------------------------------------------------
+// Construction and initialisation
+
+template <typename T>
+typename PolicyT<T>::Lin PolicyT<T>::add_lin(const std::string& name, int in, int out,
+                                             bool bias) {
+  Lin l;
+  l.in = in;
+  l.out = out;
+  l.w = p_.add(name + ".w", {out, in}, true);
+  l.b = bias ? p_.add(name + ".b", {out}, false) : SIZE_MAX;
+  return l;
+}
+
+template <typename T>
+typename PolicyT<T>::LN PolicyT<T>::add_ln(const std::string& name, int d) {
+  LN l;
+  l.g = p_.add(name + ".g", {d}, false);
+  l.b = p_.add(name + ".b", {d}, false);
+  return l;
+}
+
+template <typename T>
+PolicyT<T>::PolicyT(const PolicyConfig& cfg, uint64_t seed) : cfg_(cfg) {
+  cfg_.validate();
+  const int D = cfg_.d_model;
+  patch_ = add_lin("vis.patch", cfg_.patch_dim(), D);
+  pos_ = p_.add("vis.pos", {cfg_.patches_per_view(), D}, false);
+  view_ = p_.add("vis.view", {cfg_.num_views, D}, false);
+  tok_ = p_.add("instr.tok", {cfg_.vocab_size, D}, false);
+  ipos_ = p_.add("instr.pos", {std::max(1, cfg_.max_instr_len), D}, false);
+  bos_ = p_.add("seq.bos", {D}, false);
+  state_ = add_lin("seq.state", cfg_.state_dim, D);
+  query_ = p_.add("seq.query", {cfg_.chunk, D}, false);
+  wq_ = p_.add("prune.wq", {cfg_.prune_dim, D}, true);
+  wk_ = p_.add("prune.wk", {cfg_.prune_dim, D}, true);
+  wg_ = p_.add("prune.gate.w", {D}, false);
+  bg_ = p_.add("prune.gate.b", {1}, false);
+  for (int l = 0; l < cfg_.num_layers; ++l) {
+    std::string n = "blocks." + std::to_string(l);
+    Block b;
+    b.ln1 = add_ln(n + ".ln1", D);
+    b.qkv = add_lin(n + ".attn.qkv", D, 3 * D);
+    b.proj = add_lin(n + ".attn.proj", D, D);
+    b.ln2 = add_ln(n + ".ln2", D);
+    b.fc = add_lin(n + ".mlp.fc", D, cfg_.mlp_ratio * D);
+    b.fc2 = add_lin(n + ".mlp.proj", cfg_.mlp_ratio * D, D);
+    blocks_.push_back(b);
+  }
+  lnf_ = add_ln("lnf", D);
+  const int E = cfg_.pref_embed;
+  pe1_ = add_lin("head.pref.fc1", cfg_.pref_dim, E);
+  pe2_ = add_lin("head.pref.fc2", E, E);
+  int in0 = cfg_.z_dim() + (cfg_.head == HeadKind::kConcat ? E : 0);
+  fc0_ = add_lin("head.fc0", in0, cfg_.head_hidden1);
+  fc1_ = add_lin("head.fc1", cfg_.head_hidden1, cfg_.head_hidden2);
+  out_ = add_lin("head.out", cfg_.head_hidden2, cfg_.act_dim());
+  if (cfg_.head == HeadKind::kFilm) {
+    film0_ = add_lin("head.film0", E, 2 * cfg_.head_hidden1);
+    film1_ = add_lin("head.film1", E, 2 * cfg_.head_hidden2);
+  }
+  log_std_ = p_.add("head.log_std", {cfg_.act_dim()}, false);
+  p_.finalize();
+  init(seed);
+}
+
+template <typename T>
+void PolicyT<T>::init(uint64_t seed) {
+  Rng rng(seed);
+  auto fill_normal = [&](size_t i, double std) {
+    T* p = p_.ptr(i);
+    for (size_t j = 0; j < p_.slice(i).size; ++j) p[j] = static_cast<T>(std * rng.normal());
+  };
+  auto fill_const = [&](size_t i, double v) {
+    std::fill(p_.ptr(i), p_.ptr(i) + p_.slice(i).size, static_cast<T>(v));
+  };
+  const double proj_std = 0.02 / std::sqrt(2.0 * std::max(1, cfg_.num_layers));
+  for (size_t i = 0; i < p_.slices().size(); ++i) {
+    const auto& s = p_.slice(i);
+    const std::string& n = s.name;
+    auto ends = [&](const char* suf) {
+      size_t m = std::strlen(suf);
+      return n.size() >= m && n.compare(n.size() - m, m, suf) == 0;
+    };
+    if (ends(".g")) {
+      fill_const(i, 1.0);
+    } else if (ends(".b")) {
+      fill_const(i, 0.0);
+    } else if (n == "head.log_std") {
+      fill_const(i, cfg_.log_std_init);
+    } else if (n.rfind("head.film", 0) == 0) {
+      fill_const(i, 0.0);  // FiLM generator zero: gamma = 1, beta = 0 exactly
+    } else if (n.rfind("head.", 0) == 0) {
+      double fan_in = static_cast<double>(s.cols());
+      fill_normal(i, (n == "head.out.w" ? 0.1 : 1.0) / std::sqrt(fan_in));
+    } else if (n == "prune.wq" || n == "prune.wk") {
+      fill_normal(i, 1.0 / std::sqrt(static_cast<double>(cfg_.d_model)));
+    } else if (ends("attn.proj.w") || ends("mlp.proj.w")) {
+      fill_normal(i, proj_std);
+    } else {
+      fill_normal(i, 0.02);
+    }
+  }
+}
+
+// ---------------------------------------------------------------------------------------
+// Forward
+
+template <typename T>
+void PolicyT<T>::embed(const PolicyBatch& bt, Activations<T>& a) const {
+  const int B = bt.batch, N = cfg_.num_visual(), Np = cfg_.patches_per_view(), D = cfg_.d_model;
+  const int S = cfg_.image_size, Ps = cfg_.patch_size, pps = cfg_.patches_per_side();
+  const int PD = cfg_.patch_dim(), V = cfg_.num_views;
+  if (B <= 0) throw std::invalid_argument("PolicyBatch: batch must be > 0");
+  const size_t npix = static_cast<size_t>(B) * V * S * S * 3;
+  const bool u8 = !bt.images_u8.empty();
+  if (u8 == !bt.images_f.empty())
+    throw std::invalid_argument("PolicyBatch: exactly one of images_u8 / images_f must be set");
+  if ((u8 ? bt.images_u8.size() : bt.images_f.size()) != npix)
+    throw std::invalid_argument("PolicyBatch: images must be (B, views, S, S, 3) = " +
+                                std::to_string(npix) + " values");
+  if (static_cast<int>(bt.tokens.size()) != B)
+    throw std::invalid_argument("PolicyBatch: tokens must have one list per sample");
+  if (bt.state.size() != static_cast<size_t>(B) * cfg_.state_dim)
+    throw std::invalid_argument("PolicyBatch: state must be (B, state_dim)");
+  if (bt.pref.size() != static_cast<size_t>(B) * cfg_.pref_dim)
+    throw std::invalid_argument("PolicyBatch: pref must be (B, pref_dim)");
+  if (bt.prune.size() != 1 && static_cast<int>(bt.prune.size()) != B)
+    throw std::invalid_argument("PolicyBatch: prune must have 1 or B entries");
+
+  a.B = B;
+  a.flops = 0;
+  // patches (B*N, PD): patch n = view * Np + py * pps + px; element (dy * Ps + dx) * 3 + c
+  a.patches.resize(static_cast<size_t>(B) * N * PD);
+#pragma omp parallel for schedule(static)
+  for (int bn = 0; bn < B * N; ++bn) {
+    int b = bn / N, n = bn % N, v = n / Np, pn = n % Np, py = pn / pps, px = pn % pps;
+    T* dst = a.patches.data() + static_cast<size_t>(bn) * PD;
+    for (int dy = 0; dy < Ps; ++dy) {
+      size_t src = ((static_cast<size_t>(b * V + v) * S + py * Ps + dy) * S + px * Ps) * 3;
+      for (int j = 0; j < Ps * 3; ++j) {
+        T x = u8 ? static_cast<T>(bt.images_u8[src + j]) / T(255)
+                 : static_cast<T>(bt.images_f[src + j]);
+        dst[dy * Ps * 3 + j] = x * T(2) - T(1);
+      }
+    }
+  }
+  a.vis.resize(static_cast<size_t>(B) * N * D);
+  linear_forward<T>(a.vis.data(), a.patches.data(), P(patch_.w), P(patch_.b), B * N, PD, D);
+  a.flops += 2.0 * B * N * PD * D;
+  for (int bn = 0; bn < B * N; ++bn) {
+    int n = bn % N;
+    T* dst = a.vis.data() + static_cast<size_t>(bn) * D;
+    const T* pe = P(pos_) + static_cast<size_t>(n % Np) * D;
+    const T* ve = P(view_) + static_cast<size_t>(n / Np) * D;
+    for (int j = 0; j < D; ++j) dst[j] += pe[j] + ve[j];
+  }
+  // instruction embeddings
+  a.instr_off.assign(B + 1, 0);
+  a.tok.clear();
+  for (int b = 0; b < B; ++b) {
+    int L = std::min<int>(static_cast<int>(bt.tokens[b].size()), cfg_.max_instr_len);
+    for (int l = 0; l < L; ++l) {
+      int32_t id = bt.tokens[b][l];
+      if (id < 0 || id >= cfg_.vocab_size)
+        throw std::invalid_argument("PolicyBatch: token id " + std::to_string(id) +
+                                    " outside the vocabulary of " +
+                                    std::to_string(cfg_.vocab_size));
+      a.tok.push_back(id);
+    }
+    a.instr_off[b + 1] = a.instr_off[b] + L;
+  }
+  a.instr.resize(a.tok.size() * D);
+  for (int b = 0; b < B; ++b)
+    for (int r = a.instr_off[b]; r < a.instr_off[b + 1]; ++r) {
+      const T* te = P(tok_) + static_cast<size_t>(a.tok[r]) * D;
+      const T* pe = P(ipos_) + static_cast<size_t>(r - a.instr_off[b]) * D;
+      T* dst = a.instr.data() + static_cast<size_t>(r) * D;
+      for (int j = 0; j < D; ++j) dst[j] = te[j] + pe[j];
+    }
+  a.state.resize(bt.state.size());
+  for (size_t i = 0; i < bt.state.size(); ++i) a.state[i] = static_cast<T>(bt.state[i]);
+  a.head.w.resize(bt.pref.size());
+  for (size_t i = 0; i < bt.pref.size(); ++i) a.head.w[i] = static_cast<T>(bt.pref[i]);
+}
+
+template <typename T>
+void PolicyT<T>::assemble(Activations<T>& a, std::vector<T>& x) const {
+  const int B = a.B, N = cfg_.num_visual(), D = cfg_.d_model, H = cfg_.chunk;
+  a.seq_off.assign(B + 1, 0);
+  for (int b = 0; b < B; ++b) {
+    int L = a.instr_off[b + 1] - a.instr_off[b];
+    a.seq_off[b + 1] = a.seq_off[b] + 1 + a.kcount[b] + L + 1 + H;
+  }
+  std::vector<T> st(static_cast<size_t>(B) * D);
+  linear_forward<T>(st.data(), a.state.data(), P(state_.w), P(state_.b), B, cfg_.state_dim, D);
+  x.resize(static_cast<size_t>(a.rows()) * D);
+  auto row = [&](int r) { return x.data() + static_cast<size_t>(r) * D; };
+  for (int b = 0; b < B; ++b) {
+    int r = a.seq_off[b];
+    std::memcpy(row(r++), P(bos_), sizeof(T) * D);
+    for (int n : a.kept[b])  // mask value is exactly 1 (straight-through)
+      std::memcpy(row(r++), a.vis.data() + (static_cast<size_t>(b) * N + n) * D, sizeof(T) * D);
+    for (int i = a.instr_off[b]; i < a.instr_off[b + 1]; ++i)
+      std::memcpy(row(r++), a.instr.data() + static_cast<size_t>(i) * D, sizeof(T) * D);
+    std::memcpy(row(r++), st.data() + static_cast<size_t>(b) * D, sizeof(T) * D);
+    std::memcpy(row(r), P(query_), sizeof(T) * D * H);
+  }
+}
+
+template <typename T>
+void PolicyT<T>::select_and_assemble(const PolicyBatch& bt, Activations<T>& a,
+                                     const std::vector<PruneConfig>& pc) const {
+  const int B = a.B, N = cfg_.num_visual(), D = cfg_.d_model, Pd = cfg_.prune_dim;
+  a.scores.assign(static_cast<size_t>(B) * N, T(0));
+  a.noisy.assign(static_cast<size_t>(B) * N, T(0));
+  a.soft.assign(static_cast<size_t>(B) * N, T(0));
+  a.scorer.resize(B);
+  a.kept.assign(B, {});
+  a.kcount.assign(B, 0);
+  const T tau = static_cast<T>(cfg_.prune_tau);
+#pragma omp parallel for schedule(dynamic)
+  for (int b = 0; b < B; ++b) {
+    const PruneConfig& c = pc[b];
+    int L = a.instr_off[b + 1] - a.instr_off[b];
+    T* s = a.scores.data() + static_cast<size_t>(b) * N;
+    T* sn = a.noisy.data() + static_cast<size_t>(b) * N;
+    scorer_forward<T>(s, a.scorer[b], a.instr.data() + static_cast<size_t>(a.instr_off[b]) * D,
+                      a.vis.data() + static_cast<size_t>(b) * N * D, P(wq_), P(wk_), P(wg_),
+                      P(bg_), L, N, D, Pd);
+    for (int n = 0; n < N; ++n) {
+      T u = 0;
+      if (c.noise && c.sigma > 0) u = static_cast<T>(c.sigma * (counter_uniform(c.seed, n) - 0.5));
+      sn[n] = s[n] + u;
+    }
+    int k = c.resolve_k(N);
+    a.kept[b] = topk_indices<T>(sn, N, k);
+    a.kcount[b] = k;
+    ste_softmax<T>(a.soft.data() + static_cast<size_t>(b) * N, sn, N, tau);
+  }
+  long Lsum = a.instr_off[B];
+  a.flops += 2.0 * (static_cast<double>(B) * N + Lsum) * D * Pd + 2.0 * B * N * Pd;
+  assemble(a, a.x0);
+}
+
+template <typename T>
+void PolicyT<T>::run_blocks(Activations<T>& a, const std::vector<T>& x_in, int l0, int l1) const {
+  const int B = a.B, D = cfg_.d_model, NH = cfg_.num_heads, F = cfg_.mlp_ratio * D;
+  const int n = a.rows();
+  a.att_off.assign(B + 1, 0);
+  for (int b = 0; b < B; ++b) {
+    size_t t = a.seq_off[b + 1] - a.seq_off[b];
+    a.att_off[b + 1] = a.att_off[b] + static_cast<int>(NH * t * t);
+  }
+  double attn_flops = 0;
+  for (int b = 0; b < B; ++b) {
+    double t = a.seq_off[b + 1] - a.seq_off[b];
+    attn_flops += 4.0 * t * t * D;
+  }
+  a.layers.resize(cfg_.num_layers);
+  for (int l = l0; l < l1; ++l) {
+    const Block& bk = blocks_[l];
+    LayerActs<T>& la = a.layers[l];
+    const T* x = (l == l0) ? x_in.data() : a.layers[l - 1].x2.data();
+    const size_t nd = static_cast<size_t>(n) * D;
+    la.ln1.resize(nd);
+    la.ln1_mean.resize(n);
+    la.ln1_rstd.resize(n);
+    la.qkv.resize(3 * nd);
+    la.att.resize(a.att_off[B]);
+    la.atty.resize(nd);
+    la.x1.resize(nd);
+    la.ln2.resize(nd);
+    la.ln2_mean.resize(n);
+    la.ln2_rstd.resize(n);
+    la.fch.resize(static_cast<size_t>(n) * F);
+    la.fch_gelu.resize(static_cast<size_t>(n) * F);
+    la.x2.resize(nd);
+    layernorm_forward<T>(la.ln1.data(), la.ln1_mean.data(), la.ln1_rstd.data(), x, P(bk.ln1.g),
+                         P(bk.ln1.b), n, D);
+    linear_forward<T>(la.qkv.data(), la.ln1.data(), P(bk.qkv.w), P(bk.qkv.b), n, D, 3 * D);
+#pragma omp parallel for schedule(dynamic) collapse(2)
+    for (int b = 0; b < B; ++b)
+      for (int h = 0; h < NH; ++h) {
+        int t = a.seq_off[b + 1] - a.seq_off[b];
+        attention_head_forward<T>(la.atty.data() + static_cast<size_t>(a.seq_off[b]) * D,
+                                  la.att.data() + a.att_off[b] + static_cast<size_t>(h) * t * t,
+                                  la.qkv.data() + static_cast<size_t>(a.seq_off[b]) * 3 * D, t,
+                                  D, NH, h);
+      }
+    linear_forward<T>(la.x1.data(), la.atty.data(), P(bk.proj.w), P(bk.proj.b), n, D, D);
+    for (size_t i = 0; i < nd; ++i) la.x1[i] += x[i];
+    layernorm_forward<T>(la.ln2.data(), la.ln2_mean.data(), la.ln2_rstd.data(), la.x1.data(),
+                         P(bk.ln2.g), P(bk.ln2.b), n, D);
+    linear_forward<T>(la.fch.data(), la.ln2.data(), P(bk.fc.w), P(bk.fc.b), n, D, F);
+    gelu_forward<T>(la.fch_gelu.data(), la.fch.data(), la.fch.size());
+    linear_forward<T>(la.x2.data(), la.fch_gelu.data(), P(bk.fc2.w), P(bk.fc2.b), n, F, D);
+    for (size_t i = 0; i < nd; ++i) la.x2[i] += la.x1[i];
+    a.flops += 2.0 * n * D * (3 * D + D + 2 * F) + attn_flops;
+  }
+}
+
+template <typename T>
+void PolicyT<T>::fastv_forward(const PolicyBatch& bt, Activations<T>& a,
+                               const std::vector<PruneConfig>& pc) const {
+  const int B = a.B, N = cfg_.num_visual(), D = cfg_.d_model, NH = cfg_.num_heads;
+  const int K = cfg_.fastv_layer;
+  if (cfg_.num_layers < 1) throw std::invalid_argument("FastV ranking needs at least one layer");
+  a.kept.assign(B, {});
+  a.kcount.assign(B, N);
+  for (int b = 0; b < B; ++b)
+    for (int n = 0; n < N; ++n) a.kept[b].push_back(n);
+  assemble(a, a.x0);
+  run_blocks(a, a.x0, 0, K);
+  // score = head-mean attention of the last token onto the visual tokens (rows 1..N)
+  a.scores.assign(static_cast<size_t>(B) * N, T(0));
+  const LayerActs<T>& la = a.layers[K - 1];
+  for (int b = 0; b < B; ++b) {
+    int t = a.seq_off[b + 1] - a.seq_off[b];
+    for (int h = 0; h < NH; ++h) {
+      const T* A = la.att.data() + a.att_off[b] + static_cast<size_t>(h) * t * t +
+                   static_cast<size_t>(t - 1) * t;
+      for (int n = 0; n < N; ++n) a.scores[static_cast<size_t>(b) * N + n] += A[1 + n] / T(NH);
+    }
+  }
+  a.noisy = a.scores;
+  std::vector<int> old_off = a.seq_off;
+  for (int b = 0; b < B; ++b) {
+    int k = pc[b].resolve_k(N);
+    a.kept[b] = topk_indices<T>(a.scores.data() + static_cast<size_t>(b) * N, N, k);
+    a.kcount[b] = k;
+  }
+  // gather the surviving rows of layer K-1's output: BOS, kept, everything after visual
+  std::vector<T> xk;
+  std::vector<int> new_off(B + 1, 0);
+  for (int b = 0; b < B; ++b) new_off[b + 1] = new_off[b] + (old_off[b + 1] - old_off[b]) - N + a.kcount[b];
+  xk.resize(static_cast<size_t>(new_off[B]) * D);
+  for (int b = 0; b < B; ++b) {
+    std::vector<int> src = {old_off[b]};
+    for (int n : a.kept[b]) src.push_back(old_off[b] + 1 + n);
+    for (int r = old_off[b] + 1 + N; r < old_off[b + 1]; ++r) src.push_back(r);
+    for (size_t i = 0; i < src.size(); ++i)
+      std::memcpy(xk.data() + (static_cast<size_t>(new_off[b]) + i) * D,
+                  la.x2.data() + static_cast<size_t>(src[i]) * D, sizeof(T) * D);
+  }
+  a.seq_off = new_off;
+  if (K < cfg_.num_layers) {
+    run_blocks(a, xk, K, cfg_.num_layers);
+  } else {
+    a.layers.back().x2 = xk;
+  }
+}
+
+template <typename T>
+PolicyOutput<T> PolicyT<T>::forward(const PolicyBatch& bt, Activations<T>& a) const {
+  embed(bt, a);
+  const int B = a.B, N = cfg_.num_visual(), D = cfg_.d_model, H = cfg_.chunk;
+  std::vector<PruneConfig> pc(B);
+  for (int b = 0; b < B; ++b) pc[b] = bt.prune.size() == 1 ? bt.prune[0] : bt.prune[b];
+  for (int b = 1; b < B; ++b)
+    if (pc[b].ranking != pc[0].ranking)
+      throw std::invalid_argument("PolicyBatch: all samples must use the same ranking");
+  a.fastv = pc[0].ranking == Ranking::kFastV;
+  if (a.fastv) {
+    fastv_forward(bt, a, pc);
+  } else {
+    select_and_assemble(bt, a, pc);
+    run_blocks(a, a.x0, 0, cfg_.num_layers);
+  }
+  // final LN over the H action-query rows only -> z (B*H, d) == (B, H*d)
+  const std::vector<T>& xl = cfg_.num_layers > 0 ? a.layers.back().x2 : a.x0;
+  a.zq.resize(static_cast<size_t>(B) * H * D);
+  for (int b = 0; b < B; ++b)
+    std::memcpy(a.zq.data() + static_cast<size_t>(b) * H * D,
+                xl.data() + static_cast<size_t>(a.seq_off[b + 1] - H) * D, sizeof(T) * H * D);
+  a.lnf_mean.resize(static_cast<size_t>(B) * H);
+  a.lnf_rstd.resize(static_cast<size_t>(B) * H);
+  a.head.z.resize(a.zq.size());
+  layernorm_forward<T>(a.head.z.data(), a.lnf_mean.data(), a.lnf_rstd.data(), a.zq.data(),
+                       P(lnf_.g), P(lnf_.b), B * H, D);
+  std::vector<T> w = a.head.w;  // head_forward overwrites the cache
+  std::vector<T> z = a.head.z;
+  head_forward(z.data(), w.data(), B, a.head);
+  a.flops += 2.0 * B *
+             (cfg_.pref_dim * cfg_.pref_embed + cfg_.pref_embed * cfg_.pref_embed +
+              (cfg_.head == HeadKind::kFilm
+                   ? cfg_.pref_embed * 2 * (cfg_.head_hidden1 + cfg_.head_hidden2)
+                   : cfg_.pref_embed * cfg_.head_hidden1) +
+              cfg_.z_dim() * cfg_.head_hidden1 + cfg_.head_hidden1 * cfg_.head_hidden2 +
+              cfg_.head_hidden2 * cfg_.act_dim());
+
+  PolicyOutput<T> out;
+  out.B = B;
+  out.mean = a.head.mean;
+  out.mu = a.head.mu;
+  out.log_std.assign(P(log_std_), P(log_std_) + cfg_.act_dim());
+  out.z = a.head.z;
+  out.kept = a.kept;
+  out.scores.resize(B);
+  for (int b = 0; b < B; ++b)
+    out.scores[b].assign(a.scores.begin() + static_cast<size_t>(b) * N,
+                         a.scores.begin() + static_cast<size_t>(b + 1) * N);
+  return out;
+}
+
+// ---------------------------------------------------------------------------------------
+// Head: preference encoder, FiLM (or concatenation) MLP, tanh.
+
+template <typename T>
+void PolicyT<T>::head_forward(const T* z, const T* w, int B, HeadCache<T>& c) const {
+  const int E = cfg_.pref_embed, d1 = cfg_.head_hidden1, d2 = cfg_.head_hidden2;
+  const int Z = cfg_.z_dim(), A = cfg_.act_dim(), K = cfg_.pref_dim;
+  const bool film = cfg_.head == HeadKind::kFilm;
+  c.B = B;
+  c.z.assign(z, z + static_cast<size_t>(B) * Z);
+  c.w.assign(w, w + static_cast<size_t>(B) * K);
+  c.e1p.resize(static_cast<size_t>(B) * E);
+  c.e1.resize(c.e1p.size());
+  c.e.resize(c.e1p.size());
+  linear_forward<T>(c.e1p.data(), c.w.data(), P(pe1_.w), P(pe1_.b), B, K, E);
+  relu_forward<T>(c.e1.data(), c.e1p.data(), c.e1p.size());
+  linear_forward<T>(c.e.data(), c.e1.data(), P(pe2_.w), P(pe2_.b), B, E, E);
+  const T* in0 = c.z.data();
+  int in0_dim = Z;
+  if (!film) {  // concatenation variant: fc0 sees [z, e]
+    in0_dim = Z + E;
+    c.in0.resize(static_cast<size_t>(B) * in0_dim);
+    for (int b = 0; b < B; ++b) {
+      std::memcpy(c.in0.data() + static_cast<size_t>(b) * in0_dim,
+                  c.z.data() + static_cast<size_t>(b) * Z, sizeof(T) * Z);
+      std::memcpy(c.in0.data() + static_cast<size_t>(b) * in0_dim + Z,
+                  c.e.data() + static_cast<size_t>(b) * E, sizeof(T) * E);
+    }
+    in0 = c.in0.data();
+  }
+  c.h0.resize(static_cast<size_t>(B) * d1);
+  c.t0.resize(c.h0.size());
+  c.r0.resize(c.h0.size());
+  c.h1.resize(static_cast<size_t>(B) * d2);
+  c.t1.resize(c.h1.size());
+  c.r1.resize(c.h1.size());
+  linear_forward<T>(c.h0.data(), in0, P(fc0_.w), P(fc0_.b), B, in0_dim, d1);
+  // FiLM: t = (1 + dgamma) * h + beta, [dgamma | beta] = film(e)
+  auto film_apply = [&](std::vector<T>& f, const Lin& fl, const std::vector<T>& h,
+                        std::vector<T>& t, int d) {
+    if (!film) {
+      t = h;
+      return;
+    }
+    f.resize(static_cast<size_t>(B) * 2 * d);
+    linear_forward<T>(f.data(), c.e.data(), P(fl.w), P(fl.b), B, E, 2 * d);
+    for (int b = 0; b < B; ++b)
+      for (int j = 0; j < d; ++j) {
+        size_t i = static_cast<size_t>(b) * d + j;
+        const T* fb = f.data() + static_cast<size_t>(b) * 2 * d;
+        t[i] = (T(1) + fb[j]) * h[i] + fb[d + j];
+      }
+  };
+  film_apply(c.f0, film0_, c.h0, c.t0, d1);
+  relu_forward<T>(c.r0.data(), c.t0.data(), c.t0.size());
+  linear_forward<T>(c.h1.data(), c.r0.data(), P(fc1_.w), P(fc1_.b), B, d1, d2);
+  film_apply(c.f1, film1_, c.h1, c.t1, d2);
+  relu_forward<T>(c.r1.data(), c.t1.data(), c.t1.size());
+  c.mu.resize(static_cast<size_t>(B) * A);
+  c.mean.resize(c.mu.size());
+  linear_forward<T>(c.mu.data(), c.r1.data(), P(out_.w), P(out_.b), B, d2, A);
+  for (size_t i = 0; i < c.mu.size(); ++i) c.mean[i] = std::tanh(c.mu[i]);
+}
+
+template <typename T>
+void PolicyT<T>::head_backward(const HeadCache<T>& c, const T* d_mu, const T* d_mean, T* dz) {
+  const int B = c.B, E = cfg_.pref_embed, d1 = cfg_.head_hidden1, d2 = cfg_.head_hidden2;
+  const int Z = cfg_.z_dim(), A = cfg_.act_dim(), K = cfg_.pref_dim;
+  const bool film = cfg_.head == HeadKind::kFilm;
+  // dmu = d_mu + d_mean * (1 - tanh^2)
+  std::vector<T> dmu(static_cast<size_t>(B) * A, T(0));
+  for (size_t i = 0; i < dmu.size(); ++i) {
+    if (d_mu) dmu[i] += d_mu[i];
+    if (d_mean) dmu[i] += d_mean[i] * (T(1) - c.mean[i] * c.mean[i]);
+  }
+  std::vector<T> dr1(static_cast<size_t>(B) * d2, T(0)), dt1(dr1.size(), T(0));
+  linear_backward<T>(dr1.data(), G(out_.w), G(out_.b), dmu.data(), c.r1.data(), P(out_.w), B,
+                     d2, A);
+  relu_backward<T>(dt1.data(), dr1.data(), c.t1.data(), dt1.size());
+  std::vector<T> de(static_cast<size_t>(B) * E, T(0));
+  // FiLM backward: dh = dt * (1 + dgamma); d dgamma = dt * h; d beta = dt
+  auto film_back = [&](const std::vector<T>& f, const Lin& fl, const std::vector<T>& h,
+                       const std::vector<T>& dt, std::vector<T>& dh, int d) {
+    if (!film) {
+      dh = dt;
+      return;
+    }
+    dh.assign(dt.size(), T(0));
+    std::vector<T> df(static_cast<size_t>(B) * 2 * d);
+    for (int b = 0; b < B; ++b)
+      for (int j = 0; j < d; ++j) {
+        size_t i = static_cast<size_t>(b) * d + j;
+        const T* fb = f.data() + static_cast<size_t>(b) * 2 * d;
+        T* dfb = df.data() + static_cast<size_t>(b) * 2 * d;
+        dh[i] = dt[i] * (T(1) + fb[j]);
+        dfb[j] = dt[i] * h[i];
+        dfb[d + j] = dt[i];
+      }
+    linear_backward<T>(de.data(), G(fl.w), G(fl.b), df.data(), c.e.data(), P(fl.w), B, E, 2 * d);
+  };
+  std::vector<T> dh1, dh0;
+  film_back(c.f1, film1_, c.h1, dt1, dh1, d2);
+  std::vector<T> dr0(static_cast<size_t>(B) * d1, T(0)), dt0(dr0.size(), T(0));
+  linear_backward<T>(dr0.data(), G(fc1_.w), G(fc1_.b), dh1.data(), c.r0.data(), P(fc1_.w), B, d1,
+                     d2);
+  relu_backward<T>(dt0.data(), dr0.data(), c.t0.data(), dt0.size());
+  film_back(c.f0, film0_, c.h0, dt0, dh0, d1);
+  if (film) {
+    linear_backward<T>(dz, G(fc0_.w), G(fc0_.b), dh0.data(), c.z.data(), P(fc0_.w), B, Z, d1);
+  } else {
+    const int in0 = Z + E;
+    std::vector<T> din(static_cast<size_t>(B) * in0, T(0));
+    linear_backward<T>(din.data(), G(fc0_.w), G(fc0_.b), dh0.data(), c.in0.data(), P(fc0_.w), B,
+                       in0, d1);
+    for (int b = 0; b < B; ++b) {
+      const T* src = din.data() + static_cast<size_t>(b) * in0;
+      if (dz)
+        for (int j = 0; j < Z; ++j) dz[static_cast<size_t>(b) * Z + j] += src[j];
+      for (int j = 0; j < E; ++j) de[static_cast<size_t>(b) * E + j] += src[Z + j];
+    }
+  }
+  std::vector<T> de1(static_cast<size_t>(B) * E, T(0)), de1p(de1.size(), T(0));
+  linear_backward<T>(de1.data(), G(pe2_.w), G(pe2_.b), de.data(), c.e1.data(), P(pe2_.w), B, E,
+                     E);
+  relu_backward<T>(de1p.data(), de1.data(), c.e1p.data(), de1p.size());
+  linear_backward<T>(static_cast<T*>(nullptr), G(pe1_.w), G(pe1_.b), de1p.data(), c.w.data(),
+                     P(pe1_.w), B, K, E);
+}
+
+// ---------------------------------------------------------------------------------------
+// Backward
+
+template <typename T>
+void PolicyT<T>::backward(const Activations<T>& a, const OutputGrad<T>& g) {
+  if (a.fastv) throw std::logic_error("Policy::backward: FastV ranking is evaluation-only");
+  const int B = a.B, N = cfg_.num_visual(), D = cfg_.d_model, H = cfg_.chunk;
+  const int NH = cfg_.num_heads, F = cfg_.mlp_ratio * D, Pd = cfg_.prune_dim;
+  const int A = cfg_.act_dim(), n = a.rows();
+  auto check = [&](const std::vector<T>& v, size_t sz, const char* what) {
+    if (!v.empty() && v.size() != sz)
+      throw std::invalid_argument(std::string("OutputGrad: wrong size of ") + what);
+  };
+  check(g.d_mean, static_cast<size_t>(B) * A, "d_mean");
+  check(g.d_mu, static_cast<size_t>(B) * A, "d_mu");
+  check(g.d_log_std, static_cast<size_t>(A), "d_log_std");
+  check(g.d_z, static_cast<size_t>(B) * H * D, "d_z");
+  if (!g.d_log_std.empty())
+    for (int i = 0; i < A; ++i) G(log_std_)[i] += g.d_log_std[i];
+
+  // head -> dz (B*H, d)
+  std::vector<T> dz(static_cast<size_t>(B) * H * D, T(0));
+  if (!g.d_z.empty()) dz = g.d_z;
+  head_backward(a.head, g.d_mu.empty() ? nullptr : g.d_mu.data(),
+                g.d_mean.empty() ? nullptr : g.d_mean.data(), dz.data());
+  std::vector<T> dzq(dz.size(), T(0));
+  layernorm_backward<T>(dzq.data(), G(lnf_.g), G(lnf_.b), dz.data(), a.zq.data(),
+                        a.lnf_mean.data(), a.lnf_rstd.data(), P(lnf_.g), B * H, D);
+  const size_t nd = static_cast<size_t>(n) * D;
+  std::vector<T> dx(nd, T(0));
+  for (int b = 0; b < B; ++b)
+    std::memcpy(dx.data() + static_cast<size_t>(a.seq_off[b + 1] - H) * D,
+                dzq.data() + static_cast<size_t>(b) * H * D, sizeof(T) * H * D);
+
+  // transformer blocks in reverse; dx holds dL/d(output of block l)
+  std::vector<T> dx1(nd), dln(nd), dfcg(static_cast<size_t>(n) * F), dfc(dfcg.size()),
+      datty(nd), dqkv(3 * nd);
+  int tmax = 0;
+  for (int b = 0; b < B; ++b) tmax = std::max(tmax, a.seq_off[b + 1] - a.seq_off[b]);
+  for (int l = cfg_.num_layers - 1; l >= 0; --l) {
+    const Block& bk = blocks_[l];
+    const LayerActs<T>& la = a.layers[l];
+    const T* xin = l == 0 ? a.x0.data() : a.layers[l - 1].x2.data();
+    // x2 = x1 + fc2(gelu(fc(ln2(x1))))
+    dx1 = dx;
+    std::fill(dfcg.begin(), dfcg.end(), T(0));
+    std::fill(dfc.begin(), dfc.end(), T(0));
+    std::fill(dln.begin(), dln.end(), T(0));
+    linear_backward<T>(dfcg.data(), G(bk.fc2.w), G(bk.fc2.b), dx.data(), la.fch_gelu.data(),
+                       P(bk.fc2.w), n, F, D);
+    gelu_backward<T>(dfc.data(), dfcg.data(), la.fch.data(), dfc.size());
+    linear_backward<T>(dln.data(), G(bk.fc.w), G(bk.fc.b), dfc.data(), la.ln2.data(), P(bk.fc.w),
+                       n, D, F);
+    layernorm_backward<T>(dx1.data(), G(bk.ln2.g), G(bk.ln2.b), dln.data(), la.x1.data(),
+                          la.ln2_mean.data(), la.ln2_rstd.data(), P(bk.ln2.g), n, D);
+    // x1 = x + proj(attn(qkv(ln1(x))))
+    dx = dx1;
+    std::fill(datty.begin(), datty.end(), T(0));
+    std::fill(dqkv.begin(), dqkv.end(), T(0));
+    std::fill(dln.begin(), dln.end(), T(0));
+    linear_backward<T>(datty.data(), G(bk.proj.w), G(bk.proj.b), dx1.data(), la.atty.data(),
+                       P(bk.proj.w), n, D, D);
+#pragma omp parallel
+    {
+      std::vector<T> scratch(static_cast<size_t>(tmax) * tmax);
+#pragma omp for schedule(dynamic) collapse(2)
+      for (int b = 0; b < B; ++b)
+        for (int h = 0; h < NH; ++h) {
+          int t = a.seq_off[b + 1] - a.seq_off[b];
+          size_t r0 = a.seq_off[b];
+          attention_head_backward<T>(dqkv.data() + r0 * 3 * D, datty.data() + r0 * D,
+                                     la.qkv.data() + r0 * 3 * D,
+                                     la.att.data() + a.att_off[b] + static_cast<size_t>(h) * t * t,
+                                     t, D, NH, h, scratch.data());
+        }
+    }
+    linear_backward<T>(dln.data(), G(bk.qkv.w), G(bk.qkv.b), dqkv.data(), la.ln1.data(),
+                       P(bk.qkv.w), n, D, 3 * D);
+    layernorm_backward<T>(dx.data(), G(bk.ln1.g), G(bk.ln1.b), dln.data(), xin,
+                          la.ln1_mean.data(), la.ln1_rstd.data(), P(bk.ln1.g), n, D);
+  }
+
+  // scatter dx0 into the token sources
+  std::vector<T> dvis(static_cast<size_t>(B) * N * D, T(0));
+  std::vector<T> dinstr(a.instr.size(), T(0));
+  std::vector<T> dst(static_cast<size_t>(B) * D, T(0));
+  std::vector<T> dm(static_cast<size_t>(B) * N, T(0));
+  for (int b = 0; b < B; ++b) {
+    int r = a.seq_off[b];
+    auto drow = [&](int rr) { return dx.data() + static_cast<size_t>(rr) * D; };
+    for (int j = 0; j < D; ++j) G(bos_)[j] += drow(r)[j];
+    ++r;
+    for (int nn : a.kept[b]) {
+      const T* d = drow(r++);
+      T* dv = dvis.data() + (static_cast<size_t>(b) * N + nn) * D;
+      const T* v = a.vis.data() + (static_cast<size_t>(b) * N + nn) * D;
+      T s = 0;
+      for (int j = 0; j < D; ++j) {
+        dv[j] += d[j];  // x = m v with m = 1
+        s += d[j] * v[j];
+      }
+      dm[static_cast<size_t>(b) * N + nn] = s;  // dL/dm
+    }
+    for (int i = a.instr_off[b]; i < a.instr_off[b + 1]; ++i) {
+      const T* d = drow(r++);
+      for (int j = 0; j < D; ++j) dinstr[static_cast<size_t>(i) * D + j] += d[j];
+    }
+    std::memcpy(dst.data() + static_cast<size_t>(b) * D, drow(r++), sizeof(T) * D);
+    for (int j = 0; j < H * D; ++j) G(query_)[j] += drow(r)[j];
+  }
+  linear_backward<T>(static_cast<T*>(nullptr), G(state_.w), G(state_.b), dst.data(),
+                     a.state.data(), P(state_.w), B, cfg_.state_dim, D);
+
+  // straight-through top-k and the scorer, per sample; scorer weight grads per thread
+  const T tau = static_cast<T>(cfg_.prune_tau);
+  const size_t gw = static_cast<size_t>(Pd) * D;
+#pragma omp parallel
+  {
+    std::vector<T> gwq(gw, T(0)), gwk(gw, T(0)), gwg(D, T(0)), gbg(1, T(0));
+    std::vector<T> ds(N);
+#pragma omp for schedule(dynamic)
+    for (int b = 0; b < B; ++b) {
+      std::fill(ds.begin(), ds.end(), T(0));
+      ste_backward<T>(ds.data(), dm.data() + static_cast<size_t>(b) * N,
+                      a.soft.data() + static_cast<size_t>(b) * N, N, a.kcount[b], tau);
+      int L = a.instr_off[b + 1] - a.instr_off[b];
+      scorer_backward<T>(dinstr.data() + static_cast<size_t>(a.instr_off[b]) * D,
+                         dvis.data() + static_cast<size_t>(b) * N * D, gwq.data(), gwk.data(),
+                         gwg.data(), gbg.data(), ds.data(), a.scorer[b],
+                         a.instr.data() + static_cast<size_t>(a.instr_off[b]) * D,
+                         a.vis.data() + static_cast<size_t>(b) * N * D, P(wq_), P(wk_), P(wg_), L,
+                         N, D, Pd);
+    }
+#pragma omp critical
+    {
+      for (size_t i = 0; i < gw; ++i) {
+        G(wq_)[i] += gwq[i];
+        G(wk_)[i] += gwk[i];
+      }
+      for (int j = 0; j < D; ++j) G(wg_)[j] += gwg[j];
+      G(bg_)[0] += gbg[0];
+    }
+  }
+
+  // embeddings
+  for (int i = 0; i < static_cast<int>(a.tok.size()); ++i) {
+    T* gt = G(tok_) + static_cast<size_t>(a.tok[i]) * D;
+    int b = static_cast<int>(std::upper_bound(a.instr_off.begin(), a.instr_off.end(), i) -
+                             a.instr_off.begin()) - 1;
+    T* gp = G(ipos_) + static_cast<size_t>(i - a.instr_off[b]) * D;
+    const T* d = dinstr.data() + static_cast<size_t>(i) * D;
+    for (int j = 0; j < D; ++j) {
+      gt[j] += d[j];
+      gp[j] += d[j];
+    }
+  }
+  const int Np = cfg_.patches_per_view();
+  for (int bn = 0; bn < B * N; ++bn) {
+    int nn = bn % N;
+    const T* d = dvis.data() + static_cast<size_t>(bn) * D;
+    T* gp = G(pos_) + static_cast<size_t>(nn % Np) * D;
+    T* gv = G(view_) + static_cast<size_t>(nn / Np) * D;
+    for (int j = 0; j < D; ++j) {
+      gp[j] += d[j];
+      gv[j] += d[j];
+    }
+  }
+  linear_backward<T>(static_cast<T*>(nullptr), G(patch_.w), G(patch_.b), dvis.data(),
+                     a.patches.data(), P(patch_.w), B * N, cfg_.patch_dim(), D);
+}
+
+template class PolicyT<float>;
+template class PolicyT<double>;
+
+}  // namespace sieve::policy

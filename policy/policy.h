@@ -1,0 +1,218 @@
+// The Sieve policy: a small vision-language-action model that is pruning-aware (PARL-VLA
+// §4.2) and preference-conditioned (MO-VLA §3.2).
+//
+//   images (B, views, S, S, 3) -> 8x8 patch tokens + position + view embeddings  (N per sample)
+//   PARL-VLA scorer (W_q, W_k, gated pooling, cosine) -> hard top-k (+ recorded noise),
+//     straight-through gradient through a temperature softmax; the sequence is shortened
+//   [BOS, kept visual, instruction words, state, H action queries] -> pre-norm transformer
+//   z = final-LN outputs of the H action queries, concatenated (B, H*d)
+//   MO-VLA head: preference encoder (2-layer MLP to pref_embed) -> FiLM (identity at init)
+//     around a head_hidden1 -> head_hidden2 MLP; mu (B, H*A); mean = tanh(mu); a learned
+//     state-independent log_std (H*A) for the squashed Gaussian.
+//
+// Forward is const and writes everything backward needs into a caller-owned Activations,
+// so one PolicyT may serve many threads, each with its own Activations. backward() and
+// the optimiser touch the parameter gradients: one trainer thread at a time. Batches are
+// spread over the cores with OpenMP.
+#pragma once
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "policy/layers.h"
+#include "policy/tensor.h"
+
+namespace sieve::policy {
+
+enum class HeadKind : int { kFilm = 0, kConcat = 1 };
+enum class Ranking : int { kLearned = 0, kFastV = 1 };
+
+// Architecture. Defaults are the measured defaults for 2 CPU cores (see README benchmarks).
+struct PolicyConfig {
+  int image_size = 64;   // square views, pixels
+  int patch_size = 8;    // 8x8 patches -> 64 tokens per 64x64 view
+  int num_views = 2;     // front, wrist
+  int d_model = 128;
+  int num_layers = 4;
+  int num_heads = 4;
+  int mlp_ratio = 4;
+  int vocab_size = 64;   // >= tokenizer size
+  int max_instr_len = 16;
+  int state_dim = 4;     // end-effector xyz + gripper opening
+  int action_dim = 4;    // dx, dy, dz, grip
+  int chunk = 4;         // H action-query tokens / actions per chunk
+  int pref_dim = 2;      // K objectives (efficiency, safety)
+  int prune_dim = 32;    // width of the W_q / W_k scoring space
+  double prune_tau = 0.1;  // temperature of the straight-through softmax
+  HeadKind head = HeadKind::kFilm;
+  int pref_embed = 128;    // preference encoder width (MO-VLA: 128)
+  int head_hidden1 = 512;  // MO-VLA: 512 -> 256
+  int head_hidden2 = 256;
+  double log_std_init = -1.0;
+  int fastv_layer = 1;  // FastV ranking: attention of layer fastv_layer-1 prunes the input of fastv_layer
+
+  int patches_per_side() const { return image_size / patch_size; }
+  int patches_per_view() const { return patches_per_side() * patches_per_side(); }
+  int num_visual() const { return num_views * patches_per_view(); }
+  int patch_dim() const { return patch_size * patch_size * 3; }
+  int z_dim() const { return chunk * d_model; }
+  int act_dim() const { return chunk * action_dim; }  // flattened action chunk
+  // Throws std::invalid_argument naming the first inconsistent field.
+  void validate() const;
+  bool operator==(const PolicyConfig& o) const;
+};
+
+// Fully determines which visual tokens a sample keeps: the same PruneConfig (and the same
+// weights and inputs) replays the same kept set.
+struct PruneConfig {
+  double keep_ratio = 1.0;  // in (0, 1]; k = max(1, floor(keep_ratio * N))
+  int k = -1;               // if >= 0, an explicit budget (clamped to [1, N]); overrides ratio
+  bool noise = false;       // add U(-sigma/2, sigma/2) to the scores (training exploration)
+  double sigma = 0.0;
+  uint64_t seed = 0;        // noise of token n is a pure function of (seed, n)
+  Ranking ranking = Ranking::kLearned;  // kFastV: evaluation-only baseline (no backward)
+  int resolve_k(int n_visual) const;
+};
+
+// One batch of observations. Images: exactly one of images_u8 / images_f is non-empty,
+// laid out (B, views, S, S, 3) row-major; u8 in 0..255, float in [0, 1].
+struct PolicyBatch {
+  int batch = 0;
+  std::vector<uint8_t> images_u8;
+  std::vector<float> images_f;
+  std::vector<std::vector<int32_t>> tokens;  // per sample; truncated to max_instr_len
+  std::vector<float> state;                  // (B, state_dim)
+  std::vector<float> pref;                   // (B, pref_dim)
+  std::vector<PruneConfig> prune;            // size 1 (shared) or B
+};
+
+template <typename T>
+struct HeadCache {
+  int B = 0;
+  std::vector<T> z, w, e1p, e1, e, f0, f1, in0, h0, t0, r0, h1, t1, r1, mu, mean;
+};
+
+template <typename T>
+struct LayerActs {
+  std::vector<T> ln1, ln1_mean, ln1_rstd, qkv, att, atty, x1, ln2, ln2_mean, ln2_rstd, fch,
+      fch_gelu, x2;
+};
+
+// Everything forward computes and backward reads. Reusable across calls (buffers keep
+// their capacity). One per thread.
+template <typename T>
+struct Activations {
+  int B = 0;
+  bool fastv = false;
+  std::vector<int> seq_off;     // (B+1) packed row offsets of each sample's sequence
+  std::vector<int> instr_off;   // (B+1) offsets into the packed instruction rows
+  std::vector<int> kcount;      // (B) kept visual tokens per sample
+  std::vector<std::vector<int>> kept;  // (B) kept indices, ascending, in [0, N)
+  std::vector<int32_t> tok;     // packed instruction ids
+  std::vector<T> patches;       // (B*N, patch_dim)
+  std::vector<T> vis;           // (B*N, d) visual tokens before pruning
+  std::vector<T> instr;         // (sumL, d) instruction embeddings
+  std::vector<T> state;         // (B, state_dim)
+  std::vector<T> scores;        // (B, N) scorer output s (or FastV attention)
+  std::vector<T> noisy;         // (B, N) s + u
+  std::vector<T> soft;          // (B, N) softmax(noisy / tau)
+  std::vector<ScorerCache<T>> scorer;  // (B)
+  std::vector<T> x0;            // (rows, d) assembled sequence
+  std::vector<LayerActs<T>> layers;
+  std::vector<int> att_off;     // (B+1) offsets into LayerActs::att
+  std::vector<T> zq, lnf_mean, lnf_rstd;  // (B*H, d) query rows before the final LN
+  HeadCache<T> head;
+  double flops = 0;             // matmul FLOPs of the last forward (2 per multiply-add)
+  int rows() const { return seq_off.empty() ? 0 : seq_off.back(); }
+};
+
+// Outputs of a forward pass (all float regardless of T where the caller wants them).
+template <typename T>
+struct PolicyOutput {
+  int B = 0;
+  std::vector<T> mean;     // (B, H*A) tanh(mu): the deterministic action chunk
+  std::vector<T> mu;       // (B, H*A) pre-tanh mean of the squashed Gaussian
+  std::vector<T> log_std;  // (H*A) shared by every sample
+  std::vector<T> z;        // (B, H*d) backbone features (critic / stage-II input)
+  std::vector<std::vector<int>> kept;   // (B) kept visual token indices, ascending
+  std::vector<std::vector<T>> scores;   // (B, N) relevance scores before noise
+};
+
+// dL/d(outputs). Empty vectors mean zero.
+template <typename T>
+struct OutputGrad {
+  std::vector<T> d_mean;     // (B, H*A) w.r.t. tanh(mu)
+  std::vector<T> d_mu;       // (B, H*A) w.r.t. mu directly (e.g. Gaussian log-prob)
+  std::vector<T> d_log_std;  // (H*A)
+  std::vector<T> d_z;        // (B, H*d) w.r.t. the backbone features
+};
+
+template <typename T>
+class PolicyT {
+ public:
+  // Parameters initialised from `seed` (GPT-2-style normal(0.02) for the backbone, 1/sqrt(fan_in)
+  // for the head, FiLM generators zero so FiLM starts as the identity).
+  explicit PolicyT(const PolicyConfig& cfg, uint64_t seed = 1);
+  const PolicyConfig& config() const { return cfg_; }
+  ParamBuffer<T>& params() { return p_; }
+  const ParamBuffer<T>& params() const { return p_; }
+  void zero_grad() { p_.zero_grad(); }
+
+  // Full forward. Shapes are checked (std::invalid_argument). `act` receives the cache
+  // for backward (required; reuse it across calls to avoid allocation).
+  PolicyOutput<T> forward(const PolicyBatch& batch, Activations<T>& act) const;
+  // Accumulates parameter gradients for dL/d(outputs) of the forward that filled `act`.
+  // Throws std::logic_error for a FastV-ranked forward (evaluation-only).
+  void backward(const Activations<T>& act, const OutputGrad<T>& g);
+
+  // The action head alone on backbone features (MO-VLA stage II, frozen backbone).
+  //   z (B, H*d), w (B, pref_dim) -> mu (B, H*A) and mean = tanh(mu), in `cache`.
+  void head_forward(const T* z, const T* w, int B, HeadCache<T>& cache) const;
+  // d_mu (B, H*A) (may be null) and d_mean (may be null) -> head parameter grads (+=),
+  // and dz (B, H*d, +=) if non-null.
+  void head_backward(const HeadCache<T>& cache, const T* d_mu, const T* d_mean, T* dz);
+
+  // Parameter names of the action head start with this prefix (for head-only updates).
+  static constexpr const char* kHeadPrefix = "head.";
+
+ private:
+  struct Lin {
+    size_t w = 0, b = 0;
+    int in = 0, out = 0;
+  };
+  struct LN {
+    size_t g = 0, b = 0;
+  };
+  struct Block {
+    LN ln1, ln2;
+    Lin qkv, proj, fc, fc2;
+  };
+  Lin add_lin(const std::string& name, int in, int out, bool bias = true);
+  LN add_ln(const std::string& name, int d);
+  void init(uint64_t seed);
+  void embed(const PolicyBatch& b, Activations<T>& a) const;
+  void select_and_assemble(const PolicyBatch& b, Activations<T>& a,
+                           const std::vector<PruneConfig>& pc) const;
+  void assemble(Activations<T>& a, std::vector<T>& x) const;
+  void run_blocks(Activations<T>& a, const std::vector<T>& x_in, int l0, int l1) const;
+  void fastv_forward(const PolicyBatch& b, Activations<T>& a,
+                     const std::vector<PruneConfig>& pc) const;
+  const T* P(size_t i) const { return p_.ptr(i); }
+  T* G(size_t i) { return p_.gptr(i); }
+
+  PolicyConfig cfg_;
+  ParamBuffer<T> p_;
+  // slice indices
+  Lin patch_;
+  size_t pos_ = 0, view_ = 0, tok_ = 0, ipos_ = 0, bos_ = 0, query_ = 0;
+  Lin state_;
+  size_t wq_ = 0, wk_ = 0, wg_ = 0, bg_ = 0;
+  std::vector<Block> blocks_;
+  LN lnf_;
+  Lin pe1_, pe2_, fc0_, fc1_, out_, film0_, film1_;
+  size_t log_std_ = 0;
+};
+
+using Policy = PolicyT<float>;
+
+}  // namespace sieve::policy
