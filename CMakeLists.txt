@@ -1,0 +1,56 @@
+# Sieve: a pruning-aware, preference-conditioned vision-language-action policy —
+# simulation benchmark, model, learners, server. One library per folder; the CLI links them.
+cmake_minimum_required(VERSION 3.22)
+project(sieve VERSION 0.1.0 LANGUAGES C CXX)
+
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+option(SIEVE_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(SIEVE_BUILD_TESTS "Build the test suite" ON)
+option(SIEVE_NATIVE "Optimise for the build machine's CPU (-march=native)" ON)
+
+add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+if(SIEVE_NATIVE)
+  add_compile_options(-march=native)
+endif()
+if(SIEVE_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+find_package(Threads REQUIRED)
+find_package(PkgConfig REQUIRED)
+find_package(mujoco REQUIRED)
+pkg_check_modules(OSMESA REQUIRED IMPORTED_TARGET osmesa)
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
+find_package(CLI11 REQUIRED)
+find_package(spdlog REQUIRED)
+find_package(nlohmann_json 3.10 REQUIRED)
+find_package(ZLIB REQUIRED)
+
+# Where the CLI finds scenes and assets when run from a build tree; SIEVE_HOME overrides it.
+set(SIEVE_SOURCE_DIR "${CMAKE_CURRENT_SOURCE_DIR}")
+
+add_subdirectory(common)
+add_subdirectory(sim)
+# Later layers are added once their folder exists; SIEVE_SKIP lists folders to leave out.
+set(SIEVE_SKIP "" CACHE STRING "Folders to leave out of the build (e.g. policy;server)")
+foreach(dir policy learn server)
+  if(EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt" AND NOT dir IN_LIST SIEVE_SKIP)
+    add_subdirectory(${dir})
+  endif()
+endforeach()
+add_subdirectory(app)
+
+if(SIEVE_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

@@ -1,0 +1,14 @@
+# The `sieve` command line program. Every app/cmd_*.cc registers one subcommand through
+# CommandRegistry (see cli.h), so subcommands are added by adding a file.
+file(GLOB SIEVE_APP_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
+add_executable(sieve ${SIEVE_APP_SOURCES})
+set_target_properties(sieve PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
+target_link_libraries(sieve PRIVATE sieve_common sieve_sim CLI11::CLI11 spdlog::spdlog
+                      nlohmann_json::nlohmann_json ${OpenCV_LIBS})
+foreach(lib sieve_policy sieve_learn sieve_server)
+  if(TARGET ${lib})
+    target_link_libraries(sieve PRIVATE ${lib})
+    string(TOUPPER ${lib} upper)
+    target_compile_definitions(sieve PRIVATE HAVE_${upper}=1)
+  endif()
+endforeach()

@@ -1,0 +1,37 @@
+// Subcommand registry for the `sieve` program. Each app/cmd_*.cc defines one static
+// CommandRegistrar that adds its subcommand to the CLI11 app; main() runs the chosen one.
+#pragma once
+#include <CLI/CLI.hpp>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace sieve::app {
+
+// A subcommand's entry point: returns the process exit code.
+using CommandFn = std::function<int()>;
+
+// Called once at start-up with the root app; adds a subcommand and returns the function
+// that runs it (options bound to variables the closure owns).
+using RegisterFn = std::function<CommandFn(CLI::App& root)>;
+
+struct Registered {
+  std::string name;
+  RegisterFn fn;
+};
+
+std::vector<Registered>& command_registry();
+
+struct CommandRegistrar {
+  CommandRegistrar(std::string name, RegisterFn fn) {
+    command_registry().push_back({std::move(name), std::move(fn)});
+  }
+};
+
+// Thrown by commands for bad user input: main prints the message and exits with code 2.
+struct UsageError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+}  // namespace sieve::app

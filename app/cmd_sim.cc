@@ -1,0 +1,224 @@
+// `sieve demos` records expert demonstrations; `sieve render` writes camera views and
+// contact sheets of the benchmark.
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <cstdio>
+#include <map>
+
+#include "app/cli.h"
+#include "common/files.h"
+#include "common/progress.h"
+#include "sim/runner.h"
+
+namespace sieve::app {
+namespace {
+
+using sim::Perturbation;
+
+std::vector<std::string> tasks_or_usage(const std::string& name) {
+  try {
+    return sim::resolve_tasks(name);
+  } catch (const std::invalid_argument& e) {
+    throw UsageError(e.what());
+  }
+}
+
+Perturbation perturb_or_usage(const std::string& text) {
+  try {
+    return Perturbation::parse(text);
+  } catch (const std::invalid_argument& e) {
+    throw UsageError(e.what());
+  }
+}
+
+// Parses "A" or "A:B" into a range.
+std::pair<double, double> parse_range(const std::string& s, const char* what) {
+  try {
+    auto c = s.find(':');
+    double a = std::stod(s.substr(0, c));
+    double b = c == std::string::npos ? a : std::stod(s.substr(c + 1));
+    if (a > b) std::swap(a, b);
+    return {a, b};
+  } catch (const std::exception&) {
+    throw UsageError(std::string("bad ") + what + " '" + s + "' (write A or A:B)");
+  }
+}
+
+struct DemosArgs {
+  std::string suite = "all", out, perturb = "none", speed = "1", smooth = "0";
+  int episodes = 50, workers = 2, size = 64;
+  uint64_t seed = 0;
+  bool randomize = false;
+};
+
+int run_demos(const DemosArgs& a) {
+  auto tasks = tasks_or_usage(a.suite);
+  Perturbation perturb = perturb_or_usage(a.perturb);
+  if (a.episodes < 1) throw UsageError("--episodes must be >= 1");
+  if (a.size < 8 || a.size > 512) throw UsageError("--size must be 8..512");
+  auto speed = parse_range(a.speed, "--speed");
+  auto smooth = parse_range(a.smooth, "--smoothness");
+  if (speed.first <= 0 || speed.second > 1) throw UsageError("--speed must lie in (0, 1]");
+  if (smooth.first < 0 || smooth.second >= 0.96) throw UsageError("--smoothness must lie in [0, 0.95]");
+  make_dirs(a.out);
+
+  std::vector<sim::EpisodeSpec> specs;
+  for (const auto& t : tasks)
+    for (int i = 0; i < a.episodes; ++i) {
+      sim::EpisodeSpec s;
+      s.task = t;
+      s.seed = a.seed + static_cast<uint64_t>(i);
+      s.perturb = perturb;
+      s.train_randomize = a.randomize;
+      sim::Rng knob(s.seed * 7919 + 17);
+      s.expert.speed = sim::uniform(knob, speed.first, speed.second + 1e-12);
+      s.expert.smoothness = sim::uniform(knob, smooth.first, smooth.second + 1e-12);
+      specs.push_back(s);
+    }
+  Progress bar("demos", static_cast<long>(specs.size()));
+  std::map<std::string, std::pair<int, int>> counts;  // task -> episodes, successes
+  long ok = 0;
+  sim::RunOptions opt;
+  opt.workers = a.workers;
+  opt.image_size = a.size;
+  opt.record = true;
+  // Each task's file is written as soon as its last episode finishes, so traces do not pile up.
+  std::map<std::string, std::vector<sim::DemoEpisode>> pending;
+  std::map<std::string, std::vector<std::pair<uint64_t, sim::DemoEpisode>>> by_task;
+  opt.on_episode = [&](const sim::EpisodeResult& r) {
+    auto& c = counts[r.spec.task];
+    c.first++;
+    c.second += r.success;
+    ok += r.success;
+    auto& v = by_task[r.spec.task];
+    v.emplace_back(r.spec.seed, r.trace);
+    if (static_cast<int>(v.size()) == a.episodes) {
+      std::sort(v.begin(), v.end(), [](auto& x, auto& y) { return x.first < y.first; });
+      std::vector<sim::DemoEpisode> eps;
+      for (auto& p : v) eps.push_back(std::move(p.second));
+      sim::write_demo_file(a.out + "/" + r.spec.task + ".demo", eps);
+      v.clear();
+      v.shrink_to_fit();
+    }
+    bar.tick(1, std::to_string(ok) + " ok");
+  };
+  // Traces are moved to by_task in the callback; drop the runner's copies as we go.
+  auto results = sim::run_episodes(
+      specs, [] { return std::make_unique<sim::ExpertController>(); }, opt);
+  bar.finish();
+  nlohmann::json summary;
+  summary["suite"] = a.suite;
+  summary["seed"] = a.seed;
+  summary["perturbation"] = perturb.to_string();
+  summary["image_size"] = a.size;
+  summary["train_randomize"] = a.randomize;
+  for (const auto& t : tasks) {
+    auto c = counts[t];
+    summary["tasks"][t] = {{"episodes", c.first}, {"successes", c.second}, {"file", t + ".demo"}};
+    std::printf("%-20s %3d/%3d  %.0f%%\n", t.c_str(), c.second, c.first, 100.0 * c.second / c.first);
+  }
+  write_file_atomic(a.out + "/summary.json", summary.dump(2) + "\n");
+  std::printf("wrote %s/summary.json\n", a.out.c_str());
+  return 0;
+}
+
+struct RenderArgs {
+  std::string task = "button-press", perturb = "none", out;
+  uint64_t seed = 0;
+  int size = 128;
+  bool grid = false;
+};
+
+// front | wrist side by side as a BGR image.
+cv::Mat views(sim::Env& env, int size) {
+  cv::Mat out(size, 2 * size, CV_8UC3);
+  for (int c = 0; c < 2; ++c) {
+    auto rgb = env.render_camera(c == 0 ? "front" : "wrist", size);
+    cv::Mat view(size, size, CV_8UC3, rgb.data());
+    cv::Mat bgr;
+    cv::cvtColor(view, bgr, cv::COLOR_RGB2BGR);
+    bgr.copyTo(out(cv::Rect(c * size, 0, size, size)));
+  }
+  return out;
+}
+
+void write_png(const std::string& path, const cv::Mat& img) {
+  std::vector<uchar> buf;
+  if (!cv::imencode(".png", img, buf)) throw std::runtime_error("PNG encoding failed");
+  write_file_atomic(path, std::string(buf.begin(), buf.end()));
+}
+
+int run_render(const RenderArgs& a) {
+  if (a.size < 8 || a.size > 512) throw UsageError("--size must be 8..512");
+  if (!a.grid) {
+    tasks_or_usage(a.task);
+    sim::EnvConfig cfg;
+    cfg.render = false;
+    cfg.perturb = perturb_or_usage(a.perturb);
+    sim::Env env(a.task, cfg);
+    env.reset(a.seed);
+    write_png(a.out, views(env, a.size));
+    std::printf("wrote %s (%s, seed %llu, %s)\n", a.out.c_str(), a.task.c_str(),
+                static_cast<unsigned long long>(a.seed), cfg.perturb.to_string().c_str());
+    return 0;
+  }
+  // Contact sheet: one row per task, one column (front|wrist pair) per perturbation kind.
+  std::vector<std::string> cols = {"none"};
+  for (auto& k : sim::perturb_kind_names()) cols.push_back(k + ":4");
+  const auto& tasks = sim::all_task_names();
+  const int label = 150, head = 24, cw = 2 * a.size + 6, ch = a.size + 6;
+  cv::Mat sheet(head + ch * static_cast<int>(tasks.size()), label + cw * static_cast<int>(cols.size()),
+                CV_8UC3, cv::Scalar(255, 255, 255));
+  for (size_t c = 0; c < cols.size(); ++c)
+    cv::putText(sheet, cols[c], {label + static_cast<int>(c) * cw + 4, 17}, cv::FONT_HERSHEY_SIMPLEX,
+                0.5, {0, 0, 0}, 1, cv::LINE_AA);
+  for (size_t r = 0; r < tasks.size(); ++r) {
+    int y = head + static_cast<int>(r) * ch;
+    cv::putText(sheet, tasks[r], {4, y + ch / 2}, cv::FONT_HERSHEY_SIMPLEX, 0.45, {0, 0, 0}, 1, cv::LINE_AA);
+    for (size_t c = 0; c < cols.size(); ++c) {
+      sim::EnvConfig cfg;
+      cfg.render = false;
+      cfg.perturb = Perturbation::parse(cols[c]);
+      sim::Env env(tasks[r], cfg);
+      env.reset(a.seed);
+      views(env, a.size).copyTo(sheet(cv::Rect(label + static_cast<int>(c) * cw, y, 2 * a.size, a.size)));
+    }
+  }
+  write_png(a.out, sheet);
+  std::printf("wrote %s (%zu tasks x %zu perturbations, seed %llu)\n", a.out.c_str(), tasks.size(),
+              cols.size(), static_cast<unsigned long long>(a.seed));
+  return 0;
+}
+
+CommandRegistrar demos_reg("demos", [](CLI::App& root) -> CommandFn {
+  auto a = std::make_shared<DemosArgs>();
+  auto* s = root.add_subcommand("demos", "record scripted-expert demonstrations");
+  s->add_option("--suite", a->suite, "mw8, goal, all, or one task name")->capture_default_str();
+  s->add_option("--episodes", a->episodes, "episodes per task")->capture_default_str();
+  s->add_option("--seed", a->seed, "first seed; episode i uses seed+i")->capture_default_str();
+  s->add_option("--out", a->out, "output folder")->required();
+  s->add_option("--workers", a->workers, "worker threads")->capture_default_str();
+  s->add_option("--size", a->size, "image size (square)")->capture_default_str();
+  s->add_option("--perturb", a->perturb, "perturbation, e.g. light:3,camera:2")->capture_default_str();
+  s->add_option("--speed", a->speed, "expert speed A or range A:B in (0,1]")->capture_default_str();
+  s->add_option("--smoothness", a->smooth, "expert smoothing A or A:B in [0,0.95]")->capture_default_str();
+  s->add_flag("--randomize", a->randomize, "apply training randomisation (materials, light, camera jitter, paraphrases)");
+  return [a] { return run_demos(*a); };
+});
+
+CommandRegistrar render_reg("render", [](CLI::App& root) -> CommandFn {
+  auto a = std::make_shared<RenderArgs>();
+  auto* s = root.add_subcommand("render", "render the front and wrist views of a task to PNG");
+  s->add_option("--task", a->task, "task name")->capture_default_str();
+  s->add_option("--seed", a->seed, "initial-state seed")->capture_default_str();
+  s->add_option("--perturb", a->perturb, "perturbation, e.g. light:3")->capture_default_str();
+  s->add_option("--size", a->size, "size of each view")->capture_default_str();
+  s->add_option("--out", a->out, "output PNG")->required();
+  s->add_flag("--grid", a->grid, "contact sheet of every task under every perturbation kind");
+  return [a] { return run_render(*a); };
+});
+
+}  // namespace
+}  // namespace sieve::app

@@ -1,0 +1,69 @@
+// `sieve`: one program, many subcommands (demos, render, bench, train, eval, serve ...).
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <cstdio>
+#include <map>
+
+#include "app/cli.h"
+
+namespace sieve::app {
+std::vector<Registered>& command_registry() {
+  static std::vector<Registered> r;
+  return r;
+}
+}  // namespace sieve::app
+
+int main(int argc, char** argv) {
+  using namespace sieve::app;
+  CLI::App root{"Sieve: a pruning-aware, preference-conditioned VLA policy — train, serve, evaluate"};
+  root.require_subcommand(1);
+  bool verbose = false;
+  root.add_flag("-v,--verbose", verbose, "debug logging");
+  auto& reg = command_registry();
+  std::sort(reg.begin(), reg.end(), [](auto& a, auto& b) { return a.name < b.name; });
+  std::map<std::string, CommandFn> runs;
+  // A name "parent child" registers a nested subcommand under `parent` (created if needed).
+  for (auto& r : reg) {
+    auto sp = r.name.find(' ');
+    if (sp == std::string::npos) {
+      runs[r.name] = r.fn(root);
+      continue;
+    }
+    std::string parent = r.name.substr(0, sp);
+    CLI::App* p = nullptr;
+    try {
+      p = root.get_subcommand(parent);
+    } catch (const CLI::OptionNotFound&) {
+      p = root.add_subcommand(parent, parent + " commands");
+      p->require_subcommand(1);
+    }
+    runs[r.name] = r.fn(*p);
+  }
+  try {
+    root.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return root.exit(e);
+  }
+  spdlog::set_level(verbose ? spdlog::level::debug : spdlog::level::info);
+  spdlog::set_pattern("[%H:%M:%S.%e] [%^%l%$] %v");
+  for (auto* sub : root.get_subcommands()) {
+    auto it = runs.end();
+    for (auto* child : sub->get_subcommands()) {
+      auto nested = runs.find(sub->get_name() + " " + child->get_name());
+      if (nested != runs.end()) it = nested;
+    }
+    if (it == runs.end()) it = runs.find(sub->get_name());
+    if (it == runs.end()) continue;
+    try {
+      return it->second();
+    } catch (const UsageError& e) {
+      std::fprintf(stderr, "sieve %s: %s\n", sub->get_name().c_str(), e.what());
+      return 2;
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "sieve %s: error: %s\n", sub->get_name().c_str(), e.what());
+      return 1;
+    }
+  }
+  return 1;
+}

@@ -1,0 +1,81 @@
+#include "sim/render.h"
+
+#include <GL/osmesa.h>
+
+#include <algorithm>
+#include <cstring>
+#include <stdexcept>
+#include <string>
+
+namespace sieve::sim {
+
+namespace {
+// One OSMesa context per thread; the default framebuffer is tiny since MuJoCo renders into
+// its own offscreen framebuffer object.
+struct ThreadGl {
+  OSMesaContext ctx = nullptr;
+  std::vector<uint8_t> buffer;
+  ThreadGl() {
+    ctx = OSMesaCreateContextExt(OSMESA_RGBA, 24, 8, 8, nullptr);
+    if (!ctx) throw std::runtime_error("OSMesaCreateContextExt failed");
+    buffer.resize(64 * 64 * 4);
+  }
+  ~ThreadGl() {
+    if (ctx) OSMesaDestroyContext(ctx);
+  }
+  void make_current() {
+    if (OSMesaGetCurrentContext() == ctx) return;
+    if (!OSMesaMakeCurrent(ctx, buffer.data(), GL_UNSIGNED_BYTE, 64, 64))
+      throw std::runtime_error("OSMesaMakeCurrent failed");
+  }
+};
+
+ThreadGl& thread_gl() {
+  thread_local ThreadGl gl;
+  return gl;
+}
+}  // namespace
+
+Renderer::Renderer(const mjModel* m) {
+  thread_gl().make_current();
+  mjv_defaultScene(&scene_);
+  mjv_defaultOption(&opt_);
+  mjv_defaultCamera(&cam_);
+  mjr_defaultContext(&con_);
+  mjv_makeScene(m, &scene_, 1000);
+  mjr_makeContext(m, &con_, mjFONTSCALE_50);
+  mjr_setBuffer(mjFB_OFFSCREEN, &con_);
+  if (con_.currentBuffer != mjFB_OFFSCREEN) {
+    mjr_freeContext(&con_);
+    mjv_freeScene(&scene_);
+    throw std::runtime_error("offscreen rendering is not supported by this GL context");
+  }
+  max_size_ = std::min(con_.offWidth, con_.offHeight);
+}
+
+Renderer::~Renderer() {
+  thread_gl().make_current();
+  mjr_freeContext(&con_);
+  mjv_freeScene(&scene_);
+}
+
+void Renderer::render(const mjModel* m, mjData* d, int cam_id, int size, uint8_t* rgb) {
+  if (size <= 0 || size > max_size_)
+    throw std::invalid_argument("render size " + std::to_string(size) + " outside 1.." +
+                                std::to_string(max_size_));
+  if (cam_id < 0 || cam_id >= m->ncam) throw std::invalid_argument("bad camera id");
+  thread_gl().make_current();
+  mjr_setBuffer(mjFB_OFFSCREEN, &con_);
+  cam_.type = mjCAMERA_FIXED;
+  cam_.fixedcamid = cam_id;
+  mjrRect viewport = {0, 0, size, size};
+  mjv_updateScene(m, d, &opt_, nullptr, &cam_, mjCAT_ALL, &scene_);
+  mjr_render(viewport, &scene_, &con_);
+  const size_t row = static_cast<size_t>(size) * 3;
+  flip_.resize(row * size);
+  mjr_readPixels(flip_.data(), nullptr, viewport, &con_);
+  for (int y = 0; y < size; ++y)
+    std::memcpy(rgb + y * row, flip_.data() + (size - 1 - y) * row, row);
+}
+
+}  // namespace sieve::sim

@@ -1,0 +1,102 @@
+#include "sim/runner.h"
+
+#include <atomic>
+#include <exception>
+#include <map>
+#include <mutex>
+#include <thread>
+
+namespace sieve::sim {
+
+EpisodeResult run_episode(Env& env, Controller& ctl, const EpisodeSpec& spec, bool record) {
+  EpisodeResult res;
+  res.spec = spec;
+  const Observation* obs = &env.reset(spec.seed, spec.instruction);
+  res.instruction = env.instruction();
+  ctl.begin(env, spec);
+  DemoEpisode& tr = res.trace;
+  if (record) {
+    tr.task = spec.task;
+    tr.instruction = res.instruction;
+    tr.perturbation = spec.perturb.to_string();
+    tr.seed = spec.seed;
+    tr.expert_speed = static_cast<float>(spec.expert.speed);
+    tr.expert_smoothness = static_cast<float>(spec.expert.smoothness);
+    tr.image_size = env.config().render ? env.config().image_size : 0;
+  }
+  while (!env.done()) {
+    Action a = ctl.act(env, *obs);
+    if (record) {
+      tr.front.insert(tr.front.end(), obs->front.begin(), obs->front.end());
+      tr.wrist.insert(tr.wrist.end(), obs->wrist.begin(), obs->wrist.end());
+      tr.state.insert(tr.state.end(), obs->state.begin(), obs->state.end());
+    }
+    StepResult r = env.step(a);
+    obs = &env.observation();
+    for (int k = 0; k < kNumObjectives; ++k) res.returns[k] += r.vec_reward[k];
+    res.reward_sum += r.reward;
+    if (record) {
+      for (int i = 0; i < 4; ++i) tr.action.push_back(std::min(1.f, std::max(-1.f, a[i])));
+      tr.vec_reward.push_back(static_cast<float>(r.vec_reward[0]));
+      tr.vec_reward.push_back(static_cast<float>(r.vec_reward[1]));
+      tr.reward.push_back(static_cast<float>(r.reward));
+      tr.step_success.push_back(r.success ? 1 : 0);
+    }
+  }
+  res.success = env.succeeded();
+  res.length = env.steps();
+  tr.success = res.success;
+  return res;
+}
+
+std::vector<EpisodeResult> run_episodes(const std::vector<EpisodeSpec>& specs,
+                                        const ControllerFactory& make_controller,
+                                        const RunOptions& opt) {
+  std::vector<EpisodeResult> results(specs.size());
+  std::atomic<size_t> next{0};
+  std::atomic<bool> stop{false};
+  std::exception_ptr error;
+  std::mutex mu;
+  auto worker = [&] {
+    try {
+      auto ctl = make_controller();
+      std::map<std::string, std::unique_ptr<Env>> envs;
+      while (!stop) {
+        size_t i = next++;
+        if (i >= specs.size()) break;
+        const EpisodeSpec& s = specs[i];
+        std::string key = s.task + "|" + s.perturb.to_string() + "|" + (s.train_randomize ? "r" : "-");
+        auto& env = envs[key];
+        if (!env) {
+          EnvConfig cfg;
+          cfg.image_size = opt.image_size;
+          cfg.render = opt.render;
+          cfg.train_randomize = s.train_randomize;
+          cfg.perturb = s.perturb;
+          env = std::make_unique<Env>(s.task, cfg);
+        }
+        results[i] = run_episode(*env, *ctl, s, opt.record);
+        if (opt.on_episode) {
+          std::lock_guard<std::mutex> lock(mu);
+          opt.on_episode(results[i]);
+        }
+      }
+    } catch (...) {
+      std::lock_guard<std::mutex> lock(mu);
+      if (!error) error = std::current_exception();
+      stop = true;
+    }
+  };
+  int n = std::max(1, std::min<int>(opt.workers, static_cast<int>(specs.size())));
+  if (n == 1) {
+    worker();
+  } else {
+    std::vector<std::thread> threads;
+    for (int t = 0; t < n; ++t) threads.emplace_back(worker);
+    for (auto& t : threads) t.join();
+  }
+  if (error) std::rethrow_exception(error);
+  return results;
+}
+
+}  // namespace sieve::sim

@@ -1,0 +1,73 @@
+// Runs many episodes on N worker threads. Each worker owns its Envs (MuJoCo data and an
+// OSMesa context are thread-affine) and its own Controller, made by the factory on that
+// thread. Results come back in the order of the specs, whatever the thread count, and are
+// identical for any thread count (every episode is seeded by its spec alone).
+#pragma once
+#include <array>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "sim/demos.h"
+#include "sim/env.h"
+
+namespace sieve::sim {
+
+struct EpisodeSpec {
+  std::string task;
+  uint64_t seed = 0;
+  int instruction = -1;  // -1: canonical (or random paraphrase under train_randomize)
+  Perturbation perturb;
+  bool train_randomize = false;
+  ExpertParams expert;  // used by ExpertController; recorded in traces
+};
+
+struct EpisodeResult {
+  EpisodeSpec spec;
+  std::string instruction;
+  bool success = false;
+  int length = 0;
+  std::array<double, kNumObjectives> returns{};  // undiscounted efficiency, safety
+  double reward_sum = 0;                         // shaped scalar
+  DemoEpisode trace;                             // filled when RunOptions::record
+};
+
+// Chooses actions for one worker's episodes. Thread-affine (one per worker).
+class Controller {
+ public:
+  virtual ~Controller() = default;
+  // Called after reset, before the first act().
+  virtual void begin(Env& env, const EpisodeSpec& spec) {}
+  virtual Action act(Env& env, const Observation& obs) = 0;
+};
+using ControllerFactory = std::function<std::unique_ptr<Controller>()>;
+
+// The scripted expert with the spec's speed/smoothness knob.
+class ExpertController : public Controller {
+ public:
+  void begin(Env& env, const EpisodeSpec& spec) override { params_ = spec.expert; }
+  Action act(Env& env, const Observation&) override { return env.expert_action(params_); }
+
+ private:
+  ExpertParams params_;
+};
+
+struct RunOptions {
+  int workers = 1;
+  int image_size = 64;
+  bool render = true;
+  bool record = false;  // keep every step's observation, action and rewards in trace
+  // Called once per finished episode, serialised by the runner (any thread).
+  std::function<void(const EpisodeResult&)> on_episode;
+};
+
+// Runs every spec; rethrows the first worker exception after stopping the others.
+std::vector<EpisodeResult> run_episodes(const std::vector<EpisodeSpec>& specs,
+                                        const ControllerFactory& make_controller,
+                                        const RunOptions& opt);
+
+// Runs one episode on the calling thread with an existing Env.
+EpisodeResult run_episode(Env& env, Controller& ctl, const EpisodeSpec& spec, bool record);
+
+}  // namespace sieve::sim

@@ -1,0 +1,21 @@
+# Test suite: gtest unit tests per library folder, registered with CTest.
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# sieve_add_test(name src... LIBS lib...): one gtest executable, its tests discovered by CTest.
+function(sieve_add_test name)
+  cmake_parse_arguments(T "" "" "LIBS;SOURCES" ${ARGN})
+  add_executable(${name} ${T_SOURCES} ${T_UNPARSED_ARGUMENTS})
+  target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest GTest::gtest_main)
+  target_compile_definitions(${name} PRIVATE SIEVE_SOURCE_DIR="${SIEVE_SOURCE_DIR}"
+                                             SIEVE_BINARY_DIR="${CMAKE_BINARY_DIR}")
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}")
+endfunction()
+
+add_subdirectory(common)
+add_subdirectory(sim)
+foreach(dir policy learn server)
+  if(EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt" AND TARGET sieve_${dir})
+    add_subdirectory(${dir})
+  endif()
+endforeach()

@@ -1,0 +1,62 @@
+#include "common/binio.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+
+#include "common/files.h"
+
+namespace {
+const char kMagic[8] = {'S', 'I', 'E', 'V', 'T', 'E', 'S', 'T'};
+
+std::string tmp_path(const char* name) {
+  return (std::filesystem::temp_directory_path() / (std::string("sieve_") + name)).string();
+}
+
+TEST(BinIo, RoundTrip) {
+  sieve::BinaryWriter w(kMagic, 3);
+  w.put<int32_t>(-7);
+  w.put<double>(0.25);
+  w.put_string("hello");
+  w.put_vector(std::vector<float>{1.f, 2.f, 3.f});
+  std::string path = tmp_path("roundtrip.bin");
+  w.write_atomic(path);
+  auto r = sieve::BinaryReader::from_file(path, kMagic, 3);
+  EXPECT_EQ(r.version(), 3u);
+  EXPECT_EQ(r.get<int32_t>(), -7);
+  EXPECT_EQ(r.get<double>(), 0.25);
+  EXPECT_EQ(r.get_string(), "hello");
+  EXPECT_EQ(r.get_vector<float>(), (std::vector<float>{1.f, 2.f, 3.f}));
+  EXPECT_TRUE(r.at_end());
+  EXPECT_THROW(r.get<int32_t>(), std::runtime_error);
+}
+
+TEST(BinIo, DetectsCorruptionTruncationAndWrongMagic) {
+  sieve::BinaryWriter w(kMagic, 1);
+  w.put_string("payload payload payload");
+  std::string data = w.finish();
+  std::string bad = data;
+  bad[14] ^= 0x1;
+  EXPECT_THROW(sieve::BinaryReader(bad, kMagic, 1, "x"), std::runtime_error);
+  EXPECT_THROW(sieve::BinaryReader(data.substr(0, data.size() - 3), kMagic, 1, "x"),
+               std::runtime_error);
+  const char other[8] = {'O', 'T', 'H', 'E', 'R', 'X', 'X', 'X'};
+  EXPECT_THROW(sieve::BinaryReader(data, other, 1, "x"), std::runtime_error);
+  EXPECT_THROW(sieve::BinaryReader(data, kMagic, 0, "x"), std::runtime_error);
+  try {
+    sieve::BinaryReader(bad, kMagic, 1, "/some/file.bin");
+    FAIL();
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("/some/file.bin"), std::string::npos);
+  }
+  EXPECT_NO_THROW(sieve::BinaryReader(data, kMagic, 1, "x"));
+}
+
+TEST(Files, AtomicWriteReplaces) {
+  std::string path = tmp_path("atomic.txt");
+  sieve::write_file_atomic(path, "one");
+  sieve::write_file_atomic(path, "two");
+  EXPECT_EQ(sieve::read_file(path), "two");
+  EXPECT_THROW(sieve::read_file(path + ".missing"), std::runtime_error);
+}
+}  // namespace
