@@ -6,6 +6,8 @@
 #pragma once
 #include <algorithm>
 #include <cassert>
+#include <omp.h>
+
 #include <cmath>
 #include <vector>
 
@@ -54,15 +56,18 @@ void layernorm_forward(T* y, T* mean, T* rstd, const T* x, const T* g, const T* 
 }
 // With xhat = (x - mean) rstd and dxhat = dy * g:
 //   dx += rstd * (dxhat - mean(dxhat) - xhat * mean(dxhat * xhat)); dg += dy xhat; db += dy.
-// dg/db are reduced per thread then summed, so the result is deterministic for a given
-// thread count.
 template <typename T>
 void layernorm_backward(T* dx, T* dg, T* db, const T* dy, const T* x, const T* mean,
                         const T* rstd, const T* g, int n, int d) {
-  std::vector<T> dgb_all;
+  // Per-thread partial sums of dg/db, added in thread order: deterministic for a given
+  // thread count.
+  std::vector<std::vector<T>> part;
 #pragma omp parallel if (n >= 64)
   {
-    std::vector<T> dgl(d, T(0)), dbl(d, T(0));
+#pragma omp single
+    part.assign(omp_get_num_threads(), std::vector<T>(2 * static_cast<size_t>(d), T(0)));
+    T* dgl = part[omp_get_thread_num()].data();
+    T* dbl = dgl + d;
 #pragma omp for schedule(static)
     for (int i = 0; i < n; ++i) {
       const T* xi = x + static_cast<size_t>(i) * d;
@@ -85,12 +90,12 @@ void layernorm_backward(T* dx, T* dg, T* db, const T* dy, const T* x, const T* m
         dxi[j] += r * (dyi[j] * g[j] - s1 - xh * s2);
       }
     }
-#pragma omp critical
-    for (int j = 0; j < d; ++j) {
-      dg[j] += dgl[j];
-      db[j] += dbl[j];
-    }
   }
+  for (auto& pt : part)
+    for (int j = 0; j < d; ++j) {
+      dg[j] += pt[j];
+      db[j] += pt[d + j];
+    }
 }
 
 // ---------------------------------------------------------------------------------------

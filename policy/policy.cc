@@ -595,7 +595,8 @@ void PolicyT<T>::head_backward(const HeadCache<T>& c, const T* d_mu, const T* d_
 // Backward
 
 template <typename T>
-void PolicyT<T>::backward(const Activations<T>& a, const OutputGrad<T>& g) {
+void PolicyT<T>::backward(const Activations<T>& a, const OutputGrad<T>& g,
+                          bool straight_through) {
   if (a.fastv) throw std::logic_error("Policy::backward: FastV ranking is evaluation-only");
   const int B = a.B, N = cfg_.num_visual(), D = cfg_.d_model, H = cfg_.chunk;
   const int NH = cfg_.num_heads, F = cfg_.mlp_ratio * D, Pd = cfg_.prune_dim;
@@ -707,31 +708,40 @@ void PolicyT<T>::backward(const Activations<T>& a, const OutputGrad<T>& g) {
   // straight-through top-k and the scorer, per sample; scorer weight grads per thread
   const T tau = static_cast<T>(cfg_.prune_tau);
   const size_t gw = static_cast<size_t>(Pd) * D;
+  const bool ste = straight_through;
+  if (ste) {
+    // per-thread partial gradients of W_q, W_k, gate, added in thread order (deterministic)
+    std::vector<std::vector<T>> part;
 #pragma omp parallel
-  {
-    std::vector<T> gwq(gw, T(0)), gwk(gw, T(0)), gwg(D, T(0)), gbg(1, T(0));
-    std::vector<T> ds(N);
-#pragma omp for schedule(dynamic)
-    for (int b = 0; b < B; ++b) {
-      std::fill(ds.begin(), ds.end(), T(0));
-      ste_backward<T>(ds.data(), dm.data() + static_cast<size_t>(b) * N,
-                      a.soft.data() + static_cast<size_t>(b) * N, N, a.kcount[b], tau);
-      int L = a.instr_off[b + 1] - a.instr_off[b];
-      scorer_backward<T>(dinstr.data() + static_cast<size_t>(a.instr_off[b]) * D,
-                         dvis.data() + static_cast<size_t>(b) * N * D, gwq.data(), gwk.data(),
-                         gwg.data(), gbg.data(), ds.data(), a.scorer[b],
-                         a.instr.data() + static_cast<size_t>(a.instr_off[b]) * D,
-                         a.vis.data() + static_cast<size_t>(b) * N * D, P(wq_), P(wk_), P(wg_), L,
-                         N, D, Pd);
-    }
-#pragma omp critical
     {
-      for (size_t i = 0; i < gw; ++i) {
-        G(wq_)[i] += gwq[i];
-        G(wk_)[i] += gwk[i];
+#pragma omp single
+      part.assign(omp_get_num_threads(), std::vector<T>(2 * gw + D + 1, T(0)));
+      T* gwq = part[omp_get_thread_num()].data();
+      T* gwk = gwq + gw;
+      T* gwg = gwk + gw;
+      T* gbg = gwg + D;
+      std::vector<T> ds(N);
+#pragma omp for schedule(static)
+      for (int b = 0; b < B; ++b) {
+        std::fill(ds.begin(), ds.end(), T(0));
+        ste_backward<T>(ds.data(), dm.data() + static_cast<size_t>(b) * N,
+                        a.soft.data() + static_cast<size_t>(b) * N, N, a.kcount[b], tau);
+        int L = a.instr_off[b + 1] - a.instr_off[b];
+        scorer_backward<T>(dinstr.data() + static_cast<size_t>(a.instr_off[b]) * D,
+                           dvis.data() + static_cast<size_t>(b) * N * D, gwq, gwk, gwg, gbg,
+                           ds.data(), a.scorer[b],
+                           a.instr.data() + static_cast<size_t>(a.instr_off[b]) * D,
+                           a.vis.data() + static_cast<size_t>(b) * N * D, P(wq_), P(wk_), P(wg_),
+                           L, N, D, Pd);
       }
-      for (int j = 0; j < D; ++j) G(wg_)[j] += gwg[j];
-      G(bg_)[0] += gbg[0];
+    }
+    for (auto& pt : part) {
+      for (size_t i = 0; i < gw; ++i) {
+        G(wq_)[i] += pt[i];
+        G(wk_)[i] += pt[gw + i];
+      }
+      for (int j = 0; j < D; ++j) G(wg_)[j] += pt[2 * gw + j];
+      G(bg_)[0] += pt[2 * gw + D];
     }
   }
 

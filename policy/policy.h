@@ -163,7 +163,10 @@ class PolicyT {
   PolicyOutput<T> forward(const PolicyBatch& batch, Activations<T>& act) const;
   // Accumulates parameter gradients for dL/d(outputs) of the forward that filled `act`.
   // Throws std::logic_error for a FastV-ranked forward (evaluation-only).
-  void backward(const Activations<T>& act, const OutputGrad<T>& g);
+  // straight_through = false treats the selection as a constant (the exact gradient of the
+  // hard forward, which gives the scorer no gradient): used by finite-difference tests and
+  // as a frozen-scorer ablation.
+  void backward(const Activations<T>& act, const OutputGrad<T>& g, bool straight_through = true);
 
   // The action head alone on backbone features (MO-VLA stage II, frozen backbone).
   //   z (B, H*d), w (B, pref_dim) -> mu (B, H*A) and mean = tanh(mu), in `cache`.

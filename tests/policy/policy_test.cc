@@ -1,0 +1,389 @@
+// Whole-model tests: finite differences in double precision through every parameter, the
+// pruning contract (budget, replay, per-sample batching), FiLM identity at init, FastV,
+// input validation, and the tokenizer.
+#include "policy/policy.h"
+
+#include <gtest/gtest.h>
+
+#include "fd.h"
+#include "policy/tokenizer.h"
+
+namespace sieve::policy {
+namespace {
+
+PolicyConfig tiny_config(HeadKind head = HeadKind::kFilm) {
+  PolicyConfig c;
+  c.image_size = 16;
+  c.patch_size = 8;  // 4 patches per view, N = 8
+  c.d_model = 8;
+  c.num_layers = 2;
+  c.num_heads = 2;
+  c.mlp_ratio = 2;
+  c.vocab_size = 10;
+  c.max_instr_len = 5;
+  c.chunk = 2;
+  c.prune_dim = 4;
+  c.prune_tau = 0.5;
+  c.head = head;
+  c.pref_embed = 6;
+  c.head_hidden1 = 10;
+  c.head_hidden2 = 8;
+  return c;
+}
+
+PolicyBatch make_batch(const PolicyConfig& c, int B, uint64_t seed) {
+  Rng rng(seed);
+  PolicyBatch b;
+  b.batch = B;
+  b.images_u8.resize(static_cast<size_t>(B) * c.num_views * c.image_size * c.image_size * 3);
+  for (auto& p : b.images_u8) p = static_cast<uint8_t>(rng.next_u64() & 255);
+  for (int i = 0; i < B; ++i) {
+    std::vector<int32_t> t;
+    int L = 1 + static_cast<int>(rng.next_u64() % 4);
+    for (int l = 0; l < L; ++l) t.push_back(static_cast<int32_t>(rng.next_u64() % c.vocab_size));
+    b.tokens.push_back(t);
+  }
+  for (int i = 0; i < B * c.state_dim; ++i) b.state.push_back(static_cast<float>(rng.normal()));
+  for (int i = 0; i < B; ++i) {
+    float w0 = static_cast<float>(rng.uniform());
+    b.pref.push_back(w0);
+    b.pref.push_back(1 - w0);
+  }
+  b.prune = {PruneConfig{}};
+  return b;
+}
+
+// Randomise every parameter (including the zero-initialised FiLM generators) so that no
+// gradient is trivially zero.
+template <typename T>
+void randomise(PolicyT<T>& p, uint64_t seed, double scale = 0.5) {
+  Rng rng(seed);
+  for (size_t i = 0; i < p.params().size(); ++i)
+    p.params().data()[i] += static_cast<T>(scale * rng.normal());
+}
+
+struct Probe {
+  std::vector<double> r_mean, r_mu, r_ls, r_z;
+  double loss(const PolicyOutput<double>& o) const {
+    return test::dot(o.mean, r_mean) + test::dot(o.mu, r_mu) + test::dot(o.log_std, r_ls) +
+           test::dot(o.z, r_z);
+  }
+};
+
+void check_model_fd(HeadKind head, std::vector<PruneConfig> prune) {
+  PolicyConfig c = tiny_config(head);
+  PolicyT<double> pol(c, 3);
+  randomise(pol, 4);
+  PolicyBatch batch = make_batch(c, 3, 5);
+  batch.prune = prune;
+  Activations<double> act;
+  auto out = pol.forward(batch, act);
+  Rng rng(6);
+  Probe pr{test::randn(out.mean.size(), rng), test::randn(out.mu.size(), rng),
+           test::randn(out.log_std.size(), rng), test::randn(out.z.size(), rng)};
+  OutputGrad<double> g{pr.r_mean, pr.r_mu, pr.r_ls, pr.r_z};
+  pol.zero_grad();
+  pol.backward(act, g, /*straight_through=*/false);
+  auto kept0 = out.kept;
+  auto f = [&] {
+    Activations<double> a2;
+    auto o = pol.forward(batch, a2);
+    EXPECT_EQ(o.kept, kept0) << "selection changed under a finite-difference step";
+    return pr.loss(o);
+  };
+  auto& P = pol.params();
+  for (const auto& s : P.slices()) {
+    bool scorer = s.name.rfind("prune.", 0) == 0;
+    std::vector<double> x(P.data() + s.offset, P.data() + s.offset + s.size);
+    std::vector<double> ga(P.grad() + s.offset, P.grad() + s.offset + s.size);
+    if (scorer) {  // without the straight-through estimator the scorer gets no gradient
+      for (double v : ga) EXPECT_EQ(v, 0.0) << s.name;
+      continue;
+    }
+    // unused rows of embeddings (tokens not in the batch) have zero gradient; skip them
+    if (s.name == "instr.tok" || s.name == "instr.pos") continue;
+    auto fx = [&] {
+      std::copy(x.begin(), x.end(), P.data() + s.offset);
+      return f();
+    };
+    // atol 1e-7: roundoff of a central difference of an O(10) loss at h = 1e-6
+    test::expect_grad_close(x, ga, fx, s.name.c_str(), 1e-6, 1e-5, 1e-7, 24);
+    std::copy(x.begin(), x.end(), P.data() + s.offset);
+  }
+  // embeddings of the tokens that occur: check the rows in use
+  for (const char* name : {"instr.tok", "instr.pos"}) {
+    const ParamSlice* s = P.find(name);
+    ASSERT_NE(s, nullptr);
+    std::vector<double> x(P.data() + s->offset, P.data() + s->offset + s->size);
+    std::vector<double> ga(P.grad() + s->offset, P.grad() + s->offset + s->size);
+    auto fx = [&] {
+      std::copy(x.begin(), x.end(), P.data() + s->offset);
+      return f();
+    };
+    test::expect_grad_close(x, ga, fx, name, 1e-6, 1e-5, 1e-7);
+    std::copy(x.begin(), x.end(), P.data() + s->offset);
+  }
+  // with the straight-through estimator the scorer does learn
+  pol.zero_grad();
+  pol.backward(act, g, /*straight_through=*/true);
+  double gsum = 0;
+  for (const char* name : {"prune.wq", "prune.wk", "prune.gate.w"}) {
+    const ParamSlice* s = P.find(name);
+    for (size_t i = 0; i < s->size; ++i) gsum += std::abs(P.grad()[s->offset + i]);
+  }
+  EXPECT_GT(gsum, 1e-8);
+}
+
+PruneConfig pc(double keep, bool noise = false, uint64_t seed = 0, int k = -1) {
+  PruneConfig p;
+  p.keep_ratio = keep;
+  p.k = k;
+  p.noise = noise;
+  p.sigma = noise ? 0.3 : 0.0;
+  p.seed = seed;
+  return p;
+}
+
+TEST(PolicyGrad, FilmModelMatchesFiniteDifferencesAtFullKeep) {
+  check_model_fd(HeadKind::kFilm, {pc(1.0)});
+}
+TEST(PolicyGrad, FilmModelMatchesFiniteDifferencesWhenPruningWithNoise) {
+  check_model_fd(HeadKind::kFilm, {pc(0.5, true, 11), pc(0.3, true, 12), pc(1.0, false, 0, 3)});
+}
+TEST(PolicyGrad, ConcatModelMatchesFiniteDifferencesWhenPruning) {
+  check_model_fd(HeadKind::kConcat, {pc(0.5, true, 13)});
+}
+
+TEST(PolicyPrune, BudgetAndReplay) {
+  PolicyConfig c = tiny_config();
+  Policy pol(c, 1);
+  randomise(pol, 2);
+  PolicyBatch b = make_batch(c, 2, 3);
+  Activations<float> act;
+  const int N = c.num_visual();
+  EXPECT_EQ(pc(0.45).resolve_k(128), 57);  // floor(rho N) as PARL-VLA
+  EXPECT_EQ(pc(0.5).resolve_k(128), 64);
+  EXPECT_EQ(pc(0.01).resolve_k(128), 1);
+  EXPECT_EQ(pc(1.0, false, 0, 500).resolve_k(128), 128);
+  EXPECT_THROW(pc(0.0).resolve_k(128), std::invalid_argument);
+  EXPECT_THROW(pc(1.5).resolve_k(128), std::invalid_argument);
+
+  b.prune = {pc(0.5, true, 77)};
+  auto o1 = pol.forward(b, act);
+  auto o2 = pol.forward(b, act);
+  ASSERT_EQ(o1.kept.size(), 2u);
+  for (auto& k : o1.kept) {
+    EXPECT_EQ(static_cast<int>(k.size()), N / 2);
+    EXPECT_TRUE(std::is_sorted(k.begin(), k.end()));
+  }
+  EXPECT_EQ(o1.kept, o2.kept);  // same config replays the same set ...
+  EXPECT_EQ(o1.mean, o2.mean);  // ... and the same actions, bit for bit
+  // Without noise the kept set is the top-k of the returned scores.
+  b.prune = {pc(0.5)};
+  auto o3 = pol.forward(b, act);
+  for (int s = 0; s < 2; ++s) {
+    auto expect = topk_indices(o3.scores[s].data(), N, N / 2);
+    EXPECT_EQ(o3.kept[s], expect);
+  }
+  // Large noise with different seeds changes the selection for at least one seed.
+  bool changed = false;
+  for (uint64_t seed = 1; seed < 20 && !changed; ++seed) {
+    PruneConfig p = pc(0.5, true, seed);
+    p.sigma = 10.0;
+    b.prune = {p};
+    changed = pol.forward(b, act).kept != o3.kept;
+  }
+  EXPECT_TRUE(changed);
+  // noise off: the seed is irrelevant
+  b.prune = {pc(0.5, false, 999)};
+  EXPECT_EQ(pol.forward(b, act).kept, o3.kept);
+}
+
+TEST(PolicyPrune, BatchOfMixedBudgetsEqualsSamplesAlone) {
+  PolicyConfig c = tiny_config();
+  PolicyT<double> pol(c, 1);
+  randomise(pol, 2);
+  PolicyBatch b = make_batch(c, 3, 4);
+  b.prune = {pc(1.0), pc(0.5, true, 5), pc(0.25, true, 6)};
+  Activations<double> act;
+  auto all = pol.forward(b, act);
+  OutputGrad<double> g;
+  Rng rng(9);
+  g.d_mean = test::randn(all.mean.size(), rng);
+  pol.zero_grad();
+  pol.backward(act, g);
+  std::vector<double> grad_all(pol.params().grad(), pol.params().grad() + pol.params().size());
+  std::vector<double> grad_sum(pol.params().size(), 0.0);
+  const int A = c.act_dim();
+  for (int s = 0; s < 3; ++s) {
+    PolicyBatch one;
+    one.batch = 1;
+    size_t img = b.images_u8.size() / 3;
+    one.images_u8.assign(b.images_u8.begin() + s * img, b.images_u8.begin() + (s + 1) * img);
+    one.tokens = {b.tokens[s]};
+    one.state.assign(b.state.begin() + s * c.state_dim, b.state.begin() + (s + 1) * c.state_dim);
+    one.pref.assign(b.pref.begin() + s * c.pref_dim, b.pref.begin() + (s + 1) * c.pref_dim);
+    one.prune = {b.prune[s]};
+    Activations<double> a1;
+    auto o = pol.forward(one, a1);
+    EXPECT_EQ(o.kept[0], all.kept[s]);
+    for (int j = 0; j < A; ++j) EXPECT_NEAR(o.mean[j], all.mean[s * A + j], 1e-12);
+    OutputGrad<double> g1;
+    g1.d_mean.assign(g.d_mean.begin() + s * A, g.d_mean.begin() + (s + 1) * A);
+    pol.zero_grad();
+    pol.backward(a1, g1);
+    for (size_t i = 0; i < grad_sum.size(); ++i) grad_sum[i] += pol.params().grad()[i];
+  }
+  for (size_t i = 0; i < grad_sum.size(); ++i)
+    ASSERT_NEAR(grad_all[i], grad_sum[i], 1e-10 * (1 + std::abs(grad_sum[i]))) << i;
+}
+
+TEST(PolicyHead, FilmStartsAsTheIdentitySoThePreferenceHasNoEffect) {
+  PolicyConfig c = tiny_config(HeadKind::kFilm);
+  Policy pol(c, 1);
+  PolicyBatch b = make_batch(c, 2, 3);
+  Activations<float> act;
+  b.pref = {1, 0, 1, 0};
+  auto o1 = pol.forward(b, act);
+  b.pref = {0, 1, 0.3f, 0.7f};
+  auto o2 = pol.forward(b, act);
+  EXPECT_EQ(o1.mu, o2.mu);  // exactly: gamma = 1 + 0, beta = 0
+  for (const char* n : {"head.film0.w", "head.film0.b", "head.film1.w", "head.film1.b"}) {
+    const ParamSlice* s = pol.params().find(n);
+    ASSERT_NE(s, nullptr) << n;
+    for (size_t i = 0; i < s->size; ++i) EXPECT_EQ(pol.params().data()[s->offset + i], 0.0f);
+  }
+  // Once the generator moves, the preference steers the action.
+  randomise(pol, 8, 0.1);
+  auto o3 = pol.forward(b, act);
+  b.pref = {1, 0, 1, 0};
+  auto o4 = pol.forward(b, act);
+  EXPECT_NE(o3.mu, o4.mu);
+  // The concatenation variant has no FiLM generator.
+  Policy cat(tiny_config(HeadKind::kConcat), 1);
+  EXPECT_EQ(cat.params().find("head.film0.w"), nullptr);
+}
+
+TEST(PolicyHead, HeadOnlyPathMatchesFullForwardAndBackward) {
+  PolicyConfig c = tiny_config();
+  PolicyT<double> pol(c, 1);
+  randomise(pol, 2);
+  PolicyBatch b = make_batch(c, 2, 3);
+  Activations<double> act;
+  auto o = pol.forward(b, act);
+  HeadCache<double> hc;
+  std::vector<double> w(b.pref.begin(), b.pref.end());
+  pol.head_forward(o.z.data(), w.data(), 2, hc);
+  EXPECT_EQ(hc.mean, o.mean);
+  // head-only gradient = the head part of the full gradient
+  Rng rng(4);
+  OutputGrad<double> g;
+  g.d_mean = test::randn(o.mean.size(), rng);
+  pol.zero_grad();
+  pol.backward(act, g);
+  std::vector<double> full(pol.params().grad(), pol.params().grad() + pol.params().size());
+  pol.zero_grad();
+  pol.head_backward(hc, nullptr, g.d_mean.data(), nullptr);
+  for (const auto& s : pol.params().slices()) {
+    bool head = s.name.rfind(Policy::kHeadPrefix, 0) == 0 && s.name != "head.log_std";
+    for (size_t i = 0; i < s.size; ++i) {
+      double hv = pol.params().grad()[s.offset + i];
+      if (head)
+        ASSERT_NEAR(hv, full[s.offset + i], 1e-12) << s.name;
+      else
+        ASSERT_EQ(hv, 0.0) << s.name;
+    }
+  }
+}
+
+TEST(PolicyFastV, FullKeepEqualsLearnedFullKeepAndPrunesByAttention) {
+  PolicyConfig c = tiny_config();
+  c.num_layers = 3;
+  c.fastv_layer = 2;
+  PolicyT<double> pol(c, 1);
+  randomise(pol, 2, 0.2);
+  PolicyBatch b = make_batch(c, 2, 3);
+  Activations<double> act;
+  b.prune = {pc(1.0)};
+  auto learned = pol.forward(b, act);
+  PruneConfig f = pc(1.0);
+  f.ranking = Ranking::kFastV;
+  b.prune = {f};
+  auto fast = pol.forward(b, act);
+  for (size_t i = 0; i < learned.mean.size(); ++i)
+    EXPECT_NEAR(fast.mean[i], learned.mean[i], 1e-12);
+  // attention mass onto visual tokens: non-negative, at most 1
+  for (auto& s : fast.scores) {
+    double sum = 0;
+    for (double v : s) {
+      EXPECT_GE(v, 0.0);
+      sum += v;
+    }
+    EXPECT_LE(sum, 1.0 + 1e-12);
+  }
+  f.keep_ratio = 0.5;
+  b.prune = {f};
+  auto pruned = pol.forward(b, act);
+  for (int s = 0; s < 2; ++s)
+    EXPECT_EQ(pruned.kept[s], topk_indices(fast.scores[s].data(), c.num_visual(), 4));
+  EXPECT_NE(pruned.mean, fast.mean);
+  OutputGrad<double> g;
+  EXPECT_THROW(pol.backward(act, g), std::logic_error);
+}
+
+TEST(PolicyInput, ShapeErrorsThrowInvalidArgument) {
+  PolicyConfig c = tiny_config();
+  Policy pol(c, 1);
+  Activations<float> act;
+  PolicyBatch b = make_batch(c, 2, 3);
+  EXPECT_NO_THROW(pol.forward(b, act));
+  auto bad = b;
+  bad.images_u8.pop_back();
+  EXPECT_THROW(pol.forward(bad, act), std::invalid_argument);
+  bad = b;
+  bad.images_f.assign(b.images_u8.size(), 0.5f);
+  EXPECT_THROW(pol.forward(bad, act), std::invalid_argument);  // both image kinds set
+  bad = b;
+  bad.tokens[0].push_back(c.vocab_size);
+  EXPECT_THROW(pol.forward(bad, act), std::invalid_argument);
+  bad = b;
+  bad.state.pop_back();
+  EXPECT_THROW(pol.forward(bad, act), std::invalid_argument);
+  bad = b;
+  bad.prune = {PruneConfig{}, PruneConfig{}, PruneConfig{}};
+  EXPECT_THROW(pol.forward(bad, act), std::invalid_argument);
+  PolicyConfig badc = c;
+  badc.d_model = 7;
+  EXPECT_THROW(Policy{badc}, std::invalid_argument);
+  // float images in [0, 1] give the same result as the equivalent bytes
+  auto fb = b;
+  fb.images_u8.clear();
+  for (auto p : b.images_u8) fb.images_f.push_back(p / 255.0f);
+  auto o1 = pol.forward(b, act);
+  auto o2 = pol.forward(fb, act);
+  for (size_t i = 0; i < o1.mean.size(); ++i) EXPECT_NEAR(o1.mean[i], o2.mean[i], 1e-6);
+  // instructions longer than max_instr_len are truncated, not rejected
+  auto lb = b;
+  lb.tokens[0].assign(20, 2);
+  EXPECT_NO_THROW(pol.forward(lb, act));
+}
+
+TEST(Tokenizer, LowercasesSplitsAndMapsUnknownWords) {
+  Tokenizer t = Tokenizer::build({"Open the drawer, carefully!", "press the button"});
+  EXPECT_EQ(t.words()[0], "<pad>");
+  EXPECT_EQ(t.words()[1], "<unk>");
+  EXPECT_EQ(t.size(), 2 + 6);
+  auto ids = t.encode("OPEN the   window");
+  ASSERT_EQ(ids.size(), 3u);
+  EXPECT_EQ(ids[0], t.id("open"));
+  EXPECT_EQ(ids[2], Tokenizer::kUnk);
+  EXPECT_EQ(t.encode("open the drawer carefully", 2).size(), 2u);
+  EXPECT_EQ(Tokenizer::split("don't-stop"), (std::vector<std::string>{"don't", "stop"}));
+  Tokenizer u = Tokenizer::from_words(t.words());
+  EXPECT_EQ(u.encode("press the button"), t.encode("press the button"));
+  EXPECT_THROW(Tokenizer::from_words({"a", "b"}), std::invalid_argument);
+  EXPECT_THROW(Tokenizer::from_words({"<pad>", "<unk>", "x", "x"}), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace sieve::policy
