@@ -15,6 +15,17 @@ struct TraceArgs {
   bool contacts = false;
 };
 
+void print_contacts(const sim::Env& env) {
+  const mjModel* m = env.model();
+  const mjData* d = env.data();
+  for (int i = 0; i < d->ncon; ++i) {
+    const char* g1 = mj_id2name(m, mjOBJ_GEOM, d->contact[i].geom1);
+    const char* g2 = mj_id2name(m, mjOBJ_GEOM, d->contact[i].geom2);
+    std::printf("# step %d contact %s - %s (dist %.4f)\n", env.steps(), g1 ? g1 : "?", g2 ? g2 : "?",
+                d->contact[i].dist);
+  }
+}
+
 int run_trace(const TraceArgs& a) {
   sim::EnvConfig cfg;
   cfg.render = false;
@@ -37,16 +48,13 @@ int run_trace(const TraceArgs& a) {
     std::printf("%d,%.4f,%.4f,%.4f,%.3f,%.3f,%.3f,%.3f,%.2f,%.3f,%.3f,%.3f,%.3f,%d\n", env.steps(),
                 s[0], s[1], s[2], s[3], act[0], act[1], act[2], act[3], r.progress, r.vec_reward[0],
                 r.vec_reward[1], r.reward, r.success ? 1 : 0);
+    if (a.contacts && env.steps() % 20 == 0) print_contacts(env);
   }
   std::printf("# %s after %d steps\n", env.succeeded() ? "success" : "failure", env.steps());
   if (a.contacts) {
+    print_contacts(env);
     const mjModel* m = env.model();
     const mjData* d = env.data();
-    for (int i = 0; i < d->ncon; ++i) {
-      const char* g1 = mj_id2name(m, mjOBJ_GEOM, d->contact[i].geom1);
-      const char* g2 = mj_id2name(m, mjOBJ_GEOM, d->contact[i].geom2);
-      std::printf("# contact %s - %s (dist %.4f)\n", g1 ? g1 : "?", g2 ? g2 : "?", d->contact[i].dist);
-    }
     for (int j = 0; j < m->njnt; ++j)
       std::printf("# joint %s qpos %.4f\n", mj_id2name(m, mjOBJ_JOINT, j), d->qpos[m->jnt_qposadr[j]]);
   }
@@ -61,7 +69,7 @@ CommandRegistrar trace_reg("trace", [](CLI::App& root) -> CommandFn {
   s->add_option("--perturb", a->perturb, "perturbation")->capture_default_str();
   s->add_option("--speed", a->speed, "expert speed (0,1]")->capture_default_str();
   s->add_option("--smoothness", a->smoothness, "expert smoothing")->capture_default_str();
-  s->add_flag("--contacts", a->contacts, "print the final contacts and joint positions");
+  s->add_flag("--contacts", a->contacts, "print contacts every 20 steps, and the final joint positions");
   return [a] { return run_trace(*a); };
 });
 

@@ -152,7 +152,8 @@ class Hammer : public TaskBase {
   bool success(const mjModel*, const mjData* d) const override { return d->qpos[q_] > kNailDriven; }
   Vec3 reach_point(const mjModel*, const mjData* d) const override { return body_pos(d, hammer_); }
   Action expert(const ExpertView& v, ExpertMemory& mem) const override {
-    Vec3 grasp = body_pos(v.d, hammer_) + Vec3{0, -0.01, 0};
+    // Grasp the handle near the hammer's centre of mass (the head is heavy).
+    Vec3 grasp = body_pos(v.d, hammer_) + Vec3{0, 0.035, 0};
     Vec3 face = site_pos(v.d, head_), tip = site_pos(v.d, tip_);
     switch (mem.phase) {
       case 0: {  // above the handle, fingers open
@@ -170,7 +171,7 @@ class Hammer : public TaskBase {
         return act(toward(v.tcp, {grasp[0], grasp[1], 0.018}, 10), 1);
       }
       case 3: {  // lift and line the head up with the nail
-        if (face[2] < 0.02 && v.tcp[2] > 0.05) {  // dropped it: grasp again
+        if (face[2] < 0.02 && v.tcp[2] > 0.07) {  // dropped it: grasp again
           mem.phase = 0;
           mem.counter = 0;
           return act({0, 0, 0}, -1);
@@ -183,13 +184,13 @@ class Hammer : public TaskBase {
         return act(toward(face, aim, 15), 1);
       }
       default: {  // drive the nail
-        if (face[2] < 0.02 && v.tcp[2] > 0.05) {
+        if (v.gripper_opening < 0.08 || (face[2] < 0.02 && v.tcp[2] > 0.07)) {  // lost it
           mem.phase = 0;
           mem.counter = 0;
           return act({0, 0, 0}, -1);
         }
         Vec3 aim{tip[0], tip[1] + 0.06, tip[2]};
-        return act(toward(face, aim, 10), 1);
+        return act(toward(face, aim, 6), 1);
       }
     }
   }
@@ -218,7 +219,7 @@ class DoorOpen : public TaskBase {
   Vec3 reach_point(const mjModel*, const mjData* d) const override { return site_pos(d, handle_); }
   Action expert(const ExpertView& v, ExpertMemory& mem) const override {
     Vec3 h = site_pos(v.d, handle_);
-    Vec3 grip_pt{h[0], h[1], h[2] - 0.015};
+    Vec3 grip_pt{h[0], h[1], h[2] - 0.012};
     switch (mem.phase) {
       case 0: {
         Vec3 above = grip_pt + Vec3{0, 0, 0.09};
@@ -232,6 +233,11 @@ class DoorOpen : public TaskBase {
         if (++mem.counter > 8) mem.phase = 3;
         return act(toward(v.tcp, grip_pt, 10), 1);
       default: {
+        if (v.gripper_opening < 0.08) {  // closed on nothing: open and try again
+          mem.phase = 0;
+          mem.counter = 0;
+          return act({0, 0, 0.5}, -1);
+        }
         // Follow the handle's arc about the hinge, a little ahead of its current angle.
         Vec3 hinge = body_pos(v.d, door_);
         double theta = v.d->qpos[q_] + 0.3;
@@ -304,7 +310,7 @@ class Faucet : public TaskBase {
 Action drawer_expert(const ExpertView& v, ExpertMemory& mem, Vec3 h, bool open) {
   if (open) {
     // Hook the closed fingers into the gap between the bar and the drawer front, then pull.
-    Vec3 hook{h[0], h[1] + 0.025, h[2] - 0.02};
+    Vec3 hook{h[0], h[1] + 0.022, h[2] - 0.02};
     if (mem.phase == 0) {
       Vec3 above = hook + Vec3{0, 0, 0.08};
       if (norm_xy(v.tcp - above) < 0.01) mem.phase = 1;

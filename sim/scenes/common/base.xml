@@ -73,15 +73,15 @@
     <body name="hand" pos="0 0.45 0.25">
       <freejoint name="hand_free"/>
       <geom name="palm" type="box" size="0.045 0.012 0.012" rgba="0.75 0.75 0.78 1" mass="0.3"/>
-      <geom name="wrist" type="cylinder" pos="0 0 0.04" size="0.015 0.03" rgba="0.35 0.35 0.38 1" mass="0.05"/>
+      <geom name="wrist" class="visual" type="cylinder" pos="0 0 0.04" size="0.015 0.03" rgba="0.35 0.35 0.38 1" mass="0.05"/>
       <site name="tcp" pos="0 0 -0.052" size="0.004" rgba="1 0 0 0" group="3"/>
       <camera name="wrist" mode="fixed" pos="0 -0.03 -0.018" xyaxes="1 0 0 0 1 0.6" fovy="80"/>
       <body name="finger_l" pos="-0.038 0 -0.036">
-        <joint name="finger_l" type="slide" axis="1 0 0" range="0 0.03" limited="true" damping="8"/>
+        <joint name="finger_l" type="slide" axis="1 0 0" range="0 0.03" limited="true" damping="12"/>
         <geom name="finger_l" class="finger" type="box" size="0.005 0.012 0.024" mass="0.03"/>
       </body>
       <body name="finger_r" pos="0.038 0 -0.036">
-        <joint name="finger_r" type="slide" axis="-1 0 0" range="0 0.03" limited="true" damping="8"/>
+        <joint name="finger_r" type="slide" axis="-1 0 0" range="0 0.03" limited="true" damping="12"/>
         <geom name="finger_r" class="finger" type="box" size="0.005 0.012 0.024" mass="0.03"/>
       </body>
     </body>
@@ -99,7 +99,7 @@
     <exclude body1="hand" body2="finger_r"/>
   </contact>
   <actuator>
-    <position name="finger_l" joint="finger_l" kp="300" ctrlrange="0 0.03" ctrllimited="true"/>
-    <position name="finger_r" joint="finger_r" kp="300" ctrlrange="0 0.03" ctrllimited="true"/>
+    <position name="finger_l" joint="finger_l" kp="500" ctrlrange="0 0.03" ctrllimited="true"/>
+    <position name="finger_r" joint="finger_r" kp="500" ctrlrange="0 0.03" ctrllimited="true"/>
   </actuator>
 </mujoco>

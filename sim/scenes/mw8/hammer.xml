@@ -12,7 +12,7 @@
     <body name="nail_block" pos="0 0.88 0">
       <geom name="nail_block" type="box" pos="0 0 0.08" size="0.07 0.04 0.08" rgba="0.55 0.35 0.25 1"/>
       <body name="nail" pos="0 -0.04 0.06">
-        <joint name="nail" type="slide" axis="0 1 0" range="0 0.12" limited="true" damping="6" frictionloss="0.5"/>
+        <joint name="nail" type="slide" axis="0 1 0" range="0 0.12" limited="true" damping="1.5" frictionloss="0.5"/>
         <geom name="nail_shaft" type="cylinder" pos="0 -0.06 0" zaxis="0 1 0" size="0.007 0.06" material="metal" mass="0.02"/>
         <geom name="nail_head" type="cylinder" pos="0 -0.122 0" zaxis="0 1 0" size="0.02 0.004" rgba="0.85 0.85 0.2 1" mass="0.01"/>
         <site name="nail_tip" pos="0 -0.126 0" size="0.005" rgba="0 0 0 0"/>
