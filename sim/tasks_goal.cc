@@ -45,7 +45,7 @@ const std::vector<GoalSpec>& goal_specs() {
 class GoalTask : public TaskBase {
  public:
   explicit GoalTask(const GoalSpec& s)
-      : TaskBase(s.name, "goal", "goal/tabletop.xml", s.instructions, 150, {0, 0.45, 0.2}),
+      : TaskBase(s.name, "goal", "goal/tabletop.xml", s.instructions, 200, {0, 0.45, 0.2}),
         kind_(s.kind) {}
 
   void bind(const mjModel* m) override {

@@ -24,7 +24,7 @@ class ButtonPress : public TaskBase {
   ButtonPress()
       : TaskBase("button-press", "mw8", "mw8/button_press.xml",
                  {"press the button", "push the button", "push the button in", "hit the button"},
-                 150, {0, 0.45, 0.2}) {}
+                 200, {0, 0.45, 0.2}) {}
   void bind(const mjModel* m) override {
     box_ = body(m, "button_box");
     button_ = body(m, "button");
@@ -57,7 +57,7 @@ class WindowOpen : public TaskBase {
  public:
   WindowOpen()
       : TaskBase("window-open", "mw8", "mw8/window_open.xml",
-                 {"open the window", "slide the window open", "push the window open"}, 150,
+                 {"open the window", "slide the window open", "push the window open"}, 250,
                  {0, 0.45, 0.2}) {}
   void bind(const mjModel* m) override {
     window_ = body(m, "window");
@@ -99,7 +99,7 @@ class Drawer : public TaskBase {
                                                  "pull out the drawer"}
                       : std::vector<std::string>{"close the drawer", "push the drawer shut",
                                                  "shut the drawer"},
-                 150, open ? Vec3{0, 0.5, 0.2} : Vec3{0, 0.4, 0.2}),
+                 200, open ? Vec3{0, 0.5, 0.2} : Vec3{0, 0.4, 0.2}),
         open_(open) {}
   void bind(const mjModel* m) override {
     cabinet_ = body(m, "cabinet");
@@ -133,7 +133,7 @@ class Hammer : public TaskBase {
       : TaskBase("hammer", "mw8", "mw8/hammer.xml",
                  {"hammer the nail in", "drive the nail in with the hammer",
                   "use the hammer to push in the nail"},
-                 200, {0, 0.4, 0.2}) {}
+                 250, {0, 0.4, 0.2}) {}
   void bind(const mjModel* m) override {
     hammer_ = body(m, "hammer");
     hq_ = qpos_of(m, "hammer");
@@ -203,7 +203,7 @@ class DoorOpen : public TaskBase {
  public:
   DoorOpen()
       : TaskBase("door-open", "mw8", "mw8/door_open.xml",
-                 {"open the door", "pull the door open", "swing the door open"}, 150,
+                 {"open the door", "pull the door open", "swing the door open"}, 250,
                  {0, 0.45, 0.2}) {}
   void bind(const mjModel* m) override {
     cabinet_ = body(m, "door_cabinet");
@@ -262,7 +262,7 @@ class Faucet : public TaskBase {
                                                  "turn the faucet handle to the right"}
                       : std::vector<std::string>{"turn the faucet off", "close the faucet",
                                                  "turn the faucet handle to the left"},
-                 150, {0, 0.45, 0.2}),
+                 200, {0, 0.45, 0.2}),
         dir_(open ? 1.0 : -1.0) {}
   void bind(const mjModel* m) override {
     faucet_ = body(m, "faucet");

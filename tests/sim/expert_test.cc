@@ -1,1 +1,157 @@
+// Experts succeed, doing nothing fails, success flips exactly at each documented threshold,
+// and the parallel runner gives the same results for any number of workers.
 #include <gtest/gtest.h>
+
+#include "sim/env.h"
+#include "sim/runner.h"
+
+namespace sieve::sim {
+namespace {
+
+ControllerFactory experts() {
+  return [] { return std::make_unique<ExpertController>(); };
+}
+
+struct ZeroController : Controller {
+  Action act(Env&, const Observation&) override { return {0, 0, 0, 0}; }
+};
+
+std::vector<EpisodeSpec> specs(const std::vector<std::string>& tasks, int seeds, uint64_t first) {
+  std::vector<EpisodeSpec> v;
+  for (auto& t : tasks)
+    for (int i = 0; i < seeds; ++i) {
+      EpisodeSpec s;
+      s.task = t;
+      s.seed = first + i;
+      v.push_back(s);
+    }
+  return v;
+}
+
+TEST(Experts, SucceedOnFixedSeeds) {
+  RunOptions opt;
+  opt.render = false;
+  opt.workers = 2;
+  auto res = run_episodes(specs(all_task_names(), 6, 500), experts(), opt);
+  for (auto& r : res) EXPECT_TRUE(r.success) << r.spec.task << " seed " << r.spec.seed;
+}
+
+TEST(Experts, SlowSmoothExpertStillSucceedsWithLowerEnergy) {
+  RunOptions opt;
+  opt.render = false;
+  auto fast = specs({"drawer-open", "goal-open-drawer"}, 3, 20);
+  auto slow = fast;
+  for (auto& s : slow) s.expert = {0.4, 0.5};
+  auto rf = run_episodes(fast, experts(), opt), rs = run_episodes(slow, experts(), opt);
+  for (size_t i = 0; i < rf.size(); ++i) {
+    EXPECT_TRUE(rs[i].success);
+    EXPECT_GT(rs[i].length, rf[i].length);          // slower
+    EXPECT_GT(rs[i].returns[1], rf[i].returns[1]);  // safer
+    EXPECT_LT(rs[i].returns[0], rf[i].returns[0]);  // less efficient
+  }
+}
+
+TEST(Experts, DoNothingFails) {
+  RunOptions opt;
+  opt.render = false;
+  opt.workers = 2;
+  auto res = run_episodes(specs(all_task_names(), 1, 0),
+                          [] { return std::make_unique<ZeroController>(); }, opt);
+  for (auto& r : res) {
+    EXPECT_FALSE(r.success) << r.spec.task;
+    EXPECT_EQ(r.length, make_task(r.spec.task)->horizon());
+  }
+}
+
+TEST(Runner, SameResultsForAnyWorkerCount) {
+  auto s = specs({"hammer", "goal-blue-to-plate", "window-open"}, 2, 9);
+  RunOptions one, two;
+  one.image_size = two.image_size = 16;
+  two.workers = 2;
+  auto a = run_episodes(s, experts(), one), b = run_episodes(s, experts(), two);
+  ASSERT_EQ(a.size(), b.size());
+  for (size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(a[i].length, b[i].length);
+    EXPECT_EQ(a[i].returns, b[i].returns);
+    EXPECT_EQ(a[i].spec.task, b[i].spec.task);
+  }
+}
+
+TEST(Runner, WorkerErrorsPropagate) {
+  std::vector<EpisodeSpec> s(3);
+  s[1].task = "not-a-task";
+  s[0].task = s[2].task = "button-press";
+  RunOptions opt;
+  opt.render = false;
+  opt.workers = 2;
+  EXPECT_THROW(run_episodes(s, experts(), opt), std::invalid_argument);
+}
+
+// Sets one joint's position, recomputes kinematics, and reports success.
+bool success_at(Env& env, const char* joint, double q) {
+  int j = mj_name2id(env.model(), mjOBJ_JOINT, joint);
+  env.data()->qpos[env.model()->jnt_qposadr[j]] = q;
+  mj_forward(env.model(), env.data());
+  return env.task().success(env.model(), env.data());
+}
+
+struct Threshold {
+  const char* task;
+  const char* joint;
+  double value;
+  bool above;  // success when q >= value (true) or q <= value (false)
+};
+
+TEST(SuccessRules, FlipExactlyAtThresholds) {
+  const Threshold cases[] = {
+      {"button-press", "button", 0.025, true},  {"window-open", "pane", 0.15, true},
+      {"drawer-open", "drawer", 0.12, true},    {"drawer-close", "drawer", 0.02, false},
+      {"hammer", "nail", 0.09, true},           {"door-open", "door", 0.9, true},
+      {"faucet-open", "lever", 1.0, true},      {"faucet-close", "lever", -1.0, false},
+      {"goal-press-red", "button_red", 0.01, true},
+      {"goal-press-blue", "button_blue", 0.01, true},
+      {"goal-open-drawer", "drawer", 0.12, true}, {"goal-close-drawer", "drawer", 0.02, false},
+  };
+  const double eps = 1e-6;
+  for (const auto& c : cases) {
+    EnvConfig cfg;
+    cfg.render = false;
+    Env env(c.task, cfg);
+    env.reset(0);
+    double in = c.above ? c.value + eps : c.value - eps;
+    double out = c.above ? c.value - eps : c.value + eps;
+    if (std::string(c.task) == "hammer") in = c.value + eps;  // strict '>' rule
+    EXPECT_TRUE(success_at(env, c.joint, in)) << c.task;
+    EXPECT_FALSE(success_at(env, c.joint, out)) << c.task;
+  }
+}
+
+TEST(SuccessRules, BlockOnPlateWithinRadius) {
+  EnvConfig cfg;
+  cfg.render = false;
+  Env env("goal-blue-to-plate", cfg);
+  env.reset(0);
+  const mjModel* m = env.model();
+  int plate = mj_name2id(m, mjOBJ_BODY, "plate");
+  int qa = m->jnt_qposadr[mj_name2id(m, mjOBJ_JOINT, "block_blue")];
+  Vec3 p = body_pos(env.data(), plate);
+  for (double r : {0.04 - 1e-6, 0.04 + 1e-6}) {
+    env.data()->qpos[qa] = p[0] + r;
+    env.data()->qpos[qa + 1] = p[1];
+    mj_forward(env.model(), env.data());
+    EXPECT_EQ(env.task().success(m, env.data()), r < 0.04) << r;
+  }
+  // The red block on the plate does not complete the blue instruction.
+  Env red("goal-red-to-plate", cfg);
+  red.reset(0);
+  int qr = m->jnt_qposadr[mj_name2id(m, mjOBJ_JOINT, "block_red")];
+  env.data()->qpos[qa] = p[0] + 0.2;
+  env.data()->qpos[qr] = p[0];
+  env.data()->qpos[qr + 1] = p[1];
+  mj_forward(env.model(), env.data());
+  EXPECT_FALSE(env.task().success(m, env.data()));
+  EXPECT_TRUE(red.task().success(m, env.data()));
+}
+
+}  // namespace
+}  // namespace sieve::sim

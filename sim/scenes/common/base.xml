@@ -92,7 +92,7 @@
     <body name="distractor3" pos="0 0 -2"><geom type="box" size="0.04 0.02 0.02" rgba="0.95 0.95 0.2 1"/></body>
   </worldbody>
   <equality>
-    <weld name="mocap_weld" body1="mocap" body2="hand" solref="0.02 1"/>
+    <weld name="mocap_weld" body1="mocap" body2="hand" solref="0.01 1"/>
   </equality>
   <contact>
     <exclude body1="hand" body2="finger_l"/>
