@@ -26,7 +26,7 @@ void Progress::draw(bool force) {
   auto now = std::chrono::steady_clock::now();
   double since = std::chrono::duration<double>(now - last_).count();
   long d = done_.load();
-  if (!force && since < (tty_ ? 0.1 : 5.0) && d < total_) return;
+  if (!force && since < (tty_ ? 0.1 : 5.0)) return;
   last_ = now;
   double el = std::chrono::duration<double>(now - start_).count();
   double rate = el > 0 ? d / el : 0;

@@ -1,0 +1,55 @@
+#!/usr/bin/env bash
+# Drives the built `sieve` binary: bad arguments give a clear message and a non-zero exit;
+# demos and render write what they promise. Usage: cli_test.sh PATH_TO_SIEVE
+set -u
+sieve="$1"
+tmp="$(mktemp -d)"
+trap 'rm -rf "$tmp"' EXIT
+fails=0
+pass=0
+
+expect_fail() {  # expect_fail "pattern" args...
+  local pattern="$1"; shift
+  local out rc
+  out="$("$sieve" "$@" 2>&1)"; rc=$?
+  if [ $rc -eq 0 ]; then echo "FAIL: '$*' exited 0"; fails=$((fails+1)); return; fi
+  if ! grep -q -- "$pattern" <<<"$out"; then
+    echo "FAIL: '$*' output lacks '$pattern': $out"; fails=$((fails+1)); return
+  fi
+  pass=$((pass+1))
+}
+
+expect_fail "drawer-open" render --task drawer-opn --out "$tmp/x.png"
+expect_fail "valid suites" demos --suite mw9 --episodes 1 --out "$tmp/d"
+expect_fail "background" render --task hammer --perturb fog:2 --out "$tmp/x.png"
+expect_fail "severity must be" render --task hammer --perturb light:9 --out "$tmp/x.png"
+expect_fail "episodes" demos --suite goal --episodes 0 --out "$tmp/d"
+expect_fail "speed" demos --suite goal --episodes 1 --speed 2 --out "$tmp/d"
+expect_fail "size" render --task hammer --size 4000 --out "$tmp/x.png"
+expect_fail "out" render --task hammer
+expect_fail "subcommand" frobnicate
+
+# demos: summary.json in the documented shape, one file per task
+if "$sieve" demos --suite goal --episodes 2 --seed 5 --size 16 --out "$tmp/demos" >"$tmp/log" 2>&1; then
+  python_ok=$(grep -c '"successes"' "$tmp/demos/summary.json")
+  if [ "$python_ok" -eq 6 ] && [ -s "$tmp/demos/goal-press-red.demo" ] && grep -q '"episodes": 2' "$tmp/demos/summary.json"; then
+    pass=$((pass+1))
+  else
+    echo "FAIL: demos summary: $(cat "$tmp/demos/summary.json")"; fails=$((fails+1))
+  fi
+else
+  echo "FAIL: demos exited non-zero: $(cat "$tmp/log")"; fails=$((fails+1))
+fi
+
+# render: a PNG of the two views side by side (2*size x size)
+if "$sieve" render --task door-open --seed 2 --perturb light:3 --size 32 --out "$tmp/v.png" >/dev/null 2>&1 &&
+   [ "$(head -c 8 "$tmp/v.png" | od -An -tx1 | tr -d ' ')" = "89504e470d0a1a0a" ]; then
+  w=$(od -An -tu1 -j16 -N4 "$tmp/v.png" | awk '{print $1*16777216+$2*65536+$3*256+$4}')
+  h=$(od -An -tu1 -j20 -N4 "$tmp/v.png" | awk '{print $1*16777216+$2*65536+$3*256+$4}')
+  if [ "$w" = 64 ] && [ "$h" = 32 ]; then pass=$((pass+1)); else echo "FAIL: render size ${w}x${h}"; fails=$((fails+1)); fi
+else
+  echo "FAIL: render"; fails=$((fails+1))
+fi
+
+echo "cli: $pass passed, $fails failed"
+[ $fails -eq 0 ]
