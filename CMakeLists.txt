@@ -43,7 +43,7 @@ add_subdirectory(common)
 add_subdirectory(sim)
 # Later layers are added once their folder exists; SIEVE_SKIP lists folders to leave out.
 set(SIEVE_SKIP "" CACHE STRING "Folders to leave out of the build (e.g. policy;server)")
-foreach(dir policy learn server)
+foreach(dir lang policy learn server)
   if(EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt" AND NOT dir IN_LIST SIEVE_SKIP)
     add_subdirectory(${dir})
   endif()

@@ -14,7 +14,7 @@ endfunction()
 
 add_subdirectory(common)
 add_subdirectory(sim)
-foreach(dir policy learn server)
+foreach(dir lang policy learn server)
   if(EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt" AND TARGET sieve_${dir})
     add_subdirectory(${dir})
   endif()

@@ -1,0 +1,377 @@
+// Language-to-preference parser; see preference_parser.h for the grammar and the weights.
+#include "lang/preference_parser.h"
+
+#include <algorithm>
+#include <cctype>
+#include <cmath>
+#include <cstdlib>
+#include <map>
+
+namespace sieve::lang {
+namespace {
+
+// MO-VLA's five words as efficiency weights (safety = 1 - e).
+constexpr double kRapidly = 0.9, kSwiftly = 0.7, kBalanced = 0.5, kCarefully = 0.3,
+                 kPrecisely = 0.1;
+
+// Vocabulary: word or phrase (lowercase, single spaces) -> canonical word.
+const std::vector<std::pair<const char*, const char*>> kWords = {
+    // rapidly 0.9
+    {"rapidly", "rapidly"}, {"rapid", "rapidly"}, {"quickly", "rapidly"}, {"quick", "rapidly"},
+    {"fast", "rapidly"}, {"faster", "rapidly"}, {"fastest", "rapidly"}, {"hastily", "rapidly"},
+    {"hurriedly", "rapidly"}, {"speedily", "rapidly"}, {"urgently", "rapidly"},
+    {"immediately", "rapidly"}, {"asap", "rapidly"}, {"rush", "rapidly"}, {"hurry", "rapidly"},
+    {"as fast as possible", "rapidly"}, {"as quickly as possible", "rapidly"},
+    {"as soon as possible", "rapidly"}, {"in a hurry", "rapidly"}, {"at full speed", "rapidly"},
+    // swiftly 0.7
+    {"swiftly", "swiftly"}, {"swift", "swiftly"}, {"briskly", "swiftly"}, {"brisk", "swiftly"},
+    {"promptly", "swiftly"}, {"efficiently", "swiftly"}, {"efficient", "swiftly"},
+    {"nimbly", "swiftly"}, {"readily", "swiftly"},
+    // balanced 0.5
+    {"balanced", "balanced"}, {"balance", "balanced"}, {"normally", "balanced"},
+    {"moderately", "balanced"}, {"steadily", "balanced"}, {"evenly", "balanced"},
+    {"at a normal pace", "balanced"}, {"at normal speed", "balanced"},
+    // carefully 0.3
+    {"carefully", "carefully"}, {"careful", "carefully"}, {"cautiously", "carefully"},
+    {"cautious", "carefully"}, {"gently", "carefully"}, {"gentle", "carefully"},
+    {"safely", "carefully"}, {"safe", "carefully"}, {"safer", "carefully"},
+    {"slowly", "carefully"}, {"slow", "carefully"}, {"slower", "carefully"},
+    {"softly", "carefully"}, {"smoothly", "carefully"}, {"delicately", "carefully"},
+    {"calmly", "carefully"}, {"with care", "carefully"}, {"take your time", "carefully"},
+    // precisely 0.1
+    {"precisely", "precisely"}, {"precise", "precisely"}, {"accurately", "precisely"},
+    {"accurate", "precisely"}, {"meticulously", "precisely"}, {"exactly", "precisely"},
+    {"methodically", "precisely"}, {"with precision", "precisely"},
+    {"with great care", "precisely"},
+};
+
+const std::map<std::string, double> kCanonical = {{"rapidly", kRapidly},
+                                                  {"swiftly", kSwiftly},
+                                                  {"balanced", kBalanced},
+                                                  {"carefully", kCarefully},
+                                                  {"precisely", kPrecisely}};
+
+// Modifiers: f of the intensify / soften rules in the header.
+const std::map<std::string, double> kIntensifiers = {
+    {"very", 0.5},       {"really", 0.5}, {"so", 0.5},    {"quite", 0.5},  {"too", 0.5},
+    {"extremely", 0.75}, {"super", 0.75}, {"ultra", 0.75}, {"incredibly", 0.75},
+    {"exceptionally", 0.75}, {"extra", 0.4}, {"more", 0.4}, {"most", 0.6}};
+const std::map<std::string, double> kSofteners = {
+    {"slightly", 0.5}, {"somewhat", 0.5}, {"fairly", 0.5}, {"bit", 0.5}, {"little", 0.5},
+    {"kinda", 0.5},    {"rather", 0.3}};
+const std::vector<std::string> kNegations = {"not", "never", "don't", "dont", "no", "without"};
+// Words left dangling at either end once the preference words are gone.
+const std::vector<std::string> kConnectors = {"and", "but", "yet", "or", "while", "be",
+                                              "please", "then", "a", "so", "but"};
+
+struct Token {
+  std::string lower, text;
+  size_t begin, end;
+};
+
+bool is_word_char(unsigned char c) { return std::isalnum(c) || c == '\''; }
+
+std::vector<Token> tokenize(const std::string& s) {
+  std::vector<Token> out;
+  size_t i = 0;
+  while (i < s.size()) {
+    if (!is_word_char(static_cast<unsigned char>(s[i]))) {
+      ++i;
+      continue;
+    }
+    size_t j = i;
+    while (j < s.size() && is_word_char(static_cast<unsigned char>(s[j]))) ++j;
+    Token t{"", s.substr(i, j - i), i, j};
+    t.lower = t.text;
+    for (auto& c : t.lower) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+    out.push_back(std::move(t));
+    i = j;
+  }
+  return out;
+}
+
+std::vector<std::string> split_words(const std::string& phrase) {
+  std::vector<std::string> w;
+  for (auto& t : tokenize(phrase)) w.push_back(t.lower);
+  return w;
+}
+
+bool contains(const std::vector<std::string>& v, const std::string& s) {
+  return std::find(v.begin(), v.end(), s) != v.end();
+}
+
+// Parses the inside of "[...]" as an override. Returns nullopt if it does not look like one
+// ("[red block]"); throws ParseError if it does but is malformed ("[w=0.2]").
+std::optional<std::vector<double>> parse_override(const std::string& inner) {
+  size_t i = 0;
+  auto skip_ws = [&] {
+    while (i < inner.size() && std::isspace(static_cast<unsigned char>(inner[i]))) ++i;
+  };
+  skip_ws();
+  bool tagged = false;
+  if (i < inner.size() && (inner[i] == 'w' || inner[i] == 'W')) {
+    size_t k = i + 1;
+    while (k < inner.size() && std::isspace(static_cast<unsigned char>(inner[k]))) ++k;
+    if (k < inner.size() && (inner[k] == '=' || inner[k] == ':')) {
+      tagged = true;
+      i = k + 1;
+    } else {
+      return std::nullopt;
+    }
+  }
+  // Untagged: only digits, dots, commas, spaces, signs and exponents may appear.
+  if (!tagged) {
+    bool digit = false;
+    for (char c : inner) {
+      if (std::isdigit(static_cast<unsigned char>(c))) digit = true;
+      else if (!(c == '.' || c == ',' || c == ' ' || c == '\t' || c == '-' || c == '+'))
+        return std::nullopt;
+    }
+    if (!digit) return std::nullopt;
+  }
+  std::vector<double> w;
+  while (true) {
+    skip_ws();
+    if (i >= inner.size()) break;
+    const char* start = inner.c_str() + i;
+    char* endp = nullptr;
+    double v = std::strtod(start, &endp);
+    if (endp == start) throw ParseError("preference override [" + inner + "]: expected a number");
+    w.push_back(v);
+    i += static_cast<size_t>(endp - start);
+    skip_ws();
+    if (i < inner.size() && inner[i] == ',') ++i;
+  }
+  return PreferenceParser::normalize_weights(w);
+}
+
+}  // namespace
+
+const char* source_name(Source s) {
+  switch (s) {
+    case Source::kWords: return "words";
+    case Source::kExplicit: return "explicit";
+    default: return "default";
+  }
+}
+
+int edit_distance(const std::string& a, const std::string& b, int cap) {
+  const int n = static_cast<int>(a.size()), m = static_cast<int>(b.size());
+  if (std::abs(n - m) > cap) return cap + 1;
+  // Three rows of the optimal-string-alignment table.
+  std::vector<int> p2(m + 1), p1(m + 1), cur(m + 1);
+  for (int j = 0; j <= m; ++j) p1[j] = j;
+  for (int i = 1; i <= n; ++i) {
+    cur[0] = i;
+    int row_min = cur[0];
+    for (int j = 1; j <= m; ++j) {
+      int cost = a[i - 1] == b[j - 1] ? 0 : 1;
+      int v = std::min({p1[j] + 1, cur[j - 1] + 1, p1[j - 1] + cost});
+      if (i > 1 && j > 1 && a[i - 1] == b[j - 2] && a[i - 2] == b[j - 1])
+        v = std::min(v, p2[j - 2] + 1);
+      cur[j] = v;
+      row_min = std::min(row_min, v);
+    }
+    if (row_min > cap) return cap + 1;
+    std::swap(p2, p1);
+    std::swap(p1, cur);
+  }
+  return std::min(p1[m], cap + 1);
+}
+
+PreferenceParser::PreferenceParser(std::unordered_set<std::string> protected_words)
+    : protected_(std::move(protected_words)) {
+  // A vocabulary word is never "protected" away from itself.
+  for (auto& [w, c] : kWords) protected_.erase(w);
+}
+
+const std::vector<WordEntry>& PreferenceParser::vocabulary() {
+  static const std::vector<WordEntry> v = [] {
+    std::vector<WordEntry> out;
+    for (auto& [w, c] : kWords) out.push_back({w, c, kCanonical.at(c)});
+    return out;
+  }();
+  return v;
+}
+
+const std::vector<WordEntry>& PreferenceParser::canonical_words() {
+  static const std::vector<WordEntry> v = {{"rapidly", "rapidly", kRapidly},
+                                           {"swiftly", "swiftly", kSwiftly},
+                                           {"balanced", "balanced", kBalanced},
+                                           {"carefully", "carefully", kCarefully},
+                                           {"precisely", "precisely", kPrecisely}};
+  return v;
+}
+
+std::optional<std::vector<double>> PreferenceParser::weights_of(const std::string& word) {
+  for (auto& [w, c] : kWords)
+    if (word == w) {
+      double e = kCanonical.at(c);
+      return std::vector<double>{e, 1.0 - e};
+    }
+  return std::nullopt;
+}
+
+std::vector<double> PreferenceParser::normalize_weights(const std::vector<double>& w) {
+  if (static_cast<int>(w.size()) != kNumObjectives)
+    throw ParseError("preference weights must have " + std::to_string(kNumObjectives) +
+                     " entries (efficiency, safety), got " + std::to_string(w.size()));
+  double sum = 0;
+  for (double v : w) {
+    if (!std::isfinite(v)) throw ParseError("preference weights must be finite numbers");
+    if (v < 0) throw ParseError("preference weights must be non-negative");
+    sum += v;
+  }
+  if (!(sum > 0)) throw ParseError("preference weights must not all be zero");
+  std::vector<double> out(w.size());
+  for (size_t i = 0; i < w.size(); ++i) out[i] = w[i] / sum;
+  return out;
+}
+
+ParsedCommand PreferenceParser::parse(const std::string& text,
+                                      const std::optional<std::vector<double>>& weights) const {
+  ParsedCommand r;
+  r.input = text;
+
+  // 1. Explicit overrides "[...]" in the text; their spans are blanked before tokenising.
+  std::string work = text;
+  std::optional<std::vector<double>> text_override;
+  for (size_t i = 0; i < work.size(); ++i) {
+    if (work[i] != '[') continue;
+    size_t j = work.find(']', i + 1);
+    if (j == std::string::npos) break;
+    auto ov = parse_override(work.substr(i + 1, j - i - 1));
+    if (ov) {
+      if (text_override) throw ParseError("more than one preference override in the instruction");
+      text_override = ov;
+      std::fill(work.begin() + static_cast<long>(i), work.begin() + static_cast<long>(j) + 1, ' ');
+    }
+    i = j;
+  }
+
+  // 2. Preference expressions over the tokens.
+  static const auto phrases = [] {
+    std::vector<std::pair<std::vector<std::string>, std::string>> p;  // words, vocab entry
+    for (auto& [w, c] : kWords) p.push_back({split_words(w), w});
+    std::stable_sort(p.begin(), p.end(),
+                     [](auto& a, auto& b) { return a.first.size() > b.first.size(); });
+    return p;
+  }();
+  auto canonical_of = [](const std::string& w) {
+    for (auto& [v, c] : kWords)
+      if (w == v) return std::string(c);
+    return std::string();
+  };
+
+  std::vector<Token> toks = tokenize(work);
+  std::vector<bool> removed(toks.size(), false);
+  for (size_t i = 0; i < toks.size(); ++i) {
+    if (removed[i]) continue;
+    std::string entry;
+    size_t len = 0;
+    int dist = 0;
+    for (auto& [words, e] : phrases) {
+      if (i + words.size() > toks.size()) continue;
+      bool ok = true;
+      for (size_t k = 0; k < words.size() && ok; ++k) ok = toks[i + k].lower == words[k];
+      if (ok) {
+        entry = e;
+        len = words.size();
+        break;
+      }
+    }
+    if (entry.empty() && toks[i].lower.size() >= 5 && !protected_.count(toks[i].lower) &&
+        !kIntensifiers.count(toks[i].lower) && !kSofteners.count(toks[i].lower)) {
+      // One-edit typo of exactly one canonical word's family.
+      std::string found, found_canon;
+      bool ambiguous = false;
+      for (auto& [w, c] : kWords) {
+        std::string ws(w);
+        if (ws.find(' ') != std::string::npos || ws.size() < 4) continue;
+        if (edit_distance(toks[i].lower, ws, 1) <= 1) {
+          if (!found.empty() && found_canon != c) ambiguous = true;
+          if (found.empty()) {
+            found = ws;
+            found_canon = c;
+          }
+        }
+      }
+      if (!found.empty() && !ambiguous) {
+        entry = found;
+        len = 1;
+        dist = 1;
+      }
+    }
+    if (entry.empty()) continue;
+
+    Match m;
+    m.word = entry;
+    m.canonical = canonical_of(entry);
+    m.edit_distance = dist;
+    double e = kCanonical.at(m.canonical);
+    // Modifiers immediately before the expression, nearest first.
+    size_t first = i;
+    while (first > 0 && !removed[first - 1]) {
+      const std::string& w = toks[first - 1].lower;
+      bool is_mod = kIntensifiers.count(w) || kSofteners.count(w) || contains(kNegations, w) ||
+                    (w == "a" && first < toks.size() &&
+                     (toks[first].lower == "bit" || toks[first].lower == "little") &&
+                     first != i);
+      if (!is_mod) break;
+      --first;
+    }
+    for (size_t k = i; k-- > first;) {  // nearest modifier first
+      const std::string& w = toks[k].lower;
+      if (auto it = kIntensifiers.find(w); it != kIntensifiers.end()) {
+        if (e != 0.5) e += it->second * ((e > 0.5 ? 1.0 : 0.0) - e);
+      } else if (auto it2 = kSofteners.find(w); it2 != kSofteners.end()) {
+        e = 0.5 + (1.0 - it2->second) * (e - 0.5);
+      } else if (contains(kNegations, w)) {
+        e = 0.5 - 0.5 * (e - 0.5);
+      }
+    }
+    for (size_t k = first; k < i; ++k) m.modifiers.push_back(toks[k].lower);
+    m.efficiency = e;
+    m.begin = toks[first].begin;
+    m.end = toks[i + len - 1].end;
+    m.text = text.substr(m.begin, m.end - m.begin);
+    for (size_t k = first; k < i + len; ++k) removed[k] = true;
+    r.matches.push_back(std::move(m));
+    i += len - 1;
+  }
+
+  // 3. The task instruction: the remaining words, dangling connectors trimmed at both ends.
+  std::vector<size_t> kept;
+  for (size_t i = 0; i < toks.size(); ++i)
+    if (!removed[i]) kept.push_back(i);
+  if (!r.matches.empty()) {
+    while (!kept.empty() && contains(kConnectors, toks[kept.back()].lower)) kept.pop_back();
+    while (!kept.empty() && contains(kConnectors, toks[kept.front()].lower))
+      kept.erase(kept.begin());
+  }
+  for (size_t k : kept) {
+    if (!r.instruction.empty()) r.instruction += ' ';
+    r.instruction += toks[k].text;
+  }
+
+  // 4. Weights: caller's > text override > words > default.
+  if (weights) {
+    r.weights = normalize_weights(*weights);
+    r.source = Source::kExplicit;
+  } else if (text_override) {
+    r.weights = *text_override;
+    r.source = Source::kExplicit;
+  } else if (!r.matches.empty()) {
+    double e = 0;
+    for (auto& m : r.matches) e += m.efficiency;
+    e /= static_cast<double>(r.matches.size());
+    r.weights = {e, 1.0 - e};
+    r.source = Source::kWords;
+  } else {
+    r.weights = {0.5, 0.5};
+    r.source = Source::kDefault;
+  }
+  return r;
+}
+
+}  // namespace sieve::lang

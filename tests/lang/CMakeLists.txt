@@ -1,0 +1,1 @@
+sieve_add_test(lang_parser_test preference_parser_test.cc LIBS sieve_lang)
