@@ -50,7 +50,7 @@ struct DemosArgs {
   std::string suite = "all", out, perturb = "none", speed = "1", smooth = "0";
   int episodes = 50, workers = 2, size = 64;
   uint64_t seed = 0;
-  bool randomize = false;
+  bool randomize = false, styles = false;
 };
 
 int run_demos(const DemosArgs& a) {
@@ -73,8 +73,12 @@ int run_demos(const DemosArgs& a) {
       s.perturb = perturb;
       s.train_randomize = a.randomize;
       sim::Rng knob(s.seed * 7919 + 17);
-      s.expert.speed = sim::uniform(knob, speed.first, speed.second + 1e-12);
-      s.expert.smoothness = sim::uniform(knob, smooth.first, smooth.second + 1e-12);
+      if (a.styles) {
+        s.expert = sim::expert_style(sim::uniform(knob, 0.0, 1.0));
+      } else {
+        s.expert.speed = sim::uniform(knob, speed.first, speed.second + 1e-12);
+        s.expert.smoothness = sim::uniform(knob, smooth.first, smooth.second + 1e-12);
+      }
       specs.push_back(s);
     }
   Progress bar("demos", static_cast<long>(specs.size()));
@@ -204,6 +208,9 @@ CommandRegistrar demos_reg("demos", [](CLI::App& root) -> CommandFn {
   s->add_option("--perturb", a->perturb, "perturbation, e.g. light:3,camera:2")->capture_default_str();
   s->add_option("--speed", a->speed, "expert speed A or range A:B in (0,1]")->capture_default_str();
   s->add_option("--smoothness", a->smooth, "expert smoothing A or A:B in [0,0.95]")->capture_default_str();
+  s->add_flag("--styles", a->styles,
+              "draw a preference w_eff ~ U(0,1) per episode and demonstrate it "
+              "(speed 0.35+0.65w, smoothness 0.6(1-w)); overrides --speed/--smoothness");
   s->add_flag("--randomize", a->randomize, "apply training randomisation (materials, light, camera jitter, paraphrases)");
   return [a] { return run_demos(*a); };
 });

@@ -33,6 +33,13 @@ struct ExpertParams {
   double smoothness = 0.0;  // [0, 0.95): exponential smoothing of the xyz command
 };
 
+// The expert style that demonstrates a preference w = (w_eff, 1 - w_eff): efficiency-minded
+// styles move fast and unsmoothed, safety-minded ones slow and smooth.
+//   speed = 0.35 + 0.65 w_eff,  smoothness = 0.6 (1 - w_eff)
+ExpertParams expert_style(double w_eff);
+// The w_eff an ExpertParams of expert_style() demonstrates (inverse of the speed mapping).
+double style_preference(const ExpertParams& p);
+
 // Per-episode scratch state of a scripted expert.
 struct ExpertMemory {
   int phase = 0;

@@ -65,6 +65,15 @@ Vec3 body_pos(const mjData* d, int body) {
   return {d->xpos[3 * body], d->xpos[3 * body + 1], d->xpos[3 * body + 2]};
 }
 
+ExpertParams expert_style(double w_eff) {
+  w_eff = std::min(1.0, std::max(0.0, w_eff));
+  return {0.35 + 0.65 * w_eff, 0.6 * (1.0 - w_eff)};
+}
+
+double style_preference(const ExpertParams& p) {
+  return std::min(1.0, std::max(0.0, (p.speed - 0.35) / 0.65));
+}
+
 double sample_range(Rng& rng, double lo, double hi, double shift) {
   if (shift <= 0) return uniform(rng, lo, hi);
   double u = uniform(rng, 0.3 * shift, shift);
