@@ -92,7 +92,7 @@ ModelBenchResult bench_model(const ModelBenchOptions& opt, void (*log)(const std
       row.batch = B;
       row.kept = pc.resolve_k(c.num_visual());
       auto out = policy.forward(batch, act);
-      row.seq_len = act.seq_off[1] - act.seq_off[0];
+      row.seq_len = act.parts[0].seq_off[1] - act.parts[0].seq_off[0];
       double fwd_flops = act.flops;
       row.forward_ms = 1e3 * time_it([&] { policy.forward(batch, act); }, opt.min_seconds);
       row.update_ms = 1e3 * time_it(

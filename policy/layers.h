@@ -2,12 +2,11 @@
 // raw row-major arrays; shapes are in the comments. Every backward ACCUMULATES (+=) into
 // its gradient outputs, both parameter and input gradients, so callers zero them first.
 // Templated on the scalar (float for use, double for finite-difference tests). Functions
-// here are pure: thread-safe on distinct outputs.
+// here are serial and pure: thread-safe on distinct outputs (the policy parallelises over
+// the batch, one thread per sub-batch).
 #pragma once
 #include <algorithm>
 #include <cassert>
-#include <omp.h>
-
 #include <cmath>
 #include <vector>
 
@@ -38,7 +37,6 @@ void linear_backward(T* dx, T* dw, T* db, const T* dy, const T* x, const T* w, i
 constexpr double kLayerNormEps = 1e-5;
 template <typename T>
 void layernorm_forward(T* y, T* mean, T* rstd, const T* x, const T* g, const T* b, int n, int d) {
-#pragma omp parallel for schedule(static) if (n >= 64)
   for (int i = 0; i < n; ++i) {
     const T* xi = x + static_cast<size_t>(i) * d;
     T m = 0;
@@ -59,68 +57,57 @@ void layernorm_forward(T* y, T* mean, T* rstd, const T* x, const T* g, const T* 
 template <typename T>
 void layernorm_backward(T* dx, T* dg, T* db, const T* dy, const T* x, const T* mean,
                         const T* rstd, const T* g, int n, int d) {
-  // Per-thread partial sums of dg/db, added in thread order: deterministic for a given
-  // thread count.
-  std::vector<std::vector<T>> part;
-#pragma omp parallel if (n >= 64)
-  {
-#pragma omp single
-    part.assign(omp_get_num_threads(), std::vector<T>(2 * static_cast<size_t>(d), T(0)));
-    T* dgl = part[omp_get_thread_num()].data();
-    T* dbl = dgl + d;
-#pragma omp for schedule(static)
-    for (int i = 0; i < n; ++i) {
-      const T* xi = x + static_cast<size_t>(i) * d;
-      const T* dyi = dy + static_cast<size_t>(i) * d;
-      T* dxi = dx + static_cast<size_t>(i) * d;
-      T m = mean[i], r = rstd[i];
-      T s1 = 0, s2 = 0;
-      for (int j = 0; j < d; ++j) {
-        T xh = (xi[j] - m) * r;
-        T dxh = dyi[j] * g[j];
-        s1 += dxh;
-        s2 += dxh * xh;
-        dgl[j] += dyi[j] * xh;
-        dbl[j] += dyi[j];
-      }
-      s1 /= d;
-      s2 /= d;
-      for (int j = 0; j < d; ++j) {
-        T xh = (xi[j] - m) * r;
-        dxi[j] += r * (dyi[j] * g[j] - s1 - xh * s2);
-      }
+  for (int i = 0; i < n; ++i) {
+    const T* xi = x + static_cast<size_t>(i) * d;
+    const T* dyi = dy + static_cast<size_t>(i) * d;
+    T* dxi = dx + static_cast<size_t>(i) * d;
+    T m = mean[i], r = rstd[i];
+    T s1 = 0, s2 = 0;
+    for (int j = 0; j < d; ++j) {
+      T xh = (xi[j] - m) * r;
+      T dxh = dyi[j] * g[j];
+      s1 += dxh;
+      s2 += dxh * xh;
+      dg[j] += dyi[j] * xh;
+      db[j] += dyi[j];
+    }
+    s1 /= d;
+    s2 /= d;
+    for (int j = 0; j < d; ++j) {
+      T xh = (xi[j] - m) * r;
+      dxi[j] += r * (dyi[j] * g[j] - s1 - xh * s2);
     }
   }
-  for (auto& pt : part)
-    for (int j = 0; j < d; ++j) {
-      dg[j] += pt[j];
-      db[j] += pt[d + j];
-    }
 }
 
 // ---------------------------------------------------------------------------------------
 // GELU, tanh approximation (PyTorch approximate='tanh'):
 //   y = 0.5 x (1 + tanh(c (x + 0.044715 x^3))), c = sqrt(2/pi).
+// Vectorised through Eigen's array tanh (exact to a few ulp); the scalar std::tanh loop was
+// the single largest cost of a forward pass.
 template <typename T>
 void gelu_forward(T* y, const T* x, size_t n) {
+  using Arr = Eigen::Array<T, Eigen::Dynamic, 1>;
+  Eigen::Map<const Arr> X(x, n);
+  Eigen::Map<Arr> Y(y, n);
   const T c = T(0.7978845608028654);
-#pragma omp parallel for schedule(static) if (n >= 16384)
-  for (long i = 0; i < static_cast<long>(n); ++i) {
-    T v = x[i];
-    y[i] = T(0.5) * v * (T(1) + std::tanh(c * (v + T(0.044715) * v * v * v)));
-  }
+  Y = T(0.5) * X * (T(1) + (c * (X + T(0.044715) * X.cube())).tanh());
 }
 // dy/dx = 0.5 (1 + t) + 0.5 x (1 - t^2) c (1 + 3 * 0.044715 x^2), t = tanh(c (x + 0.044715 x^3)).
 template <typename T>
 void gelu_backward(T* dx, const T* dy, const T* x, size_t n) {
+  using Arr = Eigen::Array<T, Eigen::Dynamic, 1>;
+  Eigen::Map<const Arr> X(x, n), DY(dy, n);
+  Eigen::Map<Arr> DX(dx, n);
   const T c = T(0.7978845608028654);
-#pragma omp parallel for schedule(static) if (n >= 16384)
-  for (long i = 0; i < static_cast<long>(n); ++i) {
-    T v = x[i];
-    T t = std::tanh(c * (v + T(0.044715) * v * v * v));
-    T dd = T(0.5) * (T(1) + t) +
-           T(0.5) * v * (T(1) - t * t) * c * (T(1) + T(3 * 0.044715) * v * v);
-    dx[i] += dy[i] * dd;
+  const size_t kBlock = 4096;  // bounded temporaries
+  for (size_t i0 = 0; i0 < n; i0 += kBlock) {
+    size_t m = std::min(kBlock, n - i0);
+    auto xs = X.segment(i0, m);
+    Arr t = (c * (xs + T(0.044715) * xs.cube())).tanh();
+    DX.segment(i0, m) += DY.segment(i0, m) *
+                         (T(0.5) * (T(1) + t) +
+                          T(0.5) * xs * (T(1) - t.square()) * c * (T(1) + T(3 * 0.044715) * xs.square()));
   }
 }
 

@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <exception>
 #include <stdexcept>
 
 namespace sieve::policy {
@@ -170,28 +171,11 @@ void PolicyT<T>::embed(const PolicyBatch& bt, Activations<T>& a) const {
   const int B = bt.batch, N = cfg_.num_visual(), Np = cfg_.patches_per_view(), D = cfg_.d_model;
   const int S = cfg_.image_size, Ps = cfg_.patch_size, pps = cfg_.patches_per_side();
   const int PD = cfg_.patch_dim(), V = cfg_.num_views;
-  if (B <= 0) throw std::invalid_argument("PolicyBatch: batch must be > 0");
-  const size_t npix = static_cast<size_t>(B) * V * S * S * 3;
   const bool u8 = !bt.images_u8.empty();
-  if (u8 == !bt.images_f.empty())
-    throw std::invalid_argument("PolicyBatch: exactly one of images_u8 / images_f must be set");
-  if ((u8 ? bt.images_u8.size() : bt.images_f.size()) != npix)
-    throw std::invalid_argument("PolicyBatch: images must be (B, views, S, S, 3) = " +
-                                std::to_string(npix) + " values");
-  if (static_cast<int>(bt.tokens.size()) != B)
-    throw std::invalid_argument("PolicyBatch: tokens must have one list per sample");
-  if (bt.state.size() != static_cast<size_t>(B) * cfg_.state_dim)
-    throw std::invalid_argument("PolicyBatch: state must be (B, state_dim)");
-  if (bt.pref.size() != static_cast<size_t>(B) * cfg_.pref_dim)
-    throw std::invalid_argument("PolicyBatch: pref must be (B, pref_dim)");
-  if (bt.prune.size() != 1 && static_cast<int>(bt.prune.size()) != B)
-    throw std::invalid_argument("PolicyBatch: prune must have 1 or B entries");
-
   a.B = B;
   a.flops = 0;
   // patches (B*N, PD): patch n = view * Np + py * pps + px; element (dy * Ps + dx) * 3 + c
   a.patches.resize(static_cast<size_t>(B) * N * PD);
-#pragma omp parallel for schedule(static)
   for (int bn = 0; bn < B * N; ++bn) {
     int b = bn / N, n = bn % N, v = n / Np, pn = n % Np, py = pn / pps, px = pn % pps;
     T* dst = a.patches.data() + static_cast<size_t>(bn) * PD;
@@ -220,12 +204,7 @@ void PolicyT<T>::embed(const PolicyBatch& bt, Activations<T>& a) const {
   for (int b = 0; b < B; ++b) {
     int L = std::min<int>(static_cast<int>(bt.tokens[b].size()), cfg_.max_instr_len);
     for (int l = 0; l < L; ++l) {
-      int32_t id = bt.tokens[b][l];
-      if (id < 0 || id >= cfg_.vocab_size)
-        throw std::invalid_argument("PolicyBatch: token id " + std::to_string(id) +
-                                    " outside the vocabulary of " +
-                                    std::to_string(cfg_.vocab_size));
-      a.tok.push_back(id);
+      a.tok.push_back(bt.tokens[b][l]);
     }
     a.instr_off[b + 1] = a.instr_off[b] + L;
   }
@@ -278,7 +257,6 @@ void PolicyT<T>::select_and_assemble(const PolicyBatch& bt, Activations<T>& a,
   a.kept.assign(B, {});
   a.kcount.assign(B, 0);
   const T tau = static_cast<T>(cfg_.prune_tau);
-#pragma omp parallel for schedule(dynamic)
   for (int b = 0; b < B; ++b) {
     const PruneConfig& c = pc[b];
     int L = a.instr_off[b + 1] - a.instr_off[b];
@@ -338,7 +316,6 @@ void PolicyT<T>::run_blocks(Activations<T>& a, const std::vector<T>& x_in, int l
     layernorm_forward<T>(la.ln1.data(), la.ln1_mean.data(), la.ln1_rstd.data(), x, P(bk.ln1.g),
                          P(bk.ln1.b), n, D);
     linear_forward<T>(la.qkv.data(), la.ln1.data(), P(bk.qkv.w), P(bk.qkv.b), n, D, 3 * D);
-#pragma omp parallel for schedule(dynamic) collapse(2)
     for (int b = 0; b < B; ++b)
       for (int h = 0; h < NH; ++h) {
         int t = a.seq_off[b + 1] - a.seq_off[b];
@@ -411,14 +388,11 @@ void PolicyT<T>::fastv_forward(const PolicyBatch& bt, Activations<T>& a,
 }
 
 template <typename T>
-PolicyOutput<T> PolicyT<T>::forward(const PolicyBatch& bt, Activations<T>& a) const {
+void PolicyT<T>::forward_serial(const PolicyBatch& bt, Activations<T>& a) const {
   embed(bt, a);
   const int B = a.B, N = cfg_.num_visual(), D = cfg_.d_model, H = cfg_.chunk;
   std::vector<PruneConfig> pc(B);
   for (int b = 0; b < B; ++b) pc[b] = bt.prune.size() == 1 ? bt.prune[0] : bt.prune[b];
-  for (int b = 1; b < B; ++b)
-    if (pc[b].ranking != pc[0].ranking)
-      throw std::invalid_argument("PolicyBatch: all samples must use the same ranking");
   a.fastv = pc[0].ranking == Ranking::kFastV;
   if (a.fastv) {
     fastv_forward(bt, a, pc);
@@ -448,18 +422,168 @@ PolicyOutput<T> PolicyT<T>::forward(const PolicyBatch& bt, Activations<T>& a) co
               cfg_.z_dim() * cfg_.head_hidden1 + cfg_.head_hidden1 * cfg_.head_hidden2 +
               cfg_.head_hidden2 * cfg_.act_dim());
 
+}
+
+template <typename T>
+void PolicyT<T>::check_batch(const PolicyBatch& bt) const {
+  const int B = bt.batch, V = cfg_.num_views, S = cfg_.image_size;
+  if (B <= 0) throw std::invalid_argument("PolicyBatch: batch must be > 0");
+  const size_t npix = static_cast<size_t>(B) * V * S * S * 3;
+  const bool u8 = !bt.images_u8.empty();
+  if (u8 == !bt.images_f.empty())
+    throw std::invalid_argument("PolicyBatch: exactly one of images_u8 / images_f must be set");
+  if ((u8 ? bt.images_u8.size() : bt.images_f.size()) != npix)
+    throw std::invalid_argument("PolicyBatch: images must be (B, views, S, S, 3) = " +
+                                std::to_string(npix) + " values");
+  if (static_cast<int>(bt.tokens.size()) != B)
+    throw std::invalid_argument("PolicyBatch: tokens must have one list per sample");
+  for (auto& t : bt.tokens)
+    for (int32_t id : t)
+      if (id < 0 || id >= cfg_.vocab_size)
+        throw std::invalid_argument("PolicyBatch: token id " + std::to_string(id) +
+                                    " outside the vocabulary of " +
+                                    std::to_string(cfg_.vocab_size));
+  if (bt.state.size() != static_cast<size_t>(B) * cfg_.state_dim)
+    throw std::invalid_argument("PolicyBatch: state must be (B, state_dim)");
+  if (bt.pref.size() != static_cast<size_t>(B) * cfg_.pref_dim)
+    throw std::invalid_argument("PolicyBatch: pref must be (B, pref_dim)");
+  if (bt.prune.size() != 1 && static_cast<int>(bt.prune.size()) != B)
+    throw std::invalid_argument("PolicyBatch: prune must have 1 or B entries");
+  for (auto& p : bt.prune) {
+    p.resolve_k(cfg_.num_visual());  // throws on a bad ratio
+    if (p.ranking != bt.prune[0].ranking)
+      throw std::invalid_argument("PolicyBatch: all samples must use the same ranking");
+    if (p.ranking == Ranking::kFastV && cfg_.num_layers < 1)
+      throw std::invalid_argument("FastV ranking needs at least one layer");
+  }
+}
+
+namespace {
+// Samples [b0, b1) of a batch.
+PolicyBatch slice_batch(const PolicyBatch& bt, int b0, int b1, size_t img, int sd, int kd) {
+  PolicyBatch s;
+  s.batch = b1 - b0;
+  if (!bt.images_u8.empty())
+    s.images_u8.assign(bt.images_u8.begin() + b0 * img, bt.images_u8.begin() + b1 * img);
+  else
+    s.images_f.assign(bt.images_f.begin() + b0 * img, bt.images_f.begin() + b1 * img);
+  s.tokens.assign(bt.tokens.begin() + b0, bt.tokens.begin() + b1);
+  s.state.assign(bt.state.begin() + static_cast<size_t>(b0) * sd,
+                 bt.state.begin() + static_cast<size_t>(b1) * sd);
+  s.pref.assign(bt.pref.begin() + static_cast<size_t>(b0) * kd,
+                bt.pref.begin() + static_cast<size_t>(b1) * kd);
+  if (bt.prune.size() == 1)
+    s.prune = bt.prune;
+  else
+    s.prune.assign(bt.prune.begin() + b0, bt.prune.begin() + b1);
+  return s;
+}
+
+template <typename T>
+std::vector<T> slice_rows(const std::vector<T>& v, int b0, int b1, size_t width) {
+  if (v.empty()) return {};
+  return std::vector<T>(v.begin() + b0 * width, v.begin() + b1 * width);
+}
+}  // namespace
+
+template <typename T>
+PolicyOutput<T> PolicyT<T>::forward(const PolicyBatch& bt, Activations<T>& a) const {
+  check_batch(bt);
+  const int B = bt.batch, N = cfg_.num_visual();
+  // Data parallel: one contiguous sub-batch per thread, each run serially (single-threaded
+  // GEMMs), so threads meet only once per pass -- robust when cores are shared.
+  const int nt = std::max(1, std::min(B, omp_get_max_threads()));
+  a.B = B;
+  a.parts.resize(nt);
+  a.part_off.assign(nt + 1, 0);
+  for (int t = 0; t < nt; ++t) a.part_off[t + 1] = a.part_off[t] + B / nt + (t < B % nt ? 1 : 0);
+  if (nt == 1) {
+    forward_serial(bt, a.parts[0]);
+  } else {
+    const size_t img = static_cast<size_t>(cfg_.num_views) * cfg_.image_size * cfg_.image_size * 3;
+    std::vector<PolicyBatch> subs(nt);
+    for (int t = 0; t < nt; ++t)
+      subs[t] = slice_batch(bt, a.part_off[t], a.part_off[t + 1], img, cfg_.state_dim,
+                            cfg_.pref_dim);
+    std::exception_ptr err;
+#pragma omp parallel num_threads(nt)
+    {
+      int t = omp_get_thread_num();
+      try {
+        forward_serial(subs[t], a.parts[t]);
+      } catch (...) {
+#pragma omp critical
+        err = std::current_exception();
+      }
+    }
+    if (err) std::rethrow_exception(err);
+  }
   PolicyOutput<T> out;
   out.B = B;
-  out.mean = a.head.mean;
-  out.mu = a.head.mu;
   out.log_std.assign(P(log_std_), P(log_std_) + cfg_.act_dim());
-  out.z = a.head.z;
-  out.kept = a.kept;
-  out.scores.resize(B);
-  for (int b = 0; b < B; ++b)
-    out.scores[b].assign(a.scores.begin() + static_cast<size_t>(b) * N,
-                         a.scores.begin() + static_cast<size_t>(b + 1) * N);
+  a.flops = 0;
+  a.fastv = a.parts[0].fastv;
+  for (auto& pa : a.parts) {
+    a.flops += pa.flops;
+    out.mean.insert(out.mean.end(), pa.head.mean.begin(), pa.head.mean.end());
+    out.mu.insert(out.mu.end(), pa.head.mu.begin(), pa.head.mu.end());
+    out.z.insert(out.z.end(), pa.head.z.begin(), pa.head.z.end());
+    out.kept.insert(out.kept.end(), pa.kept.begin(), pa.kept.end());
+    for (int b = 0; b < pa.B; ++b)
+      out.scores.emplace_back(pa.scores.begin() + static_cast<size_t>(b) * N,
+                              pa.scores.begin() + static_cast<size_t>(b + 1) * N);
+  }
   return out;
+}
+
+template <typename T>
+void PolicyT<T>::backward(const Activations<T>& a, const OutputGrad<T>& g, bool straight_through) {
+  if (a.parts.empty()) throw std::logic_error("Policy::backward: no forward pass recorded");
+  if (a.fastv) throw std::logic_error("Policy::backward: FastV ranking is evaluation-only");
+  const int B = a.B, A = cfg_.act_dim(), Z = cfg_.z_dim();
+  auto check = [&](const std::vector<T>& v, size_t sz, const char* what) {
+    if (!v.empty() && v.size() != sz)
+      throw std::invalid_argument(std::string("OutputGrad: wrong size of ") + what);
+  };
+  check(g.d_mean, static_cast<size_t>(B) * A, "d_mean");
+  check(g.d_mu, static_cast<size_t>(B) * A, "d_mu");
+  check(g.d_log_std, static_cast<size_t>(A), "d_log_std");
+  check(g.d_z, static_cast<size_t>(B) * Z, "d_z");
+  if (!g.d_log_std.empty())
+    for (int i = 0; i < A; ++i) p_.gptr(log_std_)[i] += g.d_log_std[i];
+  const int nt = static_cast<int>(a.parts.size());
+  if (nt == 1) {
+    backward_serial(a.parts[0], g, straight_through, p_.grad());
+    return;
+  }
+  std::vector<OutputGrad<T>> gs(nt);
+  for (int t = 0; t < nt; ++t) {
+    int b0 = a.part_off[t], b1 = a.part_off[t + 1];
+    gs[t].d_mean = slice_rows(g.d_mean, b0, b1, A);
+    gs[t].d_mu = slice_rows(g.d_mu, b0, b1, A);
+    gs[t].d_z = slice_rows(g.d_z, b0, b1, Z);
+  }
+  // thread 0 accumulates into the gradient buffer, the others into scratch copies that are
+  // then added in thread order, each thread summing a disjoint range (deterministic).
+  a.grad_parts.resize(nt - 1);
+  const size_t np = p_.size();
+#pragma omp parallel num_threads(nt)
+  {
+    int t = omp_get_thread_num();
+    T* gb = p_.grad();
+    if (t > 0) {
+      a.grad_parts[t - 1].assign(np, T(0));
+      gb = a.grad_parts[t - 1].data();
+    }
+    backward_serial(a.parts[t], gs[t], straight_through, gb);
+#pragma omp barrier
+    size_t i0 = np * t / nt, i1 = np * (t + 1) / nt;
+    T* dst = p_.grad();
+    for (int j = 0; j < nt - 1; ++j) {
+      const T* src = a.grad_parts[j].data();
+      for (size_t i = i0; i < i1; ++i) dst[i] += src[i];
+    }
+  }
 }
 
 // ---------------------------------------------------------------------------------------
@@ -528,6 +652,12 @@ void PolicyT<T>::head_forward(const T* z, const T* w, int B, HeadCache<T>& c) co
 
 template <typename T>
 void PolicyT<T>::head_backward(const HeadCache<T>& c, const T* d_mu, const T* d_mean, T* dz) {
+  head_backward_impl(c, d_mu, d_mean, dz, p_.grad());
+}
+
+template <typename T>
+void PolicyT<T>::head_backward_impl(const HeadCache<T>& c, const T* d_mu, const T* d_mean, T* dz,
+                                    T* gb) const {
   const int B = c.B, E = cfg_.pref_embed, d1 = cfg_.head_hidden1, d2 = cfg_.head_hidden2;
   const int Z = cfg_.z_dim(), A = cfg_.act_dim(), K = cfg_.pref_dim;
   const bool film = cfg_.head == HeadKind::kFilm;
@@ -538,7 +668,7 @@ void PolicyT<T>::head_backward(const HeadCache<T>& c, const T* d_mu, const T* d_
     if (d_mean) dmu[i] += d_mean[i] * (T(1) - c.mean[i] * c.mean[i]);
   }
   std::vector<T> dr1(static_cast<size_t>(B) * d2, T(0)), dt1(dr1.size(), T(0));
-  linear_backward<T>(dr1.data(), G(out_.w), G(out_.b), dmu.data(), c.r1.data(), P(out_.w), B,
+  linear_backward<T>(dr1.data(), G(gb, out_.w), G(gb, out_.b), dmu.data(), c.r1.data(), P(out_.w), B,
                      d2, A);
   relu_backward<T>(dt1.data(), dr1.data(), c.t1.data(), dt1.size());
   std::vector<T> de(static_cast<size_t>(B) * E, T(0));
@@ -560,21 +690,21 @@ void PolicyT<T>::head_backward(const HeadCache<T>& c, const T* d_mu, const T* d_
         dfb[j] = dt[i] * h[i];
         dfb[d + j] = dt[i];
       }
-    linear_backward<T>(de.data(), G(fl.w), G(fl.b), df.data(), c.e.data(), P(fl.w), B, E, 2 * d);
+    linear_backward<T>(de.data(), G(gb, fl.w), G(gb, fl.b), df.data(), c.e.data(), P(fl.w), B, E, 2 * d);
   };
   std::vector<T> dh1, dh0;
   film_back(c.f1, film1_, c.h1, dt1, dh1, d2);
   std::vector<T> dr0(static_cast<size_t>(B) * d1, T(0)), dt0(dr0.size(), T(0));
-  linear_backward<T>(dr0.data(), G(fc1_.w), G(fc1_.b), dh1.data(), c.r0.data(), P(fc1_.w), B, d1,
+  linear_backward<T>(dr0.data(), G(gb, fc1_.w), G(gb, fc1_.b), dh1.data(), c.r0.data(), P(fc1_.w), B, d1,
                      d2);
   relu_backward<T>(dt0.data(), dr0.data(), c.t0.data(), dt0.size());
   film_back(c.f0, film0_, c.h0, dt0, dh0, d1);
   if (film) {
-    linear_backward<T>(dz, G(fc0_.w), G(fc0_.b), dh0.data(), c.z.data(), P(fc0_.w), B, Z, d1);
+    linear_backward<T>(dz, G(gb, fc0_.w), G(gb, fc0_.b), dh0.data(), c.z.data(), P(fc0_.w), B, Z, d1);
   } else {
     const int in0 = Z + E;
     std::vector<T> din(static_cast<size_t>(B) * in0, T(0));
-    linear_backward<T>(din.data(), G(fc0_.w), G(fc0_.b), dh0.data(), c.in0.data(), P(fc0_.w), B,
+    linear_backward<T>(din.data(), G(gb, fc0_.w), G(gb, fc0_.b), dh0.data(), c.in0.data(), P(fc0_.w), B,
                        in0, d1);
     for (int b = 0; b < B; ++b) {
       const T* src = din.data() + static_cast<size_t>(b) * in0;
@@ -584,10 +714,10 @@ void PolicyT<T>::head_backward(const HeadCache<T>& c, const T* d_mu, const T* d_
     }
   }
   std::vector<T> de1(static_cast<size_t>(B) * E, T(0)), de1p(de1.size(), T(0));
-  linear_backward<T>(de1.data(), G(pe2_.w), G(pe2_.b), de.data(), c.e1.data(), P(pe2_.w), B, E,
+  linear_backward<T>(de1.data(), G(gb, pe2_.w), G(gb, pe2_.b), de.data(), c.e1.data(), P(pe2_.w), B, E,
                      E);
   relu_backward<T>(de1p.data(), de1.data(), c.e1p.data(), de1p.size());
-  linear_backward<T>(static_cast<T*>(nullptr), G(pe1_.w), G(pe1_.b), de1p.data(), c.w.data(),
+  linear_backward<T>(static_cast<T*>(nullptr), G(gb, pe1_.w), G(gb, pe1_.b), de1p.data(), c.w.data(),
                      P(pe1_.w), B, K, E);
 }
 
@@ -595,30 +725,18 @@ void PolicyT<T>::head_backward(const HeadCache<T>& c, const T* d_mu, const T* d_
 // Backward
 
 template <typename T>
-void PolicyT<T>::backward(const Activations<T>& a, const OutputGrad<T>& g,
-                          bool straight_through) {
-  if (a.fastv) throw std::logic_error("Policy::backward: FastV ranking is evaluation-only");
+void PolicyT<T>::backward_serial(const Activations<T>& a, const OutputGrad<T>& g,
+                                 bool straight_through, T* gb) const {
   const int B = a.B, N = cfg_.num_visual(), D = cfg_.d_model, H = cfg_.chunk;
   const int NH = cfg_.num_heads, F = cfg_.mlp_ratio * D, Pd = cfg_.prune_dim;
-  const int A = cfg_.act_dim(), n = a.rows();
-  auto check = [&](const std::vector<T>& v, size_t sz, const char* what) {
-    if (!v.empty() && v.size() != sz)
-      throw std::invalid_argument(std::string("OutputGrad: wrong size of ") + what);
-  };
-  check(g.d_mean, static_cast<size_t>(B) * A, "d_mean");
-  check(g.d_mu, static_cast<size_t>(B) * A, "d_mu");
-  check(g.d_log_std, static_cast<size_t>(A), "d_log_std");
-  check(g.d_z, static_cast<size_t>(B) * H * D, "d_z");
-  if (!g.d_log_std.empty())
-    for (int i = 0; i < A; ++i) G(log_std_)[i] += g.d_log_std[i];
-
+  const int n = a.rows();
   // head -> dz (B*H, d)
   std::vector<T> dz(static_cast<size_t>(B) * H * D, T(0));
   if (!g.d_z.empty()) dz = g.d_z;
-  head_backward(a.head, g.d_mu.empty() ? nullptr : g.d_mu.data(),
-                g.d_mean.empty() ? nullptr : g.d_mean.data(), dz.data());
+  head_backward_impl(a.head, g.d_mu.empty() ? nullptr : g.d_mu.data(),
+                g.d_mean.empty() ? nullptr : g.d_mean.data(), dz.data(), gb);
   std::vector<T> dzq(dz.size(), T(0));
-  layernorm_backward<T>(dzq.data(), G(lnf_.g), G(lnf_.b), dz.data(), a.zq.data(),
+  layernorm_backward<T>(dzq.data(), G(gb, lnf_.g), G(gb, lnf_.b), dz.data(), a.zq.data(),
                         a.lnf_mean.data(), a.lnf_rstd.data(), P(lnf_.g), B * H, D);
   const size_t nd = static_cast<size_t>(n) * D;
   std::vector<T> dx(nd, T(0));
@@ -640,37 +758,34 @@ void PolicyT<T>::backward(const Activations<T>& a, const OutputGrad<T>& g,
     std::fill(dfcg.begin(), dfcg.end(), T(0));
     std::fill(dfc.begin(), dfc.end(), T(0));
     std::fill(dln.begin(), dln.end(), T(0));
-    linear_backward<T>(dfcg.data(), G(bk.fc2.w), G(bk.fc2.b), dx.data(), la.fch_gelu.data(),
+    linear_backward<T>(dfcg.data(), G(gb, bk.fc2.w), G(gb, bk.fc2.b), dx.data(), la.fch_gelu.data(),
                        P(bk.fc2.w), n, F, D);
     gelu_backward<T>(dfc.data(), dfcg.data(), la.fch.data(), dfc.size());
-    linear_backward<T>(dln.data(), G(bk.fc.w), G(bk.fc.b), dfc.data(), la.ln2.data(), P(bk.fc.w),
+    linear_backward<T>(dln.data(), G(gb, bk.fc.w), G(gb, bk.fc.b), dfc.data(), la.ln2.data(), P(bk.fc.w),
                        n, D, F);
-    layernorm_backward<T>(dx1.data(), G(bk.ln2.g), G(bk.ln2.b), dln.data(), la.x1.data(),
+    layernorm_backward<T>(dx1.data(), G(gb, bk.ln2.g), G(gb, bk.ln2.b), dln.data(), la.x1.data(),
                           la.ln2_mean.data(), la.ln2_rstd.data(), P(bk.ln2.g), n, D);
     // x1 = x + proj(attn(qkv(ln1(x))))
     dx = dx1;
     std::fill(datty.begin(), datty.end(), T(0));
     std::fill(dqkv.begin(), dqkv.end(), T(0));
     std::fill(dln.begin(), dln.end(), T(0));
-    linear_backward<T>(datty.data(), G(bk.proj.w), G(bk.proj.b), dx1.data(), la.atty.data(),
+    linear_backward<T>(datty.data(), G(gb, bk.proj.w), G(gb, bk.proj.b), dx1.data(), la.atty.data(),
                        P(bk.proj.w), n, D, D);
-#pragma omp parallel
-    {
-      std::vector<T> scratch(static_cast<size_t>(tmax) * tmax);
-#pragma omp for schedule(dynamic) collapse(2)
-      for (int b = 0; b < B; ++b)
-        for (int h = 0; h < NH; ++h) {
-          int t = a.seq_off[b + 1] - a.seq_off[b];
-          size_t r0 = a.seq_off[b];
-          attention_head_backward<T>(dqkv.data() + r0 * 3 * D, datty.data() + r0 * D,
-                                     la.qkv.data() + r0 * 3 * D,
-                                     la.att.data() + a.att_off[b] + static_cast<size_t>(h) * t * t,
-                                     t, D, NH, h, scratch.data());
-        }
-    }
-    linear_backward<T>(dln.data(), G(bk.qkv.w), G(bk.qkv.b), dqkv.data(), la.ln1.data(),
+    std::vector<T>& scratch = a.scratch;
+    scratch.resize(static_cast<size_t>(tmax) * tmax);
+    for (int b = 0; b < B; ++b)
+      for (int h = 0; h < NH; ++h) {
+        int t = a.seq_off[b + 1] - a.seq_off[b];
+        size_t r0 = a.seq_off[b];
+        attention_head_backward<T>(dqkv.data() + r0 * 3 * D, datty.data() + r0 * D,
+                                   la.qkv.data() + r0 * 3 * D,
+                                   la.att.data() + a.att_off[b] + static_cast<size_t>(h) * t * t,
+                                   t, D, NH, h, scratch.data());
+      }
+    linear_backward<T>(dln.data(), G(gb, bk.qkv.w), G(gb, bk.qkv.b), dqkv.data(), la.ln1.data(),
                        P(bk.qkv.w), n, D, 3 * D);
-    layernorm_backward<T>(dx.data(), G(bk.ln1.g), G(bk.ln1.b), dln.data(), xin,
+    layernorm_backward<T>(dx.data(), G(gb, bk.ln1.g), G(gb, bk.ln1.b), dln.data(), xin,
                           la.ln1_mean.data(), la.ln1_rstd.data(), P(bk.ln1.g), n, D);
   }
 
@@ -682,7 +797,7 @@ void PolicyT<T>::backward(const Activations<T>& a, const OutputGrad<T>& g,
   for (int b = 0; b < B; ++b) {
     int r = a.seq_off[b];
     auto drow = [&](int rr) { return dx.data() + static_cast<size_t>(rr) * D; };
-    for (int j = 0; j < D; ++j) G(bos_)[j] += drow(r)[j];
+    for (int j = 0; j < D; ++j) G(gb, bos_)[j] += drow(r)[j];
     ++r;
     for (int nn : a.kept[b]) {
       const T* d = drow(r++);
@@ -700,57 +815,35 @@ void PolicyT<T>::backward(const Activations<T>& a, const OutputGrad<T>& g,
       for (int j = 0; j < D; ++j) dinstr[static_cast<size_t>(i) * D + j] += d[j];
     }
     std::memcpy(dst.data() + static_cast<size_t>(b) * D, drow(r++), sizeof(T) * D);
-    for (int j = 0; j < H * D; ++j) G(query_)[j] += drow(r)[j];
+    for (int j = 0; j < H * D; ++j) G(gb, query_)[j] += drow(r)[j];
   }
-  linear_backward<T>(static_cast<T*>(nullptr), G(state_.w), G(state_.b), dst.data(),
+  linear_backward<T>(static_cast<T*>(nullptr), G(gb, state_.w), G(gb, state_.b), dst.data(),
                      a.state.data(), P(state_.w), B, cfg_.state_dim, D);
 
   // straight-through top-k and the scorer, per sample; scorer weight grads per thread
   const T tau = static_cast<T>(cfg_.prune_tau);
-  const size_t gw = static_cast<size_t>(Pd) * D;
-  const bool ste = straight_through;
-  if (ste) {
-    // per-thread partial gradients of W_q, W_k, gate, added in thread order (deterministic)
-    std::vector<std::vector<T>> part;
-#pragma omp parallel
-    {
-#pragma omp single
-      part.assign(omp_get_num_threads(), std::vector<T>(2 * gw + D + 1, T(0)));
-      T* gwq = part[omp_get_thread_num()].data();
-      T* gwk = gwq + gw;
-      T* gwg = gwk + gw;
-      T* gbg = gwg + D;
-      std::vector<T> ds(N);
-#pragma omp for schedule(static)
-      for (int b = 0; b < B; ++b) {
-        std::fill(ds.begin(), ds.end(), T(0));
-        ste_backward<T>(ds.data(), dm.data() + static_cast<size_t>(b) * N,
-                        a.soft.data() + static_cast<size_t>(b) * N, N, a.kcount[b], tau);
-        int L = a.instr_off[b + 1] - a.instr_off[b];
-        scorer_backward<T>(dinstr.data() + static_cast<size_t>(a.instr_off[b]) * D,
-                           dvis.data() + static_cast<size_t>(b) * N * D, gwq, gwk, gwg, gbg,
-                           ds.data(), a.scorer[b],
-                           a.instr.data() + static_cast<size_t>(a.instr_off[b]) * D,
-                           a.vis.data() + static_cast<size_t>(b) * N * D, P(wq_), P(wk_), P(wg_),
-                           L, N, D, Pd);
-      }
-    }
-    for (auto& pt : part) {
-      for (size_t i = 0; i < gw; ++i) {
-        G(wq_)[i] += pt[i];
-        G(wk_)[i] += pt[gw + i];
-      }
-      for (int j = 0; j < D; ++j) G(wg_)[j] += pt[2 * gw + j];
-      G(bg_)[0] += pt[2 * gw + D];
+  if (straight_through) {
+    std::vector<T> ds(N);
+    for (int b = 0; b < B; ++b) {
+      std::fill(ds.begin(), ds.end(), T(0));
+      ste_backward<T>(ds.data(), dm.data() + static_cast<size_t>(b) * N,
+                      a.soft.data() + static_cast<size_t>(b) * N, N, a.kcount[b], tau);
+      int L = a.instr_off[b + 1] - a.instr_off[b];
+      scorer_backward<T>(dinstr.data() + static_cast<size_t>(a.instr_off[b]) * D,
+                         dvis.data() + static_cast<size_t>(b) * N * D, G(gb, wq_), G(gb, wk_),
+                         G(gb, wg_), G(gb, bg_), ds.data(), a.scorer[b],
+                         a.instr.data() + static_cast<size_t>(a.instr_off[b]) * D,
+                         a.vis.data() + static_cast<size_t>(b) * N * D, P(wq_), P(wk_), P(wg_), L,
+                         N, D, Pd);
     }
   }
 
   // embeddings
   for (int i = 0; i < static_cast<int>(a.tok.size()); ++i) {
-    T* gt = G(tok_) + static_cast<size_t>(a.tok[i]) * D;
+    T* gt = G(gb, tok_) + static_cast<size_t>(a.tok[i]) * D;
     int b = static_cast<int>(std::upper_bound(a.instr_off.begin(), a.instr_off.end(), i) -
                              a.instr_off.begin()) - 1;
-    T* gp = G(ipos_) + static_cast<size_t>(i - a.instr_off[b]) * D;
+    T* gp = G(gb, ipos_) + static_cast<size_t>(i - a.instr_off[b]) * D;
     const T* d = dinstr.data() + static_cast<size_t>(i) * D;
     for (int j = 0; j < D; ++j) {
       gt[j] += d[j];
@@ -761,14 +854,14 @@ void PolicyT<T>::backward(const Activations<T>& a, const OutputGrad<T>& g,
   for (int bn = 0; bn < B * N; ++bn) {
     int nn = bn % N;
     const T* d = dvis.data() + static_cast<size_t>(bn) * D;
-    T* gp = G(pos_) + static_cast<size_t>(nn % Np) * D;
-    T* gv = G(view_) + static_cast<size_t>(nn / Np) * D;
+    T* gp = G(gb, pos_) + static_cast<size_t>(nn % Np) * D;
+    T* gv = G(gb, view_) + static_cast<size_t>(nn / Np) * D;
     for (int j = 0; j < D; ++j) {
       gp[j] += d[j];
       gv[j] += d[j];
     }
   }
-  linear_backward<T>(static_cast<T*>(nullptr), G(patch_.w), G(patch_.b), dvis.data(),
+  linear_backward<T>(static_cast<T*>(nullptr), G(gb, patch_.w), G(gb, patch_.b), dvis.data(),
                      a.patches.data(), P(patch_.w), B * N, cfg_.patch_dim(), D);
 }
 

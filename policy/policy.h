@@ -12,8 +12,9 @@
 //
 // Forward is const and writes everything backward needs into a caller-owned Activations,
 // so one PolicyT may serve many threads, each with its own Activations. backward() and
-// the optimiser touch the parameter gradients: one trainer thread at a time. Batches are
-// spread over the cores with OpenMP.
+// the optimiser touch the parameter gradients: one trainer thread at a time. A batch is
+// split into one sub-batch per OpenMP thread (omp_get_max_threads(), at most B); each
+// runs serially, and backward sums per-thread gradients in a fixed order.
 #pragma once
 #include <cstdint>
 #include <string>
@@ -124,6 +125,11 @@ struct Activations {
   HeadCache<T> head;
   double flops = 0;             // matmul FLOPs of the last forward (2 per multiply-add)
   int rows() const { return seq_off.empty() ? 0 : seq_off.back(); }
+  // Data-parallel split (top level only): sub-batch t covers samples [part_off[t], part_off[t+1])
+  std::vector<Activations<T>> parts;
+  std::vector<int> part_off;
+  mutable std::vector<std::vector<T>> grad_parts;  // per-thread gradient scratch (backward)
+  mutable std::vector<T> scratch;                  // attention backward scratch
 };
 
 // Outputs of a forward pass (all float regardless of T where the caller wants them).
@@ -193,6 +199,12 @@ class PolicyT {
   Lin add_lin(const std::string& name, int in, int out, bool bias = true);
   LN add_ln(const std::string& name, int d);
   void init(uint64_t seed);
+  void check_batch(const PolicyBatch& b) const;
+  void forward_serial(const PolicyBatch& b, Activations<T>& a) const;
+  void backward_serial(const Activations<T>& a, const OutputGrad<T>& g, bool straight_through,
+                       T* grad_base) const;
+  void head_backward_impl(const HeadCache<T>& c, const T* d_mu, const T* d_mean, T* dz,
+                          T* grad_base) const;
   void embed(const PolicyBatch& b, Activations<T>& a) const;
   void select_and_assemble(const PolicyBatch& b, Activations<T>& a,
                            const std::vector<PruneConfig>& pc) const;
@@ -201,7 +213,7 @@ class PolicyT {
   void fastv_forward(const PolicyBatch& b, Activations<T>& a,
                      const std::vector<PruneConfig>& pc) const;
   const T* P(size_t i) const { return p_.ptr(i); }
-  T* G(size_t i) { return p_.gptr(i); }
+  T* G(T* grad_base, size_t i) const { return grad_base + p_.slice(i).offset; }
 
   PolicyConfig cfg_;
   ParamBuffer<T> p_;

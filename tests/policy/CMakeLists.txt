@@ -2,3 +2,4 @@
 # reference (golden file in reference/, generator beside it), optimiser, checkpoints.
 sieve_add_test(policy_layers_test layers_test.cc LIBS sieve_policy)
 sieve_add_test(policy_model_test policy_test.cc LIBS sieve_policy)
+sieve_add_test(policy_reference_test reference_test.cc LIBS sieve_policy)

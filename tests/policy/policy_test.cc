@@ -274,7 +274,8 @@ TEST(PolicyHead, HeadOnlyPathMatchesFullForwardAndBackward) {
   HeadCache<double> hc;
   std::vector<double> w(b.pref.begin(), b.pref.end());
   pol.head_forward(o.z.data(), w.data(), 2, hc);
-  EXPECT_EQ(hc.mean, o.mean);
+  // equal up to roundoff: the full forward may split the batch across threads
+  for (size_t i = 0; i < o.mean.size(); ++i) EXPECT_NEAR(hc.mean[i], o.mean[i], 1e-14);
   // head-only gradient = the head part of the full gradient
   Rng rng(4);
   OutputGrad<double> g;
