@@ -2,6 +2,7 @@
 
 #include <omp.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 
@@ -16,18 +17,23 @@ double now_s() {
       .count();
 }
 
-// Median-free simple timing: repeat fn until min_seconds have passed; seconds per call.
+// Seconds per call: the best of 5 rounds, each repeating fn for min_seconds / 5 (at least
+// 2 calls). The minimum is the figure least disturbed by other work on a shared machine.
 template <typename F>
 double time_it(F&& fn, double min_seconds) {
   fn();  // warm-up (allocations, caches)
-  int n = 0;
-  double t0 = now_s(), t = t0;
-  do {
-    fn();
-    ++n;
-    t = now_s();
-  } while (t - t0 < min_seconds || n < 3);
-  return (t - t0) / n;
+  double best = 1e30;
+  for (int round = 0; round < 5; ++round) {
+    int n = 0;
+    double t0 = now_s(), t = t0;
+    do {
+      fn();
+      ++n;
+      t = now_s();
+    } while (t - t0 < min_seconds / 5 || n < 2);
+    best = std::min(best, (t - t0) / n);
+  }
+  return best;
 }
 
 }  // namespace

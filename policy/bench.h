@@ -13,7 +13,7 @@ struct ModelBenchOptions {
   PolicyConfig config;
   std::vector<double> keeps = {1.0, 0.7, 0.5, 0.45, 0.3};
   std::vector<int> batches = {1, 32};
-  double min_seconds = 0.5;  // per measurement (after one warm-up call)
+  double min_seconds = 0.5;  // per measurement: best of 5 rounds of min_seconds / 5
   int threads = 0;           // OpenMP threads; 0 = all available
   std::string instruction_words = "open the drawer carefully";  // token count is what matters
   uint64_t seed = 1;

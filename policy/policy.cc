@@ -739,14 +739,23 @@ void PolicyT<T>::backward_serial(const Activations<T>& a, const OutputGrad<T>& g
   layernorm_backward<T>(dzq.data(), G(gb, lnf_.g), G(gb, lnf_.b), dz.data(), a.zq.data(),
                         a.lnf_mean.data(), a.lnf_rstd.data(), P(lnf_.g), B * H, D);
   const size_t nd = static_cast<size_t>(n) * D;
-  std::vector<T> dx(nd, T(0));
+  // large buffers live in the (mutable) workspace: no page faults from fresh allocations
+  auto& W = a.work;
+  std::vector<T>& dx = W.dx;
+  dx.assign(nd, T(0));
   for (int b = 0; b < B; ++b)
     std::memcpy(dx.data() + static_cast<size_t>(a.seq_off[b + 1] - H) * D,
                 dzq.data() + static_cast<size_t>(b) * H * D, sizeof(T) * H * D);
 
   // transformer blocks in reverse; dx holds dL/d(output of block l)
-  std::vector<T> dx1(nd), dln(nd), dfcg(static_cast<size_t>(n) * F), dfc(dfcg.size()),
-      datty(nd), dqkv(3 * nd);
+  std::vector<T>&dx1 = W.dx1, &dln = W.dln, &dfcg = W.dfcg, &dfc = W.dfc, &datty = W.datty,
+                &dqkv = W.dqkv;
+  dx1.resize(nd);
+  dln.resize(nd);
+  dfcg.resize(static_cast<size_t>(n) * F);
+  dfc.resize(dfcg.size());
+  datty.resize(nd);
+  dqkv.resize(3 * nd);
   int tmax = 0;
   for (int b = 0; b < B; ++b) tmax = std::max(tmax, a.seq_off[b + 1] - a.seq_off[b]);
   for (int l = cfg_.num_layers - 1; l >= 0; --l) {
@@ -790,7 +799,8 @@ void PolicyT<T>::backward_serial(const Activations<T>& a, const OutputGrad<T>& g
   }
 
   // scatter dx0 into the token sources
-  std::vector<T> dvis(static_cast<size_t>(B) * N * D, T(0));
+  std::vector<T>& dvis = W.dvis;
+  dvis.assign(static_cast<size_t>(B) * N * D, T(0));
   std::vector<T> dinstr(a.instr.size(), T(0));
   std::vector<T> dst(static_cast<size_t>(B) * D, T(0));
   std::vector<T> dm(static_cast<size_t>(B) * N, T(0));

@@ -130,6 +130,10 @@ struct Activations {
   std::vector<int> part_off;
   mutable std::vector<std::vector<T>> grad_parts;  // per-thread gradient scratch (backward)
   mutable std::vector<T> scratch;                  // attention backward scratch
+  struct Work {
+    std::vector<T> dx, dx1, dln, dfcg, dfc, datty, dqkv, dvis;
+  };
+  mutable Work work;  // backward's large temporaries, kept between calls
 };
 
 // Outputs of a forward pass (all float regardless of T where the caller wants them).
