@@ -1,0 +1,66 @@
+// `sieve train bc|grpo|morl --config F --out RUN_DIR`: the learners. Each run saves its
+// config into the run folder, logs metrics as JSON lines and resumes after a kill.
+#include <nlohmann/json.hpp>
+
+#include <cstdio>
+
+#include "app/cli.h"
+#include "common/files.h"
+#include "learn/bc.h"
+
+namespace sieve::app {
+namespace {
+
+struct TrainArgs {
+  std::string config, out, demos;
+  long steps = -1, stop_at = -1;
+  bool quiet = false;
+};
+
+nlohmann::json load_config(const std::string& path) {
+  if (path.empty()) return nlohmann::json::object();
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(read_file(path));
+  } catch (const nlohmann::json::exception& e) {
+    throw UsageError("config '" + path + "' is not valid JSON: " + e.what());
+  } catch (const std::runtime_error& e) {
+    throw UsageError(e.what());
+  }
+  return j;
+}
+
+int run_bc(const TrainArgs& a) {
+  nlohmann::json j = load_config(a.config);
+  if (!a.demos.empty()) j["demos"] = a.demos;
+  if (a.steps > 0) j["steps"] = a.steps;
+  learn::BcConfig cfg;
+  try {
+    cfg = learn::BcConfig::from_json(j);
+  } catch (const std::invalid_argument& e) {
+    throw UsageError(e.what());
+  }
+  if (cfg.demos.empty()) throw UsageError("no demonstrations: set \"demos\" in the config or pass --demos DIR");
+  try {
+    std::string path = learn::train_bc(cfg, a.out, a.quiet, a.stop_at);
+    std::printf("wrote %s\n", path.c_str());
+  } catch (const learn::TrainingStopped& e) {
+    std::printf("%s (%s/last.ckpt)\n", e.what(), a.out.c_str());
+  }
+  return 0;
+}
+
+CommandRegistrar train_bc_reg("train bc", [](CLI::App& train) -> CommandFn {
+  auto a = std::make_shared<TrainArgs>();
+  auto* s = train.add_subcommand("bc", "stage I: behaviour cloning across keep ratios");
+  s->add_option("--config", a->config, "JSON config (see configs/bc_default.json)");
+  s->add_option("--out", a->out, "run folder (resumed if it holds a run)")->required();
+  s->add_option("--demos", a->demos, "folder of .demo files (overrides the config)");
+  s->add_option("--steps", a->steps, "optimiser steps (overrides the config)");
+  s->add_option("--stop-at", a->stop_at, "save and stop at this step (resume by running again)");
+  s->add_flag("--quiet", a->quiet, "no progress output");
+  return [a] { return run_bc(*a); };
+});
+
+}  // namespace
+}  // namespace sieve::app

@@ -1,0 +1,171 @@
+#include "learn/bc.h"
+
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+
+#include "common/files.h"
+#include "common/progress.h"
+#include "learn/config.h"
+#include "learn/dataset.h"
+#include "learn/eval.h"
+#include "learn/run_state.h"
+#include "policy/checkpoint.h"
+#include "policy/optim.h"
+
+namespace sieve::learn {
+
+BcConfig BcConfig::from_json(const nlohmann::json& j) {
+  check_keys(j, {"stage", "demos", "model", "steps", "batch", "lr", "min_lr", "warmup", "weight_decay",
+                 "grad_clip", "keep_lo", "keep_hi", "noise_sigma", "log_every", "ckpt_every",
+                 "eval_episodes", "eval_keep", "workers", "seed"},
+             "bc config");
+  BcConfig c;
+  try {
+    c.demos = j.value("demos", c.demos);
+    if (j.contains("model")) c.model = policy_config_from_json(j.at("model"));
+    c.steps = j.value("steps", c.steps);
+    c.batch = j.value("batch", c.batch);
+    c.lr = j.value("lr", c.lr);
+    c.min_lr = j.value("min_lr", c.min_lr);
+    c.warmup = j.value("warmup", c.warmup);
+    c.weight_decay = j.value("weight_decay", c.weight_decay);
+    c.grad_clip = j.value("grad_clip", c.grad_clip);
+    c.keep_lo = j.value("keep_lo", c.keep_lo);
+    c.keep_hi = j.value("keep_hi", c.keep_hi);
+    c.noise_sigma = j.value("noise_sigma", c.noise_sigma);
+    c.log_every = j.value("log_every", c.log_every);
+    c.ckpt_every = j.value("ckpt_every", c.ckpt_every);
+    c.eval_episodes = j.value("eval_episodes", c.eval_episodes);
+    c.eval_keep = j.value("eval_keep", c.eval_keep);
+    c.workers = j.value("workers", c.workers);
+    c.seed = j.value("seed", c.seed);
+  } catch (const nlohmann::json::exception& e) {
+    throw std::invalid_argument(std::string("bc config: ") + e.what());
+  }
+  if (c.steps < 1 || c.batch < 1) throw std::invalid_argument("bc config: steps and batch must be >= 1");
+  if (!(c.keep_lo > 0 && c.keep_lo <= c.keep_hi && c.keep_hi <= 1))
+    throw std::invalid_argument("bc config: need 0 < keep_lo <= keep_hi <= 1");
+  return c;
+}
+
+nlohmann::json BcConfig::to_json() const {
+  return {{"stage", "bc"},         {"demos", demos},
+          {"model", policy_config_to_json(model)},
+          {"steps", steps},        {"batch", batch},
+          {"lr", lr},              {"min_lr", min_lr},
+          {"warmup", warmup},      {"weight_decay", weight_decay},
+          {"grad_clip", grad_clip}, {"keep_lo", keep_lo},
+          {"keep_hi", keep_hi},    {"noise_sigma", noise_sigma},
+          {"log_every", log_every}, {"ckpt_every", ckpt_every},
+          {"eval_episodes", eval_episodes}, {"eval_keep", eval_keep},
+          {"workers", workers},    {"seed", seed}};
+}
+
+std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool quiet, long stop_at) {
+  BcConfig cfg = cfg_in;
+  make_dirs(run_dir);
+  DemoSet data = DemoSet::load_dir(cfg.demos);
+  policy::Tokenizer tok = task_tokenizer();
+  cfg.model.image_size = data.image_size;
+  cfg.model.vocab_size = std::max(cfg.model.vocab_size, tok.size());
+  cfg.model.validate();
+  spdlog::info("bc: {} episodes, {} steps of demonstrations, vocabulary {}", data.episodes.size(),
+               data.samples.size(), tok.size());
+
+  policy::Policy pol(cfg.model, cfg.seed);
+  policy::AdamWConfig ac;
+  ac.weight_decay = cfg.weight_decay;
+  policy::AdamW opt(pol.params(), ac);
+  RunState state(run_dir, cfg.to_json());
+  long start = state.resume(pol, opt);
+  if (start > 0) spdlog::info("bc: resuming at step {}", start);
+
+  policy::LrSchedule lr{policy::LrShape::kCosine, cfg.lr, cfg.min_lr, cfg.warmup, cfg.steps};
+  policy::Activations<float> act;
+  Progress bar("bc", cfg.steps - start, quiet);
+  auto t_last = std::chrono::steady_clock::now();
+  double loss_acc = 0;
+  int loss_n = 0;
+  for (long step = start; step < cfg.steps; ++step) {
+    // The batch of a step depends only on (seed, step): a resumed run sees the same data.
+    sim::Rng rng(cfg.seed * 1000003ull + static_cast<uint64_t>(step));
+    std::vector<int> ids(cfg.batch);
+    for (auto& i : ids) i = static_cast<int>(rng() % data.samples.size());
+    BcBatch b = make_bc_batch(data, ids, tok, cfg.model, rng, cfg.keep_lo, cfg.keep_hi, cfg.noise_sigma);
+    auto out = pol.forward(b.batch, act);
+    double msum = 0, loss = 0;
+    for (float m : b.mask) msum += m;
+    msum = std::max(1.0, msum);
+    policy::OutputGrad<float> g;
+    g.d_mean.resize(out.mean.size());
+    for (size_t i = 0; i < out.mean.size(); ++i) {
+      double d = (out.mean[i] - b.target[i]) * b.mask[i];
+      loss += d * d;
+      g.d_mean[i] = static_cast<float>(2 * d / msum);
+    }
+    loss /= msum;
+    pol.zero_grad();
+    pol.backward(act, g);
+    double gnorm = policy::clip_grad_norm(pol.params(), cfg.grad_clip);
+    double rate = lr.at(step);
+    opt.step(pol.params(), rate);
+    loss_acc += loss;
+    ++loss_n;
+    bar.tick(1, "loss " + std::to_string(loss).substr(0, 6));
+    if ((step + 1) % cfg.log_every == 0 || step + 1 == cfg.steps) {
+      auto now = std::chrono::steady_clock::now();
+      double sec = std::chrono::duration<double>(now - t_last).count();
+      t_last = now;
+      state.log({{"step", step + 1},
+                 {"loss", loss_acc / loss_n},
+                 {"lr", rate},
+                 {"grad_norm", gnorm},
+                 {"samples_per_s", loss_n * cfg.batch / std::max(1e-9, sec)}});
+      loss_acc = 0;
+      loss_n = 0;
+    }
+    if ((step + 1) % cfg.ckpt_every == 0 && step + 1 < cfg.steps) state.save(pol, opt, tok, step + 1);
+    if (stop_at > 0 && step + 1 == stop_at && step + 1 < cfg.steps) {
+      state.save(pol, opt, tok, step + 1);
+      bar.finish();
+      throw TrainingStopped("stopped at step " + std::to_string(stop_at) + "; run again to resume");
+    }
+  }
+  bar.finish();
+  state.save(pol, opt, tok, cfg.steps);
+
+  nlohmann::json manifest = {{"name", "sieve-policy"},
+                             {"stage", "bc"},
+                             {"config", cfg.to_json()},
+                             {"demonstrations", {{"episodes", data.episodes.size()}, {"steps", data.samples.size()}}}};
+  if (cfg.eval_episodes > 0) {
+    EvalGrid g;
+    for (const auto& ep : data.episodes)
+      if (std::find(g.tasks.begin(), g.tasks.end(), ep.task) == g.tasks.end()) g.tasks.push_back(ep.task);
+    g.keep_ratios = {cfg.eval_keep};
+    g.episodes = cfg.eval_episodes;
+    g.workers = cfg.workers;
+    Progress ebar("eval", static_cast<long>(g.total_episodes()), quiet);
+    auto rep = evaluate(pol, tok, g, {}, [&](const EvalEpisode&) { ebar.tick(); });
+    ebar.finish();
+    auto j = rep.to_json();
+    write_file_atomic(run_dir + "/eval.json", j.dump(2) + "\n");
+    int ok = 0, n = 0;
+    for (auto& c : rep.cells) {
+      ok += c.successes;
+      n += c.episodes;
+      spdlog::info("eval {:<20} {:>3}/{:<3} keep {:.2f}", c.task, c.successes, c.episodes, c.keep_ratio);
+    }
+    manifest["evaluation"] = {{"episodes", n}, {"successes", ok}, {"success_rate", n ? double(ok) / n : 0.0},
+                              {"keep_ratio", cfg.eval_keep}, {"seed", g.seed}, {"cells", j["cells"]}};
+    spdlog::info("eval: {}/{} = {:.1f}% at keep {:.2f}", ok, n, n ? 100.0 * ok / n : 0.0, cfg.eval_keep);
+  }
+  std::string final_path = run_dir + "/final.ckpt";
+  policy::save_checkpoint(final_path, pol, tok, manifest.dump());
+  return final_path;
+}
+
+}  // namespace sieve::learn

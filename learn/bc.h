@@ -1,0 +1,49 @@
+// Stage I: behaviour cloning on expert demonstrations (MSE on the action chunk, as MO-VLA),
+// with keep ratios drawn across the spectrum per sample so the pruner and the policy learn
+// together, and each demonstration's expert style given as the preference input.
+// A run directory holds config.json, metrics.jsonl (one JSON object per logged step),
+// last.ckpt (policy + AdamW state, written atomically every ckpt_every steps; a killed run
+// resumes from it), final.ckpt and eval.json.
+#pragma once
+#include <nlohmann/json.hpp>
+#include <stdexcept>
+#include <string>
+
+#include "policy/policy.h"
+
+namespace sieve::learn {
+
+struct BcConfig {
+  std::string demos;  // folder of .demo files
+  policy::PolicyConfig model;
+  long steps = 3000;
+  int batch = 32;
+  double lr = 1e-3, min_lr = 5e-5;
+  long warmup = 100;
+  double weight_decay = 0.01;
+  double grad_clip = 1.0;
+  double keep_lo = 0.25, keep_hi = 1.0;
+  double noise_sigma = 0.0;
+  int log_every = 25;
+  int ckpt_every = 200;
+  int eval_episodes = 10;   // per task at the end (keep 0.5, balanced preference); 0: skip
+  double eval_keep = 0.5;
+  int workers = 2;
+  uint64_t seed = 1;
+
+  static BcConfig from_json(const nlohmann::json& j);
+  nlohmann::json to_json() const;
+};
+
+// Thrown when a run stops at `stop_at` on purpose (last.ckpt saved; run again to resume).
+struct TrainingStopped : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+// Trains (or resumes) into run_dir. Returns the path of the final checkpoint. With
+// stop_at > 0 the run saves last.ckpt at that step and throws TrainingStopped (a planned
+// interruption: sessions with a time limit, resume tests).
+std::string train_bc(const BcConfig& cfg, const std::string& run_dir, bool quiet = false,
+                     long stop_at = -1);
+
+}  // namespace sieve::learn

@@ -1,0 +1,51 @@
+#include "learn/config.h"
+
+#include <algorithm>
+#include <stdexcept>
+
+namespace sieve::learn {
+
+void check_keys(const nlohmann::json& j, const std::vector<std::string>& allowed, const char* what) {
+  if (!j.is_object()) throw std::invalid_argument(std::string(what) + " must be a JSON object");
+  for (auto it = j.begin(); it != j.end(); ++it)
+    if (std::find(allowed.begin(), allowed.end(), it.key()) == allowed.end())
+      throw std::invalid_argument(std::string("unknown key '") + it.key() + "' in " + what);
+}
+
+#define SIEVE_POLICY_FIELDS(X)                                                              \
+  X(image_size) X(patch_size) X(num_views) X(d_model) X(num_layers) X(num_heads) X(mlp_ratio) \
+  X(vocab_size) X(max_instr_len) X(state_dim) X(action_dim) X(chunk) X(pref_dim) X(prune_dim) \
+  X(prune_tau) X(pref_embed) X(head_hidden1) X(head_hidden2) X(log_std_init) X(fastv_layer)
+
+policy::PolicyConfig policy_config_from_json(const nlohmann::json& j) {
+  std::vector<std::string> keys = {"head"};
+#define X(f) keys.push_back(#f);
+  SIEVE_POLICY_FIELDS(X)
+#undef X
+  check_keys(j, keys, "model config");
+  policy::PolicyConfig c;
+  try {
+#define X(f) c.f = j.value(#f, c.f);
+    SIEVE_POLICY_FIELDS(X)
+#undef X
+    std::string head = j.value("head", std::string("film"));
+    if (head == "film") c.head = policy::HeadKind::kFilm;
+    else if (head == "concat") c.head = policy::HeadKind::kConcat;
+    else throw std::invalid_argument("model head must be 'film' or 'concat', got '" + head + "'");
+  } catch (const nlohmann::json::exception& e) {
+    throw std::invalid_argument(std::string("model config: ") + e.what());
+  }
+  c.validate();
+  return c;
+}
+
+nlohmann::json policy_config_to_json(const policy::PolicyConfig& c) {
+  nlohmann::json j;
+#define X(f) j[#f] = c.f;
+  SIEVE_POLICY_FIELDS(X)
+#undef X
+  j["head"] = c.head == policy::HeadKind::kFilm ? "film" : "concat";
+  return j;
+}
+
+}  // namespace sieve::learn

@@ -1,0 +1,93 @@
+#include "learn/dataset.h"
+
+#include <algorithm>
+#include <filesystem>
+#include <stdexcept>
+
+namespace sieve::learn {
+
+policy::Tokenizer task_tokenizer() {
+  std::vector<std::string> all;
+  for (const auto& t : sim::all_task_names())
+    for (const auto& s : sim::make_task(t)->instructions()) all.push_back(s);
+  return policy::Tokenizer::build(all);
+}
+
+DemoSet DemoSet::load_dir(const std::string& dir, bool only_success) {
+  std::vector<std::string> files;
+  std::error_code ec;
+  for (const auto& e : std::filesystem::directory_iterator(dir, ec))
+    if (e.path().extension() == ".demo") files.push_back(e.path().string());
+  if (ec) throw std::runtime_error("cannot read demonstrations folder '" + dir + "': " + ec.message());
+  if (files.empty()) throw std::runtime_error("no .demo files in '" + dir + "' (record them with `sieve demos`)");
+  std::sort(files.begin(), files.end());
+  DemoSet set;
+  for (const auto& f : files)
+    for (auto& ep : sim::read_demo_file(f)) {
+      if (only_success && !ep.success) continue;
+      if (ep.image_size <= 0) throw std::runtime_error("'" + f + "' has no images");
+      if (set.image_size == 0) set.image_size = ep.image_size;
+      if (ep.image_size != set.image_size)
+        throw std::runtime_error("'" + f + "' has images of size " + std::to_string(ep.image_size) +
+                                 ", others " + std::to_string(set.image_size));
+      int id = static_cast<int>(set.episodes.size());
+      for (int t = 0; t < ep.length(); ++t) set.samples.push_back({id, t});
+      set.episodes.push_back(std::move(ep));
+    }
+  if (set.samples.empty()) throw std::runtime_error("no usable demonstration steps in '" + dir + "'");
+  return set;
+}
+
+std::array<float, 2> demo_preference(const sim::DemoEpisode& e) {
+  sim::ExpertParams p{e.expert_speed, e.expert_smoothness};
+  float w = static_cast<float>(sim::style_preference(p));
+  return {w, 1.0f - w};
+}
+
+BcBatch make_bc_batch(const DemoSet& data, const std::vector<int>& ids, const policy::Tokenizer& tok,
+                      const policy::PolicyConfig& cfg, sim::Rng& rng, double keep_lo,
+                      double keep_hi, double noise_sigma) {
+  if (cfg.image_size != data.image_size)
+    throw std::invalid_argument("policy image size " + std::to_string(cfg.image_size) +
+                                " != demonstration image size " + std::to_string(data.image_size));
+  const int B = static_cast<int>(ids.size()), S = data.image_size, H = cfg.chunk, A = cfg.action_dim;
+  const size_t px = static_cast<size_t>(S) * S * 3;
+  BcBatch out;
+  auto& b = out.batch;
+  b.batch = B;
+  b.images_u8.resize(static_cast<size_t>(B) * 2 * px);
+  b.tokens.resize(B);
+  b.state.resize(static_cast<size_t>(B) * cfg.state_dim);
+  b.pref.resize(static_cast<size_t>(B) * cfg.pref_dim);
+  b.prune.resize(B);
+  out.target.assign(static_cast<size_t>(B) * H * A, 0.f);
+  out.mask.assign(static_cast<size_t>(B) * H * A, 0.f);
+  for (int i = 0; i < B; ++i) {
+    const auto& ref = data.samples.at(ids[i]);
+    const auto& ep = data.episodes[ref.episode];
+    const int t = ref.t;
+    std::copy_n(ep.front.begin() + t * px, px, b.images_u8.begin() + (2 * i) * px);
+    std::copy_n(ep.wrist.begin() + t * px, px, b.images_u8.begin() + (2 * i + 1) * px);
+    b.tokens[i] = tok.encode(ep.instruction, cfg.max_instr_len);
+    for (int k = 0; k < cfg.state_dim; ++k) b.state[i * cfg.state_dim + k] = ep.state[4 * t + k];
+    auto w = demo_preference(ep);
+    b.pref[i * cfg.pref_dim + 0] = w[0];
+    b.pref[i * cfg.pref_dim + 1] = w[1];
+    auto& pc = b.prune[i];
+    pc.keep_ratio = sim::uniform(rng, keep_lo, keep_hi);
+    pc.noise = noise_sigma > 0;
+    pc.sigma = noise_sigma;
+    pc.seed = rng();
+    for (int h = 0; h < H; ++h) {
+      if (t + h >= ep.length()) break;
+      for (int k = 0; k < A; ++k) {
+        float a = ep.action[4 * (t + h) + k];
+        out.target[(static_cast<size_t>(i) * H + h) * A + k] = std::clamp(a, -0.98f, 0.98f);
+        out.mask[(static_cast<size_t>(i) * H + h) * A + k] = 1.f;
+      }
+    }
+  }
+  return out;
+}
+
+}  // namespace sieve::learn

@@ -1,0 +1,49 @@
+// Demonstrations as training data for the policy: loading a folder of .demo files, the
+// instruction vocabulary, and behaviour-cloning batches (observation -> action chunk).
+#pragma once
+#include <string>
+#include <vector>
+
+#include "policy/policy.h"
+#include "policy/tokenizer.h"
+#include "sim/demos.h"
+#include "sim/task.h"
+
+namespace sieve::learn {
+
+// The tokenizer over every instruction and paraphrase of every task (the vocabulary a
+// policy trained here knows).
+policy::Tokenizer task_tokenizer();
+
+struct DemoSet {
+  struct Ref {
+    int episode;
+    int t;
+  };
+  std::vector<sim::DemoEpisode> episodes;
+  std::vector<Ref> samples;  // every step of every episode
+  int image_size = 0;
+
+  // Loads every *.demo file in `dir` (sorted by name). Throws std::runtime_error if there
+  // are none or their image sizes differ. only_success keeps successful episodes only.
+  static DemoSet load_dir(const std::string& dir, bool only_success = true);
+};
+
+// Preference a demonstration shows: (w_eff, 1 - w_eff) from its expert style.
+std::array<float, 2> demo_preference(const sim::DemoEpisode& e);
+
+// One behaviour-cloning batch: policy inputs and the target chunk a_t .. a_{t+H-1}
+// (targets clipped to +-0.98 so tanh can reach them; steps past the episode end masked).
+struct BcBatch {
+  policy::PolicyBatch batch;
+  std::vector<float> target;  // (B, H*A)
+  std::vector<float> mask;    // (B, H*A) 1 or 0
+};
+
+// keep ratios are drawn per sample from U(keep_lo, keep_hi) ("across the spectrum");
+// noise_sigma > 0 adds the pruner's recorded-seed perturbation.
+BcBatch make_bc_batch(const DemoSet& data, const std::vector<int>& sample_ids,
+                      const policy::Tokenizer& tok, const policy::PolicyConfig& cfg, sim::Rng& rng,
+                      double keep_lo, double keep_hi, double noise_sigma = 0.0);
+
+}  // namespace sieve::learn

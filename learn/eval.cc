@@ -1,0 +1,264 @@
+#include "learn/eval.h"
+
+#include <atomic>
+#include <cmath>
+#include <map>
+#include <mutex>
+#include <sstream>
+#include <stdexcept>
+#include <thread>
+
+#include "learn/metrics.h"
+
+namespace sieve::learn {
+
+void EvalGrid::validate() const {
+  if (tasks.empty()) throw std::invalid_argument("evaluation grid has no tasks");
+  if (perturbations.empty() || keep_ratios.empty() || preferences.empty())
+    throw std::invalid_argument("evaluation grid needs at least one perturbation, keep ratio and preference");
+  if (episodes < 1) throw std::invalid_argument("episodes per cell must be >= 1");
+  for (double k : keep_ratios)
+    if (!(k > 0 && k <= 1)) throw std::invalid_argument("keep ratios must lie in (0, 1]");
+  for (const auto& p : preferences)
+    if (!(p.w[0] >= 0 && p.w[1] >= 0 && std::fabs(p.w[0] + p.w[1] - 1) < 1e-3))
+      throw std::invalid_argument("preference '" + p.label + "' must be two non-negative weights summing to 1");
+  for (const auto& t : tasks) sim::make_task(t);  // throws for unknown names
+}
+
+size_t EvalGrid::total_episodes() const {
+  return tasks.size() * perturbations.size() * keep_ratios.size() * preferences.size() *
+         static_cast<size_t>(episodes);
+}
+
+std::vector<EvalCell> grid_cells(const EvalGrid& g) {
+  std::vector<EvalCell> cells;
+  for (const auto& t : g.tasks)
+    for (const auto& p : g.perturbations)
+      for (double k : g.keep_ratios)
+        for (const auto& w : g.preferences) {
+          EvalCell c;
+          c.task = t;
+          c.perturbation = p.to_string();
+          c.keep_ratio = k;
+          c.preference = w;
+          cells.push_back(c);
+        }
+  return cells;
+}
+
+EvalReport summarize(const EvalGrid& g, const std::vector<EvalEpisode>& eps) {
+  EvalReport r;
+  r.cells = grid_cells(g);
+  std::vector<double> len(r.cells.size(), 0), kept(r.cells.size(), 0);
+  for (const auto& e : eps) {
+    auto& c = r.cells.at(e.cell);
+    c.episodes++;
+    c.successes += e.success;
+    c.returns[0] += e.returns[0];
+    c.returns[1] += e.returns[1];
+    len[e.cell] += e.length;
+    kept[e.cell] += e.mean_kept;
+  }
+  for (size_t i = 0; i < r.cells.size(); ++i) {
+    auto& c = r.cells[i];
+    if (c.episodes > 0) {
+      c.success_rate = static_cast<double>(c.successes) / c.episodes;
+      c.returns[0] /= c.episodes;
+      c.returns[1] /= c.episodes;
+      c.mean_length = len[i] / c.episodes;
+      c.mean_kept_tokens = kept[i] / c.episodes;
+    }
+    c.ci95 = wilson95(c.successes, c.episodes);
+  }
+  // Fronts: cells that differ only in preference.
+  const size_t np = g.preferences.size();
+  auto weights = equally_spaced_weights(2, 50);
+  for (size_t i = 0; i < r.cells.size(); i += np) {
+    EvalFront f;
+    f.task = r.cells[i].task;
+    f.perturbation = r.cells[i].perturbation;
+    f.keep_ratio = r.cells[i].keep_ratio;
+    std::vector<Point> pts;
+    for (size_t j = 0; j < np; ++j) {
+      const auto& c = r.cells[i + j];
+      if (c.episodes == 0) continue;
+      f.points.push_back(c.returns);
+      f.labels.push_back(c.preference.label);
+      pts.push_back({c.returns[0], c.returns[1]});
+    }
+    if (!pts.empty()) {
+      auto front = pareto_filter(pts);
+      f.hypervolume = hypervolume({kHvReference[0], kHvReference[1]}, front);
+      f.expected_utility = expected_utility(front, weights);
+    }
+    r.fronts.push_back(f);
+  }
+  return r;
+}
+
+EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, const EvalGrid& g,
+                    const std::vector<EvalEpisode>& done,
+                    const std::function<void(const EvalEpisode&)>& on_episode,
+                    const std::function<bool()>& should_stop) {
+  g.validate();
+  auto cells = grid_cells(g);
+  std::vector<char> finished(cells.size() * g.episodes, 0);
+  for (const auto& e : done)
+    if (e.cell < cells.size() && e.episode >= 0 && e.episode < g.episodes)
+      finished[e.cell * g.episodes + e.episode] = 1;
+  std::vector<size_t> todo;
+  for (size_t i = 0; i < finished.size(); ++i)
+    if (!finished[i]) todo.push_back(i);
+
+  std::vector<EvalEpisode> all = done;
+  std::mutex mu;
+  std::atomic<size_t> next{0};
+  std::atomic<bool> stop{false};
+  std::exception_ptr error;
+  auto worker = [&] {
+    try {
+      PolicyController ctl(policy, tok, PolicyRunConfig{});
+      std::map<std::string, std::unique_ptr<sim::Env>> envs;
+      while (!stop) {
+        if (should_stop && should_stop()) {
+          stop = true;
+          break;
+        }
+        size_t n = next++;
+        if (n >= todo.size()) break;
+        size_t idx = todo[n], ci = idx / g.episodes;
+        int ep = static_cast<int>(idx % g.episodes);
+        const auto& c = cells[ci];
+        auto& env = envs[c.task + "|" + c.perturbation];
+        if (!env) {
+          sim::EnvConfig ec;
+          ec.image_size = policy.config().image_size;
+          ec.perturb = sim::Perturbation::parse(c.perturbation);
+          env = std::make_unique<sim::Env>(c.task, ec);
+        }
+        PolicyRunConfig rc;
+        rc.keep_ratio = c.keep_ratio;
+        rc.preference = c.preference.w;
+        rc.exec_steps = g.exec_steps;
+        rc.ranking = g.ranking;
+        ctl.set_config(rc);
+        sim::EpisodeSpec spec;
+        spec.task = c.task;
+        spec.seed = g.seed + static_cast<uint64_t>(ep);
+        spec.perturb = sim::Perturbation::parse(c.perturbation);
+        auto res = sim::run_episode(*env, ctl, spec, false);
+        EvalEpisode e{ci, ep, res.success, res.length, res.returns, ctl.mean_kept()};
+        std::lock_guard<std::mutex> lock(mu);
+        all.push_back(e);
+        if (on_episode) on_episode(e);
+      }
+    } catch (...) {
+      std::lock_guard<std::mutex> lock(mu);
+      if (!error) error = std::current_exception();
+      stop = true;
+    }
+  };
+  int nw = std::max(1, std::min<int>(g.workers, static_cast<int>(todo.size())));
+  std::vector<std::thread> threads;
+  for (int i = 1; i < nw; ++i) threads.emplace_back(worker);
+  worker();
+  for (auto& t : threads) t.join();
+  if (error) std::rethrow_exception(error);
+  return summarize(g, all);
+}
+
+nlohmann::json EvalReport::to_json() const {
+  nlohmann::json j;
+  j["cells"] = nlohmann::json::array();
+  for (const auto& c : cells)
+    j["cells"].push_back({{"task", c.task},
+                          {"perturbation", c.perturbation},
+                          {"keep_ratio", c.keep_ratio},
+                          {"preference", {{"label", c.preference.label}, {"weights", c.preference.w}}},
+                          {"episodes", c.episodes},
+                          {"successes", c.successes},
+                          {"success_rate", c.success_rate},
+                          {"ci95", {c.ci95.first, c.ci95.second}},
+                          {"returns", {{"efficiency", c.returns[0]}, {"safety", c.returns[1]}}},
+                          {"mean_length", c.mean_length},
+                          {"mean_kept_tokens", c.mean_kept_tokens}});
+  j["fronts"] = nlohmann::json::array();
+  for (const auto& f : fronts) {
+    nlohmann::json pts = nlohmann::json::array();
+    for (size_t i = 0; i < f.points.size(); ++i)
+      pts.push_back({{"preference", f.labels[i]}, {"efficiency", f.points[i][0]}, {"safety", f.points[i][1]}});
+    j["fronts"].push_back({{"task", f.task},
+                           {"perturbation", f.perturbation},
+                           {"keep_ratio", f.keep_ratio},
+                           {"points", pts},
+                           {"hypervolume", f.hypervolume},
+                           {"expected_utility", f.expected_utility}});
+  }
+  j["hypervolume_reference"] = kHvReference;
+  j["expected_utility_weights"] = "50 equally spaced weights (1,0) .. (0,1)";
+  return j;
+}
+
+std::string EvalReport::markdown() const {
+  std::ostringstream o;
+  // Table 1 (PARL-VLA shape): success per task, columns = perturbation x keep ratio, averaged
+  // over preferences.
+  std::vector<std::pair<std::string, double>> cols;
+  std::vector<std::string> tasks;
+  std::map<std::tuple<std::string, std::string, double>, std::pair<int, int>> agg;
+  for (const auto& c : cells) {
+    std::pair<std::string, double> col{c.perturbation, c.keep_ratio};
+    if (std::find(cols.begin(), cols.end(), col) == cols.end()) cols.push_back(col);
+    if (std::find(tasks.begin(), tasks.end(), c.task) == tasks.end()) tasks.push_back(c.task);
+    auto& a = agg[{c.task, c.perturbation, c.keep_ratio}];
+    a.first += c.successes;
+    a.second += c.episodes;
+  }
+  char buf[128];
+  o << "### Success rate (%) by perturbation and keep ratio, with 95% Wilson intervals\n\n| task |";
+  for (auto& c : cols) {
+    std::snprintf(buf, sizeof buf, " %s ρ=%.2f |", c.first.c_str(), c.second);
+    o << buf;
+  }
+  o << "\n|---|";
+  for (size_t i = 0; i < cols.size(); ++i) o << "---|";
+  o << "\n";
+  std::vector<std::pair<int, int>> col_tot(cols.size(), {0, 0});
+  for (auto& t : tasks) {
+    o << "| " << t << " |";
+    for (size_t i = 0; i < cols.size(); ++i) {
+      auto a = agg[{t, cols[i].first, cols[i].second}];
+      col_tot[i].first += a.first;
+      col_tot[i].second += a.second;
+      auto ci = wilson95(a.first, a.second);
+      std::snprintf(buf, sizeof buf, " %.1f [%.0f, %.0f] |", a.second ? 100.0 * a.first / a.second : 0.0,
+                    100 * ci.first, 100 * ci.second);
+      o << buf;
+    }
+    o << "\n";
+  }
+  o << "| **average** |";
+  for (auto& t : col_tot) {
+    std::snprintf(buf, sizeof buf, " **%.1f** (%d/%d) |", t.second ? 100.0 * t.first / t.second : 0.0,
+                  t.first, t.second);
+    o << buf;
+  }
+  o << "\n\n";
+  // Table 2 (MO-VLA shape): per front, each preference's success and returns, HV and EU.
+  o << "### Preferences: success, mean returns (efficiency, safety), hypervolume (ref ("
+    << kHvReference[0] << ", " << kHvReference[1] << ")) and expected utility\n\n";
+  o << "| task | perturbation | ρ | preference | success % | R_eff | R_safe |\n|---|---|---|---|---|---|---|\n";
+  for (const auto& c : cells) {
+    std::snprintf(buf, sizeof buf, " %.2f | %s | %.1f | %.2f | %.2f |", c.keep_ratio,
+                  c.preference.label.c_str(), 100 * c.success_rate, c.returns[0], c.returns[1]);
+    o << "| " << c.task << " | " << c.perturbation << " |" << buf << "\n";
+  }
+  o << "\n| task | perturbation | ρ | hypervolume | expected utility |\n|---|---|---|---|---|\n";
+  for (const auto& f : fronts) {
+    std::snprintf(buf, sizeof buf, " %.2f | %.1f | %.3f |", f.keep_ratio, f.hypervolume, f.expected_utility);
+    o << "| " << f.task << " | " << f.perturbation << " |" << buf << "\n";
+  }
+  return o.str();
+}
+
+}  // namespace sieve::learn

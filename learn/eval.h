@@ -1,0 +1,94 @@
+// The evaluation grid: tasks x perturbations x keep ratios x preferences x episodes, run in
+// headless MuJoCo on N workers, with the papers' metrics — success with 95% Wilson
+// intervals, per-objective returns, and per (task, perturbation, keep) the Pareto front over
+// preferences with exact hypervolume and expected utility. One implementation, used by
+// `sieve eval` and the server's evaluation jobs.
+#pragma once
+#include <array>
+#include <functional>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "learn/controller.h"
+#include "sim/perturb.h"
+
+namespace sieve::learn {
+
+struct PreferenceSpec {
+  std::string label;  // e.g. "carefully" or "0.3,0.7"
+  std::array<float, 2> w{0.5f, 0.5f};
+};
+
+struct EvalGrid {
+  std::vector<std::string> tasks;
+  std::vector<sim::Perturbation> perturbations{sim::Perturbation{}};
+  std::vector<double> keep_ratios{1.0};
+  std::vector<PreferenceSpec> preferences{{"balanced", {0.5f, 0.5f}}};
+  int episodes = 10;
+  uint64_t seed = 1000000;  // episode i of a cell uses seed + i (held-out from demo seeds)
+  int workers = 2;
+  int exec_steps = 2;
+  policy::Ranking ranking = policy::Ranking::kLearned;
+  // Throws std::invalid_argument for an empty or inconsistent grid.
+  void validate() const;
+  size_t total_episodes() const;
+};
+
+// Reference point for hypervolume over (efficiency, safety) episode returns; worse than any
+// return the benchmark produces within its horizons.
+constexpr std::array<double, 2> kHvReference{-30.0, -30.0};
+
+struct EvalCell {
+  std::string task, perturbation;
+  double keep_ratio = 1;
+  PreferenceSpec preference;
+  int episodes = 0, successes = 0;
+  double success_rate = 0;
+  std::pair<double, double> ci95{0, 1};
+  std::array<double, 2> returns{};  // mean efficiency, safety
+  double mean_length = 0, mean_kept_tokens = 0;
+};
+
+struct EvalFront {
+  std::string task, perturbation;
+  double keep_ratio = 1;
+  std::vector<std::array<double, 2>> points;  // one per preference (mean returns)
+  std::vector<std::string> labels;
+  double hypervolume = 0, expected_utility = 0;
+};
+
+struct EvalReport {
+  std::vector<EvalCell> cells;
+  std::vector<EvalFront> fronts;
+  nlohmann::json to_json() const;
+  // Tables shaped like PARL-VLA Table 1 (success by perturbation x keep ratio) and MO-VLA
+  // Table 1 (per task: success and returns per preference, hypervolume, expected utility).
+  std::string markdown() const;
+};
+
+// One finished episode of the grid (for progress reporting and persistence).
+struct EvalEpisode {
+  size_t cell;     // index into the cells in grid order
+  int episode;     // 0-based within the cell
+  bool success;
+  int length;
+  std::array<double, 2> returns;
+  double mean_kept;
+};
+
+// The cell order: task-major, then perturbation, keep ratio, preference.
+std::vector<EvalCell> grid_cells(const EvalGrid& g);
+
+// Runs the grid. `done` lists episodes already finished (resumed jobs): they are not run
+// again. on_episode is called (serialised) as each new episode finishes; returning false
+// from should_stop (polled between episodes) stops early.
+EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, const EvalGrid& g,
+                    const std::vector<EvalEpisode>& done = {},
+                    const std::function<void(const EvalEpisode&)>& on_episode = {},
+                    const std::function<bool()>& should_stop = {});
+
+// Aggregates finished episodes into cells and fronts (also for partial results).
+EvalReport summarize(const EvalGrid& g, const std::vector<EvalEpisode>& episodes);
+
+}  // namespace sieve::learn

@@ -1,0 +1,195 @@
+// Learners and evaluation on a tiny model and a few recorded demonstrations: batches have
+// the right shapes and targets, a short BC run lowers its loss and resumes bit-exactly
+// after an interruption, the evaluation grid counts and aggregates correctly.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+
+#include "common/files.h"
+#include "learn/bc.h"
+#include "learn/dataset.h"
+#include "learn/eval.h"
+#include "policy/checkpoint.h"
+#include "sim/runner.h"
+
+namespace sieve::learn {
+namespace {
+
+policy::PolicyConfig tiny() {
+  policy::PolicyConfig c;
+  c.image_size = 16;
+  c.patch_size = 8;
+  c.d_model = 16;
+  c.num_layers = 1;
+  c.num_heads = 2;
+  c.prune_dim = 8;
+  c.pref_embed = 8;
+  c.head_hidden1 = 16;
+  c.head_hidden2 = 16;
+  c.vocab_size = 128;
+  return c;
+}
+
+// Records a few expert episodes at 16x16 into a fresh folder.
+std::string record_demos(const std::string& name) {
+  std::string dir = ::testing::TempDir() + "/" + name;
+  std::filesystem::remove_all(dir);
+  make_dirs(dir);
+  sim::RunOptions opt;
+  opt.record = true;
+  opt.image_size = 16;
+  std::vector<sim::EpisodeSpec> specs;
+  for (int i = 0; i < 2; ++i) {
+    sim::EpisodeSpec s;
+    s.task = "drawer-close";
+    s.seed = i;
+    s.expert = sim::expert_style(i == 0 ? 1.0 : 0.0);
+    specs.push_back(s);
+  }
+  auto res = sim::run_episodes(specs, [] { return std::make_unique<sim::ExpertController>(); }, opt);
+  std::vector<sim::DemoEpisode> eps;
+  for (auto& r : res) eps.push_back(r.trace);
+  sim::write_demo_file(dir + "/drawer-close.demo", eps);
+  return dir;
+}
+
+TEST(Dataset, BatchShapesTargetsAndPreferences) {
+  auto dir = record_demos("ds");
+  auto data = DemoSet::load_dir(dir);
+  ASSERT_EQ(data.episodes.size(), 2u);
+  EXPECT_EQ(data.image_size, 16);
+  auto tok = task_tokenizer();
+  EXPECT_NE(tok.id("drawer"), policy::Tokenizer::kUnk);
+  auto cfg = tiny();
+  sim::Rng rng(1);
+  int last = data.episodes[0].length() - 1;  // final step of episode 0: only one valid action
+  BcBatch b = make_bc_batch(data, {0, last}, tok, cfg, rng, 0.25, 1.0);
+  EXPECT_EQ(b.batch.batch, 2);
+  EXPECT_EQ(b.batch.images_u8.size(), 2u * 2 * 16 * 16 * 3);
+  EXPECT_EQ(b.target.size(), 2u * cfg.chunk * cfg.action_dim);
+  // sample 0: all H steps valid; sample 1: only the first
+  for (int k = 0; k < cfg.chunk * cfg.action_dim; ++k) EXPECT_EQ(b.mask[k], 1.f);
+  EXPECT_EQ(b.mask[cfg.chunk * cfg.action_dim + 0], 1.f);
+  EXPECT_EQ(b.mask[cfg.chunk * cfg.action_dim + cfg.action_dim], 0.f);
+  EXPECT_NEAR(b.target[0], std::clamp(data.episodes[0].action[0], -0.98f, 0.98f), 1e-7);
+  EXPECT_NEAR(b.batch.pref[0], 1.0, 1e-6);  // fast style -> efficiency weight 1
+  EXPECT_GE(b.batch.prune[0].keep_ratio, 0.25);
+  EXPECT_THROW(DemoSet::load_dir(::testing::TempDir() + "/nothing-here"), std::runtime_error);
+}
+
+TEST(Bc, LossFallsAndResumeIsExact) {
+  auto dir = record_demos("bc");
+  BcConfig cfg;
+  cfg.demos = dir;
+  cfg.model = tiny();
+  cfg.steps = 40;
+  cfg.batch = 8;
+  cfg.lr = 3e-3;
+  cfg.warmup = 2;
+  cfg.log_every = 10;
+  cfg.ckpt_every = 20;
+  cfg.eval_episodes = 1;
+  cfg.workers = 1;
+  std::string run = ::testing::TempDir() + "/bc_run";
+  std::filesystem::remove_all(run);
+  auto final_path = train_bc(cfg, run, true);
+  auto ck = policy::load_checkpoint(final_path);
+  auto meta = nlohmann::json::parse(ck.metadata);
+  EXPECT_EQ(meta.at("stage"), "bc");
+  EXPECT_TRUE(meta.contains("evaluation"));
+  std::vector<double> losses;
+  std::istringstream in(read_file(run + "/metrics.jsonl"));
+  std::string line;
+  while (std::getline(in, line)) losses.push_back(nlohmann::json::parse(line).at("loss").get<double>());
+  ASSERT_EQ(losses.size(), 4u);
+  EXPECT_LT(losses.back(), losses.front());
+
+  // A run stopped after its step-20 checkpoint and resumed reaches bit-identical weights.
+  BcConfig quiet_cfg = cfg;
+  quiet_cfg.eval_episodes = 0;
+  std::string ra = ::testing::TempDir() + "/bc_full", rb = ::testing::TempDir() + "/bc_resumed";
+  std::filesystem::remove_all(ra);
+  std::filesystem::remove_all(rb);
+  auto pa = policy::load_checkpoint(train_bc(quiet_cfg, ra, true)).make_policy();
+  EXPECT_THROW(train_bc(quiet_cfg, rb, true, 20), TrainingStopped);
+  EXPECT_TRUE(std::filesystem::exists(rb + "/last.ckpt"));
+  EXPECT_FALSE(std::filesystem::exists(rb + "/final.ckpt"));
+  auto pb = policy::load_checkpoint(train_bc(quiet_cfg, rb, true)).make_policy();
+  {
+    const auto &va = pa.params().values(), &vb = pb.params().values();
+    ASSERT_EQ(va.size(), vb.size());
+    size_t diff = 0;
+    double mx = 0;
+    for (size_t i = 0; i < va.size(); ++i)
+      if (va[i] != vb[i]) {
+        ++diff;
+        mx = std::max(mx, static_cast<double>(std::fabs(va[i] - vb[i])));
+      }
+    EXPECT_EQ(diff, 0u) << "max |diff| " << mx << " of " << va.size();
+    std::filesystem::remove_all(ra + "x");
+    auto pc = policy::load_checkpoint(train_bc(quiet_cfg, ra + "x", true)).make_policy();
+    EXPECT_EQ(pa.params().values(), pc.params().values()) << "two identical runs differ";
+  }
+  // A different configuration in the same folder is refused.
+  BcConfig other = quiet_cfg;
+  other.lr = 1e-4;
+  EXPECT_THROW(train_bc(other, rb, true), std::runtime_error);
+}
+
+TEST(Eval, GridCellsAndAggregation) {
+  EvalGrid g;
+  g.tasks = {"button-press", "hammer"};
+  g.keep_ratios = {0.5, 1.0};
+  g.preferences = {{"rapidly", {0.9f, 0.1f}}, {"carefully", {0.3f, 0.7f}}};
+  g.episodes = 3;
+  EXPECT_EQ(g.total_episodes(), 2u * 2 * 2 * 3);
+  auto cells = grid_cells(g);
+  ASSERT_EQ(cells.size(), 8u);
+  EXPECT_EQ(cells[1].preference.label, "carefully");
+  std::vector<EvalEpisode> eps = {{0, 0, true, 10, {5, -2}, 60}, {0, 1, false, 20, {1, -4}, 60},
+                                  {1, 0, true, 30, {2, -1}, 64}};
+  auto r = summarize(g, eps);
+  EXPECT_EQ(r.cells[0].episodes, 2);
+  EXPECT_EQ(r.cells[0].successes, 1);
+  EXPECT_DOUBLE_EQ(r.cells[0].returns[0], 3.0);
+  EXPECT_DOUBLE_EQ(r.cells[0].mean_length, 15.0);
+  ASSERT_EQ(r.fronts.size(), 4u);
+  ASSERT_EQ(r.fronts[0].points.size(), 2u);  // (3,-3) and (2,-1): neither dominates
+  EXPECT_NEAR(r.fronts[0].hypervolume, (3 + 30) * (-3 + 30) + (2 + 30) * (-1 + 3), 1e-9);
+  EXPECT_EQ(r.to_json()["cells"].size(), 8u);
+  EXPECT_NE(r.markdown().find("button-press"), std::string::npos);
+  EvalGrid bad = g;
+  bad.keep_ratios = {1.5};
+  EXPECT_THROW(bad.validate(), std::invalid_argument);
+  bad = g;
+  bad.tasks = {"nope"};
+  EXPECT_THROW(bad.validate(), std::invalid_argument);
+}
+
+TEST(Eval, RunsAnUntrainedPolicyAndResumes) {
+  auto cfg = tiny();
+  cfg.vocab_size = std::max(cfg.vocab_size, task_tokenizer().size());
+  policy::Policy p(cfg, 3);
+  auto tok = task_tokenizer();
+  EvalGrid g;
+  g.tasks = {"drawer-close"};
+  g.keep_ratios = {0.5};
+  g.episodes = 2;
+  g.workers = 2;
+  std::vector<EvalEpisode> seen;
+  // 16x16 policy on 16x16 renders
+  auto r = evaluate(p, tok, g, {}, [&](const EvalEpisode& e) { seen.push_back(e); });
+  EXPECT_EQ(seen.size(), 2u);
+  EXPECT_EQ(r.cells[0].episodes, 2);
+  EXPECT_NEAR(r.cells[0].mean_kept_tokens, 4.0, 1e-9);  // 8 patches, keep 0.5
+  // Resuming with one episode done runs only the other.
+  std::vector<EvalEpisode> again;
+  auto r2 = evaluate(p, tok, g, {seen[0]}, [&](const EvalEpisode& e) { again.push_back(e); });
+  ASSERT_EQ(again.size(), 1u);
+  EXPECT_NE(again[0].episode, seen[0].episode);
+  EXPECT_EQ(r2.cells[0].episodes, 2);
+  EXPECT_EQ(r2.cells[0].returns, r.cells[0].returns);  // deterministic policy and seeds
+}
+
+}  // namespace
+}  // namespace sieve::learn
