@@ -1,0 +1,27 @@
+# sieve_server: the REST policy server — route table over cpp-httplib, request parsing and
+# validation, image codecs, the batching inference engine, Prometheus metrics. Links the
+# policy (model), lang (preference parser) and OpenCV (image codecs); cpp-httplib is Debian's
+# compiled library found through pkg-config, OpenSSL only for SHA-256 of checkpoints.
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+find_package(OpenSSL REQUIRED COMPONENTS Crypto)
+add_library(sieve_server
+  image_codec.cc
+  metrics.cc
+  engine.cc
+  act.cc
+  server.cc)
+target_include_directories(sieve_server PUBLIC ${CMAKE_SOURCE_DIR})
+target_link_libraries(sieve_server
+  PUBLIC sieve_lang sieve_policy sieve_common nlohmann_json::nlohmann_json ${OpenCV_LIBS}
+         PkgConfig::HTTPLIB
+  PRIVATE OpenSSL::Crypto Threads::Threads)
+
+# libFuzzer target over request parsing and image decoding (clang only):
+#   CC=clang CXX=clang++ cmake -DSIEVE_FUZZ=ON ...; build sieve_fuzz_request
+option(SIEVE_FUZZ "Build the libFuzzer target over request parsing (needs clang)" OFF)
+if(SIEVE_FUZZ)
+  add_executable(sieve_fuzz_request fuzz_request.cc)
+  target_link_libraries(sieve_fuzz_request PRIVATE sieve_server)
+  target_compile_options(sieve_fuzz_request PRIVATE -fsanitize=fuzzer,address,undefined)
+  target_link_options(sieve_fuzz_request PRIVATE -fsanitize=fuzzer,address,undefined)
+endif()

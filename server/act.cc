@@ -1,0 +1,565 @@
+// Act requests: parsing, validation, engine input, answer, overlay; see act.h.
+#include "server/act.h"
+
+#include <cmath>
+#include <cstring>
+#include <opencv2/imgproc.hpp>
+#include <random>
+
+#include "server/api_error.h"
+#include "server/image_codec.h"
+
+namespace sieve::server {
+namespace {
+
+using nlohmann::json;
+
+const char* type_name(const json& j) { return j.type_name(); }
+
+[[noreturn]] void bad(const std::string& msg) { throw api_error(400, msg); }
+
+double get_number(const json& j, const std::string& field) {
+  if (!j.is_number()) bad("'" + field + "' must be a number, got " + type_name(j));
+  double v = j.get<double>();
+  if (!std::isfinite(v)) bad("'" + field + "' must be finite");
+  return v;
+}
+
+std::vector<double> get_numbers(const json& j, const std::string& field, size_t max_len = 64) {
+  if (!j.is_array()) bad("'" + field + "' must be an array of numbers, got " + type_name(j));
+  if (j.size() > max_len) bad("'" + field + "' has too many entries");
+  std::vector<double> v;
+  for (size_t i = 0; i < j.size(); ++i) v.push_back(get_number(j[i], field + "[" + std::to_string(i) + "]"));
+  return v;
+}
+
+std::vector<double> parse_preference(const json& j) {
+  if (j.is_array()) return get_numbers(j, "preference");
+  if (j.is_object()) {
+    std::vector<double> w;
+    for (auto& name : lang::objective_names()) {
+      if (!j.contains(name)) bad("'preference' object needs '" + name + "'");
+      w.push_back(get_number(j.at(name), "preference." + name));
+    }
+    for (auto& [k, v] : j.items())
+      if (std::find(lang::objective_names().begin(), lang::objective_names().end(), k) ==
+          lang::objective_names().end())
+        bad("'preference' has unknown objective '" + k + "'");
+    return w;
+  }
+  bad("'preference' must be an array [efficiency, safety] or an object, got " +
+      std::string(type_name(j)));
+}
+
+// A json-numpy array: returns (dtype, shape, raw bytes).
+struct NumpyArray {
+  std::string dtype;
+  std::vector<int> shape;
+  std::string bytes;
+};
+
+NumpyArray parse_numpy(const json& j, const std::string& field) {
+  NumpyArray a;
+  if (!j.at("__numpy__").is_string()) bad("'" + field + ".__numpy__' must be a base64 string");
+  if (!j.contains("dtype") || !j["dtype"].is_string()) bad("'" + field + ".dtype' must be a string");
+  if (!j.contains("shape") || !j["shape"].is_array()) bad("'" + field + ".shape' must be an array");
+  a.dtype = j["dtype"].get<std::string>();
+  for (auto& d : j["shape"]) {
+    if (!d.is_number_integer() || d.get<int64_t>() < 0 || d.get<int64_t>() > (1 << 20))
+      bad("'" + field + ".shape' must hold non-negative integers");
+    a.shape.push_back(static_cast<int>(d.get<int64_t>()));
+  }
+  a.bytes = base64_decode(j["__numpy__"].get<std::string>(), field);
+  return a;
+}
+
+// An image given as base64 PNG/JPEG, {"data", "shape", "dtype"} raw pixels, json-numpy,
+// or (OpenVLA clients that forgot json-numpy) nested lists of shape (H, W, 3).
+cv::Mat parse_image(const json& j, const std::string& field, const Limits& lim) {
+  if (j.is_string()) return decode_image(base64_decode(j.get<std::string>(), field), lim.max_image_side, field);
+  if (j.is_object()) {
+    std::string data;
+    std::vector<int> shape;
+    std::string dtype = "uint8";
+    if (j.contains("__numpy__")) {
+      auto a = parse_numpy(j, field);
+      data = std::move(a.bytes);
+      shape = a.shape;
+      dtype = a.dtype;
+    } else {
+      for (auto& [k, v] : j.items())
+        if (k != "data" && k != "shape" && k != "dtype") bad("'" + field + "' has unknown field '" + k + "'");
+      if (!j.contains("data") || !j["data"].is_string()) bad("'" + field + ".data' must be a base64 string");
+      if (!j.contains("shape") || !j["shape"].is_array()) bad("'" + field + ".shape' must be [h, w, 3]");
+      for (auto& d : j["shape"]) {
+        if (!d.is_number_integer()) bad("'" + field + ".shape' must hold integers");
+        int64_t v = d.get<int64_t>();
+        if (v <= 0 || v > (1 << 20)) bad("'" + field + ".shape' entries must be positive");
+        shape.push_back(static_cast<int>(v));
+      }
+      if (j.contains("dtype")) {
+        if (!j["dtype"].is_string()) bad("'" + field + ".dtype' must be a string");
+        dtype = j["dtype"].get<std::string>();
+      }
+      data = base64_decode(j["data"].get<std::string>(), field);
+    }
+    if (dtype != "uint8" && dtype != "|u1" && dtype != "u1")
+      throw api_error(422, field + ": images must be uint8, got dtype '" + dtype + "'");
+    if (shape.size() != 3) throw api_error(422, field + ": image shape must be [h, w, 3]");
+    return raw_image(data, shape[0], shape[1], shape[2], lim.max_image_side, field);
+  }
+  if (j.is_array()) {
+    const int h = static_cast<int>(j.size());
+    if (h == 0 || !j[0].is_array()) bad("'" + field + "' as nested lists must be (H, W, 3)");
+    const int w = static_cast<int>(j[0].size());
+    if (h > lim.max_image_side || w > lim.max_image_side)
+      throw api_error(422, field + ": image larger than the limit of " +
+                               std::to_string(lim.max_image_side) + " pixels a side");
+    cv::Mat m(h, std::max(w, 1), CV_8UC3);
+    for (int y = 0; y < h; ++y) {
+      if (!j[y].is_array() || static_cast<int>(j[y].size()) != w) bad("'" + field + "': ragged rows");
+      for (int x = 0; x < w; ++x) {
+        const json& px = j[y][x];
+        if (!px.is_array() || px.size() != 3) bad("'" + field + "': pixels must be [r, g, b]");
+        for (int c = 0; c < 3; ++c) {
+          if (!px[c].is_number_integer() || px[c].get<int64_t>() < 0 || px[c].get<int64_t>() > 255)
+            bad("'" + field + "': pixel values must be integers in 0..255");
+          m.at<cv::Vec3b>(y, x)[c] = static_cast<uint8_t>(px[c].get<int>());
+        }
+      }
+    }
+    return m;
+  }
+  bad("'" + field + "' must be a base64 PNG/JPEG string or {data, shape, dtype}, got " +
+      std::string(type_name(j)));
+}
+
+std::string get_string(const json& j, const std::string& field) {
+  if (!j.is_string()) bad("'" + field + "' must be a string, got " + type_name(j));
+  return j.get<std::string>();
+}
+
+void check_instruction(const std::string& s, const Limits& lim) {
+  if (s.size() > lim.max_instruction)
+    bad("'instruction' is " + std::to_string(s.size()) + " bytes; the limit is " +
+        std::to_string(lim.max_instruction));
+}
+
+json parse_body(const std::string& body) {
+  try {
+    return json::parse(body);
+  } catch (const json::parse_error& e) {
+    bad(std::string("malformed JSON: ") + e.what());
+  }
+}
+
+double parse_text_number(const std::string& s, const std::string& field) {
+  const char* b = s.c_str();
+  char* e = nullptr;
+  double v = std::strtod(b, &e);
+  while (e && *e && std::isspace(static_cast<unsigned char>(*e))) ++e;
+  if (e == b || (e && *e)) bad("'" + field + "' must be a number, got '" + s.substr(0, 40) + "'");
+  if (!std::isfinite(v)) bad("'" + field + "' must be finite");
+  return v;
+}
+
+std::vector<double> parse_text_numbers(const std::string& s, const std::string& field) {
+  std::string t = s;
+  // Accept "[a, b]" (JSON) or "a,b" / "a b".
+  for (char& c : t)
+    if (c == '[' || c == ']' || c == ',') c = ' ';
+  std::vector<double> v;
+  size_t i = 0;
+  while (i < t.size()) {
+    while (i < t.size() && std::isspace(static_cast<unsigned char>(t[i]))) ++i;
+    if (i >= t.size()) break;
+    size_t j = i;
+    while (j < t.size() && !std::isspace(static_cast<unsigned char>(t[j]))) ++j;
+    v.push_back(parse_text_number(t.substr(i, j - i), field));
+    if (v.size() > 64) bad("'" + field + "' has too many entries");
+    i = j;
+  }
+  return v;
+}
+
+bool parse_text_bool(const std::string& s, const std::string& field) {
+  if (s == "true" || s == "1" || s == "yes" || s == "on") return true;
+  if (s == "false" || s == "0" || s == "no" || s == "off") return false;
+  bad("'" + field + "' must be true or false");
+}
+
+void set_keep_ratio(ActRequest& r, double v) {
+  if (!(v > 0 && v <= 1)) bad("'keep_ratio' must be in (0, 1]");
+  r.keep_ratio = v;
+}
+void set_keep_tokens(ActRequest& r, double v) {
+  if (v != std::floor(v) || v < 1 || v > 1e6) bad("'keep_tokens' must be a positive integer");
+  r.keep_tokens = static_cast<int>(v);
+}
+void set_budget(ActRequest& r, double v) {
+  if (!(v > 0) || v > 1e6) bad("'latency_budget_ms' must be a positive number of milliseconds");
+  r.latency_budget_ms = v;
+}
+void set_request_id(ActRequest& r, const std::string& s) {
+  if (s.size() > 128) bad("'request_id' is longer than 128 bytes");
+  for (unsigned char c : s)
+    if (c < 0x20 || c == 0x7F) bad("'request_id' must not contain control characters");
+  r.request_id = s;
+}
+
+}  // namespace
+
+std::vector<std::string> camera_names(const policy::PolicyConfig& cfg) {
+  if (cfg.num_views == 2) return {"front", "wrist"};
+  if (cfg.num_views == 1) return {"front"};
+  std::vector<std::string> v;
+  for (int i = 0; i < cfg.num_views; ++i) v.push_back("view" + std::to_string(i));
+  return v;
+}
+
+ActRequest parse_act_json(const std::string& body, const Limits& lim) {
+  json j = parse_body(body);
+  if (!j.is_object()) bad("the body must be a JSON object, got " + std::string(type_name(j)));
+  ActRequest r;
+  static const std::vector<std::string> known = {
+      "instruction", "images", "state", "preference", "keep_ratio", "keep_tokens",
+      "latency_budget_ms", "seed", "deterministic", "request_id", "resize"};
+  for (auto& [k, v] : j.items())
+    if (std::find(known.begin(), known.end(), k) == known.end()) bad("unknown field '" + k + "'");
+  if (!j.contains("instruction")) bad("'instruction' is required");
+  r.instruction = get_string(j["instruction"], "instruction");
+  check_instruction(r.instruction, lim);
+  if (!j.contains("images")) bad("'images' is required: an object camera -> image");
+  const json& im = j["images"];
+  if (!im.is_object()) bad("'images' must be an object camera -> image, got " + std::string(type_name(im)));
+  if (im.size() > 16) bad("'images' has too many cameras");
+  for (auto& [cam, v] : im.items()) r.images[cam] = parse_image(v, "images." + cam, lim);
+  if (j.contains("state")) r.state = get_numbers(j["state"], "state");
+  if (j.contains("preference") && !j["preference"].is_null()) r.preference = parse_preference(j["preference"]);
+  if (j.contains("keep_ratio")) set_keep_ratio(r, get_number(j["keep_ratio"], "keep_ratio"));
+  if (j.contains("keep_tokens")) {
+    if (!j["keep_tokens"].is_number_integer()) bad("'keep_tokens' must be an integer");
+    set_keep_tokens(r, get_number(j["keep_tokens"], "keep_tokens"));
+  }
+  if (j.contains("latency_budget_ms")) set_budget(r, get_number(j["latency_budget_ms"], "latency_budget_ms"));
+  if (j.contains("seed")) {
+    if (!j["seed"].is_number_unsigned()) bad("'seed' must be a non-negative integer");
+    r.seed = j["seed"].get<uint64_t>();
+  }
+  if (j.contains("deterministic")) {
+    if (!j["deterministic"].is_boolean()) bad("'deterministic' must be a boolean");
+    r.deterministic = j["deterministic"].get<bool>();
+  }
+  if (j.contains("resize")) {
+    if (!j["resize"].is_boolean()) bad("'resize' must be a boolean");
+    r.resize = j["resize"].get<bool>();
+  }
+  if (j.contains("request_id")) set_request_id(r, get_string(j["request_id"], "request_id"));
+  return r;
+}
+
+ActRequest parse_act_multipart(const std::vector<FormPart>& parts, const Limits& lim) {
+  ActRequest r;
+  bool have_instruction = false;
+  for (auto& p : parts) {
+    const std::string& n = p.name;
+    if (!p.filename.empty() || n == "front" || n == "wrist" || n.rfind("view", 0) == 0 ||
+        n.rfind("images.", 0) == 0) {
+      std::string cam = n.rfind("images.", 0) == 0 ? n.substr(7) : n;
+      if (cam.empty()) bad("an image part needs a camera name");
+      if (r.images.count(cam)) bad("camera '" + cam + "' given twice");
+      r.images[cam] = decode_image(p.content, lim.max_image_side, cam);
+    } else if (n == "instruction") {
+      r.instruction = p.content;
+      check_instruction(r.instruction, lim);
+      have_instruction = true;
+    } else if (n == "state") {
+      r.state = parse_text_numbers(p.content, "state");
+    } else if (n == "preference") {
+      r.preference = parse_text_numbers(p.content, "preference");
+    } else if (n == "keep_ratio") {
+      set_keep_ratio(r, parse_text_number(p.content, n));
+    } else if (n == "keep_tokens") {
+      set_keep_tokens(r, parse_text_number(p.content, n));
+    } else if (n == "latency_budget_ms") {
+      set_budget(r, parse_text_number(p.content, n));
+    } else if (n == "seed") {
+      double v = parse_text_number(p.content, n);
+      if (v < 0 || v != std::floor(v) || v > 9.007199254740992e15) bad("'seed' must be a non-negative integer");
+      r.seed = static_cast<uint64_t>(v);
+    } else if (n == "deterministic") {
+      r.deterministic = parse_text_bool(p.content, n);
+    } else if (n == "resize") {
+      r.resize = parse_text_bool(p.content, n);
+    } else if (n == "request_id") {
+      set_request_id(r, p.content);
+    } else {
+      bad("unknown form field '" + n + "'");
+    }
+  }
+  if (!have_instruction) bad("'instruction' is required");
+  return r;
+}
+
+ActRequest parse_act_openvla(const std::string& body, const Limits& lim, bool* double_encoded,
+                             bool* return_chunk) {
+  json j = parse_body(body);
+  *double_encoded = false;
+  *return_chunk = false;
+  if (j.is_object() && j.contains("encoded")) {
+    if (j.size() != 1) bad("a double-encoded body must have 'encoded' as its only key");
+    if (!j["encoded"].is_string()) bad("'encoded' must be a JSON string");
+    j = parse_body(j["encoded"].get<std::string>());
+    *double_encoded = true;
+  }
+  if (!j.is_object()) bad("the body must be a JSON object");
+  ActRequest r;
+  r.resize = true;
+  for (auto& [k, v] : j.items()) {
+    if (k == "image" || k == "full_image") {
+      r.images["front"] = parse_image(v, k, lim);
+    } else if (k.find("wrist") != std::string::npos) {
+      if (r.images.count("wrist")) bad("more than one wrist image");
+      r.images["wrist"] = parse_image(v, k, lim);
+    } else if (k == "instruction") {
+      r.instruction = get_string(v, k);
+      check_instruction(r.instruction, lim);
+    } else if (k == "state" || k == "proprio") {
+      if (v.is_object() && v.contains("__numpy__")) {
+        auto a = parse_numpy(v, k);
+        std::vector<double> s;
+        if (a.dtype == "<f4" || a.dtype == "float32") {
+          if (a.bytes.size() % 4) bad("'" + k + "': bytes do not match dtype");
+          for (size_t i = 0; i < a.bytes.size(); i += 4) {
+            float f;
+            std::memcpy(&f, a.bytes.data() + i, 4);
+            s.push_back(f);
+          }
+        } else if (a.dtype == "<f8" || a.dtype == "float64") {
+          if (a.bytes.size() % 8) bad("'" + k + "': bytes do not match dtype");
+          for (size_t i = 0; i < a.bytes.size(); i += 8) {
+            double d;
+            std::memcpy(&d, a.bytes.data() + i, 8);
+            s.push_back(d);
+          }
+        } else {
+          bad("'" + k + "': dtype must be <f4 or <f8");
+        }
+        for (double d : s)
+          if (!std::isfinite(d)) bad("'" + k + "' must be finite");
+        r.state = s;
+      } else {
+        r.state = get_numbers(v, k);
+      }
+    } else if (k == "unnorm_key") {
+      if (!v.is_string() && !v.is_null()) bad("'unnorm_key' must be a string");
+    } else if (k == "return_chunk") {
+      if (!v.is_boolean()) bad("'return_chunk' must be a boolean");
+      *return_chunk = v.get<bool>();
+    } else if (k == "preference") {
+      r.preference = parse_preference(v);
+    } else if (k == "keep_ratio") {
+      set_keep_ratio(r, get_number(v, k));
+    } else {
+      bad("unknown field '" + k + "'");
+    }
+  }
+  if (!j.contains("instruction")) bad("'instruction' is required");
+  if (r.images.empty()) bad("'image' is required");
+  return r;
+}
+
+json numpy_json(const std::vector<float>& data, const std::vector<int>& shape) {
+  std::string bytes(data.size() * 4, '\0');
+  std::memcpy(bytes.data(), data.data(), bytes.size());  // little-endian host
+  return json{{"__numpy__", base64_encode(bytes)}, {"dtype", "<f4"}, {"shape", shape}};
+}
+
+InferInput make_input(const ActRequest& r, const Engine& engine, const lang::PreferenceParser& parser,
+                      double default_keep, Resolved* res) {
+  const auto& cfg = engine.model().policy.config();
+  const auto cams = camera_names(cfg);
+  const int S = cfg.image_size;
+  InferInput in;
+  // Instruction and preference.
+  if (r.instruction.find_first_not_of(" \t\r\n") == std::string::npos)
+    bad("'instruction' must not be empty");
+  try {
+    res->command = parser.parse(r.instruction, r.preference);
+  } catch (const lang::ParseError& e) {
+    bad(e.what());
+  }
+  if (res->command.instruction.empty())
+    bad("'instruction' has no task words once the preference words are removed");
+  in.tokens = engine.model().tokenizer.encode(res->command.instruction, cfg.max_instr_len);
+  int unknown = 0;
+  for (auto t : in.tokens) unknown += t == policy::Tokenizer::kUnk;
+  if (unknown) res->warnings.push_back(std::to_string(unknown) + " instruction word(s) are not in the model's vocabulary");
+  if (static_cast<int>(res->command.weights.size()) != cfg.pref_dim)
+    throw api_error(422, "the model has " + std::to_string(cfg.pref_dim) + " objectives");
+  for (double w : res->command.weights) in.pref.push_back(static_cast<float>(w));
+  // Images: every camera known and of the model's size (or resized on request).
+  if (r.images.empty()) bad("'images' must hold at least one camera");
+  in.images.assign(static_cast<size_t>(cfg.num_views) * S * S * 3, 0);
+  for (auto& [cam, m] : r.images) {
+    auto it = std::find(cams.begin(), cams.end(), cam);
+    if (it == cams.end()) {
+      std::string list;
+      for (auto& c : cams) list += (list.empty() ? "" : ", ") + c;
+      throw api_error(422, "unknown camera '" + cam + "'; this model has: " + list);
+    }
+    cv::Mat img = m;
+    if (img.rows != S || img.cols != S) {
+      if (!r.resize)
+        throw api_error(422, "images." + cam + " is " + std::to_string(img.cols) + "x" +
+                                 std::to_string(img.rows) + "; the model takes " +
+                                 std::to_string(S) + "x" + std::to_string(S) +
+                                 " (send \"resize\": true to resize on the server)");
+      cv::resize(m, img, cv::Size(S, S), 0, 0, cv::INTER_AREA);
+    }
+    if (!img.isContinuous()) img = img.clone();
+    size_t v = static_cast<size_t>(it - cams.begin());
+    std::memcpy(in.images.data() + v * S * S * 3, img.data, static_cast<size_t>(S) * S * 3);
+  }
+  for (auto& c : cams)
+    if (!r.images.count(c)) res->warnings.push_back("camera '" + c + "' missing: filled with zeros");
+  // State.
+  if (r.state) {
+    if (static_cast<int>(r.state->size()) != cfg.state_dim)
+      throw api_error(422, "'state' must have " + std::to_string(cfg.state_dim) + " entries, got " +
+                               std::to_string(r.state->size()));
+    for (double s : *r.state) in.state.push_back(static_cast<float>(s));
+  } else {
+    in.state.assign(cfg.state_dim, 0.f);
+    res->warnings.push_back("no 'state': zeros used");
+  }
+  // Pruning budget.
+  const int N = cfg.num_visual();
+  res->total_tokens = N;
+  if (r.keep_ratio && r.keep_tokens) bad("give 'keep_ratio' or 'keep_tokens', not both");
+  int k_req;
+  if (r.keep_tokens) {
+    if (*r.keep_tokens > N) bad("'keep_tokens' must be at most " + std::to_string(N));
+    k_req = *r.keep_tokens;
+    res->budget_source = "keep_tokens";
+  } else {
+    policy::PruneConfig pc;
+    pc.keep_ratio = r.keep_ratio ? *r.keep_ratio : default_keep;
+    k_req = pc.resolve_k(N);
+    res->budget_source = r.keep_ratio ? "keep_ratio" : "default";
+  }
+  if (r.latency_budget_ms) {
+    bool met = true;
+    int kb = engine.choose_k(*r.latency_budget_ms, N, &met);
+    if ((!r.keep_ratio && !r.keep_tokens) || kb < k_req) {
+      k_req = kb;
+      res->budget_source = "latency_budget";
+    }
+    res->budget_met = met;
+    if (!met) res->warnings.push_back("latency_budget_ms is below the fastest measured forward; k = 1");
+  }
+  in.prune.k = k_req;
+  res->k = k_req;
+  // Seed: given, or drawn (and reported so the request can be replayed).
+  if (r.seed) {
+    res->seed = *r.seed;
+  } else {
+    static std::atomic<uint64_t> counter{std::random_device{}()};
+    res->seed = (counter.fetch_add(0x9E3779B97F4A7C15ull) >> 11);
+  }
+  in.seed = res->seed;
+  in.prune.seed = res->seed;
+  in.prune.noise = false;
+  in.deterministic = r.deterministic;
+  return in;
+}
+
+json act_response(const ActRequest& r, const Resolved& res, const InferOutput& out,
+                  const Engine& engine, const Timing& t) {
+  const auto& cfg = engine.model().policy.config();
+  const int H = cfg.chunk, A = cfg.action_dim;
+  json actions = json::array();
+  for (int h = 0; h < H; ++h) {
+    json step = json::array();
+    for (int a = 0; a < A; ++a) step.push_back(out.actions[h * A + a]);
+    actions.push_back(step);
+  }
+  json matches = json::array();
+  for (auto& m : res.command.matches)
+    matches.push_back({{"text", m.text}, {"word", m.word}, {"canonical", m.canonical},
+                       {"modifiers", m.modifiers}, {"edit_distance", m.edit_distance},
+                       {"efficiency", m.efficiency}, {"span", {m.begin, m.end}}});
+  json weights = json::object();
+  for (size_t i = 0; i < lang::objective_names().size() && i < res.command.weights.size(); ++i)
+    weights[lang::objective_names()[i]] = res.command.weights[i];
+  // Per camera: local kept indices and the patch mask grid (rows top first).
+  const auto cams = camera_names(cfg);
+  const int P = cfg.patches_per_view(), side = cfg.patches_per_side();
+  json cameras = json::object();
+  for (size_t v = 0; v < cams.size(); ++v) {
+    std::vector<int> local;
+    std::vector<std::vector<int>> mask(side, std::vector<int>(side, 0));
+    for (int idx : out.kept)
+      if (idx / P == static_cast<int>(v)) {
+        int l = idx % P;
+        local.push_back(l);
+        mask[l / side][l % side] = 1;
+      }
+    cameras[cams[v]] = {{"kept", local}, {"kept_count", local.size()}, {"mask", mask}};
+  }
+  json j = {
+      {"request_id", r.request_id},
+      {"model", {{"name", engine.model().name}, {"version", engine.model().version}, {"hash", engine.model().hash}}},
+      {"actions", actions},
+      {"chunk", H},
+      {"action_dim", A},
+      {"deterministic", r.deterministic},
+      {"log_prob", out.log_prob ? json(*out.log_prob) : json(nullptr)},
+      {"instruction", {{"input", r.instruction}, {"task", res.command.instruction}}},
+      {"preference",
+       {{"weights", res.command.weights}, {"objectives", lang::objective_names()}, {"by_objective", weights},
+        {"source", lang::source_name(res.command.source)}, {"matched", matches}}},
+      {"pruning",
+       {{"k", out.k}, {"total_tokens", res.total_tokens},
+        {"keep_ratio", res.total_tokens ? double(out.k) / res.total_tokens : 0.0},
+        {"budget_source", res.budget_source}, {"budget_met", res.budget_met},
+        {"kept_indices", out.kept}, {"scores", out.scores}, {"cameras", cameras},
+        {"patch_size", cfg.patch_size}, {"grid", {side, side}},
+        {"ranking", "learned"}, {"noise", {{"enabled", false}, {"seed", res.seed}}}}},
+      {"seed", res.seed},
+      {"timing_ms",
+       {{"queue", out.queue_ms}, {"decode", t.decode_ms}, {"forward", out.forward_ms},
+        {"total", t.total_ms}, {"batch_size", out.batch_size}}},
+      {"warnings", res.warnings},
+  };
+  return j;
+}
+
+std::string overlay_png(const InferInput& in, const InferOutput& out, const policy::PolicyConfig& cfg,
+                        int scale) {
+  const int S = cfg.image_size, V = cfg.num_views, ps = cfg.patch_size, side = cfg.patches_per_side();
+  const int P = cfg.patches_per_view();
+  const int gap = 4;
+  cv::Mat canvas(S * scale, V * S * scale + (V - 1) * gap, CV_8UC3, cv::Scalar(255, 255, 255));
+  std::vector<char> kept(static_cast<size_t>(V) * P, 0);
+  for (int i : out.kept) kept[i] = 1;
+  for (int v = 0; v < V; ++v) {
+    cv::Mat view(S, S, CV_8UC3, const_cast<uint8_t*>(in.images.data() + static_cast<size_t>(v) * S * S * 3));
+    cv::Mat big;
+    cv::resize(view, big, cv::Size(S * scale, S * scale), 0, 0, cv::INTER_NEAREST);
+    for (int py = 0; py < side; ++py)
+      for (int px = 0; px < side; ++px) {
+        cv::Rect rc(px * ps * scale, py * ps * scale, ps * scale, ps * scale);
+        if (!kept[v * P + py * side + px]) {
+          cv::Mat roi = big(rc);
+          roi = roi * 0.25;  // dim dropped patches
+        } else {
+          cv::rectangle(big, rc, cv::Scalar(255, 200, 0), 1);  // RGB: amber outline
+        }
+      }
+    big.copyTo(canvas(cv::Rect(v * (S * scale + gap), 0, S * scale, S * scale)));
+  }
+  return encode_png(canvas);
+}
+
+}  // namespace sieve::server

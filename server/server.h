@@ -1,0 +1,81 @@
+// The Sieve HTTP server: one route table over cpp-httplib, every handler wrapped once so that
+// errors leave only as {"error": {"code", "type", "message"}} with the matching status.
+// Listening starts before the model loads (liveness answers at once, readiness says 503
+// until attach() hands over a started engine). Inference happens on the engine's workers;
+// HTTP threads parse, submit and wait, so /v1/health and /metrics never wait for the model.
+//
+// Thread-safety: configure, then bind() and run() on one thread; attach(), drain() and stop()
+// may be called from any thread while run() blocks.
+#pragma once
+#include <atomic>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <vector>
+
+#include "lang/preference_parser.h"
+#include "server/act.h"
+#include "server/engine.h"
+#include "server/metrics.h"
+
+namespace httplib {
+class Server;
+}
+
+namespace sieve::server {
+
+struct ServerOptions {
+  std::string host = "127.0.0.1";
+  int port = 8080;                      // 0: any free port (see port())
+  std::vector<std::string> api_keys;    // empty: no key required
+  std::vector<std::string> cors_origins;  // allowed Origin values; "*" allows any
+  size_t max_body_bytes = 8u << 20;     // larger bodies: 413
+  int http_threads = 128;               // connections served at once (keep-alive holds one)
+  int read_timeout_s = 10, write_timeout_s = 10;
+  int request_timeout_s = 30;           // longest wait for the model: 504 after
+  double default_keep_ratio = 0.5;
+  Limits limits;
+  std::string dashboard_dir;            // folder holding index.html ("" = sieve_path("dashboard"))
+  std::string openapi_path;             // api/openapi.yaml served at /v1/openapi.yaml
+  bool access_log = false;              // one JSON line per request on stderr (probes excluded)
+};
+
+// Reads API keys from a file: one a line, blank lines and '#' comments ignored. Throws
+// std::runtime_error if the file cannot be read or holds no key.
+std::vector<std::string> read_api_keys(const std::string& path);
+// Constant-time in the key's content: compares `given` with every key, whatever matches.
+bool key_matches(const std::string& given, const std::vector<std::string>& keys);
+
+class Server {
+ public:
+  explicit Server(ServerOptions opt);
+  ~Server();
+
+  // Binds the listening socket; returns false (with a reason in *err) if it cannot.
+  bool bind(std::string* err);
+  int port() const { return port_; }
+  // Serves until stop(). Returns after in-flight requests finished.
+  void run();
+  // Hands over a started engine: from now on /v1/ready is 200 and act routes work.
+  void attach(std::shared_ptr<Engine> engine);
+  // Starts refusing act requests with 503 (graceful shutdown step 1).
+  void drain() { draining_ = true; }
+  // Stops listening and closes idle connections; run() returns when in-flight ones end.
+  void stop();
+
+  Metrics& metrics() { return metrics_; }
+  std::shared_ptr<Engine> engine() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+  ServerOptions opt_;
+  Metrics metrics_;
+  int port_ = 0;
+  std::atomic<bool> draining_{false};
+  mutable std::mutex engine_mu_;
+  std::shared_ptr<Engine> engine_;
+  std::unique_ptr<lang::PreferenceParser> parser_;
+};
+
+}  // namespace sieve::server

@@ -1,0 +1,19 @@
+# Server tests: unit (codecs, parsing, engine, metrics), in-process HTTP (a Server on a free
+# port + httplib client), and contract tests that start the built `sieve serve` binary.
+sieve_add_test(server_unit_test server_unit_test.cc LIBS sieve_server)
+sieve_add_test(server_http_test http_test.cc LIBS sieve_server sieve_policy)
+
+# Contract: OpenAPI lint + every response validated against api/openapi.yaml (node + ajv).
+# Skips (77) when node or tests/server/contract/node_modules is missing: `npm ci` there.
+find_program(NODE_EXECUTABLE node)
+if(NODE_EXECUTABLE)
+  add_test(NAME server_contract
+           COMMAND ${NODE_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/contract/contract_test.mjs
+                   $<TARGET_FILE:sieve> ${SIEVE_SOURCE_DIR}/api/openapi.yaml)
+  set_tests_properties(server_contract PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 120
+                       ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}")
+endif()
+# The curl examples of clients/ and the Python client against the built binary.
+add_test(NAME server_clients COMMAND bash ${SIEVE_SOURCE_DIR}/clients/test_clients.sh $<TARGET_FILE:sieve>)
+set_tests_properties(server_clients PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 120
+                     ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}")
