@@ -23,11 +23,13 @@ void linear_forward(T* y, const T* x, const T* w, const T* b, int n, int in, int
   if (b) Y.rowwise() += Eigen::Map<const Eigen::Matrix<T, 1, Eigen::Dynamic>>(b, out);
 }
 // dx += dy W ; dW += dy^T x ; db += sum_rows dy. Any of dx, dw, db may be null.
+// overwrite_dx: dx = dy W instead (saves zeroing a fresh buffer).
 template <typename T>
 void linear_backward(T* dx, T* dw, T* db, const T* dy, const T* x, const T* w, int n, int in,
-                     int out) {
+                     int out, bool overwrite_dx = false) {
   CMapR<T> dY(dy, n, out);
-  if (dx) MapR<T>(dx, n, in).noalias() += dY * CMapR<T>(w, out, in);
+  if (dx && overwrite_dx) MapR<T>(dx, n, in).noalias() = dY * CMapR<T>(w, out, in);
+  else if (dx) MapR<T>(dx, n, in).noalias() += dY * CMapR<T>(w, out, in);
   if (dw) MapR<T>(dw, out, in).noalias() += dY.transpose() * CMapR<T>(x, n, in);
   if (db) Eigen::Map<Eigen::Matrix<T, 1, Eigen::Dynamic>>(db, out) += dY.colwise().sum();
 }
@@ -94,8 +96,9 @@ void gelu_forward(T* y, const T* x, size_t n) {
   Y = T(0.5) * X * (T(1) + (c * (X + T(0.044715) * X.cube())).tanh());
 }
 // dy/dx = 0.5 (1 + t) + 0.5 x (1 - t^2) c (1 + 3 * 0.044715 x^2), t = tanh(c (x + 0.044715 x^3)).
+// overwrite: dx = ... instead of dx += ...
 template <typename T>
-void gelu_backward(T* dx, const T* dy, const T* x, size_t n) {
+void gelu_backward(T* dx, const T* dy, const T* x, size_t n, bool overwrite = false) {
   using Arr = Eigen::Array<T, Eigen::Dynamic, 1>;
   Eigen::Map<const Arr> X(x, n), DY(dy, n);
   Eigen::Map<Arr> DX(dx, n);
@@ -105,9 +108,13 @@ void gelu_backward(T* dx, const T* dy, const T* x, size_t n) {
     size_t m = std::min(kBlock, n - i0);
     auto xs = X.segment(i0, m);
     Arr t = (c * (xs + T(0.044715) * xs.cube())).tanh();
-    DX.segment(i0, m) += DY.segment(i0, m) *
-                         (T(0.5) * (T(1) + t) +
-                          T(0.5) * xs * (T(1) - t.square()) * c * (T(1) + T(3 * 0.044715) * xs.square()));
+    Arr d = DY.segment(i0, m) *
+            (T(0.5) * (T(1) + t) +
+             T(0.5) * xs * (T(1) - t.square()) * c * (T(1) + T(3 * 0.044715) * xs.square()));
+    if (overwrite)
+      DX.segment(i0, m) = d;
+    else
+      DX.segment(i0, m) += d;
   }
 }
 

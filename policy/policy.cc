@@ -764,23 +764,18 @@ void PolicyT<T>::backward_serial(const Activations<T>& a, const OutputGrad<T>& g
     const T* xin = l == 0 ? a.x0.data() : a.layers[l - 1].x2.data();
     // x2 = x1 + fc2(gelu(fc(ln2(x1))))
     dx1 = dx;
-    std::fill(dfcg.begin(), dfcg.end(), T(0));
-    std::fill(dfc.begin(), dfc.end(), T(0));
-    std::fill(dln.begin(), dln.end(), T(0));
-    linear_backward<T>(dfcg.data(), G(gb, bk.fc2.w), G(gb, bk.fc2.b), dx.data(), la.fch_gelu.data(),
-                       P(bk.fc2.w), n, F, D);
-    gelu_backward<T>(dfc.data(), dfcg.data(), la.fch.data(), dfc.size());
-    linear_backward<T>(dln.data(), G(gb, bk.fc.w), G(gb, bk.fc.b), dfc.data(), la.ln2.data(), P(bk.fc.w),
-                       n, D, F);
+    linear_backward<T>(dfcg.data(), G(gb, bk.fc2.w), G(gb, bk.fc2.b), dx.data(),
+                       la.fch_gelu.data(), P(bk.fc2.w), n, F, D, /*overwrite_dx=*/true);
+    gelu_backward<T>(dfc.data(), dfcg.data(), la.fch.data(), dfc.size(), /*overwrite=*/true);
+    linear_backward<T>(dln.data(), G(gb, bk.fc.w), G(gb, bk.fc.b), dfc.data(), la.ln2.data(),
+                       P(bk.fc.w), n, D, F, /*overwrite_dx=*/true);
     layernorm_backward<T>(dx1.data(), G(gb, bk.ln2.g), G(gb, bk.ln2.b), dln.data(), la.x1.data(),
                           la.ln2_mean.data(), la.ln2_rstd.data(), P(bk.ln2.g), n, D);
     // x1 = x + proj(attn(qkv(ln1(x))))
     dx = dx1;
-    std::fill(datty.begin(), datty.end(), T(0));
     std::fill(dqkv.begin(), dqkv.end(), T(0));
-    std::fill(dln.begin(), dln.end(), T(0));
-    linear_backward<T>(datty.data(), G(gb, bk.proj.w), G(gb, bk.proj.b), dx1.data(), la.atty.data(),
-                       P(bk.proj.w), n, D, D);
+    linear_backward<T>(datty.data(), G(gb, bk.proj.w), G(gb, bk.proj.b), dx1.data(),
+                       la.atty.data(), P(bk.proj.w), n, D, D, /*overwrite_dx=*/true);
     std::vector<T>& scratch = a.scratch;
     scratch.resize(static_cast<size_t>(tmax) * tmax);
     for (int b = 0; b < B; ++b)
@@ -793,7 +788,7 @@ void PolicyT<T>::backward_serial(const Activations<T>& a, const OutputGrad<T>& g
                                    t, D, NH, h, scratch.data());
       }
     linear_backward<T>(dln.data(), G(gb, bk.qkv.w), G(gb, bk.qkv.b), dqkv.data(), la.ln1.data(),
-                       P(bk.qkv.w), n, D, 3 * D);
+                       P(bk.qkv.w), n, D, 3 * D, /*overwrite_dx=*/true);
     layernorm_backward<T>(dx.data(), G(gb, bk.ln1.g), G(gb, bk.ln1.b), dln.data(), xin,
                           la.ln1_mean.data(), la.ln1_rstd.data(), P(bk.ln1.g), n, D);
   }
