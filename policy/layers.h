@@ -132,24 +132,28 @@ void relu_backward(T* dx, const T* dy, const T* x, size_t n) {
 // ---------------------------------------------------------------------------------------
 // Bidirectional multi-head self-attention for one sequence (one sample).
 //   qkv (t, 3d): [q | k | v], head h uses columns h*dh .. (h+1)*dh of each part.
-//   att (nh, t, t): softmax(q k^T / sqrt(dh)) per head, cached for backward.
-//   y (t, d): concatenated head outputs (before the output projection).
+//   Only the last tq rows act as queries (tq = t: all of them); keys and values are all t rows.
+//   att_h (tq, t): softmax(q k^T / sqrt(dh)) of head h, cached for backward.
+//   y (tq, d): concatenated head outputs of the query rows (before the output projection).
 template <typename T>
-void attention_head_forward(T* y, T* att_h, const T* qkv, int t, int d, int nh, int h) {
+void attention_head_forward(T* y, T* att_h, const T* qkv, int t, int d, int nh, int h,
+                            int tq = -1) {
+  if (tq < 0) tq = t;
   const int dh = d / nh;
   const T scale = T(1) / std::sqrt(static_cast<T>(dh));
-  CSMapR<T> Q(qkv + h * dh, t, dh, Eigen::OuterStride<>(3 * d));
+  CSMapR<T> Q(qkv + static_cast<size_t>(t - tq) * 3 * d + h * dh, tq, dh,
+              Eigen::OuterStride<>(3 * d));
   CSMapR<T> K(qkv + d + h * dh, t, dh, Eigen::OuterStride<>(3 * d));
   CSMapR<T> V(qkv + 2 * d + h * dh, t, dh, Eigen::OuterStride<>(3 * d));
-  MapR<T> A(att_h, t, t);
+  MapR<T> A(att_h, tq, t);
   A.noalias() = (Q * K.transpose()) * scale;
-  for (int i = 0; i < t; ++i) {
+  for (int i = 0; i < tq; ++i) {
     auto row = A.row(i);
     T mx = row.maxCoeff();
     row = (row.array() - mx).exp();
     row /= row.sum();
   }
-  SMapR<T> Y(y + h * dh, t, dh, Eigen::OuterStride<>(d));
+  SMapR<T> Y(y + h * dh, tq, dh, Eigen::OuterStride<>(d));
   Y.noalias() = A * V;
 }
 template <typename T>
@@ -157,25 +161,27 @@ void attention_forward(T* y, T* att, const T* qkv, int t, int d, int nh) {
   for (int h = 0; h < nh; ++h)
     attention_head_forward(y, att + static_cast<size_t>(h) * t * t, qkv, t, d, nh, h);
 }
-// dV = A^T dY ; dA = dY V^T ; dS = A * (dA - rowsum(dA * A)) ; dQ = dS K * s ; dK = dS^T Q * s.
-// scratch: at least t*t elements.
+// dV += A^T dY ; dA = dY V^T ; dS = A * (dA - rowsum(dA * A)) ; dQ += dS K * s ; dK += dS^T Q * s.
+// dy (tq, d) for the last tq rows; dqkv (t, 3d). scratch: at least tq*t elements.
 template <typename T>
 void attention_head_backward(T* dqkv, const T* dy, const T* qkv, const T* att_h, int t, int d,
-                             int nh, int h, T* scratch) {
+                             int nh, int h, T* scratch, int tq = -1) {
+  if (tq < 0) tq = t;
   const int dh = d / nh;
   const T scale = T(1) / std::sqrt(static_cast<T>(dh));
-  CSMapR<T> Q(qkv + h * dh, t, dh, Eigen::OuterStride<>(3 * d));
+  const size_t q0 = static_cast<size_t>(t - tq) * 3 * d;
+  CSMapR<T> Q(qkv + q0 + h * dh, tq, dh, Eigen::OuterStride<>(3 * d));
   CSMapR<T> K(qkv + d + h * dh, t, dh, Eigen::OuterStride<>(3 * d));
   CSMapR<T> V(qkv + 2 * d + h * dh, t, dh, Eigen::OuterStride<>(3 * d));
-  SMapR<T> dQ(dqkv + h * dh, t, dh, Eigen::OuterStride<>(3 * d));
+  SMapR<T> dQ(dqkv + q0 + h * dh, tq, dh, Eigen::OuterStride<>(3 * d));
   SMapR<T> dK(dqkv + d + h * dh, t, dh, Eigen::OuterStride<>(3 * d));
   SMapR<T> dV(dqkv + 2 * d + h * dh, t, dh, Eigen::OuterStride<>(3 * d));
-  CMapR<T> A(att_h, t, t);
-  CSMapR<T> dY(dy + h * dh, t, dh, Eigen::OuterStride<>(d));
-  MapR<T> dS(scratch, t, t);
+  CMapR<T> A(att_h, tq, t);
+  CSMapR<T> dY(dy + h * dh, tq, dh, Eigen::OuterStride<>(d));
+  MapR<T> dS(scratch, tq, t);
   dV.noalias() += A.transpose() * dY;
   dS.noalias() = dY * V.transpose();
-  for (int i = 0; i < t; ++i) {
+  for (int i = 0; i < tq; ++i) {
     T dot = dS.row(i).dot(A.row(i));
     dS.row(i) = A.row(i).cwiseProduct((dS.row(i).array() - dot).matrix()) * scale;
   }

@@ -280,59 +280,75 @@ void PolicyT<T>::select_and_assemble(const PolicyBatch& bt, Activations<T>& a,
   assemble(a, a.x0);
 }
 
+// Runs blocks [l0, l1). The model's last block is trimmed: only the H action-query rows of
+// each sample are needed downstream, so it computes keys and values for every row but
+// attention outputs, projection, residual and MLP for the query rows alone. Its x2 then
+// holds B*H rows.
 template <typename T>
 void PolicyT<T>::run_blocks(Activations<T>& a, const std::vector<T>& x_in, int l0, int l1) const {
   const int B = a.B, D = cfg_.d_model, NH = cfg_.num_heads, F = cfg_.mlp_ratio * D;
+  const int H = cfg_.chunk;
   const int n = a.rows();
-  a.att_off.assign(B + 1, 0);
-  for (int b = 0; b < B; ++b) {
-    size_t t = a.seq_off[b + 1] - a.seq_off[b];
-    a.att_off[b + 1] = a.att_off[b] + static_cast<int>(NH * t * t);
-  }
-  double attn_flops = 0;
-  for (int b = 0; b < B; ++b) {
-    double t = a.seq_off[b + 1] - a.seq_off[b];
-    attn_flops += 4.0 * t * t * D;
-  }
   a.layers.resize(cfg_.num_layers);
   for (int l = l0; l < l1; ++l) {
     const Block& bk = blocks_[l];
     LayerActs<T>& la = a.layers[l];
+    la.trimmed = (l == cfg_.num_layers - 1);
+    const int tq_all = la.trimmed ? H : -1;
+    const int nq = la.trimmed ? B * H : n;  // rows after attention
+    la.att_off.assign(B + 1, 0);
+    double attn_flops = 0;
+    for (int b = 0; b < B; ++b) {
+      size_t t = a.seq_off[b + 1] - a.seq_off[b];
+      size_t tq = la.trimmed ? H : t;
+      la.att_off[b + 1] = la.att_off[b] + static_cast<int>(NH * tq * t);
+      attn_flops += 4.0 * static_cast<double>(tq) * t * D;
+    }
     const T* x = (l == l0) ? x_in.data() : a.layers[l - 1].x2.data();
-    const size_t nd = static_cast<size_t>(n) * D;
+    const size_t nd = static_cast<size_t>(n) * D, qd = static_cast<size_t>(nq) * D;
     la.ln1.resize(nd);
     la.ln1_mean.resize(n);
     la.ln1_rstd.resize(n);
     la.qkv.resize(3 * nd);
-    la.att.resize(a.att_off[B]);
-    la.atty.resize(nd);
-    la.x1.resize(nd);
-    la.ln2.resize(nd);
-    la.ln2_mean.resize(n);
-    la.ln2_rstd.resize(n);
-    la.fch.resize(static_cast<size_t>(n) * F);
-    la.fch_gelu.resize(static_cast<size_t>(n) * F);
-    la.x2.resize(nd);
+    la.att.resize(la.att_off[B]);
+    la.atty.resize(qd);
+    la.x1.resize(qd);
+    la.ln2.resize(qd);
+    la.ln2_mean.resize(nq);
+    la.ln2_rstd.resize(nq);
+    la.fch.resize(static_cast<size_t>(nq) * F);
+    la.fch_gelu.resize(static_cast<size_t>(nq) * F);
+    la.x2.resize(qd);
     layernorm_forward<T>(la.ln1.data(), la.ln1_mean.data(), la.ln1_rstd.data(), x, P(bk.ln1.g),
                          P(bk.ln1.b), n, D);
     linear_forward<T>(la.qkv.data(), la.ln1.data(), P(bk.qkv.w), P(bk.qkv.b), n, D, 3 * D);
-    for (int b = 0; b < B; ++b)
-      for (int h = 0; h < NH; ++h) {
-        int t = a.seq_off[b + 1] - a.seq_off[b];
-        attention_head_forward<T>(la.atty.data() + static_cast<size_t>(a.seq_off[b]) * D,
-                                  la.att.data() + a.att_off[b] + static_cast<size_t>(h) * t * t,
-                                  la.qkv.data() + static_cast<size_t>(a.seq_off[b]) * 3 * D, t,
-                                  D, NH, h);
+    for (int b = 0; b < B; ++b) {
+      int t = a.seq_off[b + 1] - a.seq_off[b];
+      int tq = la.trimmed ? H : t;
+      size_t yrow = la.trimmed ? static_cast<size_t>(b) * H : a.seq_off[b];
+      for (int h = 0; h < NH; ++h)
+        attention_head_forward<T>(la.atty.data() + yrow * D,
+                                  la.att.data() + la.att_off[b] + static_cast<size_t>(h) * tq * t,
+                                  la.qkv.data() + static_cast<size_t>(a.seq_off[b]) * 3 * D, t, D,
+                                  NH, h, tq_all);
+    }
+    linear_forward<T>(la.x1.data(), la.atty.data(), P(bk.proj.w), P(bk.proj.b), nq, D, D);
+    if (la.trimmed) {
+      for (int b = 0; b < B; ++b) {
+        const T* xr = x + static_cast<size_t>(a.seq_off[b + 1] - H) * D;
+        T* dst = la.x1.data() + static_cast<size_t>(b) * H * D;
+        for (int i = 0; i < H * D; ++i) dst[i] += xr[i];
       }
-    linear_forward<T>(la.x1.data(), la.atty.data(), P(bk.proj.w), P(bk.proj.b), n, D, D);
-    for (size_t i = 0; i < nd; ++i) la.x1[i] += x[i];
+    } else {
+      for (size_t i = 0; i < nd; ++i) la.x1[i] += x[i];
+    }
     layernorm_forward<T>(la.ln2.data(), la.ln2_mean.data(), la.ln2_rstd.data(), la.x1.data(),
-                         P(bk.ln2.g), P(bk.ln2.b), n, D);
-    linear_forward<T>(la.fch.data(), la.ln2.data(), P(bk.fc.w), P(bk.fc.b), n, D, F);
+                         P(bk.ln2.g), P(bk.ln2.b), nq, D);
+    linear_forward<T>(la.fch.data(), la.ln2.data(), P(bk.fc.w), P(bk.fc.b), nq, D, F);
     gelu_forward<T>(la.fch_gelu.data(), la.fch.data(), la.fch.size());
-    linear_forward<T>(la.x2.data(), la.fch_gelu.data(), P(bk.fc2.w), P(bk.fc2.b), n, F, D);
-    for (size_t i = 0; i < nd; ++i) la.x2[i] += la.x1[i];
-    a.flops += 2.0 * n * D * (3 * D + D + 2 * F) + attn_flops;
+    linear_forward<T>(la.x2.data(), la.fch_gelu.data(), P(bk.fc2.w), P(bk.fc2.b), nq, F, D);
+    for (size_t i = 0; i < qd; ++i) la.x2[i] += la.x1[i];
+    a.flops += 2.0 * n * D * 3 * D + 2.0 * nq * D * (D + 2 * F) + attn_flops;
   }
 }
 
@@ -341,7 +357,6 @@ void PolicyT<T>::fastv_forward(const PolicyBatch& bt, Activations<T>& a,
                                const std::vector<PruneConfig>& pc) const {
   const int B = a.B, N = cfg_.num_visual(), D = cfg_.d_model, NH = cfg_.num_heads;
   const int K = cfg_.fastv_layer;
-  if (cfg_.num_layers < 1) throw std::invalid_argument("FastV ranking needs at least one layer");
   a.kept.assign(B, {});
   a.kcount.assign(B, N);
   for (int b = 0; b < B; ++b)
@@ -354,7 +369,7 @@ void PolicyT<T>::fastv_forward(const PolicyBatch& bt, Activations<T>& a,
   for (int b = 0; b < B; ++b) {
     int t = a.seq_off[b + 1] - a.seq_off[b];
     for (int h = 0; h < NH; ++h) {
-      const T* A = la.att.data() + a.att_off[b] + static_cast<size_t>(h) * t * t +
+      const T* A = la.att.data() + la.att_off[b] + static_cast<size_t>(h) * t * t +
                    static_cast<size_t>(t - 1) * t;
       for (int n = 0; n < N; ++n) a.scores[static_cast<size_t>(b) * N + n] += A[1 + n] / T(NH);
     }
@@ -380,11 +395,7 @@ void PolicyT<T>::fastv_forward(const PolicyBatch& bt, Activations<T>& a,
                   la.x2.data() + static_cast<size_t>(src[i]) * D, sizeof(T) * D);
   }
   a.seq_off = new_off;
-  if (K < cfg_.num_layers) {
-    run_blocks(a, xk, K, cfg_.num_layers);
-  } else {
-    a.layers.back().x2 = xk;
-  }
+  run_blocks(a, xk, K, cfg_.num_layers);  // K < num_layers (checked)
 }
 
 template <typename T>
@@ -401,11 +412,15 @@ void PolicyT<T>::forward_serial(const PolicyBatch& bt, Activations<T>& a) const 
     run_blocks(a, a.x0, 0, cfg_.num_layers);
   }
   // final LN over the H action-query rows only -> z (B*H, d) == (B, H*d)
-  const std::vector<T>& xl = cfg_.num_layers > 0 ? a.layers.back().x2 : a.x0;
   a.zq.resize(static_cast<size_t>(B) * H * D);
-  for (int b = 0; b < B; ++b)
-    std::memcpy(a.zq.data() + static_cast<size_t>(b) * H * D,
-                xl.data() + static_cast<size_t>(a.seq_off[b + 1] - H) * D, sizeof(T) * H * D);
+  if (cfg_.num_layers > 0) {
+    a.zq = a.layers.back().x2;  // the trimmed last block outputs the query rows only
+  } else {
+    for (int b = 0; b < B; ++b)
+      std::memcpy(a.zq.data() + static_cast<size_t>(b) * H * D,
+                  a.x0.data() + static_cast<size_t>(a.seq_off[b + 1] - H) * D,
+                  sizeof(T) * H * D);
+  }
   a.lnf_mean.resize(static_cast<size_t>(B) * H);
   a.lnf_rstd.resize(static_cast<size_t>(B) * H);
   a.head.z.resize(a.zq.size());
@@ -453,8 +468,8 @@ void PolicyT<T>::check_batch(const PolicyBatch& bt) const {
     p.resolve_k(cfg_.num_visual());  // throws on a bad ratio
     if (p.ranking != bt.prune[0].ranking)
       throw std::invalid_argument("PolicyBatch: all samples must use the same ranking");
-    if (p.ranking == Ranking::kFastV && cfg_.num_layers < 1)
-      throw std::invalid_argument("FastV ranking needs at least one layer");
+    if (p.ranking == Ranking::kFastV && cfg_.fastv_layer >= cfg_.num_layers)
+      throw std::invalid_argument("FastV ranking needs fastv_layer < num_layers");
   }
 }
 
@@ -741,54 +756,68 @@ void PolicyT<T>::backward_serial(const Activations<T>& a, const OutputGrad<T>& g
   const size_t nd = static_cast<size_t>(n) * D;
   // large buffers live in the (mutable) workspace: no page faults from fresh allocations
   auto& W = a.work;
+  // dx: dL/d(output of the block being differentiated); the trimmed last block's output is
+  // the B*H query rows, which is exactly dzq.
   std::vector<T>& dx = W.dx;
-  dx.assign(nd, T(0));
-  for (int b = 0; b < B; ++b)
-    std::memcpy(dx.data() + static_cast<size_t>(a.seq_off[b + 1] - H) * D,
-                dzq.data() + static_cast<size_t>(b) * H * D, sizeof(T) * H * D);
-
-  // transformer blocks in reverse; dx holds dL/d(output of block l)
+  if (cfg_.num_layers > 0) {
+    dx = dzq;
+  } else {
+    dx.assign(nd, T(0));
+    for (int b = 0; b < B; ++b)
+      std::memcpy(dx.data() + static_cast<size_t>(a.seq_off[b + 1] - H) * D,
+                  dzq.data() + static_cast<size_t>(b) * H * D, sizeof(T) * H * D);
+  }
   std::vector<T>&dx1 = W.dx1, &dln = W.dln, &dfcg = W.dfcg, &dfc = W.dfc, &datty = W.datty,
                 &dqkv = W.dqkv;
-  dx1.resize(nd);
-  dln.resize(nd);
-  dfcg.resize(static_cast<size_t>(n) * F);
-  dfc.resize(dfcg.size());
-  datty.resize(nd);
-  dqkv.resize(3 * nd);
   int tmax = 0;
   for (int b = 0; b < B; ++b) tmax = std::max(tmax, a.seq_off[b + 1] - a.seq_off[b]);
   for (int l = cfg_.num_layers - 1; l >= 0; --l) {
     const Block& bk = blocks_[l];
     const LayerActs<T>& la = a.layers[l];
     const T* xin = l == 0 ? a.x0.data() : a.layers[l - 1].x2.data();
-    // x2 = x1 + fc2(gelu(fc(ln2(x1))))
+    const int nq = la.trimmed ? B * H : n;
+    const size_t qd = static_cast<size_t>(nq) * D;
+    dln.resize(std::max(nd, qd));
+    dfcg.resize(static_cast<size_t>(nq) * F);
+    dfc.resize(dfcg.size());
+    datty.resize(qd);
+    dqkv.assign(3 * nd, T(0));
+    // x2 = x1 + fc2(gelu(fc(ln2(x1))))                  (nq rows)
     dx1 = dx;
     linear_backward<T>(dfcg.data(), G(gb, bk.fc2.w), G(gb, bk.fc2.b), dx.data(),
-                       la.fch_gelu.data(), P(bk.fc2.w), n, F, D, /*overwrite_dx=*/true);
+                       la.fch_gelu.data(), P(bk.fc2.w), nq, F, D, /*overwrite_dx=*/true);
     gelu_backward<T>(dfc.data(), dfcg.data(), la.fch.data(), dfc.size(), /*overwrite=*/true);
     linear_backward<T>(dln.data(), G(gb, bk.fc.w), G(gb, bk.fc.b), dfc.data(), la.ln2.data(),
-                       P(bk.fc.w), n, D, F, /*overwrite_dx=*/true);
+                       P(bk.fc.w), nq, D, F, /*overwrite_dx=*/true);
     layernorm_backward<T>(dx1.data(), G(gb, bk.ln2.g), G(gb, bk.ln2.b), dln.data(), la.x1.data(),
-                          la.ln2_mean.data(), la.ln2_rstd.data(), P(bk.ln2.g), n, D);
-    // x1 = x + proj(attn(qkv(ln1(x))))
-    dx = dx1;
-    std::fill(dqkv.begin(), dqkv.end(), T(0));
+                          la.ln2_mean.data(), la.ln2_rstd.data(), P(bk.ln2.g), nq, D);
+    // x1 = x[rows] + proj(attn(qkv(ln1(x))))            (attention: nq query rows, n keys)
     linear_backward<T>(datty.data(), G(gb, bk.proj.w), G(gb, bk.proj.b), dx1.data(),
-                       la.atty.data(), P(bk.proj.w), n, D, D, /*overwrite_dx=*/true);
+                       la.atty.data(), P(bk.proj.w), nq, D, D, /*overwrite_dx=*/true);
     std::vector<T>& scratch = a.scratch;
     scratch.resize(static_cast<size_t>(tmax) * tmax);
-    for (int b = 0; b < B; ++b)
-      for (int h = 0; h < NH; ++h) {
-        int t = a.seq_off[b + 1] - a.seq_off[b];
-        size_t r0 = a.seq_off[b];
-        attention_head_backward<T>(dqkv.data() + r0 * 3 * D, datty.data() + r0 * D,
-                                   la.qkv.data() + r0 * 3 * D,
-                                   la.att.data() + a.att_off[b] + static_cast<size_t>(h) * t * t,
-                                   t, D, NH, h, scratch.data());
-      }
+    for (int b = 0; b < B; ++b) {
+      int t = a.seq_off[b + 1] - a.seq_off[b];
+      int tq = la.trimmed ? H : t;
+      size_t r0 = a.seq_off[b];
+      size_t yrow = la.trimmed ? static_cast<size_t>(b) * H : r0;
+      for (int h = 0; h < NH; ++h)
+        attention_head_backward<T>(
+            dqkv.data() + r0 * 3 * D, datty.data() + yrow * D, la.qkv.data() + r0 * 3 * D,
+            la.att.data() + la.att_off[b] + static_cast<size_t>(h) * tq * t, t, D, NH, h,
+            scratch.data(), tq);
+    }
     linear_backward<T>(dln.data(), G(gb, bk.qkv.w), G(gb, bk.qkv.b), dqkv.data(), la.ln1.data(),
                        P(bk.qkv.w), n, D, 3 * D, /*overwrite_dx=*/true);
+    // dL/d(block input): the residual path, then LN1
+    if (la.trimmed) {
+      dx.assign(nd, T(0));
+      for (int b = 0; b < B; ++b)
+        std::memcpy(dx.data() + static_cast<size_t>(a.seq_off[b + 1] - H) * D,
+                    dx1.data() + static_cast<size_t>(b) * H * D, sizeof(T) * H * D);
+    } else {
+      dx = dx1;
+    }
     layernorm_backward<T>(dx.data(), G(gb, bk.ln1.g), G(gb, bk.ln1.b), dln.data(), xin,
                           la.ln1_mean.data(), la.ln1_rstd.data(), P(bk.ln1.g), n, D);
   }

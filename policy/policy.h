@@ -95,6 +95,8 @@ struct HeadCache {
 
 template <typename T>
 struct LayerActs {
+  bool trimmed = false;      // last block: rows after attention are the B*H query rows only
+  std::vector<int> att_off;  // (B+1) offsets into att
   std::vector<T> ln1, ln1_mean, ln1_rstd, qkv, att, atty, x1, ln2, ln2_mean, ln2_rstd, fch,
       fch_gelu, x2;
 };
@@ -120,7 +122,6 @@ struct Activations {
   std::vector<ScorerCache<T>> scorer;  // (B)
   std::vector<T> x0;            // (rows, d) assembled sequence
   std::vector<LayerActs<T>> layers;
-  std::vector<int> att_off;     // (B+1) offsets into LayerActs::att
   std::vector<T> zq, lnf_mean, lnf_rstd;  // (B*H, d) query rows before the final LN
   HeadCache<T> head;
   double flops = 0;             // matmul FLOPs of the last forward (2 per multiply-add)

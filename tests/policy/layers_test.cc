@@ -90,6 +90,30 @@ TEST(Layers, AttentionBackwardMatchesFiniteDifferences) {
   expect_grad_close(qkv, dq, f, "dqkv");
 }
 
+TEST(Layers, QueryRowAttentionMatchesFullAttentionRowsAndFiniteDifferences) {
+  // Only the last tq rows query (the trimmed last block); keys/values are all t rows.
+  Rng rng(14);
+  const int t = 7, tq = 3, d = 8, nh = 2;
+  V qkv = randn(t * 3 * d, rng), r = randn(tq * d, rng);
+  V yfull(t * d), attfull(nh * t * t);
+  attention_forward(yfull.data(), attfull.data(), qkv.data(), t, d, nh);
+  V y(tq * d), att(nh * tq * t);
+  for (int h = 0; h < nh; ++h)
+    attention_head_forward(y.data(), att.data() + h * tq * t, qkv.data(), t, d, nh, h, tq);
+  for (int i = 0; i < tq * d; ++i) EXPECT_NEAR(y[i], yfull[(t - tq) * d + i], 1e-12);
+  auto f = [&] {
+    V yy(tq * d), aa(nh * tq * t);
+    for (int h = 0; h < nh; ++h)
+      attention_head_forward(yy.data(), aa.data() + h * tq * t, qkv.data(), t, d, nh, h, tq);
+    return dot(yy, r);
+  };
+  V dq(qkv.size(), 0), scratch(tq * t);
+  for (int h = 0; h < nh; ++h)
+    attention_head_backward(dq.data(), r.data(), qkv.data(), att.data() + h * tq * t, t, d, nh, h,
+                            scratch.data(), tq);
+  expect_grad_close(qkv, dq, f, "dqkv (query rows)");
+}
+
 TEST(Layers, L2NormBackwardMatchesFiniteDifferences) {
   Rng rng(5);
   const int n = 4, d = 5;
