@@ -4,6 +4,7 @@
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <memory>
 
@@ -18,7 +19,7 @@ struct ModelArgs {
   std::string json_path;
   std::string save_weights;
   int threads = 0;
-  double seconds = 0.5;
+  double seconds = 1.0;
   std::vector<double> keeps = {1.0, 0.7, 0.5, 0.45, 0.3};
   std::vector<int> batches = {1, 32};
   sieve::policy::PolicyConfig cfg;
@@ -55,6 +56,7 @@ int run_bench_model(const ModelArgs& a) {
   j["num_params"] = r.num_params;
   j["gemm_gflops_1thread"] = r.gemm_gflops_1t;
   j["gemm_gflops"] = r.gemm_gflops_nt;
+  j["gemm_gflops_independent"] = r.gemm_gflops_dp;
   j["config"] = {{"d_model", a.cfg.d_model},       {"num_layers", a.cfg.num_layers},
                  {"num_heads", a.cfg.num_heads},   {"image_size", a.cfg.image_size},
                  {"patch_size", a.cfg.patch_size}, {"num_views", a.cfg.num_views},
@@ -85,8 +87,9 @@ int run_bench_model(const ModelArgs& a) {
   if (auto *u1 = row_of(1.0, 32), *u45 = row_of(0.45, 32); u1 && u45)
     s["update_speedup_keep045_batch32"] = u1->update_ms / u45->update_ms;
   if (auto* u1 = row_of(1.0, 32)) {
-    s["update_gflops_over_gemm_batch32_keep1"] = u1->update_gflops / r.gemm_gflops_nt;
-    s["forward_gflops_over_gemm_batch32_keep1"] = u1->forward_gflops / r.gemm_gflops_nt;
+    double gemm = std::max(r.gemm_gflops_nt, r.gemm_gflops_dp);
+    s["update_gflops_over_gemm_batch32_keep1"] = u1->update_gflops / gemm;
+    s["forward_gflops_over_gemm_batch32_keep1"] = u1->forward_gflops / gemm;
   }
   j["summary"] = s;
   std::printf("%s\n", s.dump(2).c_str());

@@ -17,20 +17,20 @@ double now_s() {
       .count();
 }
 
-// Seconds per call: the best of 5 rounds, each repeating fn for min_seconds / 5 (at least
+// Seconds per call: the best of 10 rounds, each repeating fn for min_seconds / 10 (at least
 // 2 calls). The minimum is the figure least disturbed by other work on a shared machine.
 template <typename F>
 double time_it(F&& fn, double min_seconds) {
   fn();  // warm-up (allocations, caches)
   double best = 1e30;
-  for (int round = 0; round < 5; ++round) {
+  for (int round = 0; round < 10; ++round) {
     int n = 0;
     double t0 = now_s(), t = t0;
     do {
       fn();
       ++n;
       t = now_s();
-    } while (t - t0 < min_seconds / 5 || n < 2);
+    } while (t - t0 < min_seconds / 10 || n < 2);
     best = std::min(best, (t - t0) / n);
   }
   return best;
@@ -49,6 +49,26 @@ double bench_gemm(int n, int threads, double min_seconds) {
   return 2.0 * n * n * n / s / 1e9;
 }
 
+double bench_gemm_data_parallel(int n, int threads, double min_seconds) {
+  // `threads` independent single-threaded GEMMs at once: how the model uses the cores.
+  std::vector<MatR<float>> a(threads), b(threads), c(threads);
+  for (int t = 0; t < threads; ++t) {
+    a[t] = MatR<float>::Random(n, n);
+    b[t] = MatR<float>::Random(n, n);
+    c[t].resize(n, n);
+  }
+  double s = time_it(
+      [&] {
+#pragma omp parallel num_threads(threads)
+        {
+          int t = omp_get_thread_num();
+          c[t].noalias() = a[t] * b[t];
+        }
+      },
+      min_seconds);
+  return threads * 2.0 * n * n * n / s / 1e9;
+}
+
 ModelBenchResult bench_model(const ModelBenchOptions& opt, void (*log)(const std::string&)) {
   ModelBenchResult res;
   res.threads = opt.threads > 0 ? opt.threads : omp_get_max_threads();
@@ -56,10 +76,14 @@ ModelBenchResult bench_model(const ModelBenchOptions& opt, void (*log)(const std
   Eigen::setNbThreads(res.threads);
   res.gemm_gflops_1t = bench_gemm(512, 1, opt.min_seconds);
   res.gemm_gflops_nt = bench_gemm(512, res.threads, opt.min_seconds);
+  res.gemm_gflops_dp = bench_gemm_data_parallel(512, res.threads, opt.min_seconds);
   if (log) {
-    char buf[160];
-    std::snprintf(buf, sizeof buf, "Eigen GEMM 512^3: %.1f GFLOP/s (1 thread), %.1f (%d threads)",
-                  res.gemm_gflops_1t, res.gemm_gflops_nt, res.threads);
+    char buf[200];
+    std::snprintf(buf, sizeof buf,
+                  "Eigen GEMM 512^3: %.1f GFLOP/s (1 thread), %.1f (%d threads, one GEMM), "
+                  "%.1f (%d independent GEMMs)",
+                  res.gemm_gflops_1t, res.gemm_gflops_nt, res.threads, res.gemm_gflops_dp,
+                  res.threads);
     log(buf);
   }
   Policy policy(opt.config, opt.seed);

@@ -13,7 +13,7 @@ struct ModelBenchOptions {
   PolicyConfig config;
   std::vector<double> keeps = {1.0, 0.7, 0.5, 0.45, 0.3};
   std::vector<int> batches = {1, 32};
-  double min_seconds = 0.5;  // per measurement: best of 5 rounds of min_seconds / 5
+  double min_seconds = 1.0;  // per measurement: best of 10 rounds of min_seconds / 10
   int threads = 0;           // OpenMP threads; 0 = all available
   std::string instruction_words = "open the drawer carefully";  // token count is what matters
   uint64_t seed = 1;
@@ -37,7 +37,8 @@ struct ModelBenchResult {
   int threads = 1;
   size_t num_params = 0;
   double gemm_gflops_1t = 0;  // Eigen float GEMM, 512^3, one thread
-  double gemm_gflops_nt = 0;  // same with `threads` threads
+  double gemm_gflops_nt = 0;  // same with `threads` threads on one GEMM (Eigen's own split)
+  double gemm_gflops_dp = 0;  // `threads` independent one-thread GEMMs at once (the model's way)
   std::vector<ModelBenchRow> rows;
 };
 
@@ -46,5 +47,7 @@ ModelBenchResult bench_model(const ModelBenchOptions& opt,
                              void (*log)(const std::string&) = nullptr);
 // Eigen float GEMM rate (n x n x n) in GFLOP/s with `threads` threads.
 double bench_gemm(int n, int threads, double min_seconds);
+// Aggregate rate of `threads` independent single-threaded n^3 GEMMs run at once.
+double bench_gemm_data_parallel(int n, int threads, double min_seconds);
 
 }  // namespace sieve::policy

@@ -8,7 +8,7 @@ Run with Debian's /usr/bin/python3 (python3-torch). Debian's torch calls whateve
 libblas.so.3 is selected: install libopenblas0-pthread first, or it runs on the reference
 BLAS (~6 GFLOP/s) and the comparison means nothing; the script prints the BLAS it found.
 Times forward (no grad) and a training step (forward + backward + AdamW) at each keep ratio,
-batch 1 and 32, with 1 and 2 intra-op threads; best of 5 rounds, as the C++ bench.
+batch 1 and 32, with 1 and 2 intra-op threads; best of 10 rounds, as the C++ bench.
 """
 import argparse
 import json
@@ -140,13 +140,13 @@ class BatchedPolicy:
 def best_of(fn, min_seconds):
     fn()
     best = 1e30
-    for _ in range(5):
+    for _ in range(10):
         n, t0 = 0, time.perf_counter()
         while True:
             fn()
             n += 1
             t = time.perf_counter()
-            if t - t0 >= min_seconds / 5 and n >= 2:
+            if t - t0 >= min_seconds / 10 and n >= 2:
                 break
         best = min(best, (t - t0) / n)
     return best
@@ -166,7 +166,7 @@ def main():
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--keep", default="1.0,0.7,0.5,0.45,0.3")
     ap.add_argument("--batch", default="1,32")
-    ap.add_argument("--seconds", type=float, default=0.5)
+    ap.add_argument("--seconds", type=float, default=1.0)
     ap.add_argument("--words", type=int, default=4, help="instruction length (as the C++ bench)")
     a = ap.parse_args()
     cfg, P = read_checkpoint(a.checkpoint)
