@@ -1,12 +1,12 @@
 // `sieve bench model`: timings of the policy at several keep ratios and batch sizes, its
 // FLOP rate and the Eigen GEMM rate measured in the same run; prints a table and writes JSON.
 // `bench` is a group: further benchmarks (e.g. `bench sim`) are nested subcommands added here.
-#include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <cstdio>
 #include <memory>
+#include <nlohmann/json.hpp>
 
 #include "app/cli.h"
 #include "common/files.h"
@@ -57,10 +57,14 @@ int run_bench_model(const ModelArgs& a) {
   j["gemm_gflops_1thread"] = r.gemm_gflops_1t;
   j["gemm_gflops"] = r.gemm_gflops_nt;
   j["gemm_gflops_independent"] = r.gemm_gflops_dp;
-  j["config"] = {{"d_model", a.cfg.d_model},       {"num_layers", a.cfg.num_layers},
-                 {"num_heads", a.cfg.num_heads},   {"image_size", a.cfg.image_size},
-                 {"patch_size", a.cfg.patch_size}, {"num_views", a.cfg.num_views},
-                 {"chunk", a.cfg.chunk},           {"head_hidden1", a.cfg.head_hidden1},
+  j["config"] = {{"d_model", a.cfg.d_model},
+                 {"num_layers", a.cfg.num_layers},
+                 {"num_heads", a.cfg.num_heads},
+                 {"image_size", a.cfg.image_size},
+                 {"patch_size", a.cfg.patch_size},
+                 {"num_views", a.cfg.num_views},
+                 {"chunk", a.cfg.chunk},
+                 {"head_hidden1", a.cfg.head_hidden1},
                  {"head_hidden2", a.cfg.head_hidden2}};
   auto row_of = [&](double keep, int batch) -> const ModelBenchRow* {
     for (auto& row : r.rows)
@@ -82,9 +86,9 @@ int run_bench_model(const ModelArgs& a) {
   }
   // The headline ratios, where the needed rows were measured.
   nlohmann::json s;
-  if (auto *f1 = row_of(1.0, 1), *f45 = row_of(0.45, 1); f1 && f45)
+  if (auto* f1 = row_of(1.0, 1), *f45 = row_of(0.45, 1); f1 && f45)
     s["forward_speedup_keep045_batch1"] = f1->forward_ms / f45->forward_ms;
-  if (auto *u1 = row_of(1.0, 32), *u45 = row_of(0.45, 32); u1 && u45)
+  if (auto* u1 = row_of(1.0, 32), *u45 = row_of(0.45, 32); u1 && u45)
     s["update_speedup_keep045_batch32"] = u1->update_ms / u45->update_ms;
   if (auto* u1 = row_of(1.0, 32)) {
     double gemm = std::max(r.gemm_gflops_nt, r.gemm_gflops_dp);

@@ -13,8 +13,7 @@ namespace sieve::policy {
 namespace {
 
 double now_s() {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch())
-      .count();
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
 
 // Seconds per call: the best of 10 rounds, each repeating fn for min_seconds / 10 (at least

@@ -22,14 +22,14 @@ struct ModelBenchOptions {
 struct ModelBenchRow {
   double keep = 1;
   int batch = 1;
-  int kept = 0;        // visual tokens kept per sample
-  int seq_len = 0;     // transformer sequence length per sample
+  int kept = 0;     // visual tokens kept per sample
+  int seq_len = 0;  // transformer sequence length per sample
   double forward_ms = 0;
-  double update_ms = 0;      // forward + backward
-  double train_step_ms = 0;  // forward + backward + AdamW step
-  double forward_gflop = 0;  // matmul GFLOP per forward
-  double update_gflop = 0;   // matmul GFLOP per forward + backward (backward ~ 2x forward)
-  double forward_gflops = 0; // achieved rates
+  double update_ms = 0;       // forward + backward
+  double train_step_ms = 0;   // forward + backward + AdamW step
+  double forward_gflop = 0;   // matmul GFLOP per forward
+  double update_gflop = 0;    // matmul GFLOP per forward + backward (backward ~ 2x forward)
+  double forward_gflops = 0;  // achieved rates
   double update_gflops = 0;
 };
 

@@ -47,16 +47,16 @@ namespace {
 // The config as (key, value) pairs: readers accept any order and ignore unknown keys of a
 // newer minor layout, but every key they need must be present.
 std::vector<std::pair<std::string, double>> config_pairs(const PolicyConfig& c) {
-  return {{"image_size", c.image_size},     {"patch_size", c.patch_size},
-          {"num_views", c.num_views},       {"d_model", c.d_model},
-          {"num_layers", c.num_layers},     {"num_heads", c.num_heads},
-          {"mlp_ratio", c.mlp_ratio},       {"vocab_size", c.vocab_size},
+  return {{"image_size", c.image_size},       {"patch_size", c.patch_size},
+          {"num_views", c.num_views},         {"d_model", c.d_model},
+          {"num_layers", c.num_layers},       {"num_heads", c.num_heads},
+          {"mlp_ratio", c.mlp_ratio},         {"vocab_size", c.vocab_size},
           {"max_instr_len", c.max_instr_len}, {"state_dim", c.state_dim},
-          {"action_dim", c.action_dim},     {"chunk", c.chunk},
-          {"pref_dim", c.pref_dim},         {"prune_dim", c.prune_dim},
-          {"prune_tau", c.prune_tau},       {"head", static_cast<int>(c.head)},
-          {"pref_embed", c.pref_embed},     {"head_hidden1", c.head_hidden1},
-          {"head_hidden2", c.head_hidden2}, {"log_std_init", c.log_std_init},
+          {"action_dim", c.action_dim},       {"chunk", c.chunk},
+          {"pref_dim", c.pref_dim},           {"prune_dim", c.prune_dim},
+          {"prune_tau", c.prune_tau},         {"head", static_cast<int>(c.head)},
+          {"pref_embed", c.pref_embed},       {"head_hidden1", c.head_hidden1},
+          {"head_hidden2", c.head_hidden2},   {"log_std_init", c.log_std_init},
           {"fastv_layer", c.fastv_layer}};
 }
 

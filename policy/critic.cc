@@ -34,15 +34,16 @@ VectorCriticT<T>::VectorCriticT(const CriticConfig& cfg, uint64_t seed) : cfg_(c
 }
 
 template <typename T>
-void VectorCriticT<T>::forward(const T* z, const T* a, const T* w, int B,
-                               CriticCache<T>& c) const {
+void VectorCriticT<T>::forward(const T* z, const T* a, const T* w, int B, CriticCache<T>& c) const {
   if (B <= 0) throw std::invalid_argument("VectorCritic: batch must be > 0");
   c.B = B;
   c.in.resize(static_cast<size_t>(B) * in_dim_);
   for (int b = 0; b < B; ++b) {
     T* dst = c.in.data() + static_cast<size_t>(b) * in_dim_;
-    if (cfg_.z_dim) std::memcpy(dst, z + static_cast<size_t>(b) * cfg_.z_dim, sizeof(T) * cfg_.z_dim);
-    std::memcpy(dst + cfg_.z_dim, a + static_cast<size_t>(b) * cfg_.act_dim, sizeof(T) * cfg_.act_dim);
+    if (cfg_.z_dim)
+      std::memcpy(dst, z + static_cast<size_t>(b) * cfg_.z_dim, sizeof(T) * cfg_.z_dim);
+    std::memcpy(dst + cfg_.z_dim, a + static_cast<size_t>(b) * cfg_.act_dim,
+                sizeof(T) * cfg_.act_dim);
     std::memcpy(dst + cfg_.z_dim + cfg_.act_dim, w + static_cast<size_t>(b) * cfg_.pref_dim,
                 sizeof(T) * cfg_.pref_dim);
   }

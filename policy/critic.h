@@ -10,20 +10,20 @@
 namespace sieve::policy {
 
 struct CriticConfig {
-  int z_dim = 512;    // PolicyConfig::z_dim()
-  int act_dim = 16;   // PolicyConfig::act_dim() (flattened action chunk)
+  int z_dim = 512;   // PolicyConfig::z_dim()
+  int act_dim = 16;  // PolicyConfig::act_dim() (flattened action chunk)
   int pref_dim = 2;
   int hidden = 256;
-  int layers = 2;     // hidden layers
+  int layers = 2;  // hidden layers
   void validate() const;
 };
 
 template <typename T>
 struct CriticCache {
   int B = 0;
-  std::vector<T> in;               // (B, in_dim)
+  std::vector<T> in;                      // (B, in_dim)
   std::vector<std::vector<T>> pre, post;  // per hidden layer (B, hidden)
-  std::vector<T> q;                // (B, K)
+  std::vector<T> q;                       // (B, K)
 };
 
 template <typename T>

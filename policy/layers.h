@@ -28,8 +28,10 @@ template <typename T>
 void linear_backward(T* dx, T* dw, T* db, const T* dy, const T* x, const T* w, int n, int in,
                      int out, bool overwrite_dx = false) {
   CMapR<T> dY(dy, n, out);
-  if (dx && overwrite_dx) MapR<T>(dx, n, in).noalias() = dY * CMapR<T>(w, out, in);
-  else if (dx) MapR<T>(dx, n, in).noalias() += dY * CMapR<T>(w, out, in);
+  if (dx && overwrite_dx)
+    MapR<T>(dx, n, in).noalias() = dY * CMapR<T>(w, out, in);
+  else if (dx)
+    MapR<T>(dx, n, in).noalias() += dY * CMapR<T>(w, out, in);
   if (dw) MapR<T>(dw, out, in).noalias() += dY.transpose() * CMapR<T>(x, n, in);
   if (db) Eigen::Map<Eigen::Matrix<T, 1, Eigen::Dynamic>>(db, out) += dY.colwise().sum();
 }
@@ -57,8 +59,8 @@ void layernorm_forward(T* y, T* mean, T* rstd, const T* x, const T* g, const T* 
 // With xhat = (x - mean) rstd and dxhat = dy * g:
 //   dx += rstd * (dxhat - mean(dxhat) - xhat * mean(dxhat * xhat)); dg += dy xhat; db += dy.
 template <typename T>
-void layernorm_backward(T* dx, T* dg, T* db, const T* dy, const T* x, const T* mean,
-                        const T* rstd, const T* g, int n, int d) {
+void layernorm_backward(T* dx, T* dg, T* db, const T* dy, const T* x, const T* mean, const T* rstd,
+                        const T* g, int n, int d) {
   for (int i = 0; i < n; ++i) {
     const T* xi = x + static_cast<size_t>(i) * d;
     const T* dyi = dy + static_cast<size_t>(i) * d;
@@ -108,9 +110,8 @@ void gelu_backward(T* dx, const T* dy, const T* x, size_t n, bool overwrite = fa
     size_t m = std::min(kBlock, n - i0);
     auto xs = X.segment(i0, m);
     Arr t = (c * (xs + T(0.044715) * xs.cube())).tanh();
-    Arr d = DY.segment(i0, m) *
-            (T(0.5) * (T(1) + t) +
-             T(0.5) * xs * (T(1) - t.square()) * c * (T(1) + T(3 * 0.044715) * xs.square()));
+    Arr d = DY.segment(i0, m) * (T(0.5) * (T(1) + t) + T(0.5) * xs * (T(1) - t.square()) * c *
+                                                           (T(1) + T(3 * 0.044715) * xs.square()));
     if (overwrite)
       DX.segment(i0, m) = d;
     else
@@ -277,14 +278,12 @@ void scorer_backward(T* dxl, T* dv, T* dwq, T* dwk, T* dwg, T* dbg, const T* ds,
                      const ScorerCache<T>& c, const T* xl, const T* v, const T* wq, const T* wk,
                      const T* wg, int L, int N, int d, int p) {
   std::vector<T> dk(static_cast<size_t>(N) * p), dkp(static_cast<size_t>(N) * p, T(0));
-  MapR<T>(dk.data(), N, p).noalias() =
-      CMapR<T>(ds, N, 1) * CMapR<T>(c.qbar.data(), 1, p);
+  MapR<T>(dk.data(), N, p).noalias() = CMapR<T>(ds, N, 1) * CMapR<T>(c.qbar.data(), 1, p);
   l2norm_backward<T>(dkp.data(), dk.data(), c.k.data(), c.kn.data(), N, p);
   linear_backward<T>(dv, dwk, nullptr, dkp.data(), v, wk, N, d, p);
   if (L == 0) return;
   std::vector<T> dqbar(p);
-  MapR<T>(dqbar.data(), 1, p).noalias() =
-      CMapR<T>(ds, 1, N) * CMapR<T>(c.k.data(), N, p);
+  MapR<T>(dqbar.data(), 1, p).noalias() = CMapR<T>(ds, 1, N) * CMapR<T>(c.k.data(), N, p);
   std::vector<T> dq(static_cast<size_t>(L) * p), dqp(static_cast<size_t>(L) * p, T(0));
   for (int l = 0; l < L; ++l) {
     T dg = 0;

@@ -62,8 +62,7 @@ int PruneConfig::resolve_k(int n) const {
 // Construction and initialisation
 
 template <typename T>
-typename PolicyT<T>::Lin PolicyT<T>::add_lin(const std::string& name, int in, int out,
-                                             bool bias) {
+typename PolicyT<T>::Lin PolicyT<T>::add_lin(const std::string& name, int in, int out, bool bias) {
   Lin l;
   l.in = in;
   l.out = out;
@@ -263,8 +262,8 @@ void PolicyT<T>::select_and_assemble(const PolicyBatch& bt, Activations<T>& a,
     T* s = a.scores.data() + static_cast<size_t>(b) * N;
     T* sn = a.noisy.data() + static_cast<size_t>(b) * N;
     scorer_forward<T>(s, a.scorer[b], a.instr.data() + static_cast<size_t>(a.instr_off[b]) * D,
-                      a.vis.data() + static_cast<size_t>(b) * N * D, P(wq_), P(wk_), P(wg_),
-                      P(bg_), L, N, D, Pd);
+                      a.vis.data() + static_cast<size_t>(b) * N * D, P(wq_), P(wk_), P(wg_), P(bg_),
+                      L, N, D, Pd);
     for (int n = 0; n < N; ++n) {
       T u = 0;
       if (c.noise && c.sigma > 0) u = static_cast<T>(c.sigma * (counter_uniform(c.seed, n) - 0.5));
@@ -384,7 +383,8 @@ void PolicyT<T>::fastv_forward(const PolicyBatch& bt, Activations<T>& a,
   // gather the surviving rows of layer K-1's output: BOS, kept, everything after visual
   std::vector<T> xk;
   std::vector<int> new_off(B + 1, 0);
-  for (int b = 0; b < B; ++b) new_off[b + 1] = new_off[b] + (old_off[b + 1] - old_off[b]) - N + a.kcount[b];
+  for (int b = 0; b < B; ++b)
+    new_off[b + 1] = new_off[b] + (old_off[b + 1] - old_off[b]) - N + a.kcount[b];
   xk.resize(static_cast<size_t>(new_off[B]) * D);
   for (int b = 0; b < B; ++b) {
     std::vector<int> src = {old_off[b]};
@@ -418,8 +418,7 @@ void PolicyT<T>::forward_serial(const PolicyBatch& bt, Activations<T>& a) const 
   } else {
     for (int b = 0; b < B; ++b)
       std::memcpy(a.zq.data() + static_cast<size_t>(b) * H * D,
-                  a.x0.data() + static_cast<size_t>(a.seq_off[b + 1] - H) * D,
-                  sizeof(T) * H * D);
+                  a.x0.data() + static_cast<size_t>(a.seq_off[b + 1] - H) * D, sizeof(T) * H * D);
   }
   a.lnf_mean.resize(static_cast<size_t>(B) * H);
   a.lnf_rstd.resize(static_cast<size_t>(B) * H);
@@ -429,14 +428,13 @@ void PolicyT<T>::forward_serial(const PolicyBatch& bt, Activations<T>& a) const 
   std::vector<T> w = a.head.w;  // head_forward overwrites the cache
   std::vector<T> z = a.head.z;
   head_forward(z.data(), w.data(), B, a.head);
-  a.flops += 2.0 * B *
-             (cfg_.pref_dim * cfg_.pref_embed + cfg_.pref_embed * cfg_.pref_embed +
-              (cfg_.head == HeadKind::kFilm
-                   ? cfg_.pref_embed * 2 * (cfg_.head_hidden1 + cfg_.head_hidden2)
-                   : cfg_.pref_embed * cfg_.head_hidden1) +
-              cfg_.z_dim() * cfg_.head_hidden1 + cfg_.head_hidden1 * cfg_.head_hidden2 +
-              cfg_.head_hidden2 * cfg_.act_dim());
-
+  a.flops +=
+      2.0 * B *
+      (cfg_.pref_dim * cfg_.pref_embed + cfg_.pref_embed * cfg_.pref_embed +
+       (cfg_.head == HeadKind::kFilm ? cfg_.pref_embed * 2 * (cfg_.head_hidden1 + cfg_.head_hidden2)
+                                     : cfg_.pref_embed * cfg_.head_hidden1) +
+       cfg_.z_dim() * cfg_.head_hidden1 + cfg_.head_hidden1 * cfg_.head_hidden2 +
+       cfg_.head_hidden2 * cfg_.act_dim());
 }
 
 template <typename T>
@@ -448,8 +446,8 @@ void PolicyT<T>::check_batch(const PolicyBatch& bt) const {
   if (u8 == !bt.images_f.empty())
     throw std::invalid_argument("PolicyBatch: exactly one of images_u8 / images_f must be set");
   if ((u8 ? bt.images_u8.size() : bt.images_f.size()) != npix)
-    throw std::invalid_argument("PolicyBatch: images must be (B, views, S, S, 3) = " +
-                                std::to_string(npix) + " values");
+    throw std::invalid_argument(
+        "PolicyBatch: images must be (B, views, S, S, 3) = " + std::to_string(npix) + " values");
   if (static_cast<int>(bt.tokens.size()) != B)
     throw std::invalid_argument("PolicyBatch: tokens must have one list per sample");
   for (auto& t : bt.tokens)
@@ -518,8 +516,8 @@ PolicyOutput<T> PolicyT<T>::forward(const PolicyBatch& bt, Activations<T>& a) co
     const size_t img = static_cast<size_t>(cfg_.num_views) * cfg_.image_size * cfg_.image_size * 3;
     std::vector<PolicyBatch> subs(nt);
     for (int t = 0; t < nt; ++t)
-      subs[t] = slice_batch(bt, a.part_off[t], a.part_off[t + 1], img, cfg_.state_dim,
-                            cfg_.pref_dim);
+      subs[t] =
+          slice_batch(bt, a.part_off[t], a.part_off[t + 1], img, cfg_.state_dim, cfg_.pref_dim);
     std::exception_ptr err;
 #pragma omp parallel num_threads(nt)
     {
@@ -683,8 +681,8 @@ void PolicyT<T>::head_backward_impl(const HeadCache<T>& c, const T* d_mu, const 
     if (d_mean) dmu[i] += d_mean[i] * (T(1) - c.mean[i] * c.mean[i]);
   }
   std::vector<T> dr1(static_cast<size_t>(B) * d2, T(0)), dt1(dr1.size(), T(0));
-  linear_backward<T>(dr1.data(), G(gb, out_.w), G(gb, out_.b), dmu.data(), c.r1.data(), P(out_.w), B,
-                     d2, A);
+  linear_backward<T>(dr1.data(), G(gb, out_.w), G(gb, out_.b), dmu.data(), c.r1.data(), P(out_.w),
+                     B, d2, A);
   relu_backward<T>(dt1.data(), dr1.data(), c.t1.data(), dt1.size());
   std::vector<T> de(static_cast<size_t>(B) * E, T(0));
   // FiLM backward: dh = dt * (1 + dgamma); d dgamma = dt * h; d beta = dt
@@ -705,22 +703,24 @@ void PolicyT<T>::head_backward_impl(const HeadCache<T>& c, const T* d_mu, const 
         dfb[j] = dt[i] * h[i];
         dfb[d + j] = dt[i];
       }
-    linear_backward<T>(de.data(), G(gb, fl.w), G(gb, fl.b), df.data(), c.e.data(), P(fl.w), B, E, 2 * d);
+    linear_backward<T>(de.data(), G(gb, fl.w), G(gb, fl.b), df.data(), c.e.data(), P(fl.w), B, E,
+                       2 * d);
   };
   std::vector<T> dh1, dh0;
   film_back(c.f1, film1_, c.h1, dt1, dh1, d2);
   std::vector<T> dr0(static_cast<size_t>(B) * d1, T(0)), dt0(dr0.size(), T(0));
-  linear_backward<T>(dr0.data(), G(gb, fc1_.w), G(gb, fc1_.b), dh1.data(), c.r0.data(), P(fc1_.w), B, d1,
-                     d2);
+  linear_backward<T>(dr0.data(), G(gb, fc1_.w), G(gb, fc1_.b), dh1.data(), c.r0.data(), P(fc1_.w),
+                     B, d1, d2);
   relu_backward<T>(dt0.data(), dr0.data(), c.t0.data(), dt0.size());
   film_back(c.f0, film0_, c.h0, dt0, dh0, d1);
   if (film) {
-    linear_backward<T>(dz, G(gb, fc0_.w), G(gb, fc0_.b), dh0.data(), c.z.data(), P(fc0_.w), B, Z, d1);
+    linear_backward<T>(dz, G(gb, fc0_.w), G(gb, fc0_.b), dh0.data(), c.z.data(), P(fc0_.w), B, Z,
+                       d1);
   } else {
     const int in0 = Z + E;
     std::vector<T> din(static_cast<size_t>(B) * in0, T(0));
-    linear_backward<T>(din.data(), G(gb, fc0_.w), G(gb, fc0_.b), dh0.data(), c.in0.data(), P(fc0_.w), B,
-                       in0, d1);
+    linear_backward<T>(din.data(), G(gb, fc0_.w), G(gb, fc0_.b), dh0.data(), c.in0.data(),
+                       P(fc0_.w), B, in0, d1);
     for (int b = 0; b < B; ++b) {
       const T* src = din.data() + static_cast<size_t>(b) * in0;
       if (dz)
@@ -729,11 +729,11 @@ void PolicyT<T>::head_backward_impl(const HeadCache<T>& c, const T* d_mu, const 
     }
   }
   std::vector<T> de1(static_cast<size_t>(B) * E, T(0)), de1p(de1.size(), T(0));
-  linear_backward<T>(de1.data(), G(gb, pe2_.w), G(gb, pe2_.b), de.data(), c.e1.data(), P(pe2_.w), B, E,
-                     E);
+  linear_backward<T>(de1.data(), G(gb, pe2_.w), G(gb, pe2_.b), de.data(), c.e1.data(), P(pe2_.w), B,
+                     E, E);
   relu_backward<T>(de1p.data(), de1.data(), c.e1p.data(), de1p.size());
-  linear_backward<T>(static_cast<T*>(nullptr), G(gb, pe1_.w), G(gb, pe1_.b), de1p.data(), c.w.data(),
-                     P(pe1_.w), B, K, E);
+  linear_backward<T>(static_cast<T*>(nullptr), G(gb, pe1_.w), G(gb, pe1_.b), de1p.data(),
+                     c.w.data(), P(pe1_.w), B, K, E);
 }
 
 // ---------------------------------------------------------------------------------------
@@ -749,7 +749,7 @@ void PolicyT<T>::backward_serial(const Activations<T>& a, const OutputGrad<T>& g
   std::vector<T> dz(static_cast<size_t>(B) * H * D, T(0));
   if (!g.d_z.empty()) dz = g.d_z;
   head_backward_impl(a.head, g.d_mu.empty() ? nullptr : g.d_mu.data(),
-                g.d_mean.empty() ? nullptr : g.d_mean.data(), dz.data(), gb);
+                     g.d_mean.empty() ? nullptr : g.d_mean.data(), dz.data(), gb);
   std::vector<T> dzq(dz.size(), T(0));
   layernorm_backward<T>(dzq.data(), G(gb, lnf_.g), G(gb, lnf_.b), dz.data(), a.zq.data(),
                         a.lnf_mean.data(), a.lnf_rstd.data(), P(lnf_.g), B * H, D);
@@ -768,7 +768,7 @@ void PolicyT<T>::backward_serial(const Activations<T>& a, const OutputGrad<T>& g
                   dzq.data() + static_cast<size_t>(b) * H * D, sizeof(T) * H * D);
   }
   std::vector<T>&dx1 = W.dx1, &dln = W.dln, &dfcg = W.dfcg, &dfc = W.dfc, &datty = W.datty,
-                &dqkv = W.dqkv;
+  &dqkv = W.dqkv;
   int tmax = 0;
   for (int b = 0; b < B; ++b) tmax = std::max(tmax, a.seq_off[b + 1] - a.seq_off[b]);
   for (int l = cfg_.num_layers - 1; l >= 0; --l) {
@@ -784,16 +784,16 @@ void PolicyT<T>::backward_serial(const Activations<T>& a, const OutputGrad<T>& g
     dqkv.assign(3 * nd, T(0));
     // x2 = x1 + fc2(gelu(fc(ln2(x1))))                  (nq rows)
     dx1 = dx;
-    linear_backward<T>(dfcg.data(), G(gb, bk.fc2.w), G(gb, bk.fc2.b), dx.data(),
-                       la.fch_gelu.data(), P(bk.fc2.w), nq, F, D, /*overwrite_dx=*/true);
+    linear_backward<T>(dfcg.data(), G(gb, bk.fc2.w), G(gb, bk.fc2.b), dx.data(), la.fch_gelu.data(),
+                       P(bk.fc2.w), nq, F, D, /*overwrite_dx=*/true);
     gelu_backward<T>(dfc.data(), dfcg.data(), la.fch.data(), dfc.size(), /*overwrite=*/true);
     linear_backward<T>(dln.data(), G(gb, bk.fc.w), G(gb, bk.fc.b), dfc.data(), la.ln2.data(),
                        P(bk.fc.w), nq, D, F, /*overwrite_dx=*/true);
     layernorm_backward<T>(dx1.data(), G(gb, bk.ln2.g), G(gb, bk.ln2.b), dln.data(), la.x1.data(),
                           la.ln2_mean.data(), la.ln2_rstd.data(), P(bk.ln2.g), nq, D);
     // x1 = x[rows] + proj(attn(qkv(ln1(x))))            (attention: nq query rows, n keys)
-    linear_backward<T>(datty.data(), G(gb, bk.proj.w), G(gb, bk.proj.b), dx1.data(),
-                       la.atty.data(), P(bk.proj.w), nq, D, D, /*overwrite_dx=*/true);
+    linear_backward<T>(datty.data(), G(gb, bk.proj.w), G(gb, bk.proj.b), dx1.data(), la.atty.data(),
+                       P(bk.proj.w), nq, D, D, /*overwrite_dx=*/true);
     std::vector<T>& scratch = a.scratch;
     scratch.resize(static_cast<size_t>(tmax) * tmax);
     for (int b = 0; b < B; ++b) {
@@ -802,10 +802,10 @@ void PolicyT<T>::backward_serial(const Activations<T>& a, const OutputGrad<T>& g
       size_t r0 = a.seq_off[b];
       size_t yrow = la.trimmed ? static_cast<size_t>(b) * H : r0;
       for (int h = 0; h < NH; ++h)
-        attention_head_backward<T>(
-            dqkv.data() + r0 * 3 * D, datty.data() + yrow * D, la.qkv.data() + r0 * 3 * D,
-            la.att.data() + la.att_off[b] + static_cast<size_t>(h) * tq * t, t, D, NH, h,
-            scratch.data(), tq);
+        attention_head_backward<T>(dqkv.data() + r0 * 3 * D, datty.data() + yrow * D,
+                                   la.qkv.data() + r0 * 3 * D,
+                                   la.att.data() + la.att_off[b] + static_cast<size_t>(h) * tq * t,
+                                   t, D, NH, h, scratch.data(), tq);
     }
     linear_backward<T>(dln.data(), G(gb, bk.qkv.w), G(gb, bk.qkv.b), dqkv.data(), la.ln1.data(),
                        P(bk.qkv.w), n, D, 3 * D, /*overwrite_dx=*/true);
@@ -876,7 +876,8 @@ void PolicyT<T>::backward_serial(const Activations<T>& a, const OutputGrad<T>& g
   for (int i = 0; i < static_cast<int>(a.tok.size()); ++i) {
     T* gt = G(gb, tok_) + static_cast<size_t>(a.tok[i]) * D;
     int b = static_cast<int>(std::upper_bound(a.instr_off.begin(), a.instr_off.end(), i) -
-                             a.instr_off.begin()) - 1;
+                             a.instr_off.begin()) -
+            1;
     T* gp = G(gb, ipos_) + static_cast<size_t>(i - a.instr_off[b]) * D;
     const T* d = dinstr.data() + static_cast<size_t>(i) * D;
     for (int j = 0; j < D; ++j) {

@@ -30,27 +30,28 @@ enum class Ranking : int { kLearned = 0, kFastV = 1 };
 
 // Architecture. Defaults are the measured defaults for 2 CPU cores (see README benchmarks).
 struct PolicyConfig {
-  int image_size = 64;   // square views, pixels
-  int patch_size = 8;    // 8x8 patches -> 64 tokens per 64x64 view
-  int num_views = 2;     // front, wrist
+  int image_size = 64;  // square views, pixels
+  int patch_size = 8;   // 8x8 patches -> 64 tokens per 64x64 view
+  int num_views = 2;    // front, wrist
   int d_model = 128;
   int num_layers = 4;
   int num_heads = 4;
   int mlp_ratio = 4;
-  int vocab_size = 64;   // >= tokenizer size
+  int vocab_size = 64;  // >= tokenizer size
   int max_instr_len = 16;
-  int state_dim = 4;     // end-effector xyz + gripper opening
-  int action_dim = 4;    // dx, dy, dz, grip
-  int chunk = 4;         // H action-query tokens / actions per chunk
-  int pref_dim = 2;      // K objectives (efficiency, safety)
-  int prune_dim = 32;    // width of the W_q / W_k scoring space
+  int state_dim = 4;       // end-effector xyz + gripper opening
+  int action_dim = 4;      // dx, dy, dz, grip
+  int chunk = 4;           // H action-query tokens / actions per chunk
+  int pref_dim = 2;        // K objectives (efficiency, safety)
+  int prune_dim = 32;      // width of the W_q / W_k scoring space
   double prune_tau = 0.1;  // temperature of the straight-through softmax
   HeadKind head = HeadKind::kFilm;
   int pref_embed = 128;    // preference encoder width (MO-VLA: 128)
   int head_hidden1 = 512;  // MO-VLA: 512 -> 256
   int head_hidden2 = 256;
   double log_std_init = -1.0;
-  int fastv_layer = 1;  // FastV ranking: attention of layer fastv_layer-1 prunes the input of fastv_layer
+  int fastv_layer =
+      1;  // FastV ranking: attention of layer fastv_layer-1 prunes the input of fastv_layer
 
   int patches_per_side() const { return image_size / patch_size; }
   int patches_per_view() const { return patches_per_side() * patches_per_side(); }
@@ -70,7 +71,7 @@ struct PruneConfig {
   int k = -1;               // if >= 0, an explicit budget (clamped to [1, N]); overrides ratio
   bool noise = false;       // add U(-sigma/2, sigma/2) to the scores (training exploration)
   double sigma = 0.0;
-  uint64_t seed = 0;        // noise of token n is a pure function of (seed, n)
+  uint64_t seed = 0;                    // noise of token n is a pure function of (seed, n)
   Ranking ranking = Ranking::kLearned;  // kFastV: evaluation-only baseline (no backward)
   int resolve_k(int n_visual) const;
 };
@@ -107,24 +108,24 @@ template <typename T>
 struct Activations {
   int B = 0;
   bool fastv = false;
-  std::vector<int> seq_off;     // (B+1) packed row offsets of each sample's sequence
-  std::vector<int> instr_off;   // (B+1) offsets into the packed instruction rows
-  std::vector<int> kcount;      // (B) kept visual tokens per sample
+  std::vector<int> seq_off;            // (B+1) packed row offsets of each sample's sequence
+  std::vector<int> instr_off;          // (B+1) offsets into the packed instruction rows
+  std::vector<int> kcount;             // (B) kept visual tokens per sample
   std::vector<std::vector<int>> kept;  // (B) kept indices, ascending, in [0, N)
-  std::vector<int32_t> tok;     // packed instruction ids
-  std::vector<T> patches;       // (B*N, patch_dim)
-  std::vector<T> vis;           // (B*N, d) visual tokens before pruning
-  std::vector<T> instr;         // (sumL, d) instruction embeddings
-  std::vector<T> state;         // (B, state_dim)
-  std::vector<T> scores;        // (B, N) scorer output s (or FastV attention)
-  std::vector<T> noisy;         // (B, N) s + u
-  std::vector<T> soft;          // (B, N) softmax(noisy / tau)
+  std::vector<int32_t> tok;            // packed instruction ids
+  std::vector<T> patches;              // (B*N, patch_dim)
+  std::vector<T> vis;                  // (B*N, d) visual tokens before pruning
+  std::vector<T> instr;                // (sumL, d) instruction embeddings
+  std::vector<T> state;                // (B, state_dim)
+  std::vector<T> scores;               // (B, N) scorer output s (or FastV attention)
+  std::vector<T> noisy;                // (B, N) s + u
+  std::vector<T> soft;                 // (B, N) softmax(noisy / tau)
   std::vector<ScorerCache<T>> scorer;  // (B)
-  std::vector<T> x0;            // (rows, d) assembled sequence
+  std::vector<T> x0;                   // (rows, d) assembled sequence
   std::vector<LayerActs<T>> layers;
   std::vector<T> zq, lnf_mean, lnf_rstd;  // (B*H, d) query rows before the final LN
   HeadCache<T> head;
-  double flops = 0;             // matmul FLOPs of the last forward (2 per multiply-add)
+  double flops = 0;  // matmul FLOPs of the last forward (2 per multiply-add)
   int rows() const { return seq_off.empty() ? 0 : seq_off.back(); }
   // Data-parallel split (top level only): sub-batch t covers samples [part_off[t], part_off[t+1])
   std::vector<Activations<T>> parts;
@@ -141,12 +142,12 @@ struct Activations {
 template <typename T>
 struct PolicyOutput {
   int B = 0;
-  std::vector<T> mean;     // (B, H*A) tanh(mu): the deterministic action chunk
-  std::vector<T> mu;       // (B, H*A) pre-tanh mean of the squashed Gaussian
-  std::vector<T> log_std;  // (H*A) shared by every sample
-  std::vector<T> z;        // (B, H*d) backbone features (critic / stage-II input)
-  std::vector<std::vector<int>> kept;   // (B) kept visual token indices, ascending
-  std::vector<std::vector<T>> scores;   // (B, N) relevance scores before noise
+  std::vector<T> mean;                 // (B, H*A) tanh(mu): the deterministic action chunk
+  std::vector<T> mu;                   // (B, H*A) pre-tanh mean of the squashed Gaussian
+  std::vector<T> log_std;              // (H*A) shared by every sample
+  std::vector<T> z;                    // (B, H*d) backbone features (critic / stage-II input)
+  std::vector<std::vector<int>> kept;  // (B) kept visual token indices, ascending
+  std::vector<std::vector<T>> scores;  // (B, N) relevance scores before noise
 };
 
 // dL/d(outputs). Empty vectors mean zero.

@@ -49,7 +49,8 @@ TEST(Checkpoint, SaveLoadIsBitExactAndKeepsEverything) {
   EXPECT_EQ(ck.metadata, meta);
   Policy p2 = ck.make_policy();
   ASSERT_EQ(p2.params().size(), p.params().size());
-  EXPECT_EQ(0, std::memcmp(p2.params().data(), p.params().data(), sizeof(float) * p.params().size()));
+  EXPECT_EQ(0,
+            std::memcmp(p2.params().data(), p.params().data(), sizeof(float) * p.params().size()));
   const TensorGroup* g = ck.group("critic1");
   ASSERT_NE(g, nullptr);
   VectorCritic q2(cc, 77);

@@ -20,9 +20,8 @@ inline std::vector<double> randn(size_t n, Rng& rng, double scale = 1.0) {
 // spread indices). Requires the analytic gradient to be non-zero somewhere (a guard
 // against a test that checks nothing). Tolerance: |a - n| <= atol + rtol * max(|a|, |n|).
 inline void expect_grad_close(std::vector<double>& x, const std::vector<double>& analytic,
-                              const std::function<double()>& f, const char* what,
-                              double h = 1e-6, double rtol = 1e-5, double atol = 1e-8,
-                              size_t max_checks = 0) {
+                              const std::function<double()>& f, const char* what, double h = 1e-6,
+                              double rtol = 1e-5, double atol = 1e-8, size_t max_checks = 0) {
   ASSERT_EQ(x.size(), analytic.size()) << what;
   double amax = 0;
   for (double a : analytic) amax = std::max(amax, std::abs(a));

@@ -142,14 +142,14 @@ TEST(Layers, ScorerBackwardMatchesFiniteDifferences) {
   auto f = [&] {
     V s(N);
     ScorerCache<double> c;
-    scorer_forward(s.data(), c, xl.data(), v.data(), wq.data(), wk.data(), wg.data(), bg.data(),
-                   L, N, d, p);
+    scorer_forward(s.data(), c, xl.data(), v.data(), wq.data(), wk.data(), wg.data(), bg.data(), L,
+                   N, d, p);
     return dot(s, r);
   };
   V s(N);
   ScorerCache<double> c;
-  scorer_forward(s.data(), c, xl.data(), v.data(), wq.data(), wk.data(), wg.data(), bg.data(), L,
-                 N, d, p);
+  scorer_forward(s.data(), c, xl.data(), v.data(), wq.data(), wk.data(), wg.data(), bg.data(), L, N,
+                 d, p);
   for (double si : s) EXPECT_LE(std::abs(si), 1.0 + 1e-9);  // cosine of unit vectors, pooled
   V dxl(xl.size(), 0), dv(v.size(), 0), dwq(wq.size(), 0), dwk(wk.size(), 0), dwg(d, 0), dbg(1, 0);
   scorer_backward(dxl.data(), dv.data(), dwq.data(), dwk.data(), dwg.data(), dbg.data(), r.data(),

@@ -26,9 +26,8 @@ const Golden& golden() {
   static Golden g = [] {
     Golden out;
     const char magic[9] = "SIEVEGLD";
-    auto r = BinaryReader::from_file(std::string(SIEVE_SOURCE_DIR) +
-                                         "/tests/policy/reference/golden.bin",
-                                     magic, 1);
+    auto r = BinaryReader::from_file(
+        std::string(SIEVE_SOURCE_DIR) + "/tests/policy/reference/golden.bin", magic, 1);
     uint32_t n = r.get<uint32_t>();
     for (uint32_t i = 0; i < n; ++i) {
       std::string name = r.get_string();
@@ -48,7 +47,9 @@ const Tensor& G(const std::string& name) {
   if (it == golden().end()) throw std::runtime_error("golden.bin lacks " + name);
   return it->second;
 }
-double S(const std::string& name) { return G(name).v.at(0); }
+double S(const std::string& name) {
+  return G(name).v.at(0);
+}
 
 PolicyConfig config_of(const std::string& pre) {
   PolicyConfig c;
@@ -84,7 +85,8 @@ PolicyBatch batch_of(const std::string& pre, const PolicyConfig& c) {
   for (double v : G(pre + "in.images").v) b.images_u8.push_back(static_cast<uint8_t>(v));
   for (int i = 0; i < b.batch; ++i) {
     std::vector<int32_t> t;
-    for (double v : G(pre + "in.tokens." + std::to_string(i)).v) t.push_back(static_cast<int32_t>(v));
+    for (double v : G(pre + "in.tokens." + std::to_string(i)).v)
+      t.push_back(static_cast<int32_t>(v));
     b.tokens.push_back(t);
   }
   for (double v : st.v) b.state.push_back(static_cast<float>(v));
@@ -194,7 +196,8 @@ void check_case(const std::string& pre, double rtol, double atol, double traj_rt
   pol.backward(act, g);
   int compared = 0;
   for (const auto& s : pol.params().slices()) {
-    std::vector<double> got(pol.params().grad() + s.offset, pol.params().grad() + s.offset + s.size);
+    std::vector<double> got(pol.params().grad() + s.offset,
+                            pol.params().grad() + s.offset + s.size);
     const auto& want = G(pre + "grad." + s.name).v;
     double scale = 0;
     for (double w : want) scale = std::max(scale, std::abs(w));
@@ -239,7 +242,9 @@ void check_case(const std::string& pre, double rtol, double atol, double traj_rt
   }
 }
 
-TEST(Reference, FilmModelMatchesPyTorchInDouble) { check_case<double>("film/", 1e-9, 1e-11, 1e-8); }
+TEST(Reference, FilmModelMatchesPyTorchInDouble) {
+  check_case<double>("film/", 1e-9, 1e-11, 1e-8);
+}
 TEST(Reference, ConcatModelMatchesPyTorchInDouble) {
   check_case<double>("concat/", 1e-9, 1e-11, 1e-8);
 }
