@@ -38,6 +38,7 @@ struct ServeArgs {
   bool no_batching = false;
   int queue = 256;
   int worker_nice = 0;
+  int eigen_threads = 1;
   int http_threads = 128;
   double max_body_mb = 8;
   int max_image_side = 1024;
@@ -131,6 +132,7 @@ int run(const ServeArgs& a) {
     eo.batching = !a.no_batching;
     eo.queue_capacity = static_cast<size_t>(a.queue);
     eo.worker_nice = a.worker_nice;
+    eo.eigen_threads = a.eigen_threads;
     engine = std::make_shared<Engine>(std::move(m), eo, &server.metrics());
     engine->start();
   } catch (const std::exception& e) {
@@ -177,6 +179,7 @@ sieve::app::CommandRegistrar reg("serve", [](CLI::App& root) -> sieve::app::Comm
   s->add_flag("--no-batching", a->no_batching, "one request per model execution");
   s->add_option("--queue", a->queue, "pending act requests before 429")->capture_default_str();
   s->add_option("--worker-nice", a->worker_nice, "niceness of the inference threads (0..19)")->capture_default_str();
+  s->add_option("--eigen-threads", a->eigen_threads, "threads inside one GEMM (0: Eigen's default)")->capture_default_str();
   s->add_option("--http-threads", a->http_threads, "HTTP connections served at once")->capture_default_str();
   s->add_option("--max-body-mb", a->max_body_mb, "request body limit (MiB)")->capture_default_str();
   s->add_option("--max-image-side", a->max_image_side, "largest image side accepted (pixels)")->capture_default_str();

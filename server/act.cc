@@ -148,7 +148,7 @@ void check_instruction(const std::string& s, const Limits& lim) {
 json parse_body(const std::string& body) {
   try {
     return json::parse(body);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {  // parse_error, and out_of_range for 1e999
     bad(std::string("malformed JSON: ") + e.what());
   }
 }

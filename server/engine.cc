@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <Eigen/Core>
 #include <nlohmann/json.hpp>
 
 #include "common/files.h"
@@ -96,6 +97,7 @@ Engine::Engine(ModelBundle model, EngineOptions opt, Metrics* metrics)
 Engine::~Engine() { stop(); }
 
 void Engine::start() {
+  if (opt_.eigen_threads > 0) Eigen::setNbThreads(opt_.eigen_threads);
   // Worker 0 calibrates before serving: OpenMP keeps one spinning thread pool per thread that
   // enters a parallel region, so running the calibration on this thread would leave a second
   // pool competing with the worker's for the cores.

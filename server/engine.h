@@ -50,6 +50,10 @@ struct EngineOptions {
   int max_wait_us = 2000;     // longest wait for more requests while others are being decoded
   size_t queue_capacity = 256;  // pending requests before 429
   bool batching = true;       // false: one request per execution
+  // Threads inside one Eigen GEMM (process-wide, set by start(); 0 leaves Eigen's default).
+  // 1 by default: parallelism comes from splitting a batch across OpenMP threads, and
+  // intra-GEMM barriers on a busy 2-core machine made a B=1 forward ~60x slower (measured).
+  int eigen_threads = 1;
   int worker_nice = 0;        // > 0: lower the inference threads' priority below HTTP threads
 };
 

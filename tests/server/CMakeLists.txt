@@ -17,3 +17,8 @@ endif()
 add_test(NAME server_clients COMMAND bash ${SIEVE_SOURCE_DIR}/clients/test_clients.sh $<TARGET_FILE:sieve>)
 set_tests_properties(server_clients PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 120
                      ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}")
+
+# sieve_load: the bounded loopback load generator / latency benchmark (a program, not a test);
+# tests/server/bench_server.sh runs the figures of the README with it.
+add_executable(sieve_load load_client.cc)
+target_link_libraries(sieve_load PRIVATE sieve_server)

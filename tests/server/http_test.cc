@@ -3,7 +3,6 @@
 // Covers every route, the error shape and status of at least 50 hostile requests (the
 // server must stay healthy after each), API keys, CORS, readiness before the model, and
 // dynamic batching observed through /metrics.
-#include <httplib.h>
 #include <gtest/gtest.h>
 
 #include <nlohmann/json.hpp>
@@ -13,6 +12,9 @@
 #include "policy/checkpoint.h"
 #include "server/image_codec.h"
 #include "server/server.h"
+
+// After Eigen: httplib's system headers define macros that break Eigen's templates.
+#include <httplib.h>
 
 using namespace sieve::server;
 using nlohmann::json;
@@ -299,7 +301,7 @@ TEST_F(Http, FiftyHostileRequestsGetJsonErrorsAndTheServerStaysHealthy) {
       {"long instruction", "POST", "/v1/act", body([](json& b) { b["instruction"] = std::string(100000, 'a'); }), "application/json", 400},
       {"no images", "POST", "/v1/act", body([](json& b) { b.erase("images"); }), "application/json", 400},
       {"images empty", "POST", "/v1/act", body([](json& b) { b["images"] = json::object(); }), "application/json", 400},
-      {"images list", "POST", "/v1/act", body([](json& b) { b["images"] = json::array({good_png}); }), "application/json", 400},
+      {"images list", "POST", "/v1/act", body([&](json& b) { b["images"] = json::array({good_png}); }), "application/json", 400},
       {"image number", "POST", "/v1/act", body([](json& b) { b["images"]["front"] = 1; }), "application/json", 400},
       {"bad base64", "POST", "/v1/act", body([](json& b) { b["images"]["front"] = "@@@@"; }), "application/json", 400},
       {"truncated base64", "POST", "/v1/act", body([&](json& b) { b["images"]["front"] = good_png.substr(0, good_png.size() / 8 * 4); }), "application/json", 422},

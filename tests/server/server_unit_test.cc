@@ -66,7 +66,7 @@ std::shared_ptr<Engine> small_engine(EngineOptions o = {}) {
 }
 
 TEST(Base64, RoundTripAndErrors) {
-  for (std::string s : {"", "a", "ab", "abc", "abcd", std::string("\0\xff\x10", 3)}) {
+  for (const std::string& s : std::vector<std::string>{"", "a", "ab", "abc", "abcd", std::string("\0\xff\x10", 3)}) {
     EXPECT_EQ(base64_decode(base64_encode(s), "x"), s);
   }
   EXPECT_EQ(base64_decode("aGVsbG8=", "x"), "hello");

@@ -1,0 +1,166 @@
+// sieve_load: a bounded load generator and latency benchmark for `sieve serve`, loopback only.
+// A program that prints figures (and JSON), not a test.
+//
+//   sieve_load --port P [--clients 16] [--seconds 10] [--health 0.5] [--keep 0.5] [--pid PID]
+//     C connections for S seconds; each request is /v1/health with probability --health,
+//     else POST /v1/act (two 64x64 PNGs). Prints per-route p50/p90/p99/max, statuses,
+//     act throughput, and the server's RSS before and after when --pid is given.
+//   sieve_load --inprocess CKPT [--keep 0.5] [--n 300]
+//     The same act body parsed and validated as the server does, then the forward run
+//     directly on this thread: the in-process baseline for the HTTP latency.
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cstdio>
+#include <fstream>
+#include <mutex>
+#include <random>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+
+#include "server/act.h"
+#include "server/engine.h"
+#include "server/image_codec.h"
+
+// After Eigen (through server/engine.h): httplib's system headers break Eigen's templates.
+#include <httplib.h>
+#include <map>
+
+using nlohmann::json;
+using Clock = std::chrono::steady_clock;
+
+namespace {
+
+std::string png(int seed) {
+  cv::Mat m(64, 64, CV_8UC3);
+  for (int y = 0; y < 64; ++y)
+    for (int x = 0; x < 64; ++x) m.at<cv::Vec3b>(y, x) = cv::Vec3b(uchar(x * 4 + seed), uchar(y * 4), uchar(seed * 40));
+  return sieve::server::encode_png(m);
+}
+
+std::string act_body(double keep) {
+  return json{{"instruction", "open the drawer carefully"},
+              {"images", {{"front", sieve::server::base64_encode(png(1))}, {"wrist", sieve::server::base64_encode(png(2))}}},
+              {"state", {0.0, 0.5, 0.2, 1.0}},
+              {"keep_ratio", keep},
+              {"seed", 1}}
+      .dump();
+}
+
+long rss_kb(int pid) {
+  std::ifstream f("/proc/" + std::to_string(pid) + "/status");
+  std::string line;
+  while (std::getline(f, line))
+    if (line.rfind("VmRSS:", 0) == 0) return std::stol(line.substr(6));
+  return -1;
+}
+
+json summary(std::vector<double> ms) {
+  if (ms.empty()) return json{{"n", 0}};
+  std::sort(ms.begin(), ms.end());
+  auto q = [&](double p) { return ms[std::min(ms.size() - 1, static_cast<size_t>(p * (ms.size() - 1) + 0.5))]; };
+  return json{{"n", ms.size()}, {"p50_ms", q(0.5)}, {"p90_ms", q(0.9)}, {"p99_ms", q(0.99)}, {"max_ms", ms.back()}};
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  int port = 8080, clients = 16, pid = -1, n = 300;
+  double seconds = 10, health = 0.5, keep = 0.5;
+  std::string inprocess;
+  for (int i = 1; i + 1 < argc; i += 2) {
+    std::string k = argv[i], v = argv[i + 1];
+    if (k == "--port") port = std::stoi(v);
+    else if (k == "--clients") clients = std::stoi(v);
+    else if (k == "--seconds") seconds = std::stod(v);
+    else if (k == "--health") health = std::stod(v);
+    else if (k == "--keep") keep = std::stod(v);
+    else if (k == "--pid") pid = std::stoi(v);
+    else if (k == "--n") n = std::stoi(v);
+    else if (k == "--inprocess") inprocess = v;
+    else {
+      std::fprintf(stderr, "unknown option %s\n", k.c_str());
+      return 2;
+    }
+  }
+  // Bounded: loopback only, at most 256 connections and 300 s.
+  clients = std::clamp(clients, 1, 256);
+  seconds = std::clamp(seconds, 0.1, 300.0);
+  const std::string body = act_body(keep);
+
+  if (!inprocess.empty()) {
+    using namespace sieve::server;
+    EngineOptions eo;
+    Eigen::setNbThreads(eo.eigen_threads);
+    Engine engine(load_model(inprocess), eo);
+    sieve::lang::PreferenceParser parser;
+    std::vector<double> fwd, full;
+    for (int i = 0; i < n + 10; ++i) {
+      auto t0 = Clock::now();
+      ActRequest r = parse_act_json(body, Limits{});
+      Resolved res;
+      InferInput in = make_input(r, engine, parser, 0.5, &res);
+      auto t1 = Clock::now();
+      InferOutput out = engine.run_direct(in);
+      auto t2 = Clock::now();
+      if (i < 10) continue;  // warm-up
+      fwd.push_back(std::chrono::duration<double, std::milli>(t2 - t1).count());
+      full.push_back(std::chrono::duration<double, std::milli>(t2 - t0).count());
+    }
+    json j = {{"mode", "inprocess"}, {"keep", keep}, {"forward", summary(fwd)}, {"decode_and_forward", summary(full)}};
+    std::printf("%s\n", j.dump(2).c_str());
+    return 0;
+  }
+
+  long rss0 = pid > 0 ? rss_kb(pid) : -1;
+  std::mutex mu;
+  std::vector<double> act_ms, health_ms;
+  std::map<int, long> statuses;
+  std::atomic<long> conn_errors{0};
+  auto end = Clock::now() + std::chrono::duration<double>(seconds);
+  std::vector<std::thread> ts;
+  for (int c = 0; c < clients; ++c)
+    ts.emplace_back([&, c] {
+      httplib::Client cli("127.0.0.1", port);
+      cli.set_keep_alive(true);
+      cli.set_read_timeout(30, 0);
+      std::mt19937 rng(c + 1);
+      std::uniform_real_distribution<double> u(0, 1);
+      std::vector<double> a, h;
+      std::map<int, long> st;
+      while (Clock::now() < end) {
+        bool is_health = u(rng) < health;
+        auto t0 = Clock::now();
+        auto r = is_health ? cli.Get("/v1/health") : cli.Post("/v1/act", body, "application/json");
+        double ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+        if (!r) {
+          ++conn_errors;
+          continue;
+        }
+        ++st[r->status];
+        (is_health ? h : a).push_back(ms);
+      }
+      std::lock_guard<std::mutex> lk(mu);
+      act_ms.insert(act_ms.end(), a.begin(), a.end());
+      health_ms.insert(health_ms.end(), h.begin(), h.end());
+      for (auto& [s, k] : st) statuses[s] += k;
+    });
+  for (auto& t : ts) t.join();
+  long rss1 = pid > 0 ? rss_kb(pid) : -1;
+  long fivexx = 0;
+  json st = json::object();
+  for (auto& [s, k] : statuses) {
+    st[std::to_string(s)] = k;
+    if (s >= 500) fivexx += k;
+  }
+  json j = {{"clients", clients}, {"seconds", seconds}, {"health_fraction", health}, {"keep", keep},
+            {"act", summary(act_ms)}, {"health", summary(health_ms)},
+            {"act_per_second", act_ms.size() / seconds}, {"statuses", st}, {"server_5xx", fivexx},
+            {"connection_errors", conn_errors.load()}, {"rss_kb_before", rss0}, {"rss_kb_after", rss1}};
+  std::printf("%s\n", j.dump(2).c_str());
+  return fivexx || conn_errors ? 1 : 0;
+}
