@@ -117,6 +117,9 @@ sieve::app::CommandRegistrar reg("bench", [](CLI::App& root) -> sieve::app::Comm
   model->add_option("--d-model", args->cfg.d_model, "model width");
   model->add_option("--layers", args->cfg.num_layers, "transformer layers");
   model->add_option("--heads", args->cfg.num_heads, "attention heads");
+  model->add_option("--head-hidden1", args->cfg.head_hidden1, "action-head first width");
+  model->add_option("--head-hidden2", args->cfg.head_hidden2, "action-head second width");
+  model->add_option("--pref-embed", args->cfg.pref_embed, "preference-encoder width");
   model->add_option("--save-weights", args->save_weights,
                     "also write the benchmark's weights as a checkpoint (for the PyTorch script)");
   return [=]() -> int {

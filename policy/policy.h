@@ -28,12 +28,14 @@ namespace sieve::policy {
 enum class HeadKind : int { kFilm = 0, kConcat = 1 };
 enum class Ranking : int { kLearned = 0, kFastV = 1 };
 
-// Architecture. Defaults are the measured defaults for 2 CPU cores (see README benchmarks).
+// Architecture. Defaults are chosen for 2 CPU cores by measurement (policy/README.md):
+// d_model 64 x 4 layers trains a batch of 32 about 2x faster than 128 x 4; the head keeps
+// MO-VLA's widths (512 -> 256, preference embedding 128).
 struct PolicyConfig {
   int image_size = 64;  // square views, pixels
   int patch_size = 8;   // 8x8 patches -> 64 tokens per 64x64 view
   int num_views = 2;    // front, wrist
-  int d_model = 128;
+  int d_model = 64;
   int num_layers = 4;
   int num_heads = 4;
   int mlp_ratio = 4;
