@@ -105,6 +105,9 @@ Server::Server(ServerOptions opt) : impl_(std::make_unique<Impl>()), opt_(std::m
   srv.set_read_timeout(opt_.read_timeout_s, 0);
   srv.set_write_timeout(opt_.write_timeout_s, 0);
   srv.set_keep_alive_max_count(1000);
+  // Without TCP_NODELAY, a response written in two segments waits for the client's delayed
+  // ACK (~40 ms on Linux): measured as a constant ~90 ms on every act request.
+  srv.set_tcp_nodelay(true);
   srv.set_keep_alive_timeout(5);
 
   metrics_.gauge("sieve_model_ready", "1 once the model is loaded and warmed up.", [this] {

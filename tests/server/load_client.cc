@@ -127,6 +127,7 @@ int main(int argc, char** argv) {
     ts.emplace_back([&, c] {
       httplib::Client cli("127.0.0.1", port);
       cli.set_keep_alive(true);
+      cli.set_tcp_nodelay(true);
       cli.set_read_timeout(30, 0);
       std::mt19937 rng(c + 1);
       std::uniform_real_distribution<double> u(0, 1);

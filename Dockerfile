@@ -1,0 +1,31 @@
+# Sieve on Debian 12: installs the project's package list (scripts/packages.txt, the same list
+# scripts/install_deps.sh reads), builds in Release, runs the unit tests, and serves.
+#   docker build -t sieve .
+#   docker run --rm -p 8080:8080 sieve                        # the shipped default model
+#   docker run --rm -p 8080:8080 sieve serve --init-random --host 0.0.0.0
+# Inside a container the server must listen on 0.0.0.0 to be reachable from the host; it
+# stays on 127.0.0.1 by default everywhere else. Give it an API key file for anything public.
+FROM debian:12
+
+ENV DEBIAN_FRONTEND=noninteractive
+WORKDIR /opt/sieve
+# The package list first, so the apt layer is cached across source changes.
+COPY scripts/packages.txt scripts/install_deps.sh scripts/
+RUN bash scripts/install_deps.sh \
+ && apt-get install -y -q --no-install-recommends curl libssl-dev \
+ && rm -rf /var/lib/apt/lists/*
+
+COPY . .
+RUN cmake -S . -B build -DCMAKE_BUILD_TYPE=Release -DSIEVE_NATIVE=OFF \
+ && cmake --build build -j "$(nproc)" \
+ && (cd build && ctest --output-on-failure -j "$(nproc)" -E "server_contract|server_clients")
+
+# A non-root user; models/ and the data directory are read from / written to the image tree.
+RUN useradd --system --home /opt/sieve sieve && mkdir -p /var/lib/sieve && chown sieve /var/lib/sieve
+USER sieve
+ENV SIEVE_HOME=/opt/sieve
+EXPOSE 8080
+HEALTHCHECK --interval=10s --timeout=2s --start-period=60s \
+  CMD curl -sf http://127.0.0.1:8080/v1/health || exit 1
+ENTRYPOINT ["/opt/sieve/build/sieve"]
+CMD ["serve", "--host", "0.0.0.0", "--port", "8080", "--data-dir", "/var/lib/sieve"]

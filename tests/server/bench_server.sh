@@ -1,0 +1,62 @@
+#!/usr/bin/env bash
+# The server figures, measured in one run on loopback (bounded: at most 64 connections,
+# 60 s of load). Usage: tests/server/bench_server.sh BUILD_DIR [OUT.json]
+#   1. HTTP /v1/act latency (1 client) at keep 1.0 / 0.5 / 0.45 vs the in-process forward of the same input
+#   2. throughput at 16 concurrent clients, dynamic batching on vs off
+#   3. 64 connections x 60 s of mixed act + health: 5xx, health p99, RSS before/after
+set -euo pipefail
+B=${1:-build}
+OUT=${2:-/tmp/sieve_bench.json}
+LOAD=$B/tests/server/sieve_load
+SIEVE=$B/sieve
+LOAD_SECONDS=${LOAD_SECONDS:-60}
+TMP=$(mktemp -d)
+PID=
+cleanup() { [[ -n "$PID" ]] && kill "$PID" 2>/dev/null; wait 2>/dev/null || true; rm -rf "$TMP"; }
+trap cleanup EXIT
+"$SIEVE" serve --save-init "$TMP/m.ckpt" > /dev/null
+
+start() {  # start ARGS...: serve the checkpoint on a free port, wait for readiness
+  "$SIEVE" serve --model "$TMP/m.ckpt" --port 0 "$@" > "$TMP/out" 2> "$TMP/err" &
+  PID=$!
+  for _ in $(seq 1 300); do grep -q listening "$TMP/out" 2>/dev/null && break; sleep 0.1; done
+  PORT=$(grep -o '127.0.0.1:[0-9]*' "$TMP/out" | cut -d: -f2)
+  for _ in $(seq 1 600); do curl -sf "http://127.0.0.1:$PORT/v1/ready" > /dev/null && break; sleep 0.1; done
+}
+stop() { kill -TERM "$PID"; wait "$PID" || true; PID=; }
+
+echo "{" > "$OUT"
+start
+for k in 1.0 0.5 0.45; do
+  echo "== keep $k: HTTP, 1 client" >&2
+  "$LOAD" --port "$PORT" --clients 1 --seconds 8 --health 0 --keep "$k" > "$TMP/h.json" || true
+  echo "== keep $k: in-process forward" >&2
+  "$LOAD" --inprocess "$TMP/m.ckpt" --keep "$k" --n 400 > "$TMP/i.json"
+  printf '"http_keep_%s": %s,\n"inprocess_keep_%s": %s,\n' "$k" "$(cat "$TMP/h.json")" "$k" "$(cat "$TMP/i.json")" >> "$OUT"
+done
+echo "== 16 clients, batching on" >&2
+"$LOAD" --port "$PORT" --clients 16 --seconds 10 --health 0 --keep 0.5 > "$TMP/t.json" || true
+printf '"throughput_batching_on": %s,\n' "$(cat "$TMP/t.json")" >> "$OUT"
+curl -s "http://127.0.0.1:$PORT/metrics" | grep -E '^sieve_batch_size_(sum|count)' >&2
+stop
+start --no-batching
+echo "== 16 clients, batching off" >&2
+"$LOAD" --port "$PORT" --clients 16 --seconds 10 --health 0 --keep 0.5 > "$TMP/t.json" || true
+printf '"throughput_batching_off": %s,\n' "$(cat "$TMP/t.json")" >> "$OUT"
+stop
+start
+echo "== 64 connections, ${LOAD_SECONDS} s, act + health" >&2
+"$LOAD" --port "$PORT" --clients 64 --seconds "$LOAD_SECONDS" --health 0.5 --keep 0.5 --pid "$PID" > "$TMP/l.json" || true
+printf '"load_64": %s\n}\n' "$(cat "$TMP/l.json")" >> "$OUT"
+stop
+python3 - "$OUT" <<'PY'
+import json, sys
+j = json.load(open(sys.argv[1]))
+for k in ("1.0", "0.5", "0.45"):
+    h, i = j[f"http_keep_{k}"]["act"], j[f"inprocess_keep_{k}"]["forward"]
+    print(f"keep {k}: HTTP p50 {h['p50_ms']:.2f} ms p99 {h['p99_ms']:.2f} | in-process forward p50 {i['p50_ms']:.2f} p99 {i['p99_ms']:.2f} | ratio p50 {h['p50_ms']/i['p50_ms']:.2f}")
+on, off = j["throughput_batching_on"]["act_per_second"], j["throughput_batching_off"]["act_per_second"]
+print(f"16 clients: batching on {on:.1f} req/s, off {off:.1f} req/s, ratio {on/off:.2f}")
+l = j["load_64"]
+print(f"64 conn load: act {l['act']['n']} (p50 {l['act'].get('p50_ms',0):.1f} ms), health p99 {l['health'].get('p99_ms',0):.2f} ms, 5xx {l['server_5xx']}, conn errors {l['connection_errors']}, statuses {l['statuses']}, RSS {l['rss_kb_before']} -> {l['rss_kb_after']} kB")
+PY
