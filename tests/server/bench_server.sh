@@ -34,15 +34,19 @@ for k in 1.0 0.5 0.45; do
   "$LOAD" --inprocess "$TMP/m.ckpt" --keep "$k" --n 400 > "$TMP/i.json"
   printf '"http_keep_%s": %s,\n"inprocess_keep_%s": %s,\n' "$k" "$(cat "$TMP/h.json")" "$k" "$(cat "$TMP/i.json")" >> "$OUT"
 done
-echo "== 16 clients, batching on" >&2
-"$LOAD" --port "$PORT" --clients 16 --seconds 10 --health 0 --keep 0.5 > "$TMP/t.json" || true
-printf '"throughput_batching_on": %s,\n' "$(cat "$TMP/t.json")" >> "$OUT"
+for k in 0.5 1.0; do
+  echo "== 16 clients, keep $k, batching on" >&2
+  "$LOAD" --port "$PORT" --clients 16 --seconds 10 --health 0 --keep $k > "$TMP/t.json" || true
+  printf '"throughput_on_keep_%s": %s,\n' $k "$(cat "$TMP/t.json")" >> "$OUT"
+done
 curl -s "http://127.0.0.1:$PORT/metrics" | grep -E '^sieve_batch_size_(sum|count)' >&2
 stop
 start --no-batching
-echo "== 16 clients, batching off" >&2
-"$LOAD" --port "$PORT" --clients 16 --seconds 10 --health 0 --keep 0.5 > "$TMP/t.json" || true
-printf '"throughput_batching_off": %s,\n' "$(cat "$TMP/t.json")" >> "$OUT"
+for k in 0.5 1.0; do
+  echo "== 16 clients, keep $k, batching off" >&2
+  "$LOAD" --port "$PORT" --clients 16 --seconds 10 --health 0 --keep $k > "$TMP/t.json" || true
+  printf '"throughput_off_keep_%s": %s,\n' $k "$(cat "$TMP/t.json")" >> "$OUT"
+done
 stop
 start
 echo "== 64 connections, ${LOAD_SECONDS} s, act + health" >&2
@@ -55,8 +59,10 @@ j = json.load(open(sys.argv[1]))
 for k in ("1.0", "0.5", "0.45"):
     h, i = j[f"http_keep_{k}"]["act"], j[f"inprocess_keep_{k}"]["forward"]
     print(f"keep {k}: HTTP p50 {h['p50_ms']:.2f} ms p99 {h['p99_ms']:.2f} | in-process forward p50 {i['p50_ms']:.2f} p99 {i['p99_ms']:.2f} | ratio p50 {h['p50_ms']/i['p50_ms']:.2f}")
-on, off = j["throughput_batching_on"]["act_per_second"], j["throughput_batching_off"]["act_per_second"]
-print(f"16 clients: batching on {on:.1f} req/s, off {off:.1f} req/s, ratio {on/off:.2f}")
+for k in ("0.5", "1.0"):
+    on, off = j[f"throughput_on_keep_{k}"], j[f"throughput_off_keep_{k}"]
+    r_on, r_off = on["act_per_second"], off["act_per_second"]
+    print(f"16 clients keep {k}: batching on {r_on:.1f} req/s (p50 {on['act']['p50_ms']:.1f} ms), off {r_off:.1f} req/s (p50 {off['act']['p50_ms']:.1f} ms), ratio {r_on/r_off:.2f}")
 l = j["load_64"]
 print(f"64 conn load: act {l['act']['n']} (p50 {l['act'].get('p50_ms',0):.1f} ms), health p99 {l['health'].get('p99_ms',0):.2f} ms, 5xx {l['server_5xx']}, conn errors {l['connection_errors']}, statuses {l['statuses']}, RSS {l['rss_kb_before']} -> {l['rss_kb_after']} kB")
 PY
