@@ -79,6 +79,11 @@ int run_bench_model(const ModelArgs& a) {
                          {"forward_ms", row.forward_ms},
                          {"update_ms", row.update_ms},
                          {"train_step_ms", row.train_step_ms},
+                         {"forward_cpu_ms", row.forward_cpu_ms},
+                         {"update_cpu_ms", row.update_cpu_ms},
+                         {"train_step_cpu_ms", row.train_step_cpu_ms},
+                         {"forward_gflops_per_cpu_s", row.forward_gflops_per_cpu},
+                         {"update_gflops_per_cpu_s", row.update_gflops_per_cpu},
                          {"forward_gflop", row.forward_gflop},
                          {"update_gflop", row.update_gflop},
                          {"forward_gflops", row.forward_gflops},
@@ -94,6 +99,9 @@ int run_bench_model(const ModelArgs& a) {
     double gemm = std::max(r.gemm_gflops_nt, r.gemm_gflops_dp);
     s["update_gflops_over_gemm_batch32_keep1"] = u1->update_gflops / gemm;
     s["forward_gflops_over_gemm_batch32_keep1"] = u1->forward_gflops / gemm;
+    // per CPU-second against one core's GEMM rate: the compute efficiency itself
+    s["update_gflops_per_cpu_over_gemm_1thread_batch32_keep1"] =
+        u1->update_gflops_per_cpu / r.gemm_gflops_1t;
   }
   j["summary"] = s;
   std::printf("%s\n", s.dump(2).c_str());

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <ctime>
 #include <cstdio>
 
 #include "policy/optim.h"
@@ -16,21 +17,36 @@ double now_s() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
 
-// Seconds per call: the best of 10 rounds, each repeating fn for min_seconds / 10 (at least
-// 2 calls). The minimum is the figure least disturbed by other work on a shared machine.
+double cpu_s() {
+  timespec ts;
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return ts.tv_sec + 1e-9 * ts.tv_nsec;
+}
+
+struct Timing {
+  double wall = 0;  // seconds per call, wall clock
+  double cpu = 0;   // seconds per call, CPU time of the whole process (all threads)
+};
+
+// Per-call time: the best of 10 rounds, each repeating fn for min_seconds / 10 (at least 2
+// calls). The minimum is the figure least disturbed by other work on a shared machine; the
+// process CPU time is not inflated by waiting for a core at all (with one thread it is the
+// compute cost itself).
 template <typename F>
-double time_it(F&& fn, double min_seconds) {
+Timing time_it(F&& fn, double min_seconds) {
   fn();  // warm-up (allocations, caches)
-  double best = 1e30;
+  Timing best{1e30, 1e30};
   for (int round = 0; round < 10; ++round) {
     int n = 0;
-    double t0 = now_s(), t = t0;
+    double t0 = now_s(), c0 = cpu_s(), t = t0;
     do {
       fn();
       ++n;
       t = now_s();
     } while (t - t0 < min_seconds / 10 || n < 2);
-    best = std::min(best, (t - t0) / n);
+    double c = cpu_s();
+    best.wall = std::min(best.wall, (t - t0) / n);
+    best.cpu = std::min(best.cpu, (c - c0) / n);
   }
   return best;
 }
@@ -41,7 +57,8 @@ double bench_gemm(int n, int threads, double min_seconds) {
   int old = Eigen::nbThreads();
   Eigen::setNbThreads(threads);
   MatR<float> a = MatR<float>::Random(n, n), b = MatR<float>::Random(n, n), c(n, n);
-  double s = time_it([&] { c.noalias() = a * b; }, min_seconds);
+  Timing tm = time_it([&] { c.noalias() = a * b; }, min_seconds);
+  double s = threads == 1 ? std::min(tm.wall, tm.cpu) : tm.wall;
   Eigen::setNbThreads(old);
   volatile float sink = c(0, 0);
   (void)sink;
@@ -56,7 +73,7 @@ double bench_gemm_data_parallel(int n, int threads, double min_seconds) {
     b[t] = MatR<float>::Random(n, n);
     c[t].resize(n, n);
   }
-  double s = time_it(
+  Timing tm = time_it(
       [&] {
 #pragma omp parallel num_threads(threads)
         {
@@ -65,7 +82,7 @@ double bench_gemm_data_parallel(int n, int threads, double min_seconds) {
         }
       },
       min_seconds);
-  return threads * 2.0 * n * n * n / s / 1e9;
+  return threads * 2.0 * n * n * n / tm.wall / 1e9;
 }
 
 ModelBenchResult bench_model(const ModelBenchOptions& opt, void (*log)(const std::string&)) {
@@ -123,32 +140,42 @@ ModelBenchResult bench_model(const ModelBenchOptions& opt, void (*log)(const std
       auto out = policy.forward(batch, act);
       row.seq_len = act.parts[0].seq_off[1] - act.parts[0].seq_off[0];
       double fwd_flops = act.flops;
-      row.forward_ms = 1e3 * time_it([&] { policy.forward(batch, act); }, opt.min_seconds);
-      row.update_ms = 1e3 * time_it(
-                                [&] {
-                                  policy.forward(batch, act);
-                                  policy.backward(act, g);
-                                },
-                                opt.min_seconds);
-      row.train_step_ms = 1e3 * time_it(
-                                    [&] {
-                                      policy.zero_grad();
-                                      policy.forward(batch, act);
-                                      policy.backward(act, g);
-                                      adam.step(policy.params(), 1e-6);
-                                    },
-                                    opt.min_seconds);
+      Timing tf = time_it([&] { policy.forward(batch, act); }, opt.min_seconds);
+      Timing tu = time_it(
+          [&] {
+            policy.forward(batch, act);
+            policy.backward(act, g);
+          },
+          opt.min_seconds);
+      Timing ts = time_it(
+          [&] {
+            policy.zero_grad();
+            policy.forward(batch, act);
+            policy.backward(act, g);
+            adam.step(policy.params(), 1e-6);
+          },
+          opt.min_seconds);
+      row.forward_ms = 1e3 * tf.wall;
+      row.update_ms = 1e3 * tu.wall;
+      row.train_step_ms = 1e3 * ts.wall;
+      row.forward_cpu_ms = 1e3 * tf.cpu;
+      row.update_cpu_ms = 1e3 * tu.cpu;
+      row.train_step_cpu_ms = 1e3 * ts.cpu;
       row.forward_gflop = fwd_flops / 1e9;
       row.update_gflop = 3.0 * fwd_flops / 1e9;
       row.forward_gflops = row.forward_gflop / (row.forward_ms / 1e3);
       row.update_gflops = row.update_gflop / (row.update_ms / 1e3);
+      row.forward_gflops_per_cpu = row.forward_gflop / (row.forward_cpu_ms / 1e3);
+      row.update_gflops_per_cpu = row.update_gflop / (row.update_cpu_ms / 1e3);
       if (log) {
-        char buf[256];
+        char buf[320];
         std::snprintf(buf, sizeof buf,
-                      "batch %2d keep %.2f (k=%3d, T=%3d): forward %8.3f ms (%5.1f GFLOP/s)  "
-                      "update %8.3f ms (%5.1f GFLOP/s)  train step %8.3f ms",
+                      "batch %2d keep %.2f (k=%3d, T=%3d): forward %7.3f ms (%5.1f GFLOP/s) "
+                      "update %8.3f ms (%5.1f GFLOP/s) step %8.3f ms | CPU: forward %7.3f ms "
+                      "update %8.3f ms step %8.3f ms",
                       B, keep, row.kept, row.seq_len, row.forward_ms, row.forward_gflops,
-                      row.update_ms, row.update_gflops, row.train_step_ms);
+                      row.update_ms, row.update_gflops, row.train_step_ms, row.forward_cpu_ms,
+                      row.update_cpu_ms, row.train_step_cpu_ms);
         log(buf);
       }
       res.rows.push_back(row);

@@ -29,14 +29,20 @@ struct ModelBenchRow {
   double train_step_ms = 0;   // forward + backward + AdamW step
   double forward_gflop = 0;   // matmul GFLOP per forward
   double update_gflop = 0;    // matmul GFLOP per forward + backward (backward ~ 2x forward)
-  double forward_gflops = 0;  // achieved rates
+  double forward_gflops = 0;  // achieved rates (wall clock)
   double update_gflops = 0;
+  // The same per call in process CPU time (all threads): unaffected by waiting for a core.
+  double forward_cpu_ms = 0;
+  double update_cpu_ms = 0;
+  double train_step_cpu_ms = 0;
+  double forward_gflops_per_cpu = 0;  // GFLOP per CPU-second
+  double update_gflops_per_cpu = 0;
 };
 
 struct ModelBenchResult {
   int threads = 1;
   size_t num_params = 0;
-  double gemm_gflops_1t = 0;  // Eigen float GEMM, 512^3, one thread
+  double gemm_gflops_1t = 0;  // Eigen float GEMM, 512^3, one thread (best of wall / CPU time)
   double gemm_gflops_nt = 0;  // same with `threads` threads on one GEMM (Eigen's own split)
   double gemm_gflops_dp = 0;  // `threads` independent one-thread GEMMs at once (the model's way)
   std::vector<ModelBenchRow> rows;

@@ -138,10 +138,11 @@ class BatchedPolicy:
 
 
 def best_of(fn, min_seconds):
+    """(wall, process CPU) seconds per call: the best of 10 rounds, as the C++ bench."""
     fn()
-    best = 1e30
+    best, best_cpu = 1e30, 1e30
     for _ in range(10):
-        n, t0 = 0, time.perf_counter()
+        n, t0, c0 = 0, time.perf_counter(), time.process_time()
         while True:
             fn()
             n += 1
@@ -149,7 +150,8 @@ def best_of(fn, min_seconds):
             if t - t0 >= min_seconds / 10 and n >= 2:
                 break
         best = min(best, (t - t0) / n)
-    return best
+        best_cpu = min(best_cpu, (time.process_time() - c0) / n)
+    return best, best_cpu
 
 
 def blas_name():
@@ -177,7 +179,8 @@ def main():
         torch.set_num_threads(th)
         A = torch.randn(512, 512)
         Bm = torch.randn(512, 512)
-        gemm = 2 * 512 ** 3 / best_of(lambda: A @ Bm, a.seconds) / 1e9
+        gw, gc = best_of(lambda: A @ Bm, a.seconds)
+        gemm = 2 * 512 ** 3 / (min(gw, gc) if th == 1 else gw) / 1e9
         print("threads %d: torch GEMM 512^3 %.1f GFLOP/s" % (th, gemm))
         res.setdefault("gemm_gflops", {})[str(th)] = gemm
         for B in [int(b) for b in a.batch.split(",")]:
@@ -204,12 +207,14 @@ def main():
                     (out * gout).sum().backward()
                     opt.step()
 
-                f_ms = 1e3 * best_of(fwd, a.seconds)
-                s_ms = 1e3 * best_of(step, a.seconds)
-                row = dict(threads=th, batch=B, keep=keep, kept_tokens=k, forward_ms=f_ms, train_step_ms=s_ms)
+                fw, fc = best_of(fwd, a.seconds)
+                sw, sc = best_of(step, a.seconds)
+                row = dict(threads=th, batch=B, keep=keep, kept_tokens=k, forward_ms=1e3 * fw,
+                           train_step_ms=1e3 * sw, forward_cpu_ms=1e3 * fc, train_step_cpu_ms=1e3 * sc)
                 res["rows"].append(row)
                 print("threads %d batch %2d keep %.2f (k=%3d): forward %8.3f ms  train step %8.3f ms"
-                      % (th, B, keep, k, f_ms, s_ms))
+                      " | CPU: forward %8.3f ms  train step %8.3f ms"
+                      % (th, B, keep, k, 1e3 * fw, 1e3 * sw, 1e3 * fc, 1e3 * sc))
                 sys.stdout.flush()
     if a.json:
         with open(a.json + ".tmp", "w") as f:
