@@ -161,6 +161,28 @@ def blas_name():
         return "unknown"
 
 
+def check_against_reference(cfg, P):
+    """The batched twin must compute what the reference (checked against the C++ by the
+    golden test) computes: same weights, 2 samples, keep 0.45 with noise, float64."""
+    P64 = {n: t.double() for n, t in P.items()}
+    g = torch.Generator().manual_seed(3)
+    B, V, S = 2, cfg["num_views"], cfg["image_size"]
+    images = torch.randint(0, 256, (B, V, S, S, 3), generator=g).double()
+    tokens = torch.randint(2, cfg["vocab_size"], (B, 4), generator=g)
+    state = torch.rand(B, cfg["state_dim"], generator=g, dtype=torch.float64)
+    pref = torch.tensor([[0.2, 0.8], [0.6, 0.4]], dtype=torch.float64)
+    N = V * (S // cfg["patch_size"]) ** 2
+    k = int(math.floor(0.45 * N + 1e-9))
+    twin = BatchedPolicy(cfg, P64).forward(images, tokens, state, pref, k, 0.01, 42)
+    pc = dict(keep_ratio=0.45, k=-1, noise=True, sigma=0.01, seed=42)
+    ref, _, _, _, _ = policy_ref.forward(P64, cfg, dict(images=images, tokens=tokens.tolist(),
+                                                        state=state, pref=pref, prune=[pc, pc]))
+    err = (twin - ref).abs().max().item()
+    print("batched twin vs reference: max |diff| = %.3g" % err)
+    if err > 1e-9:
+        raise SystemExit("the batched PyTorch twin disagrees with the reference model")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--checkpoint", required=True, help="from `sieve bench model --save-weights`")
@@ -172,6 +194,7 @@ def main():
     ap.add_argument("--words", type=int, default=4, help="instruction length (as the C++ bench)")
     a = ap.parse_args()
     cfg, P = read_checkpoint(a.checkpoint)
+    check_against_reference(cfg, P)
     torch.manual_seed(0)
     print("torch %s, BLAS %s" % (torch.__version__, blas_name()))
     res = {"torch": torch.__version__, "blas": blas_name(), "rows": []}
