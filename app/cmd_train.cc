@@ -7,12 +7,14 @@
 #include "app/cli.h"
 #include "common/files.h"
 #include "learn/bc.h"
+#include "learn/grpo.h"
 
 namespace sieve::app {
 namespace {
 
 struct TrainArgs {
-  std::string config, out, demos;
+  std::string config, out, demos, init, update;
+  double fixed_keep = -1;
   long steps = -1, stop_at = -1;
   bool quiet = false;
 };
@@ -49,6 +51,41 @@ int run_bc(const TrainArgs& a) {
   }
   return 0;
 }
+
+int run_grpo(const TrainArgs& a) {
+  nlohmann::json j = load_config(a.config);
+  if (!a.init.empty()) j["init"] = a.init;
+  if (a.steps > 0) j["iterations"] = a.steps;
+  if (!a.update.empty()) j["update"] = a.update;
+  if (a.fixed_keep > 0) j["fixed_keep"] = a.fixed_keep;
+  learn::GrpoConfig cfg;
+  try {
+    cfg = learn::GrpoConfig::from_json(j);
+  } catch (const std::invalid_argument& e) {
+    throw UsageError(e.what());
+  }
+  try {
+    std::string path = learn::train_grpo(cfg, a.out, a.quiet, a.stop_at);
+    std::printf("wrote %s\n", path.c_str());
+  } catch (const learn::TrainingStopped& e) {
+    std::printf("%s (%s/last.ckpt)\n", e.what(), a.out.c_str());
+  }
+  return 0;
+}
+
+CommandRegistrar train_grpo_reg("train grpo", [](CLI::App& train) -> CommandFn {
+  auto a = std::make_shared<TrainArgs>();
+  auto* s = train.add_subcommand("grpo", "pruning-aware GRPO (PARL-VLA) from a stage-I checkpoint");
+  s->add_option("--config", a->config, "JSON config (see configs/grpo_default.json)");
+  s->add_option("--out", a->out, "run folder (resumed if it holds a run)")->required();
+  s->add_option("--init", a->init, "initial checkpoint (overrides the config)");
+  s->add_option("--iterations", a->steps, "iterations (overrides the config)");
+  s->add_option("--update", a->update, "replay | full_tokens | mismatch (ablations)");
+  s->add_option("--fixed-keep", a->fixed_keep, "fixed-budget training at this keep ratio");
+  s->add_option("--stop-at", a->stop_at, "save and stop after this iteration");
+  s->add_flag("--quiet", a->quiet, "no progress output");
+  return [a] { return run_grpo(*a); };
+});
 
 CommandRegistrar train_bc_reg("train bc", [](CLI::App& train) -> CommandFn {
   auto a = std::make_shared<TrainArgs>();

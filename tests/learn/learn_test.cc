@@ -9,6 +9,7 @@
 #include "learn/bc.h"
 #include "learn/dataset.h"
 #include "learn/eval.h"
+#include "learn/grpo.h"
 #include "policy/checkpoint.h"
 #include "sim/runner.h"
 
@@ -189,6 +190,58 @@ TEST(Eval, RunsAnUntrainedPolicyAndResumes) {
   EXPECT_NE(again[0].episode, seen[0].episode);
   EXPECT_EQ(r2.cells[0].episodes, 2);
   EXPECT_EQ(r2.cells[0].returns, r.cells[0].returns);  // deterministic policy and seeds
+}
+
+}  // namespace
+}  // namespace sieve::learn
+
+namespace sieve::learn {
+namespace {
+
+// GRPO on a tiny untrained policy: with replay the first minibatch of every iteration sees
+// exactly the rollout's log-probs (approximate KL 0); recomputing with all tokens does not.
+TEST(Grpo, ReplayReproducesRolloutLogProbs) {
+  auto cfg = tiny();
+  auto tok = task_tokenizer();
+  cfg.vocab_size = std::max(cfg.vocab_size, tok.size());
+  policy::Policy p(cfg, 5);
+  std::string init = ::testing::TempDir() + "/grpo_init.ckpt";
+  policy::save_checkpoint(init, p, tok, "{}");
+  auto run = [&](UpdateMode mode, const std::string& name) {
+    GrpoConfig g;
+    g.init = init;
+    g.tasks = {"drawer-close"};
+    g.iterations = 1;
+    g.groups_per_iter = 1;
+    g.group_size = 2;
+    g.dynamic_filter = false;  // keep the group even if both fail
+    g.fixed_keep = 0.3;        // a budget far from "all tokens"
+    g.update = mode;
+    g.workers = 2;
+    std::string dir = ::testing::TempDir() + "/" + name;
+    std::filesystem::remove_all(dir);
+    train_grpo(g, dir, true);
+    auto line = read_file(dir + "/metrics.jsonl");
+    return nlohmann::json::parse(line.substr(0, line.find('\n')));
+  };
+  auto replay = run(UpdateMode::kReplay, "grpo_replay");
+  auto full = run(UpdateMode::kFullTokens, "grpo_full");
+  EXPECT_GT(replay.at("samples").get<int>(), 0);
+  EXPECT_LT(std::fabs(replay.at("approx_kl_first").get<double>()), 1e-6);
+  EXPECT_GT(full.at("approx_kl_first").get<double>(), 1e-4);
+  EXPECT_EQ(replay.at("samples"), full.at("samples"));  // same rollouts, same seeds
+}
+
+TEST(Grpo, CurriculumAndConfigErrors) {
+  GrpoConfig g;
+  EXPECT_EQ(g.keep_range(0.05), std::make_pair(0.75, 1.0));
+  EXPECT_EQ(g.keep_range(0.15), std::make_pair(0.5, 0.75));
+  EXPECT_EQ(g.keep_range(0.9), std::make_pair(0.25, 0.5));
+  g.fixed_keep = 0.3;
+  EXPECT_EQ(g.keep_range(0.05), std::make_pair(0.3, 0.3));
+  EXPECT_THROW(GrpoConfig::from_json({{"update", "sideways"}}), std::invalid_argument);
+  EXPECT_THROW(GrpoConfig::from_json({{"itrations", 3}}), std::invalid_argument);
+  EXPECT_THROW(GrpoConfig::from_json({{"group_size", 1}}), std::invalid_argument);
 }
 
 }  // namespace

@@ -1,0 +1,154 @@
+// `sieve eval`: the evaluation grid (tasks x perturbations x keep ratios x preferences x
+// episodes) of a checkpoint in headless MuJoCo; JSON, Markdown tables and a Pareto plot.
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <cstdio>
+#include <sstream>
+
+#include "app/cli.h"
+#include "common/files.h"
+#include "common/progress.h"
+#include "lang/preference_parser.h"
+#include "learn/eval.h"
+#include "learn/plot.h"
+#include "policy/checkpoint.h"
+
+namespace sieve::app {
+namespace {
+
+struct EvalArgs {
+  std::string model, suite = "all", keep = "0.5", perturb = "none", preference = "balanced", json, markdown,
+              plot, ranking = "learned";
+  int episodes = 10, workers = 2, exec = 2;
+  uint64_t seed = 1000000;
+};
+
+std::vector<std::string> split(const std::string& s, char sep) {
+  std::vector<std::string> out;
+  std::stringstream ss(s);
+  std::string part;
+  while (std::getline(ss, part, sep))
+    if (!part.empty()) out.push_back(part);
+  return out;
+}
+
+// "0.5,0.5" -> weights; "carefully" -> the parser's weights; several separated by ';'.
+std::vector<learn::PreferenceSpec> parse_preferences(const std::string& text) {
+  std::vector<learn::PreferenceSpec> out;
+  lang::PreferenceParser parser;
+  for (const auto& item : split(text, ';')) {
+    learn::PreferenceSpec p;
+    p.label = item;
+    if (item.find_first_of("0123456789") == 0) {
+      auto parts = split(item, ',');
+      std::vector<double> w;
+      try {
+        for (auto& x : parts) w.push_back(std::stod(x));
+        w = lang::PreferenceParser::normalize_weights(w);
+      } catch (const std::exception& e) {
+        throw UsageError("bad preference weights '" + item + "': write two non-negative numbers such as 0.3,0.7");
+      }
+      p.w = {static_cast<float>(w[0]), static_cast<float>(w[1])};
+    } else {
+      auto parsed = parser.parse(item);
+      if (parsed.source == lang::Source::kDefault && item != "balanced") {
+        std::string words;
+        for (auto& c : lang::PreferenceParser::canonical_words()) words += " " + c.word;
+        throw UsageError("no preference word in '" + item + "'; try:" + words + " or weights like 0.3,0.7");
+      }
+      p.w = {static_cast<float>(parsed.weights[0]), static_cast<float>(parsed.weights[1])};
+    }
+    out.push_back(p);
+  }
+  if (out.empty()) throw UsageError("--preference is empty");
+  return out;
+}
+
+int run_eval(const EvalArgs& a) {
+  learn::EvalGrid g;
+  try {
+    g.tasks = sim::resolve_tasks(a.suite);
+    g.perturbations.clear();
+    for (const auto& p : split(a.perturb, ';')) {
+      // "light:3,camera:2" is one combined perturbation; ';' separates grid entries, and a
+      // plain comma list of single kinds is the common case: treat each as its own entry.
+      auto items = split(p, ',');
+      bool combined = p.find('+') != std::string::npos;
+      if (combined) {
+        std::string joined = p;
+        std::replace(joined.begin(), joined.end(), '+', ',');
+        g.perturbations.push_back(sim::Perturbation::parse(joined));
+      } else {
+        for (const auto& it : items) g.perturbations.push_back(sim::Perturbation::parse(it));
+      }
+    }
+    g.keep_ratios.clear();
+    for (const auto& k : split(a.keep, ',')) g.keep_ratios.push_back(std::stod(k));
+  } catch (const std::invalid_argument& e) {
+    throw UsageError(e.what());
+  }
+  g.preferences = parse_preferences(a.preference);
+  g.episodes = a.episodes;
+  g.workers = a.workers;
+  g.seed = a.seed;
+  g.exec_steps = a.exec;
+  if (a.ranking == "fastv") g.ranking = policy::Ranking::kFastV;
+  else if (a.ranking != "learned") throw UsageError("--ranking must be learned or fastv");
+  try {
+    g.validate();
+  } catch (const std::invalid_argument& e) {
+    throw UsageError(e.what());
+  }
+  auto ck = policy::load_checkpoint(a.model);
+  auto pol = ck.make_policy();
+  Progress bar("eval", static_cast<long>(g.total_episodes()));
+  long ok = 0;
+  auto rep = learn::evaluate(pol, ck.tokenizer, g, {}, [&](const learn::EvalEpisode& e) {
+    ok += e.success;
+    bar.tick(1, std::to_string(ok) + " ok");
+  });
+  bar.finish();
+  auto j = rep.to_json();
+  j["model"] = a.model;
+  j["grid"] = {{"episodes", g.episodes}, {"seed", g.seed}, {"exec_steps", g.exec_steps}, {"ranking", a.ranking}};
+  std::string md = rep.markdown();
+  std::printf("%s\n", md.c_str());
+  if (!a.json.empty()) write_file_atomic(a.json, j.dump(2) + "\n");
+  std::string mdpath = a.markdown.empty() && !a.json.empty() ? a.json.substr(0, a.json.rfind('.')) + ".md" : a.markdown;
+  if (!mdpath.empty()) write_file_atomic(mdpath, md);
+  std::string plot = a.plot.empty() && !a.json.empty() ? a.json.substr(0, a.json.rfind('.')) + "_fronts.png" : a.plot;
+  if (!plot.empty() && g.preferences.size() > 1) {
+    learn::write_fronts_png(rep, plot);
+    std::printf("wrote %s\n", plot.c_str());
+  }
+  if (!a.json.empty()) std::printf("wrote %s and %s\n", a.json.c_str(), mdpath.c_str());
+  return 0;
+}
+
+CommandRegistrar eval_reg("eval", [](CLI::App& root) -> CommandFn {
+  auto a = std::make_shared<EvalArgs>();
+  auto* s = root.add_subcommand("eval", "evaluate a checkpoint over tasks x perturbations x keep ratios x preferences");
+  s->add_option("--model", a->model, "checkpoint")->required();
+  s->add_option("--suite", a->suite, "mw8, goal, all, or a task")->capture_default_str();
+  s->add_option("--episodes", a->episodes, "episodes per cell")->capture_default_str();
+  s->add_option("--keep", a->keep, "keep ratios, e.g. 0.3,0.5,0.7")->capture_default_str();
+  s->add_option("--perturb", a->perturb,
+                "perturbations, e.g. none,light:3,background:3 (each its own column; "
+                "join kinds with + to combine: light:3+camera:2)")->capture_default_str();
+  s->add_option("--preference", a->preference,
+                "preferences separated by ';': words (rapidly;carefully) or weights (0.9,0.1;0.5,0.5)")->capture_default_str();
+  s->add_option("--seed", a->seed, "first episode seed of every cell")->capture_default_str();
+  s->add_option("--workers", a->workers, "worker threads")->capture_default_str();
+  s->add_option("--exec", a->exec, "actions executed per predicted chunk")->capture_default_str();
+  s->add_option("--ranking", a->ranking, "token ranking: learned (PARL-VLA scorer) or fastv (baseline)")->capture_default_str();
+  s->add_option("--json", a->json, "write results as JSON (plus .md tables and _fronts.png)");
+  s->add_option("--markdown", a->markdown, "write the Markdown tables here");
+  s->add_option("--plot", a->plot, "write the Pareto-front plot here (PNG)");
+  return [a] { return run_eval(*a); };
+});
+
+}  // namespace
+}  // namespace sieve::app

@@ -1,0 +1,407 @@
+#include "learn/grpo.h"
+
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <deque>
+#include <map>
+#include <mutex>
+#include <thread>
+
+#include "common/files.h"
+#include "common/progress.h"
+#include "learn/bc.h"
+#include "learn/config.h"
+#include "learn/controller.h"
+#include "learn/run_state.h"
+#include "policy/checkpoint.h"
+#include "policy/distribution.h"
+#include "policy/optim.h"
+#include "sim/runner.h"
+
+namespace sieve::learn {
+
+namespace {
+
+const char* mode_name(UpdateMode m) {
+  return m == UpdateMode::kReplay ? "replay" : m == UpdateMode::kFullTokens ? "full_tokens" : "mismatch";
+}
+
+// One decision of a rollout: what the policy saw, how it pruned, what it sampled.
+struct ChunkSample {
+  int group = 0, member = 0, index = 0;
+  std::vector<uint8_t> images;  // front then wrist
+  std::array<float, 4> state{};
+  std::vector<int32_t> tokens;
+  std::array<float, 2> pref{};
+  policy::PruneConfig prune;  // explicit k and the noise seed used in the rollout
+  double keep_ratio = 1;
+  std::vector<float> u;  // pre-tanh sample of the chunk (H*A)
+  int valid = 0;         // actions of the chunk actually executed
+  float old_logp = 0;    // log-prob of the executed part at rollout time
+};
+
+uint64_t mix(uint64_t a, uint64_t b) { return policy::splitmix64(a * 0x9E3779B97F4A7C15ull ^ b); }
+
+// Samples whole chunks, executes them, and records every decision.
+class GrpoController : public sim::Controller {
+ public:
+  GrpoController(const policy::Policy& p, const policy::Tokenizer& tok, double sigma)
+      : p_(p), tok_(tok), sigma_(sigma), rng_(1) {}
+  void start(int group, int member, uint64_t seed, std::pair<double, double> keep,
+             std::vector<ChunkSample>* out) {
+    group_ = group;
+    member_ = member;
+    rng_ = policy::Rng(seed);
+    keep_ = keep;
+    out_ = out;
+  }
+  void begin(sim::Env& env, const sim::EpisodeSpec&) override {
+    tokens_ = tok_.encode(env.instruction(), p_.config().max_instr_len);
+    queue_.clear();
+    index_ = 0;
+  }
+  sim::Action act(sim::Env&, const sim::Observation& obs) override {
+    if (queue_.empty()) {
+      const auto& c = p_.config();
+      double rho = keep_.first + (keep_.second - keep_.first) * rng_.uniform();
+      policy::PruneConfig pc;
+      pc.keep_ratio = rho;
+      pc.noise = sigma_ > 0;
+      pc.sigma = sigma_;
+      pc.seed = rng_.next_u64();
+      observation_to_batch(obs, tokens_, {0.5f, 0.5f}, pc, batch_);
+      auto out = p_.forward(batch_, act_);
+      ChunkSample s;
+      s.group = group_;
+      s.member = member_;
+      s.index = index_++;
+      s.images = batch_.images_u8;
+      s.state = obs.state;
+      s.tokens = tokens_;
+      s.pref = {0.5f, 0.5f};
+      s.prune = pc;
+      s.prune.k = static_cast<int>(out.kept[0].size());  // replayable budget
+      s.keep_ratio = rho;
+      const int n = c.chunk * c.action_dim;
+      s.u.resize(n);
+      std::vector<float> a(n);
+      policy::squashed_sample<float>(out.mu.data(), out.log_std.data(), n, rng_, s.u.data(), a.data());
+      out_->push_back(std::move(s));
+      for (int h = 0; h < c.chunk; ++h) {
+        sim::Action x{};
+        for (int k = 0; k < c.action_dim && k < 4; ++k) x[k] = a[h * c.action_dim + k];
+        queue_.push_back(x);
+      }
+      mu_ = out.mu;
+      log_std_ = out.log_std;
+    }
+    out_->back().valid++;
+    sim::Action x = queue_.front();
+    queue_.pop_front();
+    return x;
+  }
+  // The rollout-time log-prob of the executed part of the last chunk.
+  void finish_chunk() {
+    if (out_->empty()) return;
+    auto& s = out_->back();
+    const int n = s.valid * p_.config().action_dim;
+    s.old_logp = policy::squashed_log_prob<float>(mu_.data(), log_std_.data(), s.u.data(), n);
+  }
+  // Called before each new chunk and at the end of the episode.
+  size_t pending() const { return queue_.size(); }
+
+ private:
+  const policy::Policy& p_;
+  const policy::Tokenizer& tok_;
+  double sigma_;
+  policy::Rng rng_;
+  std::pair<double, double> keep_;
+  std::vector<ChunkSample>* out_ = nullptr;
+  int group_ = 0, member_ = 0, index_ = 0;
+  std::vector<int32_t> tokens_;
+  std::deque<sim::Action> queue_;
+  policy::PolicyBatch batch_;
+  policy::Activations<float> act_;
+  std::vector<float> mu_, log_std_;
+};
+
+// Wraps the controller so that a chunk's log-prob is fixed once its executed length is known.
+class FinishingController : public sim::Controller {
+ public:
+  explicit FinishingController(GrpoController& c) : c_(c) {}
+  void begin(sim::Env& env, const sim::EpisodeSpec& s) override { c_.begin(env, s); }
+  sim::Action act(sim::Env& env, const sim::Observation& obs) override {
+    if (c_.pending() == 0 && started_) c_.finish_chunk();
+    started_ = true;
+    return c_.act(env, obs);
+  }
+  void end() {
+    if (started_) c_.finish_chunk();
+    started_ = false;
+  }
+
+ private:
+  GrpoController& c_;
+  bool started_ = false;
+};
+
+}  // namespace
+
+GrpoConfig GrpoConfig::from_json(const nlohmann::json& j) {
+  check_keys(j, {"stage", "init", "tasks", "iterations", "groups_per_iter", "group_size", "minibatch", "epochs",
+                 "lr", "clip_low", "clip_high", "grad_clip", "noise_sigma", "dynamic_filter", "update",
+                 "fixed_keep", "workers", "seed"},
+             "grpo config");
+  GrpoConfig c;
+  try {
+    c.init = j.value("init", c.init);
+    c.tasks = j.value("tasks", c.tasks);
+    c.iterations = j.value("iterations", c.iterations);
+    c.groups_per_iter = j.value("groups_per_iter", c.groups_per_iter);
+    c.group_size = j.value("group_size", c.group_size);
+    c.minibatch = j.value("minibatch", c.minibatch);
+    c.epochs = j.value("epochs", c.epochs);
+    c.lr = j.value("lr", c.lr);
+    c.clip_low = j.value("clip_low", c.clip_low);
+    c.clip_high = j.value("clip_high", c.clip_high);
+    c.grad_clip = j.value("grad_clip", c.grad_clip);
+    c.noise_sigma = j.value("noise_sigma", c.noise_sigma);
+    c.dynamic_filter = j.value("dynamic_filter", c.dynamic_filter);
+    c.fixed_keep = j.value("fixed_keep", c.fixed_keep);
+    c.workers = j.value("workers", c.workers);
+    c.seed = j.value("seed", c.seed);
+    std::string u = j.value("update", std::string("replay"));
+    if (u == "replay") c.update = UpdateMode::kReplay;
+    else if (u == "full_tokens") c.update = UpdateMode::kFullTokens;
+    else if (u == "mismatch") c.update = UpdateMode::kMismatch;
+    else throw std::invalid_argument("grpo config: update must be replay, full_tokens or mismatch");
+  } catch (const nlohmann::json::exception& e) {
+    throw std::invalid_argument(std::string("grpo config: ") + e.what());
+  }
+  if (c.iterations < 1 || c.groups_per_iter < 1 || c.group_size < 2 || c.minibatch < 1 || c.epochs < 1)
+    throw std::invalid_argument("grpo config: iterations, groups, minibatch, epochs >= 1 and group_size >= 2");
+  if (c.fixed_keep > 1) throw std::invalid_argument("grpo config: fixed_keep must be <= 1");
+  for (const auto& t : c.tasks) sim::make_task(t);
+  return c;
+}
+
+nlohmann::json GrpoConfig::to_json() const {
+  return {{"stage", "grpo"},           {"init", init},
+          {"tasks", tasks},            {"iterations", iterations},
+          {"groups_per_iter", groups_per_iter}, {"group_size", group_size},
+          {"minibatch", minibatch},    {"epochs", epochs},
+          {"lr", lr},                  {"clip_low", clip_low},
+          {"clip_high", clip_high},    {"grad_clip", grad_clip},
+          {"noise_sigma", noise_sigma}, {"dynamic_filter", dynamic_filter},
+          {"update", mode_name(update)}, {"fixed_keep", fixed_keep},
+          {"workers", workers},        {"seed", seed}};
+}
+
+std::pair<double, double> GrpoConfig::keep_range(double progress) const {
+  if (fixed_keep > 0) return {fixed_keep, fixed_keep};
+  if (progress < 0.1) return {0.75, 1.0};
+  if (progress < 0.2) return {0.5, 0.75};
+  return {0.25, 0.5};
+}
+
+std::string train_grpo(const GrpoConfig& cfg_in, const std::string& run_dir, bool quiet, long stop_at) {
+  GrpoConfig cfg = cfg_in;
+  if (cfg.init.empty()) throw std::invalid_argument("grpo: no initial checkpoint (\"init\")");
+  if (cfg.tasks.empty()) cfg.tasks = sim::all_task_names();
+  auto ck = policy::load_checkpoint(cfg.init);
+  policy::Policy pol = ck.make_policy();
+  const policy::Tokenizer tok = ck.tokenizer;
+  const auto& pc = pol.config();
+  policy::AdamWConfig ac;
+  ac.weight_decay = 0.0;
+  policy::AdamW opt(pol.params(), ac);
+  RunState state(run_dir, cfg.to_json());
+  long start = state.resume(pol, opt);
+  if (start > 0) spdlog::info("grpo: resuming at iteration {}", start);
+  Progress bar("grpo", cfg.iterations - start, quiet);
+  const int n_act = pc.chunk * pc.action_dim;
+
+  for (long it = start; it < cfg.iterations; ++it) {
+    auto t0 = std::chrono::steady_clock::now();
+    auto keep = cfg.keep_range(static_cast<double>(it) / cfg.iterations);
+    // 1. Rollouts: G members per group share the initial state, differ in sampling.
+    struct Job {
+      int group, member;
+      std::string task;
+      uint64_t init_seed, sample_seed;
+    };
+    std::vector<Job> jobs;
+    for (int g = 0; g < cfg.groups_per_iter; ++g) {
+      const std::string& task = cfg.tasks[(it * cfg.groups_per_iter + g) % cfg.tasks.size()];
+      uint64_t init_seed = mix(cfg.seed, it * 1000 + g) % 1000000;
+      for (int m = 0; m < cfg.group_size; ++m) jobs.push_back({g, m, task, init_seed, mix(mix(cfg.seed, it), g * 100 + m)});
+    }
+    std::vector<std::vector<ChunkSample>> per_job(jobs.size());
+    std::vector<double> reward(jobs.size(), 0);
+    std::atomic<size_t> next{0};
+    std::exception_ptr error;
+    std::mutex mu;
+    auto worker = [&] {
+      try {
+        GrpoController ctl(pol, tok, cfg.noise_sigma);
+        FinishingController fin(ctl);
+        std::map<std::string, std::unique_ptr<sim::Env>> envs;
+        for (size_t j; (j = next++) < jobs.size();) {
+          const Job& job = jobs[j];
+          auto& env = envs[job.task];
+          if (!env) {
+            sim::EnvConfig ec;
+            ec.image_size = pc.image_size;
+            env = std::make_unique<sim::Env>(job.task, ec);
+          }
+          ctl.start(job.group, job.member, job.sample_seed, keep, &per_job[j]);
+          sim::EpisodeSpec spec;
+          spec.task = job.task;
+          spec.seed = job.init_seed;
+          auto res = sim::run_episode(*env, fin, spec, false);
+          fin.end();
+          reward[j] = res.success ? 1.0 : 0.0;
+        }
+      } catch (...) {
+        std::lock_guard<std::mutex> lock(mu);
+        if (!error) error = std::current_exception();
+      }
+    };
+    std::vector<std::thread> threads;
+    for (int w = 1; w < cfg.workers; ++w) threads.emplace_back(worker);
+    worker();
+    for (auto& t : threads) t.join();
+    if (error) std::rethrow_exception(error);
+
+    // 2. Group-relative advantages; drop groups whose members all agree.
+    std::vector<double> adv(jobs.size(), 0);
+    int kept_groups = 0;
+    double success = 0;
+    for (double r : reward) success += r;
+    success /= jobs.size();
+    std::vector<const ChunkSample*> samples;
+    std::vector<double> sample_adv;
+    for (int g = 0; g < cfg.groups_per_iter; ++g) {
+      double mean = 0, var = 0;
+      const int G = cfg.group_size;
+      for (int m = 0; m < G; ++m) mean += reward[g * G + m];
+      mean /= G;
+      for (int m = 0; m < G; ++m) var += (reward[g * G + m] - mean) * (reward[g * G + m] - mean);
+      double sd = std::sqrt(var / (G - 1));
+      bool degenerate = sd < 1e-12;
+      if (cfg.dynamic_filter && degenerate) continue;
+      ++kept_groups;
+      for (int m = 0; m < G; ++m) {
+        size_t j = g * G + m;
+        adv[j] = (reward[j] - mean) / (sd + 1e-6);
+        for (const auto& s : per_job[j]) {
+          samples.push_back(&s);
+          sample_adv.push_back(adv[j]);
+        }
+      }
+    }
+
+    // 3. Clipped-surrogate updates, recomputing log-probs with the recorded (k, seed).
+    double kl_sum = 0, kl_max = 0, clip_sum = 0, loss_sum = 0, kl_first = 0;
+    int n_mb = 0;
+    policy::Rng shuffle(mix(cfg.seed ^ 0xABCDEF, it));
+    std::vector<size_t> order(samples.size());
+    for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+    policy::Activations<float> act;
+    for (int ep = 0; ep < cfg.epochs && !samples.empty(); ++ep) {
+      for (size_t i = order.size(); i > 1; --i) std::swap(order[i - 1], order[shuffle.next_u64() % i]);
+      for (size_t b0 = 0; b0 < order.size(); b0 += cfg.minibatch) {
+        size_t b1 = std::min(order.size(), b0 + cfg.minibatch);
+        const int B = static_cast<int>(b1 - b0);
+        policy::PolicyBatch batch;
+        batch.batch = B;
+        for (size_t i = b0; i < b1; ++i) {
+          const ChunkSample& s = *samples[order[i]];
+          batch.images_u8.insert(batch.images_u8.end(), s.images.begin(), s.images.end());
+          batch.tokens.push_back(s.tokens);
+          batch.state.insert(batch.state.end(), s.state.begin(), s.state.end());
+          batch.pref.insert(batch.pref.end(), s.pref.begin(), s.pref.end());
+          policy::PruneConfig p = s.prune;
+          if (cfg.update == UpdateMode::kFullTokens) {
+            p = policy::PruneConfig{};
+          } else if (cfg.update == UpdateMode::kMismatch) {
+            p.k = -1;
+            p.keep_ratio = s.keep_ratio >= 0.5 ? s.keep_ratio - 0.25 : s.keep_ratio + 0.25;
+            p.seed ^= 0x5bd1e995ull;
+          }
+          batch.prune.push_back(p);
+        }
+        auto out = pol.forward(batch, act);
+        policy::OutputGrad<float> g;
+        g.d_mu.assign(out.mu.size(), 0.f);
+        g.d_log_std.assign(n_act, 0.f);
+        double kl = 0, clipped = 0, loss = 0;
+        for (int i = 0; i < B; ++i) {
+          const ChunkSample& s = *samples[order[b0 + i]];
+          const double A = sample_adv[order[b0 + i]];
+          const int n = s.valid * pc.action_dim;
+          const float* mu = out.mu.data() + static_cast<size_t>(i) * n_act;
+          double logp = policy::squashed_log_prob<float>(mu, out.log_std.data(), s.u.data(), n);
+          double logr = logp - s.old_logp;
+          double r = std::exp(std::clamp(logr, -20.0, 20.0));
+          kl += (r - 1) - logr;  // k3 estimator of KL(old || new)
+          double rc = std::clamp(r, 1 - cfg.clip_low, 1 + cfg.clip_high);
+          loss += -std::min(r * A, rc * A);
+          bool active = A >= 0 ? r <= 1 + cfg.clip_high : r >= 1 - cfg.clip_low;
+          if (!active) clipped += 1;
+          if (active) {
+            float gl = static_cast<float>(-A * r / B);  // dL/dlogp
+            policy::squashed_log_prob_backward<float>(mu, out.log_std.data(), s.u.data(), n, gl,
+                                                      g.d_mu.data() + static_cast<size_t>(i) * n_act,
+                                                      g.d_log_std.data());
+          }
+        }
+        kl /= B;
+        if (n_mb == 0) kl_first = kl;  // before any update: the pure rollout/update mismatch
+        kl_sum += kl;
+        kl_max = std::max(kl_max, kl);
+        clip_sum += clipped / B;
+        loss_sum += loss / B;
+        ++n_mb;
+        pol.zero_grad();
+        pol.backward(act, g);
+        policy::clip_grad_norm(pol.params(), cfg.grad_clip);
+        opt.step(pol.params(), cfg.lr);
+      }
+    }
+    double sec = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    nlohmann::json row = {{"step", it + 1},
+                          {"rollout_success", success},
+                          {"groups_kept", kept_groups},
+                          {"samples", samples.size()},
+                          {"approx_kl", n_mb ? kl_sum / n_mb : 0.0},
+                          {"approx_kl_max", kl_max},
+                          {"approx_kl_first", kl_first},
+                          {"clip_fraction", n_mb ? clip_sum / n_mb : 0.0},
+                          {"loss", n_mb ? loss_sum / n_mb : 0.0},
+                          {"keep_lo", keep.first},
+                          {"keep_hi", keep.second},
+                          {"update", mode_name(cfg.update)},
+                          {"seconds", sec}};
+    state.log(row);
+    spdlog::debug("grpo {}", row.dump());
+    bar.tick(1, "success " + std::to_string(success).substr(0, 4) + " kl " +
+                    std::to_string(n_mb ? kl_sum / n_mb : 0.0).substr(0, 7));
+    state.save(pol, opt, tok, it + 1);
+    if (stop_at > 0 && it + 1 == stop_at && it + 1 < cfg.iterations) {
+      bar.finish();
+      throw TrainingStopped("stopped at iteration " + std::to_string(stop_at) + "; run again to resume");
+    }
+  }
+  bar.finish();
+  nlohmann::json manifest = {{"name", "sieve-policy"}, {"stage", "grpo"}, {"init", cfg.init}, {"config", cfg.to_json()}};
+  std::string final_path = run_dir + "/final.ckpt";
+  policy::save_checkpoint(final_path, pol, tok, manifest.dump());
+  return final_path;
+}
+
+}  // namespace sieve::learn

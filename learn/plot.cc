@@ -1,0 +1,108 @@
+#include "learn/plot.h"
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <cmath>
+
+#include "common/files.h"
+
+namespace sieve::learn {
+
+namespace {
+
+const cv::Scalar kColours[] = {{200, 80, 30}, {40, 140, 40}, {30, 30, 200}, {160, 40, 160}, {20, 150, 200}, {90, 90, 90}};
+
+void save(const cv::Mat& img, const std::string& path) {
+  std::vector<uchar> buf;
+  if (!cv::imencode(".png", img, buf)) throw std::runtime_error("PNG encoding failed");
+  write_file_atomic(path, std::string(buf.begin(), buf.end()));
+}
+
+struct Axes {
+  cv::Rect r;
+  double x0, x1, y0, y1;
+  cv::Point map(double x, double y) const {
+    return {r.x + static_cast<int>((x - x0) / (x1 - x0) * r.width),
+            r.y + r.height - static_cast<int>((y - y0) / (y1 - y0) * r.height)};
+  }
+};
+
+void draw_axes(cv::Mat& img, const Axes& a, const std::string& xl, const std::string& yl, const std::string& title) {
+  cv::rectangle(img, a.r, {0, 0, 0}, 1);
+  char buf[64];
+  for (int i = 0; i <= 4; ++i) {
+    double x = a.x0 + (a.x1 - a.x0) * i / 4, y = a.y0 + (a.y1 - a.y0) * i / 4;
+    std::snprintf(buf, sizeof buf, "%.3g", x);
+    cv::putText(img, buf, {a.map(x, a.y0).x - 10, a.r.y + a.r.height + 14}, cv::FONT_HERSHEY_SIMPLEX, 0.35, {0, 0, 0});
+    std::snprintf(buf, sizeof buf, "%.3g", y);
+    cv::putText(img, buf, {a.r.x - 38, a.map(a.x0, y).y + 4}, cv::FONT_HERSHEY_SIMPLEX, 0.35, {0, 0, 0});
+  }
+  cv::putText(img, xl, {a.r.x + a.r.width / 2 - 30, a.r.y + a.r.height + 30}, cv::FONT_HERSHEY_SIMPLEX, 0.4, {0, 0, 0});
+  cv::putText(img, yl, {a.r.x - 40, a.r.y - 8}, cv::FONT_HERSHEY_SIMPLEX, 0.4, {0, 0, 0});
+  cv::putText(img, title, {a.r.x, a.r.y - 22}, cv::FONT_HERSHEY_SIMPLEX, 0.45, {0, 0, 0}, 1, cv::LINE_AA);
+}
+
+}  // namespace
+
+void write_fronts_png(const EvalReport& r, const std::string& path) {
+  const int pw = 320, ph = 260, cols = 4;
+  int n = static_cast<int>(r.fronts.size());
+  int rows = std::max(1, (n + cols - 1) / cols);
+  cv::Mat img(rows * ph, std::min(n, cols) * pw + 1, CV_8UC3, cv::Scalar(255, 255, 255));
+  for (int i = 0; i < n; ++i) {
+    const auto& f = r.fronts[i];
+    Axes a{{(i % cols) * pw + 50, (i / cols) * ph + 50, pw - 70, ph - 95}, 0, 0, 0, 0};
+    double xmin = 1e9, xmax = -1e9, ymin = 1e9, ymax = -1e9;
+    for (auto& p : f.points) {
+      xmin = std::min(xmin, p[0]);
+      xmax = std::max(xmax, p[0]);
+      ymin = std::min(ymin, p[1]);
+      ymax = std::max(ymax, p[1]);
+    }
+    double px = std::max(0.5, (xmax - xmin) * 0.15), py = std::max(0.5, (ymax - ymin) * 0.15);
+    a.x0 = xmin - px;
+    a.x1 = xmax + px;
+    a.y0 = ymin - py;
+    a.y1 = ymax + py;
+    char title[160];
+    std::snprintf(title, sizeof title, "%s %s k=%.2f HV %.0f EU %.2f", f.task.c_str(), f.perturbation.c_str(),
+                  f.keep_ratio, f.hypervolume, f.expected_utility);
+    draw_axes(img, a, "efficiency return", "safety return", title);
+    for (size_t j = 0; j < f.points.size(); ++j) {
+      auto pt = a.map(f.points[j][0], f.points[j][1]);
+      if (j > 0) cv::line(img, a.map(f.points[j - 1][0], f.points[j - 1][1]), pt, {180, 180, 180}, 1, cv::LINE_AA);
+      cv::circle(img, pt, 4, kColours[j % 6], -1, cv::LINE_AA);
+      cv::putText(img, f.labels[j], pt + cv::Point(5, -5), cv::FONT_HERSHEY_SIMPLEX, 0.33, kColours[j % 6], 1, cv::LINE_AA);
+    }
+  }
+  save(img, path);
+}
+
+void write_lines_png(const std::vector<Series>& series, const std::string& title, const std::string& ylabel,
+                     const std::string& path) {
+  cv::Mat img(360, 560, CV_8UC3, cv::Scalar(255, 255, 255));
+  Axes a{{70, 50, 460, 250}, 1e9, -1e9, 1e9, -1e9};
+  for (const auto& s : series)
+    for (size_t i = 0; i < s.x.size(); ++i) {
+      a.x0 = std::min(a.x0, s.x[i]);
+      a.x1 = std::max(a.x1, s.x[i]);
+      a.y0 = std::min(a.y0, s.y[i]);
+      a.y1 = std::max(a.y1, s.y[i]);
+    }
+  if (a.x0 >= a.x1) a.x1 = a.x0 + 1;
+  if (a.y0 >= a.y1) a.y1 = a.y0 + 1e-3;
+  a.y0 = std::min(a.y0, 0.0);
+  draw_axes(img, a, "iteration", ylabel, title);
+  for (size_t k = 0; k < series.size(); ++k) {
+    const auto& s = series[k];
+    for (size_t i = 1; i < s.x.size(); ++i)
+      cv::line(img, a.map(s.x[i - 1], s.y[i - 1]), a.map(s.x[i], s.y[i]), kColours[k % 6], 2, cv::LINE_AA);
+    cv::putText(img, s.name, {a.r.x + 10, a.r.y + 16 + 16 * static_cast<int>(k)}, cv::FONT_HERSHEY_SIMPLEX, 0.45,
+                kColours[k % 6], 1, cv::LINE_AA);
+  }
+  save(img, path);
+}
+
+}  // namespace sieve::learn
