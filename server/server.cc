@@ -358,6 +358,7 @@ Server::Server(ServerOptions opt) : impl_(std::make_unique<Impl>()), opt_(std::m
       send_error(res, 500, "server_error", "unknown error");
     }
     double secs = ms_between(t0, Clock::now()) / 1e3;
+    if (res.status == -1) res.status = 200;  // httplib's "unset" (set_content leaves it)
     metrics_.request(route, req.method, res.status, secs);
     if (opt_.access_log && route != "/v1/health" && route != "/v1/ready" && route != "/metrics")
       std::fprintf(stderr, "%s\n",

@@ -64,5 +64,5 @@ for k in ("0.5", "1.0"):
     r_on, r_off = on["act_per_second"], off["act_per_second"]
     print(f"16 clients keep {k}: batching on {r_on:.1f} req/s (p50 {on['act']['p50_ms']:.1f} ms), off {r_off:.1f} req/s (p50 {off['act']['p50_ms']:.1f} ms), ratio {r_on/r_off:.2f}")
 l = j["load_64"]
-print(f"64 conn load: act {l['act']['n']} (p50 {l['act'].get('p50_ms',0):.1f} ms), health p99 {l['health'].get('p99_ms',0):.2f} ms, 5xx {l['server_5xx']}, conn errors {l['connection_errors']}, statuses {l['statuses']}, RSS {l['rss_kb_before']} -> {l['rss_kb_after']} kB")
+print(f"64 conn load: act {l['act']['n']} (p50 {l['act'].get('p50_ms',0):.1f} ms), health p99 {l['health'].get('p99_ms',0):.2f} ms, 5xx {l['server_5xx']}, conn errors {l['connection_errors']}, statuses {l['statuses']}, RSS {l['rss_kb_before']} -> {l['rss_kb_after']} kB, every 5 s {l['rss_kb_every_5s']}")
 PY

@@ -400,6 +400,7 @@ TEST_F(Http, MetricsCountRequestsAndBatches) {
   for (auto& t : ts) t.join();
   EXPECT_EQ(ok.load(), 64);
   auto c = srv_->client();
+  c.Get("/metrics");  // counted in the next scrape
   auto m = c.Get("/metrics");
   ASSERT_TRUE(m);
   ASSERT_EQ(m->status, 200);
@@ -408,6 +409,8 @@ TEST_F(Http, MetricsCountRequestsAndBatches) {
   EXPECT_NE(t.find("sieve_http_requests_total{route=\"/v1/act\",method=\"POST\",status=\"200\"}"), std::string::npos);
   EXPECT_NE(t.find("sieve_act_stage_seconds_bucket{stage=\"forward\""), std::string::npos);
   EXPECT_NE(t.find("sieve_model_ready 1"), std::string::npos);
+  EXPECT_NE(t.find("sieve_http_requests_total{route=\"/metrics\",method=\"GET\",status=\"200\"}"), std::string::npos);
+  EXPECT_EQ(t.find("status=\"-1\""), std::string::npos);
   // Batches bigger than one happened: fewer executions than requests.
   auto count_of = [&](const std::string& name) {
     size_t p = t.find(name + " ");

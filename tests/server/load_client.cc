@@ -150,6 +150,13 @@ int main(int argc, char** argv) {
       health_ms.insert(health_ms.end(), h.begin(), h.end());
       for (auto& [s, k] : st) statuses[s] += k;
     });
+  // RSS every 5 s while the load runs: steady memory means a plateau, not a ramp.
+  std::vector<long> rss_series;
+  if (pid > 0)
+    while (Clock::now() < end) {
+      std::this_thread::sleep_for(std::chrono::seconds(5));
+      rss_series.push_back(rss_kb(pid));
+    }
   for (auto& t : ts) t.join();
   long rss1 = pid > 0 ? rss_kb(pid) : -1;
   long fivexx = 0;
@@ -161,7 +168,8 @@ int main(int argc, char** argv) {
   json j = {{"clients", clients}, {"seconds", seconds}, {"health_fraction", health}, {"keep", keep},
             {"act", summary(act_ms)}, {"health", summary(health_ms)},
             {"act_per_second", act_ms.size() / seconds}, {"statuses", st}, {"server_5xx", fivexx},
-            {"connection_errors", conn_errors.load()}, {"rss_kb_before", rss0}, {"rss_kb_after", rss1}};
+            {"connection_errors", conn_errors.load()}, {"rss_kb_before", rss0}, {"rss_kb_after", rss1},
+            {"rss_kb_every_5s", rss_series}};
   std::printf("%s\n", j.dump(2).c_str());
   return fivexx || conn_errors ? 1 : 0;
 }
