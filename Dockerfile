@@ -1,7 +1,7 @@
 # Sieve on Debian 12: installs the project's package list (scripts/packages.txt, the same list
 # scripts/install_deps.sh reads), builds in Release, runs the unit tests, and serves.
 #   docker build -t sieve .
-#   docker run --rm -p 8080:8080 sieve                        # the shipped default model
+#   docker run --rm -p 8080:8080 sieve                        # the shipped default model (models/default.ckpt)
 #   docker run --rm -p 8080:8080 sieve serve --init-random --host 0.0.0.0
 # Inside a container the server must listen on 0.0.0.0 to be reachable from the host; it
 # stays on 127.0.0.1 by default everywhere else. Give it an API key file for anything public.

@@ -787,6 +787,17 @@ components:
           type: string
         trained:
           type: boolean
+        architecture:
+          type: object
+          description: image and patch size, transformer width, layers, heads, action head kind (film or concat)
+          properties:
+            d_model:
+              type: integer
+            num_layers:
+              type: integer
+            head:
+              type: string
+              enum: [film, concat]
         cameras:
           type: array
           items:

@@ -2,7 +2,7 @@
 // model, warms it up and measures forward latency per token budget, then reports ready.
 // SIGTERM / SIGINT drain: act requests get 503, in-flight ones finish, the process exits 0.
 //
-//   sieve serve --model models/sieve-default.ckpt [--host 127.0.0.1] [--port 8080]
+//   sieve serve [--model models/default.ckpt] [--host 127.0.0.1] [--port 8080]
 //   sieve serve --init-random            # an untrained policy, for demos and tests
 //   sieve serve --save-init CKPT         # write that untrained policy as a checkpoint and exit
 #include <spdlog/spdlog.h>
@@ -74,7 +74,7 @@ int run(const ServeArgs& a) {
   if (!(a.max_body_mb > 0)) throw sieve::app::UsageError("--max-body-mb must be > 0");
   std::string model_path = a.model;
   if (model_path.empty() && !a.init_random) {
-    model_path = sieve::sieve_path("models/sieve-default.ckpt");
+    model_path = sieve::sieve_path("models/default.ckpt");
     if (!std::ifstream(model_path).good())
       throw sieve::app::UsageError("no --model given and no default model at " + model_path +
                                    "; pass --model CKPT, or --init-random for an untrained policy");
@@ -164,7 +164,7 @@ int run(const ServeArgs& a) {
 sieve::app::CommandRegistrar reg("serve", [](CLI::App& root) -> sieve::app::CommandFn {
   auto a = std::make_shared<ServeArgs>();
   auto* s = root.add_subcommand("serve", "Serve the policy over HTTP (REST /v1, OpenVLA /act, /metrics)");
-  s->add_option("--model", a->model, "checkpoint to serve (default models/sieve-default.ckpt)");
+  s->add_option("--model", a->model, "checkpoint to serve (default models/default.ckpt)");
   s->add_flag("--init-random", a->init_random, "serve a freshly initialised (untrained) policy");
   s->add_option("--init-seed", a->init_seed, "seed of --init-random / --save-init");
   s->add_option("--save-init", a->save_init, "write the untrained policy to this checkpoint and exit");

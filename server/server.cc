@@ -161,6 +161,10 @@ Server::Server(ServerOptions opt) : impl_(std::make_unique<Impl>()), opt_(std::m
     send_json(res, {
         {"name", m.name}, {"version", m.version}, {"hash", m.hash}, {"path", m.path},
         {"trained", m.trained},
+        {"architecture", {{"image_size", c.image_size}, {"patch_size", c.patch_size}, {"d_model", c.d_model},
+                          {"num_layers", c.num_layers}, {"num_heads", c.num_heads},
+                          {"head", c.head == policy::HeadKind::kFilm ? "film" : "concat"},
+                          {"pref_embed", c.pref_embed}, {"head_hidden", {c.head_hidden1, c.head_hidden2}}}},
         {"cameras", cams},
         {"state", {{"dim", c.state_dim}, {"names", {"x", "y", "z", "gripper"}}}},
         {"action", {{"dim", c.action_dim}, {"chunk", c.chunk}, {"low", -1.0}, {"high", 1.0},

@@ -134,6 +134,8 @@ TEST_F(Http, HealthReadyModel) {
   EXPECT_EQ(j["objectives"], json({"efficiency", "safety"}));
   EXPECT_EQ(j["preference_words"].size(), 5u);
   EXPECT_EQ(j["trained"], false);
+  EXPECT_EQ(j["architecture"]["head"], "film");
+  EXPECT_EQ(j["architecture"]["d_model"], sieve::policy::PolicyConfig{}.d_model);
   EXPECT_EQ(j["hash"].get<std::string>().rfind("sha256:", 0), 0u);
   EXPECT_GE(j["forward_ms_by_k"].size(), 5u);
   auto d = c.Get("/");
