@@ -3,7 +3,9 @@
 // together, and each demonstration's expert style given as the preference input.
 // A run directory holds config.json, metrics.jsonl (one JSON object per logged step),
 // last.ckpt (policy + AdamW state, written atomically every ckpt_every steps; a killed run
-// resumes from it), final.ckpt and eval.json.
+// resumes from it), final.ckpt and eval.json. A resumed run reproduces an uninterrupted one
+// to float rounding (not bit for bit: Eigen's vectorised kernels round differently with the
+// heap alignment of the buffers, which changes between processes).
 #pragma once
 #include <nlohmann/json.hpp>
 #include <stdexcept>

@@ -9,6 +9,7 @@
 #include <thread>
 
 #include "learn/metrics.h"
+#include "learn/threads.h"
 
 namespace sieve::learn {
 
@@ -117,6 +118,7 @@ EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, 
   std::exception_ptr error;
   auto worker = [&] {
     try {
+      SingleThreadOmp one_thread;
       PolicyController ctl(policy, tok, PolicyRunConfig{});
       std::map<std::string, std::unique_ptr<sim::Env>> envs;
       while (!stop) {

@@ -17,6 +17,7 @@
 #include "learn/config.h"
 #include "learn/controller.h"
 #include "learn/run_state.h"
+#include "learn/threads.h"
 #include "policy/checkpoint.h"
 #include "policy/distribution.h"
 #include "policy/optim.h"
@@ -247,6 +248,7 @@ std::string train_grpo(const GrpoConfig& cfg_in, const std::string& run_dir, boo
     std::mutex mu;
     auto worker = [&] {
       try {
+      SingleThreadOmp one_thread;
         GrpoController ctl(pol, tok, cfg.noise_sigma);
         FinishingController fin(ctl);
         std::map<std::string, std::unique_ptr<sim::Env>> envs;
