@@ -154,6 +154,10 @@ void Engine::calibrate() {
     std::sort(t, t + 5);
     if (table.empty() || table.back().first != k) table.push_back({k, t[2]});
   }
+  // Waiting for a fuller batch longer than one full-token forward is never worth it: in
+  // that time the batch at hand could have run (measured: a 2 ms wait made batching 0.7x
+  // slower than none for a 0.35 ms forward).
+  wait_us_ = std::min<double>(opt_.max_wait_us, 1000.0 * table.back().second);
   std::lock_guard<std::mutex> lk(timing_mu_);
   timing_ = std::move(table);
 }
@@ -261,7 +265,7 @@ void Engine::worker_loop(int index) {
       };
       take();
       // Wait for requests still being decoded, up to max_wait_us, while the batch has room.
-      auto deadline = Clock::now() + std::chrono::microseconds(opt_.max_wait_us);
+      auto deadline = Clock::now() + std::chrono::microseconds(static_cast<int64_t>(wait_us_.load()));
       while (static_cast<int>(jobs.size()) < opt_.max_batch && incoming_.load() > 0 &&
              !stopping_) {
         if (cv_.wait_until(lk, deadline) == std::cv_status::timeout) {

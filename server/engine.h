@@ -48,6 +48,7 @@ struct EngineOptions {
   int workers = 1;            // inference threads (each runs OpenMP inside the forward)
   int max_batch = 16;         // requests per model execution
   int max_wait_us = 2000;     // longest wait for more requests while others are being decoded
+                              // (capped at the measured full-token forward time)
   size_t queue_capacity = 256;  // pending requests before 429
   bool batching = true;       // false: one request per execution
   // Threads inside one Eigen GEMM (process-wide, set by start(); 0 leaves Eigen's default).
@@ -143,6 +144,7 @@ class Engine {
   mutable std::mutex timing_mu_;
   std::vector<std::pair<int, double>> timing_;  // (k, ms)
   double overhead_ms_ = 0.3;
+  std::atomic<double> wait_us_{0};  // min(max_wait_us, measured full-token B=1 forward), set by calibrate()
 };
 
 }  // namespace sieve::server

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The server figures, measured in one run on loopback (bounded: at most 64 connections,
 # 60 s of load). Usage: tests/server/bench_server.sh BUILD_DIR [OUT.json]
+# MODEL=CKPT benchmarks that checkpoint; otherwise an untrained policy of the default size.
 #   1. HTTP /v1/act latency (1 client) at keep 1.0 / 0.5 / 0.45 vs the in-process forward of the same input
 #   2. throughput at 16 concurrent clients, dynamic batching on vs off
 #   3. 64 connections x 60 s of mixed act + health: 5xx, health p99, RSS before/after
@@ -14,7 +15,7 @@ TMP=$(mktemp -d)
 PID=
 cleanup() { [[ -n "$PID" ]] && kill "$PID" 2>/dev/null; wait 2>/dev/null || true; rm -rf "$TMP"; }
 trap cleanup EXIT
-"$SIEVE" serve --save-init "$TMP/m.ckpt" > /dev/null
+if [[ -n "${MODEL:-}" ]]; then cp "$MODEL" "$TMP/m.ckpt"; else "$SIEVE" serve --save-init "$TMP/m.ckpt" > /dev/null; fi
 
 start() {  # start ARGS...: serve the checkpoint on a free port, wait for readiness
   "$SIEVE" serve --model "$TMP/m.ckpt" --port 0 "$@" > "$TMP/out" 2> "$TMP/err" &
