@@ -12,7 +12,6 @@ WORKDIR /opt/sieve
 # The package list first, so the apt layer is cached across source changes.
 COPY scripts/packages.txt scripts/install_deps.sh scripts/
 RUN bash scripts/install_deps.sh \
- && apt-get install -y -q --no-install-recommends curl libssl-dev \
  && rm -rf /var/lib/apt/lists/*
 
 COPY . .

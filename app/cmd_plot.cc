@@ -1,0 +1,61 @@
+// `sieve plot --metric approx_kl --out F.png RUN_DIR...`: one metric of several training
+// runs (their metrics.jsonl) as lines — e.g. the approximate KL of the replay ablation.
+#include <nlohmann/json.hpp>
+
+#include <cstdio>
+#include <filesystem>
+#include <sstream>
+
+#include "app/cli.h"
+#include "common/files.h"
+#include "learn/plot.h"
+
+namespace sieve::app {
+namespace {
+
+struct PlotArgs {
+  std::string metric = "approx_kl", out, title;
+  std::vector<std::string> runs;
+};
+
+int run_plot(const PlotArgs& a) {
+  std::vector<learn::Series> series;
+  for (const auto& dir : a.runs) {
+    std::string path = dir + "/metrics.jsonl";
+    std::string text;
+    try {
+      text = read_file(path);
+    } catch (const std::runtime_error& e) {
+      throw UsageError(e.what());
+    }
+    learn::Series s;
+    s.name = std::filesystem::path(dir).filename().string();
+    std::istringstream in(text);
+    std::string line;
+    while (std::getline(in, line)) {
+      auto j = nlohmann::json::parse(line, nullptr, false);
+      if (j.is_discarded() || !j.contains(a.metric) || !j.contains("step")) continue;
+      s.x.push_back(j["step"].get<double>());
+      s.y.push_back(j[a.metric].get<double>());
+      std::printf("%s step %.0f %s %.6g\n", s.name.c_str(), s.x.back(), a.metric.c_str(), s.y.back());
+    }
+    if (s.x.empty()) throw UsageError("'" + path + "' has no '" + a.metric + "' values");
+    series.push_back(std::move(s));
+  }
+  learn::write_lines_png(series, a.title.empty() ? a.metric : a.title, a.metric, a.out);
+  std::printf("wrote %s\n", a.out.c_str());
+  return 0;
+}
+
+CommandRegistrar plot_reg("plot", [](CLI::App& root) -> CommandFn {
+  auto a = std::make_shared<PlotArgs>();
+  auto* s = root.add_subcommand("plot", "plot a metric of training runs (metrics.jsonl) to PNG");
+  s->add_option("--metric", a->metric, "metric name, e.g. approx_kl, rollout_success, loss")->capture_default_str();
+  s->add_option("--title", a->title, "plot title");
+  s->add_option("--out", a->out, "output PNG")->required();
+  s->add_option("runs", a->runs, "run folders")->required();
+  return [a] { return run_plot(*a); };
+});
+
+}  // namespace
+}  // namespace sieve::app
