@@ -88,16 +88,16 @@ int run_demos(const DemosArgs& a) {
   opt.workers = a.workers;
   opt.image_size = a.size;
   opt.record = true;
-  // Each task's file is written as soon as its last episode finishes, so traces do not pile up.
-  std::map<std::string, std::vector<sim::DemoEpisode>> pending;
+  // Each task's file is written as soon as its last episode finishes, and every trace is
+  // moved out of the runner's results, so traces are held once and never pile up.
   std::map<std::string, std::vector<std::pair<uint64_t, sim::DemoEpisode>>> by_task;
-  opt.on_episode = [&](const sim::EpisodeResult& r) {
+  opt.on_episode = [&](sim::EpisodeResult& r) {
     auto& c = counts[r.spec.task];
     c.first++;
     c.second += r.success;
     ok += r.success;
     auto& v = by_task[r.spec.task];
-    v.emplace_back(r.spec.seed, r.trace);
+    v.emplace_back(r.spec.seed, std::move(r.trace));
     if (static_cast<int>(v.size()) == a.episodes) {
       std::sort(v.begin(), v.end(), [](auto& x, auto& y) { return x.first < y.first; });
       std::vector<sim::DemoEpisode> eps;
@@ -108,9 +108,7 @@ int run_demos(const DemosArgs& a) {
     }
     bar.tick(1, std::to_string(ok) + " ok");
   };
-  // Traces are moved to by_task in the callback; drop the runner's copies as we go.
-  auto results = sim::run_episodes(
-      specs, [] { return std::make_unique<sim::ExpertController>(); }, opt);
+  sim::run_episodes(specs, [] { return std::make_unique<sim::ExpertController>(); }, opt);
   bar.finish();
   nlohmann::json summary;
   summary["suite"] = a.suite;

@@ -58,8 +58,9 @@ struct RunOptions {
   int image_size = 64;
   bool render = true;
   bool record = false;  // keep every step's observation, action and rewards in trace
-  // Called once per finished episode, serialised by the runner (any thread).
-  std::function<void(const EpisodeResult&)> on_episode;
+  // Called once per finished episode, serialised by the runner (any thread). The callback
+  // may move the trace out (e.g. to write it to disk): the runner does not read it again.
+  std::function<void(EpisodeResult&)> on_episode;
 };
 
 // Runs every spec; rethrows the first worker exception after stopping the others.
