@@ -197,7 +197,7 @@
           h('td', {}, h('a', { href: `#/jobs/${encodeURIComponent(j.id)}` }, j.name || j.id), h('span', { class: 'cell-sub mono' }, j.id)),
           h('td', {}, statusBadge(j.status), j.error ? h('span', { class: 'cell-sub' }, j.error) : null),
           h('td', {}, progressCell(j)),
-          h('td', { class: 'cell-sub' }, gridSummary(g)),
+          h('td', {}, h('span', { class: 'hint' }, gridSummary(g))),
           h('td', {}, when(j.created)),
           h('td', {}, live ? h('button', { type: 'button', class: 'danger', onclick: () => cancelJob(j.id, refresh) }, 'Cancel') : null));
       }))));
@@ -572,7 +572,7 @@
             h('div', { class: 'form-grid' }, h('label', {}, 'task', taskSel), h('label', {}, 'seed', seed),
               h('label', {}, 'perturbation', pert), h('div', { class: 'field' }, h('span', {}, '\u00a0'), h('button', { type: 'button', id: 'try-render', onclick: render }, 'Render'))),
             h('span', { class: 'hint', id: 'pert-hint' }, 'perturbation: none, or e.g. light:3')),
-          h('fieldset', {}, h('legend', {}, 'Or upload camera images'), h('div', { class: 'form-grid' }, uploads),
+          h('fieldset', {}, h('legend', {}, 'Or upload camera images'), h('div', { class: 'form-grid two' }, uploads),
             h('span', { class: 'hint' }, 'Images of another size are resized to the model\'s.')),
           views),
         h('section', { class: 'card', 'aria-labelledby': 'cmd-title' }, h('h3', { id: 'cmd-title' }, 'Command'),
@@ -724,7 +724,8 @@
     });
   }
 
-  window.addEventListener('hashchange', route);
+  // Errors stay until dismissed or until the user moves to another view.
+  window.addEventListener('hashchange', () => { clearErrors(); route(); });
   initKey();
   loadModel().finally(route);
 })();

@@ -113,6 +113,8 @@
       for (let i = 1; i < front.length; ++i) d += `V${sy(front[i].s)}H${sx(front[i].e)}`;
       svg.appendChild(el('path', { d, fill: 'none', stroke: '#8c959f', 'stroke-dasharray': '4 3', class: 'staircase' }));
     }
+    // Labels of coincident or close points are stacked instead of drawn over each other.
+    const placed = [];
     const colors = ['#0b5cad', '#b42318', '#1a7f37', '#8250df', '#bc4c00', '#0a7e8c', '#6e7781', '#a40e26'];
     valid.forEach((p, i) => {
       const c = colors[i % colors.length], dom = dominated(p);
@@ -122,8 +124,11 @@
       dot.appendChild(el('title', {}, `${p.label}: efficiency ${p.e.toFixed(2)}, safety ${p.s.toFixed(2)}${dom ? ' (dominated)' : ''}`));
       g.appendChild(dot);
       const right = sx(p.e) < box.x + box.w - 90;
-      g.appendChild(el('text', { x: sx(p.e) + (right ? 9 : -9), y: sy(p.s) - 8, 'text-anchor': right ? 'start' : 'end',
-                                 class: 'pareto-label' }, p.label));
+      const lx = sx(p.e) + (right ? 9 : -9);
+      let ly = sy(p.s) - 8;
+      while (placed.some(([x, y]) => Math.abs(x - lx) < 70 && Math.abs(y - ly) < 13)) ly += 13;
+      placed.push([lx, ly]);
+      g.appendChild(el('text', { x: lx, y: ly, 'text-anchor': right ? 'start' : 'end', style: 'fill:' + c, class: 'pareto-label' }, p.label));
       svg.appendChild(g);
     });
     return svg;
