@@ -23,3 +23,5 @@ endforeach()
 # The command line as a user drives it.
 add_test(NAME cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.sh $<TARGET_FILE:sieve>)
 set_tests_properties(cli_test PROPERTIES ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}" TIMEOUT 300)
+# The dashboard as a person uses it, in headless Chromium.
+add_subdirectory(browser)

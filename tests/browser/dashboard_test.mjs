@@ -1,0 +1,245 @@
+// Browser test of the dashboard, as a person would use it: starts the built `sieve serve
+// --init-random` on a free port with a temporary data directory, opens `/` in Debian's
+// headless Chromium (playwright-core, no browser download), submits a small evaluation grid
+// through the form, waits for it to finish, and checks the success table's cells against
+// the job's results, the Pareto plot's points, an episode video that Chromium decodes, the
+// try-it panel (rendered frames, action chunk, parsed preference, kept-token overlay), the
+// training view, the model card, a server error shown to the user and cancelling a job.
+// Screenshots go to ARTIFACT_DIR/dashboard-*.png. Exit 77 (skip) without chromium or
+// node_modules.
+//
+//   node dashboard_test.mjs path/to/sieve ARTIFACT_DIR
+import { spawn } from 'node:child_process';
+import { existsSync, mkdirSync, mkdtempSync, rmSync } from 'node:fs';
+import { createRequire } from 'node:module';
+import { tmpdir } from 'node:os';
+import { dirname, join } from 'node:path';
+import { fileURLToPath } from 'node:url';
+
+const here = dirname(fileURLToPath(import.meta.url));
+const [sieveBin, artifacts] = process.argv.slice(2);
+if (!sieveBin || !artifacts) {
+  console.error('usage: node dashboard_test.mjs SIEVE_BIN ARTIFACT_DIR');
+  process.exit(2);
+}
+const chromiumPath = process.env.CHROMIUM || '/usr/bin/chromium';
+if (!existsSync(chromiumPath)) {
+  console.log(`SKIP: no browser at ${chromiumPath} (apt-get install chromium)`);
+  process.exit(77);
+}
+let chromium;
+try {
+  ({ chromium } = createRequire(join(here, 'package.json'))('playwright-core'));
+} catch (e) {
+  console.log('SKIP: node modules missing (run `npm ci` in tests/browser)');
+  process.exit(77);
+}
+mkdirSync(artifacts, { recursive: true });
+
+let failures = 0, checks = 0;
+function check(ok, what, detail) {
+  checks++;
+  if (ok) console.log('ok ' + what);
+  else { failures++; console.error('FAIL ' + what + (detail !== undefined ? ': ' + detail : '')); }
+  return ok;
+}
+const t0 = Date.now();
+const elapsed = () => ((Date.now() - t0) / 1000).toFixed(1) + ' s';
+
+// ---- the server ----
+const dataDir = mkdtempSync(join(tmpdir(), 'sieve-dash-'));
+const proc = spawn(sieveBin, ['serve', '--init-random', '--port', '0', '--data-dir', dataDir], { stdio: ['ignore', 'pipe', 'pipe'] });
+let serverLog = '';
+proc.stderr.on('data', (d) => { serverLog += d; });
+const port = await new Promise((resolve, reject) => {
+  let out = '';
+  const timer = setTimeout(() => reject(new Error('no port printed within 30 s:\n' + out + serverLog)), 30000);
+  proc.stdout.on('data', (d) => {
+    out += d;
+    const m = out.match(/listening on http:\/\/[^:]+:(\d+)/);
+    if (m) { clearTimeout(timer); resolve(Number(m[1])); }
+  });
+  proc.on('exit', (c) => reject(new Error(`sieve serve exited with ${c}:\n${out}${serverLog}`)));
+});
+const base = `http://127.0.0.1:${port}`;
+const getJson = async (p) => { const r = await fetch(base + p); return { status: r.status, body: await r.json().catch(() => null) }; };
+
+let browser;
+async function finish(code) {
+  if (browser) await browser.close().catch(() => {});
+  proc.kill('SIGTERM');
+  await new Promise((r) => { const t = setTimeout(() => { proc.kill('SIGKILL'); r(); }, 10000); proc.on('exit', () => { clearTimeout(t); r(); }); });
+  rmSync(dataDir, { recursive: true, force: true });
+  console.log(`${checks - failures}/${checks} checks passed in ${elapsed()}`);
+  process.exit(code);
+}
+process.on('unhandledRejection', async (e) => { console.error('FAIL ' + (e && e.stack || e)); failures++; await finish(1); });
+
+for (let i = 0; ; ++i) {
+  const r = await fetch(base + '/v1/ready').catch(() => null);
+  if (r && r.status === 200) break;
+  if (i > 600) { console.error('FAIL not ready after 60 s\n' + serverLog); await finish(1); }
+  await new Promise((res) => setTimeout(res, 100));
+}
+console.log(`server ready on ${base} (${elapsed()})`);
+
+browser = await chromium.launch({ executablePath: chromiumPath, headless: true,
+                                  args: ['--no-sandbox', '--disable-dev-shm-usage', '--disable-gpu'] });
+const page = await browser.newPage({ viewport: { width: 1280, height: 800 } });
+const pageErrors = [];
+page.on('pageerror', (e) => pageErrors.push(String(e)));
+// Chromium logs every 4xx answer as "Failed to load resource"; the test provokes some on purpose.
+page.on('console', (m) => { if (m.type() === 'error' && !m.text().startsWith('Failed to load resource')) pageErrors.push('console: ' + m.text()); });
+const shot = async (name) => {
+  const file = join(artifacts, `dashboard-${name}.png`);
+  await page.screenshot({ path: file, fullPage: true });
+  console.log('screenshot ' + file);
+};
+
+// ---- 1. submit a small grid through the form ----
+const TASKS = ['button-press', 'drawer-close'];
+const PREFS = ['balanced', 'carefully'];
+await page.goto(base + '/');
+await page.waitForSelector('#grid-form input[name=task]');
+check(await page.locator('nav a[aria-current=page]').textContent() === 'Evaluations', 'the dashboard opens on the evaluations view');
+for (const t of TASKS) await page.check(`#grid-form input[name=task][value="${t}"]`);
+for (const p of PREFS) await page.check(`#grid-form input[name=pref][value="${p}"]`);
+await page.fill('#f-keep', '0.5');
+await page.fill('#f-episodes', '1');
+await page.fill('#f-videos', '1');
+await page.fill('#f-name', 'browser test');
+await shot('form');
+await page.click('#f-submit');
+await page.waitForURL(/#\/jobs\/e-/, { timeout: 10000 });
+const jobId = decodeURIComponent(page.url().split('#/jobs/')[1]);
+check(/^e-[0-9a-f]+$/.test(jobId), 'the form created a job and opened its page', jobId);
+
+// ---- 2. wait for it to finish, then the tables ----
+await page.waitForSelector('#job-status.done, #job-status.failed, #job-status.cancelled', { timeout: 120000 });
+const status = await page.locator('#job-status').textContent();
+check(status === 'done', 'the job finished', status);
+console.log(`job ${jobId} ${status} (${elapsed()})`);
+const job = (await getJson(`/v1/evaluations/${jobId}`)).body;
+const cells = job.results.cells;
+check(cells.length === TASKS.length * PREFS.length, 'the job has tasks × preferences cells', cells.length);
+
+await page.waitForSelector('#table-success tbody tr');
+const cols = await page.locator('#table-success thead th[data-col]').count();
+check(cols === 1, 'the success table has one column (none, ρ 0.5)', cols);
+const rowTasks = await page.locator('#table-success tbody tr[data-task]').evaluateAll((rs) => rs.map((r) => r.dataset.task));
+check(JSON.stringify(rowTasks) === JSON.stringify(TASKS), 'one row per task, in grid order', rowTasks);
+check(await page.locator('#table-success tbody tr.avg').count() === 1, 'one suite-average row');
+for (const t of TASKS) {
+  const td = page.locator(`#table-success tr[data-task="${t}"] td`);
+  const [n, s] = [await td.getAttribute('data-n'), await td.getAttribute('data-s')];
+  const want = cells.filter((c) => c.task === t);
+  const wantS = want.reduce((a, c) => a + c.successes, 0), wantN = want.reduce((a, c) => a + c.episodes, 0);
+  check(Number(n) === wantN && Number(s) === wantS && wantN === PREFS.length, `cell ${t} shows the job's ${wantS}/${wantN}`, `${s}/${n}`);
+  const text = await td.textContent();
+  check(text.includes(`${wantS}/${wantN}`) && /\d+\.\d%/.test(text) && /\[\d+, \d+\]/.test(text), `cell ${t} has %, interval and n/N`, text);
+}
+const avgText = await page.locator('#table-success tr.avg td').textContent();
+const totS = cells.reduce((a, c) => a + c.successes, 0);
+check(avgText.includes(`${totS}/${TASKS.length * PREFS.length}`), 'the average row sums the cells', avgText);
+const prefRows = await page.locator('.table-prefs tbody tr').count();
+check(prefRows === TASKS.length, 'the preference table has one row per task', prefRows);
+
+// ---- 3. the Pareto front ----
+const points = page.locator('svg.pareto circle.pareto-point');
+check(await points.count() === PREFS.length, 'the Pareto plot has one point per preference', await points.count());
+const labels = await points.evaluateAll((cs) => cs.map((c) => c.dataset.label));
+check(JSON.stringify(labels) === JSON.stringify(PREFS), 'the points are labelled with the preferences', labels);
+const coords = await points.evaluateAll((cs) => cs.map((c) => [Number(c.getAttribute('cx')), Number(c.getAttribute('cy'))]));
+check(coords.every(([x, y]) => isFinite(x) && isFinite(y)), 'the points have finite coordinates', JSON.stringify(coords));
+const box = await page.locator('svg.pareto').boundingBox();
+check(box && box.width > 200 && box.height > 150, 'the Pareto plot is drawn at a readable size', JSON.stringify(box));
+const meta = await page.locator('#front-meta').textContent();
+check(/Hypervolume \d/.test(meta) && /reference point \(/.test(meta) && /expected utility -?\d/.test(meta), 'hypervolume, reference and expected utility are stated', meta);
+
+// ---- 4. episodes and a video Chromium decodes ----
+await page.waitForSelector('#episodes tbody tr', { timeout: 15000 });
+const epRows = await page.locator('#episodes tbody tr').count();
+check(epRows === TASKS.length * PREFS.length, 'one row per episode', epRows);
+await page.waitForSelector('#episodes video source[src]', { state: 'attached', timeout: 15000 });
+const src = await page.locator('#episodes video source').first().getAttribute('src');
+check(/\/episodes\/\d+\/video$/.test(src), 'a video element has a source', src);
+const decoded = await page.waitForFunction(() => { const v = document.querySelector('#episodes video'); return v && v.readyState >= 1 && v.videoWidth > 0 ? [v.videoWidth, v.videoHeight, v.duration] : null; },
+                                           null, { timeout: 15000 }).then((hnd) => hnd.jsonValue()).catch(() => null);
+check(decoded !== null, 'Chromium decodes the episode video', JSON.stringify(decoded));
+if (decoded) console.log(`video ${decoded[0]}x${decoded[1]}, ${Number(decoded[2]).toFixed(2)} s`);
+const csv = await page.locator('#csv-link').getAttribute('href');
+const csvRes = await fetch(base + csv);
+const csvText = await csvRes.text();
+check(csvRes.status === 200 && csvText.trim().split('\n').length === 1 + cells.length, 'the CSV link gives a header and one row per cell', `${csvRes.status} ${csvText.split('\n').length} lines`);
+await page.evaluate(() => window.scrollTo(0, 0));
+await shot('job');
+
+// ---- 5. try it: render, act, overlay ----
+await page.goto(base + '/#/try');
+await page.waitForSelector('#try-task option[value="drawer-open"]', { state: 'attached' });
+await page.selectOption('#try-task', 'drawer-open');
+await page.fill('#try-seed', '7');
+await page.click('#try-render');
+await page.waitForFunction(() => document.querySelectorAll('#try-views img').length === 2 &&
+                                  [...document.querySelectorAll('#try-views img')].every((i) => i.naturalWidth > 0), null, { timeout: 10000 });
+check(true, 'the rendered front and wrist frames show');
+await page.fill('#try-command', 'open the drawer carefully');
+await page.locator('#try-keep').evaluate((el) => { el.value = '0.5'; el.dispatchEvent(new Event('input', { bubbles: true })); });
+await page.click('#try-run');
+await page.waitForSelector('#overlay-img', { timeout: 15000 });
+const ow = await page.waitForFunction(() => { const i = document.querySelector('#overlay-img'); return i && i.complete && i.naturalWidth > 0 ? i.naturalWidth : null; },
+                                      null, { timeout: 10000 }).then((hnd) => hnd.jsonValue()).catch(() => 0);
+check(ow > 0, 'the kept-token overlay image loads', ow);
+const model = (await getJson('/v1/model')).body;
+const chunk = await page.locator('#action-chunk tbody tr').evaluateAll((rs) => rs.map((r) => [...r.querySelectorAll('td')].map((td) => Number(td.textContent))));
+check(chunk.length === model.action.chunk && chunk.every((r) => r.length === model.action.dim && r.every((v) => v >= -1 && v <= 1)),
+      `the action chunk table has ${model.action.chunk} × ${model.action.dim} values in [-1, 1]`, JSON.stringify(chunk));
+const parsed = await page.locator('#parsed').textContent();
+check(parsed.includes('open the drawer') && parsed.includes('carefully') && parsed.includes('words') && parsed.includes('0.70'), 'the parsed command shows the task, the matched word, the source and the weights', parsed);
+const pruning = await page.locator('#pruning').textContent();
+const half = Math.round(model.tokens.total * 0.5);
+check(pruning.includes(`k = ${half} of ${model.tokens.total}`), `k / total tokens at keep 0.5 (${half}/${model.tokens.total})`, pruning);
+await shot('try');
+
+// ---- 6. training curves or the no-logs notice; the model card ----
+await page.goto(base + '/#/training');
+const training = await getJson('/v1/training');
+if (training.status === 404) {
+  await page.waitForSelector('#training-none', { timeout: 5000 });
+  check((await page.locator('#training-none').textContent()).includes('No training logs for this checkpoint'), 'a 404 from /v1/training shows "no training logs"');
+} else {
+  await page.waitForSelector('#training-charts svg', { timeout: 5000 });
+  check(await page.locator('#training-charts svg path.series').count() > 0, 'training curves are drawn', training.status);
+}
+await shot('training');
+await page.goto(base + '/#/model');
+await page.waitForSelector('#model-card');
+check((await page.locator('#model-card').textContent()).includes(model.hash), 'the model card shows the checkpoint hash');
+await shot('model');
+
+// ---- 7. a server error is shown; cancelling a job ----
+await page.goto(base + '/#/jobs');
+await page.waitForSelector('#grid-form input[name=task]');
+await page.check('#grid-form input[name=task][value="drawer-open"]');
+await page.fill('#f-episodes', '0');
+await page.click('#f-submit');
+await page.waitForSelector('#errors .error', { timeout: 5000 });
+const errText = await page.locator('#errors .error').first().textContent();
+check(/POST \/v1\/evaluations — 4\d\d /.test(errText), 'a refused grid shows the server\'s error', errText);
+await page.fill('#f-episodes', '50');
+await page.click('#f-submit');
+await page.waitForURL(/#\/jobs\/e-/, { timeout: 10000 });
+const cancelId = decodeURIComponent(page.url().split('#/jobs/')[1]);
+check(cancelId !== jobId, 'a second job was created', cancelId);
+await page.click('#cancel-job', { timeout: 10000 });
+await page.waitForSelector('#job-status.cancelled, #job-status.done', { timeout: 20000 });
+const cancelled = (await getJson(`/v1/evaluations/${cancelId}`)).body;
+check(cancelled.status === 'cancelled', 'the cancel button cancels the job', cancelled.status);
+await page.goto(base + '/#/jobs');
+await page.waitForSelector(`tr[data-job="${cancelId}"] .status.cancelled`, { timeout: 5000 });
+await page.waitForSelector(`tr[data-job="${jobId}"] .status.done`, { timeout: 5000 });
+check(true, 'the job list shows both jobs with their status');
+await shot('jobs');
+
+check(pageErrors.length === 0, 'no script errors in the page', pageErrors.join('\n'));
+await finish(failures ? 1 : 0);
