@@ -477,8 +477,8 @@
     const rows = eps.map((e) => {
       const videoCell = h('td', {});
       if (e.video) {
-        const v = h('video', { controls: true, preload: 'metadata', muted: true, 'aria-label': `episode ${e.n} video, front and wrist views` });
         const src = `${path}/episodes/${e.n}/video`;
+        const v = h('video', { controls: true, preload: 'metadata', muted: true, 'data-route': src, 'aria-label': `episode ${e.n} video, front and wrist views` });
         authedUrl(src).then((u) => { v.appendChild(h('source', { src: u, type: 'video/webm' })); v.load(); })
           .catch((err) => { videoCell.appendChild(h('span', { class: 'inline-error' }, err.message)); showError(err, 'video ' + e.n); });
         videoCell.appendChild(v);
@@ -620,9 +620,8 @@
   }
 
   // ===== Training =====
-  const PRIMARY = [
-    [/^approx_kl$/, 'approximate KL'], [/success/, null], [/return|reward|r_eff|r_safe/i, null], [/^loss$/, 'loss'],
-  ];
+  // The curves shown first, in this order; every other numeric key goes under "Other metrics".
+  const PRIMARY = [[/^approx_kl$/], [/success/], [/return|reward|r_eff|r_safe/i], [/^loss$/]];
   async function viewTraining() {
     setView('Training', h('p', {}, 'Loading…'));
     let tr;
@@ -639,7 +638,7 @@
     const primary = keys.filter((k) => rank(k) < 99).sort((a, b) => rank(a) - rank(b));
     const rest = keys.filter((k) => rank(k) === 99);
     const chart = (k) => lineChart(rows.filter((r) => typeof r[k] === 'number').map((r, i) => ({ x: typeof r.step === 'number' ? r.step : i, y: r[k] })),
-      { title: (PRIMARY.find(([re]) => re.test(k)) || [])[1] === 'approximate KL' && k === 'approx_kl' ? 'approximate KL (approx_kl)' : k, xlabel: 'step', width: 560, height: 220 });
+      { title: k === 'approx_kl' ? 'approximate KL (approx_kl)' : k, xlabel: 'step', width: 560, height: 220 });
     setView('Training',
       h('dl', { class: 'kv' }, h('dt', {}, 'run'), h('dd', { class: 'mono' }, tr.run), h('dt', {}, 'stage'), h('dd', {}, tr.stage || '—'),
         h('dt', {}, 'metric lines'), h('dd', {}, rows.length)),

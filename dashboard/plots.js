@@ -28,7 +28,7 @@
 
   function fmt(v) {
     const a = Math.abs(v);
-    if (a === 0) return '0';
+    if (Number.isInteger(v) && a < 1e6) return String(v);
     if (a >= 1000 || a < 0.001) return v.toExponential(1);
     if (a >= 100) return v.toFixed(0);
     if (a >= 10) return v.toFixed(1);

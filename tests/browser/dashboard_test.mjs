@@ -1,16 +1,18 @@
 // Browser test of the dashboard, as a person would use it: starts the built `sieve serve
-// --init-random` on a free port with a temporary data directory, opens `/` in Debian's
-// headless Chromium (playwright-core, no browser download), submits a small evaluation grid
-// through the form, waits for it to finish, and checks the success table's cells against
-// the job's results, the Pareto plot's points, an episode video that Chromium decodes, the
-// try-it panel (rendered frames, action chunk, parsed preference, kept-token overlay), the
-// training view, the model card, a server error shown to the user and cancelling a job.
+// --init-random` on a free port with a temporary data directory, an API key and a run
+// folder, opens `/` in Debian's headless Chromium (playwright-core, no browser download),
+// sees the 401 until the key is entered, submits a small evaluation grid through the form,
+// waits for it to finish, and checks the success table's cells against the job's results,
+// the Pareto plot's points, an episode video that Chromium decodes, the try-it panel
+// (rendered frames, action chunk, parsed preference, kept-token overlay), the training view
+// (the no-logs notice, then curves once a metrics file appears), the model card, a server
+// error shown to the user and cancelling a job.
 // Screenshots go to ARTIFACT_DIR/dashboard-*.png. Exit 77 (skip) without chromium or
 // node_modules.
 //
 //   node dashboard_test.mjs path/to/sieve ARTIFACT_DIR
 import { spawn } from 'node:child_process';
-import { existsSync, mkdirSync, mkdtempSync, rmSync } from 'node:fs';
+import { existsSync, mkdirSync, mkdtempSync, rmSync, writeFileSync } from 'node:fs';
 import { createRequire } from 'node:module';
 import { tmpdir } from 'node:os';
 import { dirname, join } from 'node:path';
@@ -48,7 +50,12 @@ const elapsed = () => ((Date.now() - t0) / 1000).toFixed(1) + ' s';
 
 // ---- the server ----
 const dataDir = mkdtempSync(join(tmpdir(), 'sieve-dash-'));
-const proc = spawn(sieveBin, ['serve', '--init-random', '--port', '0', '--data-dir', dataDir], { stdio: ['ignore', 'pipe', 'pipe'] });
+const KEY = 'browser-test-key';
+writeFileSync(join(dataDir, 'keys'), KEY + '\n');
+const runDir = join(dataDir, 'run');  // training logs appear here half-way through the test
+mkdirSync(runDir);
+const proc = spawn(sieveBin, ['serve', '--init-random', '--port', '0', '--data-dir', join(dataDir, 'data'),
+                              '--api-key-file', join(dataDir, 'keys'), '--runs-dir', runDir], { stdio: ['ignore', 'pipe', 'pipe'] });
 let serverLog = '';
 proc.stderr.on('data', (d) => { serverLog += d; });
 const port = await new Promise((resolve, reject) => {
@@ -62,7 +69,8 @@ const port = await new Promise((resolve, reject) => {
   proc.on('exit', (c) => reject(new Error(`sieve serve exited with ${c}:\n${out}${serverLog}`)));
 });
 const base = `http://127.0.0.1:${port}`;
-const getJson = async (p) => { const r = await fetch(base + p); return { status: r.status, body: await r.json().catch(() => null) }; };
+const auth = { Authorization: 'Bearer ' + KEY };
+const getJson = async (p) => { const r = await fetch(base + p, { headers: auth }); return { status: r.status, body: await r.json().catch(() => null) }; };
 
 let browser;
 async function finish(code) {
@@ -96,11 +104,19 @@ const shot = async (name) => {
   console.log('screenshot ' + file);
 };
 
-// ---- 1. submit a small grid through the form ----
+// ---- 1. the API key, then a small grid through the form ----
+await page.goto(base + '/');
+await page.waitForSelector('#errors .error', { timeout: 10000 });
+const e401 = await page.locator('#errors').textContent();
+check(/401 /.test(e401), 'without the key the page shows the server\'s 401', e401);
+check(/API key is needed/.test(await page.locator('#model-line').textContent()), 'the header asks for the API key');
+await page.fill('#api-key', KEY);
+await page.click('#key-form button[type=submit]');
+await page.waitForSelector('#grid-form input[name=task]');
+check(await page.evaluate(() => localStorage.getItem('sieve.apiKey')) === KEY, 'the key is kept in localStorage');
+check((await page.locator('#errors .error').count()) === 0, 'the errors are cleared once the key works');
 const TASKS = ['button-press', 'drawer-close'];
 const PREFS = ['balanced', 'carefully'];
-await page.goto(base + '/');
-await page.waitForSelector('#grid-form input[name=task]');
 check(await page.locator('nav a[aria-current=page]').textContent() === 'Evaluations', 'the dashboard opens on the evaluations view');
 for (const t of TASKS) await page.check(`#grid-form input[name=task][value="${t}"]`);
 for (const p of PREFS) await page.check(`#grid-form input[name=pref][value="${p}"]`);
@@ -162,13 +178,16 @@ const epRows = await page.locator('#episodes tbody tr').count();
 check(epRows === TASKS.length * PREFS.length, 'one row per episode', epRows);
 await page.waitForSelector('#episodes video source[src]', { state: 'attached', timeout: 15000 });
 const src = await page.locator('#episodes video source').first().getAttribute('src');
-check(/\/episodes\/\d+\/video$/.test(src), 'a video element has a source', src);
+const route = await page.locator('#episodes video').first().getAttribute('data-route');
+check(src.startsWith('blob:') && /\/episodes\/\d+\/video$/.test(route), 'a video element has a source (fetched with the key)', `${route} -> ${src}`);
+const videos = await page.locator('#episodes video').count();
+check(videos === TASKS.length * PREFS.length, 'one video per cell (videos 1)', videos);
 const decoded = await page.waitForFunction(() => { const v = document.querySelector('#episodes video'); return v && v.readyState >= 1 && v.videoWidth > 0 ? [v.videoWidth, v.videoHeight, v.duration] : null; },
                                            null, { timeout: 15000 }).then((hnd) => hnd.jsonValue()).catch(() => null);
 check(decoded !== null, 'Chromium decodes the episode video', JSON.stringify(decoded));
 if (decoded) console.log(`video ${decoded[0]}x${decoded[1]}, ${Number(decoded[2]).toFixed(2)} s`);
 const csv = await page.locator('#csv-link').getAttribute('href');
-const csvRes = await fetch(base + csv);
+const csvRes = await fetch(base + csv, { headers: auth });
 const csvText = await csvRes.text();
 check(csvRes.status === 200 && csvText.trim().split('\n').length === 1 + cells.length, 'the CSV link gives a header and one row per cell', `${csvRes.status} ${csvText.split('\n').length} lines`);
 await page.evaluate(() => window.scrollTo(0, 0));
@@ -201,16 +220,28 @@ const half = Math.round(model.tokens.total * 0.5);
 check(pruning.includes(`k = ${half} of ${model.tokens.total}`), `k / total tokens at keep 0.5 (${half}/${model.tokens.total})`, pruning);
 await shot('try');
 
-// ---- 6. training curves or the no-logs notice; the model card ----
+// ---- 6. training: the no-logs notice, then curves once the run has a metrics file ----
 await page.goto(base + '/#/training');
-const training = await getJson('/v1/training');
-if (training.status === 404) {
-  await page.waitForSelector('#training-none', { timeout: 5000 });
-  check((await page.locator('#training-none').textContent()).includes('No training logs for this checkpoint'), 'a 404 from /v1/training shows "no training logs"');
-} else {
-  await page.waitForSelector('#training-charts svg', { timeout: 5000 });
-  check(await page.locator('#training-charts svg path.series').count() > 0, 'training curves are drawn', training.status);
-}
+check((await getJson('/v1/training')).status === 404, '/v1/training is 404 before the run has logs');
+await page.waitForSelector('#training-none', { timeout: 5000 });
+check((await page.locator('#training-none').textContent()).includes('No training logs for this checkpoint'), 'a 404 from /v1/training shows "no training logs"');
+await shot('training-none');
+// A GRPO-shaped log of 30 updates: what `sieve train grpo` writes, one JSON object a line.
+const lines = [];
+for (let s = 1; s <= 30; ++s)
+  lines.push(JSON.stringify({ step: s, update: 'replay', approx_kl: 0.004 + 0.0002 * s, rollout_success: Math.min(1, 0.2 + 0.02 * s),
+                              loss: 0.3 - 0.005 * s, clip_fraction: 0.05, return_efficiency: 8 + 0.1 * s }));
+writeFileSync(join(runDir, 'metrics.jsonl'), lines.join('\n') + '\n');
+await page.goto(base + '/#/model');
+await page.goto(base + '/#/training');
+await page.waitForSelector('#training-charts svg', { timeout: 5000 });
+const charts = await page.locator('#training-charts svg').evaluateAll((ss) => ss.map((s) => s.querySelector('.title').textContent));
+check(charts.length === 4 && /KL/.test(charts[0]) && /success/.test(charts[1]) && /return/.test(charts[2]) && charts[3] === 'loss',
+      'curves of approximate KL, success, returns and loss, in that order', charts);
+const dots = await page.locator('#training-charts svg').first().locator('circle').count();
+check(dots === 30, 'each curve has one point per metrics line', dots);
+const lastKl = await page.locator('#training-charts svg').first().getAttribute('aria-label');
+check(lastKl.includes('last 0.010 at step 30'), 'the KL curve ends at the last line\'s value', lastKl);
 await shot('training');
 await page.goto(base + '/#/model');
 await page.waitForSelector('#model-card');
@@ -225,7 +256,9 @@ await page.fill('#f-episodes', '0');
 await page.click('#f-submit');
 await page.waitForSelector('#errors .error', { timeout: 5000 });
 const errText = await page.locator('#errors .error').first().textContent();
-check(/POST \/v1\/evaluations — 4\d\d /.test(errText), 'a refused grid shows the server\'s error', errText);
+const refused = await fetch(base + '/v1/evaluations', { method: 'POST', headers: { ...auth, 'Content-Type': 'application/json' },
+                                                       body: JSON.stringify({ tasks: ['drawer-open'], episodes: 0 }) }).then((r) => r.json());
+check(/POST \/v1\/evaluations — 4\d\d /.test(errText) && errText.includes(refused.error.message), 'a refused grid shows the server\'s error message', errText);
 await page.fill('#f-episodes', '50');
 await page.click('#f-submit');
 await page.waitForURL(/#\/jobs\/e-/, { timeout: 10000 });
