@@ -117,11 +117,12 @@ check(await page.evaluate(() => localStorage.getItem('sieve.apiKey')) === KEY, '
 check((await page.locator('#errors .error').count()) === 0, 'the errors are cleared once the key works');
 const TASKS = ['button-press', 'drawer-close'];
 const PREFS = ['balanced', 'carefully'];
+const EPISODES = 2;  // per cell; one of them recorded
 check(await page.locator('nav a[aria-current=page]').textContent() === 'Evaluations', 'the dashboard opens on the evaluations view');
 for (const t of TASKS) await page.check(`#grid-form input[name=task][value="${t}"]`);
 for (const p of PREFS) await page.check(`#grid-form input[name=pref][value="${p}"]`);
 await page.fill('#f-keep', '0.5');
-await page.fill('#f-episodes', '1');
+await page.fill('#f-episodes', String(EPISODES));
 await page.fill('#f-videos', '1');
 await page.fill('#f-name', 'browser test');
 await shot('form');
@@ -150,13 +151,13 @@ for (const t of TASKS) {
   const [n, s] = [await td.getAttribute('data-n'), await td.getAttribute('data-s')];
   const want = cells.filter((c) => c.task === t);
   const wantS = want.reduce((a, c) => a + c.successes, 0), wantN = want.reduce((a, c) => a + c.episodes, 0);
-  check(Number(n) === wantN && Number(s) === wantS && wantN === PREFS.length, `cell ${t} shows the job's ${wantS}/${wantN}`, `${s}/${n}`);
+  check(Number(n) === wantN && Number(s) === wantS && wantN === PREFS.length * EPISODES, `cell ${t} shows the job's ${wantS}/${wantN}`, `${s}/${n}`);
   const text = await td.textContent();
   check(text.includes(`${wantS}/${wantN}`) && /\d+\.\d%/.test(text) && /\[\d+, \d+\]/.test(text), `cell ${t} has %, interval and n/N`, text);
 }
 const avgText = await page.locator('#table-success tr.avg td').textContent();
 const totS = cells.reduce((a, c) => a + c.successes, 0);
-check(avgText.includes(`${totS}/${TASKS.length * PREFS.length}`), 'the average row sums the cells', avgText);
+check(avgText.includes(`${totS}/${TASKS.length * PREFS.length * EPISODES}`), 'the average row sums the cells', avgText);
 const prefRows = await page.locator('.table-prefs tbody tr').count();
 check(prefRows === TASKS.length, 'the preference table has one row per task', prefRows);
 
@@ -175,7 +176,7 @@ check(/Hypervolume \d/.test(meta) && /reference point \(/.test(meta) && /expecte
 // ---- 4. episodes and a video Chromium decodes ----
 await page.waitForSelector('#episodes tbody tr', { timeout: 15000 });
 const epRows = await page.locator('#episodes tbody tr').count();
-check(epRows === TASKS.length * PREFS.length, 'one row per episode', epRows);
+check(epRows === TASKS.length * PREFS.length * EPISODES, 'one row per episode', epRows);
 await page.waitForSelector('#episodes video source[src]', { state: 'attached', timeout: 15000 });
 const src = await page.locator('#episodes video source').first().getAttribute('src');
 const route = await page.locator('#episodes video').first().getAttribute('data-route');
