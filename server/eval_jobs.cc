@@ -1,0 +1,575 @@
+// Evaluation jobs: request parsing, the runner, JSON and CSV; see eval_jobs.h.
+#include "server/eval_jobs.h"
+
+#include <sys/resource.h>
+#include <sys/syscall.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <ctime>
+#include <random>
+#include <sstream>
+
+#include "common/files.h"
+#include "learn/grid_spec.h"
+#include "server/api_error.h"
+#include "server/video.h"
+#include "sim/env.h"
+#include "sim/task.h"
+
+namespace sieve::server {
+namespace {
+
+using nlohmann::json;
+
+[[noreturn]] void bad(const std::string& msg) { throw api_error(400, msg); }
+[[noreturn]] void invalid(const std::string& msg) { throw api_error(422, msg); }
+
+const json& need_array(const json& j, const std::string& field) {
+  if (!j.is_array()) bad("'" + field + "' must be an array, got " + std::string(j.type_name()));
+  if (j.empty()) invalid("'" + field + "' must not be empty");
+  if (j.size() > kMaxGridAxis) invalid("'" + field + "' has more than " + std::to_string(kMaxGridAxis) + " entries");
+  return j;
+}
+
+double need_number(const json& j, const std::string& field) {
+  if (!j.is_number()) bad("'" + field + "' must be a number, got " + std::string(j.type_name()));
+  double v = j.get<double>();
+  if (!std::isfinite(v)) bad("'" + field + "' must be finite");
+  return v;
+}
+
+int64_t need_integer(const json& j, const std::string& field) {
+  if (!j.is_number_integer()) bad("'" + field + "' must be an integer, got " + std::string(j.type_name()));
+  if (j.is_number_unsigned() && j.get<uint64_t>() > static_cast<uint64_t>(INT64_MAX))
+    invalid("'" + field + "' is out of range");
+  return j.get<int64_t>();
+}
+
+std::string csv_field(const std::string& s) {
+  if (s.find_first_of(",\"\n") == std::string::npos) return s;
+  std::string out = "\"";
+  for (char c : s) out += c == '"' ? std::string("\"\"") : std::string(1, c);
+  return out + "\"";
+}
+
+std::string new_job_id() {
+  static std::mt19937_64 rng{std::random_device{}() ^
+                             static_cast<uint64_t>(std::chrono::steady_clock::now().time_since_epoch().count())};
+  static std::mutex mu;
+  std::lock_guard<std::mutex> lk(mu);
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "e-%012llx", static_cast<unsigned long long>(rng() & 0xffffffffffffull));
+  return buf;
+}
+
+// Preference weights are floats in the grid; report them rounded (0.9, not 0.8999999761).
+json weights(const std::array<float, 2>& w) {
+  return {std::round(w[0] * 1e6) / 1e6, std::round(w[1] * 1e6) / 1e6};
+}
+
+bool is_final(const std::string& status) {
+  return status == "done" || status == "cancelled" || status == "failed";
+}
+
+// Records the first `videos` episodes of each cell as WebM; a failure to encode costs the
+// video, never the episode.
+class VideoRecorder : public learn::EpisodeRecorder {
+ public:
+  VideoRecorder(const std::string& path, VideoOptions opt, std::function<void()> on_written)
+      : video_(path, opt), size_(opt.size), path_(path), on_written_(std::move(on_written)) {}
+  void step(sim::Env& env, const std::vector<int>& kept) override {
+    if (failed_) return;
+    try {
+      auto front = env.render_camera("front", size_);
+      auto wrist = env.render_camera("wrist", size_);
+      video_.add_frame(front.data(), wrist.data(), kept);
+    } catch (const std::exception& e) {
+      fail(e.what());
+    }
+  }
+  void finish(const learn::EvalEpisode&) override {
+    if (failed_) return;
+    try {
+      video_.finish();
+      on_written_();
+    } catch (const std::exception& e) {
+      fail(e.what());
+    }
+  }
+
+ private:
+  void fail(const char* what) {
+    failed_ = true;
+    std::fprintf(stderr, "evaluation video %s not written: %s\n", path_.c_str(), what);
+  }
+  EpisodeVideo video_;
+  int size_;
+  std::string path_;
+  std::function<void()> on_written_;
+  bool failed_ = false;
+};
+
+}  // namespace
+
+std::string iso_now() {
+  std::time_t t = std::time(nullptr);
+  std::tm tm{};
+  gmtime_r(&t, &tm);
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
+  return buf;
+}
+
+JobSpec parse_job_request(const std::string& body) {
+  json j;
+  try {
+    j = json::parse(body);
+  } catch (const json::exception& e) {
+    bad(std::string("malformed JSON: ") + e.what());
+  }
+  if (!j.is_object()) bad("the body must be a JSON object, got " + std::string(j.type_name()));
+  static const std::vector<std::string> known = {"name",     "tasks", "suite",  "perturbations", "keep_ratios",
+                                                 "preferences", "episodes", "seed", "videos", "overlay"};
+  for (auto& [k, v] : j.items())
+    if (std::find(known.begin(), known.end(), k) == known.end()) bad("unknown field '" + k + "'");
+  JobSpec s;
+  auto& g = s.grid;
+  if (j.contains("name") && !j["name"].is_null()) {
+    if (!j["name"].is_string()) bad("'name' must be a string");
+    s.name = j["name"].get<std::string>();
+    if (s.name.size() > 200) bad("'name' is longer than 200 bytes");
+  }
+  const bool has_tasks = j.contains("tasks") && !j["tasks"].is_null();
+  const bool has_suite = j.contains("suite") && !j["suite"].is_null();
+  if (has_tasks == has_suite) bad("give exactly one of 'tasks' (a list of task names) and 'suite' (mw8, goal or all)");
+  try {
+    if (has_suite) {
+      if (!j["suite"].is_string()) bad("'suite' must be a string");
+      std::string suite = j["suite"].get<std::string>();
+      const auto& suites = sim::suite_names();
+      if (suite != "all" && std::find(suites.begin(), suites.end(), suite) == suites.end())
+        invalid("unknown suite '" + suite.substr(0, 60) + "'; valid: mw8, goal, all");
+      g.tasks = sim::resolve_tasks(suite);
+    } else {
+      for (const auto& t : need_array(j["tasks"], "tasks")) {
+        if (!t.is_string()) bad("'tasks' must hold task names (strings)");
+        std::string name = t.get<std::string>();
+        sim::make_task(name);  // throws invalid_argument listing the valid names
+        if (std::find(g.tasks.begin(), g.tasks.end(), name) != g.tasks.end()) invalid("task '" + name + "' is listed twice");
+        g.tasks.push_back(name);
+      }
+    }
+    if (j.contains("perturbations")) {
+      g.perturbations.clear();
+      for (const auto& p : need_array(j["perturbations"], "perturbations")) {
+        if (!p.is_string()) bad("'perturbations' must hold strings such as \"none\", \"light:3\", \"light:3+layout:1\"");
+        g.perturbations.push_back(learn::parse_perturbation_entry(p.get<std::string>()));
+      }
+    } else {
+      g.perturbations = {sim::Perturbation{}};
+    }
+    g.keep_ratios = {0.5};
+    if (j.contains("keep_ratios")) {
+      g.keep_ratios.clear();
+      for (const auto& k : need_array(j["keep_ratios"], "keep_ratios")) {
+        double v = need_number(k, "keep_ratios[]");
+        if (!(v > 0 && v <= 1)) invalid("keep ratios must lie in (0, 1], got " + std::to_string(v));
+        g.keep_ratios.push_back(v);
+      }
+    }
+    if (j.contains("preferences")) {
+      g.preferences.clear();
+      for (const auto& p : need_array(j["preferences"], "preferences")) {
+        if (p.is_string()) {
+          g.preferences.push_back(learn::parse_preference_item(p.get<std::string>()));
+        } else if (p.is_array()) {
+          if (p.size() != 2) invalid("a preference given as weights must be [efficiency, safety]");
+          g.preferences.push_back(
+              learn::preference_from_weights(need_number(p[0], "preferences[][0]"), need_number(p[1], "preferences[][1]")));
+        } else {
+          bad("'preferences' must hold words (\"carefully\") or weight pairs ([0.3, 0.7])");
+        }
+      }
+    }
+  } catch (const std::invalid_argument& e) {
+    invalid(e.what());
+  }
+  g.episodes = 5;
+  if (j.contains("episodes")) {
+    int64_t e = need_integer(j["episodes"], "episodes");
+    if (e < 1 || e > kMaxEpisodesPerCell)
+      invalid("'episodes' must be 1.." + std::to_string(kMaxEpisodesPerCell) + " per cell");
+    g.episodes = static_cast<int>(e);
+  }
+  if (j.contains("seed")) {
+    if (!j["seed"].is_number_unsigned()) bad("'seed' must be a non-negative integer");
+    g.seed = j["seed"].get<uint64_t>();
+    if (g.seed > (1ull << 53)) invalid("'seed' must be at most 2^53");
+  }
+  if (j.contains("videos")) {
+    int64_t v = need_integer(j["videos"], "videos");
+    if (v < 0 || v > kMaxEpisodesPerCell) invalid("'videos' must be 0.." + std::to_string(kMaxEpisodesPerCell));
+    s.videos = static_cast<int>(std::min<int64_t>(v, g.episodes));
+  }
+  if (j.contains("overlay")) {
+    if (!j["overlay"].is_boolean()) bad("'overlay' must be a boolean");
+    s.overlay = j["overlay"].get<bool>();
+  }
+  if (g.total_episodes() > kMaxGridEpisodes)
+    invalid("the grid has " + std::to_string(g.total_episodes()) + " episodes; the limit is " +
+            std::to_string(kMaxGridEpisodes));
+  try {
+    g.validate();
+  } catch (const std::invalid_argument& e) {
+    invalid(e.what());
+  }
+  return s;
+}
+
+json job_spec_to_json(const JobSpec& s) {
+  const auto& g = s.grid;
+  json perts = json::array(), prefs = json::array();
+  for (const auto& p : g.perturbations) perts.push_back(p.to_string());
+  for (const auto& p : g.preferences) prefs.push_back({{"label", p.label}, {"w", weights(p.w)}});
+  return {{"tasks", g.tasks},     {"perturbations", perts}, {"keep_ratios", g.keep_ratios},
+          {"preferences", prefs}, {"episodes", g.episodes}, {"seed", g.seed},
+          {"videos", s.videos},   {"overlay", s.overlay},   {"exec_steps", g.exec_steps}};
+}
+
+JobSpec job_spec_from_json(const std::string& name, const std::string& grid_json) {
+  json j = json::parse(grid_json);
+  JobSpec s;
+  s.name = name;
+  auto& g = s.grid;
+  g.tasks = j.at("tasks").get<std::vector<std::string>>();
+  g.perturbations.clear();
+  for (const auto& p : j.at("perturbations")) g.perturbations.push_back(sim::Perturbation::parse(p.get<std::string>()));
+  g.keep_ratios = j.at("keep_ratios").get<std::vector<double>>();
+  g.preferences.clear();
+  for (const auto& p : j.at("preferences")) {
+    learn::PreferenceSpec ps;
+    ps.label = p.at("label").get<std::string>();
+    ps.w = {p.at("w").at(0).get<float>(), p.at("w").at(1).get<float>()};
+    g.preferences.push_back(ps);
+  }
+  g.episodes = j.at("episodes").get<int>();
+  g.seed = j.at("seed").get<uint64_t>();
+  g.exec_steps = j.value("exec_steps", 2);
+  s.videos = j.value("videos", 0);
+  s.overlay = j.value("overlay", false);
+  return s;
+}
+
+json results_json(const learn::EvalReport& r) {
+  json cells = json::array(), fronts = json::array();
+  for (const auto& c : r.cells)
+    cells.push_back({{"task", c.task},
+                     {"perturbation", c.perturbation},
+                     {"keep_ratio", c.keep_ratio},
+                     {"preference", {{"label", c.preference.label}, {"w", weights(c.preference.w)}}},
+                     {"episodes", c.episodes},
+                     {"successes", c.successes},
+                     {"success_rate", c.success_rate},
+                     {"ci95", {c.ci95.first, c.ci95.second}},
+                     {"returns", {c.returns[0], c.returns[1]}},
+                     {"mean_length", c.mean_length},
+                     {"mean_kept_tokens", c.mean_kept_tokens}});
+  for (const auto& f : r.fronts) {
+    json pts = json::array();
+    for (const auto& p : f.points) pts.push_back({p[0], p[1]});
+    fronts.push_back({{"task", f.task},
+                      {"perturbation", f.perturbation},
+                      {"keep_ratio", f.keep_ratio},
+                      {"points", pts},
+                      {"labels", f.labels},
+                      {"hypervolume", f.hypervolume},
+                      {"expected_utility", f.expected_utility},
+                      {"reference", learn::kHvReference}});
+  }
+  return {{"cells", cells},
+          {"fronts", fronts},
+          {"objectives", {"efficiency", "safety"}},
+          {"hypervolume_reference", learn::kHvReference},
+          {"expected_utility_weights", "50 equally spaced weights (1,0) .. (0,1)"}};
+}
+
+std::string results_csv(const learn::EvalReport& r) {
+  std::ostringstream o;
+  o << "task,perturbation,keep_ratio,preference,w_efficiency,w_safety,episodes,successes,success_rate,"
+       "ci95_low,ci95_high,return_efficiency,return_safety,mean_length,mean_kept_tokens\n";
+  char buf[256];
+  for (const auto& c : r.cells) {
+    std::snprintf(buf, sizeof buf, "%g,%g,%g,%d,%d,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g", c.keep_ratio, c.preference.w[0],
+                  c.preference.w[1], c.episodes, c.successes, c.success_rate, c.ci95.first, c.ci95.second,
+                  c.returns[0], c.returns[1], c.mean_length, c.mean_kept_tokens);
+    std::string s = buf;
+    // keep_ratio goes before the preference label.
+    size_t comma = s.find(',');
+    o << csv_field(c.task) << ',' << csv_field(c.perturbation) << ',' << s.substr(0, comma) << ','
+      << csv_field(c.preference.label) << s.substr(comma) << '\n';
+  }
+  return o.str();
+}
+
+// ---- the runner ----
+
+JobRunner::JobRunner(std::shared_ptr<JobStore> store, RunnerOptions opt)
+    : store_(std::move(store)), opt_(std::move(opt)) {
+  if (opt_.workers < 1) throw std::invalid_argument("evaluation workers must be >= 1");
+  auto jobs = store_->list();  // newest first
+  for (auto it = jobs.rbegin(); it != jobs.rend(); ++it)
+    if (it->status == "queued" || it->status == "running") queue_.push_back(it->id);
+  thread_ = std::thread([this] { loop(); });
+}
+
+JobRunner::~JobRunner() { stop(); }
+
+void JobRunner::attach(std::shared_ptr<Engine> engine) {
+  {
+    std::lock_guard<std::mutex> lk(mu_);
+    engine_ = std::move(engine);
+  }
+  cv_.notify_all();
+}
+
+void JobRunner::stop() {
+  {
+    std::lock_guard<std::mutex> lk(mu_);
+    stopping_ = true;
+  }
+  cv_.notify_all();
+  if (thread_.joinable()) thread_.join();
+}
+
+size_t JobRunner::queued() const {
+  std::lock_guard<std::mutex> lk(mu_);
+  return queue_.size();
+}
+
+JobRecord JobRunner::submit(const JobSpec& spec) {
+  JobRecord r;
+  r.id = new_job_id();
+  r.name = spec.name;
+  r.status = "queued";
+  r.created = iso_now();
+  r.grid_json = job_spec_to_json(spec).dump();
+  r.total = static_cast<int64_t>(spec.grid.total_episodes());
+  {
+    std::lock_guard<std::mutex> lk(mu_);
+    if (stopping_) throw api_error(503, "the server is shutting down", 1);
+    if (queue_.size() >= opt_.max_queued)
+      throw api_error(429, std::to_string(queue_.size()) + " evaluation jobs are waiting (the limit is " +
+                               std::to_string(opt_.max_queued) + "); retry later",
+                      30);
+    store_->create(r);
+    queue_.push_back(r.id);
+  }
+  cv_.notify_all();
+  return r;
+}
+
+std::optional<JobRecord> JobRunner::cancel(const std::string& id) {
+  std::lock_guard<std::mutex> lk(mu_);
+  auto j = store_->get(id);
+  if (!j) return std::nullopt;
+  if (is_final(j->status)) return j;
+  auto it = std::find(queue_.begin(), queue_.end(), id);
+  if (it != queue_.end()) queue_.erase(it);
+  if (running_ && running_->id == id) running_->cancel = true;
+  store_->set_status(id, "cancelled", "", iso_now());
+  return store_->get(id);
+}
+
+void JobRunner::loop() {
+  // Lower this thread's priority (Linux: per thread); the episode threads evaluate() starts
+  // inherit it.
+  setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), opt_.nice);
+  for (;;) {
+    std::string id;
+    {
+      std::unique_lock<std::mutex> lk(mu_);
+      cv_.wait(lk, [&] { return stopping_ || (engine_ && !queue_.empty()); });
+      if (stopping_) return;
+      id = queue_.front();
+      queue_.pop_front();
+      running_ = std::make_shared<Running>();
+      running_->id = id;
+    }
+    auto job = store_->get(id);
+    if (job && !is_final(job->status)) run_job(*job);
+    std::lock_guard<std::mutex> lk(mu_);
+    running_.reset();
+  }
+}
+
+void JobRunner::run_job(const JobRecord& job) {
+  std::shared_ptr<Running> run;
+  std::shared_ptr<Engine> engine;
+  {
+    std::lock_guard<std::mutex> lk(mu_);
+    run = running_;
+    engine = engine_;
+  }
+  const std::string& id = job.id;
+  auto finish = [&](const std::string& status, const std::string& error) {
+    std::lock_guard<std::mutex> lk(mu_);
+    if (run->cancel) return;  // cancel() already stored "cancelled"
+    if (stopping_ && status == "done") {
+      // Stopped between episodes by a shutdown: leave it for the next process, unless complete.
+      if (store_->get(id)->done < job.total) {
+        store_->set_status(id, "queued");
+        return;
+      }
+    }
+    store_->set_status(id, status, "", status == "queued" ? "" : iso_now(), error);
+  };
+  try {
+    JobSpec spec = job_spec_from_json(job.name, job.grid_json);
+    spec.grid.workers = opt_.workers;
+    std::vector<learn::EvalEpisode> done;
+    for (auto& r : store_->episodes(id)) done.push_back(r.episode);
+    run->done_before = static_cast<int64_t>(done.size());
+    run->start = std::chrono::steady_clock::now();
+    {
+      std::lock_guard<std::mutex> lk(mu_);
+      if (run->cancel) return;  // cancelled between leaving the queue and starting
+      store_->set_status(id, "running", job.started.empty() ? iso_now() : "");
+    }
+
+    std::mutex vmu;
+    std::set<int64_t> videos;  // episodes whose video is written
+    const int per_cell = spec.grid.episodes;
+    const std::string dir = opt_.video_dir + "/" + id;
+    learn::RecorderFactory record;
+    if (spec.videos > 0 && !opt_.video_dir.empty()) {
+      make_dirs(dir);
+      const auto& cfg = engine->model().policy.config();
+      VideoOptions vo;
+      vo.size = opt_.video_size - opt_.video_size % cfg.patches_per_side();
+      vo.overlay = spec.overlay;
+      vo.patch_side = cfg.patches_per_side();
+      record = [&, vo](size_t cell, int episode) -> std::unique_ptr<learn::EpisodeRecorder> {
+        if (episode >= spec.videos) return nullptr;
+        int64_t n = static_cast<int64_t>(cell) * per_cell + episode;
+        return std::make_unique<VideoRecorder>(dir + "/" + std::to_string(n) + ".webm", vo, [&, n] {
+          std::lock_guard<std::mutex> lk(vmu);
+          videos.insert(n);
+        });
+      };
+    }
+    auto last = std::chrono::steady_clock::now();
+    auto on_episode = [&](const learn::EvalEpisode& e) {
+      auto now = std::chrono::steady_clock::now();
+      EpisodeRecord r;
+      r.n = static_cast<int64_t>(e.cell) * per_cell + e.episode;
+      r.episode = e;
+      r.seconds = std::chrono::duration<double>(now - last).count();
+      last = now;
+      {
+        std::lock_guard<std::mutex> lk(vmu);
+        r.video = videos.count(r.n) > 0;
+      }
+      // Stored in its own transaction before it counts; a re-run episode is not stored twice.
+      if (store_->append_episode(id, r)) ++run->done_now;
+    };
+    auto should_stop = [&] { return run->cancel.load() || stopping_.load(); };
+    learn::evaluate(engine->model().policy, engine->model().tokenizer, spec.grid, done, on_episode, should_stop,
+                    record);
+    finish("done", "");
+  } catch (const std::exception& e) {
+    finish("failed", e.what());
+  }
+}
+
+json JobRunner::to_json(const JobRecord& j, bool with_results) {
+  json grid = json::parse(j.grid_json, nullptr, false);
+  json eta = nullptr;
+  if (j.status == "done") {
+    eta = 0.0;
+  } else if (j.status == "running") {
+    std::lock_guard<std::mutex> lk(mu_);
+    if (running_ && running_->id == j.id && running_->done_now > 0) {
+      double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - running_->start).count();
+      double per = elapsed / static_cast<double>(running_->done_now.load());
+      eta = per * static_cast<double>(std::max<int64_t>(0, j.total - j.done));
+    }
+  }
+  auto opt_str = [](const std::string& s) { return s.empty() ? json(nullptr) : json(s); };
+  json out = {{"id", j.id},
+              {"name", j.name},
+              {"status", j.status},
+              {"created", j.created},
+              {"started", opt_str(j.started)},
+              {"finished", opt_str(j.finished)},
+              {"grid", grid},
+              {"progress", {{"done", j.done}, {"total", j.total}, {"eta_s", eta}}},
+              {"error", opt_str(j.error)}};
+  if (with_results) {
+    JobSpec spec = job_spec_from_json(j.name, j.grid_json);
+    std::vector<learn::EvalEpisode> eps;
+    for (auto& r : store_->episodes(j.id)) eps.push_back(r.episode);
+    out["results"] = results_json(learn::summarize(spec.grid, eps));
+  }
+  return out;
+}
+
+std::optional<json> JobRunner::job_json(const std::string& id, bool with_results) {
+  auto j = store_->get(id);
+  if (!j) return std::nullopt;
+  return to_json(*j, with_results);
+}
+
+json JobRunner::list_json() {
+  json list = json::array();
+  for (const auto& j : store_->list()) list.push_back(to_json(j, false));
+  return {{"evaluations", list}};
+}
+
+std::optional<json> JobRunner::episodes_json(const std::string& id) {
+  auto j = store_->get(id);
+  if (!j) return std::nullopt;
+  JobSpec spec = job_spec_from_json(j->name, j->grid_json);
+  auto cells = learn::grid_cells(spec.grid);
+  json list = json::array();
+  for (const auto& r : store_->episodes(id)) {
+    const auto& e = r.episode;
+    if (e.cell >= cells.size()) continue;
+    const auto& c = cells[e.cell];
+    list.push_back({{"n", r.n},
+                    {"cell", e.cell},
+                    {"episode", e.episode},
+                    {"seed", spec.grid.seed + static_cast<uint64_t>(e.episode)},
+                    {"task", c.task},
+                    {"perturbation", c.perturbation},
+                    {"keep_ratio", c.keep_ratio},
+                    {"preference", {{"label", c.preference.label}, {"w", weights(c.preference.w)}}},
+                    {"success", e.success},
+                    {"length", e.length},
+                    {"returns", {e.returns[0], e.returns[1]}},
+                    {"mean_kept_tokens", e.mean_kept},
+                    {"seconds", r.seconds},
+                    {"video", r.video}});
+  }
+  return json{{"episodes", list}};
+}
+
+std::optional<std::string> JobRunner::results_csv(const std::string& id) {
+  auto j = store_->get(id);
+  if (!j) return std::nullopt;
+  JobSpec spec = job_spec_from_json(j->name, j->grid_json);
+  std::vector<learn::EvalEpisode> eps;
+  for (auto& r : store_->episodes(id)) eps.push_back(r.episode);
+  return server::results_csv(learn::summarize(spec.grid, eps));
+}
+
+std::string JobRunner::video_path(const std::string& id, int64_t n) {
+  if (opt_.video_dir.empty()) return "";
+  for (const auto& r : store_->episodes(id))
+    if (r.n == n) return r.video ? opt_.video_dir + "/" + id + "/" + std::to_string(n) + ".webm" : "";
+  return "";
+}
+
+}  // namespace sieve::server

@@ -1,0 +1,118 @@
+// Evaluation jobs over HTTP: the request's grid (parsed and normalised), the job runner that
+// runs grids with learn::evaluate (the implementation `sieve eval` uses) on low-priority
+// worker threads, persistence of every finished episode through a JobStore, resume after a
+// restart, cancellation, progress with an ETA, episode videos, and the JSON and CSV answers.
+//
+// Thread-safety: every public method of JobRunner may be called from any thread.
+#pragma once
+#include <atomic>
+#include <condition_variable>
+#include <deque>
+#include <memory>
+#include <mutex>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <string>
+#include <thread>
+
+#include "learn/eval.h"
+#include "server/engine.h"
+#include "server/job_store.h"
+
+namespace sieve::server {
+
+// A job's grid as submitted: the evaluation grid plus the video settings.
+struct JobSpec {
+  std::string name;
+  learn::EvalGrid grid;
+  int videos = 0;        // episodes per cell to record (the first ones)
+  bool overlay = false;  // kept-token overlay on the videos
+};
+
+// Limits of one job's grid.
+constexpr int kMaxEpisodesPerCell = 200;
+constexpr size_t kMaxGridEpisodes = 20000;
+constexpr size_t kMaxGridAxis = 32;  // entries per list (perturbations, keep ratios, preferences)
+
+// Parses a POST /v1/evaluations body. Throws ApiError 400 for malformed JSON, wrong types and
+// unknown fields, 422 for a grid that is well-formed but invalid (unknown task or suite,
+// bad perturbation, keep ratio or preference, episodes out of range, too large).
+JobSpec parse_job_request(const std::string& body);
+// The normalised grid: {tasks, perturbations, keep_ratios, preferences [{label, w}], episodes,
+// seed, videos, overlay, exec_steps}; job_spec_from_json reads it back (resumed jobs).
+nlohmann::json job_spec_to_json(const JobSpec& s);
+JobSpec job_spec_from_json(const std::string& name, const std::string& grid_json);
+
+// Results in the shape of the API (cells and fronts; see api/openapi.yaml).
+nlohmann::json results_json(const learn::EvalReport& r);
+// One CSV row per cell, with a header.
+std::string results_csv(const learn::EvalReport& r);
+
+struct RunnerOptions {
+  int workers = 1;          // threads running the current job's episodes
+  size_t max_queued = 16;   // jobs waiting to run before POST answers 429
+  int nice = 10;            // niceness of the job threads (never starve /v1/act and health)
+  std::string video_dir;    // videos go to <video_dir>/<job>/<n>.webm
+  int video_size = 128;     // pixels per view in the videos
+};
+
+class JobRunner {
+ public:
+  // Jobs the store holds as queued or running (an earlier process stopped or was killed)
+  // are queued again, oldest first; they run once a model is attached.
+  JobRunner(std::shared_ptr<JobStore> store, RunnerOptions opt);
+  ~JobRunner();  // stop()
+  JobRunner(const JobRunner&) = delete;
+  JobRunner& operator=(const JobRunner&) = delete;
+
+  // Hands over the loaded model; the worker starts taking jobs.
+  void attach(std::shared_ptr<Engine> engine);
+  // Stores a new queued job and returns it. ApiError 429 when max_queued jobs wait.
+  JobRecord submit(const JobSpec& spec);
+  // Cancels a queued or running job (a running one stops between episodes). Returns the job
+  // (its final status if it had already ended); nullopt for an unknown id.
+  std::optional<JobRecord> cancel(const std::string& id);
+  // The job object (results included when with_results); nullopt for an unknown id.
+  std::optional<nlohmann::json> job_json(const std::string& id, bool with_results);
+  // Every job, newest first, without results.
+  nlohmann::json list_json();
+  // {"episodes": [...]} of a job; nullopt for an unknown id.
+  std::optional<nlohmann::json> episodes_json(const std::string& id);
+  // CSV of a job's results; nullopt for an unknown id.
+  std::optional<std::string> results_csv(const std::string& id);
+  // Path of episode n's video, "" when the job or the video does not exist.
+  std::string video_path(const std::string& id, int64_t n);
+  // Stops the worker: a running job stops between episodes and stays queued in the store,
+  // to be resumed by the next process. Idempotent.
+  void stop();
+
+  size_t queued() const;
+  JobStore& store() { return *store_; }
+
+ private:
+  struct Running {
+    std::string id;
+    std::atomic<bool> cancel{false};
+    std::chrono::steady_clock::time_point start;
+    int64_t done_before = 0;            // episodes already stored when this run started
+    std::atomic<int64_t> done_now{0};   // episodes finished by this run
+  };
+  void loop();
+  void run_job(const JobRecord& job);
+  nlohmann::json to_json(const JobRecord& j, bool with_results);
+
+  std::shared_ptr<JobStore> store_;
+  RunnerOptions opt_;
+  mutable std::mutex mu_;
+  std::condition_variable cv_;
+  std::deque<std::string> queue_;
+  std::shared_ptr<Engine> engine_;
+  std::shared_ptr<Running> running_;
+  std::atomic<bool> stopping_{false};  // written under mu_, polled between episodes
+  std::thread thread_;
+};
+
+// ISO-8601 UTC of now, e.g. "2026-12-13T17:05:55Z".
+std::string iso_now();
+
+}  // namespace sieve::server
