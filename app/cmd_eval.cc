@@ -11,8 +11,8 @@
 #include "app/cli.h"
 #include "common/files.h"
 #include "common/progress.h"
-#include "lang/preference_parser.h"
 #include "learn/eval.h"
+#include "learn/grid_spec.h"
 #include "learn/plot.h"
 #include "policy/checkpoint.h"
 
@@ -35,62 +35,21 @@ std::vector<std::string> split(const std::string& s, char sep) {
   return out;
 }
 
-// "0.5,0.5" -> weights; "carefully" -> the parser's weights; several separated by ';'.
-std::vector<learn::PreferenceSpec> parse_preferences(const std::string& text) {
-  std::vector<learn::PreferenceSpec> out;
-  lang::PreferenceParser parser;
-  for (const auto& item : split(text, ';')) {
-    learn::PreferenceSpec p;
-    p.label = item;
-    if (item.find_first_of("0123456789") == 0) {
-      auto parts = split(item, ',');
-      std::vector<double> w;
-      try {
-        for (auto& x : parts) w.push_back(std::stod(x));
-        w = lang::PreferenceParser::normalize_weights(w);
-      } catch (const std::exception& e) {
-        throw UsageError("bad preference weights '" + item + "': write two non-negative numbers such as 0.3,0.7");
-      }
-      p.w = {static_cast<float>(w[0]), static_cast<float>(w[1])};
-    } else {
-      auto parsed = parser.parse(item);
-      if (parsed.source == lang::Source::kDefault && item != "balanced") {
-        std::string words;
-        for (auto& c : lang::PreferenceParser::canonical_words()) words += " " + c.word;
-        throw UsageError("no preference word in '" + item + "'; try:" + words + " or weights like 0.3,0.7");
-      }
-      p.w = {static_cast<float>(parsed.weights[0]), static_cast<float>(parsed.weights[1])};
-    }
-    out.push_back(p);
-  }
-  if (out.empty()) throw UsageError("--preference is empty");
-  return out;
-}
-
 int run_eval(const EvalArgs& a) {
   learn::EvalGrid g;
   try {
     g.tasks = sim::resolve_tasks(a.suite);
-    g.perturbations.clear();
-    for (const auto& p : split(a.perturb, ';')) {
-      // "light:3,camera:2" is one combined perturbation; ';' separates grid entries, and a
-      // plain comma list of single kinds is the common case: treat each as its own entry.
-      auto items = split(p, ',');
-      bool combined = p.find('+') != std::string::npos;
-      if (combined) {
-        std::string joined = p;
-        std::replace(joined.begin(), joined.end(), '+', ',');
-        g.perturbations.push_back(sim::Perturbation::parse(joined));
-      } else {
-        for (const auto& it : items) g.perturbations.push_back(sim::Perturbation::parse(it));
-      }
-    }
+    g.perturbations = learn::parse_perturbation_list(a.perturb);
     g.keep_ratios.clear();
     for (const auto& k : split(a.keep, ',')) g.keep_ratios.push_back(std::stod(k));
   } catch (const std::invalid_argument& e) {
     throw UsageError(e.what());
   }
-  g.preferences = parse_preferences(a.preference);
+  try {
+    g.preferences = learn::parse_preference_list(a.preference);
+  } catch (const std::invalid_argument& e) {
+    throw UsageError(a.preference.empty() ? "--preference is empty" : e.what());
+  }
   g.episodes = a.episodes;
   g.workers = a.workers;
   g.seed = a.seed;

@@ -30,6 +30,10 @@ struct ServeArgs {
   std::string host = "127.0.0.1";
   int port = 8080;
   std::string data_dir;
+  std::string runs_dir;
+  int eval_workers = 1;
+  int eval_queue = 16;
+  int eval_nice = 10;
   std::string api_key_file;
   std::vector<std::string> cors;
   int workers = 1;
@@ -99,7 +103,13 @@ int run(const ServeArgs& a) {
       throw sieve::app::UsageError(e.what());
     }
   }
-  if (!a.data_dir.empty()) sieve::make_dirs(a.data_dir);
+  if (a.eval_workers < 1 || a.eval_queue < 1) throw sieve::app::UsageError("--eval-workers and --eval-queue must be >= 1");
+  if (a.eval_nice < 0 || a.eval_nice > 19) throw sieve::app::UsageError("--eval-nice must be in 0..19");
+  so.data_dir = a.data_dir;
+  so.runs_dir = a.runs_dir;
+  so.eval_workers = a.eval_workers;
+  so.eval_queue = static_cast<size_t>(a.eval_queue);
+  so.eval_nice = a.eval_nice;
 
   // Signals go to a sigwait below, not to whichever thread runs; block them before threads start.
   sigset_t sigs;
@@ -170,7 +180,12 @@ sieve::app::CommandRegistrar reg("serve", [](CLI::App& root) -> sieve::app::Comm
   s->add_option("--save-init", a->save_init, "write the untrained policy to this checkpoint and exit");
   s->add_option("--host", a->host, "address to listen on")->capture_default_str();
   s->add_option("--port", a->port, "port (0: any free port, printed on stdout)")->capture_default_str();
-  s->add_option("--data-dir", a->data_dir, "folder for server data (created)");
+  s->add_option("--data-dir", a->data_dir,
+                "folder for the evaluation-job database and videos (created; without it jobs are kept in memory)");
+  s->add_option("--runs-dir", a->runs_dir, "training run folder shown by /v1/training (default: the checkpoint manifest's run_dir)");
+  s->add_option("--eval-workers", a->eval_workers, "threads running evaluation-job episodes")->capture_default_str();
+  s->add_option("--eval-queue", a->eval_queue, "evaluation jobs waiting before 429")->capture_default_str();
+  s->add_option("--eval-nice", a->eval_nice, "niceness of the evaluation threads (0..19)")->capture_default_str();
   s->add_option("--api-key-file", a->api_key_file, "require one of these keys (one a line) on all but health, readiness, dashboard");
   s->add_option("--cors-origin", a->cors, "allowed browser Origin (repeatable; * for any)");
   s->add_option("--workers", a->workers, "inference threads")->capture_default_str();

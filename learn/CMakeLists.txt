@@ -3,7 +3,7 @@
 file(GLOB SIEVE_LEARN_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
 add_library(sieve_learn ${SIEVE_LEARN_SOURCES})
 target_include_directories(sieve_learn PUBLIC ${CMAKE_SOURCE_DIR})
-target_link_libraries(sieve_learn PUBLIC sieve_common sieve_sim nlohmann_json::nlohmann_json
+target_link_libraries(sieve_learn PUBLIC sieve_common sieve_sim sieve_lang nlohmann_json::nlohmann_json
                       PRIVATE ${OpenCV_LIBS} spdlog::spdlog)
 if(TARGET sieve_policy)
   target_link_libraries(sieve_learn PUBLIC sieve_policy)

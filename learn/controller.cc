@@ -48,6 +48,7 @@ sim::Action PolicyController::act(sim::Env&, const sim::Observation& obs) {
       queue_.push_back(a);
     }
     kept_sum_ += static_cast<double>(out.kept[0].size());
+    last_kept_.assign(out.kept[0].begin(), out.kept[0].end());
     ++forwards_;
   }
   sim::Action a = queue_.front();

@@ -28,6 +28,8 @@ class PolicyController : public sim::Controller {
   // Mean number of visual tokens kept per forward in the current episode.
   double mean_kept() const { return forwards_ ? kept_sum_ / forwards_ : 0.0; }
   void set_config(const PolicyRunConfig& c) { cfg_ = c; }
+  // Visual tokens kept by the latest forward (ascending indices over both views).
+  const std::vector<int>& last_kept() const { return last_kept_; }
 
  private:
   const policy::Policy& policy_;
@@ -37,6 +39,7 @@ class PolicyController : public sim::Controller {
   policy::PolicyBatch batch_;
   std::deque<sim::Action> queue_;
   std::vector<int32_t> tokens_;
+  std::vector<int> last_kept_;
   double kept_sum_ = 0;
   int forwards_ = 0;
 };

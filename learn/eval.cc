@@ -97,10 +97,30 @@ EvalReport summarize(const EvalGrid& g, const std::vector<EvalEpisode>& eps) {
   return r;
 }
 
+namespace {
+
+// Passes each action through and shows the recorder the frame it was chosen for.
+class RecordingController : public sim::Controller {
+ public:
+  RecordingController(PolicyController& inner, EpisodeRecorder& rec) : inner_(inner), rec_(rec) {}
+  void begin(sim::Env& env, const sim::EpisodeSpec& spec) override { inner_.begin(env, spec); }
+  sim::Action act(sim::Env& env, const sim::Observation& obs) override {
+    sim::Action a = inner_.act(env, obs);
+    rec_.step(env, inner_.last_kept());
+    return a;
+  }
+
+ private:
+  PolicyController& inner_;
+  EpisodeRecorder& rec_;
+};
+
+}  // namespace
+
 EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, const EvalGrid& g,
                     const std::vector<EvalEpisode>& done,
                     const std::function<void(const EvalEpisode&)>& on_episode,
-                    const std::function<bool()>& should_stop) {
+                    const std::function<bool()>& should_stop, const RecorderFactory& record) {
   g.validate();
   auto cells = grid_cells(g);
   std::vector<char> finished(cells.size() * g.episodes, 0);
@@ -148,8 +168,16 @@ EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, 
         spec.task = c.task;
         spec.seed = g.seed + static_cast<uint64_t>(ep);
         spec.perturb = sim::Perturbation::parse(c.perturbation);
-        auto res = sim::run_episode(*env, ctl, spec, false);
+        std::unique_ptr<EpisodeRecorder> rec = record ? record(ci, ep) : nullptr;
+        sim::EpisodeResult res;
+        if (rec) {
+          RecordingController rc_ctl(ctl, *rec);
+          res = sim::run_episode(*env, rc_ctl, spec, false);
+        } else {
+          res = sim::run_episode(*env, ctl, spec, false);
+        }
         EvalEpisode e{ci, ep, res.success, res.length, res.returns, ctl.mean_kept()};
+        if (rec) rec->finish(e);
         std::lock_guard<std::mutex> lock(mu);
         all.push_back(e);
         if (on_episode) on_episode(e);

@@ -6,6 +6,7 @@
 #pragma once
 #include <array>
 #include <functional>
+#include <memory>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
@@ -77,16 +78,30 @@ struct EvalEpisode {
   double mean_kept;
 };
 
+// Records one episode's frames (episode videos). step() runs on the worker thread before
+// each action, with the episode's Env (thread-affine: render it here) and the visual tokens
+// the policy kept for that action; finish() runs once the episode ended, before on_episode.
+class EpisodeRecorder {
+ public:
+  virtual ~EpisodeRecorder() = default;
+  virtual void step(sim::Env& env, const std::vector<int>& kept) = 0;
+  virtual void finish(const EvalEpisode& e) = 0;
+};
+// A recorder for episode `episode` of cell `cell`, or nullptr to record nothing. Called on
+// the worker threads, so it must be thread-safe.
+using RecorderFactory = std::function<std::unique_ptr<EpisodeRecorder>(size_t cell, int episode)>;
+
 // The cell order: task-major, then perturbation, keep ratio, preference.
 std::vector<EvalCell> grid_cells(const EvalGrid& g);
 
 // Runs the grid. `done` lists episodes already finished (resumed jobs): they are not run
-// again. on_episode is called (serialised) as each new episode finishes; returning false
-// from should_stop (polled between episodes) stops early.
+// again. on_episode is called (serialised) as each new episode finishes; returning true
+// from should_stop (polled between episodes) stops early. `record` picks episodes to record.
 EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, const EvalGrid& g,
                     const std::vector<EvalEpisode>& done = {},
                     const std::function<void(const EvalEpisode&)>& on_episode = {},
-                    const std::function<bool()>& should_stop = {});
+                    const std::function<bool()>& should_stop = {},
+                    const RecorderFactory& record = {});
 
 // Aggregates finished episodes into cells and fronts (also for partial results).
 EvalReport summarize(const EvalGrid& g, const std::vector<EvalEpisode>& episodes);

@@ -1,20 +1,28 @@
 # sieve_server: the REST policy server — route table over cpp-httplib, request parsing and
-# validation, image codecs, the batching inference engine, Prometheus metrics. Links the
-# policy (model), lang (preference parser) and OpenCV (image codecs); cpp-httplib is Debian's
-# compiled library found through pkg-config, OpenSSL only for SHA-256 of checkpoints.
+# validation, image codecs, the batching inference engine, Prometheus metrics, and the
+# evaluation jobs (runner, SQLite job store, WebM episode videos). Links the policy (model),
+# lang (preference parser), learn (the evaluation grid, run in sim) and OpenCV (image codecs,
+# VideoWriter); cpp-httplib is Debian's compiled library found through pkg-config, OpenSSL
+# only for SHA-256 of checkpoints, SQLite for the job store.
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 find_package(OpenSSL REQUIRED COMPONENTS Crypto)
+find_package(SQLite3 REQUIRED)
 add_library(sieve_server
   image_codec.cc
   metrics.cc
   engine.cc
   act.cc
+  overlay.cc
+  job_store.cc
+  video.cc
+  eval_jobs.cc
+  render_service.cc
   server.cc)
 target_include_directories(sieve_server PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(sieve_server
-  PUBLIC sieve_lang sieve_policy sieve_common nlohmann_json::nlohmann_json ${OpenCV_LIBS}
+  PUBLIC sieve_lang sieve_policy sieve_learn sieve_sim sieve_common nlohmann_json::nlohmann_json ${OpenCV_LIBS}
          PkgConfig::HTTPLIB
-  PRIVATE OpenSSL::Crypto Threads::Threads)
+  PRIVATE OpenSSL::Crypto SQLite::SQLite3 Threads::Threads)
 
 # libFuzzer target over request parsing and image decoding (clang only):
 #   CC=clang CXX=clang++ cmake -DSIEVE_FUZZ=ON ...; build sieve_fuzz_request

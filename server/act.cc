@@ -8,6 +8,7 @@
 
 #include "server/api_error.h"
 #include "server/image_codec.h"
+#include "server/overlay.h"
 
 namespace sieve::server {
 namespace {
@@ -537,7 +538,7 @@ json act_response(const ActRequest& r, const Resolved& res, const InferOutput& o
 
 std::string overlay_png(const InferInput& in, const InferOutput& out, const policy::PolicyConfig& cfg,
                         int scale) {
-  const int S = cfg.image_size, V = cfg.num_views, ps = cfg.patch_size, side = cfg.patches_per_side();
+  const int S = cfg.image_size, V = cfg.num_views, side = cfg.patches_per_side();
   const int P = cfg.patches_per_view();
   const int gap = 4;
   cv::Mat canvas(S * scale, V * S * scale + (V - 1) * gap, CV_8UC3, cv::Scalar(255, 255, 255));
@@ -547,16 +548,7 @@ std::string overlay_png(const InferInput& in, const InferOutput& out, const poli
     cv::Mat view(S, S, CV_8UC3, const_cast<uint8_t*>(in.images.data() + static_cast<size_t>(v) * S * S * 3));
     cv::Mat big;
     cv::resize(view, big, cv::Size(S * scale, S * scale), 0, 0, cv::INTER_NEAREST);
-    for (int py = 0; py < side; ++py)
-      for (int px = 0; px < side; ++px) {
-        cv::Rect rc(px * ps * scale, py * ps * scale, ps * scale, ps * scale);
-        if (!kept[v * P + py * side + px]) {
-          cv::Mat roi = big(rc);
-          roi = roi * 0.25;  // dim dropped patches
-        } else {
-          cv::rectangle(big, rc, cv::Scalar(255, 200, 0), 1);  // RGB: amber outline
-        }
-      }
+    draw_kept_patches(big, kept.data() + static_cast<size_t>(v) * P, side);
     big.copyTo(canvas(cv::Rect(v * (S * scale + gap), 0, S * scale, S * scale)));
   }
   return encode_png(canvas);

@@ -8,6 +8,9 @@
 
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
 #include <functional>
 #include <nlohmann/json.hpp>
 #include <unordered_set>
@@ -15,6 +18,11 @@
 #include "common/files.h"
 #include "common/paths.h"
 #include "server/api_error.h"
+#include "server/eval_jobs.h"
+#include "server/image_codec.h"
+#include "server/render_service.h"
+#include "sim/perturb.h"
+#include "sim/task.h"
 
 namespace sieve::server {
 namespace {
@@ -46,6 +54,34 @@ std::string media_type(const httplib::Request& req) {
   while (!ct.empty() && ct.back() == ' ') ct.pop_back();
   for (auto& c : ct) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
   return ct;
+}
+
+// "/v1/evaluations/e-1/episodes" -> {"v1", "evaluations", "e-1", "episodes"}.
+std::vector<std::string> path_segments(const std::string& path) {
+  std::vector<std::string> out;
+  size_t i = 0;
+  while (i < path.size()) {
+    size_t j = path.find('/', i);
+    if (j == std::string::npos) j = path.size();
+    if (j > i) out.push_back(path.substr(i, j - i));
+    i = j + 1;
+  }
+  return out;
+}
+
+// A route pattern matches segment by segment: "{name}" matches one non-empty segment, a
+// final "*" one or more segments.
+bool path_matches(const std::string& pattern, const std::string& path) {
+  if (pattern.find('{') == std::string::npos && pattern.find('*') == std::string::npos) return pattern == path;
+  if (path.find("//") != std::string::npos || (path.size() > 1 && path.back() == '/')) return false;
+  auto p = path_segments(pattern), q = path_segments(path);
+  for (size_t i = 0; i < p.size(); ++i) {
+    if (p[i] == "*" && i + 1 == p.size()) return q.size() > i;
+    if (i >= q.size()) return false;
+    if (p[i].front() == '{') continue;
+    if (p[i] != q[i]) return false;
+  }
+  return p.size() == q.size();
 }
 
 }  // namespace
@@ -285,6 +321,250 @@ Server::Server(ServerOptions opt) : impl_(std::make_unique<Impl>()), opt_(std::m
     res.set_content(text, "application/yaml");
   };
 
+  // ---- evaluation jobs, renders, tasks, training curves, dashboard assets ----
+  // (issue 6; the job runner and store live in eval_jobs.h / job_store.h)
+  {
+    std::string video_dir;
+    std::string db_path;
+    if (!opt_.data_dir.empty()) {
+      make_dirs(opt_.data_dir);
+      db_path = opt_.data_dir + "/jobs.sqlite";
+      video_dir = opt_.data_dir + "/videos";
+    } else {
+      // No data dir: jobs live in an in-memory database, videos in a temporary folder.
+      std::string tmpl = (std::getenv("TMPDIR") ? std::string(std::getenv("TMPDIR")) : std::string("/tmp")) +
+                         "/sieve-videos-XXXXXX";
+      std::vector<char> buf(tmpl.begin(), tmpl.end());
+      buf.push_back('\0');
+      if (::mkdtemp(buf.data())) temp_video_dir_ = video_dir = buf.data();
+    }
+    RunnerOptions ro;
+    ro.workers = opt_.eval_workers;
+    ro.max_queued = opt_.eval_queue;
+    ro.nice = opt_.eval_nice;
+    ro.video_dir = video_dir;
+    jobs_ = std::make_unique<JobRunner>(std::shared_ptr<JobStore>(open_sqlite_store(db_path)), ro);
+    render_ = std::make_unique<RenderService>();
+  }
+  auto job_id_of = [](const httplib::Request& req) { return path_segments(req.path).at(2); };
+  auto unknown_job = [](const std::string& id) {
+    return api_error(404, "no evaluation job '" + id.substr(0, 64) + "'");
+  };
+  auto post_evaluations = [this](const httplib::Request& req, httplib::Response& res) {
+    if (media_type(req) != "application/json")
+      throw api_error(415, "POST /v1/evaluations takes application/json");
+    if (draining_) throw api_error(503, "the server is shutting down", 1);
+    JobSpec spec = parse_job_request(req.body);
+    auto e = engine();
+    if (e) {
+      const auto& c = e->model().policy.config();
+      if (c.num_views != 2) throw api_error(422, "evaluation needs a policy with front and wrist cameras");
+    }
+    JobRecord r = jobs_->submit(spec);
+    res.set_header("Location", "/v1/evaluations/" + r.id);
+    send_json(res, *jobs_->job_json(r.id, true), 202);
+  };
+  auto get_evaluations = [this](const httplib::Request&, httplib::Response& res) {
+    send_json(res, jobs_->list_json());
+  };
+  auto get_evaluation = [this, job_id_of, unknown_job](const httplib::Request& req, httplib::Response& res) {
+    auto id = job_id_of(req);
+    auto j = jobs_->job_json(id, true);
+    if (!j) throw unknown_job(id);
+    send_json(res, *j);
+  };
+  auto delete_evaluation = [this, job_id_of, unknown_job](const httplib::Request& req, httplib::Response& res) {
+    auto id = job_id_of(req);
+    if (!jobs_->cancel(id)) throw unknown_job(id);
+    send_json(res, *jobs_->job_json(id, true));
+  };
+  auto get_evaluation_csv = [this, job_id_of, unknown_job](const httplib::Request& req, httplib::Response& res) {
+    auto id = job_id_of(req);
+    auto csv = jobs_->results_csv(id);
+    if (!csv) throw unknown_job(id);
+    res.set_header("Content-Disposition", "attachment; filename=\"" + id + ".csv\"");
+    res.set_content(*csv, "text/csv; charset=utf-8");
+  };
+  auto get_evaluation_episodes = [this, job_id_of, unknown_job](const httplib::Request& req, httplib::Response& res) {
+    auto id = job_id_of(req);
+    auto j = jobs_->episodes_json(id);
+    if (!j) throw unknown_job(id);
+    send_json(res, *j);
+  };
+  auto get_episode_video = [this, job_id_of, unknown_job](const httplib::Request& req, httplib::Response& res) {
+    auto id = job_id_of(req);
+    const std::string ns = path_segments(req.path).at(4);
+    if (ns.empty() || ns.size() > 9 || ns.find_first_not_of("0123456789") != std::string::npos)
+      throw api_error(404, "episode '" + ns.substr(0, 20) + "' is not an episode number");
+    if (!jobs_->store().get(id)) throw unknown_job(id);
+    std::string path = jobs_->video_path(id, std::stoll(ns));
+    std::string data;
+    try {
+      if (path.empty()) throw std::runtime_error("none");
+      data = read_file(path);
+    } catch (const std::exception&) {
+      throw api_error(404, "episode " + ns + " of " + id + " has no video");
+    }
+    res.set_header("Cache-Control", "max-age=3600");
+    res.set_content(data, "video/webm");  // httplib sets Content-Length (and answers Range requests)
+  };
+
+  auto post_render = [this](const httplib::Request& req, httplib::Response& res) {
+    if (media_type(req) != "application/json") throw api_error(415, "POST /v1/render takes application/json");
+    auto e = engine();
+    if (!e) throw api_error(503, "the model is loading", 1);
+    json j;
+    try {
+      j = json::parse(req.body);
+    } catch (const json::exception& ex) {
+      throw api_error(400, std::string("malformed JSON: ") + ex.what());
+    }
+    if (!j.is_object()) throw api_error(400, "the body must be a JSON object");
+    for (auto& [k, v] : j.items())
+      if (k != "task" && k != "seed" && k != "perturbation") throw api_error(400, "unknown field '" + k + "'");
+    if (!j.contains("task") || !j["task"].is_string()) throw api_error(400, "'task' (a task name) is required");
+    uint64_t seed = 0;
+    if (j.contains("seed")) {
+      if (!j["seed"].is_number_unsigned()) throw api_error(400, "'seed' must be a non-negative integer");
+      seed = j["seed"].get<uint64_t>();
+    }
+    std::string pert = "none";
+    if (j.contains("perturbation")) {
+      if (!j["perturbation"].is_string()) throw api_error(400, "'perturbation' must be a string such as \"light:3\"");
+      pert = j["perturbation"].get<std::string>();
+      std::replace(pert.begin(), pert.end(), '+', ',');
+    }
+    const std::string task = j["task"].get<std::string>();
+    const auto& names = sim::all_task_names();
+    if (std::find(names.begin(), names.end(), task) == names.end())
+      throw api_error(422, "unknown task '" + task.substr(0, 60) + "' (GET /v1/tasks lists them)");
+    try {
+      sim::Perturbation::parse(pert);
+    } catch (const std::invalid_argument& ex) {
+      throw api_error(422, ex.what());
+    }
+    auto fut = render_->submit(task, seed, pert, e->model().policy.config().image_size);
+    if (fut.wait_for(std::chrono::seconds(opt_.request_timeout_s)) != std::future_status::ready)
+      throw api_error(504, "the render did not finish within " + std::to_string(opt_.request_timeout_s) + " s");
+    RenderResult r;
+    try {
+      r = fut.get();
+    } catch (const std::invalid_argument& ex) {
+      throw api_error(422, ex.what());
+    }
+    send_json(res, {{"task", r.task},
+                    {"seed", r.seed},
+                    {"perturbation", r.perturbation},
+                    {"instruction", r.instruction},
+                    {"state", r.state},
+                    {"size", r.size},
+                    {"images", {{"front", base64_encode(r.front_png)}, {"wrist", base64_encode(r.wrist_png)}}}});
+  };
+
+  auto get_tasks = [](const httplib::Request&, httplib::Response& res) {
+    json suites = json::object(), tasks = json::array();
+    for (const auto& suite : sim::suite_names()) {
+      suites[suite] = sim::task_names(suite);
+      for (const auto& t : sim::task_names(suite)) {
+        auto task = sim::make_task(t);
+        tasks.push_back({{"name", t}, {"suite", suite}, {"instruction", task->instructions().at(0)},
+                         {"horizon", task->horizon()}});
+      }
+    }
+    send_json(res, {{"suites", suites},
+                    {"tasks", tasks},
+                    {"perturbations", sim::perturb_kind_names()},
+                    {"severities", {1, 2, 3, 4, 5}}});
+  };
+
+  auto get_training = [this](const httplib::Request&, httplib::Response& res) {
+    namespace fs = std::filesystem;
+    auto e = engine();
+    if (!e) throw api_error(503, "the model is loading", 1);
+    const auto& m = e->model();
+    // The run: --runs-dir, else the manifest's "run_dir" (models/<name>.json beside the
+    // checkpoint, or the checkpoint's own metadata), else the checkpoint's folder.
+    std::string run = opt_.runs_dir, stage;
+    json manifest = json::parse(m.metadata, nullptr, false);
+    if (!m.path.empty()) {
+      fs::path ck(m.path);
+      fs::path side = ck.parent_path() / (ck.stem().string() + ".json");
+      try {
+        json mf = json::parse(read_file(side.string()), nullptr, false);
+        if (mf.is_object()) manifest = mf;
+      } catch (const std::exception&) {
+      }
+      if (run.empty() && manifest.is_object() && manifest.contains("run_dir") && manifest["run_dir"].is_string()) {
+        fs::path rd(manifest["run_dir"].get<std::string>());
+        run = rd.is_absolute() ? rd.string() : sieve_path(rd.string());
+      }
+      if (run.empty()) run = ck.parent_path().empty() ? std::string(".") : ck.parent_path().string();
+    }
+    if (run.empty()) throw api_error(404, "no training run: the policy was not loaded from a checkpoint (use --runs-dir)");
+    if (manifest.is_object() && manifest.contains("stage") && manifest["stage"].is_string())
+      stage = manifest["stage"].get<std::string>();
+    try {
+      json cfg = json::parse(read_file(run + "/config.json"), nullptr, false);
+      if (cfg.is_object() && cfg.contains("stage") && cfg["stage"].is_string()) stage = cfg["stage"].get<std::string>();
+    } catch (const std::exception&) {
+    }
+    std::ifstream in(run + "/metrics.jsonl");
+    if (!in) throw api_error(404, "no training logs (metrics.jsonl) in " + run);
+    std::vector<json> rows;
+    std::string line;
+    size_t skipped = 0;
+    while (std::getline(in, line)) {
+      if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
+      json row = json::parse(line, nullptr, false);
+      if (row.is_object()) rows.push_back(std::move(row));
+      else ++skipped;
+    }
+    // Long runs are thinned to at most kMax points (every stride-th row, the last kept).
+    constexpr size_t kMax = 5000;
+    size_t stride = rows.size() > kMax ? (rows.size() + kMax - 1) / kMax : 1;
+    json metrics = json::array();
+    for (size_t i = 0; i < rows.size(); ++i)
+      if (i % stride == 0 || i + 1 == rows.size()) metrics.push_back(std::move(rows[i]));
+    send_json(res, {{"run", run},
+                    {"stage", stage.empty() ? json(nullptr) : json(stage)},
+                    {"rows", rows.size()},
+                    {"stride", stride},
+                    {"skipped_lines", skipped},
+                    {"metrics", metrics}});
+  };
+
+  auto get_dashboard_asset = [this](const httplib::Request& req, httplib::Response& res) {
+    namespace fs = std::filesystem;
+    const std::string rel = req.path.substr(std::string("/dashboard/").size());
+    // Only plain names below the dashboard folder: no "..", no hidden files, no backslashes.
+    for (const auto& seg : path_segments(rel))
+      if (seg == ".." || seg.front() == '.' || seg.find('\\') != std::string::npos ||
+          seg.find('\0') != std::string::npos)
+        throw api_error(404, "no dashboard file " + req.path.substr(0, 200));
+    std::error_code ec;
+    fs::path root = fs::weakly_canonical(opt_.dashboard_dir, ec);
+    fs::path file = fs::weakly_canonical(fs::path(opt_.dashboard_dir) / rel, ec);
+    const std::string r = root.string() + "/";
+    if (ec || file.string().compare(0, r.size(), r) != 0 || !fs::is_regular_file(file, ec))
+      throw api_error(404, "no dashboard file " + req.path.substr(0, 200));
+    static const std::vector<std::pair<std::string, std::string>> types = {
+        {".html", "text/html; charset=utf-8"}, {".js", "text/javascript; charset=utf-8"},
+        {".mjs", "text/javascript; charset=utf-8"}, {".css", "text/css; charset=utf-8"},
+        {".svg", "image/svg+xml"}, {".png", "image/png"}, {".json", "application/json"},
+        {".ico", "image/x-icon"}, {".txt", "text/plain; charset=utf-8"}, {".webm", "video/webm"}};
+    std::string ext = file.extension().string(), type = "application/octet-stream";
+    for (auto& [x, t] : types)
+      if (x == ext) type = t;
+    std::string data;
+    try {
+      data = read_file(file.string());
+    } catch (const std::exception&) {
+      throw api_error(404, "no dashboard file " + req.path.substr(0, 200));
+    }
+    res.set_header("Cache-Control", "no-cache");
+    res.set_content(data, type);
+  };
+
   // ---- the route table ----
   //                 method   path                 public  handler
   impl_->routes = {
@@ -297,6 +577,18 @@ Server::Server(ServerOptions opt) : impl_(std::make_unique<Impl>()), opt_(std::m
       {"POST", "/v1/act/overlay",      false, post_act_overlay},
       {"POST", "/act",                 false, post_openvla_act},
       {"GET",  "/metrics",             false, get_metrics},
+      // evaluation jobs (issue 6)
+      {"POST",   "/v1/evaluations",                          false, post_evaluations},
+      {"GET",    "/v1/evaluations",                          false, get_evaluations},
+      {"GET",    "/v1/evaluations/{id}",                     false, get_evaluation},
+      {"DELETE", "/v1/evaluations/{id}",                     false, delete_evaluation},
+      {"GET",    "/v1/evaluations/{id}/results.csv",         false, get_evaluation_csv},
+      {"GET",    "/v1/evaluations/{id}/episodes",            false, get_evaluation_episodes},
+      {"GET",    "/v1/evaluations/{id}/episodes/{n}/video",  false, get_episode_video},
+      {"POST",   "/v1/render",                               false, post_render},
+      {"GET",    "/v1/tasks",                                false, get_tasks},
+      {"GET",    "/v1/training",                             false, get_training},
+      {"GET",    "/dashboard/*",                             true,  get_dashboard_asset},
   };
 
   // One dispatcher for every method and path: routing, CORS, auth, the wrapper, metrics.
@@ -318,11 +610,11 @@ Server::Server(ServerOptions opt) : impl_(std::make_unique<Impl>()), opt_(std::m
       const Impl::Route* match = nullptr;
       std::string allow;
       for (auto& r : impl_->routes)
-        if (r.path == req.path) {
+        if (path_matches(r.path, req.path)) {
           allow += (allow.empty() ? "" : ", ") + r.method;
           if (r.method == req.method || (req.method == "HEAD" && r.method == "GET")) match = &r;
+          route = r.path;  // the pattern: one metrics label per route, not per job id
         }
-      if (!allow.empty()) route = req.path;
       if (req.method == "OPTIONS" && !allow.empty()) {
         res.status = 204;
         res.set_header("Allow", allow + ", OPTIONS");
@@ -396,7 +688,15 @@ Server::Server(ServerOptions opt) : impl_(std::make_unique<Impl>()), opt_(std::m
   });
 }
 
-Server::~Server() { stop(); }
+Server::~Server() {
+  stop();
+  jobs_.reset();
+  render_.reset();
+  if (!temp_video_dir_.empty()) {
+    std::error_code ec;
+    std::filesystem::remove_all(temp_video_dir_, ec);
+  }
+}
 
 bool Server::bind(std::string* err) {
   auto& srv = impl_->srv;
@@ -424,7 +724,8 @@ void Server::attach(std::shared_ptr<Engine> engine) {
   auto parser = std::make_unique<lang::PreferenceParser>(std::move(vocab));
   std::lock_guard<std::mutex> lk(engine_mu_);
   parser_ = std::move(parser);
-  engine_ = std::move(engine);
+  engine_ = engine;
+  if (jobs_) jobs_->attach(std::move(engine));
 }
 
 std::shared_ptr<Engine> Server::engine() const {
@@ -434,6 +735,8 @@ std::shared_ptr<Engine> Server::engine() const {
 
 void Server::stop() {
   if (impl_) impl_->srv.stop();
+  if (jobs_) jobs_->stop();
+  if (render_) render_->stop();
 }
 
 }  // namespace sieve::server

@@ -24,6 +24,9 @@ class Server;
 
 namespace sieve::server {
 
+class JobRunner;
+class RenderService;
+
 struct ServerOptions {
   std::string host = "127.0.0.1";
   int port = 8080;                      // 0: any free port (see port())
@@ -38,6 +41,12 @@ struct ServerOptions {
   std::string dashboard_dir;            // folder holding index.html ("" = sieve_path("dashboard"))
   std::string openapi_path;             // api/openapi.yaml served at /v1/openapi.yaml
   bool access_log = false;              // one JSON line per request on stderr (probes excluded)
+  // Evaluation jobs (see eval_jobs.h).
+  std::string data_dir;                 // jobs.sqlite and videos/; "" keeps jobs in memory
+  std::string runs_dir;                 // training run folder for /v1/training ("" = the manifest's)
+  int eval_workers = 1;                 // threads running the current job's episodes
+  size_t eval_queue = 16;               // queued jobs before POST /v1/evaluations answers 429
+  int eval_nice = 10;                   // niceness of the evaluation threads
 };
 
 // Reads API keys from a file: one a line, blank lines and '#' comments ignored. Throws
@@ -61,6 +70,7 @@ class Server {
   // Starts refusing act requests with 503 (graceful shutdown step 1).
   void drain() { draining_ = true; }
   // Stops listening and closes idle connections; run() returns when in-flight ones end.
+  // Also stops the evaluation jobs between episodes (a running job resumes next start).
   void stop();
 
   Metrics& metrics() { return metrics_; }
@@ -76,6 +86,10 @@ class Server {
   mutable std::mutex engine_mu_;
   std::shared_ptr<Engine> engine_;
   std::unique_ptr<lang::PreferenceParser> parser_;
+  // Evaluation jobs, renders for the dashboard.
+  std::string temp_video_dir_;          // videos without a data dir (removed on exit)
+  std::unique_ptr<JobRunner> jobs_;
+  std::unique_ptr<RenderService> render_;
 };
 
 }  // namespace sieve::server
