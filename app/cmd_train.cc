@@ -8,12 +8,14 @@
 #include "common/files.h"
 #include "learn/bc.h"
 #include "learn/grpo.h"
+#include "learn/morl.h"
 
 namespace sieve::app {
 namespace {
 
 struct TrainArgs {
-  std::string config, out, demos, init, update;
+  std::string config, out, demos, init, update, variant, head;
+  bool no_bc = false, no_warmup = false;
   double fixed_keep = -1;
   long steps = -1, stop_at = -1;
   bool quiet = false;
@@ -35,6 +37,7 @@ nlohmann::json load_config(const std::string& path) {
 int run_bc(const TrainArgs& a) {
   nlohmann::json j = load_config(a.config);
   if (!a.demos.empty()) j["demos"] = a.demos;
+  if (!a.init.empty()) j["init"] = a.init;
   if (a.steps > 0) j["steps"] = a.steps;
   learn::BcConfig cfg;
   try {
@@ -87,12 +90,53 @@ CommandRegistrar train_grpo_reg("train grpo", [](CLI::App& train) -> CommandFn {
   return [a] { return run_grpo(*a); };
 });
 
+int run_morl(const TrainArgs& a) {
+  nlohmann::json j = load_config(a.config);
+  if (!a.init.empty()) j["init"] = a.init;
+  if (a.steps > 0) j["iterations"] = a.steps;
+  if (!a.variant.empty()) j["variant"] = a.variant;
+  if (!a.head.empty()) j["head"] = a.head;
+  if (a.no_bc) j["bc_reg"] = false;
+  if (a.no_warmup) j["warmup"] = false;
+  learn::MorlConfig cfg;
+  try {
+    cfg = learn::MorlConfig::from_json(j);
+  } catch (const std::invalid_argument& e) {
+    throw UsageError(e.what());
+  }
+  if (cfg.init.empty()) throw UsageError("no stage-I checkpoint: set \"init\" in the config or pass --init CKPT");
+  try {
+    std::string path = learn::train_morl(cfg, a.out, a.quiet, a.stop_at);
+    std::printf("wrote %s\n", path.c_str());
+  } catch (const learn::TrainingStopped& e) {
+    std::printf("%s (%s/last.ckpt)\n", e.what(), a.out.c_str());
+  }
+  return 0;
+}
+
+CommandRegistrar train_morl_reg("train morl", [](CLI::App& train) -> CommandFn {
+  auto a = std::make_shared<TrainArgs>();
+  auto* s = train.add_subcommand("morl", "multi-objective stage II (MO-VLA): preference-conditioned head, frozen backbone");
+  s->add_option("--config", a->config, "JSON config (see configs/morl_default.json)");
+  s->add_option("--out", a->out, "run folder (resumed if it holds a run)")->required();
+  s->add_option("--init", a->init, "stage-I checkpoint (overrides the config)");
+  s->add_option("--iterations", a->steps, "collect/update iterations (overrides the config)");
+  s->add_option("--variant", a->variant, "capql or gpi")->check(CLI::IsMember({"capql", "gpi"}));
+  s->add_option("--head", a->head, "film, or concat (the w/o-FiLM ablation)")->check(CLI::IsMember({"film", "concat"}));
+  s->add_flag("--no-bc", a->no_bc, "ablation: no BC regularisation towards the stage-I head");
+  s->add_flag("--no-warmup", a->no_warmup, "ablation: no critic warm-up");
+  s->add_option("--stop-at", a->stop_at, "save and stop after this iteration");
+  s->add_flag("--quiet", a->quiet, "no progress output");
+  return [a] { return run_morl(*a); };
+});
+
 CommandRegistrar train_bc_reg("train bc", [](CLI::App& train) -> CommandFn {
   auto a = std::make_shared<TrainArgs>();
   auto* s = train.add_subcommand("bc", "stage I: behaviour cloning across keep ratios");
   s->add_option("--config", a->config, "JSON config (see configs/bc_default.json)");
   s->add_option("--out", a->out, "run folder (resumed if it holds a run)")->required();
   s->add_option("--demos", a->demos, "folder of .demo files (overrides the config)");
+  s->add_option("--init", a->init, "start from this checkpoint (overrides the config)");
   s->add_option("--steps", a->steps, "optimiser steps (overrides the config)");
   s->add_option("--stop-at", a->stop_at, "save and stop at this step (resume by running again)");
   s->add_flag("--quiet", a->quiet, "no progress output");

@@ -9,6 +9,7 @@
 #include "common/files.h"
 #include "common/progress.h"
 #include "learn/config.h"
+#include "learn/dagger.h"
 #include "learn/dataset.h"
 #include "learn/eval.h"
 #include "learn/run_state.h"
@@ -18,13 +19,23 @@
 namespace sieve::learn {
 
 BcConfig BcConfig::from_json(const nlohmann::json& j) {
-  check_keys(j, {"stage", "demos", "model", "steps", "batch", "lr", "min_lr", "warmup", "weight_decay",
+  check_keys(j, {"stage", "demos", "init", "dagger", "model", "steps", "batch", "lr", "min_lr", "warmup", "weight_decay",
                  "grad_clip", "keep_lo", "keep_hi", "noise_sigma", "log_every", "ckpt_every",
                  "eval_episodes", "eval_keep", "workers", "seed"},
              "bc config");
   BcConfig c;
   try {
     c.demos = j.value("demos", c.demos);
+    c.init = j.value("init", c.init);
+    if (j.contains("dagger")) {
+      const auto& d = j.at("dagger");
+      check_keys(d, {"rounds", "episodes_per_task", "steps_per_round", "beta", "seed"}, "bc config dagger");
+      c.dagger.rounds = d.value("rounds", c.dagger.rounds);
+      c.dagger.episodes_per_task = d.value("episodes_per_task", c.dagger.episodes_per_task);
+      c.dagger.steps_per_round = d.value("steps_per_round", c.dagger.steps_per_round);
+      c.dagger.beta = d.value("beta", c.dagger.beta);
+      c.dagger.seed = d.value("seed", c.dagger.seed);
+    }
     if (j.contains("model")) c.model = policy_config_from_json(j.at("model"));
     c.steps = j.value("steps", c.steps);
     c.batch = j.value("batch", c.batch);
@@ -45,7 +56,11 @@ BcConfig BcConfig::from_json(const nlohmann::json& j) {
   } catch (const nlohmann::json::exception& e) {
     throw std::invalid_argument(std::string("bc config: ") + e.what());
   }
-  if (c.steps < 1 || c.batch < 1) throw std::invalid_argument("bc config: steps and batch must be >= 1");
+  if (c.steps < 0 || c.batch < 1) throw std::invalid_argument("bc config: need steps >= 0 and batch >= 1");
+  if (c.dagger.rounds < 0 || c.dagger.episodes_per_task < 1 || c.dagger.steps_per_round < 1)
+    throw std::invalid_argument("bc config: dagger needs rounds >= 0, episodes_per_task >= 1, steps_per_round >= 1");
+  if (!(c.dagger.beta >= 0 && c.dagger.beta <= 1)) throw std::invalid_argument("bc config: dagger beta must lie in [0, 1]");
+  if (c.total_steps() < 1) throw std::invalid_argument("bc config: no steps to train (steps and dagger rounds are 0)");
   if (!(c.keep_lo > 0 && c.keep_lo <= c.keep_hi && c.keep_hi <= 1))
     throw std::invalid_argument("bc config: need 0 < keep_lo <= keep_hi <= 1");
   return c;
@@ -53,6 +68,9 @@ BcConfig BcConfig::from_json(const nlohmann::json& j) {
 
 nlohmann::json BcConfig::to_json() const {
   return {{"stage", "bc"},         {"demos", demos},
+          {"init", init},
+          {"dagger", {{"rounds", dagger.rounds}, {"episodes_per_task", dagger.episodes_per_task},
+                      {"steps_per_round", dagger.steps_per_round}, {"beta", dagger.beta}, {"seed", dagger.seed}}},
           {"model", policy_config_to_json(model)},
           {"steps", steps},        {"batch", batch},
           {"lr", lr},              {"min_lr", min_lr},
@@ -69,13 +87,26 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
   make_dirs(run_dir);
   DemoSet data = DemoSet::load_dir(cfg.demos);
   policy::Tokenizer tok = task_tokenizer();
-  cfg.model.image_size = data.image_size;
-  cfg.model.vocab_size = std::max(cfg.model.vocab_size, tok.size());
-  cfg.model.validate();
+  std::unique_ptr<policy::Policy> pol_ptr;
+  if (!cfg.init.empty()) {
+    auto ck = policy::load_checkpoint(cfg.init);
+    pol_ptr = std::make_unique<policy::Policy>(ck.make_policy());
+    tok = ck.tokenizer;
+    cfg.model = pol_ptr->config();
+    if (cfg.model.image_size != data.image_size)
+      throw std::runtime_error("bc: '" + cfg.init + "' takes images of " + std::to_string(cfg.model.image_size) +
+                               ", the demonstrations have " + std::to_string(data.image_size));
+  } else {
+    cfg.model.image_size = data.image_size;
+    cfg.model.vocab_size = std::max(cfg.model.vocab_size, tok.size());
+    cfg.model.validate();
+    pol_ptr = std::make_unique<policy::Policy>(cfg.model, cfg.seed);
+  }
+  policy::Policy& pol = *pol_ptr;
   spdlog::info("bc: {} episodes, {} steps of demonstrations, vocabulary {}", data.episodes.size(),
                data.samples.size(), tok.size());
+  const long demo_eps = static_cast<long>(data.episodes.size()), demo_steps = static_cast<long>(data.samples.size());
 
-  policy::Policy pol(cfg.model, cfg.seed);
   policy::AdamWConfig ac;
   ac.weight_decay = cfg.weight_decay;
   policy::AdamW opt(pol.params(), ac);
@@ -83,13 +114,52 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
   long start = state.resume(pol, opt);
   if (start > 0) spdlog::info("bc: resuming at step {}", start);
 
-  policy::LrSchedule lr{policy::LrShape::kCosine, cfg.lr, cfg.min_lr, cfg.warmup, cfg.steps};
+  const long total = cfg.total_steps();
+  // Expert-relabelled rounds: round r's data is used from step steps + r * steps_per_round on.
+  const std::string dagger_dir = run_dir + "/dagger";
+  auto round_start = [&](int r) { return cfg.steps + r * cfg.dagger.steps_per_round; };
+  auto ensure_round = [&](int r) {
+    std::string path = dagger_dir + "/round_" + std::to_string(r) + ".demo";
+    std::vector<sim::DemoEpisode> eps;
+    if (std::filesystem::exists(path)) {
+      eps = sim::read_demo_file(path);
+    } else {
+      DaggerRound dr;
+      for (const auto& ep : data.episodes)
+        if (std::find(dr.tasks.begin(), dr.tasks.end(), ep.task) == dr.tasks.end()) dr.tasks.push_back(ep.task);
+      std::sort(dr.tasks.begin(), dr.tasks.end());
+      dr.episodes_per_task = cfg.dagger.episodes_per_task;
+      dr.beta = cfg.dagger.rounds > 1 ? cfg.dagger.beta * (1.0 - double(r) / (cfg.dagger.rounds - 1)) : cfg.dagger.beta;
+      dr.keep_lo = cfg.keep_lo;
+      dr.keep_hi = cfg.keep_hi;
+      dr.seed = cfg.dagger.seed + static_cast<uint64_t>(r) * 100000;
+      dr.workers = cfg.workers;
+      Progress rbar("dagger " + std::to_string(r), static_cast<long>(dr.tasks.size() * dr.episodes_per_task), quiet);
+      int ok = 0;
+      eps = collect_dagger(pol, tok, dr, [&](bool s) {
+        ok += s;
+        rbar.tick(1, std::to_string(ok) + " ok");
+      });
+      rbar.finish();
+      make_dirs(dagger_dir);
+      sim::write_demo_file(path, eps);
+      state.log({{"step", round_start(r)}, {"dagger_round", r}, {"beta", dr.beta},
+                 {"rollout_success", eps.empty() ? 0.0 : double(ok) / eps.size()}, {"episodes", eps.size()}});
+      spdlog::info("dagger round {}: {}/{} rollouts succeeded (beta {:.2f})", r, ok, eps.size(), dr.beta);
+    }
+    data.add(std::move(eps));
+  };
+  for (int r = 0; r < cfg.dagger.rounds && round_start(r) < start; ++r) ensure_round(r);
+
+  policy::LrSchedule lr{policy::LrShape::kCosine, cfg.lr, cfg.min_lr, cfg.warmup, total};
   policy::Activations<float> act;
-  Progress bar("bc", cfg.steps - start, quiet);
+  Progress bar("bc", total - start, quiet);
   auto t_last = std::chrono::steady_clock::now();
   double loss_acc = 0;
   int loss_n = 0;
-  for (long step = start; step < cfg.steps; ++step) {
+  for (long step = start; step < total; ++step) {
+    for (int r = 0; r < cfg.dagger.rounds; ++r)
+      if (step == round_start(r)) ensure_round(r);
     // The batch of a step depends only on (seed, step): a resumed run sees the same data.
     sim::Rng rng(cfg.seed * 1000003ull + static_cast<uint64_t>(step));
     std::vector<int> ids(cfg.batch);
@@ -115,7 +185,7 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
     loss_acc += loss;
     ++loss_n;
     bar.tick(1, "loss " + std::to_string(loss).substr(0, 6));
-    if ((step + 1) % cfg.log_every == 0 || step + 1 == cfg.steps) {
+    if ((step + 1) % cfg.log_every == 0 || step + 1 == total) {
       auto now = std::chrono::steady_clock::now();
       double sec = std::chrono::duration<double>(now - t_last).count();
       t_last = now;
@@ -127,24 +197,29 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
       loss_acc = 0;
       loss_n = 0;
     }
-    if ((step + 1) % cfg.ckpt_every == 0 && step + 1 < cfg.steps) state.save(pol, opt, tok, step + 1);
-    if (stop_at > 0 && step + 1 == stop_at && step + 1 < cfg.steps) {
+    if ((step + 1) % cfg.ckpt_every == 0 && step + 1 < total) state.save(pol, opt, tok, step + 1);
+    if (stop_at > 0 && step + 1 == stop_at && step + 1 < total) {
       state.save(pol, opt, tok, step + 1);
       bar.finish();
       throw TrainingStopped("stopped at step " + std::to_string(stop_at) + "; run again to resume");
     }
   }
   bar.finish();
-  state.save(pol, opt, tok, cfg.steps);
+  state.save(pol, opt, tok, total);
 
   nlohmann::json manifest = {{"name", "sieve-policy"},
                              {"stage", "bc"},
                              {"config", cfg.to_json()},
-                             {"demonstrations", {{"episodes", data.episodes.size()}, {"steps", data.samples.size()}}}};
+                             {"demonstrations", {{"episodes", demo_eps}, {"steps", demo_steps}}}};
+  if (cfg.dagger.rounds > 0)
+    manifest["dagger"] = {{"rounds", cfg.dagger.rounds},
+                          {"episodes", static_cast<long>(data.episodes.size()) - demo_eps},
+                          {"steps", static_cast<long>(data.samples.size()) - demo_steps}};
   if (cfg.eval_episodes > 0) {
     EvalGrid g;
     for (const auto& ep : data.episodes)
       if (std::find(g.tasks.begin(), g.tasks.end(), ep.task) == g.tasks.end()) g.tasks.push_back(ep.task);
+    std::sort(g.tasks.begin(), g.tasks.end());
     g.keep_ratios = {cfg.eval_keep};
     g.episodes = cfg.eval_episodes;
     g.workers = cfg.workers;

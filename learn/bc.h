@@ -1,6 +1,7 @@
 // Stage I: behaviour cloning on expert demonstrations (MSE on the action chunk, as MO-VLA),
 // with keep ratios drawn across the spectrum per sample so the pruner and the policy learn
-// together, and each demonstration's expert style given as the preference input.
+// together, and each demonstration's expert style given as the preference input; optionally
+// followed by rounds of expert relabelling of the policy's own rollouts (DaggerConfig).
 // A run directory holds config.json, metrics.jsonl (one JSON object per logged step),
 // last.ckpt (policy + AdamW state, written atomically every ckpt_every steps; a killed run
 // resumes from it), final.ckpt and eval.json. A resumed run reproduces an uninterrupted one
@@ -15,8 +16,22 @@
 
 namespace sieve::learn {
 
+// Rounds of expert relabelling after the demonstration steps (learn/dagger.h): before each
+// round's steps the current policy collects episodes_per_task rollouts per task, labelled by
+// the expert, which join the training data (saved as RUN_DIR/dagger/round_N.demo, so a resumed
+// run reuses them). beta, the chance a rollout step executes the expert's action, falls
+// linearly from beta to 0 over the rounds.
+struct DaggerConfig {
+  int rounds = 0;
+  int episodes_per_task = 10;
+  long steps_per_round = 1000;
+  double beta = 0.3;
+  uint64_t seed = 3000000;
+};
+
 struct BcConfig {
   std::string demos;  // folder of .demo files
+  std::string init;   // optional checkpoint to start from (its model config is used)
   policy::PolicyConfig model;
   long steps = 3000;
   int batch = 32;
@@ -32,7 +47,9 @@ struct BcConfig {
   double eval_keep = 0.5;
   int workers = 2;
   uint64_t seed = 1;
+  DaggerConfig dagger;
 
+  long total_steps() const { return steps + dagger.rounds * dagger.steps_per_round; }
   static BcConfig from_json(const nlohmann::json& j);
   nlohmann::json to_json() const;
 };

@@ -38,6 +38,19 @@ DemoSet DemoSet::load_dir(const std::string& dir, bool only_success) {
   return set;
 }
 
+void DemoSet::add(std::vector<sim::DemoEpisode> eps) {
+  for (auto& ep : eps) {
+    if (ep.length() == 0) continue;
+    if (image_size == 0) image_size = ep.image_size;
+    if (ep.image_size != image_size)
+      throw std::runtime_error("episode of " + ep.task + " has images of size " + std::to_string(ep.image_size) +
+                               ", the demonstrations " + std::to_string(image_size));
+    int id = static_cast<int>(episodes.size());
+    for (int t = 0; t < ep.length(); ++t) samples.push_back({id, t});
+    episodes.push_back(std::move(ep));
+  }
+}
+
 std::array<float, 2> demo_preference(const sim::DemoEpisode& e) {
   sim::ExpertParams p{e.expert_speed, e.expert_smoothness};
   float w = static_cast<float>(sim::style_preference(p));

@@ -27,6 +27,9 @@ struct DemoSet {
   // Loads every *.demo file in `dir` (sorted by name). Throws std::runtime_error if there
   // are none or their image sizes differ. only_success keeps successful episodes only.
   static DemoSet load_dir(const std::string& dir, bool only_success = true);
+  // Appends episodes (e.g. relabelled rollouts) and their steps. Throws std::runtime_error
+  // if their image size differs from the set's.
+  void add(std::vector<sim::DemoEpisode> eps);
 };
 
 // Preference a demonstration shows: (w_eff, 1 - w_eff) from its expert style.

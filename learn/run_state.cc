@@ -22,7 +22,7 @@ RunState::RunState(std::string dir, const nlohmann::json& config) : dir_(std::mo
   }
 }
 
-long RunState::resume(policy::Policy& p, policy::AdamW& opt) {
+long RunState::resume(policy::Policy& p, policy::AdamW& opt, std::vector<policy::TensorGroup>* extra) {
   std::string path = dir_ + "/last.ckpt";
   if (!std::filesystem::exists(path)) return 0;
   auto ck = policy::load_checkpoint(path);
@@ -33,6 +33,9 @@ long RunState::resume(policy::Policy& p, policy::AdamW& opt) {
   opt.m() = adam->tensors[0].data;
   opt.v() = adam->tensors[1].data;
   opt.steps().assign(adam->tensors[2].data.begin(), adam->tensors[2].data.end());
+  if (extra)
+    for (auto& g : ck.groups)
+      if (g.name != "policy" && g.name != "adamw") extra->push_back(g);
   auto meta = nlohmann::json::parse(ck.metadata);
   long step = meta.at("step").get<long>();
   // Keep only metrics up to the resumed step.
@@ -55,7 +58,8 @@ void RunState::log(const nlohmann::json& row) {
   out.flush();
 }
 
-void RunState::save(const policy::Policy& p, policy::AdamW& opt, const policy::Tokenizer& tok, long step) {
+void RunState::save(const policy::Policy& p, policy::AdamW& opt, const policy::Tokenizer& tok, long step,
+                    const std::vector<policy::TensorGroup>& extra) {
   policy::TensorGroup adam{"adamw", {}};
   const int64_t n = static_cast<int64_t>(opt.m().size());
   adam.tensors.push_back({"m", {n}, opt.m()});
@@ -63,7 +67,9 @@ void RunState::save(const policy::Policy& p, policy::AdamW& opt, const policy::T
   std::vector<float> steps(opt.steps().begin(), opt.steps().end());
   adam.tensors.push_back({"steps", {static_cast<int64_t>(steps.size())}, steps});
   nlohmann::json meta = {{"step", step}};
-  policy::save_checkpoint(dir_ + "/last.ckpt", p, tok, meta.dump(), {adam});
+  std::vector<policy::TensorGroup> groups{adam};
+  groups.insert(groups.end(), extra.begin(), extra.end());
+  policy::save_checkpoint(dir_ + "/last.ckpt", p, tok, meta.dump(), groups);
 }
 
 }  // namespace sieve::learn

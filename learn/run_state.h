@@ -4,6 +4,7 @@
 #include <nlohmann/json.hpp>
 #include <string>
 
+#include "policy/checkpoint.h"
 #include "policy/optim.h"
 #include "policy/policy.h"
 #include "policy/tokenizer.h"
@@ -17,11 +18,13 @@ class RunState {
   RunState(std::string dir, const nlohmann::json& config);
   // Loads last.ckpt if present into policy and optimiser; returns the step to start from
   // (0 for a fresh run). Drops metrics logged after that step.
-  long resume(policy::Policy& p, policy::AdamW& opt);
+  // extra (optional) receives the checkpoint's other tensor groups (critics and the like).
+  long resume(policy::Policy& p, policy::AdamW& opt, std::vector<policy::TensorGroup>* extra = nullptr);
   // Appends one JSON line to metrics.jsonl (flushed).
   void log(const nlohmann::json& row);
   // Saves last.ckpt atomically.
-  void save(const policy::Policy& p, policy::AdamW& opt, const policy::Tokenizer& tok, long step);
+  void save(const policy::Policy& p, policy::AdamW& opt, const policy::Tokenizer& tok, long step,
+            const std::vector<policy::TensorGroup>& extra = {});
   const std::string& dir() const { return dir_; }
 
  private:

@@ -1,0 +1,61 @@
+// Multi-objective stage II (MO-VLA §3.3): the backbone of a stage-I policy is frozen and only
+// the preference-conditioned action head learns, off-policy, from a replay buffer of cached
+// backbone features. Twin vector critics Q(z, a, w) -> (efficiency, safety); the TD target
+// comes from the target critic whose scalarised value w . Q is smaller (MO-VLA Eq. 18); the
+// critics warm up with rare actor updates, then the actor updates every policy_delay critic
+// updates; a BC term pulls the head towards the frozen stage-I head with a weight annealed
+// from bc_start to bc_end. One preference w = (w_eff, 1 - w_eff), w_eff ~ U(0, 1), per episode.
+//
+// Variants ("variant"):
+//   capql — SAC-style: sampled next action, entropy term alpha * log pi subtracted from every
+//           objective of the target, actor loss alpha log pi - w . Q (CAPQL, A1a).
+//   gpi   — TD3-style: next action tanh(mu') plus clipped Gaussian smoothing noise, no entropy,
+//           actor loss -w . mean_i Q_i (the GPI-LS learner of A1b, with preferences drawn
+//           uniformly instead of from linear-support corner weights).
+// Ablations: "head": "concat" (the head rebuilt with [z, e_w] concatenation instead of FiLM,
+// trained from a fresh initialisation under the same BC term), "bc_reg": false, "warmup":
+// false. The critic and actor see the executed part of each chunk (exec_steps actions); the
+// rest of the chunk is held to the stage-I head by the BC term only.
+//
+// A run directory holds config.json, metrics.jsonl, last.ckpt (head, critics, targets and
+// optimiser moments; the replay buffer is not saved, so a resumed run refills it) and
+// final.ckpt, whose manifest holds the end-of-run evaluation over the five preference words.
+#pragma once
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+namespace sieve::learn {
+
+struct MorlConfig {
+  std::string init;                // stage-I checkpoint (frozen backbone, prior head)
+  std::vector<std::string> tasks;  // empty: every task
+  std::string variant = "capql";   // capql | gpi
+  std::string head = "film";       // film | concat
+  bool bc_reg = true, warmup = true;
+  long iterations = 40;            // collect, then update
+  int episodes_per_iter = 14;
+  int updates_per_iter = 300;
+  int batch = 128;
+  double gamma = 0.98, tau = 0.005, alpha = 0.01;
+  double lr_actor = 1e-4, lr_critic = 3e-4;
+  long warmup_updates = 3000;      // critic updates with rare actor updates
+  int warmup_actor_every = 20;
+  int policy_delay = 2;
+  double bc_start = 1.0, bc_end = 0.1;
+  double keep_ratio = 0.5;
+  int exec_steps = 2;
+  long buffer = 200000;
+  int critic_hidden = 256;
+  int workers = 2;
+  int eval_episodes = 5;           // per task and preference word at the end; 0: skip
+  uint64_t seed = 7;
+
+  static MorlConfig from_json(const nlohmann::json& j);
+  nlohmann::json to_json() const;
+};
+
+// Trains (or resumes) into run_dir; returns the final checkpoint's path. stop_at as train_bc.
+std::string train_morl(const MorlConfig& cfg, const std::string& run_dir, bool quiet = false, long stop_at = -1);
+
+}  // namespace sieve::learn
