@@ -141,14 +141,19 @@
 
   // ---------- views ----------
   const main = () => $('#main');
-  function setView(title, ...content) {
+  // Views render after awaiting the server; one whose route is no longer current (the user
+  // moved on meanwhile) must not overwrite the view that replaced it.
+  function setView(token, title, ...content) {
+    if (token !== state.route) return;
     main().replaceChildren(h('h2', {}, title), ...content.flat().filter((c) => c !== null && c !== undefined && c !== false));
     document.title = `${title} · Sieve`;
   }
   function stopPolling() { if (state.timer) clearTimeout(state.timer); state.timer = null; }
-  function poll(fn, ms) {
+  // Re-runs fn every ms while the view of `token` is current and fn answers true.
+  function poll(token, fn, ms) {
+    if (token !== state.route) return;
     stopPolling();
-    const route = state.route;
+    const route = token;
     const tick = async () => {
       if (state.route !== route) return;
       const again = await fn().catch((e) => { showError(e, 'refresh'); return true; });
@@ -159,9 +164,10 @@
 
   // ===== Evaluations: list and submit form =====
   async function viewJobs() {
+    const tok = state.route;
     const listBox = h('div', { id: 'job-list', 'aria-live': 'polite' }, 'Loading…');
     const formBox = h('div', {}, 'Loading tasks…');
-    setView('Evaluations',
+    setView(tok, 'Evaluations',
       h('section', { class: 'card', 'aria-labelledby': 'form-title' }, h('h3', { id: 'form-title' }, 'New evaluation grid'), formBox),
       h('section', { class: 'card', 'aria-labelledby': 'list-title' }, h('h3', { id: 'list-title' }, 'Jobs'), listBox));
     loadTasks().then(() => formBox.replaceChildren(gridForm()))
@@ -172,7 +178,7 @@
       return true;
     };
     await refresh().catch((e) => { listBox.replaceChildren(h('p', { class: 'inline-error' }, e.message)); showError(e, 'GET /v1/evaluations'); });
-    poll(refresh, 2000);
+    poll(tok, refresh, 2000);
   }
 
   function statusBadge(s, id) { return h('span', { class: 'status ' + s, id }, s); }
@@ -318,11 +324,12 @@
 
   // ===== One job =====
   async function viewJob(id) {
+    const tok = state.route;
     const head = h('div', { 'aria-live': 'polite' }, 'Loading…');
     const tables = h('div');
     const front = h('div');
     const episodes = h('div', {}, h('p', { class: 'muted' }, 'Episodes appear when the job has finished episodes.'));
-    setView('Evaluation ' + id,
+    setView(tok, 'Evaluation ' + id,
       h('p', {}, h('a', { href: '#/jobs' }, '← all evaluations')),
       h('section', { class: 'card' }, head),
       h('section', { class: 'card', 'aria-labelledby': 't1' }, h('h3', { id: 't1' }, 'Success rates'), tables),
@@ -351,7 +358,7 @@
       }
       return live;
     };
-    try { if (await refresh()) poll(refresh, 1500); } catch (e) {
+    try { if (await refresh()) poll(tok, refresh, 1500); } catch (e) {
       head.replaceChildren(h('p', { class: 'inline-error' }, e.message));
       showError(e, 'GET ' + path);
     }
@@ -501,6 +508,7 @@
 
   // ===== Try it =====
   async function viewTry() {
+    const tok = state.route;
     const m = state.model;
     const cams = m ? m.cameras.map((c) => c.name) : ['front', 'wrist'];
     const images = {};
@@ -565,7 +573,7 @@
         showError(e, 'POST /v1/act');
       } finally { btn.disabled = false; }
     };
-    setView('Try it',
+    setView(tok, 'Try it',
       h('div', { class: 'cols' },
         h('section', { class: 'card', 'aria-labelledby': 'in-title' }, h('h3', { id: 'in-title' }, 'Observation'),
           h('fieldset', {}, h('legend', {}, 'Render a task'),
@@ -623,13 +631,14 @@
   // The curves shown first, in this order; every other numeric key goes under "Other metrics".
   const PRIMARY = [[/^approx_kl$/], [/success/], [/return|reward|r_eff|r_safe/i], [/^loss$/]];
   async function viewTraining() {
-    setView('Training', h('p', {}, 'Loading…'));
+    const tok = state.route;
+    setView(tok, 'Training', h('p', {}, 'Loading…'));
     let tr;
     try { tr = await api.get('/v1/training'); } catch (e) {
       if (e.status === 404) {
-        setView('Training', h('div', { class: 'notice', id: 'training-none' }, h('strong', {}, 'No training logs for this checkpoint.'),
+        setView(tok, 'Training', h('div', { class: 'notice', id: 'training-none' }, h('strong', {}, 'No training logs for this checkpoint.'),
           h('p', { class: 'muted' }, `The server answered: ${e.message}`)));
-      } else { setView('Training', h('p', { class: 'inline-error' }, e.message)); showError(e, 'GET /v1/training'); }
+      } else { setView(tok, 'Training', h('p', { class: 'inline-error' }, e.message)); showError(e, 'GET /v1/training'); }
       return;
     }
     const rows = tr.metrics || [];
@@ -639,7 +648,7 @@
     const rest = keys.filter((k) => rank(k) === 99);
     const chart = (k) => lineChart(rows.filter((r) => typeof r[k] === 'number').map((r, i) => ({ x: typeof r.step === 'number' ? r.step : i, y: r[k] })),
       { title: k === 'approx_kl' ? 'approximate KL (approx_kl)' : k, xlabel: 'step', width: 560, height: 220 });
-    setView('Training',
+    setView(tok, 'Training',
       h('dl', { class: 'kv' }, h('dt', {}, 'run'), h('dd', { class: 'mono' }, tr.run), h('dt', {}, 'stage'), h('dd', {}, tr.stage || '—'),
         h('dt', {}, 'metric lines'), h('dd', {}, rows.length)),
       rows.length ? null : h('p', { class: 'muted' }, 'The metrics file has no lines yet.'),
@@ -650,17 +659,18 @@
 
   // ===== Model card =====
   async function viewModel() {
+    const tok = state.route;
     await loadModel();
     const m = state.model;
     if (!m) {
       const e = state.modelError;
-      setView('Model', h('p', { class: 'inline-error' }, e ? `${e.status} ${e.type}: ${e.message}` : 'unavailable'));
+      setView(tok, 'Model', h('p', { class: 'inline-error' }, e ? `${e.status} ${e.type}: ${e.message}` : 'unavailable'));
       if (e) showError(e, 'GET /v1/model');
       return;
     }
     const ev = m.evaluation;
     const evCells = ev && Array.isArray(ev.cells) ? ev.cells : [];
-    setView('Model',
+    setView(tok, 'Model',
       h('div', { class: 'cols' },
         h('section', { class: 'card' }, h('h3', {}, 'Checkpoint'),
           h('dl', { class: 'kv', id: 'model-card' },
