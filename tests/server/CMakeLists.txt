@@ -2,6 +2,9 @@
 # port + httplib client), and contract tests that start the built `sieve serve` binary.
 sieve_add_test(server_unit_test server_unit_test.cc LIBS sieve_server)
 sieve_add_test(server_http_test http_test.cc LIBS sieve_server sieve_policy)
+# Evaluation jobs: the SQLite job store, grid parsing, CSV, WebM videos, the runner.
+find_package(SQLite3 REQUIRED)
+sieve_add_test(server_jobs_test job_store_test.cc eval_jobs_test.cc LIBS sieve_server SQLite::SQLite3)
 
 # Contract: OpenAPI lint + every response validated against api/openapi.yaml (node + ajv).
 # Skips (77) when node or tests/server/contract/node_modules is missing: `npm ci` there.
@@ -22,3 +25,12 @@ set_tests_properties(server_clients PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 120
 # tests/server/bench_server.sh runs the figures of the README with it.
 add_executable(sieve_load load_client.cc)
 target_link_libraries(sieve_load PRIVATE sieve_server)
+
+# Evaluation jobs survive SIGKILL: kill the server mid-job, restart it on the same data
+# directory, check that the job finishes with every episode of the grid exactly once.
+find_program(PYTHON3_EXECUTABLE python3)
+if(PYTHON3_EXECUTABLE)
+  add_test(NAME server_eval_resume
+           COMMAND ${PYTHON3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/eval_resume_test.py $<TARGET_FILE:sieve>)
+  set_tests_properties(server_eval_resume PROPERTIES TIMEOUT 300 ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}")
+endif()
