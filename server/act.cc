@@ -1,6 +1,7 @@
 // Act requests: parsing, validation, engine input, answer, overlay; see act.h.
 #include "server/act.h"
 
+#include <charconv>
 #include <cmath>
 #include <cstring>
 #include <opencv2/imgproc.hpp>
@@ -475,65 +476,171 @@ InferInput make_input(const ActRequest& r, const Engine& engine, const lang::Pre
   return in;
 }
 
-json act_response(const ActRequest& r, const Resolved& res, const InferOutput& out,
-                  const Engine& engine, const Timing& t) {
-  const auto& cfg = engine.model().policy.config();
-  const int H = cfg.chunk, A = cfg.action_dim;
-  json actions = json::array();
-  for (int h = 0; h < H; ++h) {
-    json step = json::array();
-    for (int a = 0; a < A; ++a) step.push_back(out.actions[h * A + a]);
-    actions.push_back(step);
+namespace {
+
+// The act answer is written straight into one string: building an nlohmann tree of the
+// kept indices, scores and mask grids and then dumping it cost about as much as decoding a
+// camera image (measured ~0.1 ms per request). Numbers use the shortest round-trip form;
+// strings go through nlohmann's escaping; non-finite numbers become null, as nlohmann does.
+struct Writer {
+  std::string s;
+  char buf[32];
+  void raw(const char* t) { s += t; }
+  void key(const char* k) {  // ,"k":  (the caller opens the object)
+    if (s.back() != '{') s += ',';
+    s += '"';
+    s += k;
+    s += "\":";
   }
-  json matches = json::array();
-  for (auto& m : res.command.matches)
-    matches.push_back({{"text", m.text}, {"word", m.word}, {"canonical", m.canonical},
-                       {"modifiers", m.modifiers}, {"edit_distance", m.edit_distance},
-                       {"efficiency", m.efficiency}, {"span", {m.begin, m.end}}});
-  json weights = json::object();
-  for (size_t i = 0; i < lang::objective_names().size() && i < res.command.weights.size(); ++i)
-    weights[lang::objective_names()[i]] = res.command.weights[i];
-  // Per camera: local kept indices and the patch mask grid (rows top first).
+  void str(const std::string& v) { s += json(v).dump(-1, ' ', false, json::error_handler_t::replace); }
+  template <typename F>
+  void num(F v) {
+    if (!std::isfinite(v)) {
+      s += "null";
+      return;
+    }
+    auto r = std::to_chars(buf, buf + sizeof buf, v);
+    s.append(buf, r.ptr);
+  }
+  void integer(long long v) {
+    auto r = std::to_chars(buf, buf + sizeof buf, v);
+    s.append(buf, r.ptr);
+  }
+  void uinteger(unsigned long long v) {
+    auto r = std::to_chars(buf, buf + sizeof buf, v);
+    s.append(buf, r.ptr);
+  }
+  void boolean(bool v) { s += v ? "true" : "false"; }
+  template <typename It, typename Fn>
+  void array(It b, It e, Fn each) {
+    s += '[';
+    for (It i = b; i != e; ++i) {
+      if (i != b) s += ',';
+      each(*i);
+    }
+    s += ']';
+  }
+  template <typename V>
+  void numbers(const V& v) {
+    array(v.begin(), v.end(), [&](auto x) { num(x); });
+  }
+  void ints(const std::vector<int>& v) {
+    array(v.begin(), v.end(), [&](int x) { integer(x); });
+  }
+  void strings(const std::vector<std::string>& v) {
+    array(v.begin(), v.end(), [&](const std::string& x) { str(x); });
+  }
+};
+
+}  // namespace
+
+std::string act_response(const ActRequest& r, const Resolved& res, const InferOutput& out,
+                         const Engine& engine, const Timing& t) {
+  const auto& cfg = engine.model().policy.config();
+  const auto& model = engine.model();
+  const int H = cfg.chunk, A = cfg.action_dim;
+  const auto& objectives = lang::objective_names();
+  Writer w;
+  w.s.reserve(4096);
+  w.raw("{");
+  w.key("request_id"), w.str(r.request_id);
+  w.key("model"), w.raw("{");
+  w.key("name"), w.str(model.name);
+  w.key("version"), w.str(model.version);
+  w.key("hash"), w.str(model.hash);
+  w.raw("}");
+  w.key("actions"), w.raw("[");
+  for (int h = 0; h < H; ++h) {
+    if (h) w.raw(",");
+    w.array(out.actions.begin() + h * A, out.actions.begin() + (h + 1) * A, [&](float x) { w.num(x); });
+  }
+  w.raw("]");
+  w.key("chunk"), w.integer(H);
+  w.key("action_dim"), w.integer(A);
+  w.key("deterministic"), w.boolean(r.deterministic);
+  w.key("log_prob");
+  if (out.log_prob) w.num(*out.log_prob); else w.raw("null");
+  w.key("instruction"), w.raw("{");
+  w.key("input"), w.str(r.instruction);
+  w.key("task"), w.str(res.command.instruction);
+  w.raw("}");
+  w.key("preference"), w.raw("{");
+  w.key("weights"), w.numbers(res.command.weights);
+  w.key("objectives"), w.strings(objectives);
+  w.key("by_objective"), w.raw("{");
+  for (size_t i = 0; i < objectives.size() && i < res.command.weights.size(); ++i)
+    w.key(objectives[i].c_str()), w.num(res.command.weights[i]);
+  w.raw("}");
+  w.key("source"), w.str(lang::source_name(res.command.source));
+  w.key("matched");
+  w.array(res.command.matches.begin(), res.command.matches.end(), [&](const lang::Match& m) {
+    w.raw("{");
+    w.key("text"), w.str(m.text);
+    w.key("word"), w.str(m.word);
+    w.key("canonical"), w.str(m.canonical);
+    w.key("modifiers"), w.strings(m.modifiers);
+    w.key("edit_distance"), w.integer(m.edit_distance);
+    w.key("efficiency"), w.num(m.efficiency);
+    w.key("span"), w.raw("["), w.integer(static_cast<long long>(m.begin)), w.raw(","),
+        w.integer(static_cast<long long>(m.end)), w.raw("]");
+    w.raw("}");
+  });
+  w.raw("}");
+  // Pruning; per camera the local kept indices and the patch mask grid (rows top first).
+  w.key("pruning"), w.raw("{");
+  w.key("k"), w.integer(out.k);
+  w.key("total_tokens"), w.integer(res.total_tokens);
+  w.key("keep_ratio"), w.num(res.total_tokens ? double(out.k) / res.total_tokens : 0.0);
+  w.key("budget_source"), w.str(res.budget_source);
+  w.key("budget_met"), w.boolean(res.budget_met);
+  w.key("kept_indices"), w.ints(out.kept);
+  w.key("scores"), w.numbers(out.scores);
   const auto cams = camera_names(cfg);
   const int P = cfg.patches_per_view(), side = cfg.patches_per_side();
-  json cameras = json::object();
+  w.key("cameras"), w.raw("{");
+  std::vector<int> local;
+  std::vector<char> mask(static_cast<size_t>(P));
   for (size_t v = 0; v < cams.size(); ++v) {
-    std::vector<int> local;
-    std::vector<std::vector<int>> mask(side, std::vector<int>(side, 0));
+    local.clear();
+    std::fill(mask.begin(), mask.end(), 0);
     for (int idx : out.kept)
       if (idx / P == static_cast<int>(v)) {
-        int l = idx % P;
-        local.push_back(l);
-        mask[l / side][l % side] = 1;
+        local.push_back(idx % P);
+        mask[idx % P] = 1;
       }
-    cameras[cams[v]] = {{"kept", local}, {"kept_count", local.size()}, {"mask", mask}};
+    w.key(cams[v].c_str()), w.raw("{");
+    w.key("kept"), w.ints(local);
+    w.key("kept_count"), w.integer(static_cast<long long>(local.size()));
+    w.key("mask"), w.raw("[");
+    for (int y = 0; y < side; ++y) {
+      w.raw(y ? ",[" : "[");
+      for (int x = 0; x < side; ++x) {
+        if (x) w.s += ',';
+        w.s += mask[y * side + x] ? '1' : '0';
+      }
+      w.raw("]");
+    }
+    w.raw("]}");
   }
-  json j = {
-      {"request_id", r.request_id},
-      {"model", {{"name", engine.model().name}, {"version", engine.model().version}, {"hash", engine.model().hash}}},
-      {"actions", actions},
-      {"chunk", H},
-      {"action_dim", A},
-      {"deterministic", r.deterministic},
-      {"log_prob", out.log_prob ? json(*out.log_prob) : json(nullptr)},
-      {"instruction", {{"input", r.instruction}, {"task", res.command.instruction}}},
-      {"preference",
-       {{"weights", res.command.weights}, {"objectives", lang::objective_names()}, {"by_objective", weights},
-        {"source", lang::source_name(res.command.source)}, {"matched", matches}}},
-      {"pruning",
-       {{"k", out.k}, {"total_tokens", res.total_tokens},
-        {"keep_ratio", res.total_tokens ? double(out.k) / res.total_tokens : 0.0},
-        {"budget_source", res.budget_source}, {"budget_met", res.budget_met},
-        {"kept_indices", out.kept}, {"scores", out.scores}, {"cameras", cameras},
-        {"patch_size", cfg.patch_size}, {"grid", {side, side}},
-        {"ranking", "learned"}, {"noise", {{"enabled", false}, {"seed", res.seed}}}}},
-      {"seed", res.seed},
-      {"timing_ms",
-       {{"queue", out.queue_ms}, {"decode", t.decode_ms}, {"forward", out.forward_ms},
-        {"total", t.total_ms}, {"batch_size", out.batch_size}}},
-      {"warnings", res.warnings},
-  };
-  return j;
+  w.raw("}");
+  w.key("patch_size"), w.integer(cfg.patch_size);
+  w.key("grid"), w.raw("["), w.integer(side), w.raw(","), w.integer(side), w.raw("]");
+  w.key("ranking"), w.str("learned");
+  w.key("noise"), w.raw("{");
+  w.key("enabled"), w.boolean(false);
+  w.key("seed"), w.uinteger(res.seed);
+  w.raw("}}");
+  w.key("seed"), w.uinteger(res.seed);
+  w.key("timing_ms"), w.raw("{");
+  w.key("queue"), w.num(out.queue_ms);
+  w.key("decode"), w.num(t.decode_ms);
+  w.key("forward"), w.num(out.forward_ms);
+  w.key("total"), w.num(t.total_ms);
+  w.key("batch_size"), w.integer(out.batch_size);
+  w.raw("}");
+  w.key("warnings"), w.strings(res.warnings);
+  w.raw("}");
+  return std::move(w.s);
 }
 
 std::string overlay_png(const InferInput& in, const InferOutput& out, const policy::PolicyConfig& cfg,

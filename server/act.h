@@ -73,8 +73,9 @@ InferInput make_input(const ActRequest& r, const Engine& engine, const lang::Pre
 struct Timing {
   double decode_ms = 0, total_ms = 0;
 };
-nlohmann::json act_response(const ActRequest& r, const Resolved& res, const InferOutput& out,
-                            const Engine& engine, const Timing& t);
+// The JSON answer of /v1/act, as text (written directly, without a JSON tree).
+std::string act_response(const ActRequest& r, const Resolved& res, const InferOutput& out,
+                         const Engine& engine, const Timing& t);
 
 // PNG of the camera views side by side, upscaled, with the kept patches outlined and the
 // others dimmed (PARL-VLA Fig. 4).

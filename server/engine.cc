@@ -180,7 +180,8 @@ std::future<InferOutput> Engine::submit(InferInput in) {
 }
 
 InferOutput Engine::run_direct(const InferInput& in) const {
-  policy::Activations<float> act;
+  // Reused across calls on this thread, as a worker reuses its own: no per-call allocation.
+  thread_local policy::Activations<float> act;
   std::vector<InferOutput> outs;
   auto t0 = Clock::now();
   compute({&in}, act, outs);
@@ -188,7 +189,34 @@ InferOutput Engine::run_direct(const InferInput& in) const {
   return outs[0];
 }
 
+std::vector<InferOutput> Engine::run_direct(const std::vector<InferInput>& ins) const {
+  thread_local policy::Activations<float> act;
+  std::vector<InferOutput> outs;
+  std::vector<const InferInput*> ptrs;
+  for (auto& in : ins) ptrs.push_back(&in);
+  auto t0 = Clock::now();
+  compute(ptrs, act, outs);
+  double ms = ms_since(t0);
+  for (auto& o : outs) {
+    o.forward_ms = ms;
+    o.batch_size = static_cast<int>(ins.size());
+  }
+  return outs;
+}
+
+void Engine::hold(bool on) {
+  {
+    std::lock_guard<std::mutex> lk(mu_);
+    held_ = on;
+  }
+  cv_.notify_all();
+}
+
 void Engine::stop() {
+  {
+    std::lock_guard<std::mutex> lk(mu_);
+    held_ = false;
+  }
   stopping_ = true;
   cv_.notify_all();
   for (auto& w : workers_)
@@ -255,7 +283,7 @@ void Engine::worker_loop(int index) {
     jobs.clear();
     {
       std::unique_lock<std::mutex> lk(mu_);
-      cv_.wait(lk, [&] { return stopping_ || !queue_.empty(); });
+      cv_.wait(lk, [&] { return stopping_ || (!queue_.empty() && !held_); });
       if (queue_.empty()) return;  // stopping and drained
       auto take = [&] {
         while (!queue_.empty() && static_cast<int>(jobs.size()) < opt_.max_batch) {
@@ -264,18 +292,21 @@ void Engine::worker_loop(int index) {
         }
       };
       take();
-      // Wait for requests still being decoded, up to max_wait_us, while the batch has room.
+      // Continuous batching: a free worker runs whatever is queued now; requests arriving
+      // during that forward make up the next batch. It waits for more (up to the bound)
+      // only while another worker's forward is in flight, i.e. when running now would not
+      // use an otherwise idle model. With one worker it never waits.
       auto deadline = Clock::now() + std::chrono::microseconds(static_cast<int64_t>(wait_us_.load()));
-      while (static_cast<int>(jobs.size()) < opt_.max_batch && incoming_.load() > 0 &&
-             !stopping_) {
+      while (static_cast<int>(jobs.size()) < opt_.max_batch && busy_.load() > 0 &&
+             incoming_.load() > 0 && !stopping_) {
         if (cv_.wait_until(lk, deadline) == std::cv_status::timeout) {
           take();
           break;
         }
         take();
       }
+      ++busy_;
     }
-    ++busy_;
     run_batch(jobs, act);
     --busy_;
   }

@@ -1,8 +1,10 @@
 // The inference engine behind the HTTP layer: the loaded model, a bounded request queue
-// and dedicated inference workers that batch concurrent requests dynamically (up to
-// max_batch requests, waiting at most max_wait_us for more — and only when more are being
-// decoded right now, so a lone client never waits). HTTP threads only submit and wait on a
-// future, so health and metrics never queue behind the model.
+// and dedicated inference workers that batch concurrent requests continuously: a worker
+// that becomes free runs everything queued (up to max_batch) at once, so a lone request
+// never waits and requests that arrive during a forward form the next batch. A worker
+// waits (at most max_wait_us) for more only while another worker's forward is in flight.
+// HTTP threads only submit and wait on a future, so health and metrics never queue behind
+// the model.
 //
 // Thread-safety: every public method may be called from any thread once start() returned;
 // model() is immutable after construction.
@@ -47,8 +49,9 @@ std::string sha256_hex(const std::string& bytes);
 struct EngineOptions {
   int workers = 1;            // inference threads (each runs OpenMP inside the forward)
   int max_batch = 16;         // requests per model execution
-  int max_wait_us = 2000;     // longest wait for more requests while others are being decoded
-                              // (capped at the measured full-token forward time)
+  int max_wait_us = 2000;     // longest wait for more requests while another worker's forward
+                              // runs and requests are being decoded (capped at the measured
+                              // full-token forward time); never with one worker
   size_t queue_capacity = 256;  // pending requests before 429
   bool batching = true;       // false: one request per execution
   // Threads inside one Eigen GEMM (process-wide, set by start(); 0 leaves Eigen's default).
@@ -96,11 +99,16 @@ class Engine {
   std::future<InferOutput> submit(InferInput in);
   // The same computation on the calling thread, bypassing the queue (benchmarks, tests).
   InferOutput run_direct(const InferInput& in) const;
+  // Several inputs as one model execution on the calling thread, as a worker runs a batch.
+  std::vector<InferOutput> run_direct(const std::vector<InferInput>& ins) const;
 
   // Rejects new requests, lets queued ones finish, joins the workers. Idempotent.
   void stop();
+  // hold(true): workers start no new batch (requests still queue, up to the capacity);
+  // hold(false) lets them run again. For tests of the queue and for maintenance.
+  void hold(bool on);
 
-  // Decoding requests announce themselves so that a batch waits for them (see top).
+  // Decoding requests announce themselves, so that a batch may wait for them (see top).
   struct Incoming {
     explicit Incoming(Engine& e) : e_(e) { ++e_.incoming_; }
     ~Incoming() { --e_.incoming_; }
@@ -136,6 +144,7 @@ class Engine {
   EngineOptions opt_;
   Metrics* metrics_;
   std::atomic<bool> ready_{false}, stopping_{false};
+  bool held_ = false;  // guarded by mu_
   std::atomic<int> incoming_{0}, busy_{0};
   mutable std::mutex mu_;
   std::condition_variable cv_;

@@ -11,14 +11,22 @@ namespace {
 
 constexpr char kB64[] = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
 
-int b64_value(unsigned char c) {
-  if (c >= 'A' && c <= 'Z') return c - 'A';
-  if (c >= 'a' && c <= 'z') return c - 'a' + 26;
-  if (c >= '0' && c <= '9') return c - '0' + 52;
-  if (c == '+' || c == '-') return 62;  // '-' and '_': the URL-safe alphabet
-  if (c == '/' || c == '_') return 63;
-  return -1;
-}
+// Decoding table: 0..63 a digit ('-' and '_' too: the URL-safe alphabet), kWs whitespace,
+// kPad '=', kBad anything else. A table lookup per byte instead of a chain of comparisons
+// (the base64 of the camera images is most of an act request's bytes).
+constexpr int8_t kWs = -2, kPad = -3, kBad = -1;
+struct B64Table {
+  int8_t v[256];
+  constexpr B64Table() : v() {
+    for (int i = 0; i < 256; ++i) v[i] = kBad;
+    for (int i = 0; i < 64; ++i) v[static_cast<unsigned char>(kB64[i])] = static_cast<int8_t>(i);
+    v[int{'-'}] = 62;
+    v[int{'_'}] = 63;
+    v[int{' '}] = v[int{'\n'}] = v[int{'\r'}] = v[int{'\t'}] = kWs;
+    v[int{'='}] = kPad;
+  }
+};
+constexpr B64Table kB64Table;
 
 uint32_t be32(const unsigned char* p) {
   return (uint32_t(p[0]) << 24) | (uint32_t(p[1]) << 16) | (uint32_t(p[2]) << 8) | uint32_t(p[3]);
@@ -33,28 +41,29 @@ std::string base64_decode(std::string_view in, const std::string& what) {
       throw api_error(400, what + ": a data URL must be base64 (data:<mime>;base64,...)");
     in.remove_prefix(comma + 1);
   }
-  std::string out;
-  out.reserve(in.size() / 4 * 3 + 3);
+  std::string out(in.size() / 4 * 3 + 3, '\0');
+  char* o = out.data();
   uint32_t acc = 0;
   int bits = 0;
   size_t pad = 0;
   for (size_t i = 0; i < in.size(); ++i) {
-    unsigned char c = static_cast<unsigned char>(in[i]);
-    if (c == ' ' || c == '\n' || c == '\r' || c == '\t') continue;
-    if (c == '=') {
-      ++pad;
+    int v = kB64Table.v[static_cast<unsigned char>(in[i])];
+    if (v >= 0 && pad == 0) {
+      acc = (acc << 6) | static_cast<uint32_t>(v);
+      bits += 6;
+      if (bits >= 8) {
+        bits -= 8;
+        *o++ = static_cast<char>((acc >> bits) & 0xFF);
+      }
+    } else if (v == kWs) {
       continue;
-    }
-    int v = b64_value(c);
-    if (v < 0 || pad > 0)
+    } else if (v == kPad) {
+      ++pad;
+    } else {
       throw api_error(400, what + ": invalid base64 at byte " + std::to_string(i));
-    acc = (acc << 6) | static_cast<uint32_t>(v);
-    bits += 6;
-    if (bits >= 8) {
-      bits -= 8;
-      out.push_back(static_cast<char>((acc >> bits) & 0xFF));
     }
   }
+  out.resize(static_cast<size_t>(o - out.data()));
   if (pad > 2 || bits >= 6) throw api_error(400, what + ": truncated base64");
   return out;
 }

@@ -292,7 +292,8 @@ Server::Server(ServerOptions opt) : impl_(std::make_unique<Impl>()), opt_(std::m
       send_json(res, double_encoded ? json(a.dump()) : a);
       return;
     }
-    send_json(res, act_response(r, resolved, out, *e, t));
+    res.status = 200;
+    res.set_content(act_response(r, resolved, out, *e, t), "application/json");
   };
   auto post_act = [act](const httplib::Request& q, httplib::Response& s) { act(q, s, ActKind::kJson); };
   auto post_act_overlay = [act](const httplib::Request& q, httplib::Response& s) { act(q, s, ActKind::kOverlay); };

@@ -3,8 +3,11 @@
 # 60 s of load). Usage: tests/server/bench_server.sh BUILD_DIR [OUT.json]
 # MODEL=CKPT benchmarks that checkpoint; otherwise an untrained policy of the default size.
 #   1. HTTP /v1/act latency (1 client) at keep 1.0 / 0.5 / 0.45 vs the in-process forward of the same input
+#      (decoded, same k), with the in-process cost of each stage (parse + PNG decode, validation,
+#      forward, answer) and the batching ceiling (forward of 16 copies per item vs B = 1)
 #   2. throughput at 16 concurrent clients, dynamic batching on vs off
 #   3. 64 connections x 60 s of mixed act + health: 5xx, health p99, RSS before/after
+# SERVE_ARGS are added to every `sieve serve` (e.g. "--workers 2").
 set -euo pipefail
 B=${1:-build}
 OUT=${2:-/tmp/sieve_bench.json}
@@ -18,7 +21,8 @@ trap cleanup EXIT
 if [[ -n "${MODEL:-}" ]]; then cp "$MODEL" "$TMP/m.ckpt"; else "$SIEVE" serve --save-init "$TMP/m.ckpt" > /dev/null; fi
 
 start() {  # start ARGS...: serve the checkpoint on a free port, wait for readiness
-  "$SIEVE" serve --model "$TMP/m.ckpt" --port 0 "$@" > "$TMP/out" 2> "$TMP/err" &
+  # shellcheck disable=SC2086
+  "$SIEVE" serve --model "$TMP/m.ckpt" --port 0 ${SERVE_ARGS:-} "$@" > "$TMP/out" 2> "$TMP/err" &
   PID=$!
   for _ in $(seq 1 300); do grep -q listening "$TMP/out" 2>/dev/null && break; sleep 0.1; done
   PORT=$(grep -o '127.0.0.1:[0-9]*' "$TMP/out" | cut -d: -f2)
@@ -27,6 +31,7 @@ start() {  # start ARGS...: serve the checkpoint on a free port, wait for readin
 stop() { kill -TERM "$PID"; wait "$PID" || true; PID=; }
 
 echo "{" > "$OUT"
+printf '"load_average_before": "%s",\n' "$(cut -d' ' -f1-3 /proc/loadavg)" >> "$OUT"
 start
 for k in 1.0 0.5 0.45; do
   echo "== keep $k: HTTP, 1 client" >&2
@@ -52,14 +57,22 @@ stop
 start
 echo "== 64 connections, ${LOAD_SECONDS} s, act + health" >&2
 "$LOAD" --port "$PORT" --clients 64 --seconds "$LOAD_SECONDS" --health 0.5 --keep 0.5 --pid "$PID" > "$TMP/l.json" || true
-printf '"load_64": %s\n}\n' "$(cat "$TMP/l.json")" >> "$OUT"
+printf '"load_64": %s,\n' "$(cat "$TMP/l.json")" >> "$OUT"
+printf '"load_average_after": "%s"\n}\n' "$(cut -d' ' -f1-3 /proc/loadavg)" >> "$OUT"
 stop
 python3 - "$OUT" <<'PY'
 import json, sys
 j = json.load(open(sys.argv[1]))
+print(f"load average before {j['load_average_before']}, after {j['load_average_after']}")
 for k in ("1.0", "0.5", "0.45"):
-    h, i = j[f"http_keep_{k}"]["act"], j[f"inprocess_keep_{k}"]["forward"]
-    print(f"keep {k}: HTTP p50 {h['p50_ms']:.2f} ms p99 {h['p99_ms']:.2f} | in-process forward p50 {i['p50_ms']:.2f} p99 {i['p99_ms']:.2f} | ratio p50 {h['p50_ms']/i['p50_ms']:.2f}")
+    h, ip = j[f"http_keep_{k}"]["act"], j[f"inprocess_keep_{k}"]
+    i = ip["forward"]
+    print(f"keep {k} (k={ip['k']}): HTTP p50 {h['p50_ms']:.3f} ms p99 {h['p99_ms']:.3f} | in-process forward p50 {i['p50_ms']:.3f} p99 {i['p99_ms']:.3f} | ratio p50 {h['p50_ms']/i['p50_ms']:.2f}")
+    st = ip["stages"]
+    print("    in-process p50 ms: " + ", ".join(f"{n} {st[n]['p50_ms']:.3f}" for n in ("json_parse", "parse_decode", "parse_decode_raw", "make_input", "forward", "respond")) +
+          f"; engine hand-off {ip['engine_handoff']['p50_ms']:.3f}")
+    b = ip["batching"]
+    print(f"    batch of {b['batch']}: {b['per_item_forward']['p50_ms']:.3f} ms per item vs B=1 {b['b1_forward']['p50_ms']:.3f} ms: in-process gain {b['gain_p50']:.2f}x")
 for k in ("0.5", "1.0"):
     on, off = j[f"throughput_on_keep_{k}"], j[f"throughput_off_keep_{k}"]
     r_on, r_off = on["act_per_second"], off["act_per_second"]

@@ -7,6 +7,7 @@
 
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <optional>
 #include <thread>
 
 #include "policy/checkpoint.h"
@@ -39,11 +40,17 @@ std::string fake_png_header(uint32_t w, uint32_t h) {
 
 // A running server; `keys` non-empty requires a key.
 struct Running {
+  static EngineOptions default_engine() {
+    EngineOptions eo;
+    eo.max_batch = 8;
+    return eo;
+  }
   std::unique_ptr<Server> server;
   std::shared_ptr<Engine> engine;
   std::thread thread;
   int port = 0;
-  Running(std::vector<std::string> keys, bool attach_model, size_t max_body = 1u << 20) {
+  Running(std::vector<std::string> keys, bool attach_model, size_t max_body = 1u << 20,
+          EngineOptions eo = default_engine()) {
     ServerOptions o;
     o.port = 0;
     o.api_keys = std::move(keys);
@@ -63,8 +70,6 @@ struct Running {
                              {"open the drawer", "press the button", "close the window"});
       std::string path = testing::TempDir() + "/sieve_http_test.ckpt";
       sieve::policy::save_checkpoint(path, m0.policy, m0.tokenizer, m0.metadata);
-      EngineOptions eo;
-      eo.max_batch = 8;
       engine = std::make_shared<Engine>(load_model(path), eo, &server->metrics());
       engine->start();
       server->attach(engine);
@@ -463,3 +468,56 @@ TEST(HttpReadiness, NotReadyUntilAttached) {
 }
 
 }  // namespace
+
+TEST(HttpQueue, FullQueueIs429JsonAndTheServerStaysHealthy) {
+  // A queue of one and a held engine: the first act request waits in the queue, so
+  // concurrent ones must each be answered 429 with the JSON error shape and Retry-After.
+  EngineOptions eo;
+  eo.queue_capacity = 1;
+  Running srv({}, true, 1u << 20, eo);
+  const std::string body = json{{"instruction", "open the drawer"},
+                                {"images", {{"front", base64_encode(png_bytes(64, 64, 1))},
+                                            {"wrist", base64_encode(png_bytes(64, 64, 2))}}},
+                                {"state", {0.0, 0.5, 0.2, 1.0}}}
+                               .dump();
+  srv.engine->hold(true);
+  std::optional<httplib::Result> first;
+  std::thread waiting([&] { first.emplace(srv.client().Post("/v1/act", body, "application/json")); });
+  for (int i = 0; i < 2000 && srv.engine->queue_depth() < 1; ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  ASSERT_EQ(srv.engine->queue_depth(), 1u);
+  constexpr int kConcurrent = 6;
+  std::vector<std::optional<httplib::Result>> rejected(kConcurrent);
+  std::vector<std::thread> ts;
+  for (int i = 0; i < kConcurrent; ++i)
+    ts.emplace_back([&, i] { rejected[i].emplace(srv.client().Post("/v1/act", body, "application/json")); });
+  for (auto& t : ts) t.join();
+  int n429 = 0;
+  for (int i = 0; i < kConcurrent; ++i) {
+    const httplib::Result& r = *rejected[i];
+    expect_error_shape(r, 429, "request " + std::to_string(i) + " behind a full queue");
+    if (!r) continue;
+    n429 += r->status == 429;
+    EXPECT_EQ(json::parse(r->body, nullptr, false)["error"]["type"], "queue_full_error");
+    EXPECT_FALSE(r->get_header_value("Retry-After").empty());
+  }
+  EXPECT_EQ(n429, kConcurrent);
+  // Probes and metrics do not wait for the held model.
+  auto c = srv.client();
+  auto h = c.Get("/v1/health");
+  ASSERT_TRUE(h);
+  EXPECT_EQ(h->status, 200);
+  auto m = c.Get("/metrics");
+  ASSERT_TRUE(m);
+  EXPECT_NE(m->body.find("sieve_queue_full_total " + std::to_string(kConcurrent)), std::string::npos);
+  EXPECT_NE(m->body.find("status=\"429\""), std::string::npos);
+  // Released, the queued request is answered and new ones are served again.
+  srv.engine->hold(false);
+  waiting.join();
+  ASSERT_TRUE(first && *first);
+  EXPECT_EQ((*first)->status, 200) << (*first)->body.substr(0, 200);
+  auto again = c.Post("/v1/act", body, "application/json");
+  ASSERT_TRUE(again);
+  EXPECT_EQ(again->status, 200);
+  EXPECT_EQ(c.Get("/v1/ready")->status, 200);
+}

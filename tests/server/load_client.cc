@@ -42,9 +42,21 @@ std::string png(int seed) {
   return sieve::server::encode_png(m);
 }
 
-std::string act_body(double keep) {
+// The act request of the benchmark: two 64x64 camera images as base64 PNG, or (raw) the
+// same pixels as {data, shape} uint8.
+std::string act_body(double keep, bool raw = false) {
+  json images;
+  for (auto [cam, seed] : {std::pair<const char*, int>{"front", 1}, {"wrist", 2}}) {
+    if (!raw) {
+      images[cam] = sieve::server::base64_encode(png(seed));
+      continue;
+    }
+    cv::Mat m = sieve::server::decode_image(png(seed), 1024, cam);
+    images[cam] = {{"data", sieve::server::base64_encode(std::string_view(reinterpret_cast<const char*>(m.data), m.total() * 3))},
+                   {"shape", {m.rows, m.cols, 3}}};
+  }
   return json{{"instruction", "open the drawer carefully"},
-              {"images", {{"front", sieve::server::base64_encode(png(1))}, {"wrist", sieve::server::base64_encode(png(2))}}},
+              {"images", images},
               {"state", {0.0, 0.5, 0.2, 1.0}},
               {"keep_ratio", keep},
               {"seed", 1}}
@@ -69,7 +81,7 @@ json summary(std::vector<double> ms) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  int port = 8080, clients = 16, pid = -1, n = 300;
+  int port = 8080, clients = 16, pid = -1, n = 300, batch = 16;
   double seconds = 10, health = 0.5, keep = 0.5;
   std::string inprocess;
   for (int i = 1; i + 1 < argc; i += 2) {
@@ -81,6 +93,7 @@ int main(int argc, char** argv) {
     else if (k == "--keep") keep = std::stod(v);
     else if (k == "--pid") pid = std::stoi(v);
     else if (k == "--n") n = std::stoi(v);
+    else if (k == "--batch") batch = std::clamp(std::stoi(v), 1, 256);
     else if (k == "--inprocess") inprocess = v;
     else {
       std::fprintf(stderr, "unknown option %s\n", k.c_str());
@@ -93,25 +106,83 @@ int main(int argc, char** argv) {
   const std::string body = act_body(keep);
 
   if (!inprocess.empty()) {
+    // Where the time of one act request goes, stage by stage, on this thread (no HTTP):
+    // JSON parse alone, full parse (JSON + base64 + PNG decode), validation into an engine
+    // input, the forward, and the answer's JSON; the same body with raw pixels instead of
+    // PNG; the round trip through the engine's queue and worker; and the forward of a batch
+    // of `batch` copies of the same input against B = 1 (the ceiling of batching).
     using namespace sieve::server;
     EngineOptions eo;
     Eigen::setNbThreads(eo.eigen_threads);
     Engine engine(load_model(inprocess), eo);
     sieve::lang::PreferenceParser parser;
-    std::vector<double> fwd, full;
+    const std::string raw = act_body(keep, true);
+    std::map<std::string, std::vector<double>> st;
+    auto ms = [](Clock::time_point a, Clock::time_point b) {
+      return std::chrono::duration<double, std::milli>(b - a).count();
+    };
+    InferInput in;
+    ActRequest req;
+    Resolved res;
     for (int i = 0; i < n + 10; ++i) {
       auto t0 = Clock::now();
-      ActRequest r = parse_act_json(body, Limits{});
-      Resolved res;
-      InferInput in = make_input(r, engine, parser, 0.5, &res);
+      auto parsed = json::parse(body);
       auto t1 = Clock::now();
-      InferOutput out = engine.run_direct(in);
+      req = parse_act_json(body, Limits{});
       auto t2 = Clock::now();
-      if (i < 10) continue;  // warm-up
-      fwd.push_back(std::chrono::duration<double, std::milli>(t2 - t1).count());
-      full.push_back(std::chrono::duration<double, std::milli>(t2 - t0).count());
+      res = Resolved{};
+      in = make_input(req, engine, parser, 0.5, &res);
+      auto t3 = Clock::now();
+      InferOutput out = engine.run_direct(in);
+      auto t4 = Clock::now();
+      Timing tm;
+      std::string answer = act_response(req, res, out, engine, tm);
+      auto t5 = Clock::now();
+      ActRequest rr = parse_act_json(raw, Limits{});
+      auto t6 = Clock::now();
+      if (i < 10 || parsed.empty() || answer.empty() || rr.images.empty()) continue;  // warm-up
+      st["json_parse"].push_back(ms(t0, t1));
+      st["parse_decode"].push_back(ms(t1, t2));
+      st["make_input"].push_back(ms(t2, t3));
+      st["forward"].push_back(ms(t3, t4));
+      st["respond"].push_back(ms(t4, t5));
+      st["parse_decode_raw"].push_back(ms(t5, t6));
+      st["decode_and_forward"].push_back(ms(t1, t4));
     }
-    json j = {{"mode", "inprocess"}, {"keep", keep}, {"forward", summary(fwd)}, {"decode_and_forward", summary(full)}};
+    json stages = json::object();
+    for (auto& [k, v] : st) stages[k] = summary(v);
+    // Batch ceiling: the same input B times as one execution, per item against B = 1.
+    std::vector<InferInput> many(static_cast<size_t>(std::max(1, batch)), in);
+    std::vector<double> b1, bb;
+    const int reps = std::max(20, n / 4);
+    for (int i = 0; i < reps + 3; ++i) {
+      auto t0 = Clock::now();
+      engine.run_direct(in);
+      auto t1 = Clock::now();
+      engine.run_direct(many);
+      auto t2 = Clock::now();
+      if (i < 3) continue;
+      b1.push_back(ms(t0, t1));
+      bb.push_back(ms(t1, t2) / static_cast<double>(many.size()));
+    }
+    json bj = {{"batch", many.size()}, {"b1_forward", summary(b1)}, {"per_item_forward", summary(bb)}};
+    bj["gain_p50"] = bj["b1_forward"]["p50_ms"].get<double>() / bj["per_item_forward"]["p50_ms"].get<double>();
+    // The queue and worker hand-off: submit + wait against the forward the worker measured.
+    engine.start();
+    std::vector<double> rt, handoff;
+    for (int i = 0; i < n + 10; ++i) {
+      auto t0 = Clock::now();
+      InferOutput out = engine.submit(in).get();
+      double t = ms(t0, Clock::now());
+      if (i < 10) continue;
+      rt.push_back(t);
+      handoff.push_back(t - out.forward_ms);
+    }
+    engine.stop();
+    json j = {{"mode", "inprocess"}, {"keep", keep}, {"k", res.k}, {"forward", stages["forward"]},
+              {"decode_and_forward", stages["decode_and_forward"]}, {"stages", stages},
+              {"engine_round_trip", summary(rt)}, {"engine_handoff", summary(handoff)},
+              {"batching", bj}};
     std::printf("%s\n", j.dump(2).c_str());
     return 0;
   }

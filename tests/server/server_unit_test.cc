@@ -326,13 +326,14 @@ TEST(Engine, BatchesConcurrentRequestsAndMatchesDirect) {
   in.prune.k = 40;
   InferOutput direct = e->run_direct(in);
   EXPECT_EQ(direct.k, 40);
-  // Fill the queue while the worker is blocked behind a first batch, then check results
-  // are identical to the direct forward regardless of batch composition.
+  // Fill the queue while the worker is held, then check that it runs what is queued as
+  // batches of at most max_batch and that results are identical to the direct forward
+  // regardless of batch composition.
   std::vector<std::future<InferOutput>> futs;
-  {
-    Engine::Incoming hold(*e);  // makes the worker wait for more
-    for (int i = 0; i < 12; ++i) futs.push_back(e->submit(in));
-  }
+  e->hold(true);
+  for (int i = 0; i < 12; ++i) futs.push_back(e->submit(in));
+  EXPECT_EQ(e->queue_depth(), 12u);
+  e->hold(false);
   int max_batch = 0;
   for (auto& f : futs) {
     auto out = f.get();
@@ -341,8 +342,7 @@ TEST(Engine, BatchesConcurrentRequestsAndMatchesDirect) {
     for (size_t i = 0; i < out.actions.size(); ++i) EXPECT_NEAR(out.actions[i], direct.actions[i], 1e-5);
     EXPECT_EQ(out.kept, direct.kept);
   }
-  EXPECT_GT(max_batch, 1);
-  EXPECT_LE(max_batch, 8);
+  EXPECT_EQ(max_batch, 8);  // 12 queued: a batch of 8, then 4
   // Sampling is seeded: same seed, same action; a log-prob is reported.
   in.deterministic = false;
   in.seed = 11;
@@ -352,6 +352,27 @@ TEST(Engine, BatchesConcurrentRequestsAndMatchesDirect) {
   ASSERT_TRUE(s1.log_prob.has_value());
   EXPECT_TRUE(std::isfinite(*s1.log_prob));
   EXPECT_NE(s1.actions, direct.actions);
+}
+
+TEST(Engine, LoneRequestRunsAtOnceAndQueuedOnesBatch) {
+  // Continuous batching: a lone request is not held back waiting for company, even while
+  // another request is being decoded (an Incoming is alive), and its batch is 1.
+  EngineOptions o;
+  o.max_wait_us = 500000;  // half a second: a wait would show in the latency
+  auto e = small_engine(o);
+  const auto& cfg = e->model().policy.config();
+  InferInput in;
+  in.images.assign(2 * 64 * 64 * 3, 10);
+  in.tokens = e->model().tokenizer.encode("press the button", cfg.max_instr_len);
+  in.state = {0.f, 0.f, 0.f, 0.f};
+  in.pref = {0.5f, 0.5f};
+  in.prune.k = 64;
+  Engine::Incoming decoding(*e);
+  auto t0 = std::chrono::steady_clock::now();
+  auto out = e->submit(in).get();
+  double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_EQ(out.batch_size, 1);
+  EXPECT_LT(ms, 250.0) << "a lone request waited for a batch";
 }
 
 TEST(Engine, QueueFullIs429AndStoppedIs503) {
