@@ -165,16 +165,18 @@
   // ===== Evaluations: list and submit form =====
   async function viewJobs() {
     const tok = state.route;
-    const listBox = h('div', { id: 'job-list', 'aria-live': 'polite' }, 'Loading…');
+    const listBox = h('div', { id: 'job-list' }, 'Loading…');
     const formBox = h('div', {}, 'Loading tasks…');
     setView(tok, 'Evaluations',
       h('section', { class: 'card', 'aria-labelledby': 'form-title' }, h('h3', { id: 'form-title' }, 'New evaluation grid'), formBox),
       h('section', { class: 'card', 'aria-labelledby': 'list-title' }, h('h3', { id: 'list-title' }, 'Jobs'), listBox));
     loadTasks().then(() => formBox.replaceChildren(gridForm()))
       .catch((e) => { formBox.replaceChildren(h('p', { class: 'inline-error' }, 'Cannot load the task list: ' + e.message)); showError(e, 'GET /v1/tasks'); });
+    let last = '';
     const refresh = async () => {
       const j = await api.get('/v1/evaluations');
-      listBox.replaceChildren(jobTable(j.evaluations || [], refresh));
+      const key = JSON.stringify(j);  // re-rendered only on a change, so keyboard focus stays put
+      if (key !== last) { last = key; listBox.replaceChildren(jobTable(j.evaluations || [], refresh)); }
       return true;
     };
     await refresh().catch((e) => { listBox.replaceChildren(h('p', { class: 'inline-error' }, e.message)); showError(e, 'GET /v1/evaluations'); });
@@ -301,6 +303,10 @@
         summary.textContent = `${cells} cells × ${g.episodes} episodes = ${cells * g.episodes} episodes`;
       } catch (_) { summary.textContent = ''; }
     };
+    const syncTasks = () => {
+      for (const c of form.querySelectorAll('input[name=task]')) c.disabled = !!suiteSel.value;
+    };
+    suiteSel.addEventListener('change', syncTasks);
     form.addEventListener('input', updateSummary);
     form.addEventListener('change', updateSummary);
     form.addEventListener('submit', async (ev) => {
@@ -325,7 +331,7 @@
   // ===== One job =====
   async function viewJob(id) {
     const tok = state.route;
-    const head = h('div', { 'aria-live': 'polite' }, 'Loading…');
+    const head = h('div', {}, 'Loading…');
     const tables = h('div');
     const front = h('div');
     const episodes = h('div', {}, h('p', { class: 'muted' }, 'Episodes appear when the job has finished episodes.'));
@@ -336,11 +342,12 @@
       h('section', { class: 'card', 'aria-labelledby': 't3' }, h('h3', { id: 't3' }, 'Pareto front'), front),
       h('section', { class: 'card', 'aria-labelledby': 't4' }, h('h3', { id: 't4' }, 'Episodes'), episodes));
     const path = `/v1/evaluations/${encodeURIComponent(id)}`;
-    let lastDone = -1, frontChoice = null, episodesShown = -1;
+    let lastDone = -1, frontChoice = null, episodesShown = -1, lastHead = '';
     const refresh = async () => {
       const job = await api.get(path);
       const live = job.status === 'queued' || job.status === 'running';
-      head.replaceChildren(jobHeader(job, path, refresh));
+      const headKey = JSON.stringify({ ...job, results: undefined });
+      if (headKey !== lastHead) { lastHead = headKey; head.replaceChildren(jobHeader(job, path, refresh)); }
       const done = job.progress ? job.progress.done : 0;
       if (done !== lastDone || !live) {
         lastDone = done;
@@ -512,7 +519,7 @@
     const m = state.model;
     const cams = m ? m.cameras.map((c) => c.name) : ['front', 'wrist'];
     const images = {};
-    let uploaded = false;
+    let uploaded = false, renderedState = null;
     const views = h('div', { class: 'views', id: 'try-views' }, h('p', { class: 'muted' }, 'No images yet.'));
     const err = h('p', { class: 'inline-error', role: 'alert' });
     const out = h('div', { id: 'try-out' });
@@ -543,6 +550,7 @@
         for (const k of Object.keys(images)) delete images[k];
         Object.assign(images, r.images);
         uploaded = false;
+        renderedState = Array.isArray(r.state) ? r.state : null;
         if (!cmd.value.trim() || cmd.dataset.auto === '1') { cmd.value = r.instruction; cmd.dataset.auto = '1'; }
         showViews();
       } catch (e) { err.textContent = `${e.status || ''} ${e.type || ''}: ${e.message}`; showError(e, 'POST /v1/render'); }
@@ -553,7 +561,7 @@
         const file = ev.target.files[0];
         if (!file) return;
         const rd = new FileReader();
-        rd.onload = () => { images[c] = rd.result; uploaded = true; showViews(); };
+        rd.onload = () => { images[c] = rd.result; uploaded = true; renderedState = null; showViews(); };
         rd.onerror = () => showError(rd.error, `reading ${file.name}`);
         rd.readAsDataURL(file);
       } })));
@@ -563,6 +571,7 @@
       if (!Object.keys(images).length) { err.textContent = 'Render a task or upload an image first.'; return; }
       const body = { instruction: cmd.value.trim(), images: { ...images }, keep_ratio: Number(keep.value) };
       if (uploaded) body.resize = true;
+      if (renderedState) body.state = renderedState;  // the gripper state of the rendered frame
       const btn = $('#try-run');
       btn.disabled = true;
       try {
@@ -734,7 +743,7 @@
   }
 
   // Errors stay until dismissed or until the user moves to another view.
-  window.addEventListener('hashchange', () => { clearErrors(); route(); });
+  window.addEventListener('hashchange', () => { clearErrors(); route(); main().focus({ preventScroll: true }); });
   initKey();
   loadModel().finally(route);
 })();
