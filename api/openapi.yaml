@@ -24,6 +24,8 @@ tags:
     description: inference
   - name: ops
     description: metrics, dashboard, this document
+  - name: evaluations
+    description: evaluation jobs over the benchmark, renders and training curves for the dashboard
 security:
   - {}
   - bearerAuth: []
@@ -255,6 +257,282 @@ paths:
                 type: string
         "404":
           $ref: "#/components/responses/NotFound"
+  /v1/evaluations:
+    post:
+      tags: [evaluations]
+      operationId: createEvaluation
+      summary: Submit an evaluation grid (tasks x perturbations x keep ratios x preferences x episodes)
+      description: |
+        The job runs headless MuJoCo on low-priority worker threads, one job at a time, with the
+        server's loaded policy. Every finished episode is stored (SQLite under --data-dir) before it
+        counts; a server killed mid-job resumes the job on its next start from the stored episodes.
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: "#/components/schemas/EvaluationRequest"
+      responses:
+        "202":
+          description: Queued. `Location` names the job.
+          headers:
+            Location:
+              schema:
+                type: string
+          content:
+            application/json:
+              schema:
+                $ref: "#/components/schemas/Evaluation"
+        "400":
+          $ref: "#/components/responses/BadRequest"
+        "401":
+          $ref: "#/components/responses/Unauthorized"
+        "413":
+          $ref: "#/components/responses/TooLarge"
+        "415":
+          $ref: "#/components/responses/UnsupportedMediaType"
+        "422":
+          $ref: "#/components/responses/BadGrid"
+        "429":
+          $ref: "#/components/responses/JobQueueFull"
+        "503":
+          $ref: "#/components/responses/Unavailable"
+    get:
+      tags: [evaluations]
+      operationId: listEvaluations
+      summary: Every job, newest first (without results)
+      responses:
+        "200":
+          description: The jobs.
+          content:
+            application/json:
+              schema:
+                type: object
+                additionalProperties: false
+                required: [evaluations]
+                properties:
+                  evaluations:
+                    type: array
+                    items:
+                      $ref: "#/components/schemas/Evaluation"
+        "401":
+          $ref: "#/components/responses/Unauthorized"
+  /v1/evaluations/{id}:
+    parameters:
+      - $ref: "#/components/parameters/JobId"
+    get:
+      tags: [evaluations]
+      operationId: getEvaluation
+      summary: Status, progress with ETA, and results (partial while running)
+      responses:
+        "200":
+          description: The job with its results.
+          content:
+            application/json:
+              schema:
+                $ref: "#/components/schemas/Evaluation"
+        "401":
+          $ref: "#/components/responses/Unauthorized"
+        "404":
+          $ref: "#/components/responses/NotFound"
+    delete:
+      tags: [evaluations]
+      operationId: cancelEvaluation
+      summary: Cancel a queued or running job (a running one stops between episodes)
+      responses:
+        "200":
+          description: The job, with status `cancelled`, or its final status if it had already ended.
+          content:
+            application/json:
+              schema:
+                $ref: "#/components/schemas/Evaluation"
+        "401":
+          $ref: "#/components/responses/Unauthorized"
+        "404":
+          $ref: "#/components/responses/NotFound"
+  /v1/evaluations/{id}/results.csv:
+    parameters:
+      - $ref: "#/components/parameters/JobId"
+    get:
+      tags: [evaluations]
+      operationId: getEvaluationCsv
+      summary: The results as CSV, one row per cell
+      responses:
+        "200":
+          description: |
+            Header `task,perturbation,keep_ratio,preference,w_efficiency,w_safety,episodes,successes,
+            success_rate,ci95_low,ci95_high,return_efficiency,return_safety,mean_length,mean_kept_tokens`.
+          content:
+            text/csv:
+              schema:
+                type: string
+        "401":
+          $ref: "#/components/responses/Unauthorized"
+        "404":
+          $ref: "#/components/responses/NotFound"
+  /v1/evaluations/{id}/episodes:
+    parameters:
+      - $ref: "#/components/parameters/JobId"
+    get:
+      tags: [evaluations]
+      operationId: listEvaluationEpisodes
+      summary: Every finished episode of the job
+      responses:
+        "200":
+          description: Episodes in grid order (`n` = cell x episodes + episode).
+          content:
+            application/json:
+              schema:
+                type: object
+                additionalProperties: false
+                required: [episodes]
+                properties:
+                  episodes:
+                    type: array
+                    items:
+                      $ref: "#/components/schemas/EvaluationEpisode"
+        "401":
+          $ref: "#/components/responses/Unauthorized"
+        "404":
+          $ref: "#/components/responses/NotFound"
+  /v1/evaluations/{id}/episodes/{n}/video:
+    parameters:
+      - $ref: "#/components/parameters/JobId"
+      - name: n
+        in: path
+        required: true
+        description: The episode number `n` of the episodes list.
+        schema:
+          type: integer
+          minimum: 0
+    get:
+      tags: [evaluations]
+      operationId: getEpisodeVideo
+      summary: The episode's video - front and wrist views side by side (WebM, VP8)
+      responses:
+        "200":
+          description: The video.
+          content:
+            video/webm:
+              schema:
+                type: string
+                format: binary
+        "206":
+          description: A byte range of the video (Range requests, as browsers send).
+          content:
+            video/webm:
+              schema:
+                type: string
+                format: binary
+        "401":
+          $ref: "#/components/responses/Unauthorized"
+        "404":
+          $ref: "#/components/responses/NotFound"
+  /v1/render:
+    post:
+      tags: [evaluations]
+      operationId: renderTask
+      summary: A task's first frame for a seed and perturbation, as the PNGs /v1/act takes
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: "#/components/schemas/RenderRequest"
+      responses:
+        "200":
+          description: Front and wrist images at the policy's size, the canonical instruction and the state.
+          content:
+            application/json:
+              schema:
+                $ref: "#/components/schemas/RenderResponse"
+        "400":
+          $ref: "#/components/responses/BadRequest"
+        "401":
+          $ref: "#/components/responses/Unauthorized"
+        "415":
+          $ref: "#/components/responses/UnsupportedMediaType"
+        "422":
+          $ref: "#/components/responses/Unprocessable"
+        "429":
+          $ref: "#/components/responses/QueueFull"
+        "503":
+          $ref: "#/components/responses/Unavailable"
+        "504":
+          $ref: "#/components/responses/Timeout"
+  /v1/tasks:
+    get:
+      tags: [evaluations]
+      operationId: listTasks
+      summary: Suites, tasks with their canonical instructions, perturbation kinds
+      responses:
+        "200":
+          description: The benchmark.
+          content:
+            application/json:
+              schema:
+                $ref: "#/components/schemas/Tasks"
+        "401":
+          $ref: "#/components/responses/Unauthorized"
+  /v1/training:
+    get:
+      tags: [evaluations]
+      operationId: getTraining
+      summary: The training curves of the run that produced the loaded checkpoint
+      description: |
+        The run folder is --runs-dir, else the `run_dir` of the checkpoint's manifest
+        (`models/<name>.json`), else the checkpoint's own folder; its `metrics.jsonl` lines are
+        returned as objects (thinned to at most 5000 rows).
+      responses:
+        "200":
+          description: The run's metrics.
+          content:
+            application/json:
+              schema:
+                $ref: "#/components/schemas/Training"
+        "401":
+          $ref: "#/components/responses/Unauthorized"
+        "404":
+          $ref: "#/components/responses/NotFound"
+        "503":
+          $ref: "#/components/responses/Unavailable"
+  /dashboard/{file}:
+    get:
+      tags: [ops]
+      operationId: getDashboardAsset
+      summary: A static file of the dashboard (html, js, css, svg, png, json)
+      security: []
+      parameters:
+        - name: file
+          in: path
+          required: true
+          description: A path below the dashboard folder; `..` and hidden names are refused with 404.
+          schema:
+            type: string
+      responses:
+        "200":
+          description: The file, with its content type.
+          content:
+            text/html:
+              schema:
+                type: string
+            text/javascript:
+              schema:
+                type: string
+            text/css:
+              schema:
+                type: string
+            image/svg+xml:
+              schema:
+                type: string
+            image/png:
+              schema:
+                type: string
+                format: binary
+            application/json:
+              schema: {}
+        "404":
+          $ref: "#/components/responses/NotFound"
 components:
   securitySchemes:
     bearerAuth:
@@ -265,6 +543,14 @@ components:
       type: apiKey
       in: header
       name: X-Api-Key
+  parameters:
+    JobId:
+      name: id
+      in: path
+      required: true
+      description: The job id, `e-<hex>`.
+      schema:
+        type: string
   responses:
     BadRequest:
       description: Malformed JSON, wrong types, out-of-range values, unknown fields.
@@ -330,6 +616,22 @@ components:
             $ref: "#/components/schemas/Error"
     Timeout:
       description: The model did not answer within --request-timeout.
+      content:
+        application/json:
+          schema:
+            $ref: "#/components/schemas/Error"
+    BadGrid:
+      description: A well-formed grid that cannot run - an unknown task or suite, a bad perturbation, keep ratio or preference, episodes out of 1..200, a grid over 20000 episodes.
+      content:
+        application/json:
+          schema:
+            $ref: "#/components/schemas/Error"
+    JobQueueFull:
+      description: Too many evaluation jobs are waiting (--eval-queue); retry after Retry-After seconds.
+      headers:
+        Retry-After:
+          schema:
+            type: integer
       content:
         application/json:
           schema:
@@ -942,3 +1244,399 @@ components:
               type: integer
             max_image_side:
               type: integer
+    EvaluationRequest:
+      type: object
+      additionalProperties: false
+      description: Give exactly one of `tasks` and `suite`.
+      properties:
+        name:
+          type: string
+          maxLength: 200
+          description: A label for the job.
+        tasks:
+          type: array
+          items:
+            type: string
+          minItems: 1
+          maxItems: 32
+          example: [drawer-open, button-press]
+        suite:
+          type: string
+          enum: [mw8, goal, all]
+        perturbations:
+          type: array
+          description: '"none", "kind:severity" (kinds light, background, layout, camera; severity 1-5), or kinds joined with "+" into one combined perturbation. Default ["none"].'
+          items:
+            type: string
+          minItems: 1
+          maxItems: 32
+          example: [none, "light:3", "light:3+layout:1"]
+        keep_ratios:
+          type: array
+          description: Default [0.5].
+          items:
+            type: number
+            minimum: 0
+            exclusiveMinimum: true
+            maximum: 1
+          minItems: 1
+          maxItems: 32
+        preferences:
+          type: array
+          description: Preference words ("carefully", "very rapidly") or weight pairs [efficiency, safety]. Default ["balanced"].
+          items:
+            oneOf:
+              - type: string
+              - type: array
+                items:
+                  type: number
+                  minimum: 0
+                minItems: 2
+                maxItems: 2
+          minItems: 1
+          maxItems: 32
+          example: [balanced, carefully, [0.3, 0.7]]
+        episodes:
+          type: integer
+          minimum: 1
+          maximum: 200
+          description: Episodes per cell (default 5); episode i of every cell uses seed + i.
+        seed:
+          type: integer
+          minimum: 0
+          description: Default 1000000 (held out from the demonstration seeds).
+        videos:
+          type: integer
+          minimum: 0
+          maximum: 200
+          description: Episodes per cell to record as video (the first ones; default 0).
+        overlay:
+          type: boolean
+          description: Outline the kept visual tokens on the videos (default false).
+    LabelledPreference:
+      type: object
+      additionalProperties: false
+      required: [label, w]
+      properties:
+        label:
+          type: string
+        w:
+          type: array
+          description: (efficiency, safety), summing to 1.
+          items:
+            type: number
+          minItems: 2
+          maxItems: 2
+    EvaluationGrid:
+      type: object
+      additionalProperties: false
+      required: [tasks, perturbations, keep_ratios, preferences, episodes, seed, videos, overlay]
+      properties:
+        tasks:
+          type: array
+          items:
+            type: string
+        perturbations:
+          type: array
+          description: Canonical form, kinds joined by "," ("light:3,layout:1").
+          items:
+            type: string
+        keep_ratios:
+          type: array
+          items:
+            type: number
+        preferences:
+          type: array
+          items:
+            $ref: "#/components/schemas/LabelledPreference"
+        episodes:
+          type: integer
+        seed:
+          type: integer
+        videos:
+          type: integer
+        overlay:
+          type: boolean
+        exec_steps:
+          type: integer
+          description: Actions executed per predicted chunk.
+    EvaluationCell:
+      type: object
+      additionalProperties: false
+      required: [task, perturbation, keep_ratio, preference, episodes, successes, success_rate, ci95, returns, mean_length]
+      properties:
+        task:
+          type: string
+        perturbation:
+          type: string
+        keep_ratio:
+          type: number
+        preference:
+          $ref: "#/components/schemas/LabelledPreference"
+        episodes:
+          type: integer
+        successes:
+          type: integer
+        success_rate:
+          type: number
+        ci95:
+          type: array
+          description: 95% Wilson interval of the success rate.
+          items:
+            type: number
+          minItems: 2
+          maxItems: 2
+        returns:
+          type: array
+          description: Mean episode returns (efficiency, safety).
+          items:
+            type: number
+          minItems: 2
+          maxItems: 2
+        mean_length:
+          type: number
+        mean_kept_tokens:
+          type: number
+    EvaluationFront:
+      type: object
+      additionalProperties: false
+      required: [task, perturbation, keep_ratio, points, labels, hypervolume, expected_utility, reference]
+      properties:
+        task:
+          type: string
+        perturbation:
+          type: string
+        keep_ratio:
+          type: number
+        points:
+          type: array
+          description: One (efficiency, safety) point per preference with finished episodes.
+          items:
+            type: array
+            items:
+              type: number
+            minItems: 2
+            maxItems: 2
+        labels:
+          type: array
+          items:
+            type: string
+        hypervolume:
+          type: number
+          description: Exact 2-D hypervolume of the Pareto-filtered points above `reference`.
+        expected_utility:
+          type: number
+          description: Mean over 50 equally spaced weights of the best weighted return.
+        reference:
+          type: array
+          items:
+            type: number
+          minItems: 2
+          maxItems: 2
+    EvaluationResults:
+      type: object
+      additionalProperties: false
+      required: [cells, fronts]
+      properties:
+        cells:
+          type: array
+          items:
+            $ref: "#/components/schemas/EvaluationCell"
+        fronts:
+          type: array
+          description: Per (task, perturbation, keep ratio), the front over preferences.
+          items:
+            $ref: "#/components/schemas/EvaluationFront"
+        objectives:
+          type: array
+          items:
+            type: string
+        hypervolume_reference:
+          type: array
+          items:
+            type: number
+        expected_utility_weights:
+          type: string
+    Evaluation:
+      type: object
+      additionalProperties: false
+      required: [id, name, status, created, started, finished, grid, progress, error]
+      properties:
+        id:
+          type: string
+          pattern: "^e-[0-9a-f]+$"
+        name:
+          type: string
+        status:
+          type: string
+          enum: [queued, running, done, cancelled, failed]
+        created:
+          type: string
+          format: date-time
+        started:
+          type: string
+          format: date-time
+          nullable: true
+        finished:
+          type: string
+          format: date-time
+          nullable: true
+        grid:
+          $ref: "#/components/schemas/EvaluationGrid"
+        progress:
+          type: object
+          additionalProperties: false
+          required: [done, total, eta_s]
+          properties:
+            done:
+              type: integer
+            total:
+              type: integer
+            eta_s:
+              type: number
+              nullable: true
+              description: Seconds left, from the mean episode time of this run; null until known.
+        error:
+          type: string
+          nullable: true
+        results:
+          $ref: "#/components/schemas/EvaluationResults"
+    EvaluationEpisode:
+      type: object
+      additionalProperties: false
+      required: [n, cell, episode, task, perturbation, keep_ratio, preference, success, length, returns, video]
+      properties:
+        n:
+          type: integer
+        cell:
+          type: integer
+        episode:
+          type: integer
+        seed:
+          type: integer
+        task:
+          type: string
+        perturbation:
+          type: string
+        keep_ratio:
+          type: number
+        preference:
+          $ref: "#/components/schemas/LabelledPreference"
+        success:
+          type: boolean
+        length:
+          type: integer
+        returns:
+          type: array
+          items:
+            type: number
+          minItems: 2
+          maxItems: 2
+        mean_kept_tokens:
+          type: number
+        seconds:
+          type: number
+          description: Wall time of the episode.
+        video:
+          type: boolean
+    RenderRequest:
+      type: object
+      additionalProperties: false
+      required: [task]
+      properties:
+        task:
+          type: string
+          example: drawer-open
+        seed:
+          type: integer
+          minimum: 0
+          description: Initial-state seed (default 0).
+        perturbation:
+          type: string
+          description: As in an evaluation grid (default "none").
+    RenderResponse:
+      type: object
+      additionalProperties: false
+      required: [task, seed, perturbation, instruction, state, size, images]
+      properties:
+        task:
+          type: string
+        seed:
+          type: integer
+        perturbation:
+          type: string
+        instruction:
+          type: string
+          description: The task's canonical instruction.
+        state:
+          type: array
+          description: End-effector state (x, y, z, gripper) for /v1/act.
+          items:
+            type: number
+        size:
+          type: integer
+        images:
+          type: object
+          additionalProperties: false
+          required: [front, wrist]
+          properties:
+            front:
+              type: string
+              description: base64 PNG
+            wrist:
+              type: string
+              description: base64 PNG
+    Tasks:
+      type: object
+      additionalProperties: false
+      required: [suites, tasks, perturbations]
+      properties:
+        suites:
+          type: object
+          additionalProperties:
+            type: array
+            items:
+              type: string
+        tasks:
+          type: array
+          items:
+            type: object
+            additionalProperties: false
+            required: [name, suite, instruction]
+            properties:
+              name:
+                type: string
+              suite:
+                type: string
+              instruction:
+                type: string
+              horizon:
+                type: integer
+        perturbations:
+          type: array
+          items:
+            type: string
+        severities:
+          type: array
+          items:
+            type: integer
+    Training:
+      type: object
+      additionalProperties: false
+      required: [run, stage, metrics]
+      properties:
+        run:
+          type: string
+        stage:
+          type: string
+          nullable: true
+        rows:
+          type: integer
+        stride:
+          type: integer
+        skipped_lines:
+          type: integer
+        metrics:
+          type: array
+          items:
+            type: object

@@ -88,7 +88,7 @@ const tmp = mkdtempSync(join(tmpdir(), "sieve-contract-"));
 const KEY = "contract-test-key";
 writeFileSync(join(tmp, "keys"), "# test key\n" + KEY + "\n");
 const proc = spawn(sieveBin, ["serve", "--init-random", "--port", "0", "--api-key-file", join(tmp, "keys"),
-  "--max-body-mb", "1", "--data-dir", join(tmp, "data")], { stdio: ["ignore", "pipe", "pipe"] });
+  "--max-body-mb", "1", "--data-dir", join(tmp, "data"), "--eval-queue", "2"], { stdio: ["ignore", "pipe", "pipe"] });
 let stderr = "";
 proc.stderr.on("data", (d) => { stderr += d; });
 const port = await new Promise((resolve, reject) => {
@@ -202,6 +202,70 @@ try {
   if (promtool.error) console.log("note: promtool not found; metrics format not checked");
   else { checks++; if (promtool.status !== 0) fail("promtool check metrics:\n" + promtool.stdout + promtool.stderr); else console.log("ok promtool check metrics"); }
 
+  // ---- 5b. evaluation jobs, renders, tasks, training curves, dashboard assets ----
+  const { data: tasks } = await call("tasks", "GET", "/v1/tasks", { headers: auth, expect: 200 });
+  if (tasks && (tasks.suites.mw8?.length !== 8 || !tasks.tasks.some((t) => t.name === "drawer-open" && t.instruction)))
+    fail("tasks: mw8 should list 8 tasks with instructions");
+  const { data: rend } = await call("render", "POST", "/v1/render", { ...json({ task: "drawer-open", seed: 7, perturbation: "light:2" }), expect: 200 });
+  if (rend) {
+    if (rend.instruction !== "open the drawer") fail("render: instruction " + rend.instruction);
+    // The rendered frames are exactly what /v1/act takes.
+    await call("act on a render", "POST", "/v1/act", { ...json({ instruction: rend.instruction + " carefully", images: rend.images, state: rend.state }), expect: 200 });
+    const { data: again } = await call("render again", "POST", "/v1/render", { ...json({ task: "drawer-open", seed: 7, perturbation: "light:2" }), expect: 200 });
+    if (again && again.images.front !== rend.images.front) fail("render: the same seed gave other pixels");
+  }
+  await call("training without a run", "GET", "/v1/training", { headers: auth, expect: 404 });
+  await call("dashboard asset", "GET", "/dashboard/index.html", { expect: 200, specPath: "/dashboard/{file}" });
+  const grid = { name: "contract", tasks: ["button-press"], episodes: 2, videos: 1, overlay: true, preferences: ["rapidly", [0.2, 0.8]], seed: 5 };
+  const { data: job, res: jobRes } = await call("create evaluation", "POST", "/v1/evaluations", { ...json(grid), expect: 202 });
+  if (job) {
+    const jp = "/v1/evaluations/{id}";
+    if (jobRes.headers.get("location") !== "/v1/evaluations/" + job.id) fail("create evaluation: Location header");
+    if (job.progress.total !== 4 || job.grid.preferences[1].w[0] !== 0.2) fail("create evaluation: grid " + JSON.stringify(job.grid));
+    let j = job;
+    const t1 = Date.now();
+    while (j && (j.status === "queued" || j.status === "running")) {
+      if (Date.now() - t1 > 90000) { fail("evaluation did not finish in 90 s"); break; }
+      await new Promise((r) => setTimeout(r, 250));
+      ({ data: j } = await call("poll evaluation", "GET", "/v1/evaluations/" + job.id, { headers: auth, expect: 200, specPath: jp }));
+    }
+    if (j && (j.status !== "done" || j.progress.done !== 4 || j.results.cells.length !== 2 ||
+              j.results.cells.some((c) => c.episodes !== 2) || j.results.fronts[0].points.length !== 2))
+      fail("evaluation results: " + JSON.stringify(j).slice(0, 600));
+    const { data: eps } = await call("episodes", "GET", `/v1/evaluations/${job.id}/episodes`, { headers: auth, expect: 200, specPath: jp + "/episodes" });
+    const withVideo = (eps?.episodes || []).filter((e) => e.video).map((e) => e.n);
+    if (JSON.stringify(withVideo) !== "[0,2]") fail("episodes: videos for " + JSON.stringify(withVideo) + ", expected [0,2]");
+    const vp = jp + "/episodes/{n}/video";
+    const { res: vr, buf: vb } = await call("video", "GET", `/v1/evaluations/${job.id}/episodes/0/video`, { headers: auth, expect: 200, specPath: vp });
+    if (vr.status === 200 && (vb.subarray(0, 4).toString("hex") !== "1a45dfa3" || !vb.includes("V_VP8") ||
+                              Number(vr.headers.get("content-length")) !== vb.length))
+      fail("video: not a VP8 WebM with its Content-Length");
+    await call("no video", "GET", `/v1/evaluations/${job.id}/episodes/1/video`, { headers: auth, expect: 404, specPath: vp });
+    await call("no episode", "GET", `/v1/evaluations/${job.id}/episodes/999/video`, { headers: auth, expect: 404, specPath: vp });
+    await call("bad episode number", "GET", `/v1/evaluations/${job.id}/episodes/x1/video`, { headers: auth, expect: 404, specPath: vp });
+    const { buf: csv } = await call("csv", "GET", `/v1/evaluations/${job.id}/results.csv`, { headers: auth, expect: 200, specPath: jp + "/results.csv" });
+    if (csv && csv.toString().trim().split("\n").length !== 3) fail("csv: expected a header and 2 rows");
+    const { data: list } = await call("list evaluations", "GET", "/v1/evaluations", { headers: auth, expect: 200 });
+    if (list && list.evaluations[0]?.id !== job.id) fail("list: newest job first");
+    const { data: del } = await call("cancel a finished job", "DELETE", "/v1/evaluations/" + job.id, { headers: auth, expect: 200, specPath: jp });
+    if (del && del.status !== "done") fail("cancel of a finished job changed it to " + del.status);
+    // Queue limit (--eval-queue 2): a big job runs, two wait, the next is refused; all cancelled.
+    const big = { suite: "all", episodes: 50 };
+    const ids = [];
+    let saw429 = false;
+    for (let i = 0; i < 4 && !saw429; i++) {
+      const { res, data } = await call("queue " + i, "POST", "/v1/evaluations", json(big));
+      if (res.status === 202) ids.push(data.id);
+      else if (res.status === 429) saw429 = res.headers.get("retry-after") !== null;
+      else fail("queue " + i + ": status " + res.status);
+    }
+    if (!saw429) fail("queue: no 429 with Retry-After past --eval-queue 2");
+    for (const id of ids) {
+      const { data: c } = await call("cancel", "DELETE", "/v1/evaluations/" + id, { headers: auth, expect: 200, specPath: jp });
+      if (c && c.status !== "cancelled") fail("cancel: status " + c.status);
+    }
+  }
+
   // ---- 6. errors, each validated against the documented error response ----
   const errs = [
     ["no key", "GET", "/v1/model", {}, 401],
@@ -227,6 +291,32 @@ try {
     ["openvla text", "POST", "/act", { body: "{}", headers: { ...auth, "Content-Type": "text/plain" } }, 415],
     ["GET act", "GET", "/v1/act", { headers: auth }, 405, "/v1/act"],
     ["DELETE health", "DELETE", "/v1/health", {}, 405],
+    ["evaluation no key", "POST", "/v1/evaluations", { body: "{}", headers: { "Content-Type": "application/json" } }, 401],
+    ["evaluation malformed", "POST", "/v1/evaluations", { body: "{\"suite\":", headers: { ...auth, "Content-Type": "application/json" } }, 400],
+    ["evaluation unknown field", "POST", "/v1/evaluations", json({ suite: "mw8", workers: 9 }), 400],
+    ["evaluation no tasks", "POST", "/v1/evaluations", json({ episodes: 2 }), 400],
+    ["evaluation unknown task", "POST", "/v1/evaluations", json({ tasks: ["fly-to-moon"] }), 422],
+    ["evaluation bad perturbation", "POST", "/v1/evaluations", json({ suite: "mw8", perturbations: ["fog:2"] }), 422],
+    ["evaluation bad preference", "POST", "/v1/evaluations", json({ suite: "mw8", preferences: ["sideways"] }), 422],
+    ["evaluation episodes 0", "POST", "/v1/evaluations", json({ suite: "mw8", episodes: 0 }), 422],
+    ["evaluation text/plain", "POST", "/v1/evaluations", { body: "{}", headers: { ...auth, "Content-Type": "text/plain" } }, 415],
+    ["evaluation unknown id", "GET", "/v1/evaluations/e-0", { headers: auth }, 404, "/v1/evaluations/{id}"],
+    ["cancel unknown id", "DELETE", "/v1/evaluations/e-0", { headers: auth }, 404, "/v1/evaluations/{id}"],
+    ["cancel no key", "DELETE", "/v1/evaluations/e-0", {}, 401, "/v1/evaluations/{id}"],
+    ["csv unknown id", "GET", "/v1/evaluations/e-0/results.csv", { headers: auth }, 404, "/v1/evaluations/{id}/results.csv"],
+    ["episodes unknown id", "GET", "/v1/evaluations/e-0/episodes", { headers: auth }, 404, "/v1/evaluations/{id}/episodes"],
+    ["video unknown id", "GET", "/v1/evaluations/e-0/episodes/0/video", { headers: auth }, 404, "/v1/evaluations/{id}/episodes/{n}/video"],
+    ["DELETE evaluations", "DELETE", "/v1/evaluations", { headers: auth }, 405],
+    ["render unknown task", "POST", "/v1/render", json({ task: "fly-to-moon" }), 422],
+    ["render bad perturbation", "POST", "/v1/render", json({ task: "hammer", perturbation: "light:7" }), 422],
+    ["render malformed", "POST", "/v1/render", { body: "[", headers: { ...auth, "Content-Type": "application/json" } }, 400],
+    ["render unknown field", "POST", "/v1/render", json({ task: "hammer", size: 512 }), 400],
+    ["render no key", "POST", "/v1/render", { body: "{}", headers: { "Content-Type": "application/json" } }, 401],
+    ["tasks no key", "GET", "/v1/tasks", {}, 401],
+    ["training no key", "GET", "/v1/training", {}, 401],
+    ["dashboard traversal", "GET", "/dashboard/..%2F..%2FCMakeLists.txt", {}, 404, "/dashboard/{file}"],
+    ["dashboard hidden", "GET", "/dashboard/.git", {}, 404, "/dashboard/{file}"],
+    ["dashboard missing", "GET", "/dashboard/nope.js", {}, 404, "/dashboard/{file}"],
   ];
   for (const [name, method, path, opts, status, sp] of errs) {
     try {
