@@ -1,0 +1,237 @@
+// Expert relabelling (DAgger rounds of stage I) and the multi-objective stage II on a tiny
+// model: labels are the expert's actions along the visited states, rounds are saved and
+// reused on resume, stage II trains the head only (the backbone stays bit-identical),
+// resumes from its checkpoint with critics, and rejects bad configurations.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+
+#include "common/files.h"
+#include "learn/bc.h"
+#include "learn/dagger.h"
+#include "learn/dataset.h"
+#include "learn/morl.h"
+#include "policy/checkpoint.h"
+#include "sim/runner.h"
+
+namespace sieve::learn {
+namespace {
+
+policy::PolicyConfig tiny16() {
+  policy::PolicyConfig c;
+  c.image_size = 16;
+  c.patch_size = 8;
+  c.d_model = 16;
+  c.num_layers = 1;
+  c.num_heads = 2;
+  c.prune_dim = 8;
+  c.pref_embed = 8;
+  c.head_hidden1 = 16;
+  c.head_hidden2 = 16;
+  c.vocab_size = std::max(128, task_tokenizer().size());
+  return c;
+}
+
+std::string fresh_dir(const std::string& name) {
+  std::string d = ::testing::TempDir() + "/" + name;
+  std::filesystem::remove_all(d);
+  return d;
+}
+
+TEST(Dagger, LabelsAreTheExpertsActionsAlongTheVisitedStates) {
+  policy::Policy pol(tiny16(), 3);
+  auto tok = task_tokenizer();
+  DaggerRound r;
+  r.tasks = {"drawer-close"};
+  r.episodes_per_task = 2;
+  r.workers = 2;
+  // beta = 1: every step executes the expert, so the episode is the expert's own and the
+  // labels must equal a plain expert run of the same spec.
+  r.beta = 1.0;
+  auto eps = collect_dagger(pol, tok, r);
+  ASSERT_EQ(eps.size(), 2u);
+  std::vector<sim::EpisodeSpec> specs;
+  for (int i = 0; i < 2; ++i) {
+    sim::EpisodeSpec s;
+    s.task = "drawer-close";
+    s.seed = r.seed + i;
+    s.train_randomize = true;
+    sim::Rng knob(s.seed * 7919 + 17);
+    s.expert = sim::expert_style(sim::uniform(knob, 0.0, 1.0));
+    specs.push_back(s);
+  }
+  sim::RunOptions opt;
+  opt.record = true;
+  opt.image_size = 16;
+  auto ref = sim::run_episodes(specs, [] { return std::make_unique<sim::ExpertController>(); }, opt);
+  for (int i = 0; i < 2; ++i) {
+    EXPECT_TRUE(eps[i].success);
+    ASSERT_EQ(eps[i].length(), ref[i].length);
+    EXPECT_EQ(eps[i].action, ref[i].trace.action);
+    EXPECT_EQ(eps[i].front, ref[i].trace.front);
+    EXPECT_EQ(eps[i].seed, specs[i].seed);
+  }
+  // beta = 0: the untrained policy drives and fails; every visited step still has a label.
+  r.beta = 0.0;
+  r.episodes_per_task = 1;
+  auto own = collect_dagger(pol, tok, r);
+  ASSERT_EQ(own.size(), 1u);
+  EXPECT_FALSE(own[0].success);
+  EXPECT_EQ(own[0].action.size(), static_cast<size_t>(own[0].length()) * 4);
+  EXPECT_NE(own[0].front, eps[0].front);  // a different trajectory from the expert's
+  r.beta = 2.0;
+  EXPECT_THROW(collect_dagger(pol, tok, r), std::invalid_argument);
+}
+
+// A few expert demonstrations at 16x16.
+std::string demos16(const std::string& name) {
+  std::string dir = fresh_dir(name);
+  make_dirs(dir);
+  sim::RunOptions opt;
+  opt.record = true;
+  opt.image_size = 16;
+  std::vector<sim::EpisodeSpec> specs(2);
+  for (int i = 0; i < 2; ++i) {
+    specs[i].task = "drawer-close";
+    specs[i].seed = i;
+    specs[i].expert = sim::expert_style(i == 0 ? 1.0 : 0.0);
+  }
+  auto res = sim::run_episodes(specs, [] { return std::make_unique<sim::ExpertController>(); }, opt);
+  std::vector<sim::DemoEpisode> eps;
+  for (auto& r : res) eps.push_back(r.trace);
+  sim::write_demo_file(dir + "/drawer-close.demo", eps);
+  return dir;
+}
+
+TEST(Dagger, RoundsJoinTheDataAndAreReusedOnResume) {
+  BcConfig cfg;
+  cfg.demos = demos16("dagger_demos");
+  cfg.model = tiny16();
+  cfg.steps = 10;
+  cfg.batch = 4;
+  cfg.warmup = 1;
+  cfg.log_every = 5;
+  cfg.ckpt_every = 5;
+  cfg.eval_episodes = 0;
+  cfg.workers = 2;
+  cfg.dagger.rounds = 2;
+  cfg.dagger.episodes_per_task = 1;
+  cfg.dagger.steps_per_round = 10;
+  std::string run = fresh_dir("dagger_run");
+  // Stop inside round 1: rounds 0 and 1 are collected and saved.
+  EXPECT_THROW(train_bc(cfg, run, true, 25), TrainingStopped);
+  ASSERT_TRUE(std::filesystem::exists(run + "/dagger/round_0.demo"));
+  ASSERT_TRUE(std::filesystem::exists(run + "/dagger/round_1.demo"));
+  auto r1 = std::filesystem::last_write_time(run + "/dagger/round_1.demo");
+  auto final_path = train_bc(cfg, run, true);
+  EXPECT_EQ(std::filesystem::last_write_time(run + "/dagger/round_1.demo"), r1);  // reused, not recollected
+  auto meta = nlohmann::json::parse(policy::load_checkpoint(final_path).metadata);
+  EXPECT_GT(meta.at("dagger").at("steps").get<long>(), 0);
+  EXPECT_EQ(meta.at("demonstrations").at("episodes").get<long>(), 2);
+  // the log holds one line per collected round
+  int rounds = 0;
+  std::istringstream in(read_file(run + "/metrics.jsonl"));
+  for (std::string line; std::getline(in, line);) rounds += nlohmann::json::parse(line).contains("dagger_round");
+  EXPECT_EQ(rounds, 2);
+  // starting from a checkpoint with no demonstration steps is allowed
+  BcConfig ft = cfg;
+  ft.init = final_path;
+  ft.steps = 0;
+  ft.dagger.rounds = 1;
+  EXPECT_NO_THROW(train_bc(ft, fresh_dir("dagger_ft"), true));
+  ft.dagger.rounds = 0;
+  nlohmann::json j = ft.to_json();
+  EXPECT_THROW(BcConfig::from_json(j), std::invalid_argument);  // nothing to train
+}
+
+std::string tiny_checkpoint(const std::string& name) {
+  std::string path = ::testing::TempDir() + "/" + name + ".ckpt";
+  policy::Policy p(tiny16(), 5);
+  policy::save_checkpoint(path, p, task_tokenizer(), "{}");
+  return path;
+}
+
+MorlConfig tiny_morl(const std::string& init) {
+  MorlConfig c;
+  c.init = init;
+  c.tasks = {"drawer-close"};
+  c.iterations = 3;
+  c.episodes_per_iter = 2;
+  c.updates_per_iter = 20;
+  c.batch = 16;
+  c.warmup_updates = 10;
+  c.warmup_actor_every = 5;
+  c.eval_episodes = 0;
+  c.workers = 2;
+  return c;
+}
+
+double max_diff(const policy::Policy& a, const policy::Policy& b, bool head) {
+  double mx = 0;
+  const auto& pa = a.params();
+  const auto& pb = b.params();
+  for (size_t i = 0; i < pa.slices().size(); ++i) {
+    const auto& s = pa.slice(i);
+    if ((s.name.rfind(policy::Policy::kHeadPrefix, 0) == 0) != head) continue;
+    for (size_t k = 0; k < s.size; ++k)
+      mx = std::max(mx, static_cast<double>(std::fabs(pa.data()[s.offset + k] - pb.data()[s.offset + k])));
+  }
+  return mx;
+}
+
+TEST(Morl, TrainsTheHeadOnlyAndResumes) {
+  auto init = tiny_checkpoint("morl_init");
+  auto prior = policy::load_checkpoint(init).make_policy();
+  MorlConfig cfg = tiny_morl(init);
+  std::string run = fresh_dir("morl_run");
+  EXPECT_THROW(train_morl(cfg, run, true, 2), TrainingStopped);
+  ASSERT_TRUE(std::filesystem::exists(run + "/last.ckpt"));
+  auto last = policy::load_checkpoint(run + "/last.ckpt");
+  for (const char* g : {"q1", "q2", "t1", "t2", "morl_state"}) EXPECT_NE(last.group(g), nullptr) << g;
+  auto final_path = train_morl(cfg, run, true);
+  auto pol = policy::load_checkpoint(final_path).make_policy();
+  EXPECT_EQ(max_diff(pol, prior, false), 0.0);  // frozen backbone
+  EXPECT_GT(max_diff(pol, prior, true), 1e-6);  // the head learned
+  std::istringstream in(read_file(run + "/metrics.jsonl"));
+  int lines = 0;
+  for (std::string line; std::getline(in, line); ++lines) {
+    auto j = nlohmann::json::parse(line);
+    EXPECT_TRUE(std::isfinite(j.at("critic_loss").get<double>()));
+    EXPECT_GT(j.at("buffer").get<long>(), 0);
+  }
+  EXPECT_EQ(lines, 3);
+
+  // The w/o-FiLM ablation: a concatenation head on the same frozen backbone.
+  MorlConfig cat = cfg;
+  cat.head = "concat";
+  cat.iterations = 1;
+  auto cp = policy::load_checkpoint(train_morl(cat, fresh_dir("morl_concat"), true)).make_policy();
+  EXPECT_EQ(cp.config().head, policy::HeadKind::kConcat);
+  int compared = 0;
+  for (const auto& sl : cp.params().slices()) {
+    if (sl.name.rfind(policy::Policy::kHeadPrefix, 0) == 0) continue;
+    const auto* o = prior.params().find(sl.name);
+    ASSERT_NE(o, nullptr) << sl.name;
+    for (size_t k = 0; k < sl.size; ++k)
+      ASSERT_EQ(cp.params().data()[sl.offset + k], prior.params().data()[o->offset + k]) << sl.name;
+    ++compared;
+  }
+  EXPECT_GT(compared, 5);
+}
+
+TEST(Morl, ConfigErrors) {
+  nlohmann::json j = tiny_morl("x.ckpt").to_json();
+  EXPECT_NO_THROW(MorlConfig::from_json(j));
+  for (auto [key, value] : std::vector<std::pair<std::string, nlohmann::json>>{
+           {"variant", "sac"}, {"head", "mlp"}, {"gamma", 1.0}, {"batch", 0}, {"tasks", {"no-such-task"}},
+           {"keep_ratio", 0.0}, {"buffer", 4}, {"unknown_key", 1}}) {
+    nlohmann::json bad = j;
+    bad[key] = value;
+    EXPECT_THROW(MorlConfig::from_json(bad), std::invalid_argument) << key;
+  }
+  MorlConfig none = tiny_morl("");
+  EXPECT_THROW(train_morl(none, fresh_dir("morl_none"), true), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace sieve::learn
