@@ -54,6 +54,15 @@ for k in 0.5 1.0; do
   printf '"throughput_off_keep_%s": %s,\n' $k "$(cat "$TMP/t.json")" >> "$OUT"
 done
 stop
+# Where a throughput gain comes from on 2 cores: the second core, used here without batching.
+start --no-batching --workers 2
+echo "== 16 clients, keep 0.5, batching off, 2 workers" >&2
+"$LOAD" --port "$PORT" --clients 16 --seconds 10 --health 0 --keep 0.5 > "$TMP/t.json" || true
+printf '"throughput_off_2workers_keep_0.5": %s,\n' "$(cat "$TMP/t.json")" >> "$OUT"
+stop
+echo "== in-process batching ceiling on one core (OMP_NUM_THREADS=1)" >&2
+OMP_NUM_THREADS=1 "$LOAD" --inprocess "$TMP/m.ckpt" --keep 0.5 --n 200 > "$TMP/i.json"
+printf '"inprocess_1thread_keep_0.5": %s,\n' "$(cat "$TMP/i.json")" >> "$OUT"
 start
 echo "== 64 connections, ${LOAD_SECONDS} s, act + health" >&2
 "$LOAD" --port "$PORT" --clients 64 --seconds "$LOAD_SECONDS" --health 0.5 --keep 0.5 --pid "$PID" > "$TMP/l.json" || true
@@ -77,6 +86,10 @@ for k in ("0.5", "1.0"):
     on, off = j[f"throughput_on_keep_{k}"], j[f"throughput_off_keep_{k}"]
     r_on, r_off = on["act_per_second"], off["act_per_second"]
     print(f"16 clients keep {k}: batching on {r_on:.1f} req/s (p50 {on['act']['p50_ms']:.1f} ms), off {r_off:.1f} req/s (p50 {off['act']['p50_ms']:.1f} ms), ratio {r_on/r_off:.2f}")
+w2 = j["throughput_off_2workers_keep_0.5"]
+print(f"16 clients keep 0.5, batching off, 2 workers: {w2['act_per_second']:.1f} req/s (p50 {w2['act']['p50_ms']:.1f} ms)")
+b = j["inprocess_1thread_keep_0.5"]["batching"]
+print(f"in-process, one thread, keep 0.5: batch of {b['batch']} {b['per_item_forward']['p50_ms']:.3f} ms per item vs B=1 {b['b1_forward']['p50_ms']:.3f} ms: gain {b['gain_p50']:.2f}x")
 l = j["load_64"]
 print(f"64 conn load: act {l['act']['n']} (p50 {l['act'].get('p50_ms',0):.1f} ms), health p99 {l['health'].get('p99_ms',0):.2f} ms, 5xx {l['server_5xx']}, conn errors {l['connection_errors']}, statuses {l['statuses']}, RSS {l['rss_kb_before']} -> {l['rss_kb_after']} kB, every 5 s {l['rss_kb_every_5s']}")
 PY
