@@ -679,6 +679,8 @@
     }
     const ev = m.evaluation;
     const evCells = ev && Array.isArray(ev.cells) ? ev.cells : [];
+    const meta = m.metadata && typeof m.metadata === 'object' ? m.metadata : {};
+    const protocol = (ev && ev.protocol) || (meta.evaluation && meta.evaluation.protocol);
     setView(tok, 'Model',
       h('div', { class: 'cols' },
         h('section', { class: 'card' }, h('h3', {}, 'Checkpoint'),
@@ -686,6 +688,9 @@
             h('dt', {}, 'name'), h('dd', {}, m.name), h('dt', {}, 'version'), h('dd', {}, m.version),
             h('dt', {}, 'hash'), h('dd', { class: 'mono' }, m.hash), h('dt', {}, 'path'), h('dd', { class: 'mono' }, m.path || '(none: generated at start-up)'),
             h('dt', {}, 'trained'), h('dd', {}, m.trained ? 'yes' : 'no (random initialisation)'),
+            meta.stage ? [h('dt', {}, 'training stage'), h('dd', {}, meta.stage)] : null,
+            meta.demonstrations && typeof meta.demonstrations === 'object'
+              ? [h('dt', {}, 'demonstrations'), h('dd', {}, Object.entries(meta.demonstrations).map(([k, v]) => `${v} ${k}`).join(', '))] : null,
             m.architecture ? [h('dt', {}, 'architecture'), h('dd', {}, Object.entries(m.architecture).map(([k, v]) => `${k} ${typeof v === 'object' ? JSON.stringify(v) : v}`).join(', '))] : null,
             h('dt', {}, 'cameras'), h('dd', {}, m.cameras.map((c) => `${c.name} ${c.width}×${c.height}×${c.channels}`).join(', ')),
             h('dt', {}, 'state'), h('dd', {}, `${m.state.dim}: ${m.state.names.join(', ')}`),
@@ -696,7 +701,7 @@
             h('dt', {}, 'batching'), h('dd', {}, m.batching.enabled ? `on, up to ${m.batching.max_batch}, wait ≤ ${m.batching.max_wait_us} µs, ${m.batching.workers} workers` : `off, ${m.batching.workers} workers`))),
         h('section', { class: 'card' }, h('h3', {}, 'Evaluation summary'),
           ev ? h('div', {},
-            ev.protocol ? h('p', {}, ev.protocol) : null,
+            protocol ? h('p', {}, protocol) : null,
             typeof ev.success_rate === 'number' ? h('p', {}, h('strong', {}, pct(ev.success_rate)), ` success (${ev.successes ?? '?'}/${ev.episodes ?? '?'} episodes)`) : null,
             evCells.length ? h('table', { id: 'model-eval' }, h('thead', {}, h('tr', {}, ['task', 'ρ', 'success', '95% interval', 'n/N'].map((t) => h('th', { scope: 'col' }, t)))),
               h('tbody', {}, evCells.map((c) => h('tr', {}, h('th', { scope: 'row' }, c.task), h('td', { class: 'num' }, c.keep_ratio ?? '—'),
