@@ -1,0 +1,189 @@
+// `sieve reproduce --quick|--full --out REPORT_DIR`: regenerates every table and plot of the
+// learning evidence into one folder, by running the other subcommands of this binary in
+// order: demonstrations -> BC (+ expert relabelling) -> GRPO with replay / full-token /
+// mismatched-budget updates and fixed budgets -> multi-objective stage II (FiLM, concat,
+// no BC, no warm-up) -> evaluation grids -> plots -> report.md. Each step writes a marker
+// when it finishes; a rerun skips finished steps and resumes an interrupted training run from
+// its checkpoint, so --full may span several sessions. --quick runs every step at toy size
+// (a smoke test of the whole pipeline, minutes); its figures mean nothing.
+#include <spdlog/spdlog.h>
+#include <unistd.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+
+#include "app/cli.h"
+#include "common/files.h"
+#include "common/paths.h"
+
+namespace sieve::app {
+namespace {
+
+struct ReproduceArgs {
+  bool quick = false, full = false;
+  std::string out = "report";
+  int workers = 2;
+};
+
+std::string self_exe() {
+  char buf[4096];
+  ssize_t n = readlink("/proc/self/exe", buf, sizeof buf - 1);
+  if (n <= 0) throw std::runtime_error("cannot locate the sieve binary (/proc/self/exe)");
+  buf[n] = 0;
+  return buf;
+}
+
+std::string quote(const std::string& s) {
+  std::string q = "'";
+  for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
+  return q + "'";
+}
+
+class Pipeline {
+ public:
+  Pipeline(std::string dir, bool quick) : dir_(std::move(dir)), quick_(quick), exe_(self_exe()) {
+    make_dirs(dir_ + "/steps");
+    make_dirs(dir_ + "/configs");
+    make_dirs(dir_ + "/tables");
+    make_dirs(dir_ + "/plots");
+  }
+  // Runs `sieve <args>` unless step `name` finished before. The step's output goes to
+  // steps/<name>.log.
+  void step(const std::string& name, const std::vector<std::string>& args) {
+    std::string marker = dir_ + "/steps/" + name + ".done";
+    if (std::filesystem::exists(marker)) {
+      std::printf("[skip] %s (done)\n", name.c_str());
+      return;
+    }
+    std::string cmd = quote(exe_);
+    for (const auto& a : args) cmd += " " + quote(a);
+    std::string log = dir_ + "/steps/" + name + ".log";
+    std::printf("[run ] %s\n", name.c_str());
+    std::fflush(stdout);
+    int rc = std::system((cmd + " >> " + quote(log) + " 2>&1").c_str());
+    if (rc != 0)
+      throw std::runtime_error("step '" + name + "' failed (exit " + std::to_string(rc) + "); see " + log +
+                               " — fix and rerun to resume");
+    write_file_atomic(marker, cmd + "\n");
+  }
+  // A config file derived from a default one with overrides, written into configs/.
+  std::string config(const std::string& name, const std::string& base, const nlohmann::json& over) {
+    nlohmann::json j = nlohmann::json::parse(read_file(sieve_path(base)));
+    for (auto it = over.begin(); it != over.end(); ++it) j[it.key()] = it.value();
+    std::string path = dir_ + "/configs/" + name + ".json";
+    write_file_atomic(path, j.dump(2) + "\n");
+    return path;
+  }
+  const std::string& dir() const { return dir_; }
+  bool quick() const { return quick_; }
+
+ private:
+  std::string dir_;
+  bool quick_;
+  std::string exe_;
+};
+
+int run_reproduce(const ReproduceArgs& a) {
+  if (a.quick == a.full) throw UsageError("choose one of --quick (smoke, minutes) or --full (the recipe, hours)");
+  if (a.workers < 1) throw UsageError("--workers must be >= 1");
+  Pipeline p(a.out, a.quick);
+  const bool q = a.quick;
+  const std::string R = p.dir(), W = std::to_string(a.workers);
+  auto sz = [q](long quick, long full) { return std::to_string(q ? quick : full); };
+  std::printf("sieve reproduce %s into %s\n", q ? "--quick" : "--full", R.c_str());
+
+  // 1. Demonstrations, preference-labelled styles, training randomisation.
+  p.step("demos", {"demos", "--suite", "all", "--episodes", sz(2, 100), "--seed", "100000", "--styles", "--randomize",
+                   "--workers", W, "--out", R + "/data/demos"});
+  // 2. Stage I: BC across keep ratios, then expert relabelling rounds.
+  auto bc = p.config("bc", "configs/bc_default.json",
+                     {{"demos", R + "/data/demos"}, {"steps", q ? 60 : 16000}, {"eval_episodes", 0}, {"workers", a.workers}});
+  p.step("bc", {"train", "bc", "--config", bc, "--out", R + "/runs/bc", "--quiet"});
+  auto dg = p.config("dagger", "configs/bc_dagger.json",
+                     {{"demos", R + "/data/demos"}, {"init", R + "/runs/bc/final.ckpt"}, {"eval_episodes", 0},
+                      {"workers", a.workers},
+                      {"dagger", {{"rounds", q ? 1 : 4}, {"episodes_per_task", q ? 1 : 12},
+                                  {"steps_per_round", q ? 30 : 2500}, {"beta", 0.3}, {"seed", 3000000}}}});
+  p.step("dagger", {"train", "bc", "--config", dg, "--out", R + "/runs/dagger", "--quiet"});
+  const std::string stage1 = R + "/runs/dagger/final.ckpt";
+
+  // 3. Pruning-aware GRPO: replay vs full-token vs mismatched-budget updates (PARL-VLA Fig. 3),
+  // spectrum curriculum vs fixed budgets 0.3 / 0.4 (Table 3).
+  nlohmann::json go = {{"init", stage1}, {"workers", a.workers}};
+  if (q) go.update({{"iterations", 2}, {"groups_per_iter", 2}, {"group_size", 2}, {"minibatch", 16}});
+  auto grpo = p.config("grpo", "configs/grpo_default.json", go);
+  for (std::string mode : {"replay", "full_tokens", "mismatch"})
+    p.step("grpo_" + mode, {"train", "grpo", "--config", grpo, "--update", mode, "--out", R + "/runs/grpo_" + mode, "--quiet"});
+  for (std::string k : {"0.3", "0.4"})
+    p.step("grpo_fixed_" + k, {"train", "grpo", "--config", grpo, "--fixed-keep", k, "--out", R + "/runs/grpo_fixed_" + k, "--quiet"});
+
+  // 4. Multi-objective stage II on the stage-I backbone: FiLM, concat, no BC, no warm-up.
+  nlohmann::json mo = {{"init", stage1}, {"workers", a.workers}};
+  if (q) mo.update({{"iterations", 2}, {"episodes_per_iter", 4}, {"updates_per_iter", 20}, {"batch", 32},
+                    {"warmup_updates", 20}, {"eval_episodes", 1}, {"tasks", {"drawer-close", "button-press"}}});
+  auto morl = p.config("morl", "configs/morl_default.json", mo);
+  p.step("morl_film", {"train", "morl", "--config", morl, "--out", R + "/runs/morl_film", "--quiet"});
+  p.step("morl_concat", {"train", "morl", "--config", morl, "--head", "concat", "--out", R + "/runs/morl_concat", "--quiet"});
+  p.step("morl_gpi", {"train", "morl", "--config", morl, "--variant", "gpi", "--out", R + "/runs/morl_gpi", "--quiet"});
+  p.step("morl_no_bc", {"train", "morl", "--config", morl, "--no-bc", "--out", R + "/runs/morl_no_bc", "--quiet"});
+  p.step("morl_no_warmup", {"train", "morl", "--config", morl, "--no-warmup", "--out", R + "/runs/morl_no_warmup", "--quiet"});
+
+  // 5. Evaluation grids (seeds 1000000.., held out from every training seed).
+  const std::string suite = q ? "drawer-close" : "all", T = R + "/tables/";
+  auto eval = [&](const std::string& name, const std::string& model, std::vector<std::string> extra) {
+    std::vector<std::string> args{"eval", "--model", model, "--suite", suite, "--episodes", sz(1, 50), "--workers", W,
+                                  "--json", T + name + ".json"};
+    args.insert(args.end(), extra.begin(), extra.end());
+    p.step("eval_" + name, args);
+  };
+  const std::string grpo_final = R + "/runs/grpo_replay/final.ckpt";
+  eval("stage1", stage1, {"--keep", "0.5"});
+  eval("spectrum_replay", grpo_final, {"--keep", "0.3,0.4,0.5"});
+  eval("fixed_0.3", R + "/runs/grpo_fixed_0.3/final.ckpt", {"--keep", "0.3,0.4,0.5"});
+  eval("fixed_0.4", R + "/runs/grpo_fixed_0.4/final.ckpt", {"--keep", "0.3,0.4,0.5"});
+  eval("update_full_tokens", R + "/runs/grpo_full_tokens/final.ckpt", {"--keep", "0.5"});
+  eval("update_mismatch", R + "/runs/grpo_mismatch/final.ckpt", {"--keep", "0.5"});
+  const std::string perturb = "none;light:3;background:3;layout:3";
+  eval("robust_pruned", grpo_final, {"--keep", "0.5", "--perturb", perturb});
+  eval("robust_full_tokens", grpo_final, {"--keep", "1.0", "--perturb", perturb});
+  eval("robust_fastv", grpo_final, {"--keep", "0.5", "--ranking", "fastv", "--perturb", perturb});
+  const std::string words = "precisely;carefully;balanced;swiftly;rapidly";
+  for (std::string m : {"film", "concat", "gpi", "no_bc", "no_warmup"})
+    eval("preference_" + m, R + "/runs/morl_" + m + "/final.ckpt", {"--keep", "0.5", "--preference", words});
+  eval("preference_stage1", stage1, {"--keep", "0.5", "--preference", words});
+
+  // 6. Training curves.
+  p.step("plot_kl", {"plot", "--metric", "approx_kl", "--title", "approximate KL per iteration", "--out",
+                     R + "/plots/grpo_kl.png", R + "/runs/grpo_replay", R + "/runs/grpo_full_tokens",
+                     R + "/runs/grpo_mismatch"});
+  p.step("plot_morl", {"plot", "--metric", "rollout_success", "--title", "stage II rollout success", "--out",
+                       R + "/plots/morl_success.png", R + "/runs/morl_film", R + "/runs/morl_concat", R + "/runs/morl_gpi",
+                       R + "/runs/morl_no_bc", R + "/runs/morl_no_warmup"});
+
+  // 7. The report: every table in one file.
+  std::string md = std::string("# Sieve learning report (") + (q ? "--quick: toy sizes, figures meaningless" : "--full") +
+                   ")\n\nEvery table below was written by `sieve eval` in this run; configs are in `configs/`, "
+                   "training logs in `runs/*/metrics.jsonl`, plots in `plots/`.\n";
+  std::vector<std::string> names;
+  for (const auto& e : std::filesystem::directory_iterator(R + "/tables"))
+    if (e.path().extension() == ".md") names.push_back(e.path().stem().string());
+  std::sort(names.begin(), names.end());
+  for (const auto& n : names) md += "\n## " + n + "\n\n" + read_file(T + n + ".md");
+  write_file_atomic(R + "/report.md", md);
+  std::printf("wrote %s/report.md (%zu tables)\n", R.c_str(), names.size());
+  return 0;
+}
+
+CommandRegistrar reproduce_reg("reproduce", [](CLI::App& root) -> CommandFn {
+  auto a = std::make_shared<ReproduceArgs>();
+  auto* s = root.add_subcommand("reproduce", "regenerate every learning table and plot into a report folder (resumable)");
+  s->add_flag("--quick", a->quick, "every step at toy size: a smoke test of the pipeline (minutes)");
+  s->add_flag("--full", a->full, "the full recipe (hours; rerun to resume)");
+  s->add_option("--out", a->out, "report folder")->capture_default_str();
+  s->add_option("--workers", a->workers, "worker threads for rollouts and evaluation")->capture_default_str();
+  return [a] { return run_reproduce(*a); };
+});
+
+}  // namespace
+}  // namespace sieve::app
