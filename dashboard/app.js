@@ -34,9 +34,13 @@
   // ---------- errors ----------
   function showError(err, where) {
     const box = $('#errors');
-    const text = err instanceof ApiError ? `${err.status} ${err.type}: ${err.message}` : String(err && err.message || err);
-    const item = h('div', { class: 'error' },
-      h('span', { class: 'msg' }, (where ? where + ' — ' : '') + text),
+    const text = (where ? where + ' — ' : '') +
+      (err instanceof ApiError ? `${err.status} ${err.type}: ${err.message}` : String(err && err.message || err));
+    // A poll that keeps failing shows its error once, with a count.
+    const same = [...box.children].find((c) => c.dataset.text === text);
+    if (same) { same.dataset.count = String(Number(same.dataset.count) + 1); same.querySelector('.count').textContent = ` (×${same.dataset.count})`; return; }
+    const item = h('div', { class: 'error', 'data-text': text, 'data-count': '1' },
+      h('span', { class: 'msg' }, text, h('span', { class: 'count' })),
       h('button', { type: 'button', onclick: () => item.remove(), 'aria-label': 'Dismiss this error' }, 'Dismiss'));
     box.appendChild(item);
     while (box.children.length > 5) box.firstChild.remove();
@@ -150,13 +154,13 @@
   }
   function stopPolling() { if (state.timer) clearTimeout(state.timer); state.timer = null; }
   // Re-runs fn every ms while the view of `token` is current and fn answers true.
-  function poll(token, fn, ms) {
+  function poll(token, fn, ms, what) {
     if (token !== state.route) return;
     stopPolling();
     const route = token;
     const tick = async () => {
       if (state.route !== route) return;
-      const again = await fn().catch((e) => { showError(e, 'refresh'); return true; });
+      const again = await fn().catch((e) => { showError(e, what); return true; });
       if (again && state.route === route) state.timer = setTimeout(tick, ms);
     };
     state.timer = setTimeout(tick, ms);
@@ -180,13 +184,14 @@
       return true;
     };
     await refresh().catch((e) => { listBox.replaceChildren(h('p', { class: 'inline-error' }, e.message)); showError(e, 'GET /v1/evaluations'); });
-    poll(tok, refresh, 2000);
+    poll(tok, refresh, 2000, 'GET /v1/evaluations');
   }
 
   function statusBadge(s, id) { return h('span', { class: 'status ' + s, id }, s); }
   function progressCell(job) {
     const p = job.progress || { done: 0, total: 0 };
-    const eta = p.eta_s !== null && p.eta_s !== undefined && job.status === 'running' ? ` · ETA ${Math.round(p.eta_s)} s` : '';
+    const s = Math.round(p.eta_s);
+    const eta = typeof p.eta_s === 'number' && job.status === 'running' ? ` · ETA ${s >= 90 ? `${Math.floor(s / 60)} min ${s % 60} s` : `${s} s`}` : '';
     return [h('progress', { max: Math.max(1, p.total), value: p.done, 'aria-label': `${p.done} of ${p.total} episodes` }),
             ` ${p.done}/${p.total}${eta}`];
   }
@@ -365,7 +370,7 @@
       }
       return live;
     };
-    try { if (await refresh()) poll(tok, refresh, 1500); } catch (e) {
+    try { if (await refresh()) poll(tok, refresh, 1500, 'GET ' + path); } catch (e) {
       head.replaceChildren(h('p', { class: 'inline-error' }, e.message));
       showError(e, 'GET ' + path);
     }
