@@ -1,6 +1,7 @@
 // Inference engine: model loading, bounded queue, dynamic batching; see engine.h.
 #include "server/engine.h"
 
+#include <omp.h>
 #include <openssl/evp.h>
 #include <sys/resource.h>
 #include <sys/syscall.h>
@@ -103,8 +104,14 @@ void Engine::start() {
   // pool competing with the worker's for the cores.
   std::promise<void> calibrated;
   auto done = calibrated.get_future();
+  // The workers share the cores: each splits its batch over cores / workers OpenMP threads.
+  // Two workers with two threads each oversubscribe 2 cores, and a thread that waits for a
+  // core stalls its whole batch at the next barrier (measured on the loaded 2-core machine,
+  // 16 clients, 2 workers: 1878 req/s with two threads each, 2498 with one).
+  const int omp_threads = std::max(1, omp_get_max_threads() / opt_.workers);
   for (int i = 0; i < opt_.workers; ++i)
-    workers_.emplace_back([this, i, &calibrated] {
+    workers_.emplace_back([this, i, &calibrated, omp_threads] {
+      omp_set_num_threads(omp_threads);
       if (i == 0) {
         try {
           calibrate();
