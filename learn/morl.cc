@@ -188,7 +188,7 @@ EpisodeOut run_episode(const Policy& pol, const policy::Tokenizer& tok, sim::Env
 MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
   check_keys(j, {"stage", "init", "tasks", "variant", "head", "bc_reg", "warmup", "iterations", "episodes_per_iter",
                  "updates_per_iter", "batch", "gamma", "tau", "alpha", "lr_actor", "lr_critic", "warmup_updates",
-                 "warmup_actor_every", "policy_delay", "bc_start", "bc_end", "keep_ratio", "exec_steps", "buffer",
+                 "warmup_actor_every", "policy_delay", "bc_start", "bc_end", "keep_ratio", "init_log_std", "exec_steps", "buffer",
                  "critic_hidden", "workers", "eval_episodes", "seed"},
              "morl config");
   MorlConfig c;
@@ -197,7 +197,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     GET(init); GET(tasks); GET(variant); GET(head); GET(bc_reg); GET(warmup); GET(iterations);
     GET(episodes_per_iter); GET(updates_per_iter); GET(batch); GET(gamma); GET(tau); GET(alpha);
     GET(lr_actor); GET(lr_critic); GET(warmup_updates); GET(warmup_actor_every); GET(policy_delay);
-    GET(bc_start); GET(bc_end); GET(keep_ratio); GET(exec_steps); GET(buffer); GET(critic_hidden);
+    GET(bc_start); GET(bc_end); GET(keep_ratio); GET(init_log_std); GET(exec_steps); GET(buffer); GET(critic_hidden);
     GET(workers); GET(eval_episodes); GET(seed);
 #undef GET
   } catch (const nlohmann::json::exception& e) {
@@ -222,7 +222,7 @@ nlohmann::json MorlConfig::to_json() const {
           {"episodes_per_iter", episodes_per_iter}, {"updates_per_iter", updates_per_iter}, {"batch", batch},
           {"gamma", gamma}, {"tau", tau}, {"alpha", alpha}, {"lr_actor", lr_actor}, {"lr_critic", lr_critic},
           {"warmup_updates", warmup_updates}, {"warmup_actor_every", warmup_actor_every},
-          {"policy_delay", policy_delay}, {"bc_start", bc_start}, {"bc_end", bc_end}, {"keep_ratio", keep_ratio},
+          {"policy_delay", policy_delay}, {"bc_start", bc_start}, {"bc_end", bc_end}, {"keep_ratio", keep_ratio}, {"init_log_std", init_log_std},
           {"exec_steps", exec_steps}, {"buffer", buffer}, {"critic_hidden", critic_hidden}, {"workers", workers},
           {"eval_episodes", eval_episodes}, {"seed", seed}};
 }
@@ -310,6 +310,8 @@ std::string train_morl(const MorlConfig& cfg_in, const std::string& run_dir, boo
 
   Replay rb(zd, n, cfg.buffer);
   const size_t ls = pol.params().find("head.log_std")->offset;
+  if (start == 0)
+    for (int k = 0; k < HA; ++k) pol.params().data()[ls + k] = static_cast<float>(cfg.init_log_std);
   const long total_updates = cfg.iterations * static_cast<long>(cfg.updates_per_iter);
   Progress bar("morl", cfg.iterations - start, quiet);
   policy::Rng urng(mix(cfg.seed, 99 + start));

@@ -44,6 +44,7 @@ struct MorlConfig {
   int policy_delay = 2;
   double bc_start = 1.0, bc_end = 0.1;
   double keep_ratio = 0.5;
+  double init_log_std = -1.6;      // exploration noise of the head at the start (stage I never trains it)
   int exec_steps = 2;
   long buffer = 200000;
   int critic_hidden = 256;

@@ -173,6 +173,7 @@ double max_diff(const policy::Policy& a, const policy::Policy& b, bool head) {
   for (size_t i = 0; i < pa.slices().size(); ++i) {
     const auto& s = pa.slice(i);
     if ((s.name.rfind(policy::Policy::kHeadPrefix, 0) == 0) != head) continue;
+    if (s.name == "head.log_std") continue;  // set from the config at the start of stage II
     for (size_t k = 0; k < s.size; ++k)
       mx = std::max(mx, static_cast<double>(std::fabs(pa.data()[s.offset + k] - pb.data()[s.offset + k])));
   }
