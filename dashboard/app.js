@@ -497,7 +497,7 @@
       const videoCell = h('td', {});
       if (e.video) {
         const src = `${path}/episodes/${e.n}/video`;
-        const v = h('video', { controls: true, preload: 'metadata', muted: true, 'data-route': src, 'aria-label': `episode ${e.n} video, front and wrist views` });
+        const v = h('video', { controls: true, preload: 'auto', muted: true, 'data-route': src, 'aria-label': `episode ${e.n} video, front and wrist views` });
         authedUrl(src).then((u) => { v.appendChild(h('source', { src: u, type: 'video/webm' })); v.load(); })
           .catch((err) => { videoCell.appendChild(h('span', { class: 'inline-error' }, err.message)); showError(err, 'video ' + e.n); });
         videoCell.appendChild(v);

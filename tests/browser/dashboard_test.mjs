@@ -183,9 +183,9 @@ const route = await page.locator('#episodes video').first().getAttribute('data-r
 check(src.startsWith('blob:') && /\/episodes\/\d+\/video$/.test(route), 'a video element has a source (fetched with the key)', `${route} -> ${src}`);
 const videos = await page.locator('#episodes video').count();
 check(videos === TASKS.length * PREFS.length, 'one video per cell (videos 1)', videos);
-const decoded = await page.waitForFunction(() => { const v = document.querySelector('#episodes video'); return v && v.readyState >= 1 && v.videoWidth > 0 ? [v.videoWidth, v.videoHeight, v.duration] : null; },
+const decoded = await page.waitForFunction(() => { const v = document.querySelector('#episodes video'); return v && v.readyState >= 2 && v.videoWidth > 0 ? [v.videoWidth, v.videoHeight, v.duration] : null; },
                                            null, { timeout: 15000 }).then((hnd) => hnd.jsonValue()).catch(() => null);
-check(decoded !== null, 'Chromium decodes the episode video', JSON.stringify(decoded));
+check(decoded !== null, 'Chromium decodes the episode video (a first frame is ready)', JSON.stringify(decoded));
 if (decoded) console.log(`video ${decoded[0]}x${decoded[1]}, ${Number(decoded[2]).toFixed(2)} s`);
 const csv = await page.locator('#csv-link').getAttribute('href');
 const csvRes = await fetch(base + csv, { headers: auth });
