@@ -98,7 +98,10 @@ const pageErrors = [];
 page.on('pageerror', (e) => pageErrors.push(String(e)));
 // Chromium logs every 4xx answer as "Failed to load resource"; the test provokes some on purpose.
 page.on('console', (m) => { if (m.type() === 'error' && !m.text().startsWith('Failed to load resource')) pageErrors.push('console: ' + m.text()); });
+// Each screenshot also checks that the view fits the 1280-pixel width (no sideways scroll).
 const shot = async (name) => {
+  const [sw, iw] = await page.evaluate(() => [document.documentElement.scrollWidth, window.innerWidth]);
+  check(sw <= iw, `the ${name} view fits 1280 px without sideways scrolling`, `${sw} > ${iw}`);
   const file = join(artifacts, `dashboard-${name}.png`);
   await page.screenshot({ path: file, fullPage: true });
   console.log('screenshot ' + file);
