@@ -81,7 +81,7 @@ for k in ("1.0", "0.5", "0.45"):
     print("    in-process p50 ms: " + ", ".join(f"{n} {st[n]['p50_ms']:.3f}" for n in ("json_parse", "parse_decode", "parse_decode_raw", "make_input", "forward", "respond")) +
           f"; engine hand-off {ip['engine_handoff']['p50_ms']:.3f}")
     b = ip["batching"]
-    print(f"    batch of {b['batch']}: {b['per_item_forward']['p50_ms']:.3f} ms per item vs B=1 {b['b1_forward']['p50_ms']:.3f} ms: in-process gain {b['gain_p50']:.2f}x")
+    print(f"    batch of {b['batch']}: {b['per_item_forward']['p50_ms']:.3f} ms per item vs B=1 {b['b1_forward']['p50_ms']:.3f} ms: in-process gain {b['gain_p50']:.2f}x wall, {b['cpu_gain_p50']:.2f}x CPU time ({b['per_item_cpu']['p50_ms']:.3f} vs {b['b1_cpu']['p50_ms']:.3f} ms)")
 for k in ("0.5", "1.0"):
     on, off = j[f"throughput_on_keep_{k}"], j[f"throughput_off_keep_{k}"]
     r_on, r_off = on["act_per_second"], off["act_per_second"]
@@ -89,7 +89,7 @@ for k in ("0.5", "1.0"):
 w2 = j["throughput_off_2workers_keep_0.5"]
 print(f"16 clients keep 0.5, batching off, 2 workers: {w2['act_per_second']:.1f} req/s (p50 {w2['act']['p50_ms']:.1f} ms)")
 b = j["inprocess_1thread_keep_0.5"]["batching"]
-print(f"in-process, one thread, keep 0.5: batch of {b['batch']} {b['per_item_forward']['p50_ms']:.3f} ms per item vs B=1 {b['b1_forward']['p50_ms']:.3f} ms: gain {b['gain_p50']:.2f}x")
+print(f"in-process, one thread, keep 0.5: batch of {b['batch']} {b['per_item_forward']['p50_ms']:.3f} ms per item vs B=1 {b['b1_forward']['p50_ms']:.3f} ms: gain {b['gain_p50']:.2f}x wall, {b['cpu_gain_p50']:.2f}x CPU time ({b['per_item_cpu']['p50_ms']:.3f} vs {b['b1_cpu']['p50_ms']:.3f} ms)")
 l = j["load_64"]
 print(f"64 conn load: act {l['act']['n']} (p50 {l['act'].get('p50_ms',0):.1f} ms), health p99 {l['health'].get('p99_ms',0):.2f} ms, 5xx {l['server_5xx']}, conn errors {l['connection_errors']}, statuses {l['statuses']}, RSS {l['rss_kb_before']} -> {l['rss_kb_after']} kB, every 5 s {l['rss_kb_every_5s']}")
 PY

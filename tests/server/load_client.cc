@@ -11,6 +11,7 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <ctime>
 #include <cstdio>
 #include <fstream>
 #include <mutex>
@@ -153,20 +154,35 @@ int main(int argc, char** argv) {
     for (auto& [k, v] : st) stages[k] = summary(v);
     // Batch ceiling: the same input B times as one execution, per item against B = 1.
     std::vector<InferInput> many(static_cast<size_t>(std::max(1, batch)), in);
-    std::vector<double> b1, bb;
+    // Wall clock and process CPU time: on a shared machine a long batched forward is
+    // preempted far more often than a short B = 1 one, which biases wall-clock medians
+    // against batching; CPU time does not count the time spent waiting for a core.
+    auto cpu_ms = [] {
+      timespec ts;
+      clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+      return ts.tv_sec * 1e3 + ts.tv_nsec / 1e6;
+    };
+    std::vector<double> b1, bb, c1, cb;
     const int reps = std::max(20, n / 4);
     for (int i = 0; i < reps + 3; ++i) {
+      double u0 = cpu_ms();
       auto t0 = Clock::now();
       engine.run_direct(in);
       auto t1 = Clock::now();
+      double u1 = cpu_ms();
       engine.run_direct(many);
       auto t2 = Clock::now();
+      double u2 = cpu_ms();
       if (i < 3) continue;
       b1.push_back(ms(t0, t1));
       bb.push_back(ms(t1, t2) / static_cast<double>(many.size()));
+      c1.push_back(u1 - u0);
+      cb.push_back((u2 - u1) / static_cast<double>(many.size()));
     }
-    json bj = {{"batch", many.size()}, {"b1_forward", summary(b1)}, {"per_item_forward", summary(bb)}};
+    json bj = {{"batch", many.size()}, {"b1_forward", summary(b1)}, {"per_item_forward", summary(bb)},
+               {"b1_cpu", summary(c1)}, {"per_item_cpu", summary(cb)}};
     bj["gain_p50"] = bj["b1_forward"]["p50_ms"].get<double>() / bj["per_item_forward"]["p50_ms"].get<double>();
+    bj["cpu_gain_p50"] = bj["b1_cpu"]["p50_ms"].get<double>() / bj["per_item_cpu"]["p50_ms"].get<double>();
     // The queue and worker hand-off: submit + wait against the forward the worker measured.
     engine.start();
     std::vector<double> rt, handoff;
