@@ -9,6 +9,7 @@
 #include <cmath>
 #include <cstdio>
 #include <ctime>
+#include <filesystem>
 #include <random>
 #include <sstream>
 
@@ -446,6 +447,10 @@ void JobRunner::run_job(const JobRecord& job) {
     learn::RecorderFactory record;
     if (spec.videos > 0 && !opt_.video_dir.empty()) {
       make_dirs(dir);
+      // A process killed while encoding leaves its temporary file; the episode runs again.
+      std::error_code ec;
+      for (const auto& f : std::filesystem::directory_iterator(dir, ec))
+        if (f.path().filename().string().find(".tmp.") != std::string::npos) std::filesystem::remove(f.path(), ec);
       const auto& cfg = engine->model().policy.config();
       VideoOptions vo;
       vo.size = opt_.video_size - opt_.video_size % cfg.patches_per_side();

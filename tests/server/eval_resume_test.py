@@ -145,6 +145,9 @@ def main():
             status, ctype, body = call(base, "GET", f"/v1/evaluations/{jid}/episodes/{e['n']}/video")
             check(status == 200 and ctype == "video/webm" and body[:4] == b"\x1a\x45\xdf\xa3" and b"V_VP8" in body,
                   f"video {e['n']}: {status} {ctype} {len(body)} bytes")
+        vdir = os.path.join(data, "videos", jid)
+        left = [f for f in os.listdir(vdir) if ".tmp." in f]
+        check(not left, "temporary video files left behind: " + str(left))
         print(f"resumed: {len(eps)} episodes, {len(videos)} videos", flush=True)
     finally:
         proc.send_signal(signal.SIGTERM)
