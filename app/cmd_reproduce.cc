@@ -106,7 +106,9 @@ int run_reproduce(const ReproduceArgs& a) {
                       {"dagger", {{"rounds", q ? 1 : 4}, {"episodes_per_task", q ? 1 : 12},
                                   {"steps_per_round", q ? 30 : 2500}, {"beta", 0.3}, {"seed", 3000000}}}});
   p.step("dagger", {"train", "bc", "--config", dg, "--out", R + "/runs/dagger", "--quiet"});
-  const std::string stage1 = R + "/runs/dagger/final.ckpt";
+  // The stage-I policy every later stage starts from is plain BC: on this benchmark the
+  // relabelling rounds made the policy worse (docs/learning.md), so they are an ablation.
+  const std::string stage1 = R + "/runs/bc/final.ckpt";
 
   // 3. Pruning-aware GRPO: replay vs full-token vs mismatched-budget updates (PARL-VLA Fig. 3),
   // spectrum curriculum vs fixed budgets 0.3 / 0.4 (Table 3).
@@ -139,6 +141,7 @@ int run_reproduce(const ReproduceArgs& a) {
   };
   const std::string grpo_final = R + "/runs/grpo_replay/final.ckpt";
   eval("stage1", stage1, {"--keep", "0.5"});
+  eval("stage1_dagger", R + "/runs/dagger/final.ckpt", {"--keep", "0.5"});
   eval("spectrum_replay", grpo_final, {"--keep", "0.3,0.4,0.5"});
   eval("fixed_0.3", R + "/runs/grpo_fixed_0.3/final.ckpt", {"--keep", "0.3,0.4,0.5"});
   eval("fixed_0.4", R + "/runs/grpo_fixed_0.4/final.ckpt", {"--keep", "0.3,0.4,0.5"});
