@@ -104,11 +104,14 @@ void Engine::start() {
   // pool competing with the worker's for the cores.
   std::promise<void> calibrated;
   auto done = calibrated.get_future();
-  // The workers share the cores: each splits its batch over cores / workers OpenMP threads.
-  // Two workers with two threads each oversubscribe 2 cores, and a thread that waits for a
-  // core stalls its whole batch at the next barrier (measured on the loaded 2-core machine,
-  // 16 clients, 2 workers: 1878 req/s with two threads each, 2498 with one).
-  const int omp_threads = std::max(1, omp_get_max_threads() / opt_.workers);
+  // OpenMP threads one batch is split over (batch_threads; 0: cores / workers). A split
+  // batch waits at its barrier for the slowest thread, and a thread that waits for a core
+  // stalls the whole batch (measured on the loaded 2-core machine, 16 clients: 1 worker
+  // splitting over 2 threads 280-373 req/s at keep 1.0, unsplit 598-678; 2 workers with two
+  // threads each 1878 req/s at keep 0.5, with one 2498).
+  const int omp_threads = opt_.batch_threads > 0
+                              ? opt_.batch_threads
+                              : std::max(1, omp_get_max_threads() / opt_.workers);
   for (int i = 0; i < opt_.workers; ++i)
     workers_.emplace_back([this, i, &calibrated, omp_threads] {
       omp_set_num_threads(omp_threads);

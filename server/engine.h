@@ -47,8 +47,9 @@ ModelBundle random_model(const policy::PolicyConfig& cfg, uint64_t seed,
 std::string sha256_hex(const std::string& bytes);
 
 struct EngineOptions {
-  int workers = 1;            // inference threads; each splits a batch over
-                              // OpenMP's thread count / workers threads
+  int workers = 1;            // inference threads (the way to use several cores)
+  int batch_threads = 1;      // OpenMP threads one batch is split over (0: cores / workers);
+                              // 1 by default: split batches stall on a shared machine
   int max_batch = 16;         // requests per model execution
   int max_wait_us = 2000;     // longest wait for more requests while another worker's forward
                               // runs and requests are being decoded (capped at the measured

@@ -4,7 +4,8 @@
 # MODEL=CKPT benchmarks that checkpoint; otherwise an untrained policy of the default size.
 #   1. HTTP /v1/act latency (1 client) at keep 1.0 / 0.5 / 0.45 vs the in-process forward of the same input
 #      (decoded, same k), with the in-process cost of each stage (parse + PNG decode, validation,
-#      forward, answer) and the batching ceiling (forward of 16 copies per item vs B = 1)
+#      forward, answer) and the batching ceiling (forward of 16 copies per item vs B = 1, on one
+#      thread as the server's workers run it)
 #   2. throughput at 16 concurrent clients, dynamic batching on vs off
 #   3. 64 connections x 60 s of mixed act + health: 5xx, health p99, RSS before/after
 # SERVE_ARGS are added to every `sieve serve` (e.g. "--workers 2").
@@ -37,7 +38,8 @@ for k in 1.0 0.5 0.45; do
   echo "== keep $k: HTTP, 1 client" >&2
   "$LOAD" --port "$PORT" --clients 1 --seconds 8 --health 0 --keep "$k" > "$TMP/h.json" || true
   echo "== keep $k: in-process forward" >&2
-  "$LOAD" --inprocess "$TMP/m.ckpt" --keep "$k" --n 400 > "$TMP/i.json"
+  # One OpenMP thread, as the server's workers run a batch (EngineOptions::batch_threads).
+  OMP_NUM_THREADS=1 "$LOAD" --inprocess "$TMP/m.ckpt" --keep "$k" --n 400 > "$TMP/i.json"
   printf '"http_keep_%s": %s,\n"inprocess_keep_%s": %s,\n' "$k" "$(cat "$TMP/h.json")" "$k" "$(cat "$TMP/i.json")" >> "$OUT"
 done
 for k in 0.5 1.0; do
@@ -60,9 +62,6 @@ echo "== 16 clients, keep 0.5, batching off, 2 workers" >&2
 "$LOAD" --port "$PORT" --clients 16 --seconds 10 --health 0 --keep 0.5 > "$TMP/t.json" || true
 printf '"throughput_off_2workers_keep_0.5": %s,\n' "$(cat "$TMP/t.json")" >> "$OUT"
 stop
-echo "== in-process batching ceiling on one core (OMP_NUM_THREADS=1)" >&2
-OMP_NUM_THREADS=1 "$LOAD" --inprocess "$TMP/m.ckpt" --keep 0.5 --n 200 > "$TMP/i.json"
-printf '"inprocess_1thread_keep_0.5": %s,\n' "$(cat "$TMP/i.json")" >> "$OUT"
 start
 echo "== 64 connections, ${LOAD_SECONDS} s, act + health" >&2
 "$LOAD" --port "$PORT" --clients 64 --seconds "$LOAD_SECONDS" --health 0.5 --keep 0.5 --pid "$PID" > "$TMP/l.json" || true
@@ -88,8 +87,6 @@ for k in ("0.5", "1.0"):
     print(f"16 clients keep {k}: batching on {r_on:.1f} req/s (p50 {on['act']['p50_ms']:.1f} ms), off {r_off:.1f} req/s (p50 {off['act']['p50_ms']:.1f} ms), ratio {r_on/r_off:.2f}")
 w2 = j["throughput_off_2workers_keep_0.5"]
 print(f"16 clients keep 0.5, batching off, 2 workers: {w2['act_per_second']:.1f} req/s (p50 {w2['act']['p50_ms']:.1f} ms)")
-b = j["inprocess_1thread_keep_0.5"]["batching"]
-print(f"in-process, one thread, keep 0.5: batch of {b['batch']} {b['per_item_forward']['p50_ms']:.3f} ms per item vs B=1 {b['b1_forward']['p50_ms']:.3f} ms: gain {b['gain_p50']:.2f}x wall, {b['cpu_gain_p50']:.2f}x CPU time ({b['per_item_cpu']['p50_ms']:.3f} vs {b['b1_cpu']['p50_ms']:.3f} ms)")
 l = j["load_64"]
 print(f"64 conn load: act {l['act']['n']} (p50 {l['act'].get('p50_ms',0):.1f} ms), health p99 {l['health'].get('p99_ms',0):.2f} ms, 5xx {l['server_5xx']}, conn errors {l['connection_errors']}, statuses {l['statuses']}, RSS {l['rss_kb_before']} -> {l['rss_kb_after']} kB, every 5 s {l['rss_kb_every_5s']}")
 PY
