@@ -28,6 +28,10 @@ expect_fail "speed" demos --suite goal --episodes 1 --speed 2 --out "$tmp/d"
 expect_fail "size" render --task hammer --size 4000 --out "$tmp/x.png"
 expect_fail "out" render --task hammer
 expect_fail "subcommand" frobnicate
+expect_fail "choose one of --quick" reproduce --out "$tmp/r"
+expect_fail "stage-I checkpoint" train morl --out "$tmp/m"
+expect_fail "variant" train morl --init x.ckpt --variant sac --out "$tmp/m"
+expect_fail "dagger beta" train bc --demos "$tmp" --config <(echo '{"dagger": {"rounds": 1, "beta": 3}}') --out "$tmp/b"
 
 # demos: summary.json in the documented shape, one file per task
 if "$sieve" demos --suite goal --episodes 2 --seed 5 --size 16 --out "$tmp/demos" >"$tmp/log" 2>&1; then
