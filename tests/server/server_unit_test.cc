@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <opencv2/imgcodecs.hpp>
+#include <limits>
 #include <thread>
 
 #include "server/act.h"
@@ -311,6 +312,71 @@ TEST(MakeInput, ValidatesAgainstTheModel) {
   q = r;
   q.images.clear();
   EXPECT_EQ(st(q), 400);
+}
+
+TEST(ActResponse, IsValidJsonThatMatchesTheOutput) {
+  // The answer is written as text without a JSON tree: it must parse, escape hostile
+  // strings, keep every number exact, and agree with the engine's output.
+  auto e = small_engine();
+  const auto& cfg = e->model().policy.config();
+  sieve::lang::PreferenceParser parser;
+  ActRequest r;
+  r.instruction = "open the drawer \"very\" carefully \\ \x01 \xff\xfe end";
+  r.images["front"] = decode_image(png_bytes(64, 64, 3), 1024, "front");
+  r.keep_tokens = 37;
+  r.seed = std::numeric_limits<uint64_t>::max();
+  r.deterministic = false;
+  r.request_id = "id \"quoted\" </script>";
+  Resolved res;
+  InferInput in = make_input(r, *e, parser, 0.5, &res);
+  InferOutput out = e->run_direct(in);
+  Timing t{0.25, 1.5};
+  std::string text = act_response(r, res, out, *e, t);
+  json j = json::parse(text, nullptr, false);
+  ASSERT_FALSE(j.is_discarded()) << text.substr(0, 400);
+  EXPECT_EQ(j["request_id"], r.request_id);
+  EXPECT_EQ(j["seed"].get<uint64_t>(), std::numeric_limits<uint64_t>::max());
+  EXPECT_EQ(j["pruning"]["noise"]["seed"].get<uint64_t>(), std::numeric_limits<uint64_t>::max());
+  EXPECT_EQ(j["instruction"]["task"], res.command.instruction);
+  EXPECT_EQ(j["chunk"], cfg.chunk);
+  EXPECT_EQ(j["action_dim"], cfg.action_dim);
+  ASSERT_EQ(j["actions"].size(), static_cast<size_t>(cfg.chunk));
+  for (int h = 0; h < cfg.chunk; ++h)
+    for (int a = 0; a < cfg.action_dim; ++a)  // shortest round-trip form: exact as float
+      EXPECT_EQ(j["actions"][h][a].get<float>(), out.actions[h * cfg.action_dim + a]);
+  ASSERT_TRUE(j["log_prob"].is_number());
+  EXPECT_DOUBLE_EQ(j["log_prob"].get<double>(), *out.log_prob);
+  EXPECT_EQ(j["pruning"]["k"], 37);
+  EXPECT_EQ(j["pruning"]["kept_indices"].get<std::vector<int>>(), out.kept);
+  ASSERT_EQ(j["pruning"]["scores"].size(), out.scores.size());
+  for (size_t i = 0; i < out.scores.size(); ++i)
+    EXPECT_EQ(j["pruning"]["scores"][i].get<float>(), out.scores[i]);
+  // Per camera: local indices, their count, and a mask grid with exactly those cells set.
+  const int P = cfg.patches_per_view(), side = cfg.patches_per_side();
+  size_t total = 0;
+  for (auto& cam : camera_names(cfg)) {
+    const json& c = j["pruning"]["cameras"][cam];
+    ASSERT_TRUE(c.is_object()) << cam;
+    auto kept = c["kept"].get<std::vector<int>>();
+    EXPECT_EQ(c["kept_count"].get<size_t>(), kept.size());
+    ASSERT_EQ(c["mask"].size(), static_cast<size_t>(side));
+    int ones = 0;
+    for (int y = 0; y < side; ++y)
+      for (int x = 0; x < side; ++x) ones += c["mask"][y][x].get<int>();
+    EXPECT_EQ(ones, static_cast<int>(kept.size()));
+    for (int l : kept) {
+      EXPECT_LT(l, P);
+      EXPECT_EQ(c["mask"][l / side][l % side], 1);
+    }
+    total += kept.size();
+  }
+  EXPECT_EQ(total, out.kept.size());
+  EXPECT_EQ(j["timing_ms"]["decode"], 0.25);
+  EXPECT_EQ(j["timing_ms"]["total"], 1.5);
+  EXPECT_EQ(j["preference"]["source"], "words");
+  EXPECT_EQ(j["preference"]["weights"].size(), 2u);
+  EXPECT_FALSE(j["preference"]["matched"].empty());
+  EXPECT_TRUE(j["warnings"].is_array());
 }
 
 TEST(Engine, BatchesConcurrentRequestsAndMatchesDirect) {
