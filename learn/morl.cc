@@ -369,6 +369,9 @@ std::string train_morl(const MorlConfig& cfg_in, const std::string& run_dir, boo
     double lq = 0, lpi = 0, lbc = 0, qmean = 0;
     int nq = 0, npi = 0;
     if (rb.size >= cfg.batch) {
+      // The update GEMMs are small (batch 128, width 256): one thread each is faster than an
+      // OpenMP team, which stalls at every barrier when the other core is busy.
+      SingleThreadOmp one_thread;
       policy::HeadCache<float> hc, hp;
       policy::CriticCache<float> c1, c2, ct1, ct2;
       const int B = cfg.batch;
