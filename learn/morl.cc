@@ -106,13 +106,6 @@ Batch sample(const Replay& rb, int B, policy::Rng& rng) {
   return b;
 }
 
-// The first n of each row of a (B, stride) matrix.
-std::vector<float> first_cols(const std::vector<float>& m, int B, int stride, int n) {
-  std::vector<float> out(static_cast<size_t>(B) * n);
-  for (int b = 0; b < B; ++b) std::copy_n(m.begin() + b * stride, n, out.begin() + b * n);
-  return out;
-}
-
 struct EpisodeJob {
   std::string task;
   uint64_t seed;
