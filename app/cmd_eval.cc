@@ -26,22 +26,13 @@ struct EvalArgs {
   uint64_t seed = 1000000;
 };
 
-std::vector<std::string> split(const std::string& s, char sep) {
-  std::vector<std::string> out;
-  std::stringstream ss(s);
-  std::string part;
-  while (std::getline(ss, part, sep))
-    if (!part.empty()) out.push_back(part);
-  return out;
-}
-
 int run_eval(const EvalArgs& a) {
   learn::EvalGrid g;
   try {
     g.tasks = sim::resolve_tasks(a.suite);
     g.perturbations = learn::parse_perturbation_list(a.perturb);
     g.keep_ratios.clear();
-    for (const auto& k : split(a.keep, ',')) g.keep_ratios.push_back(std::stod(k));
+    for (const auto& k : learn::split_list(a.keep, ',')) g.keep_ratios.push_back(std::stod(k));
   } catch (const std::invalid_argument& e) {
     throw UsageError(e.what());
   }

@@ -3,6 +3,7 @@
 #include <nlohmann/json.hpp>
 
 #include <cstdio>
+#include <functional>
 
 #include "app/cli.h"
 #include "common/files.h"
@@ -34,25 +35,35 @@ nlohmann::json load_config(const std::string& path) {
   return j;
 }
 
+// A learner's config from JSON; its std::invalid_argument becomes a usage error (exit 2).
+template <typename Config>
+Config parse_config(const nlohmann::json& j) {
+  try {
+    return Config::from_json(j);
+  } catch (const std::invalid_argument& e) {
+    throw UsageError(e.what());
+  }
+}
+
+// Runs a learner and prints where its result went: the final checkpoint, or the resumable
+// last.ckpt when it stopped at --stop-at on purpose.
+int train_and_report(const std::function<std::string()>& train, const std::string& out) {
+  try {
+    std::printf("wrote %s\n", train().c_str());
+  } catch (const learn::TrainingStopped& e) {
+    std::printf("%s (%s/last.ckpt)\n", e.what(), out.c_str());
+  }
+  return 0;
+}
+
 int run_bc(const TrainArgs& a) {
   nlohmann::json j = load_config(a.config);
   if (!a.demos.empty()) j["demos"] = a.demos;
   if (!a.init.empty()) j["init"] = a.init;
   if (a.steps > 0) j["steps"] = a.steps;
-  learn::BcConfig cfg;
-  try {
-    cfg = learn::BcConfig::from_json(j);
-  } catch (const std::invalid_argument& e) {
-    throw UsageError(e.what());
-  }
+  auto cfg = parse_config<learn::BcConfig>(j);
   if (cfg.demos.empty()) throw UsageError("no demonstrations: set \"demos\" in the config or pass --demos DIR");
-  try {
-    std::string path = learn::train_bc(cfg, a.out, a.quiet, a.stop_at);
-    std::printf("wrote %s\n", path.c_str());
-  } catch (const learn::TrainingStopped& e) {
-    std::printf("%s (%s/last.ckpt)\n", e.what(), a.out.c_str());
-  }
-  return 0;
+  return train_and_report([&] { return learn::train_bc(cfg, a.out, a.quiet, a.stop_at); }, a.out);
 }
 
 int run_grpo(const TrainArgs& a) {
@@ -61,19 +72,8 @@ int run_grpo(const TrainArgs& a) {
   if (a.steps > 0) j["iterations"] = a.steps;
   if (!a.update.empty()) j["update"] = a.update;
   if (a.fixed_keep > 0) j["fixed_keep"] = a.fixed_keep;
-  learn::GrpoConfig cfg;
-  try {
-    cfg = learn::GrpoConfig::from_json(j);
-  } catch (const std::invalid_argument& e) {
-    throw UsageError(e.what());
-  }
-  try {
-    std::string path = learn::train_grpo(cfg, a.out, a.quiet, a.stop_at);
-    std::printf("wrote %s\n", path.c_str());
-  } catch (const learn::TrainingStopped& e) {
-    std::printf("%s (%s/last.ckpt)\n", e.what(), a.out.c_str());
-  }
-  return 0;
+  auto cfg = parse_config<learn::GrpoConfig>(j);
+  return train_and_report([&] { return learn::train_grpo(cfg, a.out, a.quiet, a.stop_at); }, a.out);
 }
 
 CommandRegistrar train_grpo_reg("train grpo", [](CLI::App& train) -> CommandFn {
@@ -98,20 +98,9 @@ int run_morl(const TrainArgs& a) {
   if (!a.head.empty()) j["head"] = a.head;
   if (a.no_bc) j["bc_reg"] = false;
   if (a.no_warmup) j["warmup"] = false;
-  learn::MorlConfig cfg;
-  try {
-    cfg = learn::MorlConfig::from_json(j);
-  } catch (const std::invalid_argument& e) {
-    throw UsageError(e.what());
-  }
+  auto cfg = parse_config<learn::MorlConfig>(j);
   if (cfg.init.empty()) throw UsageError("no stage-I checkpoint: set \"init\" in the config or pass --init CKPT");
-  try {
-    std::string path = learn::train_morl(cfg, a.out, a.quiet, a.stop_at);
-    std::printf("wrote %s\n", path.c_str());
-  } catch (const learn::TrainingStopped& e) {
-    std::printf("%s (%s/last.ckpt)\n", e.what(), a.out.c_str());
-  }
-  return 0;
+  return train_and_report([&] { return learn::train_morl(cfg, a.out, a.quiet, a.stop_at); }, a.out);
 }
 
 CommandRegistrar train_morl_reg("train morl", [](CLI::App& train) -> CommandFn {

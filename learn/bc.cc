@@ -125,9 +125,7 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
       eps = sim::read_demo_file(path);
     } else {
       DaggerRound dr;
-      for (const auto& ep : data.episodes)
-        if (std::find(dr.tasks.begin(), dr.tasks.end(), ep.task) == dr.tasks.end()) dr.tasks.push_back(ep.task);
-      std::sort(dr.tasks.begin(), dr.tasks.end());
+      dr.tasks = demo_tasks(data);
       dr.episodes_per_task = cfg.dagger.episodes_per_task;
       dr.beta = cfg.dagger.rounds > 1 ? cfg.dagger.beta * (1.0 - double(r) / (cfg.dagger.rounds - 1)) : cfg.dagger.beta;
       dr.keep_lo = cfg.keep_lo;
@@ -217,17 +215,12 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
                           {"steps", static_cast<long>(data.samples.size()) - demo_steps}};
   if (cfg.eval_episodes > 0) {
     EvalGrid g;
-    for (const auto& ep : data.episodes)
-      if (std::find(g.tasks.begin(), g.tasks.end(), ep.task) == g.tasks.end()) g.tasks.push_back(ep.task);
-    std::sort(g.tasks.begin(), g.tasks.end());
+    g.tasks = demo_tasks(data);
     g.keep_ratios = {cfg.eval_keep};
     g.episodes = cfg.eval_episodes;
     g.workers = cfg.workers;
-    Progress ebar("eval", static_cast<long>(g.total_episodes()), quiet);
-    auto rep = evaluate(pol, tok, g, {}, [&](const EvalEpisode&) { ebar.tick(); });
-    ebar.finish();
+    auto rep = evaluate_to_json(pol, tok, g, run_dir + "/eval.json", quiet);
     auto j = rep.to_json();
-    write_file_atomic(run_dir + "/eval.json", j.dump(2) + "\n");
     int ok = 0, n = 0;
     for (auto& c : rep.cells) {
       ok += c.successes;

@@ -51,6 +51,14 @@ void DemoSet::add(std::vector<sim::DemoEpisode> eps) {
   }
 }
 
+std::vector<std::string> demo_tasks(const DemoSet& data) {
+  std::vector<std::string> tasks;
+  for (const auto& ep : data.episodes)
+    if (std::find(tasks.begin(), tasks.end(), ep.task) == tasks.end()) tasks.push_back(ep.task);
+  std::sort(tasks.begin(), tasks.end());
+  return tasks;
+}
+
 std::array<float, 2> demo_preference(const sim::DemoEpisode& e) {
   sim::ExpertParams p{e.expert_speed, e.expert_smoothness};
   float w = static_cast<float>(sim::style_preference(p));

@@ -32,6 +32,9 @@ struct DemoSet {
   void add(std::vector<sim::DemoEpisode> eps);
 };
 
+// The tasks a set holds, sorted by name.
+std::vector<std::string> demo_tasks(const DemoSet& data);
+
 // Preference a demonstration shows: (w_eff, 1 - w_eff) from its expert style.
 std::array<float, 2> demo_preference(const sim::DemoEpisode& e);
 

@@ -8,6 +8,8 @@
 #include <stdexcept>
 #include <thread>
 
+#include "common/files.h"
+#include "common/progress.h"
 #include "learn/metrics.h"
 #include "learn/threads.h"
 
@@ -195,6 +197,15 @@ EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, 
   for (auto& t : threads) t.join();
   if (error) std::rethrow_exception(error);
   return summarize(g, all);
+}
+
+EvalReport evaluate_to_json(const policy::Policy& policy, const policy::Tokenizer& tok, const EvalGrid& g,
+                            const std::string& json_path, bool quiet) {
+  Progress bar("eval", static_cast<long>(g.total_episodes()), quiet);
+  auto rep = evaluate(policy, tok, g, {}, [&](const EvalEpisode&) { bar.tick(); });
+  bar.finish();
+  write_file_atomic(json_path, rep.to_json().dump(2) + "\n");
+  return rep;
 }
 
 nlohmann::json EvalReport::to_json() const {

@@ -103,6 +103,11 @@ EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, 
                     const std::function<bool()>& should_stop = {},
                     const RecorderFactory& record = {});
 
+// A training run's closing evaluation: evaluate() with a progress bar (unless quiet), the
+// report written atomically to json_path.
+EvalReport evaluate_to_json(const policy::Policy& policy, const policy::Tokenizer& tok, const EvalGrid& g,
+                            const std::string& json_path, bool quiet);
+
 // Aggregates finished episodes into cells and fronts (also for partial results).
 EvalReport summarize(const EvalGrid& g, const std::vector<EvalEpisode>& episodes);
 

@@ -8,9 +8,7 @@
 #include "lang/preference_parser.h"
 
 namespace sieve::learn {
-namespace {
-
-std::vector<std::string> split(const std::string& s, char sep) {
+std::vector<std::string> split_list(const std::string& s, char sep) {
   std::vector<std::string> out;
   std::stringstream ss(s);
   std::string part;
@@ -18,8 +16,6 @@ std::vector<std::string> split(const std::string& s, char sep) {
     if (!part.empty()) out.push_back(part);
   return out;
 }
-
-}  // namespace
 
 sim::Perturbation parse_perturbation_entry(const std::string& text) {
   std::string joined = text;
@@ -29,11 +25,11 @@ sim::Perturbation parse_perturbation_entry(const std::string& text) {
 
 std::vector<sim::Perturbation> parse_perturbation_list(const std::string& text) {
   std::vector<sim::Perturbation> out;
-  for (const auto& p : split(text, ';')) {
+  for (const auto& p : split_list(text, ';')) {
     if (p.find('+') != std::string::npos) {
       out.push_back(parse_perturbation_entry(p));
     } else {
-      for (const auto& it : split(p, ',')) out.push_back(sim::Perturbation::parse(it));
+      for (const auto& it : split_list(p, ',')) out.push_back(sim::Perturbation::parse(it));
     }
   }
   return out;
@@ -58,7 +54,7 @@ PreferenceSpec parse_preference_item(const std::string& item) {
   PreferenceSpec p;
   p.label = item;
   if (item.find_first_of("0123456789") == 0) {
-    auto parts = split(item, ',');
+    auto parts = split_list(item, ',');
     std::vector<double> w;
     try {
       for (auto& x : parts) w.push_back(std::stod(x));
@@ -84,7 +80,7 @@ PreferenceSpec parse_preference_item(const std::string& item) {
 
 std::vector<PreferenceSpec> parse_preference_list(const std::string& text) {
   std::vector<PreferenceSpec> out;
-  for (const auto& item : split(text, ';')) out.push_back(parse_preference_item(item));
+  for (const auto& item : split_list(text, ';')) out.push_back(parse_preference_item(item));
   if (out.empty()) throw std::invalid_argument("the preference list is empty");
   return out;
 }

@@ -11,6 +11,9 @@
 
 namespace sieve::learn {
 
+// The non-empty parts of `text` between separators ("0.3,,0.5" -> {"0.3", "0.5"}).
+std::vector<std::string> split_list(const std::string& text, char sep);
+
 // One grid entry: "none", "kind:severity", or kinds joined with '+' (or ',') into one
 // combined perturbation, e.g. "light:3+camera:2".
 sim::Perturbation parse_perturbation_entry(const std::string& text);

@@ -45,8 +45,6 @@ struct ChunkSample {
   float old_logp = 0;    // log-prob of the executed part at rollout time
 };
 
-uint64_t mix(uint64_t a, uint64_t b) { return policy::splitmix64(a * 0x9E3779B97F4A7C15ull ^ b); }
-
 // Samples whole chunks, executes them, and records every decision.
 class GrpoController : public sim::Controller {
  public:
@@ -238,46 +236,34 @@ std::string train_grpo(const GrpoConfig& cfg_in, const std::string& run_dir, boo
     std::vector<Job> jobs;
     for (int g = 0; g < cfg.groups_per_iter; ++g) {
       const std::string& task = cfg.tasks[(it * cfg.groups_per_iter + g) % cfg.tasks.size()];
-      uint64_t init_seed = mix(cfg.seed, it * 1000 + g) % 1000000;
-      for (int m = 0; m < cfg.group_size; ++m) jobs.push_back({g, m, task, init_seed, mix(mix(cfg.seed, it), g * 100 + m)});
+      uint64_t init_seed = mix_seed(cfg.seed, it * 1000 + g) % 1000000;
+      for (int m = 0; m < cfg.group_size; ++m) jobs.push_back({g, m, task, init_seed, mix_seed(mix_seed(cfg.seed, it), g * 100 + m)});
     }
     std::vector<std::vector<ChunkSample>> per_job(jobs.size());
     std::vector<double> reward(jobs.size(), 0);
     std::atomic<size_t> next{0};
-    std::exception_ptr error;
-    std::mutex mu;
-    auto worker = [&] {
-      try {
+    run_workers(cfg.workers, [&] {
       SingleThreadOmp one_thread;
-        GrpoController ctl(pol, tok, cfg.noise_sigma);
-        FinishingController fin(ctl);
-        std::map<std::string, std::unique_ptr<sim::Env>> envs;
-        for (size_t j; (j = next++) < jobs.size();) {
-          const Job& job = jobs[j];
-          auto& env = envs[job.task];
-          if (!env) {
-            sim::EnvConfig ec;
-            ec.image_size = pc.image_size;
-            env = std::make_unique<sim::Env>(job.task, ec);
-          }
-          ctl.start(job.group, job.member, job.sample_seed, keep, &per_job[j]);
-          sim::EpisodeSpec spec;
-          spec.task = job.task;
-          spec.seed = job.init_seed;
-          auto res = sim::run_episode(*env, fin, spec, false);
-          fin.end();
-          reward[j] = res.success ? 1.0 : 0.0;
+      GrpoController ctl(pol, tok, cfg.noise_sigma);
+      FinishingController fin(ctl);
+      std::map<std::string, std::unique_ptr<sim::Env>> envs;
+      for (size_t j; (j = next++) < jobs.size();) {
+        const Job& job = jobs[j];
+        auto& env = envs[job.task];
+        if (!env) {
+          sim::EnvConfig ec;
+          ec.image_size = pc.image_size;
+          env = std::make_unique<sim::Env>(job.task, ec);
         }
-      } catch (...) {
-        std::lock_guard<std::mutex> lock(mu);
-        if (!error) error = std::current_exception();
+        ctl.start(job.group, job.member, job.sample_seed, keep, &per_job[j]);
+        sim::EpisodeSpec spec;
+        spec.task = job.task;
+        spec.seed = job.init_seed;
+        auto res = sim::run_episode(*env, fin, spec, false);
+        fin.end();
+        reward[j] = res.success ? 1.0 : 0.0;
       }
-    };
-    std::vector<std::thread> threads;
-    for (int w = 1; w < cfg.workers; ++w) threads.emplace_back(worker);
-    worker();
-    for (auto& t : threads) t.join();
-    if (error) std::rethrow_exception(error);
+    });
 
     // 2. Group-relative advantages; drop groups whose members all agree.
     std::vector<double> adv(jobs.size(), 0);
@@ -310,7 +296,7 @@ std::string train_grpo(const GrpoConfig& cfg_in, const std::string& run_dir, boo
     // 3. Clipped-surrogate updates, recomputing log-probs with the recorded (k, seed).
     double kl_sum = 0, kl_max = 0, clip_sum = 0, loss_sum = 0, kl_first = 0;
     int n_mb = 0;
-    policy::Rng shuffle(mix(cfg.seed ^ 0xABCDEF, it));
+    policy::Rng shuffle(mix_seed(cfg.seed ^ 0xABCDEF, it));
     std::vector<size_t> order(samples.size());
     for (size_t i = 0; i < order.size(); ++i) order[i] = i;
     policy::Activations<float> act;

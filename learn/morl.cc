@@ -35,13 +35,6 @@ using policy::VectorCritic;
 
 constexpr int K = sim::kNumObjectives;
 
-uint64_t mix(uint64_t a, uint64_t b) {
-  uint64_t x = a * 0x9E3779B97F4A7C15ull ^ (b + 0x632BE59BD9B4E019ull + (a << 6) + (a >> 2));
-  x ^= x >> 31;
-  x *= 0xBF58476D1CE4E5B9ull;
-  return x ^ (x >> 29);
-}
-
 // Replay buffer of decision steps: backbone features before and after, the executed part of
 // the sampled chunk, the summed vector reward over the executed steps, the episode's
 // preference and whether the step ended the episode in success (a true terminal; the horizon
@@ -253,7 +246,7 @@ std::string train_morl(const MorlConfig& cfg_in, const std::string& run_dir, boo
   cc.act_dim = n;
   cc.pref_dim = K;
   cc.hidden = cfg.critic_hidden;
-  VectorCritic q1(cc, mix(cfg.seed, 1)), q2(cc, mix(cfg.seed, 2)), t1(cc, 1), t2(cc, 1);
+  VectorCritic q1(cc, mix_seed(cfg.seed, 1)), q2(cc, mix_seed(cfg.seed, 2)), t1(cc, 1), t2(cc, 1);
   t1.params().copy_values_from(q1.params());
   t2.params().copy_values_from(q2.params());
   policy::AdamWConfig ac;
@@ -307,47 +300,35 @@ std::string train_morl(const MorlConfig& cfg_in, const std::string& run_dir, boo
     for (int k = 0; k < HA; ++k) pol.params().data()[ls + k] = static_cast<float>(cfg.init_log_std);
   const long total_updates = cfg.iterations * static_cast<long>(cfg.updates_per_iter);
   Progress bar("morl", cfg.iterations - start, quiet);
-  policy::Rng urng(mix(cfg.seed, 99 + start));
+  policy::Rng urng(mix_seed(cfg.seed, 99 + start));
 
   for (long it = start; it < cfg.iterations; ++it) {
     auto t0 = std::chrono::steady_clock::now();
     // 1. Collect: stochastic episodes with the current head, one preference per episode.
     std::vector<EpisodeJob> jobs;
     for (int e = 0; e < cfg.episodes_per_iter; ++e) {
-      uint64_t s = mix(cfg.seed, it * 1000 + e);
+      uint64_t s = mix_seed(cfg.seed, it * 1000 + e);
       policy::Rng r(s);
       jobs.push_back({tasks[(it * cfg.episodes_per_iter + e) % tasks.size()], s % 1000000, static_cast<float>(r.uniform())});
     }
     std::vector<EpisodeOut> outs(jobs.size());
     std::atomic<size_t> next{0};
-    std::exception_ptr error;
-    std::mutex mu;
-    auto worker = [&] {
-      try {
-        SingleThreadOmp one;
-        policy::Activations<float> act;
-        std::map<std::string, std::unique_ptr<sim::Env>> envs;
-        for (size_t j; (j = next++) < jobs.size();) {
-          auto& env = envs[jobs[j].task];
-          if (!env) {
-            sim::EnvConfig ec;
-            ec.image_size = pc.image_size;
-            ec.train_randomize = true;
-            env = std::make_unique<sim::Env>(jobs[j].task, ec);
-          }
-          policy::Rng rng(mix(jobs[j].seed, 17));
-          outs[j] = run_episode(pol, tok, *env, jobs[j], cfg, act, rng);
+    run_workers(cfg.workers, [&] {
+      SingleThreadOmp one;
+      policy::Activations<float> act;
+      std::map<std::string, std::unique_ptr<sim::Env>> envs;
+      for (size_t j; (j = next++) < jobs.size();) {
+        auto& env = envs[jobs[j].task];
+        if (!env) {
+          sim::EnvConfig ec;
+          ec.image_size = pc.image_size;
+          ec.train_randomize = true;
+          env = std::make_unique<sim::Env>(jobs[j].task, ec);
         }
-      } catch (...) {
-        std::lock_guard<std::mutex> lock(mu);
-        if (!error) error = std::current_exception();
+        policy::Rng rng(mix_seed(jobs[j].seed, 17));
+        outs[j] = run_episode(pol, tok, *env, jobs[j], cfg, act, rng);
       }
-    };
-    std::vector<std::thread> threads;
-    for (int w = 1; w < cfg.workers; ++w) threads.emplace_back(worker);
-    worker();
-    for (auto& t : threads) t.join();
-    if (error) std::rethrow_exception(error);
+    });
     double succ = 0;
     std::array<double, K> ret{};
     for (auto& o : outs) {
@@ -369,6 +350,7 @@ std::string train_morl(const MorlConfig& cfg_in, const std::string& run_dir, boo
       policy::CriticCache<float> c1, c2, ct1, ct2;
       const int B = cfg.batch;
       const float* log_std = pol.params().data() + ls;
+      std::vector<float> uu(n);  // one sample's pre-tanh action
       for (int u = 0; u < cfg.updates_per_iter; ++u, ++updates) {
         Batch b = sample(rb, B, urng);
         // Critic target from the target critic with the smaller scalarised value.
@@ -377,7 +359,6 @@ std::string train_morl(const MorlConfig& cfg_in, const std::string& run_dir, boo
         for (int i = 0; i < B; ++i) {
           const float* mu = hc.mu.data() + i * HA;
           if (cfg.variant == "capql") {
-            std::vector<float> uu(n);
             policy::squashed_sample<float>(mu, log_std, n, urng, uu.data(), a2.data() + i * n);
             logp[i] = policy::squashed_log_prob<float>(mu, log_std, uu.data(), n);
           } else {
@@ -470,7 +451,6 @@ std::string train_morl(const MorlConfig& cfg_in, const std::string& run_dir, boo
         if (cfg.variant == "capql" && cfg.alpha > 0) {
           float g = static_cast<float>(cfg.alpha / (B * qs));
           for (int i = 0; i < B; ++i) {
-            std::vector<float> uu(n);
             for (int k = 0; k < n; ++k) uu[k] = hc.mu[i * HA + k] + std::exp(log_std[k]) * eps[i * n + k];
             lp += g * policy::squashed_log_prob<float>(hc.mu.data() + i * HA, log_std, uu.data(), n);
             policy::squashed_rsample_log_prob_backward<float>(hc.mu.data() + i * HA, log_std, eps.data() + i * n, n, g,
@@ -534,11 +514,8 @@ std::string train_morl(const MorlConfig& cfg_in, const std::string& run_dir, boo
     g.episodes = cfg.eval_episodes;
     g.workers = cfg.workers;
     g.exec_steps = cfg.exec_steps;
-    Progress ebar("eval", static_cast<long>(g.total_episodes()), quiet);
-    auto rep = evaluate(pol, tok, g, {}, [&](const EvalEpisode&) { ebar.tick(); });
-    ebar.finish();
+    auto rep = evaluate_to_json(pol, tok, g, run_dir + "/eval.json", quiet);
     auto j = rep.to_json();
-    write_file_atomic(run_dir + "/eval.json", j.dump(2) + "\n");
     write_file_atomic(run_dir + "/eval.md", rep.markdown());
     manifest["evaluation"] = {{"protocol", "eval_episodes per task and preference word, keep " +
                                                std::to_string(cfg.keep_ratio)},

@@ -5,6 +5,15 @@
 #pragma once
 #include <omp.h>
 
+#include <cstdint>
+#include <exception>
+#include <functional>
+#include <mutex>
+#include <thread>
+#include <vector>
+
+#include "policy/tensor.h"
+
 namespace sieve::learn {
 
 class SingleThreadOmp {
@@ -17,5 +26,29 @@ class SingleThreadOmp {
  private:
   int prev_;
 };
+
+// Runs `worker` on `workers` threads (the calling thread is one of them) and waits for all;
+// rethrows the first exception a worker threw. Workers share their jobs through state the
+// caller owns (e.g. an atomic job counter).
+inline void run_workers(int workers, const std::function<void()>& worker) {
+  std::exception_ptr error;
+  std::mutex mu;
+  auto guarded = [&] {
+    try {
+      worker();
+    } catch (...) {
+      std::lock_guard<std::mutex> lock(mu);
+      if (!error) error = std::current_exception();
+    }
+  };
+  std::vector<std::thread> threads;
+  for (int w = 1; w < workers; ++w) threads.emplace_back(guarded);
+  guarded();
+  for (auto& t : threads) t.join();
+  if (error) std::rethrow_exception(error);
+}
+
+// A seed derived from (a, b) for rollout streams.
+inline uint64_t mix_seed(uint64_t a, uint64_t b) { return policy::splitmix64(a * 0x9E3779B97F4A7C15ull ^ b); }
 
 }  // namespace sieve::learn

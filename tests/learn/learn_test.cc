@@ -12,47 +12,10 @@
 #include "learn/grpo.h"
 #include "policy/checkpoint.h"
 #include "sim/runner.h"
+#include "tests/learn/fixtures.h"
 
 namespace sieve::learn {
 namespace {
-
-policy::PolicyConfig tiny() {
-  policy::PolicyConfig c;
-  c.image_size = 16;
-  c.patch_size = 8;
-  c.d_model = 16;
-  c.num_layers = 1;
-  c.num_heads = 2;
-  c.prune_dim = 8;
-  c.pref_embed = 8;
-  c.head_hidden1 = 16;
-  c.head_hidden2 = 16;
-  c.vocab_size = 128;
-  return c;
-}
-
-// Records a few expert episodes at 16x16 into a fresh folder.
-std::string record_demos(const std::string& name) {
-  std::string dir = ::testing::TempDir() + "/" + name;
-  std::filesystem::remove_all(dir);
-  make_dirs(dir);
-  sim::RunOptions opt;
-  opt.record = true;
-  opt.image_size = 16;
-  std::vector<sim::EpisodeSpec> specs;
-  for (int i = 0; i < 2; ++i) {
-    sim::EpisodeSpec s;
-    s.task = "drawer-close";
-    s.seed = i;
-    s.expert = sim::expert_style(i == 0 ? 1.0 : 0.0);
-    specs.push_back(s);
-  }
-  auto res = sim::run_episodes(specs, [] { return std::make_unique<sim::ExpertController>(); }, opt);
-  std::vector<sim::DemoEpisode> eps;
-  for (auto& r : res) eps.push_back(r.trace);
-  sim::write_demo_file(dir + "/drawer-close.demo", eps);
-  return dir;
-}
 
 TEST(Dataset, BatchShapesTargetsAndPreferences) {
   auto dir = record_demos("ds");
@@ -61,7 +24,7 @@ TEST(Dataset, BatchShapesTargetsAndPreferences) {
   EXPECT_EQ(data.image_size, 16);
   auto tok = task_tokenizer();
   EXPECT_NE(tok.id("drawer"), policy::Tokenizer::kUnk);
-  auto cfg = tiny();
+  auto cfg = tiny_policy_config();
   sim::Rng rng(1);
   int last = data.episodes[0].length() - 1;  // final step of episode 0: only one valid action
   BcBatch b = make_bc_batch(data, {0, last}, tok, cfg, rng, 0.25, 1.0);
@@ -82,7 +45,7 @@ TEST(Bc, LossFallsAndResumeMatches) {
   auto dir = record_demos("bc");
   BcConfig cfg;
   cfg.demos = dir;
-  cfg.model = tiny();
+  cfg.model = tiny_policy_config();
   cfg.steps = 40;
   cfg.batch = 8;
   cfg.lr = 3e-3;
@@ -168,7 +131,7 @@ TEST(Eval, GridCellsAndAggregation) {
 }
 
 TEST(Eval, RunsAnUntrainedPolicyAndResumes) {
-  auto cfg = tiny();
+  auto cfg = tiny_policy_config();
   cfg.vocab_size = std::max(cfg.vocab_size, task_tokenizer().size());
   policy::Policy p(cfg, 3);
   auto tok = task_tokenizer();
@@ -201,7 +164,7 @@ namespace {
 // GRPO on a tiny untrained policy: with replay the first minibatch of every iteration sees
 // exactly the rollout's log-probs (approximate KL 0); recomputing with all tokens does not.
 TEST(Grpo, ReplayReproducesRolloutLogProbs) {
-  auto cfg = tiny();
+  auto cfg = tiny_policy_config();
   auto tok = task_tokenizer();
   cfg.vocab_size = std::max(cfg.vocab_size, tok.size());
   policy::Policy p(cfg, 5);

@@ -13,33 +13,13 @@
 #include "learn/morl.h"
 #include "policy/checkpoint.h"
 #include "sim/runner.h"
+#include "tests/learn/fixtures.h"
 
 namespace sieve::learn {
 namespace {
 
-policy::PolicyConfig tiny16() {
-  policy::PolicyConfig c;
-  c.image_size = 16;
-  c.patch_size = 8;
-  c.d_model = 16;
-  c.num_layers = 1;
-  c.num_heads = 2;
-  c.prune_dim = 8;
-  c.pref_embed = 8;
-  c.head_hidden1 = 16;
-  c.head_hidden2 = 16;
-  c.vocab_size = std::max(128, task_tokenizer().size());
-  return c;
-}
-
-std::string fresh_dir(const std::string& name) {
-  std::string d = ::testing::TempDir() + "/" + name;
-  std::filesystem::remove_all(d);
-  return d;
-}
-
 TEST(Dagger, LabelsAreTheExpertsActionsAlongTheVisitedStates) {
-  policy::Policy pol(tiny16(), 3);
+  policy::Policy pol(tiny_policy_config(), 3);
   auto tok = task_tokenizer();
   DaggerRound r;
   r.tasks = {"drawer-close"};
@@ -83,30 +63,10 @@ TEST(Dagger, LabelsAreTheExpertsActionsAlongTheVisitedStates) {
   EXPECT_THROW(collect_dagger(pol, tok, r), std::invalid_argument);
 }
 
-// A few expert demonstrations at 16x16.
-std::string demos16(const std::string& name) {
-  std::string dir = fresh_dir(name);
-  make_dirs(dir);
-  sim::RunOptions opt;
-  opt.record = true;
-  opt.image_size = 16;
-  std::vector<sim::EpisodeSpec> specs(2);
-  for (int i = 0; i < 2; ++i) {
-    specs[i].task = "drawer-close";
-    specs[i].seed = i;
-    specs[i].expert = sim::expert_style(i == 0 ? 1.0 : 0.0);
-  }
-  auto res = sim::run_episodes(specs, [] { return std::make_unique<sim::ExpertController>(); }, opt);
-  std::vector<sim::DemoEpisode> eps;
-  for (auto& r : res) eps.push_back(r.trace);
-  sim::write_demo_file(dir + "/drawer-close.demo", eps);
-  return dir;
-}
-
 TEST(Dagger, RoundsJoinTheDataAndAreReusedOnResume) {
   BcConfig cfg;
-  cfg.demos = demos16("dagger_demos");
-  cfg.model = tiny16();
+  cfg.demos = record_demos("dagger_demos");
+  cfg.model = tiny_policy_config();
   cfg.steps = 10;
   cfg.batch = 4;
   cfg.warmup = 1;
@@ -146,7 +106,7 @@ TEST(Dagger, RoundsJoinTheDataAndAreReusedOnResume) {
 
 std::string tiny_checkpoint(const std::string& name) {
   std::string path = ::testing::TempDir() + "/" + name + ".ckpt";
-  policy::Policy p(tiny16(), 5);
+  policy::Policy p(tiny_policy_config(), 5);
   policy::save_checkpoint(path, p, task_tokenizer(), "{}");
   return path;
 }
