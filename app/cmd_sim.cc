@@ -50,6 +50,7 @@ struct DemosArgs {
   std::string suite = "all", out, perturb = "none", speed = "1", smooth = "0";
   int episodes = 50, workers = 2, size = 64;
   uint64_t seed = 0;
+  double noise = 0, noise_rho = 0.7;
   bool randomize = false, styles = false;
 };
 
@@ -62,6 +63,8 @@ int run_demos(const DemosArgs& a) {
   auto smooth = parse_range(a.smooth, "--smoothness");
   if (speed.first <= 0 || speed.second > 1) throw UsageError("--speed must lie in (0, 1]");
   if (smooth.first < 0 || smooth.second >= 0.96) throw UsageError("--smoothness must lie in [0, 0.95]");
+  if (!(a.noise >= 0 && a.noise <= 1)) throw UsageError("--noise must lie in [0, 1]");
+  if (!(a.noise_rho >= 0 && a.noise_rho < 1)) throw UsageError("--noise-rho must lie in [0, 1)");
   make_dirs(a.out);
 
   std::vector<sim::EpisodeSpec> specs;
@@ -72,6 +75,8 @@ int run_demos(const DemosArgs& a) {
       s.seed = a.seed + static_cast<uint64_t>(i);
       s.perturb = perturb;
       s.train_randomize = a.randomize;
+      s.exec_noise = a.noise;
+      s.exec_noise_rho = a.noise_rho;
       sim::Rng knob(s.seed * 7919 + 17);
       if (a.styles) {
         s.expert = sim::expert_style(sim::uniform(knob, 0.0, 1.0));
@@ -116,6 +121,8 @@ int run_demos(const DemosArgs& a) {
   summary["perturbation"] = perturb.to_string();
   summary["image_size"] = a.size;
   summary["train_randomize"] = a.randomize;
+  summary["exec_noise"] = a.noise;
+  summary["exec_noise_rho"] = a.noise_rho;
   for (const auto& t : tasks) {
     auto c = counts[t];
     summary["tasks"][t] = {{"episodes", c.first}, {"successes", c.second}, {"file", t + ".demo"}};
@@ -209,6 +216,11 @@ CommandRegistrar demos_reg("demos", [](CLI::App& root) -> CommandFn {
   s->add_flag("--styles", a->styles,
               "draw a preference w_eff ~ U(0,1) per episode and demonstrate it "
               "(speed 0.35+0.65w, smoothness 0.6(1-w)); overrides --speed/--smoothness");
+  s->add_option("--noise", a->noise,
+                 "std of noise added to the executed xyz motion (the recorded labels stay the "
+                 "expert's clean actions), so demonstrations show recoveries; 0 = none")
+      ->capture_default_str();
+  s->add_option("--noise-rho", a->noise_rho, "per-step correlation of that noise, [0, 1)")->capture_default_str();
   s->add_flag("--randomize", a->randomize, "apply training randomisation (materials, light, camera jitter, paraphrases)");
   return [a] { return run_demos(*a); };
 });

@@ -1,9 +1,13 @@
 #include "sim/runner.h"
 
+#include <algorithm>
 #include <atomic>
+#include <cmath>
 #include <exception>
 #include <map>
 #include <mutex>
+#include <random>
+#include <stdexcept>
 #include <thread>
 
 namespace sieve::sim {
@@ -24,14 +28,27 @@ EpisodeResult run_episode(Env& env, Controller& ctl, const EpisodeSpec& spec, bo
     tr.expert_smoothness = static_cast<float>(spec.expert.smoothness);
     tr.image_size = env.config().render ? env.config().image_size : 0;
   }
+  if (!(spec.exec_noise >= 0 && spec.exec_noise_rho >= 0 && spec.exec_noise_rho < 1))
+    throw std::invalid_argument("exec_noise must be >= 0 and exec_noise_rho in [0, 1)");
+  Rng noise_rng(spec.seed * 0x9E3779B97F4A7C15ULL + 0xD1B54A32D192ED03ULL);
+  std::normal_distribution<double> gauss(0.0, 1.0);
+  const double rho = spec.exec_noise_rho, innov = spec.exec_noise * std::sqrt(1.0 - rho * rho);
+  double noise[3];
+  for (double& n : noise) n = spec.exec_noise * gauss(noise_rng);
   while (!env.done()) {
     Action a = ctl.act(env, *obs);
+    Action executed = a;
+    if (spec.exec_noise > 0)
+      for (int i = 0; i < 3; ++i) {
+        executed[i] = static_cast<float>(std::min(1.0, std::max(-1.0, a[i] + noise[i])));
+        noise[i] = rho * noise[i] + innov * gauss(noise_rng);
+      }
     if (record) {
       tr.front.insert(tr.front.end(), obs->front.begin(), obs->front.end());
       tr.wrist.insert(tr.wrist.end(), obs->wrist.begin(), obs->wrist.end());
       tr.state.insert(tr.state.end(), obs->state.begin(), obs->state.end());
     }
-    StepResult r = env.step(a);
+    StepResult r = env.step(executed);
     obs = &env.observation();
     for (int k = 0; k < kNumObjectives; ++k) res.returns[k] += r.vec_reward[k];
     res.reward_sum += r.reward;

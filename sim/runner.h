@@ -21,6 +21,13 @@ struct EpisodeSpec {
   Perturbation perturb;
   bool train_randomize = false;
   ExpertParams expert;  // used by ExpertController; recorded in traces
+  // Noise injected into the executed motion (DART, Laskey et al. 2017): the env steps with
+  // a + n on xyz, n an AR(1) process with stationary std `exec_noise` and correlation
+  // `exec_noise_rho` per step, seeded by the spec's seed; the trace records the clean a.
+  // Demonstrations recorded this way show the expert correcting from states off its own
+  // path, which a cloned policy will visit. 0 (the default) executes a unchanged.
+  double exec_noise = 0.0;
+  double exec_noise_rho = 0.7;
 };
 
 struct EpisodeResult {

@@ -2,6 +2,9 @@
 // and the parallel runner gives the same results for any number of workers.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
+
 #include "sim/env.h"
 #include "sim/runner.h"
 
@@ -101,6 +104,54 @@ struct Threshold {
   double value;
   bool above;  // success when q >= value (true) or q <= value (false)
 };
+
+// A controller that always commands the same motion, so the recorded labels are known.
+struct ConstantController : Controller {
+  Action act(Env&, const Observation&) override { return {0.2f, -0.1f, 0.05f, 1.0f}; }
+};
+
+TEST(Runner, ExecutionNoiseMovesTheHandButRecordsTheCleanAction) {
+  RunOptions opt;
+  opt.render = false;
+  opt.record = true;
+  auto clean = specs({"button-press"}, 1, 7);
+  clean[0].exec_noise_rho = 0.5;
+  auto noisy = clean;
+  noisy[0].exec_noise = 0.3;
+  auto make = [] { return std::make_unique<ConstantController>(); };
+  auto rc = run_episodes(clean, make, opt), rn = run_episodes(noisy, make, opt),
+       rn2 = run_episodes(noisy, make, opt);
+  const auto &tc = rc[0].trace, &tn = rn[0].trace;
+  ASSERT_EQ(tc.length(), tn.length());
+  const float want[4] = {0.2f, -0.1f, 0.05f, 1.0f};
+  for (int t = 0; t < tn.length(); ++t)
+    for (int i = 0; i < 4; ++i) ASSERT_EQ(tn.action[4 * t + i], want[i]) << "step " << t;
+  // The executed motion differed: the hand's path (state xyz) is not the clean one.
+  double dev = 0;
+  for (int t = 1; t < tn.length(); ++t)
+    for (int i = 0; i < 3; ++i) dev = std::max(dev, std::fabs(double(tn.state[4 * t + i]) - tc.state[4 * t + i]));
+  EXPECT_GT(dev, 0.005);
+  // Seeded by the spec: the same spec gives the same path.
+  EXPECT_EQ(rn2[0].trace.state, tn.state);
+  // Bad parameters are refused.
+  auto bad = noisy;
+  bad[0].exec_noise_rho = 1.0;
+  EXPECT_THROW(run_episodes(bad, make, opt), std::invalid_argument);
+}
+
+TEST(Experts, MostlyRecoverFromExecutionNoise) {
+  // The experts correct from where the noise left the hand: at the demonstration setting
+  // (std 0.3, correlation 0.7) most episodes still succeed.
+  RunOptions opt;
+  opt.render = false;
+  opt.workers = 2;
+  auto s = specs({"button-press", "drawer-open", "goal-press-red", "faucet-open"}, 4, 900);
+  for (auto& e : s) e.exec_noise = 0.3;
+  auto res = run_episodes(s, experts(), opt);
+  int ok = 0;
+  for (auto& r : res) ok += r.success;
+  EXPECT_GE(ok, 13) << ok << "/16";
+}
 
 TEST(SuccessRules, FlipExactlyAtThresholds) {
   const Threshold cases[] = {
