@@ -124,7 +124,7 @@ CommandRegistrar train_bc_reg("train bc", [](CLI::App& train) -> CommandFn {
   auto* s = train.add_subcommand("bc", "stage I: behaviour cloning across keep ratios");
   s->add_option("--config", a->config, "JSON config (see configs/bc_default.json)");
   s->add_option("--out", a->out, "run folder (resumed if it holds a run)")->required();
-  s->add_option("--demos", a->demos, "folder of .demo files (overrides the config)");
+  s->add_option("--demos", a->demos, "folder of .demo files, or several separated by commas (overrides the config)");
   s->add_option("--init", a->init, "start from this checkpoint (overrides the config)");
   s->add_option("--steps", a->steps, "optimiser steps (overrides the config)");
   s->add_option("--stop-at", a->stop_at, "save and stop at this step (resume by running again)");

@@ -30,7 +30,7 @@ struct DaggerConfig {
 };
 
 struct BcConfig {
-  std::string demos;  // folder of .demo files
+  std::string demos;  // folder of .demo files, or several separated by commas
   std::string init;   // optional checkpoint to start from (its model config is used)
   policy::PolicyConfig model;
   long steps = 3000;

@@ -1,4 +1,5 @@
 #include "learn/dataset.h"
+#include "learn/grid_spec.h"
 
 #include <algorithm>
 #include <filesystem>
@@ -13,14 +14,20 @@ policy::Tokenizer task_tokenizer() {
   return policy::Tokenizer::build(all);
 }
 
-DemoSet DemoSet::load_dir(const std::string& dir, bool only_success) {
+DemoSet DemoSet::load_dir(const std::string& dirs, bool only_success) {
   std::vector<std::string> files;
-  std::error_code ec;
-  for (const auto& e : std::filesystem::directory_iterator(dir, ec))
-    if (e.path().extension() == ".demo") files.push_back(e.path().string());
-  if (ec) throw std::runtime_error("cannot read demonstrations folder '" + dir + "': " + ec.message());
-  if (files.empty()) throw std::runtime_error("no .demo files in '" + dir + "' (record them with `sieve demos`)");
-  std::sort(files.begin(), files.end());
+  for (const auto& dir : split_list(dirs, ',')) {
+    std::vector<std::string> here;
+    std::error_code ec;
+    for (const auto& e : std::filesystem::directory_iterator(dir, ec))
+      if (e.path().extension() == ".demo") here.push_back(e.path().string());
+    if (ec) throw std::runtime_error("cannot read demonstrations folder '" + dir + "': " + ec.message());
+    if (here.empty()) throw std::runtime_error("no .demo files in '" + dir + "' (record them with `sieve demos`)");
+    std::sort(here.begin(), here.end());
+    files.insert(files.end(), here.begin(), here.end());
+  }
+  if (files.empty()) throw std::runtime_error("no demonstrations folder given");
+  const std::string& dir = dirs;
   DemoSet set;
   for (const auto& f : files)
     for (auto& ep : sim::read_demo_file(f)) {

@@ -24,9 +24,11 @@ struct DemoSet {
   std::vector<Ref> samples;  // every step of every episode
   int image_size = 0;
 
-  // Loads every *.demo file in `dir` (sorted by name). Throws std::runtime_error if there
-  // are none or their image sizes differ. only_success keeps successful episodes only.
-  static DemoSet load_dir(const std::string& dir, bool only_success = true);
+  // Loads every *.demo file in `dirs`, one folder or several separated by commas (each
+  // folder's files sorted by name, folders in the order given). Throws std::runtime_error
+  // if a folder has none or their image sizes differ. only_success keeps successful
+  // episodes only.
+  static DemoSet load_dir(const std::string& dirs, bool only_success = true);
   // Appends episodes (e.g. relabelled rollouts) and their steps. Throws std::runtime_error
   // if their image size differs from the set's.
   void add(std::vector<sim::DemoEpisode> eps);

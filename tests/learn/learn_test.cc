@@ -39,6 +39,18 @@ TEST(Dataset, BatchShapesTargetsAndPreferences) {
   EXPECT_NEAR(b.batch.pref[0], 1.0, 1e-6);  // fast style -> efficiency weight 1
   EXPECT_GE(b.batch.prune[0].keep_ratio, 0.25);
   EXPECT_THROW(DemoSet::load_dir(::testing::TempDir() + "/nothing-here"), std::runtime_error);
+  // Several folders, comma-separated: all their episodes, in the order given; a missing
+  // folder in the list is an error naming it.
+  auto two = DemoSet::load_dir(dir + "," + dir);
+  ASSERT_EQ(two.episodes.size(), 4u);
+  EXPECT_EQ(two.samples.size(), 2 * data.samples.size());
+  EXPECT_EQ(two.episodes[2].seed, data.episodes[0].seed);
+  try {
+    DemoSet::load_dir(dir + "," + dir + "-missing");
+    ADD_FAILURE() << "no error for a missing folder";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("-missing"), std::string::npos) << e.what();
+  }
 }
 
 TEST(Bc, LossFallsAndResumeMatches) {
