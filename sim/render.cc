@@ -3,27 +3,45 @@
 #include <GL/osmesa.h>
 
 #include <algorithm>
+#include <cstdlib>
 #include <cstring>
+#include <mutex>
 #include <stdexcept>
 #include <string>
 
 namespace sieve::sim {
 
 namespace {
+// Every GL call in the process runs under this lock. OSMesa's contexts share one llvmpipe
+// screen, and two threads rendering at once crashed inside libOSMesa about once in a few
+// thousand episodes (Mesa 22.3, Debian 12, always at the same instruction). Rendering two
+// 64x64 views is a small part of a step, so workers still overlap physics and the policy.
+std::mutex& gl_mutex() {
+  static std::mutex mu;
+  return mu;
+}
+
 // One OSMesa context per thread; the default framebuffer is tiny since MuJoCo renders into
 // its own offscreen framebuffer object.
 struct ThreadGl {
   OSMesaContext ctx = nullptr;
   std::vector<uint8_t> buffer;
   ThreadGl() {
+    std::lock_guard<std::mutex> lock(gl_mutex());
+    // llvmpipe rasterises on its own threads (one per core by default); next to our own
+    // workers they only contend, and rendering in the calling thread made a 2-worker
+    // evaluation 1.7x faster. Read once, when the first context creates the screen; a
+    // value the user set is kept.
+    setenv("LP_NUM_THREADS", "0", /*overwrite=*/0);
     ctx = OSMesaCreateContextExt(OSMESA_RGBA, 24, 8, 8, nullptr);
     if (!ctx) throw std::runtime_error("OSMesaCreateContextExt failed");
     buffer.resize(64 * 64 * 4);
   }
   ~ThreadGl() {
+    std::lock_guard<std::mutex> lock(gl_mutex());
     if (ctx) OSMesaDestroyContext(ctx);
   }
-  void make_current() {
+  void make_current() {  // with gl_mutex() held
     if (OSMesaGetCurrentContext() == ctx) return;
     if (!OSMesaMakeCurrent(ctx, buffer.data(), GL_UNSIGNED_BYTE, 64, 64))
       throw std::runtime_error("OSMesaMakeCurrent failed");
@@ -37,7 +55,9 @@ ThreadGl& thread_gl() {
 }  // namespace
 
 Renderer::Renderer(const mjModel* m) {
-  thread_gl().make_current();
+  ThreadGl& gl = thread_gl();
+  std::lock_guard<std::mutex> lock(gl_mutex());
+  gl.make_current();
   mjv_defaultScene(&scene_);
   mjv_defaultOption(&opt_);
   mjv_defaultCamera(&cam_);
@@ -54,7 +74,9 @@ Renderer::Renderer(const mjModel* m) {
 }
 
 Renderer::~Renderer() {
-  thread_gl().make_current();
+  ThreadGl& gl = thread_gl();
+  std::lock_guard<std::mutex> lock(gl_mutex());
+  gl.make_current();
   mjr_freeContext(&con_);
   mjv_freeScene(&scene_);
 }
@@ -64,16 +86,20 @@ void Renderer::render(const mjModel* m, mjData* d, int cam_id, int size, uint8_t
     throw std::invalid_argument("render size " + std::to_string(size) + " outside 1.." +
                                 std::to_string(max_size_));
   if (cam_id < 0 || cam_id >= m->ncam) throw std::invalid_argument("bad camera id");
-  thread_gl().make_current();
-  mjr_setBuffer(mjFB_OFFSCREEN, &con_);
   cam_.type = mjCAMERA_FIXED;
   cam_.fixedcamid = cam_id;
   mjrRect viewport = {0, 0, size, size};
-  mjv_updateScene(m, d, &opt_, nullptr, &cam_, mjCAT_ALL, &scene_);
-  mjr_render(viewport, &scene_, &con_);
+  mjv_updateScene(m, d, &opt_, nullptr, &cam_, mjCAT_ALL, &scene_);  // CPU only
   const size_t row = static_cast<size_t>(size) * 3;
   flip_.resize(row * size);
-  mjr_readPixels(flip_.data(), nullptr, viewport, &con_);
+  {
+    ThreadGl& gl = thread_gl();
+    std::lock_guard<std::mutex> lock(gl_mutex());
+    gl.make_current();
+    mjr_setBuffer(mjFB_OFFSCREEN, &con_);
+    mjr_render(viewport, &scene_, &con_);
+    mjr_readPixels(flip_.data(), nullptr, viewport, &con_);
+  }
   for (int y = 0; y < size; ++y)
     std::memcpy(rgb + y * row, flip_.data() + (size - 1 - y) * row, row);
 }
