@@ -96,12 +96,18 @@ int run_reproduce(const ReproduceArgs& a) {
   // 1. Demonstrations, preference-labelled styles, training randomisation.
   p.step("demos", {"demos", "--suite", "all", "--episodes", sz(2, 100), "--seed", "100000", "--styles", "--randomize",
                    "--workers", W, "--out", R + "/data/demos"});
-  // 2. Stage I: BC across keep ratios, then expert relabelling rounds.
-  auto bc = p.config("bc", "configs/bc_default.json",
-                     {{"demos", R + "/data/demos"}, {"steps", q ? 60 : 16000}, {"eval_episodes", 0}, {"workers", a.workers}});
+  // ... and as many again with noise injected into the executed motion (recoveries).
+  p.step("demos_noise", {"demos", "--suite", "all", "--episodes", sz(2, 80), "--seed", "260000", "--styles",
+                         "--randomize", "--noise", "0.3", "--workers", W, "--out", R + "/data/demos_noise"});
+  const std::string demos = R + "/data/demos," + R + "/data/demos_noise";
+  // 2. Stage I: BC across keep ratios (steps as in the default config), then expert
+  // relabelling rounds.
+  nlohmann::json bc_over = {{"demos", demos}, {"eval_episodes", 0}, {"workers", a.workers}};
+  if (q) bc_over["steps"] = 60;
+  auto bc = p.config("bc", "configs/bc_default.json", bc_over);
   p.step("bc", {"train", "bc", "--config", bc, "--out", R + "/runs/bc", "--quiet"});
   auto dg = p.config("dagger", "configs/bc_dagger.json",
-                     {{"demos", R + "/data/demos"}, {"init", R + "/runs/bc/final.ckpt"}, {"eval_episodes", 0},
+                     {{"demos", demos}, {"init", R + "/runs/bc/final.ckpt"}, {"eval_episodes", 0},
                       {"workers", a.workers},
                       {"dagger", {{"rounds", q ? 1 : 4}, {"episodes_per_task", q ? 1 : 12},
                                   {"steps_per_round", q ? 30 : 2500}, {"beta", 0.3}, {"seed", 3000000}}}});

@@ -1,0 +1,103 @@
+#!/usr/bin/env python3
+"""Writes a shipped policy's manifest (models/NAME.json) from its run folder and an
+evaluation, and prints the README's table for it.
+
+  python3 scripts/model_card.py --run runs/bc --eval runs/bc/eval50.json \
+      --made-by "sieve demos ..." --made-by "sieve train bc ..." --out models/default.json
+
+The evaluation is the JSON `sieve eval --json` writes (one preference, one keep ratio, no
+perturbation). Nothing here is measured: every figure comes from those two files.
+"""
+import argparse
+import json
+import math
+import os
+import sys
+import tempfile
+
+SUITES = {
+    "mw8": ["button-press", "window-open", "drawer-open", "hammer", "drawer-close", "door-open",
+            "faucet-close", "faucet-open"],
+    "goal": ["goal-press-red", "goal-press-blue", "goal-red-to-plate", "goal-blue-to-plate",
+             "goal-open-drawer", "goal-close-drawer"],
+}
+
+
+def wilson(k, n, z=1.959963984540054):
+    if n == 0:
+        return [0.0, 1.0]
+    p = k / n
+    d = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return [max(0.0, c - h), min(1.0, c + h)]
+
+
+def write_atomic(path, text):
+    d = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--run", required=True, help="the run folder (config.json)")
+    ap.add_argument("--eval", required=True, help="sieve eval --json output")
+    ap.add_argument("--made-by", action="append", default=[], help="one recipe command (repeat)")
+    ap.add_argument("--demonstrations", default="", help="episodes,steps the run trained on")
+    ap.add_argument("--protocol", default="", help="how the evaluation was run, in words")
+    ap.add_argument("--out", required=True, help="manifest to write, e.g. models/default.json")
+    a = ap.parse_args()
+
+    cfg = json.load(open(os.path.join(a.run, "config.json")))
+    ev = json.load(open(a.eval))
+    cells = ev.get("cells", [])
+    if not cells:
+        sys.exit(f"{a.eval}: no cells")
+    if len({(c["keep_ratio"], json.dumps(c.get("preference")), c.get("perturbation")) for c in cells}) != 1:
+        sys.exit(f"{a.eval}: expected one keep ratio, preference and perturbation")
+    by_task = {c["task"]: c for c in cells}
+    out_cells = [{"task": c["task"], "keep_ratio": c["keep_ratio"], "episodes": c["episodes"],
+                  "successes": c["successes"], "success_rate": c["successes"] / c["episodes"],
+                  "ci95": wilson(c["successes"], c["episodes"])} for c in cells]
+    suites = {}
+    for s, tasks in SUITES.items():
+        have = [by_task[t] for t in tasks if t in by_task]
+        if have:
+            n = sum(c["episodes"] for c in have)
+            k = sum(c["successes"] for c in have)
+            suites[s] = {"episodes": n, "successes": k, "success_rate": k / n}
+    n = sum(c["episodes"] for c in cells)
+    k = sum(c["successes"] for c in cells)
+    manifest = {
+        "file": os.path.splitext(os.path.basename(a.out))[0] + ".ckpt",
+        "stage": cfg.get("stage", "bc"),
+        "made_by": a.made_by,
+        "run_dir": os.path.normpath(a.run),
+    }
+    if a.demonstrations:
+        e, s = a.demonstrations.split(",")
+        manifest["demonstrations"] = {"episodes": int(e), "steps": int(s)}
+    manifest["config"] = cfg
+    manifest["evaluation"] = {"protocol": a.protocol, "episodes": n, "successes": k, "success_rate": k / n,
+                              "suites": suites, "cells": out_cells}
+    write_atomic(a.out, json.dumps(manifest, indent=2) + "\n")
+
+    print("| task | successes | success, 95% Wilson interval |")
+    print("|---|---|---|")
+    for c in out_cells:
+        lo, hi = c["ci95"]
+        print(f"| {c['task']} | {c['successes']}/{c['episodes']} | {100 * c['success_rate']:.0f}% "
+              f"[{100 * lo:.0f}, {100 * hi:.0f}] |")
+    for s, v in suites.items():
+        print(f"| **{s}** | {v['successes']}/{v['episodes']} | **{100 * v['success_rate']:.1f}%** |")
+    print(f"| **all** | {k}/{n} | **{100 * k / n:.1f}%** |")
+    print(f"wrote {a.out}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
