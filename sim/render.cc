@@ -14,8 +14,10 @@ namespace sieve::sim {
 namespace {
 // Every GL call in the process runs under this lock. OSMesa's contexts share one llvmpipe
 // screen, and two threads rendering at once crashed inside libOSMesa about once in a few
-// thousand episodes (Mesa 22.3, Debian 12, always at the same instruction). Rendering two
-// 64x64 views is a small part of a step, so workers still overlap physics and the policy.
+// thousand episodes (Mesa 22.3, Debian 12, both times in the same function). The lock costs
+// speed: a 2-worker evaluation of 32 episodes took 14-16 s with it and 10.4 s without (both
+// with LP_NUM_THREADS=0), since physics and the policy still overlap but rendering does not.
+// The crash is too rare to show it gone in a test; no crash has been seen with the lock.
 std::mutex& gl_mutex() {
   static std::mutex mu;
   return mu;
