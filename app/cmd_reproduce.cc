@@ -96,10 +96,7 @@ int run_reproduce(const ReproduceArgs& a) {
   // 1. Demonstrations, preference-labelled styles, training randomisation.
   p.step("demos", {"demos", "--suite", "all", "--episodes", sz(2, 100), "--seed", "100000", "--styles", "--randomize",
                    "--workers", W, "--out", R + "/data/demos"});
-  // ... and as many again with noise injected into the executed motion (recoveries).
-  p.step("demos_noise", {"demos", "--suite", "all", "--episodes", sz(2, 80), "--seed", "260000", "--styles",
-                         "--randomize", "--noise", "0.3", "--workers", W, "--out", R + "/data/demos_noise"});
-  const std::string demos = R + "/data/demos," + R + "/data/demos_noise";
+  const std::string demos = R + "/data/demos";
   // 2. Stage I: BC across keep ratios (steps as in the default config), then expert
   // relabelling rounds.
   nlohmann::json bc_over = {{"demos", demos}, {"eval_episodes", 0}, {"workers", a.workers}};
