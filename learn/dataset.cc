@@ -27,7 +27,6 @@ DemoSet DemoSet::load_dir(const std::string& dirs, bool only_success) {
     files.insert(files.end(), here.begin(), here.end());
   }
   if (files.empty()) throw std::runtime_error("no demonstrations folder given");
-  const std::string& dir = dirs;
   DemoSet set;
   for (const auto& f : files)
     for (auto& ep : sim::read_demo_file(f)) {
@@ -41,7 +40,7 @@ DemoSet DemoSet::load_dir(const std::string& dirs, bool only_success) {
       for (int t = 0; t < ep.length(); ++t) set.samples.push_back({id, t});
       set.episodes.push_back(std::move(ep));
     }
-  if (set.samples.empty()) throw std::runtime_error("no usable demonstration steps in '" + dir + "'");
+  if (set.samples.empty()) throw std::runtime_error("no usable demonstration steps in '" + dirs + "'");
   return set;
 }
 

@@ -10,7 +10,6 @@ perturbation). Nothing here is measured: every figure comes from those two files
 """
 import argparse
 import json
-import math
 import os
 import sys
 import tempfile
@@ -21,16 +20,6 @@ SUITES = {
     "goal": ["goal-press-red", "goal-press-blue", "goal-red-to-plate", "goal-blue-to-plate",
              "goal-open-drawer", "goal-close-drawer"],
 }
-
-
-def wilson(k, n, z=1.959963984540054):
-    if n == 0:
-        return [0.0, 1.0]
-    p = k / n
-    d = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return [max(0.0, c - h), min(1.0, c + h)]
 
 
 def write_atomic(path, text):
@@ -61,9 +50,8 @@ def main():
     if len({(c["keep_ratio"], json.dumps(c.get("preference")), c.get("perturbation")) for c in cells}) != 1:
         sys.exit(f"{a.eval}: expected one keep ratio, preference and perturbation")
     by_task = {c["task"]: c for c in cells}
-    out_cells = [{"task": c["task"], "keep_ratio": c["keep_ratio"], "episodes": c["episodes"],
-                  "successes": c["successes"], "success_rate": c["successes"] / c["episodes"],
-                  "ci95": wilson(c["successes"], c["episodes"])} for c in cells]
+    out_cells = [{k: c[k] for k in ("task", "keep_ratio", "episodes", "successes", "success_rate", "ci95")}
+                 for c in cells]
     suites = {}
     for s, tasks in SUITES.items():
         have = [by_task[t] for t in tasks if t in by_task]

@@ -43,7 +43,7 @@ struct ThreadGl {
     std::lock_guard<std::mutex> lock(gl_mutex());
     if (ctx) OSMesaDestroyContext(ctx);
   }
-  void make_current() {  // with gl_mutex() held
+  void make_current() {
     if (OSMesaGetCurrentContext() == ctx) return;
     if (!OSMesaMakeCurrent(ctx, buffer.data(), GL_UNSIGNED_BYTE, 64, 64))
       throw std::runtime_error("OSMesaMakeCurrent failed");
@@ -54,12 +54,20 @@ ThreadGl& thread_gl() {
   thread_local ThreadGl gl;
   return gl;
 }
+
+// Holds the GL lock with this thread's context current, for one block of GL calls.
+class GlScope {
+ public:
+  GlScope() : gl_(thread_gl()), lock_(gl_mutex()) { gl_.make_current(); }
+
+ private:
+  ThreadGl& gl_;  // created (under its own lock) before lock_ is taken
+  std::lock_guard<std::mutex> lock_;
+};
 }  // namespace
 
 Renderer::Renderer(const mjModel* m) {
-  ThreadGl& gl = thread_gl();
-  std::lock_guard<std::mutex> lock(gl_mutex());
-  gl.make_current();
+  GlScope gl;
   mjv_defaultScene(&scene_);
   mjv_defaultOption(&opt_);
   mjv_defaultCamera(&cam_);
@@ -76,9 +84,7 @@ Renderer::Renderer(const mjModel* m) {
 }
 
 Renderer::~Renderer() {
-  ThreadGl& gl = thread_gl();
-  std::lock_guard<std::mutex> lock(gl_mutex());
-  gl.make_current();
+  GlScope gl;
   mjr_freeContext(&con_);
   mjv_freeScene(&scene_);
 }
@@ -95,9 +101,7 @@ void Renderer::render(const mjModel* m, mjData* d, int cam_id, int size, uint8_t
   const size_t row = static_cast<size_t>(size) * 3;
   flip_.resize(row * size);
   {
-    ThreadGl& gl = thread_gl();
-    std::lock_guard<std::mutex> lock(gl_mutex());
-    gl.make_current();
+    GlScope gl;
     mjr_setBuffer(mjFB_OFFSCREEN, &con_);
     mjr_render(viewport, &scene_, &con_);
     mjr_readPixels(flip_.data(), nullptr, viewport, &con_);

@@ -11,6 +11,37 @@
 #include <thread>
 
 namespace sieve::sim {
+namespace {
+
+// EpisodeSpec::exec_noise: the AR(1) process added to the executed xyz motion.
+class MotionNoise {
+ public:
+  explicit MotionNoise(const EpisodeSpec& s)
+      : sigma_(s.exec_noise), rho_(s.exec_noise_rho), rng_(s.seed * 0x9E3779B97F4A7C15ULL + 0xD1B54A32D192ED03ULL) {
+    if (!(sigma_ >= 0 && rho_ >= 0 && rho_ < 1))
+      throw std::invalid_argument("exec_noise must be >= 0 and exec_noise_rho in [0, 1)");
+    for (double& n : n_) n = sigma_ * gauss_(rng_);
+  }
+  // a with the current noise added (clipped to the action range); advances the process.
+  Action apply(const Action& a) {
+    if (sigma_ == 0) return a;
+    Action out = a;
+    const double innov = sigma_ * std::sqrt(1.0 - rho_ * rho_);
+    for (int i = 0; i < 3; ++i) {
+      out[i] = static_cast<float>(std::min(1.0, std::max(-1.0, a[i] + n_[i])));
+      n_[i] = rho_ * n_[i] + innov * gauss_(rng_);
+    }
+    return out;
+  }
+
+ private:
+  double sigma_, rho_;
+  Rng rng_;
+  std::normal_distribution<double> gauss_{0.0, 1.0};
+  double n_[3];
+};
+
+}  // namespace
 
 EpisodeResult run_episode(Env& env, Controller& ctl, const EpisodeSpec& spec, bool record) {
   EpisodeResult res;
@@ -28,21 +59,10 @@ EpisodeResult run_episode(Env& env, Controller& ctl, const EpisodeSpec& spec, bo
     tr.expert_smoothness = static_cast<float>(spec.expert.smoothness);
     tr.image_size = env.config().render ? env.config().image_size : 0;
   }
-  if (!(spec.exec_noise >= 0 && spec.exec_noise_rho >= 0 && spec.exec_noise_rho < 1))
-    throw std::invalid_argument("exec_noise must be >= 0 and exec_noise_rho in [0, 1)");
-  Rng noise_rng(spec.seed * 0x9E3779B97F4A7C15ULL + 0xD1B54A32D192ED03ULL);
-  std::normal_distribution<double> gauss(0.0, 1.0);
-  const double rho = spec.exec_noise_rho, innov = spec.exec_noise * std::sqrt(1.0 - rho * rho);
-  double noise[3];
-  for (double& n : noise) n = spec.exec_noise * gauss(noise_rng);
+  MotionNoise noise(spec);
   while (!env.done()) {
     Action a = ctl.act(env, *obs);
-    Action executed = a;
-    if (spec.exec_noise > 0)
-      for (int i = 0; i < 3; ++i) {
-        executed[i] = static_cast<float>(std::min(1.0, std::max(-1.0, a[i] + noise[i])));
-        noise[i] = rho * noise[i] + innov * gauss(noise_rng);
-      }
+    Action executed = noise.apply(a);
     if (record) {
       tr.front.insert(tr.front.end(), obs->front.begin(), obs->front.end());
       tr.wrist.insert(tr.wrist.end(), obs->wrist.begin(), obs->wrist.end());
