@@ -134,7 +134,7 @@ int run_bench_sim(const BenchSimArgs& a) {
 CommandRegistrar bench_sim_reg("bench sim", [](CLI::App& bench) -> CommandFn {
   auto a = std::make_shared<BenchSimArgs>();
   auto* s = bench.add_subcommand("sim", "expert success, render and physics timings, episodes/min");
-  s->add_option("--suite", a->suite, "mw8, goal, all, or a task")->capture_default_str();
+  s->add_option("--suite", a->suite, "mw8, goal, all, a task, or a comma-separated list of these")->capture_default_str();
   s->add_option("--episodes", a->episodes, "seeded episodes per task for expert success")->capture_default_str();
   s->add_option("--workers", a->workers, "worker threads")->capture_default_str();
   s->add_option("--speed", a->speed_value, "expert speed (0,1]")->capture_default_str();

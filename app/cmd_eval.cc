@@ -82,7 +82,7 @@ CommandRegistrar eval_reg("eval", [](CLI::App& root) -> CommandFn {
   auto a = std::make_shared<EvalArgs>();
   auto* s = root.add_subcommand("eval", "evaluate a checkpoint over tasks x perturbations x keep ratios x preferences");
   s->add_option("--model", a->model, "checkpoint")->required();
-  s->add_option("--suite", a->suite, "mw8, goal, all, or a task")->capture_default_str();
+  s->add_option("--suite", a->suite, "mw8, goal, all, a task, or a comma-separated list of these")->capture_default_str();
   s->add_option("--episodes", a->episodes, "episodes per cell")->capture_default_str();
   s->add_option("--keep", a->keep, "keep ratios, e.g. 0.3,0.5,0.7")->capture_default_str();
   s->add_option("--perturb", a->perturb,

@@ -204,7 +204,7 @@ int run_render(const RenderArgs& a) {
 CommandRegistrar demos_reg("demos", [](CLI::App& root) -> CommandFn {
   auto a = std::make_shared<DemosArgs>();
   auto* s = root.add_subcommand("demos", "record scripted-expert demonstrations");
-  s->add_option("--suite", a->suite, "mw8, goal, all, or one task name")->capture_default_str();
+  s->add_option("--suite", a->suite, "mw8, goal, all, a task, or a comma-separated list of these")->capture_default_str();
   s->add_option("--episodes", a->episodes, "episodes per task")->capture_default_str();
   s->add_option("--seed", a->seed, "first seed; episode i uses seed+i")->capture_default_str();
   s->add_option("--out", a->out, "output folder")->required();

@@ -1,5 +1,6 @@
 #include "learn/eval.h"
 
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <map>
@@ -12,6 +13,7 @@
 #include "common/progress.h"
 #include "learn/metrics.h"
 #include "learn/threads.h"
+#include "sim/task.h"
 
 namespace sieve::learn {
 
@@ -208,11 +210,21 @@ EvalReport evaluate_to_json(const policy::Policy& policy, const policy::Tokenize
   return rep;
 }
 
+// The suite a task belongs to ("mw8", "goal"), so that readers of the JSON can total by suite.
+static std::string suite_of(const std::string& task) {
+  for (const auto& s : sim::suite_names()) {
+    const auto& names = sim::task_names(s);
+    if (std::find(names.begin(), names.end(), task) != names.end()) return s;
+  }
+  return "";
+}
+
 nlohmann::json EvalReport::to_json() const {
   nlohmann::json j;
   j["cells"] = nlohmann::json::array();
   for (const auto& c : cells)
     j["cells"].push_back({{"task", c.task},
+                          {"suite", suite_of(c.task)},
                           {"perturbation", c.perturbation},
                           {"keep_ratio", c.keep_ratio},
                           {"preference", {{"label", c.preference.label}, {"weights", c.preference.w}}},

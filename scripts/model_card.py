@@ -14,14 +14,6 @@ import os
 import sys
 import tempfile
 
-SUITES = {
-    "mw8": ["button-press", "window-open", "drawer-open", "hammer", "drawer-close", "door-open",
-            "faucet-close", "faucet-open"],
-    "goal": ["goal-press-red", "goal-press-blue", "goal-red-to-plate", "goal-blue-to-plate",
-             "goal-open-drawer", "goal-close-drawer"],
-}
-
-
 def write_atomic(path, text):
     d = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-")
@@ -49,12 +41,13 @@ def main():
         sys.exit(f"{a.eval}: no cells")
     if len({(c["keep_ratio"], json.dumps(c.get("preference")), c.get("perturbation")) for c in cells}) != 1:
         sys.exit(f"{a.eval}: expected one keep ratio, preference and perturbation")
-    by_task = {c["task"]: c for c in cells}
     out_cells = [{k: c[k] for k in ("task", "keep_ratio", "episodes", "successes", "success_rate", "ci95")}
                  for c in cells]
+    if any("suite" not in c for c in cells):
+        sys.exit(f"{a.eval}: cells without a 'suite' field; re-run sieve eval with this build")
     suites = {}
-    for s, tasks in SUITES.items():
-        have = [by_task[t] for t in tasks if t in by_task]
+    for s in sorted({c["suite"] for c in cells}):
+        have = [c for c in cells if c["suite"] == s]
         if have:
             n = sum(c["episodes"] for c in have)
             k = sum(c["successes"] for c in have)

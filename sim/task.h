@@ -87,9 +87,11 @@ class Task {
 const std::vector<std::string>& suite_names();  // "mw8", "goal"
 const std::vector<std::string>& task_names(const std::string& suite);
 const std::vector<std::string>& all_task_names();
-// Task names of a suite, or {name} for a task, or every task for "all". Throws
-// std::invalid_argument listing the valid names for anything else.
-std::vector<std::string> resolve_tasks(const std::string& suite_or_task);
+// Task names of a suite, or {name} for a task, or every task for "all"; a
+// comma-separated list of these gives their union in order of first mention
+// ("hammer,goal" = hammer then the goal suite). Throws std::invalid_argument
+// listing the valid names for anything else, including an empty item.
+std::vector<std::string> resolve_tasks(const std::string& suites_or_tasks);
 
 // Creates a fresh task. Throws std::invalid_argument listing the valid names.
 std::unique_ptr<Task> make_task(const std::string& name);

@@ -41,12 +41,27 @@ static std::string valid_list() {
   return s;
 }
 
-std::vector<std::string> resolve_tasks(const std::string& name) {
+static std::vector<std::string> resolve_one(const std::string& name) {
   if (name == "all") return all_task_names();
   if (name == "mw8" || name == "goal") return task_names(name);
   auto& all = all_task_names();
   if (std::find(all.begin(), all.end(), name) != all.end()) return {name};
   throw std::invalid_argument("unknown suite or task '" + name + "'; valid " + valid_list());
+}
+
+std::vector<std::string> resolve_tasks(const std::string& names) {
+  std::vector<std::string> out;
+  size_t start = 0;
+  while (true) {
+    size_t comma = names.find(',', start);
+    std::string item = names.substr(start, comma == std::string::npos ? std::string::npos : comma - start);
+    if (item.empty()) throw std::invalid_argument("empty name in suite list '" + names + "'; valid " + valid_list());
+    for (auto& t : resolve_one(item))
+      if (std::find(out.begin(), out.end(), t) == out.end()) out.push_back(t);
+    if (comma == std::string::npos) break;
+    start = comma + 1;
+  }
+  return out;
 }
 
 std::unique_ptr<Task> make_task(const std::string& name) {

@@ -133,6 +133,7 @@ TEST(Eval, GridCellsAndAggregation) {
   ASSERT_EQ(r.fronts[0].points.size(), 2u);  // (3,-3) and (2,-1): neither dominates
   EXPECT_NEAR(r.fronts[0].hypervolume, (3 + 30) * (-3 + 30) + (2 + 30) * (-1 + 3), 1e-9);
   EXPECT_EQ(r.to_json()["cells"].size(), 8u);
+  EXPECT_EQ(r.to_json()["cells"][0]["suite"], "mw8");  // button-press
   EXPECT_NE(r.markdown().find("button-press"), std::string::npos);
   EvalGrid bad = g;
   bad.keep_ratios = {1.5};

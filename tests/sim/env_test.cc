@@ -202,6 +202,15 @@ TEST(Tasks, RegistryAndErrors) {
   EXPECT_GE(task_names("goal").size(), 6u);
   EXPECT_EQ(resolve_tasks("all").size(), 14u);
   EXPECT_EQ(resolve_tasks("hammer"), std::vector<std::string>{"hammer"});
+  auto list = resolve_tasks("hammer,goal,window-open,hammer");
+  ASSERT_EQ(list.size(), 2u + task_names("goal").size());
+  EXPECT_EQ(list.front(), "hammer");
+  EXPECT_EQ(list[1], task_names("goal").front());
+  EXPECT_EQ(list.back(), "window-open");
+  EXPECT_EQ(resolve_tasks("mw8,all").size(), 14u);
+  EXPECT_THROW(resolve_tasks("hammer,"), std::invalid_argument);
+  EXPECT_THROW(resolve_tasks("hammer,,goal"), std::invalid_argument);
+  EXPECT_THROW(resolve_tasks("hammer,hamer"), std::invalid_argument);
   try {
     resolve_tasks("hamer");
     FAIL();
