@@ -109,9 +109,20 @@ int run_reproduce(const ReproduceArgs& a) {
                       {"dagger", {{"rounds", q ? 1 : 4}, {"episodes_per_task", q ? 1 : 12},
                                   {"steps_per_round", q ? 30 : 2500}, {"beta", 0.3}, {"seed", 3000000}}}});
   p.step("dagger", {"train", "bc", "--config", dg, "--out", R + "/runs/dagger", "--quiet"});
-  // The stage-I policy every later stage starts from is plain BC: on this benchmark the
-  // relabelling rounds made the policy worse (docs/learning.md), so they are an ablation.
-  const std::string stage1 = R + "/runs/bc/final.ckpt";
+  // The stage-I policy every later stage starts from is BC fine-tuned on targeted extra
+  // demonstrations: clean ones for the tasks the cloned policy fails most, and noise-injected
+  // ones (recoveries) for window-open and hammer. The relabelling rounds made the policy
+  // worse on this benchmark (docs/learning.md), so they are an ablation.
+  p.step("demos_targeted", {"demos", "--suite", "hammer,goal-press-red,goal-press-blue,goal-red-to-plate,goal-blue-to-plate",
+                            "--episodes", sz(2, 100), "--seed", "300000", "--workers", W, "--out", R + "/data/demos4"});
+  p.step("demos_noisy", {"demos", "--suite", "window-open,hammer", "--episodes", sz(2, 80), "--seed", "260000", "--noise",
+                         "0.3", "--noise-rho", "0.7", "--workers", W, "--out", R + "/data/demos5"});
+  nlohmann::json ft_over = {{"demos", demos + "," + R + "/data/demos4," + R + "/data/demos5"},
+                            {"init", R + "/runs/bc/final.ckpt"}, {"eval_episodes", 0}, {"workers", a.workers}};
+  if (q) ft_over["steps"] = 30;
+  auto ft = p.config("bc_finetune", "configs/bc_finetune.json", ft_over);
+  p.step("bc_finetune", {"train", "bc", "--config", ft, "--out", R + "/runs/bc_finetune", "--quiet"});
+  const std::string stage1 = R + "/runs/bc_finetune/final.ckpt";
 
   // 3. Pruning-aware GRPO: replay vs full-token vs mismatched-budget updates (PARL-VLA Fig. 3),
   // spectrum curriculum vs fixed budgets 0.3 / 0.4 (Table 3).
@@ -144,6 +155,7 @@ int run_reproduce(const ReproduceArgs& a) {
   };
   const std::string grpo_final = R + "/runs/grpo_replay/final.ckpt";
   eval("stage1", stage1, {"--keep", "0.5"});
+  eval("stage1_before_finetune", R + "/runs/bc/final.ckpt", {"--keep", "0.5"});
   eval("stage1_dagger", R + "/runs/dagger/final.ckpt", {"--keep", "0.5"});
   eval("spectrum_replay", grpo_final, {"--keep", "0.3,0.4,0.5"});
   eval("fixed_0.3", R + "/runs/grpo_fixed_0.3/final.ckpt", {"--keep", "0.3,0.4,0.5"});

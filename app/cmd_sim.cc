@@ -121,6 +121,10 @@ int run_demos(const DemosArgs& a) {
   summary["perturbation"] = perturb.to_string();
   summary["image_size"] = a.size;
   summary["train_randomize"] = a.randomize;
+  if (a.styles)
+    summary["styles"] = "w_eff ~ U(0,1) per episode";
+  else
+    summary["styles"] = {{"speed", a.speed}, {"smoothness", a.smooth}};
   summary["exec_noise"] = a.noise;
   summary["exec_noise_rho"] = a.noise_rho;
   for (const auto& t : tasks) {
