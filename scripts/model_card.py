@@ -46,7 +46,7 @@ def main():
     if any("suite" not in c for c in cells):
         sys.exit(f"{a.eval}: cells without a 'suite' field; re-run sieve eval with this build")
     suites = {}
-    for s in sorted({c["suite"] for c in cells}):
+    for s in dict.fromkeys(c["suite"] for c in cells):  # in the order the evaluation lists them
         have = [c for c in cells if c["suite"] == s]
         if have:
             n = sum(c["episodes"] for c in have)
