@@ -18,6 +18,7 @@
 #include "learn/controller.h"
 #include "learn/eval.h"
 #include "learn/grid_spec.h"
+#include "learn/linear_support.h"
 #include "learn/run_state.h"
 #include "learn/threads.h"
 #include "policy/checkpoint.h"
@@ -172,7 +173,7 @@ EpisodeOut run_episode(const Policy& pol, const policy::Tokenizer& tok, sim::Env
 }  // namespace
 
 MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
-  check_keys(j, {"stage", "init", "tasks", "variant", "head", "bc_reg", "warmup", "iterations", "episodes_per_iter",
+  check_keys(j, {"stage", "init", "tasks", "variant", "head", "weights", "bc_reg", "warmup", "iterations", "episodes_per_iter",
                  "updates_per_iter", "batch", "gamma", "tau", "alpha", "lr_actor", "lr_critic", "warmup_updates",
                  "warmup_actor_every", "policy_delay", "bc_start", "bc_end", "keep_ratio", "init_log_std", "exec_steps", "buffer",
                  "critic_hidden", "workers", "eval_episodes", "seed"},
@@ -180,7 +181,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
   MorlConfig c;
   try {
 #define GET(k) c.k = j.value(#k, c.k)
-    GET(init); GET(tasks); GET(variant); GET(head); GET(bc_reg); GET(warmup); GET(iterations);
+    GET(init); GET(tasks); GET(variant); GET(head); GET(weights); GET(bc_reg); GET(warmup); GET(iterations);
     GET(episodes_per_iter); GET(updates_per_iter); GET(batch); GET(gamma); GET(tau); GET(alpha);
     GET(lr_actor); GET(lr_critic); GET(warmup_updates); GET(warmup_actor_every); GET(policy_delay);
     GET(bc_start); GET(bc_end); GET(keep_ratio); GET(init_log_std); GET(exec_steps); GET(buffer); GET(critic_hidden);
@@ -191,6 +192,8 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
   }
   if (c.variant != "capql" && c.variant != "gpi") throw std::invalid_argument("morl config: variant must be capql or gpi");
   if (c.head != "film" && c.head != "concat") throw std::invalid_argument("morl config: head must be film or concat");
+  if (c.weights != "auto" && c.weights != "uniform" && c.weights != "linear_support")
+    throw std::invalid_argument("morl config: weights must be auto, uniform or linear_support");
   if (c.iterations < 1 || c.episodes_per_iter < 1 || c.updates_per_iter < 0 || c.batch < 1)
     throw std::invalid_argument("morl config: iterations, episodes_per_iter, batch >= 1, updates_per_iter >= 0");
   if (!(c.gamma > 0 && c.gamma < 1) || !(c.tau > 0 && c.tau <= 1) || c.alpha < 0)
@@ -203,7 +206,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
 }
 
 nlohmann::json MorlConfig::to_json() const {
-  return {{"stage", "morl"}, {"init", init}, {"tasks", tasks}, {"variant", variant}, {"head", head},
+  return {{"stage", "morl"}, {"init", init}, {"tasks", tasks}, {"variant", variant}, {"head", head}, {"weights", weights},
           {"bc_reg", bc_reg}, {"warmup", warmup}, {"iterations", iterations},
           {"episodes_per_iter", episodes_per_iter}, {"updates_per_iter", updates_per_iter}, {"batch", batch},
           {"gamma", gamma}, {"tau", tau}, {"alpha", alpha}, {"lr_actor", lr_actor}, {"lr_critic", lr_critic},
@@ -278,6 +281,19 @@ std::string train_morl(const MorlConfig& cfg_in, const std::string& run_dir, boo
     updates = static_cast<long>(st.tensors[6].data.at(0));
     spdlog::info("morl: resuming at iteration {} ({} updates; the replay buffer refills)", start, updates);
   }
+  // Preferences: the GPI-LS outer loop, or uniform.
+  const bool use_ls = cfg.weights == "linear_support" || (cfg.weights == "auto" && cfg.variant == "gpi");
+  const std::string ls_path = run_dir + "/linear_support.json";
+  LinearSupport lsup;
+  if (use_ls && start > 0) {
+    try {
+      auto j = nlohmann::json::parse(read_file(ls_path));
+      if (j.value("iteration", -1L) != start) throw std::runtime_error("it belongs to another iteration");
+      lsup = LinearSupport::from_json(j);
+    } catch (const std::exception& e) {
+      spdlog::warn("morl: linear support not restored from {} ({}); it starts again from the extrema", ls_path, e.what());
+    }
+  }
   auto save = [&](long it) {
     auto adam_group = [](const std::string& p, policy::AdamW& o, std::vector<policy::NamedTensor>& v) {
       v.push_back({p + "m", {static_cast<int64_t>(o.m().size())}, o.m()});
@@ -292,6 +308,11 @@ std::string train_morl(const MorlConfig& cfg_in, const std::string& run_dir, boo
     state.save(pol, opt, tok, it,
                {policy::to_group("q1", q1.params()), policy::to_group("q2", q2.params()),
                 policy::to_group("t1", t1.params()), policy::to_group("t2", t2.params()), st});
+    if (use_ls) {
+      auto j = lsup.to_json();
+      j["iteration"] = it;
+      write_file_atomic(ls_path, j.dump(1) + "\n");
+    }
   };
 
   Replay rb(zd, n, cfg.buffer);
@@ -306,10 +327,16 @@ std::string train_morl(const MorlConfig& cfg_in, const std::string& run_dir, boo
     auto t0 = std::chrono::steady_clock::now();
     // 1. Collect: stochastic episodes with the current head, one preference per episode.
     std::vector<EpisodeJob> jobs;
+    // With linear support the episodes go round-robin over M from a random start, so that every
+    // weight of M is run whenever there are at least |M| episodes (GPI-LS draws uniformly from M).
+    const std::vector<Vec2> support_set = use_ls ? lsup.next_weights(4) : std::vector<Vec2>{};
+    const size_t m_offset = use_ls ? policy::Rng(mix_seed(cfg.seed, 77 + it)).next_u64() % support_set.size() : 0;
     for (int e = 0; e < cfg.episodes_per_iter; ++e) {
       uint64_t s = mix_seed(cfg.seed, it * 1000 + e);
       policy::Rng r(s);
-      jobs.push_back({tasks[(it * cfg.episodes_per_iter + e) % tasks.size()], s % 1000000, static_cast<float>(r.uniform())});
+      float w_eff = static_cast<float>(r.uniform());
+      if (use_ls) w_eff = static_cast<float>(support_set[(m_offset + e) % support_set.size()][0]);
+      jobs.push_back({tasks[(it * cfg.episodes_per_iter + e) % tasks.size()], s % 1000000, w_eff});
     }
     std::vector<EpisodeOut> outs(jobs.size());
     std::atomic<size_t> next{0};
@@ -337,6 +364,19 @@ std::string train_morl(const MorlConfig& cfg_in, const std::string& run_dir, boo
       for (auto& item : o.items) rb.push(item);
     }
     succ /= outs.size();
+    if (use_ls) {  // each weight's mean return over this iteration's episodes joins the CCS
+      for (const auto& w : support_set) {
+        std::array<double, K> v{};
+        int n_w = 0;
+        for (size_t j = 0; j < jobs.size(); ++j)
+          if (jobs[j].w_eff == static_cast<float>(w[0])) {
+            for (int k = 0; k < K; ++k) v[k] += outs[j].returns[k];
+            ++n_w;
+          }
+        const double u = static_cast<float>(w[0]);  // the weight the episodes really ran with
+        if (n_w > 0) lsup.add_solution({v[0] / n_w, v[1] / n_w}, {u, 1.0 - u});
+      }
+    }
     auto t1c = std::chrono::steady_clock::now();
 
     // 2. Updates from the replay buffer.
@@ -492,7 +532,9 @@ std::string train_morl(const MorlConfig& cfg_in, const std::string& run_dir, boo
                {"q_mean", nq ? qmean / nq : 0.0},
                {"buffer", rb.size},
                {"collect_s", std::chrono::duration<double>(t1c - t0).count()},
-               {"update_s", std::chrono::duration<double>(t2c - t1c).count()}});
+               {"update_s", std::chrono::duration<double>(t2c - t1c).count()},
+               {"train_weights", support_set.size()},
+               {"ccs_size", lsup.ccs().size()}});
     bar.tick(1, "success " + std::to_string(static_cast<int>(100 * succ)) + "%");
     if (it + 1 < cfg.iterations && ((it + 1) % 5 == 0 || (stop_at > 0 && it + 1 == stop_at))) save(it + 1);
     if (stop_at > 0 && it + 1 == stop_at && it + 1 < cfg.iterations) {

@@ -10,8 +10,13 @@
 //   capql — SAC-style: sampled next action, entropy term alpha * log pi subtracted from every
 //           objective of the target, actor loss alpha log pi - w . Q (CAPQL, A1a).
 //   gpi   — TD3-style: next action tanh(mu') plus clipped Gaussian smoothing noise, no entropy,
-//           actor loss -w . mean_i Q_i (the GPI-LS learner of A1b, with preferences drawn
-//           uniformly instead of from linear-support corner weights).
+//           actor loss -w . mean_i Q_i (the GPI-LS learner of A1b).
+// Preferences ("weights"): "uniform" draws w_eff ~ U(0, 1) per episode; "linear_support" runs
+// the GPI-LS outer loop (learn/linear_support.h): each iteration's episodes cycle through
+// M = support ∪ top-4 corner weights (GPI-LS draws from M uniformly; cycling runs every weight
+// when episodes_per_iter >= |M|), then each weight's mean episode return joins the CCS.
+// "auto" (default) is linear_support for gpi and uniform for capql. The CCS is saved beside
+// last.ckpt (linear_support.json) and restored on resume.
 // Ablations: "head": "concat" (the head rebuilt with [z, e_w] concatenation instead of FiLM,
 // trained from a fresh initialisation under the same BC term), "bc_reg": false, "warmup":
 // false. The critic and actor see the executed part of each chunk (exec_steps actions); the
@@ -32,6 +37,7 @@ struct MorlConfig {
   std::vector<std::string> tasks;  // empty: every task
   std::string variant = "capql";   // capql | gpi
   std::string head = "film";       // film | concat
+  std::string weights = "auto";    // auto | uniform | linear_support
   bool bc_reg = true, warmup = true;
   long iterations = 40;            // collect, then update
   int episodes_per_iter = 14;

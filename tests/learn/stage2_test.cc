@@ -10,6 +10,7 @@
 #include "learn/bc.h"
 #include "learn/dagger.h"
 #include "learn/dataset.h"
+#include "learn/linear_support.h"
 #include "learn/morl.h"
 #include "policy/checkpoint.h"
 #include "sim/runner.h"
@@ -180,12 +181,44 @@ TEST(Morl, TrainsTheHeadOnlyAndResumes) {
   EXPECT_GT(compared, 5);
 }
 
+// The gpi variant trains on the weights of the linear-support outer loop: the extrema first,
+// then the CCS's support and corners; the CCS is saved with last.ckpt and restored on resume.
+TEST(Morl, GpiDrawsPreferencesFromLinearSupportAndResumesIt) {
+  auto init = tiny_checkpoint("morl_gpi_init");
+  MorlConfig cfg = tiny_morl(init);
+  cfg.variant = "gpi";
+  cfg.episodes_per_iter = 4;
+  std::string run = fresh_dir("morl_gpi");
+  EXPECT_THROW(train_morl(cfg, run, true, 2), TrainingStopped);
+  auto saved = nlohmann::json::parse(read_file(run + "/linear_support.json"));
+  EXPECT_EQ(saved.at("iteration").get<long>(), 2);
+  auto ls = LinearSupport::from_json(saved);
+  EXPECT_GE(ls.ccs().size(), 1u);
+  EXPECT_GE(ls.visited().size(), 2u);  // both extrema were run in the first iteration
+  EXPECT_EQ(ls.visited()[0][0] + ls.visited()[1][0], 1.0);  // (0, 1) and (1, 0), in some order
+  for (const auto& w : ls.visited()) EXPECT_NEAR(w[0] + w[1], 1.0, 1e-6);
+  train_morl(cfg, run, true);
+  std::istringstream in(read_file(run + "/metrics.jsonl"));
+  std::vector<nlohmann::json> rows;
+  for (std::string line; std::getline(in, line);) rows.push_back(nlohmann::json::parse(line));
+  ASSERT_EQ(rows.size(), 3u);
+  EXPECT_EQ(rows[0].at("train_weights").get<int>(), 2);  // (1, 0) and (0, 1)
+  for (const auto& r : rows) EXPECT_GE(r.at("ccs_size").get<int>(), 1);
+  // capql keeps uniform preferences: no outer loop, nothing saved.
+  MorlConfig cq = tiny_morl(init);
+  cq.iterations = 1;
+  std::string run2 = fresh_dir("morl_capql_uniform");
+  train_morl(cq, run2, true);
+  EXPECT_FALSE(std::filesystem::exists(run2 + "/linear_support.json"));
+  EXPECT_EQ(nlohmann::json::parse(read_file(run2 + "/metrics.jsonl")).at("train_weights").get<int>(), 0);
+}
+
 TEST(Morl, ConfigErrors) {
   nlohmann::json j = tiny_morl("x.ckpt").to_json();
   EXPECT_NO_THROW(MorlConfig::from_json(j));
   for (auto [key, value] : std::vector<std::pair<std::string, nlohmann::json>>{
            {"variant", "sac"}, {"head", "mlp"}, {"gamma", 1.0}, {"batch", 0}, {"tasks", {"no-such-task"}},
-           {"keep_ratio", 0.0}, {"buffer", 4}, {"unknown_key", 1}}) {
+           {"keep_ratio", 0.0}, {"buffer", 4}, {"weights", "cone"}, {"unknown_key", 1}}) {
     nlohmann::json bad = j;
     bad[key] = value;
     EXPECT_THROW(MorlConfig::from_json(bad), std::invalid_argument) << key;
