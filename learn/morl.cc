@@ -327,15 +327,25 @@ std::string train_morl(const MorlConfig& cfg_in, const std::string& run_dir, boo
     auto t0 = std::chrono::steady_clock::now();
     // 1. Collect: stochastic episodes with the current head, one preference per episode.
     std::vector<EpisodeJob> jobs;
-    // With linear support the episodes go round-robin over M from a random start, so that every
-    // weight of M is run whenever there are at least |M| episodes (GPI-LS draws uniformly from M).
-    const std::vector<Vec2> support_set = use_ls ? lsup.next_weights(4) : std::vector<Vec2>{};
-    const size_t m_offset = use_ls ? policy::Rng(mix_seed(cfg.seed, 77 + it)).next_u64() % support_set.size() : 0;
+    // With linear support each weight of M gets an equal share of the episodes, in shuffled
+    // order (GPI-LS draws from M uniformly): every weight runs whenever there are at least |M|
+    // episodes, and no weight is tied to the same tasks of the task cycle.
+    std::vector<Vec2> support_set;
+    std::vector<size_t> deal;
+    if (use_ls) {
+      support_set = lsup.next_weights(4);
+      for (const Vec2 e : {Vec2{1, 0}, Vec2{0, 1}})  // the extrema stay: one head serves every weight
+        if (std::none_of(support_set.begin(), support_set.end(), [&](const Vec2& x) { return x[0] == e[0]; }))
+          support_set.push_back(e);
+      for (int e = 0; e < cfg.episodes_per_iter; ++e) deal.push_back(e % support_set.size());
+      policy::Rng sh(mix_seed(cfg.seed, 77 + it));
+      for (size_t i = deal.size(); i > 1; --i) std::swap(deal[i - 1], deal[sh.next_u64() % i]);
+    }
     for (int e = 0; e < cfg.episodes_per_iter; ++e) {
       uint64_t s = mix_seed(cfg.seed, it * 1000 + e);
       policy::Rng r(s);
       float w_eff = static_cast<float>(r.uniform());
-      if (use_ls) w_eff = static_cast<float>(support_set[(m_offset + e) % support_set.size()][0]);
+      if (use_ls) w_eff = static_cast<float>(support_set[deal[e]][0]);
       jobs.push_back({tasks[(it * cfg.episodes_per_iter + e) % tasks.size()], s % 1000000, w_eff});
     }
     std::vector<EpisodeOut> outs(jobs.size());

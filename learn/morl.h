@@ -12,9 +12,11 @@
 //   gpi   — TD3-style: next action tanh(mu') plus clipped Gaussian smoothing noise, no entropy,
 //           actor loss -w . mean_i Q_i (the GPI-LS learner of A1b).
 // Preferences ("weights"): "uniform" draws w_eff ~ U(0, 1) per episode; "linear_support" runs
-// the GPI-LS outer loop (learn/linear_support.h): each iteration's episodes cycle through
-// M = support ∪ top-4 corner weights (GPI-LS draws from M uniformly; cycling runs every weight
-// when episodes_per_iter >= |M|), then each weight's mean episode return joins the CCS.
+// the GPI-LS outer loop (learn/linear_support.h): each iteration's episodes are dealt evenly,
+// in shuffled order, over M = support ∪ top-4 corner weights ∪ the two extrema, then each
+// weight's mean episode return joins the CCS. GPI-LS draws from M uniformly and drops an
+// extremum once the CCS is optimal there; one conditioned head must keep serving both ends, so
+// the extrema stay in M. A weight's mean mixes whichever tasks its episodes drew.
 // "auto" (default) is linear_support for gpi and uniform for capql. The CCS is saved beside
 // last.ckpt (linear_support.json) and restored on resume.
 // Ablations: "head": "concat" (the head rebuilt with [z, e_w] concatenation instead of FiLM,

@@ -203,7 +203,10 @@ TEST(Morl, GpiDrawsPreferencesFromLinearSupportAndResumesIt) {
   for (std::string line; std::getline(in, line);) rows.push_back(nlohmann::json::parse(line));
   ASSERT_EQ(rows.size(), 3u);
   EXPECT_EQ(rows[0].at("train_weights").get<int>(), 2);  // (1, 0) and (0, 1)
-  for (const auto& r : rows) EXPECT_GE(r.at("ccs_size").get<int>(), 1);
+  for (const auto& r : rows) {
+    EXPECT_GE(r.at("ccs_size").get<int>(), 1);
+    EXPECT_GE(r.at("train_weights").get<int>(), 2);  // the extrema never leave M
+  }
   // capql keeps uniform preferences: no outer loop, nothing saved.
   MorlConfig cq = tiny_morl(init);
   cq.iterations = 1;
