@@ -128,8 +128,8 @@ std::vector<Vec2> LinearSupport::next_weights(int top_k) const {
     add(c);
     ++taken;
   }
-  if (m.empty())
-    for (const auto& [p, c] : ranked) add(c);
+  add({1, 0});  // the extrema always stay: one conditioned head serves every weight
+  add({0, 1});
   return m;
 }
 

@@ -39,8 +39,9 @@ class LinearSupport {
   // OLS priority of weight c (see above): +infinity while some direction is unbounded, i.e.
   // before both extrema were visited.
   double priority(const Vec2& c) const;
-  // The next training set M = support ∪ the top_k corners by priority (the best first). Corners
-  // of priority 0 are left out unless nothing else is left; duplicates are merged.
+  // The next training set M = support ∪ the top_k corners by priority (the best first) ∪ the two
+  // extrema. Corners of priority 0 are left out; duplicates are merged. GPI-LS drops an
+  // extremum once the CCS is optimal there; one conditioned head must keep serving both ends.
   std::vector<Vec2> next_weights(int top_k = 4) const;
 
   nlohmann::json to_json() const;

@@ -334,9 +334,6 @@ std::string train_morl(const MorlConfig& cfg_in, const std::string& run_dir, boo
     std::vector<size_t> deal;
     if (use_ls) {
       support_set = lsup.next_weights(4);
-      for (const Vec2 e : {Vec2{1, 0}, Vec2{0, 1}})  // the extrema stay: one head serves every weight
-        if (std::none_of(support_set.begin(), support_set.end(), [&](const Vec2& x) { return x[0] == e[0]; }))
-          support_set.push_back(e);
       for (int e = 0; e < cfg.episodes_per_iter; ++e) deal.push_back(e % support_set.size());
       policy::Rng sh(mix_seed(cfg.seed, 77 + it));
       for (size_t i = deal.size(); i > 1; --i) std::swap(deal[i - 1], deal[sh.next_u64() % i]);
@@ -375,11 +372,12 @@ std::string train_morl(const MorlConfig& cfg_in, const std::string& run_dir, boo
     }
     succ /= outs.size();
     if (use_ls) {  // each weight's mean return over this iteration's episodes joins the CCS
-      for (const auto& w : support_set) {
+      for (size_t m = 0; m < support_set.size(); ++m) {
+        const Vec2& w = support_set[m];
         std::array<double, K> v{};
         int n_w = 0;
         for (size_t j = 0; j < jobs.size(); ++j)
-          if (jobs[j].w_eff == static_cast<float>(w[0])) {
+          if (deal[j] == m) {
             for (int k = 0; k < K; ++k) v[k] += outs[j].returns[k];
             ++n_w;
           }
