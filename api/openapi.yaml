@@ -1397,6 +1397,13 @@ components:
           type: number
         mean_kept_tokens:
           type: number
+        failed_seeds:
+          type: array
+          description: Seeds of the episodes that failed, ascending; each replays that episode
+            (the episode seed is the grid's first seed plus the episode's index in its cell).
+          items:
+            type: integer
+            minimum: 0
     EvaluationFront:
       type: object
       additionalProperties: false

@@ -61,6 +61,7 @@ int run_bc(const TrainArgs& a) {
   if (!a.demos.empty()) j["demos"] = a.demos;
   if (!a.init.empty()) j["init"] = a.init;
   if (a.steps > 0) j["steps"] = a.steps;
+  if (a.fixed_keep >= 0) j["keep_lo"] = j["keep_hi"] = a.fixed_keep;
   auto cfg = parse_config<learn::BcConfig>(j);
   if (cfg.demos.empty()) throw UsageError("no demonstrations: set \"demos\" in the config or pass --demos DIR");
   return train_and_report([&] { return learn::train_bc(cfg, a.out, a.quiet, a.stop_at); }, a.out);
@@ -127,6 +128,9 @@ CommandRegistrar train_bc_reg("train bc", [](CLI::App& train) -> CommandFn {
   s->add_option("--demos", a->demos, "folder of .demo files, or several separated by commas (overrides the config)");
   s->add_option("--init", a->init, "start from this checkpoint (overrides the config)");
   s->add_option("--steps", a->steps, "optimiser steps (overrides the config)");
+  s->add_option("--fixed-keep", a->fixed_keep,
+                "fixed-budget training: every batch at this keep ratio (keep_lo = keep_hi; 1 = full tokens)")
+      ->check(CLI::Range(0.0, 1.0).description("in (0, 1]"));
   s->add_option("--stop-at", a->stop_at, "save and stop at this step (resume by running again)");
   s->add_flag("--quiet", a->quiet, "no progress output");
   return [a] { return run_bc(*a); };

@@ -59,6 +59,7 @@ EvalReport summarize(const EvalGrid& g, const std::vector<EvalEpisode>& eps) {
     auto& c = r.cells.at(e.cell);
     c.episodes++;
     c.successes += e.success;
+    if (!e.success) c.failed_seeds.push_back(g.seed + static_cast<uint64_t>(e.episode));
     c.returns[0] += e.returns[0];
     c.returns[1] += e.returns[1];
     len[e.cell] += e.length;
@@ -74,6 +75,7 @@ EvalReport summarize(const EvalGrid& g, const std::vector<EvalEpisode>& eps) {
       c.mean_kept_tokens = kept[i] / c.episodes;
     }
     c.ci95 = wilson95(c.successes, c.episodes);
+    std::sort(c.failed_seeds.begin(), c.failed_seeds.end());
   }
   // Fronts: cells that differ only in preference.
   const size_t np = g.preferences.size();
@@ -234,7 +236,8 @@ nlohmann::json EvalReport::to_json() const {
                           {"ci95", {c.ci95.first, c.ci95.second}},
                           {"returns", {{"efficiency", c.returns[0]}, {"safety", c.returns[1]}}},
                           {"mean_length", c.mean_length},
-                          {"mean_kept_tokens", c.mean_kept_tokens}});
+                          {"mean_kept_tokens", c.mean_kept_tokens},
+                          {"failed_seeds", c.failed_seeds}});
   j["fronts"] = nlohmann::json::array();
   for (const auto& f : fronts) {
     nlohmann::json pts = nlohmann::json::array();

@@ -49,6 +49,7 @@ struct EvalCell {
   std::pair<double, double> ci95{0, 1};
   std::array<double, 2> returns{};  // mean efficiency, safety
   double mean_length = 0, mean_kept_tokens = 0;
+  std::vector<uint64_t> failed_seeds;  // episode seeds that failed, ascending: replay them one by one
 };
 
 struct EvalFront {

@@ -277,7 +277,8 @@ json results_json(const learn::EvalReport& r) {
                      {"ci95", {c.ci95.first, c.ci95.second}},
                      {"returns", {c.returns[0], c.returns[1]}},
                      {"mean_length", c.mean_length},
-                     {"mean_kept_tokens", c.mean_kept_tokens}});
+                     {"mean_kept_tokens", c.mean_kept_tokens},
+                     {"failed_seeds", c.failed_seeds}});
   for (const auto& f : r.fronts) {
     json pts = json::array();
     for (const auto& p : f.points) pts.push_back({p[0], p[1]});

@@ -129,6 +129,9 @@ TEST(Eval, GridCellsAndAggregation) {
   EXPECT_EQ(r.cells[0].successes, 1);
   EXPECT_DOUBLE_EQ(r.cells[0].returns[0], 3.0);
   EXPECT_DOUBLE_EQ(r.cells[0].mean_length, 15.0);
+  EXPECT_EQ(r.cells[0].failed_seeds, std::vector<uint64_t>{g.seed + 1});  // episode 1 failed
+  EXPECT_TRUE(r.cells[1].failed_seeds.empty());
+  EXPECT_EQ(r.to_json()["cells"][0]["failed_seeds"][0], g.seed + 1);
   ASSERT_EQ(r.fronts.size(), 4u);
   ASSERT_EQ(r.fronts[0].points.size(), 2u);  // (3,-3) and (2,-1): neither dominates
   EXPECT_NEAR(r.fronts[0].hypervolume, (3 + 30) * (-3 + 30) + (2 + 30) * (-1 + 3), 1e-9);
