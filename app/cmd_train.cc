@@ -3,6 +3,7 @@
 #include <nlohmann/json.hpp>
 
 #include <cstdio>
+#include <cstdlib>
 #include <functional>
 
 #include "app/cli.h"
@@ -15,12 +16,22 @@ namespace sieve::app {
 namespace {
 
 struct TrainArgs {
-  std::string config, out, demos, init, update, variant, head;
+  std::string config, out, demos, init, update, variant, head, weights;
   bool no_bc = false, no_warmup = false;
   double fixed_keep = -1;
   long steps = -1, stop_at = -1;
   bool quiet = false;
 };
+
+// --fixed-keep takes a keep ratio in (0, 1]; 0 would mean "no tokens", not "off".
+const CLI::Validator kKeepRatio(
+    [](std::string& v) {
+      char* end = nullptr;
+      double x = std::strtod(v.c_str(), &end);
+      bool ok = !v.empty() && end == v.c_str() + v.size() && x > 0 && x <= 1;
+      return ok ? std::string() : "must be a keep ratio in (0, 1], got " + v;
+    },
+    "in (0, 1]");
 
 nlohmann::json load_config(const std::string& path) {
   if (path.empty()) return nlohmann::json::object();
@@ -61,7 +72,7 @@ int run_bc(const TrainArgs& a) {
   if (!a.demos.empty()) j["demos"] = a.demos;
   if (!a.init.empty()) j["init"] = a.init;
   if (a.steps > 0) j["steps"] = a.steps;
-  if (a.fixed_keep >= 0) j["keep_lo"] = j["keep_hi"] = a.fixed_keep;
+  if (a.fixed_keep > 0) j["keep_lo"] = j["keep_hi"] = a.fixed_keep;
   auto cfg = parse_config<learn::BcConfig>(j);
   if (cfg.demos.empty()) throw UsageError("no demonstrations: set \"demos\" in the config or pass --demos DIR");
   return train_and_report([&] { return learn::train_bc(cfg, a.out, a.quiet, a.stop_at); }, a.out);
@@ -85,7 +96,7 @@ CommandRegistrar train_grpo_reg("train grpo", [](CLI::App& train) -> CommandFn {
   s->add_option("--init", a->init, "initial checkpoint (overrides the config)");
   s->add_option("--iterations", a->steps, "iterations (overrides the config)");
   s->add_option("--update", a->update, "replay | full_tokens | mismatch (ablations)");
-  s->add_option("--fixed-keep", a->fixed_keep, "fixed-budget training at this keep ratio");
+  s->add_option("--fixed-keep", a->fixed_keep, "fixed-budget training at this keep ratio")->check(kKeepRatio);
   s->add_option("--stop-at", a->stop_at, "save and stop after this iteration");
   s->add_flag("--quiet", a->quiet, "no progress output");
   return [a] { return run_grpo(*a); };
@@ -97,6 +108,7 @@ int run_morl(const TrainArgs& a) {
   if (a.steps > 0) j["iterations"] = a.steps;
   if (!a.variant.empty()) j["variant"] = a.variant;
   if (!a.head.empty()) j["head"] = a.head;
+  if (!a.weights.empty()) j["weights"] = a.weights;
   if (a.no_bc) j["bc_reg"] = false;
   if (a.no_warmup) j["warmup"] = false;
   auto cfg = parse_config<learn::MorlConfig>(j);
@@ -113,6 +125,9 @@ CommandRegistrar train_morl_reg("train morl", [](CLI::App& train) -> CommandFn {
   s->add_option("--iterations", a->steps, "collect/update iterations (overrides the config)");
   s->add_option("--variant", a->variant, "capql or gpi")->check(CLI::IsMember({"capql", "gpi"}));
   s->add_option("--head", a->head, "film, or concat (the w/o-FiLM ablation)")->check(CLI::IsMember({"film", "concat"}));
+  s->add_option("--weights", a->weights,
+                 "auto, uniform, linear_support, or efficiency / safety (the single-objective baselines)")
+      ->check(CLI::IsMember({"auto", "uniform", "linear_support", "efficiency", "safety"}));
   s->add_flag("--no-bc", a->no_bc, "ablation: no BC regularisation towards the stage-I head");
   s->add_flag("--no-warmup", a->no_warmup, "ablation: no critic warm-up");
   s->add_option("--stop-at", a->stop_at, "save and stop after this iteration");
@@ -130,7 +145,7 @@ CommandRegistrar train_bc_reg("train bc", [](CLI::App& train) -> CommandFn {
   s->add_option("--steps", a->steps, "optimiser steps (overrides the config)");
   s->add_option("--fixed-keep", a->fixed_keep,
                 "fixed-budget training: every batch at this keep ratio (keep_lo = keep_hi; 1 = full tokens)")
-      ->check(CLI::Range(0.0, 1.0).description("in (0, 1]"));
+      ->check(kKeepRatio);
   s->add_option("--stop-at", a->stop_at, "save and stop at this step (resume by running again)");
   s->add_flag("--quiet", a->quiet, "no progress output");
   return [a] { return run_bc(*a); };

@@ -192,8 +192,9 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
   }
   if (c.variant != "capql" && c.variant != "gpi") throw std::invalid_argument("morl config: variant must be capql or gpi");
   if (c.head != "film" && c.head != "concat") throw std::invalid_argument("morl config: head must be film or concat");
-  if (c.weights != "auto" && c.weights != "uniform" && c.weights != "linear_support")
-    throw std::invalid_argument("morl config: weights must be auto, uniform or linear_support");
+  if (c.weights != "auto" && c.weights != "uniform" && c.weights != "linear_support" && c.weights != "efficiency" &&
+      c.weights != "safety")
+    throw std::invalid_argument("morl config: weights must be auto, uniform, linear_support, efficiency or safety");
   if (c.iterations < 1 || c.episodes_per_iter < 1 || c.updates_per_iter < 0 || c.batch < 1)
     throw std::invalid_argument("morl config: iterations, episodes_per_iter, batch >= 1, updates_per_iter >= 0");
   if (!(c.gamma > 0 && c.gamma < 1) || !(c.tau > 0 && c.tau <= 1) || c.alpha < 0)
@@ -283,6 +284,8 @@ std::string train_morl(const MorlConfig& cfg_in, const std::string& run_dir, boo
   }
   // Preferences: the GPI-LS outer loop, or uniform.
   const bool use_ls = cfg.weights == "linear_support" || (cfg.weights == "auto" && cfg.variant == "gpi");
+  // Single-objective baselines train at one weight only: w_eff = 1 (efficiency) or 0 (safety).
+  const double single_w = cfg.weights == "efficiency" ? 1.0 : cfg.weights == "safety" ? 0.0 : -1.0;
   const std::string ls_path = run_dir + "/linear_support.json";
   LinearSupport lsup;
   if (use_ls && start > 0) {
@@ -343,6 +346,7 @@ std::string train_morl(const MorlConfig& cfg_in, const std::string& run_dir, boo
       policy::Rng r(s);
       float w_eff = static_cast<float>(r.uniform());
       if (use_ls) w_eff = static_cast<float>(support_set[deal[e]][0]);
+      if (single_w >= 0) w_eff = static_cast<float>(single_w);
       jobs.push_back({tasks[(it * cfg.episodes_per_iter + e) % tasks.size()], s % 1000000, w_eff});
     }
     std::vector<EpisodeOut> outs(jobs.size());
@@ -559,15 +563,20 @@ std::string train_morl(const MorlConfig& cfg_in, const std::string& run_dir, boo
     g.tasks = tasks;
     g.keep_ratios = {cfg.keep_ratio};
     g.preferences.clear();
-    for (const char* word : {"precisely", "carefully", "balanced", "swiftly", "rapidly"})
-      g.preferences.push_back(parse_preference_item(word));
+    if (single_w >= 0)
+      g.preferences.push_back(parse_preference_item(single_w > 0 ? "1,0" : "0,1"));
+    else
+      for (const char* word : {"precisely", "carefully", "balanced", "swiftly", "rapidly"})
+        g.preferences.push_back(parse_preference_item(word));
     g.episodes = cfg.eval_episodes;
     g.workers = cfg.workers;
     g.exec_steps = cfg.exec_steps;
     auto rep = evaluate_to_json(pol, tok, g, run_dir + "/eval.json", quiet);
     auto j = rep.to_json();
     write_file_atomic(run_dir + "/eval.md", rep.markdown());
-    manifest["evaluation"] = {{"protocol", "eval_episodes per task and preference word, keep " +
+    manifest["evaluation"] = {{"protocol", std::string(single_w >= 0 ? "eval_episodes per task at the trained weight"
+                                                                      : "eval_episodes per task and preference word") +
+                                               ", keep " +
                                                std::to_string(cfg.keep_ratio)},
                               {"cells", j["cells"]},
                               {"fronts", j["fronts"]}};

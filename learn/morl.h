@@ -18,7 +18,9 @@
 // extremum once the CCS is optimal there; one conditioned head must keep serving both ends, so
 // the extrema stay in M. A weight's mean mixes whichever tasks its episodes drew.
 // "auto" (default) is linear_support for gpi and uniform for capql. The CCS is saved beside
-// last.ckpt (linear_support.json) and restored on resume.
+// last.ckpt (linear_support.json) and restored on resume. "efficiency" and "safety" are the
+// single-objective baselines: every episode at w = (1, 0), or at (0, 1); their end-of-run
+// evaluation runs at that weight alone.
 // Ablations: "head": "concat" (the head rebuilt with [z, e_w] concatenation instead of FiLM,
 // trained from a fresh initialisation under the same BC term), "bc_reg": false, "warmup":
 // false. The critic and actor see the executed part of each chunk (exec_steps actions); the
@@ -39,7 +41,7 @@ struct MorlConfig {
   std::vector<std::string> tasks;  // empty: every task
   std::string variant = "capql";   // capql | gpi
   std::string head = "film";       // film | concat
-  std::string weights = "auto";    // auto | uniform | linear_support
+  std::string weights = "auto";    // auto | uniform | linear_support | efficiency | safety
   bool bc_reg = true, warmup = true;
   long iterations = 40;            // collect, then update
   int episodes_per_iter = 14;

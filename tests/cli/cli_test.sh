@@ -31,6 +31,10 @@ expect_fail "subcommand" frobnicate
 expect_fail "choose one of --quick" reproduce --out "$tmp/r"
 expect_fail "stage-I checkpoint" train morl --out "$tmp/m"
 expect_fail "variant" train morl --init x.ckpt --variant sac --out "$tmp/m"
+expect_fail "weights" train morl --init x.ckpt --weights cone --out "$tmp/m"
+expect_fail "keep ratio in (0, 1\]" train bc --demos "$tmp" --fixed-keep 0 --out "$tmp/b"
+expect_fail "keep ratio in (0, 1\]" train grpo --init x.ckpt --fixed-keep 0 --out "$tmp/g"
+expect_fail "keep ratio in (0, 1\]" train grpo --init x.ckpt --fixed-keep 1.5 --out "$tmp/g"
 expect_fail "dagger beta" train bc --demos "$tmp" --config <(echo '{"dagger": {"rounds": 1, "beta": 3}}') --out "$tmp/b"
 
 # demos: summary.json in the documented shape, one file per task

@@ -216,6 +216,29 @@ TEST(Morl, GpiDrawsPreferencesFromLinearSupportAndResumesIt) {
   EXPECT_EQ(nlohmann::json::parse(read_file(run2 + "/metrics.jsonl")).at("train_weights").get<int>(), 0);
 }
 
+// The single-objective baselines train every episode at one extreme weight, and their
+// end-of-run evaluation runs at that weight alone.
+TEST(Morl, SingleObjectiveBaselinesTrainAndEvaluateAtOneWeight) {
+  auto init = tiny_checkpoint("morl_single_init");
+  for (auto [mode, w_eff] : std::vector<std::pair<std::string, double>>{{"efficiency", 1.0}, {"safety", 0.0}}) {
+    MorlConfig cfg = tiny_morl(init);
+    cfg.weights = mode;
+    cfg.iterations = 1;
+    cfg.eval_episodes = 1;
+    std::string run = fresh_dir("morl_single_" + mode);
+    train_morl(cfg, run, true);
+    EXPECT_FALSE(std::filesystem::exists(run + "/linear_support.json")) << mode;
+    auto ev = nlohmann::json::parse(read_file(run + "/eval.json"));
+    ASSERT_FALSE(ev.at("cells").empty()) << mode;
+    for (const auto& c : ev.at("cells")) {
+      const auto& w = c.at("preference").at("weights");
+      ASSERT_EQ(w.size(), 2u) << mode;
+      EXPECT_DOUBLE_EQ(w[0].get<double>(), w_eff) << mode;
+      EXPECT_DOUBLE_EQ(w[1].get<double>(), 1.0 - w_eff) << mode;
+    }
+  }
+}
+
 TEST(Morl, ConfigErrors) {
   nlohmann::json j = tiny_morl("x.ckpt").to_json();
   EXPECT_NO_THROW(MorlConfig::from_json(j));
