@@ -2,7 +2,7 @@
 # CommandRegistry (see cli.h), so subcommands are added by adding a file.
 file(GLOB SIEVE_APP_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
 # Commands of a layer that is left out of the build are left out too.
-foreach(pair "cmd_bench.cc:sieve_policy" "cmd_train.cc:sieve_learn" "cmd_eval.cc:sieve_learn" "cmd_eval.cc:sieve_lang" "cmd_plot.cc:sieve_learn" "cmd_serve.cc:sieve_server")
+foreach(pair "cmd_bench.cc:sieve_policy" "cmd_train.cc:sieve_learn" "cmd_eval.cc:sieve_learn" "cmd_eval.cc:sieve_lang" "cmd_plot.cc:sieve_learn" "cmd_front.cc:sieve_learn" "cmd_serve.cc:sieve_server")
   string(REPLACE ":" ";" kv ${pair})
   list(GET kv 0 file)
   list(GET kv 1 lib)

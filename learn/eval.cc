@@ -8,6 +8,7 @@
 #include <sstream>
 #include <stdexcept>
 #include <thread>
+#include <tuple>
 
 #include "common/files.h"
 #include "common/progress.h"
@@ -79,28 +80,60 @@ EvalReport summarize(const EvalGrid& g, const std::vector<EvalEpisode>& eps) {
   }
   // Fronts: cells that differ only in preference.
   const size_t np = g.preferences.size();
-  auto weights = equally_spaced_weights(2, 50);
   for (size_t i = 0; i < r.cells.size(); i += np) {
     EvalFront f;
     f.task = r.cells[i].task;
     f.perturbation = r.cells[i].perturbation;
     f.keep_ratio = r.cells[i].keep_ratio;
-    std::vector<Point> pts;
     for (size_t j = 0; j < np; ++j) {
       const auto& c = r.cells[i + j];
       if (c.episodes == 0) continue;
       f.points.push_back(c.returns);
       f.labels.push_back(c.preference.label);
-      pts.push_back({c.returns[0], c.returns[1]});
     }
-    if (!pts.empty()) {
-      auto front = pareto_filter(pts);
-      f.hypervolume = hypervolume({kHvReference[0], kHvReference[1]}, front);
-      f.expected_utility = expected_utility(front, weights);
-    }
+    score_front(f);
     r.fronts.push_back(f);
   }
   return r;
+}
+
+void score_front(EvalFront& f) {
+  std::vector<Point> pts;
+  for (const auto& p : f.points) pts.push_back({p[0], p[1]});
+  f.hypervolume = f.expected_utility = 0;
+  if (pts.empty()) return;
+  auto front = pareto_filter(pts);
+  f.hypervolume = hypervolume({kHvReference[0], kHvReference[1]}, front);
+  static const auto weights = equally_spaced_weights(2, 50);
+  f.expected_utility = expected_utility(front, weights);
+}
+
+std::vector<EvalFront> join_fronts(const std::vector<std::pair<std::string, nlohmann::json>>& reports) {
+  std::vector<EvalFront> out;
+  std::map<std::tuple<std::string, std::string, double>, size_t> index;
+  for (const auto& [name, rep] : reports) {
+    if (!rep.is_object() || !rep.contains("cells") || !rep["cells"].is_array())
+      throw std::invalid_argument(name + ": not an evaluation report (no \"cells\" array)");
+    for (const auto& c : rep["cells"]) {
+      try {
+        if (c.at("episodes").get<int>() == 0) continue;
+        auto key = std::make_tuple(c.at("task").get<std::string>(), c.at("perturbation").get<std::string>(),
+                                   c.at("keep_ratio").get<double>());
+        auto [it, fresh] = index.emplace(key, out.size());
+        if (fresh) {
+          out.emplace_back();
+          std::tie(out.back().task, out.back().perturbation, out.back().keep_ratio) = key;
+        }
+        const auto& ret = c.at("returns");
+        out[it->second].points.push_back({ret.at("efficiency").get<double>(), ret.at("safety").get<double>()});
+        out[it->second].labels.push_back(name + ":" + c.at("preference").at("label").get<std::string>());
+      } catch (const nlohmann::json::exception& e) {
+        throw std::invalid_argument(name + ": bad evaluation cell (" + e.what() + ")");
+      }
+    }
+  }
+  for (auto& f : out) score_front(f);
+  return out;
 }
 
 namespace {

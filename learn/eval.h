@@ -112,4 +112,14 @@ EvalReport evaluate_to_json(const policy::Policy& policy, const policy::Tokenize
 // Aggregates finished episodes into cells and fronts (also for partial results).
 EvalReport summarize(const EvalGrid& g, const std::vector<EvalEpisode>& episodes);
 
+// Fills a front's hypervolume (reference kHvReference) and expected utility (50 equally spaced
+// weights) from its points, over their Pareto-optimal subset.
+void score_front(EvalFront& f);
+
+// One front per (task, perturbation, keep ratio) from the cells of several evaluation reports
+// (EvalReport::to_json, as `sieve eval --json` writes them), each named for the labels
+// ("NAME:preference"): the combined front of, e.g., single-objective baselines. Throws
+// std::invalid_argument naming the report that is not one.
+std::vector<EvalFront> join_fronts(const std::vector<std::pair<std::string, nlohmann::json>>& reports);
+
 }  // namespace sieve::learn

@@ -31,6 +31,9 @@ expect_fail "subcommand" frobnicate
 expect_fail "choose one of --quick" reproduce --out "$tmp/r"
 expect_fail "stage-I checkpoint" train morl --out "$tmp/m"
 expect_fail "variant" train morl --init x.ckpt --variant sac --out "$tmp/m"
+expect_fail "not an evaluation report" front <(echo '{"stage": "bc"}')
+expect_fail "bad evaluation cell" front <(echo '{"cells": [{"task": "hammer"}]}')
+expect_fail "cannot open" front "$tmp/none.json"
 expect_fail "weights" train morl --init x.ckpt --weights cone --out "$tmp/m"
 expect_fail "keep ratio in (0, 1\]" train bc --demos "$tmp" --fixed-keep 0 --out "$tmp/b"
 expect_fail "keep ratio in (0, 1\]" train grpo --init x.ckpt --fixed-keep 0 --out "$tmp/g"

@@ -146,6 +146,31 @@ TEST(Eval, GridCellsAndAggregation) {
   EXPECT_THROW(bad.validate(), std::invalid_argument);
 }
 
+// Several reports' cells join into one front per (task, perturbation, keep ratio): two
+// single-point reports give the front of both points, with their hypervolume.
+TEST(Eval, JoinFrontsOfSeveralReports) {
+  EvalGrid g;
+  g.tasks = {"button-press"};
+  g.preferences = {{"1,0", {1.f, 0.f}}};
+  auto a = summarize(g, {{0, 0, true, 10, {3, -3}, 60}});
+  g.preferences = {{"0,1", {0.f, 1.f}}};
+  auto b = summarize(g, {{0, 0, true, 10, {2, -1}, 60}});
+  auto f = join_fronts({{"eff", a.to_json()}, {"safe", b.to_json()}});
+  ASSERT_EQ(f.size(), 1u);
+  EXPECT_EQ(f[0].task, "button-press");
+  EXPECT_EQ(f[0].labels, (std::vector<std::string>{"eff:1,0", "safe:0,1"}));
+  EXPECT_NEAR(f[0].hypervolume, (3 + 30) * (-3 + 30) + (2 + 30) * (-1 + 3), 1e-9);  // as one report's front
+  EXPECT_GT(f[0].hypervolume, a.fronts[0].hypervolume);
+  // a lone report gives back its own front
+  auto self = join_fronts({{"eff", a.to_json()}});
+  EXPECT_DOUBLE_EQ(self[0].hypervolume, a.fronts[0].hypervolume);
+  EXPECT_DOUBLE_EQ(self[0].expected_utility, a.fronts[0].expected_utility);
+  EXPECT_THROW(join_fronts({{"x", nlohmann::json::object()}}), std::invalid_argument);
+  auto broken = a.to_json();
+  broken["cells"][0].erase("returns");
+  EXPECT_THROW(join_fronts({{"x", broken}}), std::invalid_argument);
+}
+
 TEST(Eval, RunsAnUntrainedPolicyAndResumes) {
   auto cfg = tiny_policy_config();
   cfg.vocab_size = std::max(cfg.vocab_size, task_tokenizer().size());

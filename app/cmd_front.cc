@@ -1,0 +1,85 @@
+// `sieve front A.json B.json ... [--json OUT]`: the combined Pareto front of several
+// evaluation reports, per task, perturbation and keep ratio, with its hypervolume and expected
+// utility — e.g. the efficiency-only and safety-only baselines joined into one front, to set
+// beside one preference-conditioned policy's front (MO-VLA Fig. 3).
+#include <nlohmann/json.hpp>
+
+#include <cstdio>
+#include <filesystem>
+
+#include "app/cli.h"
+#include "common/files.h"
+#include "learn/eval.h"
+
+namespace sieve::app {
+namespace {
+
+struct FrontArgs {
+  std::vector<std::string> reports;
+  std::string json_out;
+};
+
+// runs/X/eval.json is named X; anything else by its file name without the extension.
+std::string report_name(const std::string& path) {
+  std::filesystem::path p(path);
+  if (p.filename() == "eval.json" && p.has_parent_path() && !p.parent_path().filename().empty())
+    return p.parent_path().filename().string();
+  return p.stem().string();
+}
+
+int run_front(const FrontArgs& a) {
+  std::vector<std::pair<std::string, nlohmann::json>> reports;
+  for (const auto& path : a.reports) {
+    std::string text;
+    try {
+      text = read_file(path);
+    } catch (const std::runtime_error& e) {
+      throw UsageError(e.what());
+    }
+    auto j = nlohmann::json::parse(text, nullptr, false);
+    if (j.is_discarded()) throw UsageError(path + ": not JSON");
+    reports.emplace_back(report_name(path), std::move(j));
+  }
+  learn::EvalReport joined;
+  try {
+    joined.fronts = learn::join_fronts(reports);
+  } catch (const std::invalid_argument& e) {
+    throw UsageError(e.what());
+  }
+  if (joined.fronts.empty()) throw UsageError("the reports hold no finished cells");
+
+  std::printf("| task | perturbation | keep | points | hypervolume | expected utility |\n|---|---|---|---|---|---|\n");
+  double hv = 0, eu = 0;
+  for (const auto& f : joined.fronts) {
+    std::printf("| %s | %s | %.2f | %zu | %.1f | %.3f |\n", f.task.c_str(), f.perturbation.c_str(), f.keep_ratio,
+                f.points.size(), f.hypervolume, f.expected_utility);
+    hv += f.hypervolume / joined.fronts.size();
+    eu += f.expected_utility / joined.fronts.size();
+  }
+  std::printf("| **mean** | | | | **%.1f** | **%.3f** |\n", hv, eu);
+  std::printf("reference point (%.0f, %.0f); expected utility over 50 equally spaced weights\n",
+              learn::kHvReference[0], learn::kHvReference[1]);
+  if (!a.json_out.empty()) {
+    auto j = joined.to_json();
+    j.erase("cells");
+    nlohmann::json names = nlohmann::json::array();
+    for (const auto& [name, rep] : reports) names.push_back(name);
+    j["reports"] = names;
+    j["mean_hypervolume"] = hv;
+    j["mean_expected_utility"] = eu;
+    write_file_atomic(a.json_out, j.dump(1) + "\n");
+    std::printf("wrote %s\n", a.json_out.c_str());
+  }
+  return 0;
+}
+
+CommandRegistrar front_reg("front", [](CLI::App& root) -> CommandFn {
+  auto a = std::make_shared<FrontArgs>();
+  auto* s = root.add_subcommand("front", "join the cells of several evaluation reports into one Pareto front per task");
+  s->add_option("reports", a->reports, "evaluation JSON files (sieve eval --json, or a run's eval.json)")->required();
+  s->add_option("--json", a->json_out, "write the joined fronts here");
+  return [a] { return run_front(*a); };
+});
+
+}  // namespace
+}  // namespace sieve::app
