@@ -1,4 +1,4 @@
-// `sieve front A.json B.json ... [--json OUT]`: the combined Pareto front of several
+// `sieve front A.json B.json ... [--json OUT] [--markdown OUT]`: the combined Pareto front of several
 // evaluation reports, per task, perturbation and keep ratio, with its hypervolume and expected
 // utility — e.g. the efficiency-only and safety-only baselines joined into one front, to set
 // beside one preference-conditioned policy's front (MO-VLA Fig. 3).
@@ -16,7 +16,7 @@ namespace {
 
 struct FrontArgs {
   std::vector<std::string> reports;
-  std::string json_out;
+  std::string json_out, md_out;
 };
 
 // runs/X/eval.json is named X; anything else by its file name without the extension.
@@ -48,17 +48,27 @@ int run_front(const FrontArgs& a) {
   }
   if (joined.fronts.empty()) throw UsageError("the reports hold no finished cells");
 
-  std::printf("| task | perturbation | keep | points | hypervolume | expected utility |\n|---|---|---|---|---|---|\n");
+  std::string md = "| task | perturbation | keep | points | hypervolume | expected utility |\n|---|---|---|---|---|---|\n";
+  char buf[512];
   double hv = 0, eu = 0;
   for (const auto& f : joined.fronts) {
-    std::printf("| %s | %s | %.2f | %zu | %.1f | %.3f |\n", f.task.c_str(), f.perturbation.c_str(), f.keep_ratio,
-                f.points.size(), f.hypervolume, f.expected_utility);
+    std::snprintf(buf, sizeof buf, "| %s | %s | %.2f | %zu | %.1f | %.3f |\n", f.task.c_str(), f.perturbation.c_str(),
+                  f.keep_ratio, f.points.size(), f.hypervolume, f.expected_utility);
+    md += buf;
     hv += f.hypervolume / joined.fronts.size();
     eu += f.expected_utility / joined.fronts.size();
   }
-  std::printf("| **mean** | | | | **%.1f** | **%.3f** |\n", hv, eu);
-  std::printf("reference point (%.0f, %.0f); expected utility over 50 equally spaced weights\n",
-              learn::kHvReference[0], learn::kHvReference[1]);
+  std::snprintf(buf, sizeof buf,
+                "| **mean** | | | | **%.1f** | **%.3f** |\n\nreference point (%.0f, %.0f); expected utility over 50 "
+                "equally spaced weights\n",
+                hv, eu, learn::kHvReference[0], learn::kHvReference[1]);
+  md += buf;
+  std::fputs(md.c_str(), stdout);
+  if (!a.md_out.empty()) {
+    std::string names;
+    for (const auto& [name, rep] : reports) names += (names.empty() ? "" : ", ") + name;
+    write_file_atomic(a.md_out, "Joined front of " + names + ".\n\n" + md);
+  }
   if (!a.json_out.empty()) {
     auto j = joined.to_json();
     j.erase("cells");
@@ -78,6 +88,7 @@ CommandRegistrar front_reg("front", [](CLI::App& root) -> CommandFn {
   auto* s = root.add_subcommand("front", "join the cells of several evaluation reports into one Pareto front per task");
   s->add_option("reports", a->reports, "evaluation JSON files (sieve eval --json, or a run's eval.json)")->required();
   s->add_option("--json", a->json_out, "write the joined fronts here");
+  s->add_option("--markdown", a->md_out, "write the table here");
   return [a] { return run_front(*a); };
 });
 

@@ -1,8 +1,9 @@
 // `sieve reproduce --quick|--full --out REPORT_DIR`: regenerates every table and plot of the
 // learning evidence into one folder, by running the other subcommands of this binary in
 // order: demonstrations -> BC (+ expert relabelling) -> GRPO with replay / full-token /
-// mismatched-budget updates and fixed budgets -> multi-objective stage II (FiLM, concat,
-// no BC, no warm-up) -> evaluation grids -> plots -> report.md. Each step writes a marker
+// mismatched-budget updates and fixed budgets; BC at fixed budgets 0.3 / 0.4 / 1.0 ->
+// multi-objective stage II (FiLM, concat, no BC, no warm-up, single-objective baselines) ->
+// evaluation grids and the baselines' joined front -> plots -> report.md. Each step writes a marker
 // when it finishes; a rerun skips finished steps and resumes an interrupted training run from
 // its checkpoint, so --full may span several sessions. --quick runs every step at toy size
 // (a smoke test of the whole pipeline, minutes); its figures mean nothing.
@@ -123,6 +124,13 @@ int run_reproduce(const ReproduceArgs& a) {
   auto ft = p.config("bc_finetune", "configs/bc_finetune.json", ft_over);
   p.step("bc_finetune", {"train", "bc", "--config", ft, "--out", R + "/runs/bc_finetune", "--quiet"});
   const std::string stage1 = R + "/runs/bc_finetune/final.ckpt";
+  // The same two-step recipe at one fixed keep ratio: Table 3's fixed budgets, and at 1.0 the
+  // full-token-trained policy of Table 1.
+  for (std::string k : {"0.3", "0.4", "1.0"}) {
+    p.step("bc_fixed_" + k, {"train", "bc", "--config", bc, "--fixed-keep", k, "--out", R + "/runs/bc_fixed_" + k, "--quiet"});
+    p.step("bc_fixed_" + k + "_finetune", {"train", "bc", "--config", ft, "--init", R + "/runs/bc_fixed_" + k + "/final.ckpt",
+                                           "--fixed-keep", k, "--out", R + "/runs/bc_fixed_" + k + "_finetune", "--quiet"});
+  }
 
   // 3. Pruning-aware GRPO: replay vs full-token vs mismatched-budget updates (PARL-VLA Fig. 3),
   // spectrum curriculum vs fixed budgets 0.3 / 0.4 (Table 3).
@@ -144,6 +152,8 @@ int run_reproduce(const ReproduceArgs& a) {
   p.step("morl_gpi", {"train", "morl", "--config", morl, "--variant", "gpi", "--out", R + "/runs/morl_gpi", "--quiet"});
   p.step("morl_no_bc", {"train", "morl", "--config", morl, "--no-bc", "--out", R + "/runs/morl_no_bc", "--quiet"});
   p.step("morl_no_warmup", {"train", "morl", "--config", morl, "--no-warmup", "--out", R + "/runs/morl_no_warmup", "--quiet"});
+  for (std::string w : {"efficiency", "safety"})  // the single-objective baselines
+    p.step("morl_" + w, {"train", "morl", "--config", morl, "--weights", w, "--out", R + "/runs/morl_" + w, "--quiet"});
 
   // 5. Evaluation grids (seeds 1000000.., held out from every training seed).
   const std::string suite = q ? "drawer-close" : "all", T = R + "/tables/";
@@ -160,16 +170,28 @@ int run_reproduce(const ReproduceArgs& a) {
   eval("spectrum_replay", grpo_final, {"--keep", "0.3,0.4,0.5"});
   eval("fixed_0.3", R + "/runs/grpo_fixed_0.3/final.ckpt", {"--keep", "0.3,0.4,0.5"});
   eval("fixed_0.4", R + "/runs/grpo_fixed_0.4/final.ckpt", {"--keep", "0.3,0.4,0.5"});
+  for (std::string k : {"0.3", "0.4", "1.0"})
+    eval("bc_fixed_" + k, R + "/runs/bc_fixed_" + k + "_finetune/final.ckpt", {"--keep", "0.3,0.4,0.5"});
   eval("update_full_tokens", R + "/runs/grpo_full_tokens/final.ckpt", {"--keep", "0.5"});
   eval("update_mismatch", R + "/runs/grpo_mismatch/final.ckpt", {"--keep", "0.5"});
   const std::string perturb = "none;light:3;background:3;layout:3";
   eval("robust_pruned", grpo_final, {"--keep", "0.5", "--perturb", perturb});
   eval("robust_full_tokens", grpo_final, {"--keep", "1.0", "--perturb", perturb});
   eval("robust_fastv", grpo_final, {"--keep", "0.5", "--ranking", "fastv", "--perturb", perturb});
+  // Table 1's comparison for the stage-I recipe: pruning-aware (spectrum) training at keep 0.5
+  // against the full-token-trained policy, with every token and with evaluation-only pruning.
+  const std::string full = R + "/runs/bc_fixed_1.0_finetune/final.ckpt";
+  eval("robust_stage1", stage1, {"--keep", "0.5", "--perturb", perturb});
+  eval("robust_full_trained", full, {"--keep", "1.0", "--perturb", perturb});
+  eval("robust_full_trained_fastv", full, {"--keep", "0.5", "--ranking", "fastv", "--perturb", perturb});
   const std::string words = "precisely;carefully;balanced;swiftly;rapidly";
   for (std::string m : {"film", "concat", "gpi", "no_bc", "no_warmup"})
     eval("preference_" + m, R + "/runs/morl_" + m + "/final.ckpt", {"--keep", "0.5", "--preference", words});
   eval("preference_stage1", stage1, {"--keep", "0.5", "--preference", words});
+  eval("single_efficiency", R + "/runs/morl_efficiency/final.ckpt", {"--keep", "0.5", "--preference", "1,0"});
+  eval("single_safety", R + "/runs/morl_safety/final.ckpt", {"--keep", "0.5", "--preference", "0,1"});
+  p.step("front_single_objective", {"front", T + "single_efficiency.json", T + "single_safety.json", "--json",
+                                    T + "front_single_objective.json", "--markdown", T + "front_single_objective.md"});
 
   // 6. Training curves.
   p.step("plot_kl", {"plot", "--metric", "approx_kl", "--title", "approximate KL per iteration", "--out",
