@@ -17,7 +17,7 @@ namespace {
 
 struct TrainArgs {
   std::string config, out, demos, init, update, variant, head, weights;
-  bool no_bc = false, no_warmup = false;
+  bool no_bc = false, no_warmup = false, fresh_head = false;
   double fixed_keep = -1;
   long steps = -1, stop_at = -1;
   bool quiet = false;
@@ -111,6 +111,7 @@ int run_morl(const TrainArgs& a) {
   if (!a.weights.empty()) j["weights"] = a.weights;
   if (a.no_bc) j["bc_reg"] = false;
   if (a.no_warmup) j["warmup"] = false;
+  if (a.fresh_head) j["fresh_head"] = true;
   auto cfg = parse_config<learn::MorlConfig>(j);
   if (cfg.init.empty()) throw UsageError("no stage-I checkpoint: set \"init\" in the config or pass --init CKPT");
   return train_and_report([&] { return learn::train_morl(cfg, a.out, a.quiet, a.stop_at); }, a.out);
@@ -130,6 +131,7 @@ CommandRegistrar train_morl_reg("train morl", [](CLI::App& train) -> CommandFn {
       ->check(CLI::IsMember({"auto", "uniform", "linear_support", "efficiency", "safety"}));
   s->add_flag("--no-bc", a->no_bc, "ablation: no BC regularisation towards the stage-I head");
   s->add_flag("--no-warmup", a->no_warmup, "ablation: no critic warm-up");
+  s->add_flag("--fresh-head", a->fresh_head, "start the head from a fresh initialisation (FiLM too), not from stage I");
   s->add_option("--stop-at", a->stop_at, "save and stop after this iteration");
   s->add_flag("--quiet", a->quiet, "no progress output");
   return [a] { return run_morl(*a); };

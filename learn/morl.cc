@@ -173,7 +173,8 @@ EpisodeOut run_episode(const Policy& pol, const policy::Tokenizer& tok, sim::Env
 }  // namespace
 
 MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
-  check_keys(j, {"stage", "init", "tasks", "variant", "head", "weights", "bc_reg", "warmup", "iterations", "episodes_per_iter",
+  check_keys(j, {"stage", "init", "tasks", "variant", "head", "fresh_head", "weights", "bc_reg", "warmup", "iterations",
+                 "episodes_per_iter",
                  "updates_per_iter", "batch", "gamma", "tau", "alpha", "lr_actor", "lr_critic", "warmup_updates",
                  "warmup_actor_every", "policy_delay", "bc_start", "bc_end", "keep_ratio", "init_log_std", "exec_steps", "buffer",
                  "critic_hidden", "workers", "eval_episodes", "seed"},
@@ -181,7 +182,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
   MorlConfig c;
   try {
 #define GET(k) c.k = j.value(#k, c.k)
-    GET(init); GET(tasks); GET(variant); GET(head); GET(weights); GET(bc_reg); GET(warmup); GET(iterations);
+    GET(init); GET(tasks); GET(variant); GET(head); GET(fresh_head); GET(weights); GET(bc_reg); GET(warmup); GET(iterations);
     GET(episodes_per_iter); GET(updates_per_iter); GET(batch); GET(gamma); GET(tau); GET(alpha);
     GET(lr_actor); GET(lr_critic); GET(warmup_updates); GET(warmup_actor_every); GET(policy_delay);
     GET(bc_start); GET(bc_end); GET(keep_ratio); GET(init_log_std); GET(exec_steps); GET(buffer); GET(critic_hidden);
@@ -207,7 +208,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
 }
 
 nlohmann::json MorlConfig::to_json() const {
-  return {{"stage", "morl"}, {"init", init}, {"tasks", tasks}, {"variant", variant}, {"head", head}, {"weights", weights},
+  nlohmann::json j = {{"stage", "morl"}, {"init", init}, {"tasks", tasks}, {"variant", variant}, {"head", head}, {"weights", weights},
           {"bc_reg", bc_reg}, {"warmup", warmup}, {"iterations", iterations},
           {"episodes_per_iter", episodes_per_iter}, {"updates_per_iter", updates_per_iter}, {"batch", batch},
           {"gamma", gamma}, {"tau", tau}, {"alpha", alpha}, {"lr_actor", lr_actor}, {"lr_critic", lr_critic},
@@ -215,6 +216,8 @@ nlohmann::json MorlConfig::to_json() const {
           {"policy_delay", policy_delay}, {"bc_start", bc_start}, {"bc_end", bc_end}, {"keep_ratio", keep_ratio}, {"init_log_std", init_log_std},
           {"exec_steps", exec_steps}, {"buffer", buffer}, {"critic_hidden", critic_hidden}, {"workers", workers},
           {"eval_episodes", eval_episodes}, {"seed", seed}};
+  if (fresh_head) j["fresh_head"] = true;  // only when set, so that older run folders still resume
+  return j;
 }
 
 std::string train_morl(const MorlConfig& cfg_in, const std::string& run_dir, bool quiet, long stop_at) {
@@ -229,11 +232,11 @@ std::string train_morl(const MorlConfig& cfg_in, const std::string& run_dir, boo
   policy::PolicyConfig pc = prior.config();
   if (cfg.exec_steps < 1 || cfg.exec_steps > pc.chunk)
     throw std::invalid_argument("morl: exec_steps must be 1.." + std::to_string(pc.chunk));
-  if (cfg.head == "concat") pc.head = policy::HeadKind::kConcat;
+  pc.head = cfg.head == "concat" ? policy::HeadKind::kConcat : policy::HeadKind::kFilm;
   Policy pol(pc, cfg.seed);
-  if (cfg.head == "film") {
+  if (pc.head == prior.config().head && !cfg.fresh_head) {
     pol.params().copy_values_from(prior.params());
-  } else {  // fresh concatenation head on the stage-I backbone
+  } else {  // a fresh head (other kind, or fresh_head) on the stage-I backbone
     auto& dst = pol.params();
     const auto& src = prior.params();
     for (size_t i = 0; i < dst.slices().size(); ++i) {

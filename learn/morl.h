@@ -23,7 +23,9 @@
 // evaluation runs at that weight alone.
 // Ablations: "head": "concat" (the head rebuilt with [z, e_w] concatenation instead of FiLM,
 // trained from a fresh initialisation under the same BC term), "bc_reg": false, "warmup":
-// false. The critic and actor see the executed part of each chunk (exec_steps actions); the
+// false. A head of another kind than the stage-I one always starts fresh; "fresh_head": true
+// starts a head of the same kind fresh too, so that FiLM and concat can be compared from the
+// same start. The critic and actor see the executed part of each chunk (exec_steps actions); the
 // rest of the chunk is held to the stage-I head by the BC term only.
 //
 // A run directory holds config.json, metrics.jsonl, last.ckpt (head, critics, targets and
@@ -41,6 +43,7 @@ struct MorlConfig {
   std::vector<std::string> tasks;  // empty: every task
   std::string variant = "capql";   // capql | gpi
   std::string head = "film";       // film | concat
+  bool fresh_head = false;         // start the head from a fresh initialisation, not from stage I
   std::string weights = "auto";    // auto | uniform | linear_support | efficiency | safety
   bool bc_reg = true, warmup = true;
   long iterations = 40;            // collect, then update

@@ -179,6 +179,19 @@ TEST(Morl, TrainsTheHeadOnlyAndResumes) {
     ++compared;
   }
   EXPECT_GT(compared, 5);
+
+  // A fresh FiLM head: same backbone, a head that is not stage I's (no updates, so it is the
+  // fresh initialisation itself).
+  MorlConfig fresh = cfg;
+  fresh.fresh_head = true;
+  fresh.iterations = 1;
+  fresh.updates_per_iter = 0;
+  auto fp = policy::load_checkpoint(train_morl(fresh, fresh_dir("morl_fresh_film"), true)).make_policy();
+  EXPECT_EQ(fp.config().head, policy::HeadKind::kFilm);
+  EXPECT_EQ(max_diff(fp, prior, false), 0.0);
+  EXPECT_GT(max_diff(fp, prior, true), 1e-3);
+  EXPECT_TRUE(MorlConfig::from_json(fresh.to_json()).fresh_head);
+  EXPECT_FALSE(cfg.to_json().contains("fresh_head"));
 }
 
 // The gpi variant trains on the weights of the linear-support outer loop: the extrema first,
