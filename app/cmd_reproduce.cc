@@ -149,6 +149,8 @@ int run_reproduce(const ReproduceArgs& a) {
   auto morl = p.config("morl", "configs/morl_default.json", mo);
   p.step("morl_film", {"train", "morl", "--config", morl, "--out", R + "/runs/morl_film", "--quiet"});
   p.step("morl_concat", {"train", "morl", "--config", morl, "--head", "concat", "--out", R + "/runs/morl_concat", "--quiet"});
+  // concat's head starts fresh; a fresh FiLM head is its like-for-like comparison
+  p.step("morl_film_fresh", {"train", "morl", "--config", morl, "--fresh-head", "--out", R + "/runs/morl_film_fresh", "--quiet"});
   p.step("morl_gpi", {"train", "morl", "--config", morl, "--variant", "gpi", "--out", R + "/runs/morl_gpi", "--quiet"});
   p.step("morl_no_bc", {"train", "morl", "--config", morl, "--no-bc", "--out", R + "/runs/morl_no_bc", "--quiet"});
   p.step("morl_no_warmup", {"train", "morl", "--config", morl, "--no-warmup", "--out", R + "/runs/morl_no_warmup", "--quiet"});
@@ -185,7 +187,7 @@ int run_reproduce(const ReproduceArgs& a) {
   eval("robust_full_trained", full, {"--keep", "1.0", "--perturb", perturb});
   eval("robust_full_trained_fastv", full, {"--keep", "0.5", "--ranking", "fastv", "--perturb", perturb});
   const std::string words = "precisely;carefully;balanced;swiftly;rapidly";
-  for (std::string m : {"film", "concat", "gpi", "no_bc", "no_warmup"})
+  for (std::string m : {"film", "concat", "film_fresh", "gpi", "no_bc", "no_warmup"})
     eval("preference_" + m, R + "/runs/morl_" + m + "/final.ckpt", {"--keep", "0.5", "--preference", words});
   eval("preference_stage1", stage1, {"--keep", "0.5", "--preference", words});
   eval("single_efficiency", R + "/runs/morl_efficiency/final.ckpt", {"--keep", "0.5", "--preference", "1,0"});
