@@ -3,6 +3,7 @@
 #pragma once
 #include <CLI/CLI.hpp>
 #include <functional>
+#include <nlohmann/json.hpp>
 #include <memory>
 #include <string>
 #include <vector>
@@ -33,5 +34,9 @@ struct CommandRegistrar {
 struct UsageError : std::runtime_error {
   using std::runtime_error::runtime_error;
 };
+
+// A JSON file the user named (`what` names it in messages): a missing file or bad JSON is a
+// UsageError.
+nlohmann::json load_json_file(const std::string& path, const std::string& what);
 
 }  // namespace sieve::app

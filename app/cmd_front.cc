@@ -29,17 +29,7 @@ std::string report_name(const std::string& path) {
 
 int run_front(const FrontArgs& a) {
   std::vector<std::pair<std::string, nlohmann::json>> reports;
-  for (const auto& path : a.reports) {
-    std::string text;
-    try {
-      text = read_file(path);
-    } catch (const std::runtime_error& e) {
-      throw UsageError(e.what());
-    }
-    auto j = nlohmann::json::parse(text, nullptr, false);
-    if (j.is_discarded()) throw UsageError(path + ": not JSON");
-    reports.emplace_back(report_name(path), std::move(j));
-  }
+  for (const auto& path : a.reports) reports.emplace_back(report_name(path), load_json_file(path, "evaluation report"));
   learn::EvalReport joined;
   try {
     joined.fronts = learn::join_fronts(reports);

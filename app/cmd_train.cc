@@ -34,16 +34,7 @@ const CLI::Validator kKeepRatio(
     "in (0, 1]");
 
 nlohmann::json load_config(const std::string& path) {
-  if (path.empty()) return nlohmann::json::object();
-  nlohmann::json j;
-  try {
-    j = nlohmann::json::parse(read_file(path));
-  } catch (const nlohmann::json::exception& e) {
-    throw UsageError("config '" + path + "' is not valid JSON: " + e.what());
-  } catch (const std::runtime_error& e) {
-    throw UsageError(e.what());
-  }
-  return j;
+  return path.empty() ? nlohmann::json::object() : load_json_file(path, "config");
 }
 
 // A learner's config from JSON; its std::invalid_argument becomes a usage error (exit 2).

@@ -6,11 +6,22 @@
 #include <map>
 
 #include "app/cli.h"
+#include "common/files.h"
 
 namespace sieve::app {
 std::vector<Registered>& command_registry() {
   static std::vector<Registered> r;
   return r;
+}
+
+nlohmann::json load_json_file(const std::string& path, const std::string& what) {
+  try {
+    return nlohmann::json::parse(read_file(path));
+  } catch (const nlohmann::json::exception& e) {
+    throw UsageError(what + " '" + path + "' is not valid JSON: " + e.what());
+  } catch (const std::runtime_error& e) {
+    throw UsageError(e.what());
+  }
 }
 }  // namespace sieve::app
 
