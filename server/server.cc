@@ -34,6 +34,20 @@ double ms_between(Clock::time_point a, Clock::time_point b) {
   return std::chrono::duration<double, std::milli>(b - a).count();
 }
 
+// A checkpoint's manifest: models/<name>.json beside it when that parses as an object (the
+// shipped policy's, with its 50-episode evaluation), else the checkpoint's own metadata.
+json manifest_of(const ModelBundle& m) {
+  if (!m.path.empty()) {
+    std::filesystem::path ck(m.path);
+    try {
+      json side = json::parse(read_file((ck.parent_path() / (ck.stem().string() + ".json")).string()), nullptr, false);
+      if (side.is_object()) return side;
+    } catch (const std::exception&) {
+    }
+  }
+  return json::parse(m.metadata, nullptr, false);
+}
+
 void send_error(httplib::Response& res, int status, const std::string& type, const std::string& msg,
                 int retry_after = 0) {
   res.status = status;
@@ -187,10 +201,10 @@ Server::Server(ServerOptions opt) : impl_(std::make_unique<Impl>()), opt_(std::m
     json meta = json::parse(m.metadata, nullptr, false);
     if (meta.is_discarded()) meta = m.metadata;
     json eval = nullptr;
-    if (meta.is_object()) {
-      for (const char* k : {"evaluation", "eval", "evaluation_summary"})
-        if (meta.contains(k)) eval = meta[k];
-    }
+    for (const json& src : {meta, manifest_of(m)})
+      if (src.is_object())
+        for (const char* k : {"evaluation", "eval", "evaluation_summary"})
+          if (src.contains(k)) eval = src[k];
     json timing = json::array();
     for (auto& [k, ms] : e->timing_table()) timing.push_back({{"k", k}, {"forward_ms", ms}});
     const int N = c.num_visual();
@@ -486,15 +500,9 @@ Server::Server(ServerOptions opt) : impl_(std::make_unique<Impl>()), opt_(std::m
     // The run: --runs-dir, else the manifest's "run_dir" (models/<name>.json beside the
     // checkpoint, or the checkpoint's own metadata), else the checkpoint's folder.
     std::string run = opt_.runs_dir, stage;
-    json manifest = json::parse(m.metadata, nullptr, false);
+    json manifest = manifest_of(m);
     if (!m.path.empty()) {
       fs::path ck(m.path);
-      fs::path side = ck.parent_path() / (ck.stem().string() + ".json");
-      try {
-        json mf = json::parse(read_file(side.string()), nullptr, false);
-        if (mf.is_object()) manifest = mf;
-      } catch (const std::exception&) {
-      }
       if (run.empty() && manifest.is_object() && manifest.contains("run_dir") && manifest["run_dir"].is_string()) {
         fs::path rd(manifest["run_dir"].get<std::string>());
         run = rd.is_absolute() ? rd.string() : sieve_path(rd.string());

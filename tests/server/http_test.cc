@@ -7,6 +7,7 @@
 
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <fstream>
 #include <optional>
 #include <thread>
 
@@ -70,6 +71,9 @@ struct Running {
                              {"open the drawer", "press the button", "close the window"});
       std::string path = testing::TempDir() + "/sieve_http_test.ckpt";
       sieve::policy::save_checkpoint(path, m0.policy, m0.tokenizer, m0.metadata);
+      // Its manifest beside it, as models/default.json is beside the shipped policy.
+      std::ofstream(testing::TempDir() + "/sieve_http_test.json")
+          << R"({"stage": "bc", "evaluation": {"episodes": 14, "successes": 7, "success_rate": 0.5}})";
       engine = std::make_shared<Engine>(load_model(path), eo, &server->metrics());
       engine->start();
       server->attach(engine);
@@ -139,6 +143,8 @@ TEST_F(Http, HealthReadyModel) {
   EXPECT_EQ(j["objectives"], json({"efficiency", "safety"}));
   EXPECT_EQ(j["preference_words"].size(), 5u);
   EXPECT_EQ(j["trained"], false);
+  EXPECT_EQ(j["evaluation"]["episodes"], 14);  // from the manifest beside the checkpoint
+  EXPECT_EQ(j["evaluation"]["success_rate"], 0.5);
   EXPECT_EQ(j["architecture"]["head"], "film");
   EXPECT_EQ(j["architecture"]["d_model"], sieve::policy::PolicyConfig{}.d_model);
   EXPECT_EQ(j["hash"].get<std::string>().rfind("sha256:", 0), 0u);
