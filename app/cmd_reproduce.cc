@@ -123,7 +123,16 @@ int run_reproduce(const ReproduceArgs& a) {
   if (q) ft_over["steps"] = 30;
   auto ft = p.config("bc_finetune", "configs/bc_finetune.json", ft_over);
   p.step("bc_finetune", {"train", "bc", "--config", ft, "--out", R + "/runs/bc_finetune", "--quiet"});
-  const std::string stage1 = R + "/runs/bc_finetune/final.ckpt";
+  // A short, gentle polish with noise-injected goal-red-to-plate demonstrations added: the
+  // fine-tuned policy's weakest goal task, moved with little change to the rest.
+  p.step("demos_noisy_red_to_plate", {"demos", "--suite", "goal-red-to-plate", "--episodes", sz(2, 100), "--seed", "280000",
+                                      "--noise", "0.3", "--noise-rho", "0.7", "--workers", W, "--out", R + "/data/demos10"});
+  nlohmann::json po_over = {{"demos", demos + "," + R + "/data/demos4," + R + "/data/demos5," + R + "/data/demos10"},
+                            {"init", R + "/runs/bc_finetune/final.ckpt"}, {"eval_episodes", 0}, {"workers", a.workers}};
+  if (q) po_over["steps"] = 20;
+  auto po = p.config("bc_polish", "configs/bc_polish.json", po_over);
+  p.step("bc_polish", {"train", "bc", "--config", po, "--out", R + "/runs/bc_polish", "--quiet"});
+  const std::string stage1 = R + "/runs/bc_polish/final.ckpt";
   // The same two-step recipe at one fixed keep ratio: Table 3's fixed budgets, and at 1.0 the
   // full-token-trained policy of Table 1.
   for (std::string k : {"0.3", "0.4", "1.0"}) {
@@ -168,6 +177,7 @@ int run_reproduce(const ReproduceArgs& a) {
   const std::string grpo_final = R + "/runs/grpo_replay/final.ckpt";
   eval("stage1", stage1, {"--keep", "0.5"});
   eval("stage1_before_finetune", R + "/runs/bc/final.ckpt", {"--keep", "0.5"});
+  eval("stage1_before_polish", R + "/runs/bc_finetune/final.ckpt", {"--keep", "0.5"});
   eval("stage1_dagger", R + "/runs/dagger/final.ckpt", {"--keep", "0.5"});
   eval("spectrum_replay", grpo_final, {"--keep", "0.3,0.4,0.5"});
   eval("fixed_0.3", R + "/runs/grpo_fixed_0.3/final.ckpt", {"--keep", "0.3,0.4,0.5"});
