@@ -118,7 +118,8 @@ int run_reproduce(const ReproduceArgs& a) {
                             "--episodes", sz(2, 100), "--seed", "300000", "--workers", W, "--out", R + "/data/demos4"});
   p.step("demos_noisy", {"demos", "--suite", "window-open,hammer", "--episodes", sz(2, 80), "--seed", "260000", "--noise",
                          "0.3", "--noise-rho", "0.7", "--workers", W, "--out", R + "/data/demos5"});
-  nlohmann::json ft_over = {{"demos", demos + "," + R + "/data/demos4," + R + "/data/demos5"},
+  const std::string ft_demos = demos + "," + R + "/data/demos4," + R + "/data/demos5";
+  nlohmann::json ft_over = {{"demos", ft_demos},
                             {"init", R + "/runs/bc/final.ckpt"}, {"eval_episodes", 0}, {"workers", a.workers}};
   if (q) ft_over["steps"] = 30;
   auto ft = p.config("bc_finetune", "configs/bc_finetune.json", ft_over);
@@ -127,7 +128,7 @@ int run_reproduce(const ReproduceArgs& a) {
   // fine-tuned policy's weakest goal task, moved with little change to the rest.
   p.step("demos_noisy_red_to_plate", {"demos", "--suite", "goal-red-to-plate", "--episodes", sz(2, 100), "--seed", "280000",
                                       "--noise", "0.3", "--noise-rho", "0.7", "--workers", W, "--out", R + "/data/demos10"});
-  nlohmann::json po_over = {{"demos", demos + "," + R + "/data/demos4," + R + "/data/demos5," + R + "/data/demos10"},
+  nlohmann::json po_over = {{"demos", ft_demos + "," + R + "/data/demos10"},
                             {"init", R + "/runs/bc_finetune/final.ckpt"}, {"eval_episodes", 0}, {"workers", a.workers}};
   if (q) po_over["steps"] = 20;
   auto po = p.config("bc_polish", "configs/bc_polish.json", po_over);

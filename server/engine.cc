@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <filesystem>
 #include <Eigen/Core>
 #include <nlohmann/json.hpp>
 
@@ -67,6 +68,15 @@ ModelBundle load_model(const std::string& path) {
     if (meta.contains("trained") && meta["trained"].is_boolean()) m.trained = meta["trained"];
   }
   if (!m.trained && m.version == "unversioned") m.version = "untrained";
+  // The manifest beside the checkpoint (models/default.json for the shipped policy, with its
+  // 50-episode evaluation and run folder), read once here.
+  m.manifest = m.metadata;
+  std::filesystem::path file(path);
+  try {
+    std::string side = read_file((file.parent_path() / (file.stem().string() + ".json")).string());
+    if (nlohmann::json::parse(side, nullptr, false).is_object()) m.manifest = std::move(side);
+  } catch (const std::exception&) {
+  }
   return m;
 }
 
@@ -84,6 +94,7 @@ ModelBundle random_model(const policy::PolicyConfig& cfg, uint64_t seed,
   m.metadata = nlohmann::json{{"name", m.name}, {"version", m.version}, {"trained", false},
                               {"init_seed", seed}}
                    .dump();
+  m.manifest = m.metadata;
   m.trained = false;
   return m;
 }

@@ -31,6 +31,7 @@ struct ModelBundle {
   policy::Policy policy{policy::PolicyConfig{}};
   policy::Tokenizer tokenizer;
   std::string metadata;  // the checkpoint's metadata string (a JSON manifest by convention)
+  std::string manifest;  // <name>.json beside the checkpoint when it is a JSON object, else metadata
   std::string path;      // checkpoint path, or "" for a random initialisation
   std::string name;      // e.g. "sieve-default"
   std::string version;   // from the manifest's "version", else "untrained" / "unversioned"

@@ -34,20 +34,6 @@ double ms_between(Clock::time_point a, Clock::time_point b) {
   return std::chrono::duration<double, std::milli>(b - a).count();
 }
 
-// A checkpoint's manifest: models/<name>.json beside it when that parses as an object (the
-// shipped policy's, with its 50-episode evaluation), else the checkpoint's own metadata.
-json manifest_of(const ModelBundle& m) {
-  if (!m.path.empty()) {
-    std::filesystem::path ck(m.path);
-    try {
-      json side = json::parse(read_file((ck.parent_path() / (ck.stem().string() + ".json")).string()), nullptr, false);
-      if (side.is_object()) return side;
-    } catch (const std::exception&) {
-    }
-  }
-  return json::parse(m.metadata, nullptr, false);
-}
-
 void send_error(httplib::Response& res, int status, const std::string& type, const std::string& msg,
                 int retry_after = 0) {
   res.status = status;
@@ -201,7 +187,7 @@ Server::Server(ServerOptions opt) : impl_(std::make_unique<Impl>()), opt_(std::m
     json meta = json::parse(m.metadata, nullptr, false);
     if (meta.is_discarded()) meta = m.metadata;
     json eval = nullptr;
-    for (const json& src : {meta, manifest_of(m)})
+    for (const json& src : {meta, json::parse(m.manifest, nullptr, false)})
       if (src.is_object())
         for (const char* k : {"evaluation", "eval", "evaluation_summary"})
           if (src.contains(k)) eval = src[k];
@@ -500,7 +486,7 @@ Server::Server(ServerOptions opt) : impl_(std::make_unique<Impl>()), opt_(std::m
     // The run: --runs-dir, else the manifest's "run_dir" (models/<name>.json beside the
     // checkpoint, or the checkpoint's own metadata), else the checkpoint's folder.
     std::string run = opt_.runs_dir, stage;
-    json manifest = manifest_of(m);
+    json manifest = json::parse(m.manifest, nullptr, false);
     if (!m.path.empty()) {
       fs::path ck(m.path);
       if (run.empty() && manifest.is_object() && manifest.contains("run_dir") && manifest["run_dir"].is_string()) {
