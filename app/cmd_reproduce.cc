@@ -210,6 +210,10 @@ int run_reproduce(const ReproduceArgs& a) {
   p.step("plot_kl", {"plot", "--metric", "approx_kl", "--title", "approximate KL per iteration", "--out",
                      R + "/plots/grpo_kl.png", R + "/runs/grpo_replay", R + "/runs/grpo_full_tokens",
                      R + "/runs/grpo_mismatch"});
+  p.step("plot_grpo_success", {"plot", "--metric", "rollout_success", "--smooth", "5", "--title",
+                               "GRPO rollout success (mean of the last 5 iterations)", "--out",
+                               R + "/plots/grpo_success.png", R + "/runs/grpo_replay", R + "/runs/grpo_full_tokens",
+                               R + "/runs/grpo_mismatch"});
   p.step("plot_morl", {"plot", "--metric", "rollout_success", "--title", "stage II rollout success", "--out",
                        R + "/plots/morl_success.png", R + "/runs/morl_film", R + "/runs/morl_concat", R + "/runs/morl_gpi",
                        R + "/runs/morl_no_bc", R + "/runs/morl_no_warmup"});

@@ -62,5 +62,19 @@ else
   echo "FAIL: render"; fails=$((fails+1))
 fi
 
+# plot: --smooth N prints (and draws) the trailing mean of the last N values
+mkdir -p "$tmp/run"
+printf '%s\n' '{"step":1,"rollout_success":0.0}' '{"step":2,"rollout_success":1.0}' '{"step":3,"rollout_success":0.5}' >"$tmp/run/metrics.jsonl"
+expect_fail "smooth must be" plot --metric rollout_success --smooth 0 --out "$tmp/p.png" "$tmp/run"
+expect_fail "no 'loss' values" plot --metric loss --out "$tmp/p.png" "$tmp/run"
+if out="$("$sieve" plot --metric rollout_success --smooth 2 --out "$tmp/p.png" "$tmp/run" 2>&1)" &&
+   grep -q "run step 1 rollout_success 0$" <<<"$out" && grep -q "run step 2 rollout_success 0.5$" <<<"$out" &&
+   grep -q "run step 3 rollout_success 0.75$" <<<"$out" &&
+   [ "$(head -c 8 "$tmp/p.png" | od -An -tx1 | tr -d ' ')" = "89504e470d0a1a0a" ]; then
+  pass=$((pass+1))
+else
+  echo "FAIL: plot --smooth 2: $out"; fails=$((fails+1))
+fi
+
 echo "cli: $pass passed, $fails failed"
 [ $fails -eq 0 ]
