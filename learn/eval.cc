@@ -229,7 +229,11 @@ EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, 
   };
   int nw = std::max(1, std::min<int>(g.workers, static_cast<int>(todo.size())));
   std::vector<std::thread> threads;
-  for (int i = 1; i < nw; ++i) threads.emplace_back(worker);
+  for (int i = 1; i < nw; ++i)
+    threads.emplace_back([&worker] {
+      sim::RenderInWorkerProcess remote;  // parallel rendering (sim/render_process.h)
+      worker();
+    });
   worker();
   for (auto& t : threads) t.join();
   if (error) std::rethrow_exception(error);

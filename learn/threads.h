@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "policy/tensor.h"
+#include "sim/render_process.h"
 
 namespace sieve::learn {
 
@@ -42,7 +43,13 @@ inline void run_workers(int workers, const std::function<void()>& worker) {
     }
   };
   std::vector<std::thread> threads;
-  for (int w = 1; w < workers; ++w) threads.emplace_back(guarded);
+  // Workers other than the calling thread render in their own worker processes
+  // (sim/render_process.h), so rollouts render in parallel.
+  for (int w = 1; w < workers; ++w)
+    threads.emplace_back([&guarded] {
+      sim::RenderInWorkerProcess remote;
+      guarded();
+    });
   guarded();
   for (auto& t : threads) t.join();
   if (error) std::rethrow_exception(error);

@@ -305,8 +305,9 @@ void Env::observe() {
     const size_t n = static_cast<size_t>(cfg_.image_size) * cfg_.image_size * 3;
     obs_.front.resize(n);
     obs_.wrist.resize(n);
-    renderer_->render(m, d, cam_front_, cfg_.image_size, obs_.front.data());
-    renderer_->render(m, d, cam_wrist_, cfg_.image_size, obs_.wrist.data());
+    const int cams[2] = {cam_front_, cam_wrist_};
+    uint8_t* const out[2] = {obs_.front.data(), obs_.wrist.data()};
+    renderer_->render(m, d, cams, out, 2, cfg_.image_size);
   }
 }
 

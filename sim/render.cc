@@ -9,6 +9,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "sim/render_process.h"
+
 namespace sieve::sim {
 
 namespace {
@@ -18,6 +20,8 @@ namespace {
 // speed: a 2-worker evaluation of 32 episodes took 14-16 s with it and 10.4 s without (both
 // with LP_NUM_THREADS=0), since physics and the policy still overlap but rendering does not.
 // The crash is too rare to show it gone in a test; no crash has been seen with the lock.
+// Episode workers other than the first therefore render in worker processes
+// (render_process.h), each with a GL of its own, and only one thread per process takes it.
 std::mutex& gl_mutex() {
   static std::mutex mu;
   return mu;
@@ -67,6 +71,11 @@ class GlScope {
 }  // namespace
 
 Renderer::Renderer(const mjModel* m) {
+  if (render_in_worker_process()) {
+    remote_ = std::make_unique<RemoteScene>(m);
+    max_size_ = remote_->max_size();
+    return;
+  }
   GlScope gl;
   mjv_defaultScene(&scene_);
   mjv_defaultOption(&opt_);
@@ -84,12 +93,27 @@ Renderer::Renderer(const mjModel* m) {
 }
 
 Renderer::~Renderer() {
+  if (remote_) return;  // RemoteScene frees the worker's copy
   GlScope gl;
   mjr_freeContext(&con_);
   mjv_freeScene(&scene_);
 }
 
+void Renderer::render(const mjModel* m, mjData* d, const int* cam_ids, uint8_t* const* rgb, int n, int size) {
+  for (int i = 0; i < n; ++i)
+    if (cam_ids[i] < 0 || cam_ids[i] >= m->ncam) throw std::invalid_argument("bad camera id");
+  if (remote_) {
+    remote_->render(m, d, cam_ids, rgb, n, size);
+    return;
+  }
+  for (int i = 0; i < n; ++i) render(m, d, cam_ids[i], size, rgb[i]);
+}
+
 void Renderer::render(const mjModel* m, mjData* d, int cam_id, int size, uint8_t* rgb) {
+  if (remote_) {
+    render(m, d, &cam_id, &rgb, 1, size);
+    return;
+  }
   if (size <= 0 || size > max_size_)
     throw std::invalid_argument("render size " + std::to_string(size) + " outside 1.." +
                                 std::to_string(max_size_));

@@ -10,6 +10,8 @@
 #include <stdexcept>
 #include <thread>
 
+#include "sim/render_process.h"
+
 namespace sieve::sim {
 namespace {
 
@@ -129,7 +131,13 @@ std::vector<EpisodeResult> run_episodes(const std::vector<EpisodeSpec>& specs,
     worker();
   } else {
     std::vector<std::thread> threads;
-    for (int t = 0; t < n; ++t) threads.emplace_back(worker);
+    // The first worker renders in this process; each other one in its own worker process
+    // (render_process.h), so their rendering runs in parallel.
+    for (int t = 0; t < n; ++t)
+      threads.emplace_back([&worker, t] {
+        RenderInWorkerProcess remote(t > 0);
+        worker();
+      });
     for (auto& t : threads) t.join();
   }
   if (error) std::rethrow_exception(error);

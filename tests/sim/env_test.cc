@@ -6,6 +6,7 @@
 #include "common/files.h"
 #include "sim/demos.h"
 #include "sim/env.h"
+#include "sim/render_process.h"
 #include "sim/runner.h"
 
 namespace sieve::sim {
@@ -56,6 +57,34 @@ TEST(Env, DeterministicAcrossThreads) {
   EXPECT_EQ(r0.second, r1.second);
   EXPECT_EQ(r1.second, r2.second);
   EXPECT_FALSE(r1.second.empty());
+}
+
+// Both views, every step: the pixels an Env renders in a worker process are the bytes it
+// renders in process, under each perturbation (they edit lights, materials, bodies, camera).
+TEST(Env, WorkerProcessRendersTheSamePixels) {
+  for (const char* p : {"none", "light:3", "background:3", "layout:3", "camera:3"}) {
+    SCOPED_TRACE(p);
+    Env local("goal-red-to-plate", cfg(true, p));
+    std::unique_ptr<Env> remote;
+    {
+      RenderInWorkerProcess on;
+      ASSERT_TRUE(render_in_worker_process());
+      remote = std::make_unique<Env>("goal-red-to-plate", cfg(true, p));
+    }
+    EXPECT_FALSE(render_in_worker_process());
+    for (uint64_t seed : {3, 4}) {
+      local.reset(seed);
+      remote->reset(seed);
+      for (int i = 0; i < 12 && !local.done(); ++i) {
+        ASSERT_EQ(local.observation().front, remote->observation().front) << "seed " << seed << " step " << i;
+        ASSERT_EQ(local.observation().wrist, remote->observation().wrist) << "seed " << seed << " step " << i;
+        local.step(local.expert_action({}));
+        remote->step(remote->expert_action({}));
+      }
+      EXPECT_EQ(local.physics_state(), remote->physics_state());
+    }
+    EXPECT_EQ(local.render_camera("front", 48), remote->render_camera("front", 48));
+  }
 }
 
 TEST(Env, ObservationShapes) {

@@ -66,10 +66,12 @@ TEST(Experts, DoNothingFails) {
   }
 }
 
+// The second worker renders in a worker process (sim/render_process.h): same frames too.
 TEST(Runner, SameResultsForAnyWorkerCount) {
   auto s = specs({"hammer", "goal-blue-to-plate", "window-open"}, 2, 9);
   RunOptions one, two;
   one.image_size = two.image_size = 16;
+  one.record = two.record = true;
   two.workers = 2;
   auto a = run_episodes(s, experts(), one), b = run_episodes(s, experts(), two);
   ASSERT_EQ(a.size(), b.size());
@@ -77,6 +79,9 @@ TEST(Runner, SameResultsForAnyWorkerCount) {
     EXPECT_EQ(a[i].length, b[i].length);
     EXPECT_EQ(a[i].returns, b[i].returns);
     EXPECT_EQ(a[i].spec.task, b[i].spec.task);
+    EXPECT_FALSE(a[i].trace.front.empty());
+    EXPECT_EQ(a[i].trace.front, b[i].trace.front);
+    EXPECT_EQ(a[i].trace.wrist, b[i].trace.wrist);
   }
 }
 
