@@ -9,7 +9,6 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
-#include <algorithm>
 #include <cerrno>
 #include <cstddef>
 #include <cstdlib>
@@ -194,9 +193,10 @@ class WorkerClient {
     if (pid_ > 0) waitpid(pid_, nullptr, 0);
   }
   uint32_t next_id() { return ++last_id_; }
+  int pid() const { return fd_ >= 0 ? static_cast<int>(pid_) : -1; }
 
   // Sends a request and reads the reply body; throws with the worker's message on error.
-  std::vector<char> call(uint32_t op, uint32_t id, std::vector<iovec> body, size_t reply_hint = 0) {
+  std::vector<char> call(uint32_t op, uint32_t id, std::vector<iovec> body) {
     start();
     Header h{op, id, 0};
     for (const auto& v : body) h.len += v.iov_len;
@@ -207,9 +207,7 @@ class WorkerClient {
     uint64_t len = 0;
     if (!read_all(fd_, &status, sizeof status) || !read_all(fd_, &len, sizeof len))
       fail("the render worker process exited");
-    std::vector<char> out;
-    out.reserve(std::max<size_t>(reply_hint, len));
-    out.resize(len);
+    std::vector<char> out(len);
     if (len && !read_all(fd_, out.data(), len)) fail("the render worker process exited");
     if (status != 0) throw std::runtime_error("render worker: " + std::string(out.begin(), out.end()));
     return out;
@@ -241,8 +239,16 @@ class WorkerClient {
     envp.push_back(nullptr);
     char arg0[] = "sieve-render-worker";
     char* argv[] = {arg0, nullptr};
+    // The worker starts with no signal blocked, whatever this thread blocks.
+    posix_spawnattr_t attr;
+    posix_spawnattr_init(&attr);
+    sigset_t none;
+    sigemptyset(&none);
+    posix_spawnattr_setsigmask(&attr, &none);
+    posix_spawnattr_setflags(&attr, POSIX_SPAWN_SETSIGMASK);
     pid_t pid = 0;
-    int rc = posix_spawn(&pid, "/proc/self/exe", &fa, nullptr, argv, envp.data());
+    int rc = posix_spawn(&pid, "/proc/self/exe", &fa, &attr, argv, envp.data());
+    posix_spawnattr_destroy(&attr);
     posix_spawn_file_actions_destroy(&fa);
     ::close(sv[1]);
     if (rc != 0) {
@@ -276,6 +282,7 @@ bool processes_allowed() {
 RenderInWorkerProcess::RenderInWorkerProcess(bool on) : prev_(tl_remote) { tl_remote = on && processes_allowed(); }
 RenderInWorkerProcess::~RenderInWorkerProcess() { tl_remote = prev_; }
 bool render_in_worker_process() { return tl_remote; }
+int render_worker_pid() { return client().pid(); }
 
 RemoteScene::RemoteScene(const mjModel* m) {
   int n = mj_sizeModel(m);
@@ -306,8 +313,7 @@ void RemoteScene::render(const mjModel* m, const mjData* d, const int* cams, uin
   auto px = client().call(kRender, id_,
                           {io(head, sizeof head), io(c.data(), 4 * c.size()), io(m, kModelHead),
                            io(m->buffer, static_cast<size_t>(m->nbuffer)), io(d, kDataHead),
-                           io(d->buffer, static_cast<size_t>(d->nbuffer))},
-                          frame * n);
+                           io(d->buffer, static_cast<size_t>(d->nbuffer))});
   if (px.size() != frame * static_cast<size_t>(n)) throw std::runtime_error("render worker: bad frame size");
   for (int i = 0; i < n; ++i) std::memcpy(rgb[i], px.data() + frame * i, frame);
 }

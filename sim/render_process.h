@@ -35,6 +35,9 @@ class RenderInWorkerProcess {
 // True when a Renderer created now on this thread should render in a worker process.
 bool render_in_worker_process();
 
+// The process id of this thread's worker, or -1 when it has none (diagnostics, tests).
+int render_worker_pid();
+
 // One model's handle in this thread's worker process.
 class RemoteScene {
  public:

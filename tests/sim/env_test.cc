@@ -1,6 +1,8 @@
 // Environment behaviour: determinism, perturbations, success thresholds, errors.
 #include <gtest/gtest.h>
 
+#include <signal.h>
+
 #include <thread>
 
 #include "common/files.h"
@@ -85,6 +87,29 @@ TEST(Env, WorkerProcessRendersTheSamePixels) {
     }
     EXPECT_EQ(local.render_camera("front", 48), remote->render_camera("front", 48));
   }
+}
+
+// A worker that dies is an error on the next frame, not a hang or a crash; the next Env
+// starts a fresh worker.
+TEST(Env, DeadRenderWorkerIsAnError) {
+  RenderInWorkerProcess on;
+  auto env = std::make_unique<Env>("drawer-close", cfg());
+  int pid = render_worker_pid();
+  ASSERT_GT(pid, 0);
+  ASSERT_EQ(kill(pid, SIGKILL), 0);
+  try {
+    env->reset(1);
+    FAIL() << "reset rendered through a dead worker";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("render worker"), std::string::npos) << e.what();
+  }
+  EXPECT_EQ(render_worker_pid(), -1);
+  env.reset();
+  Env fresh("drawer-close", cfg());
+  EXPECT_GT(render_worker_pid(), 0);
+  EXPECT_NE(render_worker_pid(), pid);
+  fresh.reset(1);
+  EXPECT_FALSE(fresh.observation().front.empty());
 }
 
 TEST(Env, ObservationShapes) {
