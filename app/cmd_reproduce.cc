@@ -201,6 +201,7 @@ int run_reproduce(const ReproduceArgs& a) {
   for (std::string m : {"film", "concat", "film_fresh", "gpi", "no_bc", "no_warmup"})
     eval("preference_" + m, R + "/runs/morl_" + m + "/final.ckpt", {"--keep", "0.5", "--preference", words});
   eval("preference_stage1", stage1, {"--keep", "0.5", "--preference", words});
+  eval("preference_grpo_replay", grpo_final, {"--keep", "0.5", "--preference", words});
   eval("single_efficiency", R + "/runs/morl_efficiency/final.ckpt", {"--keep", "0.5", "--preference", "1,0"});
   eval("single_safety", R + "/runs/morl_safety/final.ckpt", {"--keep", "0.5", "--preference", "0,1"});
   p.step("front_single_objective", {"front", T + "single_efficiency.json", T + "single_safety.json", "--json",
