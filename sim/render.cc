@@ -21,7 +21,7 @@ namespace {
 // with LP_NUM_THREADS=0), since physics and the policy still overlap but rendering does not.
 // The crash is too rare to show it gone in a test; no crash has been seen with the lock.
 // Episode workers other than the first therefore render in worker processes
-// (render_process.h), each with a GL of its own, and only one thread per process takes it.
+// (render_process.h), each with a GL of its own, so they no longer wait on this lock.
 std::mutex& gl_mutex() {
   static std::mutex mu;
   return mu;
