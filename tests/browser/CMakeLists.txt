@@ -7,6 +7,6 @@ if(NODE_EXECUTABLE)
   add_test(NAME dashboard_browser
            COMMAND ${NODE_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/dashboard_test.mjs
                    $<TARGET_FILE:sieve> ${CMAKE_BINARY_DIR}/test-artifacts)
-  set_tests_properties(dashboard_browser PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 180
+  set_tests_properties(dashboard_browser PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 420
                        ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}")
 endif()

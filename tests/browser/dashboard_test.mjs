@@ -135,7 +135,8 @@ const jobId = decodeURIComponent(page.url().split('#/jobs/')[1]);
 check(/^e-[0-9a-f]+$/.test(jobId), 'the form created a job and opened its page', jobId);
 
 // ---- 2. wait for it to finish, then the tables ----
-await page.waitForSelector('#job-status.done, #job-status.failed, #job-status.cancelled', { timeout: 120000 });
+// An untrained policy's 8 episodes take seconds alone, but over two minutes on a loaded 2-core machine.
+await page.waitForSelector('#job-status.done, #job-status.failed, #job-status.cancelled', { timeout: 300000 });
 const status = await page.locator('#job-status').textContent();
 check(status === 'done', 'the job finished', status);
 console.log(`job ${jobId} ${status} (${elapsed()})`);
