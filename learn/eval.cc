@@ -7,7 +7,6 @@
 #include <mutex>
 #include <sstream>
 #include <stdexcept>
-#include <thread>
 #include <tuple>
 
 #include "common/files.h"
@@ -228,14 +227,7 @@ EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, 
     }
   };
   int nw = std::max(1, std::min<int>(g.workers, static_cast<int>(todo.size())));
-  std::vector<std::thread> threads;
-  for (int i = 1; i < nw; ++i)
-    threads.emplace_back([&worker] {
-      sim::RenderInWorkerProcess remote;  // parallel rendering (sim/render_process.h)
-      worker();
-    });
-  worker();
-  for (auto& t : threads) t.join();
+  run_workers(nw, worker);  // worker catches its own errors into `error`
   if (error) std::rethrow_exception(error);
   return summarize(g, all);
 }

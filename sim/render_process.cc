@@ -307,11 +307,11 @@ RemoteScene::~RemoteScene() {
 void RemoteScene::render(const mjModel* m, const mjData* d, const int* cams, uint8_t* const* rgb, int n, int size) {
   if (size <= 0 || size > max_size_)
     throw std::invalid_argument("render size " + std::to_string(size) + " outside 1.." + std::to_string(max_size_));
+  static_assert(sizeof(int) == sizeof(int32_t), "camera ids go over the wire as int32");
   int32_t head[2] = {size, n};
-  std::vector<int32_t> c(cams, cams + n);
   const size_t frame = static_cast<size_t>(size) * size * 3;
   auto px = client().call(kRender, id_,
-                          {io(head, sizeof head), io(c.data(), 4 * c.size()), io(m, kModelHead),
+                          {io(head, sizeof head), io(cams, 4 * static_cast<size_t>(n)), io(m, kModelHead),
                            io(m->buffer, static_cast<size_t>(m->nbuffer)), io(d, kDataHead),
                            io(d->buffer, static_cast<size_t>(d->nbuffer))});
   if (px.size() != frame * static_cast<size_t>(n)) throw std::runtime_error("render worker: bad frame size");
