@@ -7,6 +7,7 @@
 #include <chrono>
 #include <cmath>
 #include <deque>
+#include <fstream>
 #include <map>
 #include <mutex>
 #include <thread>
@@ -149,12 +150,74 @@ class FinishingController : public sim::Controller {
   bool started_ = false;
 };
 
+// The last metrics row of a run directory (the iteration a resumed run starts after).
+nlohmann::json last_metrics_row(const std::string& run_dir) {
+  std::ifstream in(run_dir + "/metrics.jsonl");
+  std::string line, last;
+  while (std::getline(in, line))
+    if (!line.empty()) last = line;
+  if (last.empty()) return nullptr;
+  return nlohmann::json::parse(last, nullptr, false);
+}
+
 }  // namespace
+
+TaskSampler::TaskSampler(std::vector<std::string> tasks, bool adaptive, uint64_t seed)
+    : tasks_(std::move(tasks)), adaptive_(adaptive), seed_(seed) {
+  if (tasks_.empty()) throw std::invalid_argument("grpo: no tasks to sample");
+  for (const auto& t : tasks_) p_[t] = 0.5;
+}
+
+double TaskSampler::weight(const std::string& task) const {
+  double p = p_.at(task);
+  return p * (1 - p) + 0.02;
+}
+
+std::vector<std::string> TaskSampler::pick(long iteration, int groups) const {
+  std::vector<std::string> out;
+  if (!adaptive_) {
+    for (int g = 0; g < groups; ++g) out.push_back(tasks_[(iteration * groups + g) % tasks_.size()]);
+    return out;
+  }
+  policy::Rng rng(mix_seed(seed_ ^ 0x7A5C5A3Dull, static_cast<uint64_t>(iteration)));
+  std::vector<std::string> left;
+  for (int g = 0; g < groups; ++g) {
+    if (left.empty()) left = tasks_;
+    double total = 0;
+    for (const auto& t : left) total += weight(t);
+    double u = rng.uniform() * total;
+    size_t i = 0;
+    for (; i + 1 < left.size(); ++i) {
+      u -= weight(left[i]);
+      if (u < 0) break;
+    }
+    out.push_back(left[i]);
+    left.erase(left.begin() + static_cast<long>(i));
+  }
+  return out;
+}
+
+void TaskSampler::observe(const std::string& task, double group_mean) {
+  double& p = p_.at(task);
+  p = 0.5 * (p + group_mean);
+}
+
+nlohmann::json TaskSampler::to_json() const {
+  nlohmann::json j = nlohmann::json::object();
+  for (const auto& [t, p] : p_) j[t] = p;
+  return j;
+}
+
+void TaskSampler::restore(const nlohmann::json& j) {
+  if (!j.is_object()) return;
+  for (auto& [t, p] : p_)
+    if (j.contains(t) && j[t].is_number()) p = j[t].get<double>();
+}
 
 GrpoConfig GrpoConfig::from_json(const nlohmann::json& j) {
   check_keys(j, {"stage", "init", "tasks", "iterations", "groups_per_iter", "group_size", "minibatch", "epochs",
                  "lr", "clip_low", "clip_high", "grad_clip", "noise_sigma", "dynamic_filter", "update",
-                 "fixed_keep", "workers", "seed"},
+                 "fixed_keep", "task_sampling", "snapshot_every", "workers", "seed"},
              "grpo config");
   GrpoConfig c;
   try {
@@ -172,6 +235,8 @@ GrpoConfig GrpoConfig::from_json(const nlohmann::json& j) {
     c.noise_sigma = j.value("noise_sigma", c.noise_sigma);
     c.dynamic_filter = j.value("dynamic_filter", c.dynamic_filter);
     c.fixed_keep = j.value("fixed_keep", c.fixed_keep);
+    c.task_sampling = j.value("task_sampling", c.task_sampling);
+    c.snapshot_every = j.value("snapshot_every", c.snapshot_every);
     c.workers = j.value("workers", c.workers);
     c.seed = j.value("seed", c.seed);
     std::string u = j.value("update", std::string("replay"));
@@ -185,6 +250,9 @@ GrpoConfig GrpoConfig::from_json(const nlohmann::json& j) {
   if (c.iterations < 1 || c.groups_per_iter < 1 || c.group_size < 2 || c.minibatch < 1 || c.epochs < 1)
     throw std::invalid_argument("grpo config: iterations, groups, minibatch, epochs >= 1 and group_size >= 2");
   if (c.fixed_keep > 1) throw std::invalid_argument("grpo config: fixed_keep must be <= 1");
+  if (c.task_sampling != "round_robin" && c.task_sampling != "adaptive")
+    throw std::invalid_argument("grpo config: task_sampling must be round_robin or adaptive");
+  if (c.snapshot_every < 0) throw std::invalid_argument("grpo config: snapshot_every must be >= 0");
   for (const auto& t : c.tasks) sim::make_task(t);
   return c;
 }
@@ -198,6 +266,7 @@ nlohmann::json GrpoConfig::to_json() const {
           {"clip_high", clip_high},    {"grad_clip", grad_clip},
           {"noise_sigma", noise_sigma}, {"dynamic_filter", dynamic_filter},
           {"update", mode_name(update)}, {"fixed_keep", fixed_keep},
+          {"task_sampling", task_sampling}, {"snapshot_every", snapshot_every},
           {"workers", workers},        {"seed", seed}};
 }
 
@@ -222,6 +291,11 @@ std::string train_grpo(const GrpoConfig& cfg_in, const std::string& run_dir, boo
   RunState state(run_dir, cfg.to_json());
   long start = state.resume(pol, opt);
   if (start > 0) spdlog::info("grpo: resuming at iteration {}", start);
+  TaskSampler sampler(cfg.tasks, cfg.task_sampling == "adaptive", cfg.seed);
+  if (start > 0) {
+    nlohmann::json last = last_metrics_row(run_dir);
+    if (last.is_object() && last.contains("task_success")) sampler.restore(last["task_success"]);
+  }
   Progress bar("grpo", cfg.iterations - start, quiet);
   const int n_act = pc.chunk * pc.action_dim;
 
@@ -235,8 +309,9 @@ std::string train_grpo(const GrpoConfig& cfg_in, const std::string& run_dir, boo
       uint64_t init_seed, sample_seed;
     };
     std::vector<Job> jobs;
+    const std::vector<std::string> group_tasks = sampler.pick(it, cfg.groups_per_iter);
     for (int g = 0; g < cfg.groups_per_iter; ++g) {
-      const std::string& task = cfg.tasks[(it * cfg.groups_per_iter + g) % cfg.tasks.size()];
+      const std::string& task = group_tasks[g];
       uint64_t init_seed = mix_seed(cfg.seed, it * 1000 + g) % 1000000;
       for (int m = 0; m < cfg.group_size; ++m) jobs.push_back({g, m, task, init_seed, mix_seed(mix_seed(cfg.seed, it), g * 100 + m)});
     }
@@ -280,6 +355,7 @@ std::string train_grpo(const GrpoConfig& cfg_in, const std::string& run_dir, boo
       const int G = cfg.group_size;
       for (int m = 0; m < G; ++m) mean += reward[g * G + m];
       mean /= G;
+      sampler.observe(group_tasks[g], mean);
       for (int m = 0; m < G; ++m) var += (reward[g * G + m] - mean) * (reward[g * G + m] - mean);
       double sd = std::sqrt(var / (G - 1));
       bool degenerate = sd < 1e-12;
@@ -376,12 +452,19 @@ std::string train_grpo(const GrpoConfig& cfg_in, const std::string& run_dir, boo
                           {"keep_lo", keep.first},
                           {"keep_hi", keep.second},
                           {"update", mode_name(cfg.update)},
+                          {"tasks", group_tasks},
                           {"seconds", sec}};
+    if (cfg.task_sampling == "adaptive") row["task_success"] = sampler.to_json();
     state.log(row);
     spdlog::debug("grpo {}", row.dump());
     bar.tick(1, "success " + std::to_string(success).substr(0, 4) + " kl " +
                     std::to_string(n_mb ? kl_sum / n_mb : 0.0).substr(0, 7));
     state.save(pol, opt, tok, it + 1);
+    if (cfg.snapshot_every > 0 && (it + 1) % cfg.snapshot_every == 0 && it + 1 < cfg.iterations) {
+      nlohmann::json snap = {{"name", "sieve-policy"}, {"stage", "grpo"}, {"init", cfg.init},
+                             {"iteration", it + 1}, {"config", cfg.to_json()}};
+      policy::save_checkpoint(run_dir + "/iter_" + std::to_string(it + 1) + ".ckpt", pol, tok, snap.dump());
+    }
     if (stop_at > 0 && it + 1 == stop_at && it + 1 < cfg.iterations) {
       bar.finish();
       throw TrainingStopped("stopped at iteration " + std::to_string(stop_at) + "; run again to resume");

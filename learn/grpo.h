@@ -8,6 +8,7 @@
 // budget training. Metrics per iteration go to metrics.jsonl (approximate KL, clip fraction).
 #pragma once
 #include <nlohmann/json.hpp>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -30,6 +31,12 @@ struct GrpoConfig {
   bool dynamic_filter = true;
   UpdateMode update = UpdateMode::kReplay;
   double fixed_keep = -1;           // > 0: fixed-budget training at this keep ratio
+  // Which tasks the groups of an iteration come from. "round_robin": every task in turn.
+  // "adaptive": distinct tasks drawn with weight p (1 - p) + 0.02, p being a running estimate
+  // of the task's rollout success (0.5 until seen), so rollouts go where groups are mixed and
+  // dynamic filtering keeps them, and a solved task is still revisited now and then.
+  std::string task_sampling = "round_robin";
+  int snapshot_every = 0;           // > 0: also keep iter_N.ckpt every N iterations
   int workers = 2;
   uint64_t seed = 7;
 
@@ -37,6 +44,27 @@ struct GrpoConfig {
   nlohmann::json to_json() const;
   // The keep-ratio range of the curriculum at training progress in [0, 1].
   std::pair<double, double> keep_range(double progress) const;
+};
+
+// Chooses the task of each group in an iteration (GrpoConfig::task_sampling).
+class TaskSampler {
+ public:
+  TaskSampler(std::vector<std::string> tasks, bool adaptive, uint64_t seed);
+  // The tasks of iteration `iteration`'s groups. Adaptive: distinct while tasks remain.
+  std::vector<std::string> pick(long iteration, int groups) const;
+  // A group of `task` finished with this mean reward: p <- (p + mean) / 2, from 0.5.
+  void observe(const std::string& task, double group_mean);
+  double success(const std::string& task) const { return p_.at(task); }
+  double weight(const std::string& task) const;
+  // The running estimates, logged each iteration and read back on resume.
+  nlohmann::json to_json() const;
+  void restore(const nlohmann::json& j);
+
+ private:
+  std::vector<std::string> tasks_;
+  bool adaptive_;
+  uint64_t seed_;
+  std::map<std::string, double> p_;
 };
 
 // Trains (or resumes) into run_dir; returns the final checkpoint's path. stop_at as train_bc.

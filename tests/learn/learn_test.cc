@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <filesystem>
+#include <sstream>
 
 #include "common/files.h"
 #include "learn/bc.h"
@@ -308,6 +309,83 @@ TEST(Grpo, CurriculumAndConfigErrors) {
   EXPECT_THROW(GrpoConfig::from_json({{"update", "sideways"}}), std::invalid_argument);
   EXPECT_THROW(GrpoConfig::from_json({{"itrations", 3}}), std::invalid_argument);
   EXPECT_THROW(GrpoConfig::from_json({{"group_size", 1}}), std::invalid_argument);
+  EXPECT_THROW(GrpoConfig::from_json({{"task_sampling", "greedy"}}), std::invalid_argument);
+  EXPECT_THROW(GrpoConfig::from_json({{"snapshot_every", -1}}), std::invalid_argument);
+  EXPECT_EQ(GrpoConfig::from_json({{"task_sampling", "adaptive"}}).task_sampling, "adaptive");
+}
+
+TEST(Grpo, AdaptiveSamplingFollowsMixedTasks) {
+  const std::vector<std::string> tasks = {"a", "b", "c", "d", "e"};
+  TaskSampler rr(tasks, false, 7);
+  EXPECT_EQ(rr.pick(0, 4), (std::vector<std::string>{"a", "b", "c", "d"}));
+  EXPECT_EQ(rr.pick(1, 4), (std::vector<std::string>{"e", "a", "b", "c"}));
+
+  TaskSampler ad(tasks, true, 7);
+  for (int i = 0; i < 6; ++i) {
+    ad.observe("a", 1.0);  // solved
+    ad.observe("b", 0.0);  // hopeless
+    ad.observe("c", 0.5);  // mixed
+  }
+  EXPECT_GT(ad.success("a"), 0.98);
+  EXPECT_NEAR(ad.success("c"), 0.5, 1e-12);
+  EXPECT_NEAR(ad.weight("c"), 0.27, 1e-12);
+  std::map<std::string, int> n;
+  for (long it = 0; it < 2000; ++it) {
+    auto p = ad.pick(it, 2);
+    ASSERT_EQ(p.size(), 2u);
+    EXPECT_NE(p[0], p[1]);  // distinct tasks within an iteration
+    for (const auto& t : p) ++n[t];
+  }
+  EXPECT_GT(n["c"], 4 * n["a"]);
+  EXPECT_GT(n["c"], 4 * n["b"]);
+  EXPECT_GT(n["a"], 0);  // a solved task is still revisited
+  EXPECT_EQ(ad.pick(11, 3), ad.pick(11, 3));
+  EXPECT_EQ(ad.pick(3, 7).size(), 7u);  // more groups than tasks: tasks repeat
+
+  TaskSampler back(tasks, true, 7);
+  back.restore(ad.to_json());
+  for (long it = 0; it < 20; ++it) EXPECT_EQ(back.pick(it, 3), ad.pick(it, 3));
+}
+
+// A run stopped after its first iteration and resumed gives the same tasks, estimates and
+// weights as one that ran straight through, and keeps the snapshot it was asked for.
+TEST(Grpo, AdaptiveRunResumesExactly) {
+  auto cfg = tiny_policy_config();
+  auto tok = task_tokenizer();
+  cfg.vocab_size = std::max(cfg.vocab_size, tok.size());
+  policy::Policy p(cfg, 9);
+  std::string init = ::testing::TempDir() + "/grpo_adaptive_init.ckpt";
+  policy::save_checkpoint(init, p, tok, "{}");
+  GrpoConfig g;
+  g.init = init;
+  g.tasks = {"drawer-close", "button-press", "faucet-open"};
+  g.iterations = 2;
+  g.groups_per_iter = 2;
+  g.group_size = 2;
+  g.dynamic_filter = false;
+  g.task_sampling = "adaptive";
+  g.snapshot_every = 1;
+  g.workers = 2;
+  std::string a = ::testing::TempDir() + "/grpo_adaptive_a", b = ::testing::TempDir() + "/grpo_adaptive_b";
+  std::filesystem::remove_all(a);
+  std::filesystem::remove_all(b);
+  train_grpo(g, a, true);
+  EXPECT_THROW(train_grpo(g, b, true, 1), TrainingStopped);
+  train_grpo(g, b, true);
+  EXPECT_EQ(read_file(a + "/final.ckpt"), read_file(b + "/final.ckpt"));
+  auto rows = [](const std::string& dir) {
+    std::vector<nlohmann::json> out;
+    std::istringstream in(read_file(dir + "/metrics.jsonl"));
+    for (std::string line; std::getline(in, line);) {
+      auto j = nlohmann::json::parse(line);
+      out.push_back({{"tasks", j.at("tasks")}, {"task_success", j.at("task_success")}});
+    }
+    return out;
+  };
+  EXPECT_EQ(rows(a), rows(b));
+  EXPECT_EQ(rows(a).size(), 2u);
+  EXPECT_TRUE(std::filesystem::exists(a + "/iter_1.ckpt"));
+  EXPECT_FALSE(std::filesystem::exists(a + "/iter_2.ckpt"));  // the last one is final.ckpt
 }
 
 }  // namespace
