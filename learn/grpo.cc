@@ -217,7 +217,7 @@ void TaskSampler::restore(const nlohmann::json& j) {
 GrpoConfig GrpoConfig::from_json(const nlohmann::json& j) {
   check_keys(j, {"stage", "init", "tasks", "iterations", "groups_per_iter", "group_size", "minibatch", "epochs",
                  "lr", "clip_low", "clip_high", "grad_clip", "noise_sigma", "dynamic_filter", "update",
-                 "fixed_keep", "task_sampling", "snapshot_every", "workers", "seed"},
+                 "fixed_keep", "task_sampling", "init_log_std", "snapshot_every", "workers", "seed"},
              "grpo config");
   GrpoConfig c;
   try {
@@ -237,6 +237,7 @@ GrpoConfig GrpoConfig::from_json(const nlohmann::json& j) {
     c.fixed_keep = j.value("fixed_keep", c.fixed_keep);
     c.task_sampling = j.value("task_sampling", c.task_sampling);
     c.snapshot_every = j.value("snapshot_every", c.snapshot_every);
+    if (j.contains("init_log_std") && !j["init_log_std"].is_null()) c.init_log_std = j["init_log_std"].get<double>();
     c.workers = j.value("workers", c.workers);
     c.seed = j.value("seed", c.seed);
     std::string u = j.value("update", std::string("replay"));
@@ -252,13 +253,15 @@ GrpoConfig GrpoConfig::from_json(const nlohmann::json& j) {
   if (c.fixed_keep > 1) throw std::invalid_argument("grpo config: fixed_keep must be <= 1");
   if (c.task_sampling != "round_robin" && c.task_sampling != "adaptive")
     throw std::invalid_argument("grpo config: task_sampling must be round_robin or adaptive");
+  if (c.init_log_std && !(*c.init_log_std >= -10 && *c.init_log_std <= 2))
+    throw std::invalid_argument("grpo config: init_log_std must be in [-10, 2]");
   if (c.snapshot_every < 0) throw std::invalid_argument("grpo config: snapshot_every must be >= 0");
   for (const auto& t : c.tasks) sim::make_task(t);
   return c;
 }
 
 nlohmann::json GrpoConfig::to_json() const {
-  return {{"stage", "grpo"},           {"init", init},
+  nlohmann::json j = {{"stage", "grpo"},           {"init", init},
           {"tasks", tasks},            {"iterations", iterations},
           {"groups_per_iter", groups_per_iter}, {"group_size", group_size},
           {"minibatch", minibatch},    {"epochs", epochs},
@@ -268,6 +271,8 @@ nlohmann::json GrpoConfig::to_json() const {
           {"update", mode_name(update)}, {"fixed_keep", fixed_keep},
           {"task_sampling", task_sampling}, {"snapshot_every", snapshot_every},
           {"workers", workers},        {"seed", seed}};
+  if (init_log_std) j["init_log_std"] = *init_log_std;
+  return j;
 }
 
 std::pair<double, double> GrpoConfig::keep_range(double progress) const {
@@ -285,6 +290,10 @@ std::string train_grpo(const GrpoConfig& cfg_in, const std::string& run_dir, boo
   policy::Policy pol = ck.make_policy();
   const policy::Tokenizer tok = ck.tokenizer;
   const auto& pc = pol.config();
+  if (cfg.init_log_std) {
+    const size_t ls = pol.params().find("head.log_std")->offset;
+    for (int k = 0; k < pc.act_dim(); ++k) pol.params().data()[ls + k] = static_cast<float>(*cfg.init_log_std);
+  }
   policy::AdamWConfig ac;
   ac.weight_decay = 0.0;
   policy::AdamW opt(pol.params(), ac);

@@ -9,6 +9,7 @@
 #pragma once
 #include <nlohmann/json.hpp>
 #include <map>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -36,6 +37,9 @@ struct GrpoConfig {
   // of the task's rollout success (0.5 until seen), so rollouts go where groups are mixed and
   // dynamic filtering keeps them, and a solved task is still revisited now and then.
   std::string task_sampling = "round_robin";
+  // Sets the head's log std (the rollouts' sampling noise, pre-tanh) when a run starts; absent:
+  // the checkpoint's own (-1 from BC, sigma 0.37, which fails many episodes the mean action wins).
+  std::optional<double> init_log_std;
   int snapshot_every = 0;           // > 0: also keep iter_N.ckpt every N iterations
   int workers = 2;
   uint64_t seed = 7;

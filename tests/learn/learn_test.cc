@@ -312,6 +312,10 @@ TEST(Grpo, CurriculumAndConfigErrors) {
   EXPECT_THROW(GrpoConfig::from_json({{"task_sampling", "greedy"}}), std::invalid_argument);
   EXPECT_THROW(GrpoConfig::from_json({{"snapshot_every", -1}}), std::invalid_argument);
   EXPECT_EQ(GrpoConfig::from_json({{"task_sampling", "adaptive"}}).task_sampling, "adaptive");
+  EXPECT_THROW(GrpoConfig::from_json({{"init_log_std", 5}}), std::invalid_argument);
+  EXPECT_FALSE(GrpoConfig::from_json(nlohmann::json::object()).init_log_std.has_value());
+  auto ls = GrpoConfig::from_json({{"init_log_std", -2}});
+  EXPECT_EQ(GrpoConfig::from_json(ls.to_json()).init_log_std, -2.0);
 }
 
 TEST(Grpo, AdaptiveSamplingFollowsMixedTasks) {
@@ -365,6 +369,7 @@ TEST(Grpo, AdaptiveRunResumesExactly) {
   g.dynamic_filter = false;
   g.task_sampling = "adaptive";
   g.snapshot_every = 1;
+  g.init_log_std = -2.5;
   g.workers = 2;
   std::string a = ::testing::TempDir() + "/grpo_adaptive_a", b = ::testing::TempDir() + "/grpo_adaptive_b";
   std::filesystem::remove_all(a);
@@ -386,6 +391,11 @@ TEST(Grpo, AdaptiveRunResumesExactly) {
   EXPECT_EQ(rows(a).size(), 2u);
   EXPECT_TRUE(std::filesystem::exists(a + "/iter_1.ckpt"));
   EXPECT_FALSE(std::filesystem::exists(a + "/iter_2.ckpt"));  // the last one is final.ckpt
+  // The rollout noise was set at the start and kept (two tiny updates move it little).
+  policy::Policy q = policy::load_checkpoint(b + "/final.ckpt").make_policy();
+  const auto* ls = q.params().find("head.log_std");
+  ASSERT_NE(ls, nullptr);
+  for (int k = 0; k < q.config().act_dim(); ++k) EXPECT_NEAR(q.params().data()[ls->offset + k], -2.5, 0.01);
 }
 
 }  // namespace
