@@ -47,15 +47,57 @@ std::pair<double, double> parse_range(const std::string& s, const char* what) {
 }
 
 struct DemosArgs {
-  std::string suite = "all", out, perturb = "none", speed = "1", smooth = "0";
+  std::string suite = "all", out, perturb = "none", speed = "1", smooth = "0", weak_from;
+  double below = 0.9;
   int episodes = 50, workers = 2, size = 64;
   uint64_t seed = 0;
   double noise = 0, noise_rho = 0.7;
   bool randomize = false, styles = false;
 };
 
+// The tasks of an evaluation report (`sieve eval --json`) whose success rate, over all of
+// their cells, is below `below`, in the report's order.
+std::vector<std::string> weak_tasks(const std::string& report, double below) {
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(read_file(report));
+  } catch (const std::exception& e) {
+    throw UsageError("--weak-from: cannot read evaluation report '" + report + "': " + e.what());
+  }
+  if (!j.contains("cells") || !j["cells"].is_array() || j["cells"].empty())
+    throw UsageError("--weak-from: '" + report + "' has no cells (write it with `sieve eval --json`)");
+  std::vector<std::string> order;
+  std::map<std::string, std::pair<long, long>> n;  // task -> episodes, successes
+  try {
+    for (const auto& c : j["cells"]) {
+      std::string t = c.at("task").get<std::string>();
+      if (!n.count(t)) order.push_back(t);
+      n[t].first += c.at("episodes").get<long>();
+      n[t].second += c.at("successes").get<long>();
+    }
+  } catch (const nlohmann::json::exception& e) {
+    throw UsageError("--weak-from: '" + report + "' is not an evaluation report: " + e.what());
+  }
+  std::vector<std::string> weak;
+  for (const auto& t : order)
+    if (n[t].first > 0 && static_cast<double>(n[t].second) < below * static_cast<double>(n[t].first)) weak.push_back(t);
+  return weak;
+}
+
 int run_demos(const DemosArgs& a) {
-  auto tasks = tasks_or_usage(a.suite);
+  std::vector<std::string> tasks;
+  std::string suite = a.suite;
+  if (!a.weak_from.empty()) {
+    if (!(a.below > 0 && a.below <= 1)) throw UsageError("--below must lie in (0, 1]");
+    tasks = weak_tasks(a.weak_from, a.below);
+    for (const auto& t : tasks) tasks_or_usage(t);
+    suite.clear();
+    for (const auto& t : tasks) suite += (suite.empty() ? "" : ",") + t;
+    std::printf("tasks below %.0f%% in %s: %s\n", 100 * a.below, a.weak_from.c_str(),
+                tasks.empty() ? "none, nothing to record" : suite.c_str());
+  } else {
+    tasks = tasks_or_usage(a.suite);
+  }
   Perturbation perturb = perturb_or_usage(a.perturb);
   if (a.episodes < 1) throw UsageError("--episodes must be >= 1");
   if (a.size < 8 || a.size > 512) throw UsageError("--size must be 8..512");
@@ -116,7 +158,9 @@ int run_demos(const DemosArgs& a) {
   sim::run_episodes(specs, [] { return std::make_unique<sim::ExpertController>(); }, opt);
   bar.finish();
   nlohmann::json summary;
-  summary["suite"] = a.suite;
+  summary["suite"] = suite;
+  summary["tasks"] = nlohmann::json::object();
+  if (!a.weak_from.empty()) summary["weak_from"] = {{"report", a.weak_from}, {"below", a.below}};
   summary["seed"] = a.seed;
   summary["perturbation"] = perturb.to_string();
   summary["image_size"] = a.size;
@@ -208,7 +252,13 @@ int run_render(const RenderArgs& a) {
 CommandRegistrar demos_reg("demos", [](CLI::App& root) -> CommandFn {
   auto a = std::make_shared<DemosArgs>();
   auto* s = root.add_subcommand("demos", "record scripted-expert demonstrations");
-  s->add_option("--suite", a->suite, "mw8, goal, all, a task, or a comma-separated list of these")->capture_default_str();
+  auto* suite = s->add_option("--suite", a->suite, "mw8, goal, all, a task, or a comma-separated list of these")
+                    ->capture_default_str();
+  s->add_option("--weak-from", a->weak_from,
+                "instead of --suite: the tasks whose success rate in this `sieve eval --json` report is below "
+                "--below (none: an empty folder that training reads as no demonstrations)")
+      ->excludes(suite);
+  s->add_option("--below", a->below, "success-rate threshold for --weak-from")->capture_default_str();
   s->add_option("--episodes", a->episodes, "episodes per task")->capture_default_str();
   s->add_option("--seed", a->seed, "first seed; episode i uses seed+i")->capture_default_str();
   s->add_option("--out", a->out, "output folder")->required();

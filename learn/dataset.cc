@@ -3,7 +3,10 @@
 
 #include <algorithm>
 #include <filesystem>
+#include <nlohmann/json.hpp>
 #include <stdexcept>
+
+#include "common/files.h"
 
 namespace sieve::learn {
 
@@ -22,11 +25,22 @@ DemoSet DemoSet::load_dir(const std::string& dirs, bool only_success) {
     for (const auto& e : std::filesystem::directory_iterator(dir, ec))
       if (e.path().extension() == ".demo") here.push_back(e.path().string());
     if (ec) throw std::runtime_error("cannot read demonstrations folder '" + dir + "': " + ec.message());
-    if (here.empty()) throw std::runtime_error("no .demo files in '" + dir + "' (record them with `sieve demos`)");
+    if (here.empty()) {
+      // `sieve demos --weak-from` found no task to record: its summary says so, and the folder
+      // adds nothing. Any other folder without demonstrations is a mistake.
+      bool none_needed = false;
+      try {
+        auto s = nlohmann::json::parse(read_file(dir + "/summary.json"));
+        none_needed = s.contains("weak_from") && s.contains("tasks") && s["tasks"].empty();
+      } catch (const std::exception&) {
+      }
+      if (none_needed) continue;
+      throw std::runtime_error("no .demo files in '" + dir + "' (record them with `sieve demos`)");
+    }
     std::sort(here.begin(), here.end());
     files.insert(files.end(), here.begin(), here.end());
   }
-  if (files.empty()) throw std::runtime_error("no demonstrations folder given");
+  if (files.empty()) throw std::runtime_error("no demonstrations in '" + dirs + "'");
   DemoSet set;
   for (const auto& f : files)
     for (auto& ep : sim::read_demo_file(f)) {

@@ -57,6 +57,37 @@ else
   echo "FAIL: demos exited non-zero: $(cat "$tmp/log")"; fails=$((fails+1))
 fi
 
+# demos --weak-from: the tasks of an evaluation report below --below, or an empty folder that
+# BC reads as no demonstrations
+cat >"$tmp/eval.json" <<'JSON'
+{"cells": [{"task": "drawer-close", "episodes": 10, "successes": 10},
+           {"task": "hammer", "episodes": 10, "successes": 5},
+           {"task": "goal-press-red", "episodes": 10, "successes": 8},
+           {"task": "goal-press-red", "episodes": 10, "successes": 10}]}
+JSON
+expect_fail "not an evaluation report" demos --weak-from <(echo '{"cells": [{"task": "hammer"}]}') --out "$tmp/w"
+expect_fail "has no cells" demos --weak-from <(echo '{}') --out "$tmp/w"
+expect_fail "below must lie" demos --weak-from "$tmp/eval.json" --below 0 --out "$tmp/w"
+expect_fail "excludes" demos --weak-from "$tmp/eval.json" --suite all --out "$tmp/w"
+if out="$("$sieve" demos --weak-from "$tmp/eval.json" --below 0.95 --episodes 1 --size 16 --out "$tmp/w" 2>&1)" &&
+   grep -q "below 95% in .*: hammer,goal-press-red$" <<<"$out" && [ -s "$tmp/w/hammer.demo" ] &&
+   [ -s "$tmp/w/goal-press-red.demo" ] && [ ! -e "$tmp/w/drawer-close.demo" ]; then
+  pass=$((pass+1))
+else
+  echo "FAIL: demos --weak-from: $out"; fails=$((fails+1))
+fi
+if "$sieve" demos --weak-from "$tmp/eval.json" --below 0.4 --out "$tmp/w0" >/dev/null 2>&1 &&
+   [ -z "$(ls "$tmp/w0" | grep '\.demo$')" ] &&
+   "$sieve" train bc --demos "$tmp/demos,$tmp/w0" --out "$tmp/bw" --quiet --config <(echo '{"steps": 2, "batch": 2,
+     "eval_episodes": 0, "model": {"image_size": 16, "patch_size": 8, "d_model": 16, "num_layers": 1}}') >"$tmp/log" 2>&1 &&
+   [ -s "$tmp/bw/final.ckpt" ]; then
+  pass=$((pass+1))
+else
+  echo "FAIL: an empty --weak-from folder in training: $(cat "$tmp/log")"; fails=$((fails+1))
+fi
+mkdir -p "$tmp/empty"
+expect_fail "no .demo files in '$tmp/empty'" train bc --demos "$tmp/demos,$tmp/empty" --steps 2 --out "$tmp/be"
+
 # render: a PNG of the two views side by side (2*size x size)
 if "$sieve" render --task door-open --seed 2 --perturb light:3 --size 32 --out "$tmp/v.png" >/dev/null 2>&1 &&
    [ "$(head -c 8 "$tmp/v.png" | od -An -tx1 | tr -d ' ')" = "89504e470d0a1a0a" ]; then
