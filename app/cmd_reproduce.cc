@@ -1,7 +1,8 @@
 // `sieve reproduce --quick|--recipe|--full --out REPORT_DIR`: regenerates the learning
 // evidence into one folder by running the other subcommands of this binary in order. First the
 // shipped policy's recipe, command for command as models/default.json lists it (demonstrations
-// -> BC across keep ratios -> fine-tune and polish on targeted demonstrations -> replay GRPO)
+// -> BC across keep ratios -> fine-tune and polish, each on extra demonstrations of the tasks
+// the policy fails on validation seeds -> replay GRPO, kept if it holds up on validation)
 // and its test evaluation; --recipe stops there. --full goes on, the most telling evidence
 // first: full-token GRPO from the same stage-I policy and both under perturbations (PARL-VLA
 // Table 1), the five preference words, full-token and mismatched-budget updates (Fig. 3),
@@ -47,6 +48,26 @@ std::string quote(const std::string& s) {
   return q + "'";
 }
 
+// FNV-1a of a file's bytes, in hex: enough to tell one config from another.
+std::string fnv1a_hex(const std::string& bytes) {
+  uint64_t h = 1469598103934665603ull;
+  for (unsigned char c : bytes) h = (h ^ c) * 1099511628211ull;
+  char buf[17];
+  std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(h));
+  return buf;
+}
+
+// Successes summed over an evaluation report's cells.
+long validation_successes(const std::string& report) {
+  try {
+    long n = 0;
+    for (const auto& c : nlohmann::json::parse(read_file(report)).at("cells")) n += c.at("successes").get<long>();
+    return n;
+  } catch (const std::exception& e) {
+    throw std::runtime_error("cannot read the validation report '" + report + "': " + e.what());
+  }
+}
+
 class Pipeline {
  public:
   Pipeline(std::string dir, bool quick) : dir_(std::move(dir)), quick_(quick), exe_(self_exe()) {
@@ -70,20 +91,39 @@ class Pipeline {
     size_t exe_end = text.rfind(quote(exe_), 0) == 0 ? quote(exe_).size() : text.find("' ") + 1;
     return exe_end <= text.size() ? text.substr(exe_end) : text;
   }
+  // The config hashes a marker recorded; null for markers written before they were recorded.
+  static nlohmann::json recorded_configs(const std::string& text) {
+    try {
+      auto j = nlohmann::json::parse(text);
+      if (j.contains("configs")) return j["configs"];
+    } catch (const std::exception&) {
+    }
+    return nullptr;
+  }
   // Runs `sieve <args>` unless step `name` finished before. The step's output goes to
   // steps/<name>.log; its marker, steps/<name>.done, holds the command and its wall time.
   void step(const std::string& name, const std::vector<std::string>& args) {
     std::string marker = dir_ + "/steps/" + name + ".done";
     std::string quoted_args;
     for (const auto& a : args) quoted_args += " " + quote(a);
+    // The configs this step reads: their contents count as arguments too.
+    nlohmann::json configs = nlohmann::json::object();
+    for (const auto& a : args)
+      if (a.rfind(dir_ + "/configs/", 0) == 0) configs[a] = fnv1a_hex(read_file(a));
     if (std::filesystem::exists(marker)) {
-      // A step finished with other arguments (an older pipeline, another config) must not
+      // A step finished with other arguments or another config (an older pipeline) must not
       // pass for this one.
       double seconds = -1;
-      std::string before = recorded_args(read_file(marker), &seconds);
+      const std::string text = read_file(marker);
+      std::string before = recorded_args(text, &seconds);
+      nlohmann::json before_configs = recorded_configs(text);
+      std::string why;
       if (before != quoted_args)
-        throw std::runtime_error("step '" + name + "' finished earlier with other arguments:\n  before:" + before +
-                                 "\n  now:   " + quoted_args + "\nremove " + marker +
+        why = "other arguments:\n  before:" + before + "\n  now:   " + quoted_args;
+      else if (!before_configs.is_null() && before_configs != configs)
+        why = "another config: " + before_configs.dump() + " then, " + configs.dump() + " now";
+      if (!why.empty())
+        throw std::runtime_error("step '" + name + "' finished earlier with " + why + "\nremove " + marker +
                                  " and that step's outputs to rerun it, or use a new --out folder");
       timings_.push_back({name, seconds, false});
       std::printf("[skip] %s (done)\n", name.c_str());
@@ -101,7 +141,7 @@ class Pipeline {
     double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     timings_.push_back({name, seconds, true});
     std::printf("[done] %s in %.1f min\n", name.c_str(), seconds / 60);
-    nlohmann::json m = {{"command", cmd}, {"args", quoted_args}, {"seconds", seconds}};
+    nlohmann::json m = {{"command", cmd}, {"args", quoted_args}, {"configs", configs}, {"seconds", seconds}};
     write_file_atomic(marker, m.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
   }
   // Marks the steps run so far as the shipped policy's recipe (the report sums their time).
@@ -201,35 +241,57 @@ int run_reproduce(const ReproduceArgs& a) {
   if (q) bc_over["steps"] = 60;
   auto bc = p.config("bc", "configs/bc_default.json", bc_over);
   p.step("bc", {"train", "bc", "--config", bc, "--out", R + "/runs/bc", "--quiet"});
-  // The cloned policy fine-tuned on targeted extra demonstrations: clean ones for the tasks it
-  // fails most, and noise-injected ones (recoveries) for window-open and hammer.
-  p.step("demos_targeted", {"demos", "--suite", "hammer,goal-press-red,goal-press-blue,goal-red-to-plate,goal-blue-to-plate",
-                            "--episodes", sz(2, 100), "--seed", "300000", "--workers", W, "--out", R + "/data/demos4"});
-  p.step("demos_noisy", {"demos", "--suite", "window-open,hammer", "--episodes", sz(2, 80), "--seed", "260000", "--noise",
-                         "0.3", "--noise-rho", "0.7", "--workers", W, "--out", R + "/data/demos5"});
-  const std::string ft_demos = demos + "," + R + "/data/demos4," + R + "/data/demos5";
+  // Two rounds of targeted extras, each chosen on the validation seeds (2000000.., held out
+  // from training and from the test seeds): the tasks the policy solves in under 90 % of 30
+  // episodes get 100 clean and 80 noise-injected (recovery) demonstrations, and the policy is
+  // trained further on everything recorded so far: a 10 000-step fine-tune, then a
+  // 3000-step polish at a third of its learning rate.
+  auto validate = [&](const std::string& name, const std::string& model) {
+    const std::string json = R + "/runs/" + name + "/validation.json";
+    p.step("validate_" + name, {"eval", "--model", model, "--suite", "all", "--episodes", sz(1, 30), "--seed", "2000000",
+                                "--keep", "0.5", "--workers", W, "--json", json});
+    return json;
+  };
+  auto targeted = [&](const std::string& round, const std::string& report, const std::string& clean_seed,
+                      const std::string& noisy_seed) {
+    const std::string clean = R + "/data/" + round, noisy = R + "/data/" + round + "_noisy";
+    p.step("demos_" + round, {"demos", "--weak-from", report, "--below", "0.9", "--episodes", sz(2, 100), "--seed",
+                              clean_seed, "--workers", W, "--out", clean});
+    p.step("demos_" + round + "_noisy", {"demos", "--weak-from", report, "--below", "0.9", "--episodes", sz(2, 80),
+                                         "--seed", noisy_seed, "--noise", "0.3", "--noise-rho", "0.7", "--workers", W,
+                                         "--out", noisy});
+    return clean + "," + noisy;
+  };
+  const std::string ft_demos = demos + "," + targeted("weak1", validate("bc", R + "/runs/bc/final.ckpt"), "300000", "260000");
   nlohmann::json ft_over = {{"demos", ft_demos},
                             {"init", R + "/runs/bc/final.ckpt"}, {"eval_episodes", 0}, {"workers", a.workers}};
   if (q) ft_over["steps"] = 30;
   auto ft = p.config("bc_finetune", "configs/bc_finetune.json", ft_over);
   p.step("bc_finetune", {"train", "bc", "--config", ft, "--out", R + "/runs/bc_finetune", "--quiet"});
-  // A short, gentle polish with noise-injected goal-red-to-plate demonstrations added: the
-  // fine-tuned policy's weakest goal task, moved with little change to the rest.
-  p.step("demos_noisy_red_to_plate", {"demos", "--suite", "goal-red-to-plate", "--episodes", sz(2, 100), "--seed", "280000",
-                                      "--noise", "0.3", "--noise-rho", "0.7", "--workers", W, "--out", R + "/data/demos10"});
-  nlohmann::json po_over = {{"demos", ft_demos + "," + R + "/data/demos10"},
+  const std::string po_demos =
+      ft_demos + "," + targeted("weak2", validate("bc_finetune", R + "/runs/bc_finetune/final.ckpt"), "310000", "270000");
+  nlohmann::json po_over = {{"demos", po_demos},
                             {"init", R + "/runs/bc_finetune/final.ckpt"}, {"eval_episodes", 0}, {"workers", a.workers}};
   if (q) po_over["steps"] = 20;
   auto po = p.config("bc_polish", "configs/bc_polish.json", po_over);
   p.step("bc_polish", {"train", "bc", "--config", po, "--out", R + "/runs/bc_polish", "--quiet"});
   const std::string stage1 = R + "/runs/bc_polish/final.ckpt";
-  // 3. Pruning-aware GRPO with replay: the shipped policy.
+  // 3. Pruning-aware GRPO with replay.
   nlohmann::json go = {{"init", stage1}, {"workers", a.workers}};
   if (q) go.update({{"iterations", 2}, {"groups_per_iter", 2}, {"group_size", 2}, {"minibatch", 16}});
   auto grpo = p.config("grpo", "configs/grpo_default.json", go);
   p.step("grpo_replay", {"train", "grpo", "--config", grpo, "--update", "replay", "--out", R + "/runs/grpo_replay", "--quiet"});
-  p.end_recipe();
   const std::string grpo_final = R + "/runs/grpo_replay/final.ckpt";
+  // GRPO's policy is shipped only if it does at least as well as its start on the validation
+  // seeds: on this benchmark 60 iterations gain or lose a few points depending on the start.
+  const long rl = validation_successes(validate("grpo_replay", grpo_final));
+  const long bc_only = validation_successes(validate("bc_polish", stage1));
+  const std::string shipped = rl >= bc_only ? grpo_final : stage1;
+  write_file_atomic(R + "/tables/shipped_choice.md",
+                    "Validation seeds (30 episodes per task from seed 2000000, keep 0.5): GRPO " + std::to_string(rl) +
+                        ", its start (the polished BC policy) " + std::to_string(bc_only) + " successes. Shipped: `" +
+                        shipped + "`.\n");
+  p.end_recipe();
 
   // Evaluation grids (seeds 1000000.., held out from every training seed).
   const std::string suite = q ? "drawer-close" : "all", T = R + "/tables/";
@@ -240,7 +302,7 @@ int run_reproduce(const ReproduceArgs& a) {
     p.step("eval_" + name, args);
   };
   // The test protocol of models/default.json: every task, keep 0.5, the balanced preference.
-  eval("shipped", grpo_final, {"--keep", "0.5"});
+  eval("shipped", shipped, {"--keep", "0.5"});
   if (a.recipe) return write_report(p, "--recipe");
 
   // The rest of the evidence, most telling first. Table 1: GRPO from the same stage-I policy
@@ -255,7 +317,7 @@ int run_reproduce(const ReproduceArgs& a) {
        {"--keep", "0.5", "--ranking", "fastv", "--perturb", perturb});
   // MO-VLA Fig. 2: the shipped policy steered by the five words.
   const std::string words = "precisely;carefully;balanced;swiftly;rapidly";
-  eval("preference_grpo_replay", grpo_final, {"--keep", "0.5", "--preference", words});
+  eval("preference_shipped", shipped, {"--keep", "0.5", "--preference", words});
   // Fig. 3: GRPO with full-token and mismatched-budget updates.
   for (std::string mode : {"full_tokens", "mismatch"})
     p.step("grpo_" + mode, {"train", "grpo", "--config", grpo, "--update", mode, "--out", R + "/runs/grpo_" + mode, "--quiet"});

@@ -34,6 +34,14 @@ expect_fail "choose one of --quick" reproduce --quick --recipe --out "$tmp/r"
 mkdir -p "$tmp/r/steps"
 echo '{"args": " '"'"'demos'"'"' '"'"'--episodes'"'"' '"'"'999'"'"'", "seconds": 1}' > "$tmp/r/steps/demos.done"
 expect_fail "finished earlier with other arguments" reproduce --recipe --out "$tmp/r"
+# ... and so is one whose step read a config with other contents under the same name.
+mkdir -p "$tmp/c/steps"
+q() { local out=""; for a in "$@"; do out+=" '$a'"; done; printf '%s' "$out"; }
+printf '{"args": "%s", "seconds": 1}\n' "$(q demos --suite all --episodes 40 --seed 100000 --styles --randomize --workers 2 --out "$tmp/c/data/demos")" >"$tmp/c/steps/demos.done"
+printf '{"args": "%s", "seconds": 1}\n' "$(q demos --suite all --episodes 60 --seed 200000 --styles --randomize --workers 2 --out "$tmp/c/data/demos2")" >"$tmp/c/steps/demos2.done"
+printf '{"args": "%s", "configs": {"%s": "0000000000000000"}, "seconds": 1}\n' \
+  "$(q train bc --config "$tmp/c/configs/bc.json" --out "$tmp/c/runs/bc" --quiet)" "$tmp/c/configs/bc.json" >"$tmp/c/steps/bc.done"
+expect_fail "finished earlier with another config" reproduce --recipe --out "$tmp/c"
 expect_fail "stage-I checkpoint" train morl --out "$tmp/m"
 expect_fail "variant" train morl --init x.ckpt --variant sac --out "$tmp/m"
 expect_fail "not an evaluation report" front <(echo '{"stage": "bc"}')
