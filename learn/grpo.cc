@@ -269,8 +269,10 @@ nlohmann::json GrpoConfig::to_json() const {
           {"clip_high", clip_high},    {"grad_clip", grad_clip},
           {"noise_sigma", noise_sigma}, {"dynamic_filter", dynamic_filter},
           {"update", mode_name(update)}, {"fixed_keep", fixed_keep},
-          {"task_sampling", task_sampling}, {"snapshot_every", snapshot_every},
           {"workers", workers},        {"seed", seed}};
+  // Written only when set, so that a run started before these options existed resumes.
+  if (task_sampling != "round_robin") j["task_sampling"] = task_sampling;
+  if (snapshot_every > 0) j["snapshot_every"] = snapshot_every;
   if (init_log_std) j["init_log_std"] = *init_log_std;
   return j;
 }

@@ -316,6 +316,12 @@ TEST(Grpo, CurriculumAndConfigErrors) {
   EXPECT_FALSE(GrpoConfig::from_json(nlohmann::json::object()).init_log_std.has_value());
   auto ls = GrpoConfig::from_json({{"init_log_std", -2}});
   EXPECT_EQ(GrpoConfig::from_json(ls.to_json()).init_log_std, -2.0);
+  // Options left at their defaults are not written, so older run folders still resume.
+  auto plain = GrpoConfig().to_json();
+  EXPECT_FALSE(plain.contains("task_sampling") || plain.contains("snapshot_every") || plain.contains("init_log_std"));
+  auto set = GrpoConfig::from_json({{"task_sampling", "adaptive"}, {"snapshot_every", 5}});
+  EXPECT_EQ(GrpoConfig::from_json(set.to_json()).task_sampling, "adaptive");
+  EXPECT_EQ(GrpoConfig::from_json(set.to_json()).snapshot_every, 5);
 }
 
 TEST(Grpo, AdaptiveSamplingFollowsMixedTasks) {
