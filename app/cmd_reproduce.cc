@@ -1,7 +1,7 @@
 // `sieve reproduce --quick|--recipe|--full --out REPORT_DIR`: regenerates the learning
 // evidence into one folder by running the other subcommands of this binary in order. First the
-// shipped policy's recipe, command for command as models/default.json lists it (demonstrations
-// -> BC across keep ratios -> fine-tune and polish, each on extra demonstrations of the tasks
+// training recipe: models/default.json's, with each round of extras chosen on validation seeds
+// instead of by hand (demonstrations -> BC across keep ratios -> fine-tune and polish, each on extra demonstrations of the tasks
 // the policy fails on validation seeds -> replay GRPO, kept if it holds up on validation)
 // and its test evaluation; --recipe stops there. --full goes on, the most telling evidence
 // first: full-token GRPO from the same stage-I policy and both under perturbations (PARL-VLA
@@ -144,7 +144,7 @@ class Pipeline {
     nlohmann::json m = {{"command", cmd}, {"args", quoted_args}, {"configs", configs}, {"seconds", seconds}};
     write_file_atomic(marker, m.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
   }
-  // Marks the steps run so far as the shipped policy's recipe (the report sums their time).
+  // Marks the steps run so far as the recipe (the report sums their time).
   void end_recipe() { recipe_steps_ = timings_.size(); }
   // The Markdown table of step times; steps whose time is unknown show "?".
   std::string timing_table() const {
@@ -171,8 +171,8 @@ class Pipeline {
       std::string took = recipe_known == 0 ? std::string("an unknown time (no step time recorded)")
                          : recipe_known < recipe_steps_ ? std::string("at least ") + buf + " minutes"
                                                          : std::string(buf) + " minutes";
-      md += "\nThe shipped policy's recipe (the first " + std::to_string(recipe_steps_) +
-            " steps, ending with its GRPO run) took " + took + ".\n";
+      md += "\nThe recipe (the first " + std::to_string(recipe_steps_) +
+            " steps, ending with the validation of GRPO and its start) took " + took + ".\n";
     }
     return md;
   }
@@ -228,8 +228,8 @@ int run_reproduce(const ReproduceArgs& a) {
   auto sz = [q](long quick, long full) { return std::to_string(q ? quick : full); };
   std::printf("sieve reproduce %s into %s\n", q ? "--quick" : a.recipe ? "--recipe" : "--full", R.c_str());
 
-  // The shipped policy's recipe first, command for command as models/default.json lists it,
-  // so that its time is measured in one go.
+  // The recipe first, so that its time is measured in one go. Its first steps are
+  // models/default.json's commands exactly.
   // 1. Demonstrations, preference-labelled styles, training randomisation.
   p.step("demos", {"demos", "--suite", "all", "--episodes", sz(2, 40), "--seed", "100000", "--styles", "--randomize",
                    "--workers", W, "--out", R + "/data/demos"});
@@ -402,7 +402,7 @@ CommandRegistrar reproduce_reg("reproduce", [](CLI::App& root) -> CommandFn {
   auto a = std::make_shared<ReproduceArgs>();
   auto* s = root.add_subcommand("reproduce", "regenerate every learning table and plot into a report folder (resumable)");
   s->add_flag("--quick", a->quick, "every step at toy size: a smoke test of the pipeline (minutes)");
-  s->add_flag("--recipe", a->recipe, "only the shipped policy's recipe and its test evaluation (about an hour)");
+  s->add_flag("--recipe", a->recipe, "only the training recipe (extras chosen on validation seeds) and its test evaluation (about an hour)");
   s->add_flag("--full", a->full, "the recipe, every ablation and every table (hours; rerun to resume)");
   s->add_option("--out", a->out, "report folder")->capture_default_str();
   s->add_option("--workers", a->workers, "worker threads for rollouts and evaluation")->capture_default_str();
