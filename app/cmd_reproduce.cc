@@ -61,7 +61,8 @@ std::string fnv1a_hex(const std::string& bytes) {
 long validation_successes(const std::string& report) {
   try {
     long n = 0;
-    for (const auto& c : nlohmann::json::parse(read_file(report)).at("cells")) n += c.at("successes").get<long>();
+    const nlohmann::json j = nlohmann::json::parse(read_file(report));  // a named object: the loop must not
+    for (const auto& c : j.at("cells")) n += c.at("successes").get<long>();  // range over a temporary's member
     return n;
   } catch (const std::exception& e) {
     throw std::runtime_error("cannot read the validation report '" + report + "': " + e.what());
