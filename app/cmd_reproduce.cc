@@ -24,6 +24,7 @@
 #include "app/cli.h"
 #include "common/files.h"
 #include "common/paths.h"
+#include "learn/eval.h"
 
 namespace sieve::app {
 namespace {
@@ -55,18 +56,6 @@ std::string fnv1a_hex(const std::string& bytes) {
   char buf[17];
   std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(h));
   return buf;
-}
-
-// Successes summed over an evaluation report's cells.
-long validation_successes(const std::string& report) {
-  try {
-    long n = 0;
-    const nlohmann::json j = nlohmann::json::parse(read_file(report));  // a named object: the loop must not
-    for (const auto& c : j.at("cells")) n += c.at("successes").get<long>();  // range over a temporary's member
-    return n;
-  } catch (const std::exception& e) {
-    throw std::runtime_error("cannot read the validation report '" + report + "': " + e.what());
-  }
 }
 
 class Pipeline {
@@ -285,8 +274,8 @@ int run_reproduce(const ReproduceArgs& a) {
   const std::string grpo_final = R + "/runs/grpo_replay/final.ckpt";
   // GRPO's policy is shipped only if it does at least as well as its start on the validation
   // seeds: on this benchmark 60 iterations gain or lose a few points depending on the start.
-  const long rl = validation_successes(validate("grpo_replay", grpo_final));
-  const long bc_only = validation_successes(validate("bc_polish", stage1));
+  const long rl = learn::report_successes(validate("grpo_replay", grpo_final));
+  const long bc_only = learn::report_successes(validate("bc_polish", stage1));
   const std::string shipped = rl >= bc_only ? grpo_final : stage1;
   write_file_atomic(R + "/tables/shipped_choice.md",
                     "Validation seeds (30 episodes per task from seed 2000000, keep 0.5): GRPO " + std::to_string(rl) +

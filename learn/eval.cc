@@ -353,4 +353,15 @@ std::string EvalReport::markdown() const {
   return o.str();
 }
 
+long report_successes(const std::string& path) {
+  try {
+    const nlohmann::json j = nlohmann::json::parse(read_file(path));
+    long n = 0;
+    for (const auto& c : j.at("cells")) n += c.at("successes").get<long>();
+    return n;
+  } catch (const std::exception& e) {
+    throw std::runtime_error("cannot read the evaluation report '" + path + "': " + e.what());
+  }
+}
+
 }  // namespace sieve::learn

@@ -116,6 +116,10 @@ EvalReport summarize(const EvalGrid& g, const std::vector<EvalEpisode>& episodes
 // weights) from its points, over their Pareto-optimal subset.
 void score_front(EvalFront& f);
 
+// Successes summed over the cells of an evaluation report (`sieve eval --json`);
+// std::runtime_error naming the file if it is not one.
+long report_successes(const std::string& path);
+
 // One front per (task, perturbation, keep ratio) from the cells of several evaluation reports
 // (EvalReport::to_json, as `sieve eval --json` writes them), each named for the labels
 // ("NAME:preference"): the combined front of, e.g., single-objective baselines. Throws

@@ -200,6 +200,16 @@ TEST(Eval, RunsAnUntrainedPolicyAndResumes) {
 }
 
 // The means do not depend on the order in which workers finished their episodes.
+// What reproduce's validation gate compares: the successes of every cell of a report.
+TEST(Eval, ReportSuccessesSumsEveryCell) {
+  const std::string f = ::testing::TempDir() + "/report_successes.json";
+  write_file_atomic(f, R"({"cells": [{"task": "a", "successes": 27}, {"task": "b", "successes": 3}]})");
+  EXPECT_EQ(report_successes(f), 30);
+  write_file_atomic(f, R"({"cells": [{"task": "a"}]})");
+  EXPECT_THROW(report_successes(f), std::runtime_error);
+  EXPECT_THROW(report_successes(f + ".missing"), std::runtime_error);
+}
+
 TEST(Eval, SummaryIsTheSameForAnyFinishingOrder) {
   EvalGrid g;
   g.tasks = {"drawer-close"};
