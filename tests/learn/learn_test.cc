@@ -275,15 +275,21 @@ TEST(Eval, LazyFramesGiveTheSameEpisode) {
 namespace sieve::learn {
 namespace {
 
-// GRPO on a tiny untrained policy: with replay the first minibatch of every iteration sees
-// exactly the rollout's log-probs (approximate KL 0); recomputing with all tokens does not.
-TEST(Grpo, ReplayReproducesRolloutLogProbs) {
+// A tiny untrained policy saved as a GRPO start; returns its path.
+std::string tiny_grpo_start(const std::string& name, uint64_t seed) {
   auto cfg = tiny_policy_config();
   auto tok = task_tokenizer();
   cfg.vocab_size = std::max(cfg.vocab_size, tok.size());
-  policy::Policy p(cfg, 5);
-  std::string init = ::testing::TempDir() + "/grpo_init.ckpt";
-  policy::save_checkpoint(init, p, tok, "{}");
+  policy::Policy p(cfg, seed);
+  std::string path = ::testing::TempDir() + "/" + name;
+  policy::save_checkpoint(path, p, tok, "{}");
+  return path;
+}
+
+// GRPO on a tiny untrained policy: with replay the first minibatch of every iteration sees
+// exactly the rollout's log-probs (approximate KL 0); recomputing with all tokens does not.
+TEST(Grpo, ReplayReproducesRolloutLogProbs) {
+  const std::string init = tiny_grpo_start("grpo_init.ckpt", 5);
   auto run = [&](UpdateMode mode, const std::string& name) {
     GrpoConfig g;
     g.init = init;
@@ -370,12 +376,7 @@ TEST(Grpo, AdaptiveSamplingFollowsMixedTasks) {
 // A run stopped after its first iteration and resumed gives the same tasks, estimates and
 // weights as one that ran straight through, and keeps the snapshot it was asked for.
 TEST(Grpo, AdaptiveRunResumesExactly) {
-  auto cfg = tiny_policy_config();
-  auto tok = task_tokenizer();
-  cfg.vocab_size = std::max(cfg.vocab_size, tok.size());
-  policy::Policy p(cfg, 9);
-  std::string init = ::testing::TempDir() + "/grpo_adaptive_init.ckpt";
-  policy::save_checkpoint(init, p, tok, "{}");
+  const std::string init = tiny_grpo_start("grpo_adaptive_init.ckpt", 9);
   GrpoConfig g;
   g.init = init;
   g.tasks = {"drawer-close", "button-press", "faucet-open"};
