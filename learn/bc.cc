@@ -20,7 +20,7 @@ namespace sieve::learn {
 
 BcConfig BcConfig::from_json(const nlohmann::json& j) {
   check_keys(j, {"stage", "demos", "init", "dagger", "model", "steps", "batch", "lr", "min_lr", "warmup", "weight_decay",
-                 "grad_clip", "keep_lo", "keep_hi", "noise_sigma", "log_every", "ckpt_every",
+                 "grad_clip", "keep_lo", "keep_hi", "noise_sigma", "shift_pixels", "log_every", "ckpt_every",
                  "eval_episodes", "eval_keep", "workers", "seed"},
              "bc config");
   BcConfig c;
@@ -47,6 +47,7 @@ BcConfig BcConfig::from_json(const nlohmann::json& j) {
     c.keep_lo = j.value("keep_lo", c.keep_lo);
     c.keep_hi = j.value("keep_hi", c.keep_hi);
     c.noise_sigma = j.value("noise_sigma", c.noise_sigma);
+    c.shift_pixels = j.value("shift_pixels", c.shift_pixels);
     c.log_every = j.value("log_every", c.log_every);
     c.ckpt_every = j.value("ckpt_every", c.ckpt_every);
     c.eval_episodes = j.value("eval_episodes", c.eval_episodes);
@@ -63,11 +64,12 @@ BcConfig BcConfig::from_json(const nlohmann::json& j) {
   if (c.total_steps() < 1) throw std::invalid_argument("bc config: no steps to train (steps and dagger rounds are 0)");
   if (!(c.keep_lo > 0 && c.keep_lo <= c.keep_hi && c.keep_hi <= 1))
     throw std::invalid_argument("bc config: need 0 < keep_lo <= keep_hi <= 1");
+  if (c.shift_pixels < 0 || c.shift_pixels > 16) throw std::invalid_argument("bc config: shift_pixels must be in 0..16");
   return c;
 }
 
 nlohmann::json BcConfig::to_json() const {
-  return {{"stage", "bc"},         {"demos", demos},
+  nlohmann::json j = {{"stage", "bc"},         {"demos", demos},
           {"init", init},
           {"dagger", {{"rounds", dagger.rounds}, {"episodes_per_task", dagger.episodes_per_task},
                       {"steps_per_round", dagger.steps_per_round}, {"beta", dagger.beta}, {"seed", dagger.seed}}},
@@ -80,6 +82,8 @@ nlohmann::json BcConfig::to_json() const {
           {"log_every", log_every}, {"ckpt_every", ckpt_every},
           {"eval_episodes", eval_episodes}, {"eval_keep", eval_keep},
           {"workers", workers},    {"seed", seed}};
+  if (shift_pixels > 0) j["shift_pixels"] = shift_pixels;  // absent when off: older run folders resume
+  return j;
 }
 
 std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool quiet, long stop_at) {
@@ -162,7 +166,8 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
     sim::Rng rng(cfg.seed * 1000003ull + static_cast<uint64_t>(step));
     std::vector<int> ids(cfg.batch);
     for (auto& i : ids) i = static_cast<int>(rng() % data.samples.size());
-    BcBatch b = make_bc_batch(data, ids, tok, cfg.model, rng, cfg.keep_lo, cfg.keep_hi, cfg.noise_sigma);
+    BcBatch b = make_bc_batch(data, ids, tok, cfg.model, rng, cfg.keep_lo, cfg.keep_hi, cfg.noise_sigma,
+                                 cfg.shift_pixels);
     auto out = pol.forward(b.batch, act);
     double msum = 0, loss = 0;
     for (float m : b.mask) msum += m;

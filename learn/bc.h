@@ -41,6 +41,9 @@ struct BcConfig {
   double grad_clip = 1.0;
   double keep_lo = 0.25, keep_hi = 1.0;
   double noise_sigma = 0.0;
+  // Random-shift augmentation: each view of each sample is translated by up to this many
+  // pixels in x and y (edges replicated), as DrQ and Diffusion Policy do. 0: off.
+  int shift_pixels = 0;
   int log_every = 25;
   int ckpt_every = 200;
   int eval_episodes = 10;   // per task at the end (keep 0.5, balanced preference); 0: skip

@@ -85,9 +85,19 @@ std::array<float, 2> demo_preference(const sim::DemoEpisode& e) {
   return {w, 1.0f - w};
 }
 
+void shift_image(const uint8_t* in, uint8_t* out, int S, int dx, int dy) {
+  for (int y = 0; y < S; ++y) {
+    const int sy = std::clamp(y - dy, 0, S - 1);
+    for (int x = 0; x < S; ++x) {
+      const int sx = std::clamp(x - dx, 0, S - 1);
+      std::copy_n(in + (static_cast<size_t>(sy) * S + sx) * 3, 3, out + (static_cast<size_t>(y) * S + x) * 3);
+    }
+  }
+}
+
 BcBatch make_bc_batch(const DemoSet& data, const std::vector<int>& ids, const policy::Tokenizer& tok,
                       const policy::PolicyConfig& cfg, sim::Rng& rng, double keep_lo,
-                      double keep_hi, double noise_sigma) {
+                      double keep_hi, double noise_sigma, int shift_pixels) {
   if (cfg.image_size != data.image_size)
     throw std::invalid_argument("policy image size " + std::to_string(cfg.image_size) +
                                 " != demonstration image size " + std::to_string(data.image_size));
@@ -107,8 +117,17 @@ BcBatch make_bc_batch(const DemoSet& data, const std::vector<int>& ids, const po
     const auto& ref = data.samples.at(ids[i]);
     const auto& ep = data.episodes[ref.episode];
     const int t = ref.t;
-    std::copy_n(ep.front.begin() + t * px, px, b.images_u8.begin() + (2 * i) * px);
-    std::copy_n(ep.wrist.begin() + t * px, px, b.images_u8.begin() + (2 * i + 1) * px);
+    const uint8_t* views[2] = {ep.front.data() + t * px, ep.wrist.data() + t * px};
+    for (int v = 0; v < 2; ++v) {
+      uint8_t* dst = b.images_u8.data() + (2 * i + v) * px;
+      if (shift_pixels > 0) {
+        const int span = 2 * shift_pixels + 1;
+        const int dx = static_cast<int>(rng() % span) - shift_pixels, dy = static_cast<int>(rng() % span) - shift_pixels;
+        shift_image(views[v], dst, S, dx, dy);
+      } else {
+        std::copy_n(views[v], px, dst);
+      }
+    }
     b.tokens[i] = tok.encode(ep.instruction, cfg.max_instr_len);
     for (int k = 0; k < cfg.state_dim; ++k) b.state[i * cfg.state_dim + k] = ep.state[4 * t + k];
     auto w = demo_preference(ep);

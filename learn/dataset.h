@@ -49,9 +49,15 @@ struct BcBatch {
 };
 
 // keep ratios are drawn per sample from U(keep_lo, keep_hi) ("across the spectrum");
-// noise_sigma > 0 adds the pruner's recorded-seed perturbation.
+// noise_sigma > 0 adds the pruner's recorded-seed perturbation; shift_pixels > 0 translates
+// each view by (dx, dy) drawn from [-shift, shift]^2 (edges replicated). Both draw from rng
+// only when on, so a batch without them is the same as before they existed.
 BcBatch make_bc_batch(const DemoSet& data, const std::vector<int>& sample_ids,
                       const policy::Tokenizer& tok, const policy::PolicyConfig& cfg, sim::Rng& rng,
-                      double keep_lo, double keep_hi, double noise_sigma = 0.0);
+                      double keep_lo, double keep_hi, double noise_sigma = 0.0, int shift_pixels = 0);
+
+// Copies an S x S RGB image translated by (dx, dy) pixels: out(x, y) = in(x - dx, y - dy),
+// coordinates clamped to the image (edge replication).
+void shift_image(const uint8_t* in, uint8_t* out, int S, int dx, int dy);
 
 }  // namespace sieve::learn

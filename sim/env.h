@@ -66,6 +66,9 @@ class Env {
 
   // Expert action for the current state with the speed/smoothness knob applied.
   Action expert_action(const ExpertParams& p);
+  // The phase the expert's state machine is in (task-specific; 0 at reset). Tracked by
+  // expert_action(), so it follows whoever acts as long as expert_action() is asked each step.
+  int expert_phase() const { return expert_mem_.phase; }
 
   const Observation& observation() const { return obs_; }
   // The observation with this step's frames, rendering them now if they are stale (lazy

@@ -93,6 +93,26 @@ if "$sieve" demos --weak-from "$tmp/eval.json" --below 0.4 --out "$tmp/w0" >/dev
 else
   echo "FAIL: an empty --weak-from folder in training: $(cat "$tmp/log")"; fails=$((fails+1))
 fi
+
+# trace --model: the policy's episode, row by row with the expert's phase and action, ending
+# as `sieve eval` scores the same seed (same success, same length; the shipped policy
+# closes this drawer in 47 steps)
+expect_fail "--keep must lie" trace --task drawer-close --model "$tmp/bw/final.ckpt" --keep 0
+expect_fail "--exec must be" trace --task drawer-close --model "$tmp/bw/final.ckpt" --exec 99
+expect_fail "preference" trace --task drawer-close --model "$tmp/bw/final.ckpt" --preference sideways
+shipped="$SIEVE_HOME/models/default.ckpt"
+"$sieve" trace --task drawer-close --seed 1000003 --model "$shipped" >"$tmp/trace.csv" 2>"$tmp/log"
+"$sieve" eval --model "$shipped" --suite drawer-close --episodes 1 --seed 1000003 --workers 1 \
+  --json "$tmp/tr_eval.json" >/dev/null 2>&1
+want=$(python3 -c "import json; c = json.load(open('$tmp/tr_eval.json'))['cells'][0]
+print(('success' if c['successes'] else 'failure') + ' after %d steps' % round(c['mean_length']))" 2>&1)
+if sed -n 2p "$tmp/trace.csv" | grep -q "^step,x,y,z,grip,ax,ay,az,ag,phase,ex,ey,ez,eg,progress" &&
+   [ "$(tail -n 1 "$tmp/trace.csv")" = "# $want" ] && [ "$want" != "failure after 200 steps" ] &&
+   [ "$(grep -vc '^#\|^step' "$tmp/trace.csv")" = "$(grep -o '[0-9]* steps' <<<"$want" | cut -d' ' -f1)" ]; then
+  pass=$((pass+1))
+else
+  echo "FAIL: trace --model against eval ($want): $(tail -n 2 "$tmp/trace.csv") $(cat "$tmp/log")"; fails=$((fails+1))
+fi
 mkdir -p "$tmp/empty"
 expect_fail "no .demo files in '$tmp/empty'" train bc --demos "$tmp/demos,$tmp/empty" --steps 2 --out "$tmp/be"
 

@@ -56,6 +56,57 @@ TEST(Dataset, BatchShapesTargetsAndPreferences) {
   }
 }
 
+TEST(Dataset, ShiftAugmentationTranslatesEachViewAndIsOffByDefault) {
+  // shift_image: out(x, y) = in(x - dx, y - dy), clamped to the edge.
+  const int S = 5;
+  std::vector<uint8_t> in(S * S * 3), out(in.size());
+  for (int y = 0; y < S; ++y)
+    for (int x = 0; x < S; ++x)
+      for (int c = 0; c < 3; ++c) in[(y * S + x) * 3 + c] = static_cast<uint8_t>(10 * y + x + 100 * (c == 2));
+  shift_image(in.data(), out.data(), S, 2, -1);
+  auto at = [&](const std::vector<uint8_t>& im, int x, int y, int c) { return im[(y * S + x) * 3 + c]; };
+  EXPECT_EQ(at(out, 3, 1, 0), at(in, 1, 2, 0));
+  EXPECT_EQ(at(out, 4, 0, 2), at(in, 2, 1, 2));
+  EXPECT_EQ(at(out, 0, 0, 0), at(in, 0, 1, 0));  // x - dx < 0: the left column replicated
+  EXPECT_EQ(at(out, 2, 4, 1), at(in, 0, 4, 1));  // y - dy > S - 1: the bottom row replicated
+  shift_image(in.data(), out.data(), S, 0, 0);
+  EXPECT_EQ(out, in);
+
+  auto dir = record_demos("ds_shift");
+  auto data = DemoSet::load_dir(dir);
+  auto tok = task_tokenizer();
+  auto cfg = tiny_policy_config();
+  const int P = data.image_size;
+  const size_t px = static_cast<size_t>(P) * P * 3;
+  std::vector<int> ids{3, 7, 11};
+  sim::Rng r0(5), r1(5);
+  BcBatch plain = make_bc_batch(data, ids, tok, cfg, r0, 0.25, 1.0);
+  BcBatch off = make_bc_batch(data, ids, tok, cfg, r1, 0.25, 1.0, 0.0, 0);
+  EXPECT_EQ(plain.batch.images_u8, off.batch.images_u8);  // 0 draws nothing: same batch
+  EXPECT_EQ(plain.batch.prune[2].keep_ratio, off.batch.prune[2].keep_ratio);
+  sim::Rng r2(5);
+  BcBatch shifted = make_bc_batch(data, ids, tok, cfg, r2, 0.25, 1.0, 0.0, 3);
+  EXPECT_EQ(shifted.target, plain.target);  // labels untouched
+  // Every view equals its original translated by some (dx, dy) in [-3, 3]^2, and not every
+  // view is left in place.
+  int moved = 0;
+  for (size_t i = 0; i < ids.size(); ++i)
+    for (int v = 0; v < 2; ++v) {
+      const uint8_t* orig = plain.batch.images_u8.data() + (2 * i + v) * px;
+      const uint8_t* got = shifted.batch.images_u8.data() + (2 * i + v) * px;
+      std::vector<uint8_t> cand(px);
+      int found = -1;
+      for (int dy = -3; dy <= 3 && found < 0; ++dy)
+        for (int dx = -3; dx <= 3 && found < 0; ++dx) {
+          shift_image(orig, cand.data(), P, dx, dy);
+          if (std::equal(cand.begin(), cand.end(), got)) found = (dx != 0 || dy != 0);
+        }
+      ASSERT_GE(found, 0) << "sample " << i << " view " << v << " is not a shift of its original";
+      moved += found;
+    }
+  EXPECT_GT(moved, 0);
+}
+
 TEST(Bc, LossFallsAndResumeMatches) {
   auto dir = record_demos("bc");
   BcConfig cfg;
