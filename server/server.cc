@@ -15,6 +15,11 @@
 #include <nlohmann/json.hpp>
 #include <unordered_set>
 
+#include <sys/socket.h>
+
+#include <cerrno>
+#include <cstring>
+
 #include "common/files.h"
 #include "common/paths.h"
 #include "server/api_error.h"
@@ -26,6 +31,7 @@
 
 namespace sieve::server {
 namespace {
+constexpr int kListenBacklog = 1024;  // connections waiting to be accepted (the kernel caps it at somaxconn)
 
 using nlohmann::json;
 using Clock = std::chrono::steady_clock;
@@ -120,6 +126,7 @@ bool key_matches(const std::string& given, const std::vector<std::string>& keys)
 // Everything that touches httplib.
 struct Server::Impl {
   httplib::Server srv;
+  int listen_fd = -1;  // the listening socket, seen through set_socket_options
   using Handler = std::function<void(const httplib::Request&, httplib::Response&)>;
   struct Route {
     std::string method, path;
@@ -145,6 +152,14 @@ Server::Server(ServerOptions opt) : impl_(std::make_unique<Impl>()), opt_(std::m
   // ACK (~40 ms on Linux): measured as a constant ~90 ms on every act request.
   srv.set_tcp_nodelay(true);
   srv.set_keep_alive_timeout(5);
+  // Debian's libcpp-httplib listens with a backlog of 5, compiled into the library. 64 clients
+  // connecting at once overflowed it (nstat: TcpExtListenOverflows), the kernel dropped their
+  // handshakes, and some first requests failed after the 1 s SYN retransmit. bind() below
+  // listens again on the same socket with a deeper queue; this keeps the default options.
+  srv.set_socket_options([impl = impl_.get()](socket_t sock) {
+    httplib::default_socket_options(sock);
+    impl->listen_fd = sock;
+  });
 
   metrics_.gauge("sieve_model_ready", "1 once the model is loaded and warmed up.", [this] {
     auto e = engine();
@@ -708,6 +723,9 @@ bool Server::bind(std::string* err) {
     }
     port_ = opt_.port;
   }
+  if (impl_->listen_fd >= 0 && ::listen(impl_->listen_fd, kListenBacklog) != 0)
+    std::fprintf(stderr, "sieve serve: could not deepen the listen queue to %d (%s); keeping 5\n", kListenBacklog,
+                 std::strerror(errno));
   return true;
 }
 

@@ -209,6 +209,7 @@ int main(int argc, char** argv) {
   std::map<int, long> statuses;
   std::atomic<long> conn_errors{0};
   std::map<std::string, long> error_kinds;  // httplib's reason for each request with no response
+  std::vector<double> error_ms;              // and how long each waited before it failed
   auto end = Clock::now() + std::chrono::duration<double>(seconds);
   std::vector<std::thread> ts;
   for (int c = 0; c < clients; ++c)
@@ -230,6 +231,7 @@ int main(int argc, char** argv) {
           ++conn_errors;
           std::lock_guard<std::mutex> lk(mu);
           ++error_kinds[std::string(is_health ? "health: " : "act: ") + httplib::to_string(r.error())];
+          error_ms.push_back(ms);
           continue;
         }
         ++st[r->status];
@@ -258,7 +260,8 @@ int main(int argc, char** argv) {
   json j = {{"clients", clients}, {"seconds", seconds}, {"health_fraction", health}, {"keep", keep},
             {"act", summary(act_ms)}, {"health", summary(health_ms)},
             {"act_per_second", act_ms.size() / seconds}, {"statuses", st}, {"server_5xx", fivexx},
-            {"connection_errors", conn_errors.load()}, {"connection_error_kinds", error_kinds}, {"rss_kb_before", rss0}, {"rss_kb_after", rss1},
+            {"connection_errors", conn_errors.load()}, {"connection_error_kinds", error_kinds},
+            {"connection_error_ms", error_ms}, {"rss_kb_before", rss0}, {"rss_kb_after", rss1},
             {"rss_kb_every_5s", rss_series}};
   std::printf("%s\n", j.dump(2).c_str());
   return fivexx || conn_errors ? 1 : 0;
