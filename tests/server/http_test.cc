@@ -11,6 +11,17 @@
 #include <optional>
 #include <thread>
 
+#include <cerrno>
+#include <chrono>
+#include <cstring>
+
+#include <arpa/inet.h>
+#include <fcntl.h>
+#include <netinet/in.h>
+#include <poll.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
 #include "policy/checkpoint.h"
 #include "server/image_codec.h"
 #include "server/server.h"
@@ -118,6 +129,45 @@ void expect_error_shape(const httplib::Result& r, int status, const std::string&
   EXPECT_TRUE(j["error"]["type"].is_string()) << what;
   EXPECT_TRUE(j["error"]["message"].is_string()) << what;
   EXPECT_NE(r->get_header_value("Content-Type").find("application/json"), std::string::npos) << what;
+}
+
+// Debian's libcpp-httplib listens with a backlog of 5; `sieve serve` deepens it, so that 64
+// clients connecting at once are all taken in by the kernel. Bound but not accepting: with a
+// backlog of 5 only about 6 handshakes complete and the rest wait for a SYN retransmit (1 s).
+TEST(HttpListen, SixtyFourConnectsCompleteBeforeAnyAccept) {
+  ServerOptions o;
+  o.port = 0;
+  o.dashboard_dir = std::string(SIEVE_SOURCE_DIR) + "/dashboard";
+  o.openapi_path = std::string(SIEVE_SOURCE_DIR) + "/api/openapi.yaml";
+  Server server(o);
+  std::string err;
+  ASSERT_TRUE(server.bind(&err)) << err;
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_port = htons(static_cast<uint16_t>(server.port()));
+  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  std::vector<pollfd> fds;
+  for (int i = 0; i < 64; ++i) {
+    int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+    ASSERT_GE(fd, 0);
+    ::fcntl(fd, F_SETFL, O_NONBLOCK);
+    int rc = ::connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr);
+    ASSERT_TRUE(rc == 0 || errno == EINPROGRESS) << std::strerror(errno);
+    fds.push_back({fd, POLLOUT, 0});
+  }
+  int connected = 0;
+  for (auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(500);
+       std::chrono::steady_clock::now() < deadline && connected < 64;) {
+    ::poll(fds.data(), fds.size(), 50);
+    connected = 0;
+    for (auto& p : fds) {
+      int e = -1;
+      socklen_t len = sizeof e;
+      if ((p.revents & POLLOUT) && ::getsockopt(p.fd, SOL_SOCKET, SO_ERROR, &e, &len) == 0 && e == 0) ++connected;
+    }
+  }
+  for (auto& p : fds) ::close(p.fd);
+  EXPECT_EQ(connected, 64);
 }
 
 TEST_F(Http, HealthReadyModel) {
