@@ -22,6 +22,7 @@
 #include <nlohmann/json.hpp>
 
 #include "app/cli.h"
+#include "common/binio.h"
 #include "common/files.h"
 #include "common/paths.h"
 #include "learn/eval.h"
@@ -49,12 +50,10 @@ std::string quote(const std::string& s) {
   return q + "'";
 }
 
-// FNV-1a of a file's bytes, in hex: enough to tell one config from another.
-std::string fnv1a_hex(const std::string& bytes) {
-  uint64_t h = 1469598103934665603ull;
-  for (unsigned char c : bytes) h = (h ^ c) * 1099511628211ull;
-  char buf[17];
-  std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(h));
+// CRC-32 of a file's bytes, in hex: enough to tell one config from another.
+std::string crc32_hex(const std::string& bytes) {
+  char buf[9];
+  std::snprintf(buf, sizeof buf, "%08x", crc32_of(bytes.data(), bytes.size()));
   return buf;
 }
 
@@ -99,7 +98,7 @@ class Pipeline {
     // The configs this step reads: their contents count as arguments too.
     nlohmann::json configs = nlohmann::json::object();
     for (const auto& a : args)
-      if (a.rfind(dir_ + "/configs/", 0) == 0) configs[a] = fnv1a_hex(read_file(a));
+      if (a.rfind(dir_ + "/configs/", 0) == 0) configs[a] = crc32_hex(read_file(a));
     if (std::filesystem::exists(marker)) {
       // A step finished with other arguments or another config (an older pipeline) must not
       // pass for this one.
