@@ -26,6 +26,7 @@
 #include "common/files.h"
 #include "common/paths.h"
 #include "learn/eval.h"
+#include "learn/report.h"
 
 namespace sieve::app {
 namespace {
@@ -199,6 +200,8 @@ int write_report(const Pipeline& p, const std::string& mode) {
   for (const auto& e : std::filesystem::directory_iterator(T))
     if (e.path().extension() == ".md") names.push_back(e.path().stem().string());
   std::sort(names.begin(), names.end());
+  const std::string comparisons = learn::comparison_markdown(R);
+  if (!comparisons.empty()) md += "\n## The papers' comparisons, side by side\n\n" + comparisons;
   for (const auto& n : names) md += "\n## " + n + "\n\n" + read_file(T + n + ".md");
   md += "\n## Step times (wall clock)\n\n" + p.timing_table();
   write_file_atomic(R + "/report.md", md);
@@ -277,7 +280,8 @@ int run_reproduce(const ReproduceArgs& a) {
   const long bc_only = learn::report_successes(validate("bc_polish", stage1));
   const std::string shipped = rl >= bc_only ? grpo_final : stage1;
   write_file_atomic(R + "/tables/shipped_choice.md",
-                    "Validation seeds (30 episodes per task from seed 2000000, keep 0.5): GRPO " + std::to_string(rl) +
+                    "Validation seeds (" + sz(1, 30) + " episodes per task from seed 2000000, keep 0.5): GRPO " +
+                        std::to_string(rl) +
                         ", its start (the polished BC policy) " + std::to_string(bc_only) + " successes. Shipped: `" +
                         shipped + "`.\n");
   p.end_recipe();
@@ -363,6 +367,8 @@ int run_reproduce(const ReproduceArgs& a) {
   eval("stage1_dagger", R + "/runs/dagger/final.ckpt", {"--keep", "0.5"});
   for (std::string k : {"0.3", "0.4", "1.0"})
     eval("bc_fixed_" + k, R + "/runs/bc_fixed_" + k + "_finetune/final.ckpt", {"--keep", "0.3,0.4,0.5"});
+  // their like-for-like spectrum counterpart: the same two steps with keep ratios U(0.25, 1)
+  eval("spectrum_bc_finetune", R + "/runs/bc_finetune/final.ckpt", {"--keep", "0.3,0.4,0.5"});
   eval("robust_full_tokens", grpo_final, {"--keep", "1.0", "--perturb", perturb});
   eval("robust_fastv", grpo_final, {"--keep", "0.5", "--ranking", "fastv", "--perturb", perturb});
   // Table 1's comparison for the stage-I recipe: pruning-aware (spectrum) training at keep 0.5

@@ -23,5 +23,8 @@ endforeach()
 # The command line as a user drives it.
 add_test(NAME cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.sh $<TARGET_FILE:sieve>)
 set_tests_properties(cli_test PROPERTIES ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}" TIMEOUT 300)
+# The whole learning pipeline at toy size, then resumed.
+add_test(NAME reproduce_quick_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/reproduce_quick_test.sh $<TARGET_FILE:sieve>)
+set_tests_properties(reproduce_quick_test PROPERTIES ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}" TIMEOUT 1200)
 # The dashboard as a person uses it, in headless Chromium.
 add_subdirectory(browser)

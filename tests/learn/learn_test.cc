@@ -250,7 +250,6 @@ TEST(Eval, RunsAnUntrainedPolicyAndResumes) {
   EXPECT_EQ(r2.cells[0].returns, r.cells[0].returns);  // deterministic policy and seeds
 }
 
-// The means do not depend on the order in which workers finished their episodes.
 // What reproduce's validation gate compares: the successes of every cell of a report.
 TEST(Eval, ReportSuccessesSumsEveryCell) {
   const std::string f = ::testing::TempDir() + "/report_successes.json";
@@ -261,6 +260,7 @@ TEST(Eval, ReportSuccessesSumsEveryCell) {
   EXPECT_THROW(report_successes(f + ".missing"), std::runtime_error);
 }
 
+// The means do not depend on the order in which workers finished their episodes.
 TEST(Eval, SummaryIsTheSameForAnyFinishingOrder) {
   EvalGrid g;
   g.tasks = {"drawer-close"};

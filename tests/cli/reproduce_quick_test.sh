@@ -1,0 +1,65 @@
+#!/usr/bin/env bash
+# `sieve reproduce --quick` end to end (a few minutes): every step of the --full pipeline at
+# toy size exits 0 and leaves its marker; the report holds the papers' comparison tables and
+# the validation gate's choice names a checkpoint that exists; a second run resumes by
+# skipping every step. Usage: reproduce_quick_test.sh PATH_TO_SIEVE
+set -u
+sieve="$1"
+tmp="$(mktemp -d)"
+trap 'rm -rf "$tmp"' EXIT
+fails=0
+fail() { echo "FAIL: $*"; fails=$((fails+1)); }
+
+r="$tmp/r"
+if ! "$sieve" reproduce --quick --out "$r" >"$tmp/first.log" 2>&1; then
+  tail -30 "$tmp/first.log"
+  for f in "$r"/steps/*.log; do echo "== $f"; tail -5 "$f"; done
+  echo "FAIL: reproduce --quick exited non-zero"; exit 1
+fi
+ran=$(grep -c '^\[done\]' "$tmp/first.log")
+markers=$(ls "$r"/steps/*.done | wc -l)
+[ "$ran" -ge 40 ] || fail "only $ran steps ran"
+[ "$ran" -eq "$markers" ] || fail "$ran steps ran but $markers markers were written"
+grep -q '^wrote .*/report.md' "$tmp/first.log" || fail "no report written: $(tail -3 "$tmp/first.log")"
+
+for heading in "Stage I, step by step" "PARL-VLA Table 1" "PARL-VLA Table 3" "PARL-VLA Fig. 3" "MO-VLA Table 1" \
+               "shipped, per word" "Step times"; do
+  grep -qF "$heading" "$r/report.md" || fail "report.md lacks '$heading'"
+done
+# the comparisons come before the evaluations one by one
+cmp_line=$(grep -n "The papers' comparisons" "$r/report.md" | cut -d: -f1)
+first_eval=$(grep -n '^## bc_fixed_0.3$' "$r/report.md" | cut -d: -f1)
+[ -n "$cmp_line" ] && [ -n "$first_eval" ] && [ "$cmp_line" -lt "$first_eval" ] || fail "comparisons not first"
+
+# the gate's choice names one of the two candidates, and it exists
+choice=$(grep -o '`[^`]*\.ckpt`' "$r/tables/shipped_choice.md" | tr -d '`')
+case "$choice" in
+  "$r/runs/grpo_replay/final.ckpt"|"$r/runs/bc_polish/final.ckpt") [ -s "$choice" ] || fail "$choice missing" ;;
+  *) fail "shipped_choice.md names '$choice'" ;;
+esac
+grep -q "(1 episodes per task" "$r/tables/shipped_choice.md" || fail "choice text: $(cat "$r/tables/shipped_choice.md")"
+
+# every evaluation report is JSON with cells or fronts; every plot is a PNG
+python3 - "$r/tables" <<'PY' || fails=$((fails+1))
+import json, pathlib, sys
+bad = []
+for p in sorted(pathlib.Path(sys.argv[1]).glob("*.json")):
+    j = json.loads(p.read_text())
+    if not (j.get("cells") or j.get("fronts")): bad.append(p.name)
+if bad: sys.exit("FAIL: reports without cells or fronts: %s" % bad)
+PY
+for p in grpo_kl grpo_success morl_success; do
+  [ "$(head -c 8 "$r/plots/$p.png" | od -An -tx1 | tr -d ' \n')" = "89504e470d0a1a0a" ] || fail "plots/$p.png is not a PNG"
+done
+
+# resumed: every step is skipped, nothing runs again
+if "$sieve" reproduce --quick --out "$r" >"$tmp/second.log" 2>&1; then
+  grep -q '^\[run \]' "$tmp/second.log" && fail "the rerun ran: $(grep '^\[run \]' "$tmp/second.log" | head -3)"
+  skipped=$(grep -c '^\[skip\]' "$tmp/second.log")
+  [ "$skipped" -eq "$markers" ] || fail "the rerun skipped $skipped of $markers steps"
+else
+  fail "the rerun exited non-zero: $(tail -3 "$tmp/second.log")"
+fi
+
+if [ $fails -ne 0 ]; then echo "$fails failure(s)"; exit 1; fi
+echo "reproduce --quick: $ran steps, report and resume OK"

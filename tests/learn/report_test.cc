@@ -1,0 +1,127 @@
+// The report's side-by-side comparisons, from hand-made evaluation reports and GRPO metrics
+// in a reproduce-shaped folder: pooled rates, the differences in points, KL over the
+// iterations that updated, monotone returns over the words, and tables left out when only
+// one of their rows exists.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <string>
+
+#include "common/files.h"
+#include "learn/report.h"
+
+namespace sieve::learn {
+namespace {
+
+std::string cell(const std::string& task, const std::string& perturbation, double keep, int successes, int episodes,
+                 const std::string& word = "balanced", double w_eff = 0.5, double eff = 0, double safe = 0) {
+  return R"({"task": ")" + task + R"(", "suite": "mw8", "perturbation": ")" + perturbation +
+         R"(", "keep_ratio": )" + std::to_string(keep) + R"(, "successes": )" + std::to_string(successes) +
+         R"(, "episodes": )" + std::to_string(episodes) + R"(, "preference": {"label": ")" + word +
+         R"(", "weights": [)" + std::to_string(w_eff) + ", " + std::to_string(1 - w_eff) +
+         R"(]}, "returns": {"efficiency": )" + std::to_string(eff) + R"(, "safety": )" + std::to_string(safe) + "}}";
+}
+
+void write_report(const std::string& dir, const std::string& name, const std::vector<std::string>& cells,
+                  const std::string& extra = "") {
+  std::string j = R"({"cells": [)";
+  for (size_t i = 0; i < cells.size(); ++i) j += (i ? "," : "") + cells[i];
+  j += "]" + extra + "}";
+  write_file_atomic(dir + "/tables/" + name + ".json", j);
+}
+
+std::string fresh_dir(const std::string& name) {
+  std::string d = ::testing::TempDir() + "/" + name;
+  std::filesystem::remove_all(d);
+  std::filesystem::create_directories(d + "/tables");
+  return d;
+}
+
+TEST(Report, RobustnessPoolsPerturbationsAndGivesThePointDifference) {
+  const std::string d = fresh_dir("report_robust");
+  EXPECT_EQ(comparison_markdown(d), "");
+  // pruning-aware: clean 9/10 + 10/10, perturbed (light 6/10, layout 8/10) = 14/20 = 70 %
+  write_report(d, "robust_pruned",
+               {cell("a", "none", 0.5, 9, 10), cell("b", "none", 0.5, 10, 10), cell("a", "light:3", 0.5, 6, 10),
+                cell("a", "layout:3", 0.5, 8, 10)});
+  // alone, a comparison has no table
+  EXPECT_EQ(comparison_markdown(d), "");
+  // full-token: clean 19/20 = 95 %, perturbed 13/20 = 65 %
+  write_report(d, "robust_rl_full_tokens",
+               {cell("a", "none", 1.0, 10, 10), cell("b", "none", 1.0, 9, 10), cell("a", "light:3", 1.0, 5, 10),
+                cell("a", "layout:3", 1.0, 8, 10)});
+  const std::string md = comparison_markdown(d);
+  EXPECT_NE(md.find("PARL-VLA Table 1"), std::string::npos) << md;
+  EXPECT_NE(md.find("| pruning-aware GRPO (replay) | 0.50 | 95.0 | 60.0 | 80.0 | 70.0 (14/20) |"), std::string::npos)
+      << md;
+  EXPECT_NE(md.find("| full-token GRPO (fixed ρ = 1.0) | 1.00 | 95.0 | 50.0 | 80.0 | 65.0 (13/20) |"), std::string::npos)
+      << md;
+  EXPECT_NE(md.find("+5.0 points under perturbation, +0.0 without"), std::string::npos) << md;
+  EXPECT_EQ(md.find("Table 3"), std::string::npos);  // no budget reports
+  // a report that exists but is not one is an error naming it, not a silent gap
+  write_file_atomic(d + "/tables/robust_fastv.json", "{\"cells\": [");
+  try {
+    comparison_markdown(d);
+    FAIL() << "an unreadable report was accepted";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("robust_fastv.json"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Report, BudgetsGiveMeanAndWorstOverKeepRatios) {
+  const std::string d = fresh_dir("report_budget");
+  write_report(d, "spectrum_replay",
+               {cell("a", "none", 0.3, 8, 10), cell("a", "none", 0.4, 9, 10), cell("a", "none", 0.5, 10, 10)});
+  write_report(d, "fixed_0.3",
+               {cell("a", "none", 0.3, 9, 10), cell("a", "none", 0.4, 6, 10), cell("a", "none", 0.5, 6, 10)});
+  const std::string md = comparison_markdown(d);
+  EXPECT_NE(md.find("| GRPO, keep-ratio curriculum | 80.0 | 90.0 | 100.0 | 90.0 | 80.0 |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| GRPO, fixed ρ = 0.3 | 90.0 | 60.0 | 60.0 | 70.0 | 60.0 |"), std::string::npos) << md;
+}
+
+TEST(Report, UpdatesAverageKlOverIterationsThatUpdated) {
+  const std::string d = fresh_dir("report_updates");
+  for (auto [run, kl] : {std::pair<std::string, double>{"grpo_replay", 0.01}, {"grpo_mismatch", 0.3}}) {
+    std::filesystem::create_directories(d + "/runs/" + run);
+    // the first iteration kept no group (samples 0): it must not pull the mean KL down
+    write_file_atomic(d + "/runs/" + run + "/metrics.jsonl",
+                      R"({"approx_kl": 0, "samples": 0, "rollout_success": 0.5})" "\n"
+                      R"({"approx_kl": )" + std::to_string(kl) + R"(, "approx_kl_max": )" + std::to_string(2 * kl) +
+                          R"(, "clip_fraction": 0.1, "samples": 64, "rollout_success": 0.7})" "\n"
+                          R"({"approx_kl": )" + std::to_string(kl) + R"(, "clip_fraction": 0.3, "samples": 64, "rollout_success": 0.9})" "\n");
+  }
+  write_report(d, "spectrum_replay", {cell("a", "none", 0.3, 1, 10), cell("a", "none", 0.5, 7, 10)});
+  const std::string md = comparison_markdown(d);
+  EXPECT_NE(md.find("| replayed pruning (k, noise seed) | 3 (2) | 0.0100 | 0.0200 | 0.200 | 70.0 | 70.0 (7/10) |"),
+            std::string::npos)
+      << md;
+  EXPECT_NE(md.find("| updates with another budget | 3 (2) | 0.3000 | 0.6000 | 0.200 | 70.0 | – |"), std::string::npos)
+      << md;
+}
+
+TEST(Report, PreferencesCountMonotoneReturnsAndListTheWords) {
+  const std::string d = fresh_dir("report_pref");
+  const std::string fronts = R"(, "hypervolume_reference": [-30, -30], "fronts": [
+      {"task": "a", "hypervolume": 100, "expected_utility": 1.0}, {"task": "b", "hypervolume": 200, "expected_utility": 2.0}])";
+  // task a: efficiency rises and safety falls with the weight; task b: efficiency dips at "balanced"
+  write_report(d, "preference_film",
+               {cell("a", "none", 0.5, 10, 10, "rapidly", 0.9, 9, -3), cell("a", "none", 0.5, 10, 10, "precisely", 0.1, 1, -1),
+                cell("a", "none", 0.5, 10, 10, "balanced", 0.5, 5, -2), cell("b", "none", 0.5, 8, 10, "precisely", 0.1, 2, -1),
+                cell("b", "none", 0.5, 8, 10, "balanced", 0.5, 1, -2), cell("b", "none", 0.5, 8, 10, "rapidly", 0.9, 6, -3)},
+               fronts);
+  write_file_atomic(d + "/tables/front_single_objective.json",
+                    R"({"fronts": [{"task": "a", "hypervolume": 50, "expected_utility": 0.5}]})");
+  const std::string md = comparison_markdown(d);
+  EXPECT_NE(md.find("| stage II, FiLM head (CAPQL) | 90.0 (54/60) | 150.0 | 1.500 | 1/2 | 2/2 |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| single-objective baselines, fronts joined | – | 50.0 | 0.500 | – | – |"), std::string::npos) << md;
+  EXPECT_NE(md.find("reference point (-30, -30)"), std::string::npos) << md;
+  // the per-word table, ordered by the weight on efficiency
+  const size_t p = md.find("| precisely | (0.10, 0.90) | 90.0 (18/20) | 1.50 | -1.00 |");
+  const size_t r = md.find("| rapidly | (0.90, 0.10) | 90.0 (18/20) | 7.50 | -3.00 |");
+  EXPECT_NE(p, std::string::npos) << md;
+  EXPECT_NE(r, std::string::npos) << md;
+  EXPECT_LT(p, r);
+}
+
+}  // namespace
+}  // namespace sieve::learn
