@@ -2,15 +2,24 @@
 // (state, action, progress, rewards) — for inspecting tasks and experts. With --model the
 // policy acts instead, exactly as `sieve eval` runs that seed, and each row also shows the
 // expert's phase and the action it would take in that state: where a failed evaluation
-// episode left the expert's plan.
+// episode left the expert's plan. --frames DIR writes what the policy saw at every
+// --frame-every'th step: both views at the policy's resolution, enlarged, with the patches it
+// kept outlined and the dropped ones dimmed.
 #include <cstdio>
+#include <filesystem>
 #include <optional>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "app/cli.h"
+#include "common/files.h"
 #include "learn/controller.h"
 #include "learn/grid_spec.h"
 #include "policy/checkpoint.h"
 #include "sim/env.h"
+#ifdef HAVE_SIEVE_SERVER
+#include "server/overlay.h"
+#endif
 
 namespace sieve::app {
 namespace {
@@ -18,12 +27,47 @@ namespace {
 struct TraceArgs {
   std::string task = "button-press", perturb = "none";
   uint64_t seed = 0;
-  double speed = 1.0, smoothness = 0.0;
+  // unset: 1 and 0, or with --model the expert style that demonstrates --preference (the
+  // style its demonstrations were recorded in), so the expert columns are what the policy
+  // was taught to do there
+  std::optional<double> speed, smoothness;
   bool contacts = false;
   std::string model, preference = "balanced";
   double keep = 0.5;
   int exec = 2;
+  std::string frames;
+  int frame_every = 5, frame_scale = 4;
 };
+
+// Both views as the policy sees them (rendered at its image size), enlarged `scale` times
+// without smoothing, with the kept patches outlined and the dropped ones dimmed, side by
+// side with a 4-pixel gap; written as DIR/step_NNNN.png.
+void write_frame(sim::Env& env, const policy::PolicyConfig& pc, const std::vector<int>& kept, int scale,
+                 const std::string& path) {
+  const int S = pc.image_size, side = pc.patches_per_side(), P = pc.patches_per_view(), big = S * scale, gap = 4;
+  std::vector<char> flags(static_cast<size_t>(pc.num_visual()), 0);
+  for (int i : kept)
+    if (i >= 0 && i < pc.num_visual()) flags[static_cast<size_t>(i)] = 1;
+  cv::Mat canvas(big, 2 * big + gap, CV_8UC3, cv::Scalar(255, 255, 255));
+  const char* cams[2] = {"front", "wrist"};
+  for (int v = 0; v < 2; ++v) {
+    auto rgb = env.render_camera(cams[v], S);
+    cv::Mat view(S, S, CV_8UC3, rgb.data()), up;
+    cv::resize(view, up, cv::Size(big, big), 0, 0, cv::INTER_NEAREST);
+#ifdef HAVE_SIEVE_SERVER
+    server::draw_kept_patches(up, flags.data() + static_cast<size_t>(v) * P, side);
+#else
+    (void)side;
+    (void)P;
+#endif
+    up.copyTo(canvas(cv::Rect(v * (big + gap), 0, big, big)));
+  }
+  cv::Mat bgr;
+  cv::cvtColor(canvas, bgr, cv::COLOR_RGB2BGR);
+  std::vector<uchar> buf;
+  if (!cv::imencode(".png", bgr, buf)) throw std::runtime_error("PNG encoding failed for " + path);
+  write_file_atomic(path, std::string(buf.begin(), buf.end()));
+}
 
 void print_contacts(const sim::Env& env) {
   const mjModel* m = env.model();
@@ -48,6 +92,11 @@ int run_trace(const TraceArgs& a) {
     throw UsageError(e.what());
   }
   if (!(a.keep > 0 && a.keep <= 1)) throw UsageError("--keep must lie in (0, 1]");
+  if (a.speed && !(*a.speed > 0 && *a.speed <= 1)) throw UsageError("--speed must lie in (0, 1]");
+  if (a.smoothness && !(*a.smoothness >= 0 && *a.smoothness < 0.95)) throw UsageError("--smoothness must lie in [0, 0.95)");
+  if (!a.frames.empty() && a.model.empty()) throw UsageError("--frames needs --model (the frames show what the policy kept)");
+  if (a.frame_every < 1) throw UsageError("--frame-every must be >= 1");
+  if (a.frame_scale < 1 || a.frame_scale > 16) throw UsageError("--frame-scale must be 1..16");
   rc.keep_ratio = a.keep;
   rc.exec_steps = a.exec;
   std::optional<policy::Checkpoint> ck;
@@ -63,6 +112,12 @@ int run_trace(const TraceArgs& a) {
       throw UsageError("--exec must be 1.." + std::to_string(pol->config().chunk));
     ctl.emplace(*pol, ck->tokenizer, rc);
   }
+  if (!a.frames.empty()) {
+    std::error_code ec;
+    std::filesystem::create_directories(a.frames, ec);
+    if (ec || !std::filesystem::is_directory(a.frames))
+      throw UsageError("--frames: cannot create the folder '" + a.frames + "'");
+  }
   sim::Env env(a.task, cfg);
   sim::EpisodeSpec spec;
   spec.task = a.task;
@@ -70,16 +125,27 @@ int run_trace(const TraceArgs& a) {
   spec.perturb = cfg.perturb;
   env.reset(a.seed);
   if (ctl) ctl->begin(env, spec);
-  sim::ExpertParams p{a.speed, a.smoothness};
-  std::printf("# %s seed %llu: \"%s\"%s\n", a.task.c_str(), static_cast<unsigned long long>(a.seed),
-              env.instruction().c_str(), ctl ? (" (policy " + a.model + ")").c_str() : "");
+  sim::ExpertParams p = ctl ? sim::expert_style(rc.preference[0]) : sim::ExpertParams{};
+  if (a.speed) p.speed = *a.speed;
+  if (a.smoothness) p.smoothness = *a.smoothness;
+  char style[96];
+  std::snprintf(style, sizeof style, "speed %.3f, smoothness %.2f", p.speed, p.smoothness);
+  std::printf("# %s seed %llu: \"%s\" (%s%s)\n", a.task.c_str(), static_cast<unsigned long long>(a.seed),
+              env.instruction().c_str(), ctl ? ("policy " + a.model + "; expert columns: ").c_str() : "expert ", style);
   std::printf("step,x,y,z,grip,ax,ay,az,ag,%sprogress,r_eff,r_safe,reward,success\n",
               ctl ? "phase,ex,ey,ez,eg," : "");
+  int frames_written = 0;
   while (!env.done()) {
     auto s = env.observation().state;
     int phase = env.expert_phase();
     auto expert = env.expert_action(p);
     auto act = ctl ? ctl->act(env, env.observation()) : expert;
+    if (!a.frames.empty() && env.steps() % a.frame_every == 0) {
+      char name[32];
+      std::snprintf(name, sizeof name, "/step_%04d.png", env.steps());
+      write_frame(env, pol->config(), ctl->last_kept(), a.frame_scale, a.frames + name);
+      ++frames_written;
+    }
     auto r = env.step(act);
     std::printf("%d,%.4f,%.4f,%.4f,%.3f,%.3f,%.3f,%.3f,%.2f,", env.steps(), s[0], s[1], s[2], s[3], act[0],
                 act[1], act[2], act[3]);
@@ -90,6 +156,7 @@ int run_trace(const TraceArgs& a) {
     if (a.contacts && env.steps() % 20 == 0) print_contacts(env);
   }
   std::printf("# %s after %d steps\n", env.succeeded() ? "success" : "failure", env.steps());
+  if (!a.frames.empty()) std::printf("# wrote %d frames to %s\n", frames_written, a.frames.c_str());
   if (a.contacts) {
     print_contacts(env);
     const mjModel* m = env.model();
@@ -106,14 +173,17 @@ CommandRegistrar trace_reg("trace", [](CLI::App& root) -> CommandFn {
   s->add_option("--task", a->task, "task name")->capture_default_str();
   s->add_option("--seed", a->seed, "initial-state seed")->capture_default_str();
   s->add_option("--perturb", a->perturb, "perturbation")->capture_default_str();
-  s->add_option("--speed", a->speed, "expert speed (0,1]")->capture_default_str();
-  s->add_option("--smoothness", a->smoothness, "expert smoothing")->capture_default_str();
+  s->add_option("--speed", a->speed, "expert speed (0,1]; default 1, or with --model the style that demonstrates --preference");
+  s->add_option("--smoothness", a->smoothness, "expert smoothing [0,0.95); default 0, or with --model as --speed");
   s->add_flag("--contacts", a->contacts, "print contacts every 20 steps, and the final joint positions");
   s->add_option("--model", a->model, "checkpoint: the policy acts, as `sieve eval` runs this seed, and each row "
                                      "adds the expert's phase and action in that state");
   s->add_option("--keep", a->keep, "keep ratio (with --model)")->capture_default_str();
   s->add_option("--preference", a->preference, "word or weights (with --model)")->capture_default_str();
   s->add_option("--exec", a->exec, "actions executed per predicted chunk (with --model)")->capture_default_str();
+  s->add_option("--frames", a->frames, "write what the policy saw, with its kept patches, as DIR/step_NNNN.png (with --model)");
+  s->add_option("--frame-every", a->frame_every, "one frame every N steps (with --frames)")->capture_default_str();
+  s->add_option("--frame-scale", a->frame_scale, "enlarge the policy's views N times (with --frames)")->capture_default_str();
   return [a] { return run_trace(*a); };
 });
 

@@ -113,6 +113,24 @@ if sed -n 2p "$tmp/trace.csv" | grep -q "^step,x,y,z,grip,ax,ay,az,ag,phase,ex,e
 else
   echo "FAIL: trace --model against eval ($want): $(tail -n 2 "$tmp/trace.csv") $(cat "$tmp/log")"; fails=$((fails+1))
 fi
+# trace --frames: what the policy saw every N steps (both views at 64 px, enlarged 4x, 4 px
+# apart); writing them leaves the episode exactly as it was
+expect_fail "--frames needs --model" trace --task drawer-close --frames "$tmp/fr"
+expect_fail "--speed must lie" trace --task drawer-close --speed 2
+expect_fail "--frame-every must be" trace --task drawer-close --model "$shipped" --frames "$tmp/fr" --frame-every 0
+"$sieve" trace --task drawer-close --seed 1000003 --model "$shipped" --frames "$tmp/fr" --frame-every 10 \
+  >"$tmp/trace_fr.csv" 2>"$tmp/log"
+sizes=$(python3 -c "import struct, glob
+for f in sorted(glob.glob('$tmp/fr/step_*.png')):
+    b = open(f, 'rb').read(24); assert b[:8] == b'\x89PNG\r\n\x1a\n', f
+    print(f.rsplit('/', 1)[1], *struct.unpack('>II', b[16:24]))" 2>&1)
+want_sizes=$(for s in 0000 0010 0020 0030 0040; do echo "step_$s.png 516 256"; done)
+if [ "$sizes" = "$want_sizes" ] && diff <(grep -v '^# wrote' "$tmp/trace_fr.csv") "$tmp/trace.csv" >/dev/null &&
+   grep -q "^# wrote 5 frames to $tmp/fr" "$tmp/trace_fr.csv"; then
+  pass=$((pass+1))
+else
+  echo "FAIL: trace --frames: $sizes / $(tail -n 2 "$tmp/trace_fr.csv") $(cat "$tmp/log")"; fails=$((fails+1))
+fi
 mkdir -p "$tmp/empty"
 expect_fail "no .demo files in '$tmp/empty'" train bc --demos "$tmp/demos,$tmp/empty" --steps 2 --out "$tmp/be"
 
