@@ -339,7 +339,7 @@ int run_reproduce(const ReproduceArgs& a) {
   p.step("dagger", {"train", "bc", "--config", dg, "--out", R + "/runs/dagger", "--quiet"});
   // The same two-step recipe at one fixed keep ratio: Table 3's fixed budgets, and at 1.0 the
   // full-token-trained policy of Table 1.
-  for (std::string k : {"0.3", "0.4", "1.0"}) {
+  for (std::string k : {"1.0", "0.3", "0.4"}) {  // 1.0 first: Table 1's full-token-trained policy
     p.step("bc_fixed_" + k, {"train", "bc", "--config", bc, "--fixed-keep", k, "--out", R + "/runs/bc_fixed_" + k, "--quiet"});
     p.step("bc_fixed_" + k + "_finetune", {"train", "bc", "--config", ft, "--init", R + "/runs/bc_fixed_" + k + "/final.ckpt",
                                            "--fixed-keep", k, "--out", R + "/runs/bc_fixed_" + k + "_finetune", "--quiet"});
@@ -379,7 +379,11 @@ int run_reproduce(const ReproduceArgs& a) {
   eval("robust_full_trained_fastv", full, {"--keep", "0.5", "--ranking", "fastv", "--perturb", perturb});
   for (std::string m : {"film", "concat", "film_fresh", "gpi", "no_bc", "no_warmup"})
     eval("preference_" + m, R + "/runs/morl_" + m + "/final.ckpt", {"--keep", "0.5", "--preference", words});
-  eval("preference_stage1", stage1, {"--keep", "0.5", "--preference", words});
+  // the one of GRPO's policy and its start that is not shipped (the shipped one ran above)
+  if (shipped == stage1)
+    eval("preference_grpo", grpo_final, {"--keep", "0.5", "--preference", words});
+  else
+    eval("preference_stage1", stage1, {"--keep", "0.5", "--preference", words});
   eval("single_efficiency", R + "/runs/morl_efficiency/final.ckpt", {"--keep", "0.5", "--preference", "1,0"});
   eval("single_safety", R + "/runs/morl_safety/final.ckpt", {"--keep", "0.5", "--preference", "0,1"});
   p.step("front_single_objective", {"front", T + "single_efficiency.json", T + "single_safety.json", "--json",

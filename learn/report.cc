@@ -333,8 +333,9 @@ std::string preference_tables(const std::string& dir) {
                             {"preference_film_fresh", "stage II, FiLM head from scratch"},
                             {"preference_no_bc", "stage II, FiLM, no BC regularisation"},
                             {"preference_no_warmup", "stage II, FiLM, no critic warm-up"},
-                            {"preference_stage1", "stage I alone"},
-                            {"preference_shipped", "shipped"},
+                            {"preference_stage1", "stage I (polished BC), not shipped"},
+                            {"preference_grpo", "pruning-aware GRPO, not shipped"},
+                            {"preference_shipped", "shipped (the validation gate's choice)"},
                             {"front_single_objective", "single-objective baselines, fronts joined"}});
   if (rows.size() < 2) return "";
   std::string ref = "";
@@ -359,7 +360,7 @@ std::string preference_tables(const std::string& dir) {
           (groups ? std::to_string(s) + "/" + std::to_string(groups) : "–") + " |\n";
   }
   // MO-VLA Fig. 2's shape for the first policy that has words: returns per word.
-  for (const char* name : {"preference_shipped", "preference_film"}) {
+  for (const char* name : {"preference_shipped", "preference_film"}) {  // the first that exists
     auto it = std::find_if(rows.begin(), rows.end(), [&](auto& p) { return p.first.name == name; });
     if (it == rows.end()) continue;
     struct Word {

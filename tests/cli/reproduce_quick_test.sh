@@ -23,7 +23,7 @@ markers=$(ls "$r"/steps/*.done | wc -l)
 grep -q '^wrote .*/report.md' "$tmp/first.log" || fail "no report written: $(tail -3 "$tmp/first.log")"
 
 for heading in "Stage I, step by step" "PARL-VLA Table 1" "PARL-VLA Table 3" "PARL-VLA Fig. 3" "MO-VLA Table 1" \
-               "shipped, per word" "Step times"; do
+               "choice), per word" "Step times"; do
   grep -qF "$heading" "$r/report.md" || fail "report.md lacks '$heading'"
 done
 # the comparisons come before the evaluations one by one
