@@ -2,9 +2,11 @@
 
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <chrono>
 #include <filesystem>
 #include <fstream>
+#include <memory>
 
 #include "common/files.h"
 #include "common/progress.h"
@@ -20,7 +22,7 @@ namespace sieve::learn {
 
 BcConfig BcConfig::from_json(const nlohmann::json& j) {
   check_keys(j, {"stage", "demos", "init", "dagger", "model", "steps", "batch", "lr", "min_lr", "warmup", "weight_decay",
-                 "grad_clip", "keep_lo", "keep_hi", "noise_sigma", "shift_pixels", "log_every", "ckpt_every",
+                 "grad_clip", "keep_lo", "keep_hi", "noise_sigma", "shift_pixels", "ema_decay", "log_every", "ckpt_every",
                  "eval_episodes", "eval_keep", "workers", "seed"},
              "bc config");
   BcConfig c;
@@ -48,6 +50,7 @@ BcConfig BcConfig::from_json(const nlohmann::json& j) {
     c.keep_hi = j.value("keep_hi", c.keep_hi);
     c.noise_sigma = j.value("noise_sigma", c.noise_sigma);
     c.shift_pixels = j.value("shift_pixels", c.shift_pixels);
+    c.ema_decay = j.value("ema_decay", c.ema_decay);
     c.log_every = j.value("log_every", c.log_every);
     c.ckpt_every = j.value("ckpt_every", c.ckpt_every);
     c.eval_episodes = j.value("eval_episodes", c.eval_episodes);
@@ -65,6 +68,7 @@ BcConfig BcConfig::from_json(const nlohmann::json& j) {
   if (!(c.keep_lo > 0 && c.keep_lo <= c.keep_hi && c.keep_hi <= 1))
     throw std::invalid_argument("bc config: need 0 < keep_lo <= keep_hi <= 1");
   if (c.shift_pixels < 0 || c.shift_pixels > 16) throw std::invalid_argument("bc config: shift_pixels must be in 0..16");
+  if (!(c.ema_decay >= 0 && c.ema_decay < 1)) throw std::invalid_argument("bc config: ema_decay must lie in [0, 1)");
   return c;
 }
 
@@ -83,6 +87,7 @@ nlohmann::json BcConfig::to_json() const {
           {"eval_episodes", eval_episodes}, {"eval_keep", eval_keep},
           {"workers", workers},    {"seed", seed}};
   if (shift_pixels > 0) j["shift_pixels"] = shift_pixels;  // absent when off: older run folders resume
+  if (ema_decay > 0) j["ema_decay"] = ema_decay;
   return j;
 }
 
@@ -115,8 +120,24 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
   ac.weight_decay = cfg.weight_decay;
   policy::AdamW opt(pol.params(), ac);
   RunState state(run_dir, cfg.to_json());
-  long start = state.resume(pol, opt);
+  std::vector<policy::TensorGroup> extra;
+  long start = state.resume(pol, opt, &extra);
   if (start > 0) spdlog::info("bc: resuming at step {}", start);
+  // The weight average starts at the starting weights, or continues from last.ckpt.
+  std::unique_ptr<policy::Policy> ema;
+  if (cfg.ema_decay > 0) {
+    ema = std::make_unique<policy::Policy>(pol);
+    if (start > 0) {
+      auto it = std::find_if(extra.begin(), extra.end(), [](const policy::TensorGroup& g) { return g.name == "ema"; });
+      if (it == extra.end()) throw std::runtime_error("bc: " + run_dir + "/last.ckpt has no weight average (ema)");
+      policy::from_group(*it, ema->params(), run_dir + "/last.ckpt ema");
+    }
+  }
+  auto save_state = [&](long step) {
+    std::vector<policy::TensorGroup> groups;
+    if (ema) groups.push_back(policy::to_group("ema", ema->params()));
+    state.save(pol, opt, tok, step, groups);
+  };
 
   const long total = cfg.total_steps();
   // Expert-relabelled rounds: round r's data is used from step steps + r * steps_per_round on.
@@ -185,6 +206,11 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
     double gnorm = policy::clip_grad_norm(pol.params(), cfg.grad_clip);
     double rate = lr.at(step);
     opt.step(pol.params(), rate);
+    if (ema) {
+      const double t = static_cast<double>(step);
+      const double d = std::min(cfg.ema_decay, (1 + t) / (10 + t));
+      pol.params().polyak_into(ema->params(), static_cast<float>(1 - d));
+    }
     loss_acc += loss;
     ++loss_n;
     bar.tick(1, "loss " + std::to_string(loss).substr(0, 6));
@@ -200,15 +226,15 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
       loss_acc = 0;
       loss_n = 0;
     }
-    if ((step + 1) % cfg.ckpt_every == 0 && step + 1 < total) state.save(pol, opt, tok, step + 1);
+    if ((step + 1) % cfg.ckpt_every == 0 && step + 1 < total) save_state(step + 1);
     if (stop_at > 0 && step + 1 == stop_at && step + 1 < total) {
-      state.save(pol, opt, tok, step + 1);
+      save_state(step + 1);
       bar.finish();
       throw TrainingStopped("stopped at step " + std::to_string(stop_at) + "; run again to resume");
     }
   }
   bar.finish();
-  state.save(pol, opt, tok, total);
+  save_state(total);
 
   nlohmann::json manifest = {{"name", "sieve-policy"},
                              {"stage", "bc"},
@@ -218,13 +244,21 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
     manifest["dagger"] = {{"rounds", cfg.dagger.rounds},
                           {"episodes", static_cast<long>(data.episodes.size()) - demo_eps},
                           {"steps", static_cast<long>(data.samples.size()) - demo_steps}};
+  if (ema) {  // the last iterate beside the average, for comparison
+    nlohmann::json raw = manifest;
+    raw["weights"] = "last iterate (final.ckpt holds the weight average)";
+    policy::save_checkpoint(run_dir + "/final_raw.ckpt", pol, tok, raw.dump());
+    manifest["weights"] = "exponential moving average, decay " + std::to_string(cfg.ema_decay);
+  }
+  // From here on the policy is the one final.ckpt holds.
+  const policy::Policy& out_pol = ema ? *ema : pol;
   if (cfg.eval_episodes > 0) {
     EvalGrid g;
     g.tasks = demo_tasks(data);
     g.keep_ratios = {cfg.eval_keep};
     g.episodes = cfg.eval_episodes;
     g.workers = cfg.workers;
-    auto rep = evaluate_to_json(pol, tok, g, run_dir + "/eval.json", quiet);
+    auto rep = evaluate_to_json(out_pol, tok, g, run_dir + "/eval.json", quiet);
     auto j = rep.to_json();
     int ok = 0, n = 0;
     for (auto& c : rep.cells) {
@@ -237,7 +271,7 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
     spdlog::info("eval: {}/{} = {:.1f}% at keep {:.2f}", ok, n, n ? 100.0 * ok / n : 0.0, cfg.eval_keep);
   }
   std::string final_path = run_dir + "/final.ckpt";
-  policy::save_checkpoint(final_path, pol, tok, manifest.dump());
+  policy::save_checkpoint(final_path, out_pol, tok, manifest.dump());
   return final_path;
 }
 

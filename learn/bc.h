@@ -44,6 +44,11 @@ struct BcConfig {
   // Random-shift augmentation: each view of each sample is translated by up to this many
   // pixels in x and y (edges replicated), as DrQ and Diffusion Policy do. 0: off.
   int shift_pixels = 0;
+  // Exponential moving average of the weights (Polyak averaging, as Diffusion Policy's EMA):
+  // after each step ema = d ema + (1 - d) w with d = min(ema_decay, (1 + t) / (10 + t)) at
+  // step t of the run. final.ckpt then holds the average and final_raw.ckpt the last
+  // iterate; the average resumes from last.ckpt with the rest. 0: off.
+  double ema_decay = 0.0;
   int log_every = 25;
   int ckpt_every = 200;
   int eval_episodes = 10;   // per task at the end (keep 0.5, balanced preference); 0: skip

@@ -166,6 +166,60 @@ TEST(Bc, LossFallsAndResumeMatches) {
   EXPECT_THROW(train_bc(other, rb, true), std::runtime_error);
 }
 
+// The weight average: the last iterate is the run without it; the average differs from it,
+// follows it when the decay is ~0, and resumes from last.ckpt to the same weights.
+TEST(Bc, WeightAverageLeavesTheIterateAndResumes) {
+  auto dir = record_demos("bc_ema");
+  BcConfig cfg;
+  cfg.demos = dir;
+  cfg.model = tiny_policy_config();
+  cfg.steps = 30;
+  cfg.batch = 8;
+  cfg.lr = 3e-3;
+  cfg.warmup = 2;
+  cfg.ckpt_every = 10;
+  cfg.eval_episodes = 0;
+  cfg.workers = 1;
+  auto run = [&](const BcConfig& c, const std::string& name, long stop = -1) {
+    std::string d = ::testing::TempDir() + "/" + name;
+    std::filesystem::remove_all(d);
+    if (stop > 0) EXPECT_THROW(train_bc(c, d, true, stop), TrainingStopped);
+    train_bc(c, d, true);
+    return d;
+  };
+  auto weights = [](const std::string& path) { return policy::load_checkpoint(path).make_policy(); };
+  auto diff = [](const policy::Policy& x, const policy::Policy& y) {
+    const auto &va = x.params().values(), &vb = y.params().values();
+    double mx = va.size() == vb.size() ? 0.0 : 1e9;
+    for (size_t i = 0; i < va.size() && i < vb.size(); ++i)
+      mx = std::max(mx, static_cast<double>(std::fabs(va[i] - vb[i])));
+    return mx;
+  };
+  const std::string plain = run(cfg, "bc_ema_off");
+  EXPECT_FALSE(std::filesystem::exists(plain + "/final_raw.ckpt"));
+  EXPECT_FALSE(nlohmann::json::parse(read_file(plain + "/config.json")).contains("ema_decay"));
+  BcConfig ec = cfg;
+  ec.ema_decay = 0.9;
+  const std::string avg = run(ec, "bc_ema_on");
+  auto p_plain = weights(plain + "/final.ckpt"), p_avg = weights(avg + "/final.ckpt"),
+       p_raw = weights(avg + "/final_raw.ckpt");
+  const double raw_vs_plain = diff(p_raw, p_plain), avg_vs_raw = diff(p_avg, p_raw);
+  EXPECT_LT(raw_vs_plain, 1e-5);  // the average does not touch the trajectory
+  EXPECT_GT(avg_vs_raw, 1e-4);    // and it is not the last iterate
+  EXPECT_GT(avg_vs_raw, 20 * raw_vs_plain);
+  EXPECT_EQ(nlohmann::json::parse(read_file(avg + "/config.json")).at("ema_decay").get<double>(), 0.9);
+  // stopped after the step-20 checkpoint and resumed: the same average
+  const std::string resumed = run(ec, "bc_ema_resumed", 20);
+  EXPECT_LT(diff(weights(resumed + "/final.ckpt"), p_avg), 1e-5);
+  // a decay of ~0 makes the average the iterate itself
+  BcConfig zc = cfg;
+  zc.ema_decay = 1e-12;
+  const std::string zero = run(zc, "bc_ema_zero");
+  EXPECT_LT(diff(weights(zero + "/final.ckpt"), weights(zero + "/final_raw.ckpt")), 1e-6);
+  EXPECT_THROW(BcConfig::from_json({{"ema_decay", 1.0}}), std::invalid_argument);
+  EXPECT_THROW(BcConfig::from_json({{"ema_decay", -0.1}}), std::invalid_argument);
+}
+
 TEST(Eval, GridCellsAndAggregation) {
   EvalGrid g;
   g.tasks = {"button-press", "hammer"};
