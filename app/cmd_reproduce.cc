@@ -16,6 +16,7 @@
 #include <spdlog/spdlog.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
@@ -32,7 +33,7 @@ namespace sieve::app {
 namespace {
 
 struct ReproduceArgs {
-  bool quick = false, full = false, recipe = false;
+  bool quick = false, full = false, recipe = false, report = false;
   std::string out = "report";
   int workers = 2;
 };
@@ -134,6 +135,18 @@ class Pipeline {
     nlohmann::json m = {{"command", cmd}, {"args", quoted_args}, {"configs", configs}, {"seconds", seconds}};
     write_file_atomic(marker, m.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
   }
+  // The steps finished so far, from their markers, in the order they finished (--report).
+  void load_finished() {
+    std::vector<std::pair<std::filesystem::file_time_type, std::string>> done;
+    for (const auto& e : std::filesystem::directory_iterator(dir_ + "/steps"))
+      if (e.path().extension() == ".done") done.emplace_back(e.last_write_time(), e.path().string());
+    std::sort(done.begin(), done.end());
+    for (const auto& [t, path] : done) {
+      double seconds = -1;
+      recorded_args(read_file(path), &seconds);
+      timings_.push_back({std::filesystem::path(path).stem().string(), seconds, false});
+    }
+  }
   // Marks the steps run so far as the recipe (the report sums their time).
   void end_recipe() { recipe_steps_ = timings_.size(); }
   // The Markdown table of step times; steps whose time is unknown show "?".
@@ -210,9 +223,16 @@ int write_report(const Pipeline& p, const std::string& mode) {
 }
 
 int run_reproduce(const ReproduceArgs& a) {
-  if (a.quick + a.full + a.recipe != 1)
-    throw UsageError("choose one of --quick (smoke, minutes), --recipe (the shipped policy, about an hour) or --full "
-                     "(every table, hours)");
+  if (a.quick + a.full + a.recipe + a.report != 1)
+    throw UsageError("choose one of --quick (smoke, minutes), --recipe (the shipped policy, about an hour), --full "
+                     "(every table, hours) or --report (rewrite report.md from what a folder holds, running nothing)");
+  if (a.report) {  // what a --full resumed over several sessions has measured so far
+    if (!std::filesystem::is_directory(a.out + "/steps") || !std::filesystem::is_directory(a.out + "/tables"))
+      throw UsageError("--report: '" + a.out + "' is not a reproduce folder (no steps/ and tables/)");
+    Pipeline p(a.out, false);
+    p.load_finished();
+    return write_report(p, "--report: the steps finished so far");
+  }
   if (a.workers < 1) throw UsageError("--workers must be >= 1");
   Pipeline p(a.out, a.quick);
   const bool q = a.quick;
@@ -403,6 +423,7 @@ CommandRegistrar reproduce_reg("reproduce", [](CLI::App& root) -> CommandFn {
   s->add_flag("--quick", a->quick, "every step at toy size: a smoke test of the pipeline (minutes)");
   s->add_flag("--recipe", a->recipe, "only the training recipe (extras chosen on validation seeds) and its test evaluation (about an hour)");
   s->add_flag("--full", a->full, "the recipe, every ablation and every table (hours; rerun to resume)");
+  s->add_flag("--report", a->report, "rewrite report.md from the steps a folder has finished, running nothing");
   s->add_option("--out", a->out, "report folder")->capture_default_str();
   s->add_option("--workers", a->workers, "worker threads for rollouts and evaluation")->capture_default_str();
   return [a] { return run_reproduce(*a); };

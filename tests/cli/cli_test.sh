@@ -30,6 +30,7 @@ expect_fail "out" render --task hammer
 expect_fail "subcommand" frobnicate
 expect_fail "choose one of --quick" reproduce --out "$tmp/r"
 expect_fail "choose one of --quick" reproduce --quick --recipe --out "$tmp/r"
+expect_fail "not a reproduce folder" reproduce --report --out "$tmp/none"
 # A report folder whose first step finished with other arguments is refused, not reused.
 mkdir -p "$tmp/r/steps"
 echo '{"args": " '"'"'demos'"'"' '"'"'--episodes'"'"' '"'"'999'"'"'", "seconds": 1}' > "$tmp/r/steps/demos.done"

@@ -61,5 +61,17 @@ else
   fail "the rerun exited non-zero: $(tail -3 "$tmp/second.log")"
 fi
 
+# --report rewrites report.md from the finished steps, running nothing
+tables=$(grep -c '^## ' "$r/report.md")
+if "$sieve" reproduce --report --out "$r" >"$tmp/report.log" 2>&1; then
+  grep -q '^\[run \]' "$tmp/report.log" && fail "--report ran a step"
+  grep -qF -- "--report: the steps finished so far" "$r/report.md" || fail "--report: $(head -1 "$r/report.md")"
+  [ "$(grep -c '^## ' "$r/report.md")" -eq "$tables" ] || fail "--report wrote other sections than --quick"
+  [ "$(grep -c '| earlier run |' "$r/report.md")" -eq "$markers" ] || fail "--report lists other steps than the markers"
+else
+  fail "--report exited non-zero: $(cat "$tmp/report.log")"
+fi
+"$sieve" reproduce --report --out "$tmp/none" >/dev/null 2>&1 && fail "--report on a missing folder exited 0"
+
 if [ $fails -ne 0 ]; then echo "$fails failure(s)"; exit 1; fi
 echo "reproduce --quick: $ran steps, report and resume OK"
