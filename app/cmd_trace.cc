@@ -3,8 +3,9 @@
 // policy acts instead, exactly as `sieve eval` runs that seed, and each row also shows the
 // expert's phase and the action it would take in that state: where a failed evaluation
 // episode left the expert's plan. --frames DIR writes what the policy saw at every
-// --frame-every'th step: both views at the policy's resolution, enlarged, with the patches it
-// kept outlined and the dropped ones dimmed.
+// --frame-every'th step (DIR/step_NNNN.png, NNNN the CSV row of that state): both views at
+// the policy's resolution, enlarged, with the patches its latest plan kept outlined and the
+// dropped ones dimmed.
 #include <cstdio>
 #include <filesystem>
 #include <optional>
@@ -141,8 +142,8 @@ int run_trace(const TraceArgs& a) {
     auto expert = env.expert_action(p);
     auto act = ctl ? ctl->act(env, env.observation()) : expert;
     if (!a.frames.empty() && env.steps() % a.frame_every == 0) {
-      char name[32];
-      std::snprintf(name, sizeof name, "/step_%04d.png", env.steps());
+      char name[32];  // named as the CSV row that shows this state
+      std::snprintf(name, sizeof name, "/step_%04d.png", env.steps() + 1);
       write_frame(env, pol->config(), ctl->last_kept(), a.frame_scale, a.frames + name);
       ++frames_written;
     }

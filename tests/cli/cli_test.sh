@@ -125,7 +125,7 @@ sizes=$(python3 -c "import struct, glob
 for f in sorted(glob.glob('$tmp/fr/step_*.png')):
     b = open(f, 'rb').read(24); assert b[:8] == b'\x89PNG\r\n\x1a\n', f
     print(f.rsplit('/', 1)[1], *struct.unpack('>II', b[16:24]))" 2>&1)
-want_sizes=$(for s in 0000 0010 0020 0030 0040; do echo "step_$s.png 516 256"; done)
+want_sizes=$(for s in 0001 0011 0021 0031 0041; do echo "step_$s.png 516 256"; done)
 if [ "$sizes" = "$want_sizes" ] && diff <(grep -v '^# wrote' "$tmp/trace_fr.csv") "$tmp/trace.csv" >/dev/null &&
    grep -q "^# wrote 5 frames to $tmp/fr" "$tmp/trace_fr.csv"; then
   pass=$((pass+1))
