@@ -326,6 +326,66 @@ std::pair<int, int> monotone_groups(const json& report, int* groups) {
   return {eff, safe};
 }
 
+using Rows = std::vector<std::pair<Row, json>>;
+
+// Success, hypervolume, expected utility and monotone returns of every row, side by side.
+std::string preference_comparison(const Rows& rows) {
+  std::string ref;
+  for (const auto& [r, j] : rows)
+    if (j.contains("hypervolume_reference") && ref.empty()) {
+      const auto& p = j["hypervolume_reference"];
+      ref = " Hypervolume reference point (" + fmt("%g", p.at(0).get<double>()) + ", " + fmt("%g", p.at(1).get<double>()) +
+            ").";
+    }
+  std::string md = "### Preference control (MO-VLA Table 1): over the preference words\n\nMeans over the tasks' fronts." + ref +
+                   " The last two columns count the (task, perturbation, keep) groups whose efficiency return never "
+                   "falls, and safety return never rises, as the weight moves towards efficiency (\"precisely\" → "
+                   "\"rapidly\").\n\n| policy | success (%) | hypervolume | expected utility | efficiency rises | safety "
+                   "falls |\n|---|---|---|---|---|---|\n";
+  for (const auto& [r, j] : rows) {
+    int groups = 0;
+    auto [e, s] = monotone_groups(j, &groups);
+    Tally t = pooled_all(j);
+    md += "| " + r.label + " | " + pct_count(t) + " | " + fmt("%.1f", mean_of_fronts(j, "hypervolume")) + " | " +
+          fmt("%.3f", mean_of_fronts(j, "expected_utility")) + " | " +
+          (groups ? std::to_string(e) + "/" + std::to_string(groups) : "–") + " | " +
+          (groups ? std::to_string(s) + "/" + std::to_string(groups) : "–") + " |\n";
+  }
+  return md;
+}
+
+// One policy's success and mean returns per preference word (MO-VLA Fig. 2's shape), ordered
+// by the weight on efficiency.
+std::string words_table(const std::string& label, const json& report) {
+  struct Word {
+    std::string label;
+    double w = 0, eff = 0, safe = 0;
+    int cells = 0;
+    Tally t;
+  };
+  std::vector<Word> words;
+  for (const auto& c : report.value("cells", json::array())) {
+    std::string word = c.at("preference").value("label", "?");
+    auto w = std::find_if(words.begin(), words.end(), [&](auto& x) { return x.label == word; });
+    if (w == words.end()) {
+      w = words.insert(words.end(), Word{});
+      w->label = word;
+      w->w = c["preference"]["weights"].at(0).get<double>();
+    }
+    w->eff += c["returns"]["efficiency"].get<double>();
+    w->safe += c["returns"]["safety"].get<double>();
+    ++w->cells;
+    w->t.add(c);
+  }
+  std::stable_sort(words.begin(), words.end(), [](auto& a, auto& b) { return a.w < b.w; });
+  std::string md = label + ", per word (means over the tasks' cells):\n\n| word | weights (efficiency, safety) | "
+                   "success (%) | efficiency return | safety return |\n|---|---|---|---|---|\n";
+  for (const auto& w : words)
+    md += "| " + w.label + " | (" + fmt("%.2f", w.w) + ", " + fmt("%.2f", 1.0 - w.w) + ") | " + pct_count(w.t) + " | " +
+          fmt("%.2f", w.eff / w.cells) + " | " + fmt("%.2f", w.safe / w.cells) + " |\n";
+  return md;
+}
+
 std::string preference_tables(const std::string& dir) {
   auto rows = present(dir, {{"preference_film", "stage II, FiLM head (CAPQL)"},
                             {"preference_gpi", "stage II, FiLM head (GPI-LS)"},
@@ -337,58 +397,13 @@ std::string preference_tables(const std::string& dir) {
                             {"preference_grpo", "pruning-aware GRPO, not shipped"},
                             {"preference_shipped", "shipped (the validation gate's choice)"},
                             {"front_single_objective", "single-objective baselines, fronts joined"}});
-  if (rows.size() < 2) return "";
-  std::string ref = "";
-  for (auto& [r, j] : rows)
-    if (j.contains("hypervolume_reference") && ref.empty()) {
-      const auto& p = j["hypervolume_reference"];
-      ref = " Hypervolume reference point (" + fmt("%g", p.at(0).get<double>()) + ", " + fmt("%g", p.at(1).get<double>()) +
-            ").";
-    }
-  std::string md = "### Preference control (MO-VLA Table 1): over the preference words\n\nMeans over the tasks' fronts." + ref +
-                   " The last two columns count the (task, perturbation, keep) groups whose efficiency return never "
-                   "falls, and safety return never rises, as the weight moves towards efficiency (\"precisely\" → "
-                   "\"rapidly\").\n\n| policy | success (%) | hypervolume | expected utility | efficiency rises | safety "
-                   "falls |\n|---|---|---|---|---|---|\n";
-  for (auto& [r, j] : rows) {
-    int groups = 0;
-    auto [e, s] = monotone_groups(j, &groups);
-    Tally t = pooled_all(j);
-    md += "| " + r.label + " | " + pct_count(t) + " | " + fmt("%.1f", mean_of_fronts(j, "hypervolume")) + " | " +
-          fmt("%.3f", mean_of_fronts(j, "expected_utility")) + " | " +
-          (groups ? std::to_string(e) + "/" + std::to_string(groups) : "–") + " | " +
-          (groups ? std::to_string(s) + "/" + std::to_string(groups) : "–") + " |\n";
-  }
-  // MO-VLA Fig. 2's shape for the first policy that has words: returns per word.
-  for (const char* name : {"preference_shipped", "preference_film"}) {  // the first that exists
+  std::string md = rows.size() >= 2 ? preference_comparison(rows) : "";
+  // the words table for the first of these that exists, with or without the comparison
+  for (const char* name : {"preference_shipped", "preference_film"}) {
     auto it = std::find_if(rows.begin(), rows.end(), [&](auto& p) { return p.first.name == name; });
     if (it == rows.end()) continue;
-    struct Word {
-      std::string label;
-      double w = 0, eff = 0, safe = 0;
-      int cells = 0;
-      Tally t;
-    };
-    std::vector<Word> words;
-    for (const auto& c : it->second.value("cells", json::array())) {
-      std::string label = c.at("preference").value("label", "?");
-      auto w = std::find_if(words.begin(), words.end(), [&](auto& x) { return x.label == label; });
-      if (w == words.end()) {
-        w = words.insert(words.end(), Word{});
-        w->label = label;
-        w->w = c["preference"]["weights"].at(0).get<double>();
-      }
-      w->eff += c["returns"]["efficiency"].get<double>();
-      w->safe += c["returns"]["safety"].get<double>();
-      ++w->cells;
-      w->t.add(c);
-    }
-    std::stable_sort(words.begin(), words.end(), [](auto& a, auto& b) { return a.w < b.w; });
-    md += "\n" + it->first.label + ", per word (means over the tasks' cells):\n\n| word | weights (efficiency, safety) | "
-          "success (%) | efficiency return | safety return |\n|---|---|---|---|---|\n";
-    for (const auto& w : words)
-      md += "| " + w.label + " | (" + fmt("%.2f", w.w) + ", " + fmt("%.2f", 1.0 - w.w) + ") | " + pct_count(w.t) + " | " +
-            fmt("%.2f", w.eff / w.cells) + " | " + fmt("%.2f", w.safe / w.cells) + " |\n";
+    md += (md.empty() ? std::string("### Steering by words (MO-VLA Fig. 2)\n") : std::string()) + "\n" +
+          words_table(it->first.label, it->second);
     break;
   }
   return md;

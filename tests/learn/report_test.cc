@@ -101,6 +101,14 @@ TEST(Report, UpdatesAverageKlOverIterationsThatUpdated) {
 
 TEST(Report, PreferencesCountMonotoneReturnsAndListTheWords) {
   const std::string d = fresh_dir("report_pref");
+  // the shipped policy alone: its words, no comparison
+  write_report(d, "preference_shipped", {cell("a", "none", 0.5, 9, 10, "rapidly", 0.9, 4, -2),
+                                         cell("a", "none", 0.5, 10, 10, "precisely", 0.1, 1, -1)});
+  const std::string alone = comparison_markdown(d);
+  EXPECT_NE(alone.find("Steering by words"), std::string::npos) << alone;
+  EXPECT_NE(alone.find("| precisely | (0.10, 0.90) | 100.0 (10/10) | 1.00 | -1.00 |"), std::string::npos) << alone;
+  EXPECT_EQ(alone.find("MO-VLA Table 1"), std::string::npos) << alone;
+  std::filesystem::remove(d + "/tables/preference_shipped.json");
   const std::string fronts = R"(, "hypervolume_reference": [-30, -30], "fronts": [
       {"task": "a", "hypervolume": 100, "expected_utility": 1.0}, {"task": "b", "hypervolume": 200, "expected_utility": 2.0}])";
   // task a: efficiency rises and safety falls with the weight; task b: efficiency dips at "balanced"
