@@ -43,7 +43,12 @@ std::optional<json> load_report(const std::string& path) {
   if (!std::filesystem::exists(path)) return std::nullopt;
   try {
     json j = json::parse(read_file(path));
-    if (!j.contains("cells") && !j.contains("fronts")) throw std::runtime_error("no cells and no fronts");
+    if (!j.is_object() || (!j.contains("cells") && !j.contains("fronts")))
+      throw std::runtime_error("no cells and no fronts");
+    for (const auto& c : j.value("cells", json::array()))
+      if (!c.is_object() || !c.contains("task") || !c.value("successes", json()).is_number_integer() ||
+          !c.value("episodes", json()).is_number_integer() || !c.value("keep_ratio", json()).is_number())
+        throw std::runtime_error("a cell without task, successes, episodes and keep_ratio");
     return j;
   } catch (const std::exception& e) {
     throw std::runtime_error("cannot read the evaluation report '" + path + "': " + e.what());
@@ -93,7 +98,7 @@ std::vector<std::string> union_keys(const std::vector<std::vector<std::pair<std:
   return keys;
 }
 
-// "0.50" or "0.50, FastV-style ranking": the keep ratios and ranking an evaluation used.
+// "0.50" or "0.50 (fastv ranking)": the keep ratios and ranking an evaluation used.
 std::string budget_of(const json& report) {
   std::vector<std::string> keeps;
   for (const auto& c : report.value("cells", json::array())) {

@@ -59,6 +59,9 @@ TEST(Report, RobustnessPoolsPerturbationsAndGivesThePointDifference) {
   EXPECT_NE(md.find("+5.0 points under perturbation, +0.0 without"), std::string::npos) << md;
   EXPECT_EQ(md.find("Table 3"), std::string::npos);  // no budget reports
   // a report that exists but is not one is an error naming it, not a silent gap
+  write_file_atomic(d + "/tables/robust_full_tokens.json", R"({"cells": [{"task": "a", "episodes": 10}]})");
+  EXPECT_THROW(comparison_markdown(d), std::runtime_error);  // a cell without successes
+  std::filesystem::remove(d + "/tables/robust_full_tokens.json");
   write_file_atomic(d + "/tables/robust_fastv.json", "{\"cells\": [");
   try {
     comparison_markdown(d);
