@@ -270,11 +270,13 @@ std::optional<GrpoSummary> grpo_summary(const std::string& path) {
 
 std::string update_table(const std::string& dir) {
   struct Upd {
-    std::string run, label, eval;
+    std::string run, label;
+    std::vector<std::string> evals;  // the first that exists gives the test success
   };
-  const std::vector<Upd> upds = {{"grpo_replay", "replayed pruning (k, noise seed)", "spectrum_replay"},
-                                 {"grpo_full_tokens", "updates with every token", "update_full_tokens"},
-                                 {"grpo_mismatch", "updates with another budget", "update_mismatch"}};
+  // the replay run's keep-0.5 test cells are in Table 3's and in Table 1's evaluations
+  const std::vector<Upd> upds = {{"grpo_replay", "replayed pruning (k, noise seed)", {"spectrum_replay", "robust_pruned"}},
+                                 {"grpo_full_tokens", "updates with every token", {"update_full_tokens"}},
+                                 {"grpo_mismatch", "updates with another budget", {"update_mismatch"}}};
   std::string body;
   int n = 0;
   for (const auto& u : upds) {
@@ -282,9 +284,17 @@ std::string update_table(const std::string& dir) {
     if (!s) continue;
     ++n;
     std::string test = "–";
-    if (auto j = load_report(dir + "/tables/" + u.eval + ".json"))
-      test = pct_count(pooled(pool(*j, [](const json& c) { return keep_label(c.at("keep_ratio").get<double>()); }),
-                              keep_label(0.5)));
+    for (const auto& e : u.evals)
+      if (auto j = load_report(dir + "/tables/" + e + ".json")) {
+        // in distribution, keep 0.5
+        test = pct_count(pooled(pool(*j,
+                                     [](const json& c) {
+                                       return c.value("perturbation", "none") + "|" +
+                                              keep_label(c.at("keep_ratio").get<double>());
+                                     }),
+                                "none|" + keep_label(0.5)));
+        break;
+      }
     body += "| " + u.label + " | " + std::to_string(s->iterations) + " (" + std::to_string(s->updated) + ") | " +
             fmt("%.4f", s->kl_mean) + " | " + fmt("%.4f", s->kl_max) + " | " + fmt("%.3f", s->clip_mean) + " | " +
             fmt("%.1f", 100.0 * s->success_last5) + " | " + test + " |\n";

@@ -100,6 +100,13 @@ TEST(Report, UpdatesAverageKlOverIterationsThatUpdated) {
       << md;
   EXPECT_NE(md.find("| updates with another budget | 3 (2) | 0.3000 | 0.6000 | 0.200 | 70.0 | – |"), std::string::npos)
       << md;
+  // without Table 3's evaluation the replay row reads Table 1's clean cells at keep 0.5
+  std::filesystem::remove(d + "/tables/spectrum_replay.json");
+  write_report(d, "robust_pruned", {cell("a", "none", 0.5, 6, 10), cell("a", "light:3", 0.5, 1, 10)});
+  const std::string md2 = comparison_markdown(d);
+  EXPECT_NE(md2.find("| replayed pruning (k, noise seed) | 3 (2) | 0.0100 | 0.0200 | 0.200 | 70.0 | 60.0 (6/10) |"),
+            std::string::npos)
+      << md2;
 }
 
 TEST(Report, PreferencesCountMonotoneReturnsAndListTheWords) {
