@@ -9,7 +9,6 @@
 #include <cstdio>
 #include <filesystem>
 #include <optional>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "app/cli.h"
@@ -19,6 +18,7 @@
 #include "policy/checkpoint.h"
 #include "sim/env.h"
 #ifdef HAVE_SIEVE_SERVER
+#include "server/image_codec.h"
 #include "server/overlay.h"
 #endif
 
@@ -40,6 +40,7 @@ struct TraceArgs {
   int frame_every = 5, frame_scale = 4;
 };
 
+#ifdef HAVE_SIEVE_SERVER
 // Both views as the policy sees them (rendered at its image size), enlarged `scale` times
 // without smoothing, with the kept patches outlined and the dropped ones dimmed, side by
 // side with a 4-pixel gap; written as DIR/step_NNNN.png.
@@ -55,20 +56,12 @@ void write_frame(sim::Env& env, const policy::PolicyConfig& pc, const std::vecto
     auto rgb = env.render_camera(cams[v], S);
     cv::Mat view(S, S, CV_8UC3, rgb.data()), up;
     cv::resize(view, up, cv::Size(big, big), 0, 0, cv::INTER_NEAREST);
-#ifdef HAVE_SIEVE_SERVER
     server::draw_kept_patches(up, flags.data() + static_cast<size_t>(v) * P, side);
-#else
-    (void)side;
-    (void)P;
-#endif
     up.copyTo(canvas(cv::Rect(v * (big + gap), 0, big, big)));
   }
-  cv::Mat bgr;
-  cv::cvtColor(canvas, bgr, cv::COLOR_RGB2BGR);
-  std::vector<uchar> buf;
-  if (!cv::imencode(".png", bgr, buf)) throw std::runtime_error("PNG encoding failed for " + path);
-  write_file_atomic(path, std::string(buf.begin(), buf.end()));
+  write_file_atomic(path, server::encode_png(canvas));
 }
+#endif
 
 void print_contacts(const sim::Env& env) {
   const mjModel* m = env.model();
@@ -96,6 +89,9 @@ int run_trace(const TraceArgs& a) {
   if (a.speed && !(*a.speed > 0 && *a.speed <= 1)) throw UsageError("--speed must lie in (0, 1]");
   if (a.smoothness && !(*a.smoothness >= 0 && *a.smoothness < 0.95)) throw UsageError("--smoothness must lie in [0, 0.95)");
   if (!a.frames.empty() && a.model.empty()) throw UsageError("--frames needs --model (the frames show what the policy kept)");
+#ifndef HAVE_SIEVE_SERVER
+  if (!a.frames.empty()) throw UsageError("--frames needs a build with the server library (its overlay and PNG codec)");
+#endif
   if (a.frame_every < 1) throw UsageError("--frame-every must be >= 1");
   if (a.frame_scale < 1 || a.frame_scale > 16) throw UsageError("--frame-scale must be 1..16");
   rc.keep_ratio = a.keep;
@@ -144,7 +140,9 @@ int run_trace(const TraceArgs& a) {
     if (!a.frames.empty() && env.steps() % a.frame_every == 0) {
       char name[32];  // named as the CSV row that shows this state
       std::snprintf(name, sizeof name, "/step_%04d.png", env.steps() + 1);
+#ifdef HAVE_SIEVE_SERVER
       write_frame(env, pol->config(), ctl->last_kept(), a.frame_scale, a.frames + name);
+#endif
       ++frames_written;
     }
     auto r = env.step(act);

@@ -36,6 +36,21 @@ std::string pct_count(const Tally& t) {
   return t.n > 0 ? pct(t) + " (" + std::to_string(t.s) + "/" + std::to_string(t.n) + ")" : "–";
 }
 std::string signed_points(double v) { return fmt("%+.1f", v); }
+// "### title\n\n| a | b |\n|---|---|\n": a table's heading (none when title is ""), column names
+// and separator row.
+std::string table_head(const std::string& title, const std::vector<std::string>& columns) {
+  std::string md = (title.empty() ? "" : "### " + title + "\n\n") + "|", rule = "|";
+  for (const auto& c : columns) {
+    md += " " + c + " |";
+    rule += "---|";
+  }
+  return md + "\n" + rule + "\n";
+}
+// a's columns, then b's
+std::vector<std::string> concat(std::vector<std::string> a, const std::vector<std::string>& b) {
+  a.insert(a.end(), b.begin(), b.end());
+  return a;
+}
 std::string keep_label(double k) { return fmt("%.2f", k); }
 
 // An evaluation report, or nullopt when the file does not exist.
@@ -67,10 +82,13 @@ std::vector<std::pair<Row, json>> present(const std::string& dir, const std::vec
   return out;
 }
 
-// Pooled successes of the cells for which key(cell) gives the same string, in order of first appearance.
+// Successes pooled per key, in order of first appearance.
+using Pooled = std::vector<std::pair<std::string, Tally>>;
+
+// Pooled successes of the cells for which key(cell) gives the same string.
 template <class Key>
-std::vector<std::pair<std::string, Tally>> pool(const json& report, Key key) {
-  std::vector<std::pair<std::string, Tally>> out;
+Pooled pool(const json& report, Key key) {
+  Pooled out;
   for (const auto& c : report.value("cells", json::array())) {
     std::string k = key(c);
     auto it = std::find_if(out.begin(), out.end(), [&](auto& p) { return p.first == k; });
@@ -79,7 +97,7 @@ std::vector<std::pair<std::string, Tally>> pool(const json& report, Key key) {
   }
   return out;
 }
-Tally pooled(const std::vector<std::pair<std::string, Tally>>& v, const std::string& k) {
+Tally pooled(const Pooled& v, const std::string& k) {
   for (const auto& [key, t] : v)
     if (key == k) return t;
   return {};
@@ -90,7 +108,7 @@ Tally pooled_all(const json& report) {
   return t;
 }
 // Union of the keys over several pooled rows, in order of first appearance.
-std::vector<std::string> union_keys(const std::vector<std::vector<std::pair<std::string, Tally>>>& rows) {
+std::vector<std::string> union_keys(const std::vector<Pooled>& rows) {
   std::vector<std::string> keys;
   for (const auto& r : rows)
     for (const auto& [k, t] : r)
@@ -119,14 +137,11 @@ std::string stage_one_table(const std::string& dir) {
                             {"stage1_dagger", "BC + expert relabelling (DAgger rounds)"},
                             {"shipped", "shipped (the validation gate's choice)"}});
   if (rows.size() < 2) return "";
-  std::vector<std::vector<std::pair<std::string, Tally>>> by_suite;
+  std::vector<Pooled> by_suite;
   for (auto& [r, j] : rows) by_suite.push_back(pool(j, [](const json& c) { return c.value("suite", "?"); }));
   auto suites = union_keys(by_suite);
-  std::string md = "### Stage I, step by step: test success (%) at the evaluated keep ratio\n\n| policy | keep |";
-  for (const auto& s : suites) md += " " + s + " |";
-  md += " all |\n|---|---|";
-  for (size_t i = 0; i <= suites.size(); ++i) md += "---|";
-  md += "\n";
+  std::string md = table_head("Stage I, step by step: test success (%) at the evaluated keep ratio",
+                              concat(concat({"policy", "keep"}, suites), {"all"}));
   for (size_t i = 0; i < rows.size(); ++i) {
     md += "| " + rows[i].first.label + " | " + budget_of(rows[i].second) + " |";
     for (const auto& s : suites) md += " " + pct_count(pooled(by_suite[i], s)) + " |";
@@ -146,7 +161,7 @@ std::string robustness_table(const std::string& dir) {
                             {"robust_full_trained_fastv", "full-token BC, evaluation-only pruning (FastV-style)"}});
   if (rows.size() < 2) return "";
   auto kind = [](const json& c) { return c.value("perturbation", "none"); };
-  std::vector<std::vector<std::pair<std::string, Tally>>> by_kind;
+  std::vector<Pooled> by_kind;
   std::vector<Tally> perturbed(rows.size()), clean(rows.size());
   for (size_t i = 0; i < rows.size(); ++i) {
     by_kind.push_back(pool(rows[i].second, kind));
@@ -157,11 +172,8 @@ std::string robustness_table(const std::string& dir) {
     }
   }
   auto kinds = union_keys(by_kind);
-  std::string md = "### Robustness (PARL-VLA Table 1): test success (%) over all tasks, per perturbation\n\n| policy | keep |";
-  for (const auto& k : kinds) md += " " + k + " |";
-  md += " perturbed, pooled |\n|---|---|";
-  for (size_t i = 0; i <= kinds.size(); ++i) md += "---|";
-  md += "\n";
+  std::string md = table_head("Robustness (PARL-VLA Table 1): test success (%) over all tasks, per perturbation",
+                              concat(concat({"policy", "keep"}, kinds), {"perturbed, pooled"}));
   for (size_t i = 0; i < rows.size(); ++i) {
     md += "| " + rows[i].first.label + " | " + budget_of(rows[i].second) + " |";
     for (const auto& k : kinds) md += " " + pct(pooled(by_kind[i], k)) + " |";
@@ -200,15 +212,14 @@ std::string budget_table(const std::string& dir) {
                             {"bc_fixed_1.0", "BC + fine-tune, fixed ρ = 1.0"}});
   if (rows.size() < 2) return "";
   auto keep = [](const json& c) { return keep_label(c.at("keep_ratio").get<double>()); };
-  std::vector<std::vector<std::pair<std::string, Tally>>> by_keep;
+  std::vector<Pooled> by_keep;
   for (auto& [r, j] : rows) by_keep.push_back(pool(j, keep));
   auto keeps = union_keys(by_keep);
   std::sort(keeps.begin(), keeps.end());
-  std::string md = "### Spectrum against fixed budgets (PARL-VLA Table 3): test success (%) over all tasks\n\n| policy |";
-  for (const auto& k : keeps) md += " ρ=" + k + " |";
-  md += " mean | worst |\n|---|";
-  for (size_t i = 0; i < keeps.size() + 2; ++i) md += "---|";
-  md += "\n";
+  std::vector<std::string> columns{"policy"};
+  for (const auto& k : keeps) columns.push_back("ρ=" + k);
+  std::string md = table_head("Spectrum against fixed budgets (PARL-VLA Table 3): test success (%) over all tasks",
+                              concat(columns, {"mean", "worst"}));
   for (size_t i = 0; i < rows.size(); ++i) {
     md += "| " + rows[i].first.label + " |";
     double sum = 0, worst = 1e9;
@@ -300,9 +311,9 @@ std::string update_table(const std::string& dir) {
             fmt("%.1f", 100.0 * s->success_last5) + " | " + test + " |\n";
   }
   if (n < 2) return "";
-  return "### Replay against full-token and mismatched-budget updates (PARL-VLA Fig. 3)\n\n"
-         "| GRPO update | iterations (with an update) | mean approx. KL | max approx. KL | mean clip fraction | "
-         "rollout success, last 5 (%) | test success at ρ=0.50 (%) |\n|---|---|---|---|---|---|---|\n" +
+  return table_head("Replay against full-token and mismatched-budget updates (PARL-VLA Fig. 3)",
+                    {"GRPO update", "iterations (with an update)", "mean approx. KL", "max approx. KL",
+                     "mean clip fraction", "rollout success, last 5 (%)", "test success at ρ=0.50 (%)"}) +
          body;
 }
 
@@ -355,8 +366,9 @@ std::string preference_comparison(const Rows& rows) {
   std::string md = "### Preference control (MO-VLA Table 1): over the preference words\n\nMeans over the tasks' fronts." + ref +
                    " The last two columns count the (task, perturbation, keep) groups whose efficiency return never "
                    "falls, and safety return never rises, as the weight moves towards efficiency (\"precisely\" → "
-                   "\"rapidly\").\n\n| policy | success (%) | hypervolume | expected utility | efficiency rises | safety "
-                   "falls |\n|---|---|---|---|---|---|\n";
+                   "\"rapidly\").\n\n" +
+                   table_head("", {"policy", "success (%)", "hypervolume", "expected utility", "efficiency rises",
+                                   "safety falls"});
   for (const auto& [r, j] : rows) {
     int groups = 0;
     auto [e, s] = monotone_groups(j, &groups);
@@ -393,8 +405,9 @@ std::string words_table(const std::string& label, const json& report) {
     w->t.add(c);
   }
   std::stable_sort(words.begin(), words.end(), [](auto& a, auto& b) { return a.w < b.w; });
-  std::string md = label + ", per word (means over the tasks' cells):\n\n| word | weights (efficiency, safety) | "
-                   "success (%) | efficiency return | safety return |\n|---|---|---|---|---|\n";
+  std::string md = label + ", per word (means over the tasks' cells):\n\n" +
+                   table_head("", {"word", "weights (efficiency, safety)", "success (%)", "efficiency return",
+                                   "safety return"});
   for (const auto& w : words)
     md += "| " + w.label + " | (" + fmt("%.2f", w.w) + ", " + fmt("%.2f", 1.0 - w.w) + ") | " + pct_count(w.t) + " | " +
           fmt("%.2f", w.eff / w.cells) + " | " + fmt("%.2f", w.safe / w.cells) + " |\n";

@@ -107,19 +107,34 @@ TEST(Dataset, ShiftAugmentationTranslatesEachViewAndIsOffByDefault) {
   EXPECT_GT(moved, 0);
 }
 
-TEST(Bc, LossFallsAndResumeMatches) {
-  auto dir = record_demos("bc");
+// A short BC run on the tiny model over `demos`.
+BcConfig tiny_bc_config(const std::string& demos, long steps, int ckpt_every) {
   BcConfig cfg;
-  cfg.demos = dir;
+  cfg.demos = demos;
   cfg.model = tiny_policy_config();
-  cfg.steps = 40;
+  cfg.steps = steps;
   cfg.batch = 8;
   cfg.lr = 3e-3;
   cfg.warmup = 2;
-  cfg.log_every = 10;
-  cfg.ckpt_every = 20;
-  cfg.eval_episodes = 1;
+  cfg.ckpt_every = ckpt_every;
   cfg.workers = 1;
+  return cfg;
+}
+
+// Largest absolute difference between two policies' weights (1e9 when their sizes differ).
+double max_weight_diff(const policy::Policy& x, const policy::Policy& y) {
+  const auto &va = x.params().values(), &vb = y.params().values();
+  double mx = va.size() == vb.size() ? 0.0 : 1e9;
+  for (size_t i = 0; i < va.size() && i < vb.size(); ++i)
+    mx = std::max(mx, static_cast<double>(std::fabs(va[i] - vb[i])));
+  return mx;
+}
+
+TEST(Bc, LossFallsAndResumeMatches) {
+  auto dir = record_demos("bc");
+  BcConfig cfg = tiny_bc_config(dir, 40, 20);
+  cfg.log_every = 10;
+  cfg.eval_episodes = 1;
   std::string run = ::testing::TempDir() + "/bc_run";
   std::filesystem::remove_all(run);
   auto final_path = train_bc(cfg, run, true);
@@ -147,13 +162,7 @@ TEST(Bc, LossFallsAndResumeMatches) {
   auto pb = policy::load_checkpoint(train_bc(quiet_cfg, rb, true)).make_policy();
   // Weights agree to float rounding: Eigen's vectorised kernels round differently with the
   // heap alignment of the buffers, which differs between runs (see the note in bc.h).
-  auto close = [](const policy::Policy& x, const policy::Policy& y) {
-    const auto &va = x.params().values(), &vb = y.params().values();
-    double mx = va.size() == vb.size() ? 0.0 : 1e9;
-    for (size_t i = 0; i < va.size() && i < vb.size(); ++i)
-      mx = std::max(mx, static_cast<double>(std::fabs(va[i] - vb[i])));
-    return mx;
-  };
+  auto close = max_weight_diff;
   EXPECT_LT(close(pa, pb), 1e-4);
   std::filesystem::remove_all(ra + "x");
   auto pc = policy::load_checkpoint(train_bc(quiet_cfg, ra + "x", true)).make_policy();
@@ -169,32 +178,19 @@ TEST(Bc, LossFallsAndResumeMatches) {
 // The weight average: the last iterate is the run without it; the average differs from it,
 // follows it when the decay is ~0, and resumes from last.ckpt to the same weights.
 TEST(Bc, WeightAverageLeavesTheIterateAndResumes) {
-  auto dir = record_demos("bc_ema");
-  BcConfig cfg;
-  cfg.demos = dir;
-  cfg.model = tiny_policy_config();
-  cfg.steps = 30;
-  cfg.batch = 8;
-  cfg.lr = 3e-3;
-  cfg.warmup = 2;
-  cfg.ckpt_every = 10;
+  BcConfig cfg = tiny_bc_config(record_demos("bc_ema"), 30, 10);
   cfg.eval_episodes = 0;
-  cfg.workers = 1;
   auto run = [&](const BcConfig& c, const std::string& name, long stop = -1) {
     std::string d = ::testing::TempDir() + "/" + name;
     std::filesystem::remove_all(d);
-    if (stop > 0) EXPECT_THROW(train_bc(c, d, true, stop), TrainingStopped);
+    if (stop > 0) {
+      EXPECT_THROW(train_bc(c, d, true, stop), TrainingStopped);
+    }
     train_bc(c, d, true);
     return d;
   };
   auto weights = [](const std::string& path) { return policy::load_checkpoint(path).make_policy(); };
-  auto diff = [](const policy::Policy& x, const policy::Policy& y) {
-    const auto &va = x.params().values(), &vb = y.params().values();
-    double mx = va.size() == vb.size() ? 0.0 : 1e9;
-    for (size_t i = 0; i < va.size() && i < vb.size(); ++i)
-      mx = std::max(mx, static_cast<double>(std::fabs(va[i] - vb[i])));
-    return mx;
-  };
+  auto diff = max_weight_diff;
   const std::string plain = run(cfg, "bc_ema_off");
   EXPECT_FALSE(std::filesystem::exists(plain + "/final_raw.ckpt"));
   EXPECT_FALSE(nlohmann::json::parse(read_file(plain + "/config.json")).contains("ema_decay"));
