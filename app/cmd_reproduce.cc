@@ -366,22 +366,24 @@ int run_reproduce(const ReproduceArgs& a) {
   }
 
   // 4. Multi-objective stage II on the stage-I backbone: FiLM, concat, no BC, no warm-up.
-  nlohmann::json mo = {{"init", stage1}, {"workers", a.workers}};
+  // configs/morl_default.json holds the settings docs/learning.md measured (GPI-LS, BC weight
+  // 10); each run's own end-of-run evaluation is left to the 50-episode grids below.
+  nlohmann::json mo = {{"init", stage1}, {"workers", a.workers}, {"eval_episodes", q ? 1 : 0}};
   if (q) mo.update({{"iterations", 2}, {"episodes_per_iter", 4}, {"updates_per_iter", 20}, {"batch", 32},
-                    {"warmup_updates", 20}, {"eval_episodes", 1}, {"tasks", {"drawer-close", "button-press"}}});
+                    {"warmup_updates", 20}, {"tasks", {"drawer-close", "button-press"}}});
   auto morl = p.config("morl", "configs/morl_default.json", mo);
   p.step("morl_film", {"train", "morl", "--config", morl, "--out", R + "/runs/morl_film", "--quiet"});
   p.step("morl_concat", {"train", "morl", "--config", morl, "--head", "concat", "--out", R + "/runs/morl_concat", "--quiet"});
   // concat's head starts fresh; a fresh FiLM head is its like-for-like comparison
   p.step("morl_film_fresh", {"train", "morl", "--config", morl, "--fresh-head", "--out", R + "/runs/morl_film_fresh", "--quiet"});
-  p.step("morl_gpi", {"train", "morl", "--config", morl, "--variant", "gpi", "--out", R + "/runs/morl_gpi", "--quiet"});
+  p.step("morl_capql", {"train", "morl", "--config", morl, "--variant", "capql", "--out", R + "/runs/morl_capql", "--quiet"});
   p.step("morl_no_bc", {"train", "morl", "--config", morl, "--no-bc", "--out", R + "/runs/morl_no_bc", "--quiet"});
   p.step("morl_no_warmup", {"train", "morl", "--config", morl, "--no-warmup", "--out", R + "/runs/morl_no_warmup", "--quiet"});
   for (std::string w : {"efficiency", "safety"})  // the single-objective baselines
     p.step("morl_" + w, {"train", "morl", "--config", morl, "--weights", w, "--out", R + "/runs/morl_" + w, "--quiet"});
 
   // 5. Evaluation grids.
-  eval("stage1", stage1, {"--keep", "0.5"});
+  if (shipped != stage1) eval("stage1", stage1, {"--keep", "0.5"});  // else eval_shipped is this row
   eval("stage1_before_finetune", R + "/runs/bc/final.ckpt", {"--keep", "0.5"});
   eval("stage1_before_polish", R + "/runs/bc_finetune/final.ckpt", {"--keep", "0.5"});
   eval("stage1_dagger", R + "/runs/dagger/final.ckpt", {"--keep", "0.5"});
@@ -397,7 +399,7 @@ int run_reproduce(const ReproduceArgs& a) {
   eval("robust_stage1", stage1, {"--keep", "0.5", "--perturb", perturb});
   eval("robust_full_trained", full, {"--keep", "1.0", "--perturb", perturb});
   eval("robust_full_trained_fastv", full, {"--keep", "0.5", "--ranking", "fastv", "--perturb", perturb});
-  for (std::string m : {"film", "concat", "film_fresh", "gpi", "no_bc", "no_warmup"})
+  for (std::string m : {"film", "concat", "film_fresh", "capql", "no_bc", "no_warmup"})
     eval("preference_" + m, R + "/runs/morl_" + m + "/final.ckpt", {"--keep", "0.5", "--preference", words});
   // the one of GRPO's policy and its start that is not shipped (the shipped one ran above)
   if (shipped == stage1)
@@ -411,7 +413,7 @@ int run_reproduce(const ReproduceArgs& a) {
 
   // 6. Training curves.
   p.step("plot_morl", {"plot", "--metric", "rollout_success", "--title", "stage II rollout success", "--out",
-                       R + "/plots/morl_success.png", R + "/runs/morl_film", R + "/runs/morl_concat", R + "/runs/morl_gpi",
+                       R + "/plots/morl_success.png", R + "/runs/morl_film", R + "/runs/morl_concat", R + "/runs/morl_capql",
                        R + "/runs/morl_no_bc", R + "/runs/morl_no_warmup"});
 
   return write_report(p, "--full");

@@ -415,8 +415,8 @@ std::string words_table(const std::string& label, const json& report) {
 }
 
 std::string preference_tables(const std::string& dir) {
-  auto rows = present(dir, {{"preference_film", "stage II, FiLM head (CAPQL)"},
-                            {"preference_gpi", "stage II, FiLM head (GPI-LS)"},
+  auto rows = present(dir, {{"preference_film", "stage II, FiLM head (GPI-LS)"},
+                            {"preference_capql", "stage II, FiLM head (CAPQL)"},
                             {"preference_concat", "stage II, concatenation head"},
                             {"preference_film_fresh", "stage II, FiLM head from scratch"},
                             {"preference_no_bc", "stage II, FiLM, no BC regularisation"},

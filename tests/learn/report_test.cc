@@ -130,7 +130,7 @@ TEST(Report, PreferencesCountMonotoneReturnsAndListTheWords) {
   write_file_atomic(d + "/tables/front_single_objective.json",
                     R"({"fronts": [{"task": "a", "hypervolume": 50, "expected_utility": 0.5}]})");
   const std::string md = comparison_markdown(d);
-  EXPECT_NE(md.find("| stage II, FiLM head (CAPQL) | 90.0 (54/60) | 150.0 | 1.500 | 1/2 | 2/2 |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| stage II, FiLM head (GPI-LS) | 90.0 (54/60) | 150.0 | 1.500 | 1/2 | 2/2 |"), std::string::npos) << md;
   EXPECT_NE(md.find("| single-objective baselines, fronts joined | – | 50.0 | 0.500 | – | – |"), std::string::npos) << md;
   EXPECT_NE(md.find("reference point (-30, -30)"), std::string::npos) << md;
   // the per-word table, ordered by the weight on efficiency
