@@ -61,7 +61,11 @@ std::string crc32_hex(const std::string& bytes) {
 
 class Pipeline {
  public:
-  Pipeline(std::string dir, bool quick) : dir_(std::move(dir)), quick_(quick), exe_(self_exe()) {
+  // A dry pipeline (--report) walks the steps without running or writing anything: it only
+  // learns which of them have finished.
+  Pipeline(std::string dir, bool quick, bool dry = false)
+      : dir_(std::move(dir)), quick_(quick), dry_(dry), exe_(self_exe()) {
+    if (dry_) return;
     make_dirs(dir_ + "/steps");
     make_dirs(dir_ + "/configs");
     make_dirs(dir_ + "/tables");
@@ -95,6 +99,13 @@ class Pipeline {
   // steps/<name>.log; its marker, steps/<name>.done, holds the command and its wall time.
   void step(const std::string& name, const std::vector<std::string>& args) {
     std::string marker = dir_ + "/steps/" + name + ".done";
+    if (dry_) {
+      double seconds = -1;
+      const bool done = std::filesystem::exists(marker);
+      if (done) recorded_args(read_file(marker), &seconds);
+      timings_.push_back({name, seconds, done ? Status::earlier : Status::pending});
+      return;
+    }
     std::string quoted_args;
     for (const auto& a : args) quoted_args += " " + quote(a);
     // The configs this step reads: their contents count as arguments too.
@@ -116,7 +127,7 @@ class Pipeline {
       if (!why.empty())
         throw std::runtime_error("step '" + name + "' finished earlier with " + why + "\nremove " + marker +
                                  " and that step's outputs to rerun it, or use a new --out folder");
-      timings_.push_back({name, seconds, false});
+      timings_.push_back({name, seconds, Status::earlier});
       std::printf("[skip] %s (done)\n", name.c_str());
       return;
     }
@@ -130,22 +141,22 @@ class Pipeline {
       throw std::runtime_error("step '" + name + "' failed (exit " + std::to_string(rc) + "); see " + log +
                                " — fix and rerun to resume");
     double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    timings_.push_back({name, seconds, true});
+    timings_.push_back({name, seconds, Status::ran});
     std::printf("[done] %s in %.1f min\n", name.c_str(), seconds / 60);
     nlohmann::json m = {{"command", cmd}, {"args", quoted_args}, {"configs", configs}, {"seconds", seconds}};
     write_file_atomic(marker, m.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
   }
-  // The steps finished so far, from their markers, in the order they finished (--report).
-  void load_finished() {
-    std::vector<std::pair<std::filesystem::file_time_type, std::string>> done;
-    for (const auto& e : std::filesystem::directory_iterator(dir_ + "/steps"))
-      if (e.path().extension() == ".done") done.emplace_back(e.last_write_time(), e.path().string());
-    std::sort(done.begin(), done.end());
-    for (const auto& [t, path] : done) {
-      double seconds = -1;
-      recorded_args(read_file(path), &seconds);
-      timings_.push_back({std::filesystem::path(path).stem().string(), seconds, false});
+  // Markers of steps that this pipeline does not have (an older pipeline's), for --report.
+  std::vector<std::string> foreign_markers() const {
+    std::vector<std::string> out;
+    for (const auto& e : std::filesystem::directory_iterator(dir_ + "/steps")) {
+      if (e.path().extension() != ".done") continue;
+      std::string name = e.path().stem().string();
+      if (std::none_of(timings_.begin(), timings_.end(), [&](const Timing& t) { return t.name == name; }))
+        out.push_back(name);
     }
+    std::sort(out.begin(), out.end());
+    return out;
   }
   // Marks the steps run so far as the recipe (the report sums their time).
   void end_recipe() { recipe_steps_ = timings_.size(); }
@@ -156,14 +167,18 @@ class Pipeline {
     double recipe = 0;
     size_t recipe_known = 0;
     char buf[64];
+    size_t pending = 0;
     for (size_t i = 0; i < timings_.size(); ++i) {
       const auto& t = timings_[i];
-      if (t.seconds >= 0)
+      if (t.status == Status::pending)
+        std::snprintf(buf, sizeof buf, "–");
+      else if (t.seconds >= 0)
         std::snprintf(buf, sizeof buf, "%.1f", t.seconds / 60);
       else
         std::snprintf(buf, sizeof buf, "?");
-      md += "| " + t.name + " | " + buf + " | " + (t.ran ? "this run" : "earlier run") +
-            (i < recipe_steps_ ? ", recipe" : "") + " |\n";
+      pending += t.status == Status::pending;
+      const char* status = t.status == Status::ran ? "this run" : t.status == Status::earlier ? "earlier run" : "not run yet";
+      md += "| " + t.name + " | " + buf + " | " + status + (i < recipe_steps_ ? ", recipe" : "") + " |\n";
       if (i < recipe_steps_ && t.seconds >= 0) {
         recipe += t.seconds;
         ++recipe_known;
@@ -177,10 +192,22 @@ class Pipeline {
       md += "\nThe recipe (the first " + std::to_string(recipe_steps_) +
             " steps, ending with the validation of GRPO and its start) took " + took + ".\n";
     }
+    if (pending > 0)
+      md += "\n" + std::to_string(timings_.size() - pending) + " of " + std::to_string(timings_.size()) +
+            " steps of `--full` have finished; `--full` runs the other " + std::to_string(pending) + ".\n";
+    if (dry_) {
+      auto foreign = foreign_markers();
+      if (!foreign.empty()) {
+        md += "\nFinished steps that this pipeline no longer has (an older version's):";
+        for (const auto& f : foreign) md += " " + f;
+        md += ".\n";
+      }
+    }
     return md;
   }
   // A config file derived from a default one with overrides, written into configs/.
   std::string config(const std::string& name, const std::string& base, const nlohmann::json& over) {
+    if (dry_) return dir_ + "/configs/" + name + ".json";
     nlohmann::json j = nlohmann::json::parse(read_file(sieve_path(base)));
     for (auto it = over.begin(); it != over.end(); ++it) j[it.key()] = it.value();
     std::string path = dir_ + "/configs/" + name + ".json";
@@ -189,15 +216,17 @@ class Pipeline {
   }
   const std::string& dir() const { return dir_; }
   bool quick() const { return quick_; }
+  bool dry() const { return dry_; }
 
  private:
+  enum class Status { ran, earlier, pending };  // run by this invocation, skipped as done, not run yet
   struct Timing {
     std::string name;
     double seconds;  // < 0: unknown
-    bool ran;        // run by this invocation, not skipped
+    Status status;
   };
   std::string dir_;
-  bool quick_;
+  bool quick_, dry_;
   std::string exe_;
   std::vector<Timing> timings_;
   size_t recipe_steps_ = 0;
@@ -229,16 +258,15 @@ int run_reproduce(const ReproduceArgs& a) {
   if (a.report) {  // what a --full resumed over several sessions has measured so far
     if (!std::filesystem::is_directory(a.out + "/steps") || !std::filesystem::is_directory(a.out + "/tables"))
       throw UsageError("--report: '" + a.out + "' is not a reproduce folder (no steps/ and tables/)");
-    Pipeline p(a.out, false);
-    p.load_finished();
-    return write_report(p, "--report: the steps finished so far");
   }
   if (a.workers < 1) throw UsageError("--workers must be >= 1");
-  Pipeline p(a.out, a.quick);
+  // --report walks --full's steps dry: the same names and order, nothing run.
+  Pipeline p(a.out, a.quick, a.report);
   const bool q = a.quick;
   const std::string R = p.dir(), W = std::to_string(a.workers);
   auto sz = [q](long quick, long full) { return std::to_string(q ? quick : full); };
-  std::printf("sieve reproduce %s into %s\n", q ? "--quick" : a.recipe ? "--recipe" : "--full", R.c_str());
+  if (!a.report)
+    std::printf("sieve reproduce %s into %s\n", q ? "--quick" : a.recipe ? "--recipe" : "--full", R.c_str());
 
   // The recipe first, so that its time is measured in one go. Its first steps are
   // models/default.json's commands exactly.
@@ -296,10 +324,14 @@ int run_reproduce(const ReproduceArgs& a) {
   const std::string grpo_final = R + "/runs/grpo_replay/final.ckpt";
   // GRPO's policy is shipped only if it does at least as well as its start on the validation
   // seeds: on this benchmark 60 iterations gain or lose a few points depending on the start.
-  const long rl = learn::report_successes(validate("grpo_replay", grpo_final));
-  const long bc_only = learn::report_successes(validate("bc_polish", stage1));
+  const std::string rl_json = validate("grpo_replay", grpo_final), bc_json = validate("bc_polish", stage1);
+  // A dry walk before the gate has run names the steps as if GRPO were shipped.
+  const bool gated = std::filesystem::exists(rl_json) && std::filesystem::exists(bc_json);
+  const long rl = gated || !p.dry() ? learn::report_successes(rl_json) : 0;
+  const long bc_only = gated || !p.dry() ? learn::report_successes(bc_json) : 0;
   const std::string shipped = rl >= bc_only ? grpo_final : stage1;
-  write_file_atomic(R + "/tables/shipped_choice.md",
+  if (!p.dry())
+    write_file_atomic(R + "/tables/shipped_choice.md",
                     "Validation seeds (" + sz(1, 30) + " episodes per task from seed 2000000, keep 0.5): GRPO " +
                         std::to_string(rl) +
                         ", its start (the polished BC policy) " + std::to_string(bc_only) + " successes. Shipped: `" +
@@ -316,7 +348,7 @@ int run_reproduce(const ReproduceArgs& a) {
   };
   // The test protocol of models/default.json: every task, keep 0.5, the balanced preference.
   eval("shipped", shipped, {"--keep", "0.5"});
-  if (a.recipe) return write_report(p, "--recipe");
+  if (a.recipe) return write_report(p, "--recipe");  // (a dry walk goes on: it lists --full's steps)
 
   // The rest of the evidence, most telling first. Table 1: GRPO from the same stage-I policy
   // with every token (RLinf's full-token RL, PARL-VLA's baseline), against the shipped
@@ -416,7 +448,7 @@ int run_reproduce(const ReproduceArgs& a) {
                        R + "/plots/morl_success.png", R + "/runs/morl_film", R + "/runs/morl_concat", R + "/runs/morl_capql",
                        R + "/runs/morl_no_bc", R + "/runs/morl_no_warmup"});
 
-  return write_report(p, "--full");
+  return write_report(p, a.report ? "--report: the steps finished so far" : "--full");
 }
 
 CommandRegistrar reproduce_reg("reproduce", [](CLI::App& root) -> CommandFn {
@@ -425,7 +457,7 @@ CommandRegistrar reproduce_reg("reproduce", [](CLI::App& root) -> CommandFn {
   s->add_flag("--quick", a->quick, "every step at toy size: a smoke test of the pipeline (minutes)");
   s->add_flag("--recipe", a->recipe, "only the training recipe (extras chosen on validation seeds) and its test evaluation (about an hour)");
   s->add_flag("--full", a->full, "the recipe, every ablation and every table (hours; rerun to resume)");
-  s->add_flag("--report", a->report, "rewrite report.md from the steps a folder has finished, running nothing");
+  s->add_flag("--report", a->report, "rewrite report.md from the steps a folder has finished and list those still to run, running nothing");
   s->add_option("--out", a->out, "report folder")->capture_default_str();
   s->add_option("--workers", a->workers, "worker threads for rollouts and evaluation")->capture_default_str();
   return [a] { return run_reproduce(*a); };

@@ -67,9 +67,27 @@ if "$sieve" reproduce --report --out "$r" >"$tmp/report.log" 2>&1; then
   grep -q '^\[run \]' "$tmp/report.log" && fail "--report ran a step"
   grep -qF -- "--report: the steps finished so far" "$r/report.md" || fail "--report: $(head -1 "$r/report.md")"
   [ "$(grep -c '^## ' "$r/report.md")" -eq "$tables" ] || fail "--report wrote other sections than --quick"
-  [ "$(grep -c '| earlier run |' "$r/report.md")" -eq "$markers" ] || fail "--report lists other steps than the markers"
+  [ "$(grep -c '| earlier run' "$r/report.md")" -eq "$markers" ] || fail "--report lists other steps than the markers"
+  grep -q '| not run yet' "$r/report.md" && fail "--report: a finished folder has steps not run yet"
+  # the step table follows the pipeline's order (the recipe first), whatever the markers' times
+  touch -d '2001-01-01' "$r/steps/plot_morl.done"
+  "$sieve" reproduce --report --out "$r" >/dev/null 2>&1
+  [ "$(grep -A2 '^| step | minutes' "$r/report.md" | tail -1 | cut -d' ' -f2)" = "demos" ] || fail "--report: first step not demos"
+  [ "$(grep '| earlier run' "$r/report.md" | tail -1 | cut -d' ' -f2)" = "plot_morl" ] || fail "--report: last step not plot_morl"
 else
   fail "--report exited non-zero: $(cat "$tmp/report.log")"
+fi
+# a folder part way through: the steps still to run are listed, and markers of steps this
+# pipeline no longer has are named
+rm "$r/steps/plot_morl.done" "$r/steps/eval_single_safety.done"
+echo '{}' > "$r/steps/old_step.done"
+if "$sieve" reproduce --report --out "$r" >"$tmp/report2.log" 2>&1; then
+  [ "$(grep -c '| not run yet |' "$r/report.md")" -eq 2 ] || fail "--report: $(grep -c '| not run yet |' "$r/report.md") steps not run yet, not 2"
+  grep -q '^| plot_morl | – | not run yet |' "$r/report.md" || fail "--report: plot_morl not listed as not run yet"
+  grep -qF "$((markers - 2)) of $markers steps of \`--full\` have finished" "$r/report.md" || fail "--report: no count of finished steps"
+  grep -q "no longer has.*old_step" "$r/report.md" || fail "--report: the foreign marker is not named"
+else
+  fail "--report on a partial folder exited non-zero: $(cat "$tmp/report2.log")"
 fi
 "$sieve" reproduce --report --out "$tmp/none" >/dev/null 2>&1 && fail "--report on a missing folder exited 0"
 
