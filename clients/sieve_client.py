@@ -84,6 +84,14 @@ class SieveClient:
     def model(self):
         return self._request("GET", "/v1/model")
 
+    def tasks(self):
+        """GET /v1/tasks: suites, tasks with their instructions and horizons, perturbation kinds."""
+        return self._request("GET", "/v1/tasks")
+
+    def render(self, task, seed=0, perturbation="none"):
+        """POST /v1/render: the first frame of an episode, as the base64 PNGs /v1/act takes."""
+        return self._json("/v1/render", {"task": task, "seed": seed, "perturbation": perturbation})
+
     def metrics(self):
         return self._request("GET", "/metrics", raw=True).decode()
 
