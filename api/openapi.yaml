@@ -109,6 +109,8 @@ paths:
           $ref: "#/components/responses/BadRequest"
         "401":
           $ref: "#/components/responses/Unauthorized"
+        "411":
+          $ref: "#/components/responses/LengthRequired"
         "413":
           $ref: "#/components/responses/TooLarge"
         "415":
@@ -152,6 +154,8 @@ paths:
           $ref: "#/components/responses/BadRequest"
         "401":
           $ref: "#/components/responses/Unauthorized"
+        "411":
+          $ref: "#/components/responses/LengthRequired"
         "413":
           $ref: "#/components/responses/TooLarge"
         "415":
@@ -201,6 +205,8 @@ paths:
           $ref: "#/components/responses/BadRequest"
         "401":
           $ref: "#/components/responses/Unauthorized"
+        "411":
+          $ref: "#/components/responses/LengthRequired"
         "413":
           $ref: "#/components/responses/TooLarge"
         "415":
@@ -287,6 +293,8 @@ paths:
           $ref: "#/components/responses/BadRequest"
         "401":
           $ref: "#/components/responses/Unauthorized"
+        "411":
+          $ref: "#/components/responses/LengthRequired"
         "413":
           $ref: "#/components/responses/TooLarge"
         "415":
@@ -572,6 +580,12 @@ components:
             $ref: "#/components/schemas/Error"
     MethodNotAllowed:
       description: The route exists with other methods (see the Allow header).
+      content:
+        application/json:
+          schema:
+            $ref: "#/components/schemas/Error"
+    LengthRequired:
+      description: A chunked body (Transfer-Encoding chunked) is refused before it is read; send a Content-Length.
       content:
         application/json:
           schema:

@@ -35,6 +35,14 @@ struct UsageError : std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+// For unsigned options such as --seed, which CLI11 would read "-1" into as 2^64 - 1.
+inline const CLI::Validator kNonNegativeInteger(
+    [](std::string& v) {
+      bool ok = !v.empty() && v.size() <= 20 && v.find_first_not_of("0123456789") == std::string::npos;
+      return ok ? std::string() : "must be a non-negative integer, got " + v;
+    },
+    "integer >= 0");
+
 // A JSON file the user named (`what` names it in messages): a missing file or bad JSON is a
 // UsageError.
 nlohmann::json load_json_file(const std::string& path, const std::string& what);

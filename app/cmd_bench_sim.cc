@@ -47,6 +47,10 @@ int run_bench_sim(const BenchSimArgs& a) {
   } catch (const std::invalid_argument& e) {
     throw UsageError(e.what());
   }
+  if (a.episodes < 1 || a.workers < 1 || a.frames < 1)
+    throw UsageError("--episodes, --workers and --frames must be >= 1");
+  if (!(a.speed_value > 0 && a.speed_value <= 1)) throw UsageError("--speed must lie in (0, 1]");
+  if (!(a.smoothness >= 0 && a.smoothness <= 0.95)) throw UsageError("--smoothness must lie in [0, 0.95]");
   nlohmann::json out;
   auto factory = [] { return std::make_unique<sim::ExpertController>(); };
 

@@ -6,10 +6,12 @@
 
 #include <algorithm>
 #include <cstdio>
+#include <filesystem>
 #include <sstream>
 
 #include "app/cli.h"
 #include "common/files.h"
+#include "common/numbers.h"
 #include "common/progress.h"
 #include "learn/eval.h"
 #include "learn/grid_spec.h"
@@ -32,7 +34,11 @@ int run_eval(const EvalArgs& a) {
     g.tasks = sim::resolve_tasks(a.suite);
     g.perturbations = learn::parse_perturbation_list(a.perturb);
     g.keep_ratios.clear();
-    for (const auto& k : learn::split_list(a.keep, ',')) g.keep_ratios.push_back(std::stod(k));
+    for (const auto& k : learn::split_list(a.keep, ',')) {
+      auto v = parse_finite(k);
+      if (!v) throw std::invalid_argument("--keep: '" + k + "' is not a number (write keep ratios like 0.3,0.5)");
+      g.keep_ratios.push_back(*v);
+    }
   } catch (const std::invalid_argument& e) {
     throw UsageError(e.what());
   }
@@ -54,6 +60,8 @@ int run_eval(const EvalArgs& a) {
   }
   auto ck = policy::load_checkpoint(a.model);
   auto pol = ck.make_policy();
+  if (g.exec_steps > pol.config().chunk)
+    throw UsageError("--exec must be 1.." + std::to_string(pol.config().chunk) + " (the policy's action chunk)");
   Progress bar("eval", static_cast<long>(g.total_episodes()));
   long ok = 0;
   auto rep = learn::evaluate(pol, ck.tokenizer, g, {}, [&](const learn::EvalEpisode& e) {
@@ -67,12 +75,17 @@ int run_eval(const EvalArgs& a) {
   std::string md = rep.markdown();
   std::printf("%s\n", md.c_str());
   if (!a.json.empty()) write_file_atomic(a.json, j.dump(2) + "\n");
-  std::string mdpath = a.markdown.empty() && !a.json.empty() ? a.json.substr(0, a.json.rfind('.')) + ".md" : a.markdown;
+  // F.json -> F.md and F_fronts.png beside it (the extension of the file name only)
+  const std::string stem = a.json.empty() ? "" : std::filesystem::path(a.json).replace_extension().string();
+  std::string mdpath = a.markdown.empty() && !a.json.empty() ? stem + ".md" : a.markdown;
   if (!mdpath.empty()) write_file_atomic(mdpath, md);
-  std::string plot = a.plot.empty() && !a.json.empty() ? a.json.substr(0, a.json.rfind('.')) + "_fronts.png" : a.plot;
+  std::string plot = a.plot.empty() && !a.json.empty() ? stem + "_fronts.png" : a.plot;
   if (!plot.empty() && g.preferences.size() > 1) {
     learn::write_fronts_png(rep, plot);
     std::printf("wrote %s\n", plot.c_str());
+  } else if (!a.plot.empty()) {
+    std::fprintf(stderr, "sieve eval: no Pareto-front plot written to %s: it needs two or more preferences\n",
+                 a.plot.c_str());
   }
   if (!a.json.empty()) std::printf("wrote %s and %s\n", a.json.c_str(), mdpath.c_str());
   return 0;
@@ -90,7 +103,9 @@ CommandRegistrar eval_reg("eval", [](CLI::App& root) -> CommandFn {
                 "join kinds with + to combine: light:3+camera:2)")->capture_default_str();
   s->add_option("--preference", a->preference,
                 "preferences separated by ';': words (rapidly;carefully) or weights (0.9,0.1;0.5,0.5)")->capture_default_str();
-  s->add_option("--seed", a->seed, "first episode seed of every cell")->capture_default_str();
+  s->add_option("--seed", a->seed, "first episode seed of every cell")
+      ->check(kNonNegativeInteger)
+      ->capture_default_str();
   s->add_option("--workers", a->workers, "worker threads")->capture_default_str();
   s->add_option("--exec", a->exec, "actions executed per predicted chunk")->capture_default_str();
   s->add_option("--ranking", a->ranking, "token ranking: learned (PARL-VLA scorer) or fastv (baseline)")->capture_default_str();

@@ -9,6 +9,7 @@
 
 #include "app/cli.h"
 #include "common/files.h"
+#include "common/numbers.h"
 #include "common/progress.h"
 #include "sim/runner.h"
 
@@ -35,15 +36,11 @@ Perturbation perturb_or_usage(const std::string& text) {
 
 // Parses "A" or "A:B" into a range.
 std::pair<double, double> parse_range(const std::string& s, const char* what) {
-  try {
-    auto c = s.find(':');
-    double a = std::stod(s.substr(0, c));
-    double b = c == std::string::npos ? a : std::stod(s.substr(c + 1));
-    if (a > b) std::swap(a, b);
-    return {a, b};
-  } catch (const std::exception&) {
-    throw UsageError(std::string("bad ") + what + " '" + s + "' (write A or A:B)");
-  }
+  auto c = s.find(':');
+  auto a = parse_finite(s.substr(0, c));
+  auto b = c == std::string::npos ? a : parse_finite(s.substr(c + 1));
+  if (!a || !b) throw UsageError(std::string("bad ") + what + " '" + s + "' (write A or A:B, two numbers)");
+  return {std::min(*a, *b), std::max(*a, *b)};
 }
 
 struct DemosArgs {
@@ -100,6 +97,7 @@ int run_demos(const DemosArgs& a) {
   }
   Perturbation perturb = perturb_or_usage(a.perturb);
   if (a.episodes < 1) throw UsageError("--episodes must be >= 1");
+  if (a.workers < 1) throw UsageError("--workers must be >= 1");
   if (a.size < 8 || a.size > 512) throw UsageError("--size must be 8..512");
   auto speed = parse_range(a.speed, "--speed");
   auto smooth = parse_range(a.smooth, "--smoothness");
@@ -260,7 +258,9 @@ CommandRegistrar demos_reg("demos", [](CLI::App& root) -> CommandFn {
       ->excludes(suite);
   s->add_option("--below", a->below, "success-rate threshold for --weak-from")->capture_default_str();
   s->add_option("--episodes", a->episodes, "episodes per task")->capture_default_str();
-  s->add_option("--seed", a->seed, "first seed; episode i uses seed+i")->capture_default_str();
+  s->add_option("--seed", a->seed, "first seed; episode i uses seed+i")
+      ->check(kNonNegativeInteger)
+      ->capture_default_str();
   s->add_option("--out", a->out, "output folder")->required();
   s->add_option("--workers", a->workers, "worker threads")->capture_default_str();
   s->add_option("--size", a->size, "image size (square)")->capture_default_str();
@@ -283,7 +283,9 @@ CommandRegistrar render_reg("render", [](CLI::App& root) -> CommandFn {
   auto a = std::make_shared<RenderArgs>();
   auto* s = root.add_subcommand("render", "render the front and wrist views of a task to PNG");
   s->add_option("--task", a->task, "task name")->capture_default_str();
-  s->add_option("--seed", a->seed, "initial-state seed")->capture_default_str();
+  s->add_option("--seed", a->seed, "initial-state seed")
+      ->check(kNonNegativeInteger)
+      ->capture_default_str();
   s->add_option("--perturb", a->perturb, "perturbation, e.g. light:3")->capture_default_str();
   s->add_option("--size", a->size, "size of each view")->capture_default_str();
   s->add_option("--out", a->out, "output PNG")->required();

@@ -170,7 +170,9 @@ CommandRegistrar trace_reg("trace", [](CLI::App& root) -> CommandFn {
   auto a = std::make_shared<TraceArgs>();
   auto* s = root.add_subcommand("trace", "print one episode (the expert's, or a policy's with --model) step by step as CSV");
   s->add_option("--task", a->task, "task name")->capture_default_str();
-  s->add_option("--seed", a->seed, "initial-state seed")->capture_default_str();
+  s->add_option("--seed", a->seed, "initial-state seed")
+      ->check(kNonNegativeInteger)
+      ->capture_default_str();
   s->add_option("--perturb", a->perturb, "perturbation")->capture_default_str();
   s->add_option("--speed", a->speed, "expert speed (0,1]; default 1, or with --model the style that demonstrates --preference");
   s->add_option("--smoothness", a->smoothness, "expert smoothing [0,0.95); default 0, or with --model as --speed");

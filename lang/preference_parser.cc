@@ -223,8 +223,13 @@ std::vector<double> PreferenceParser::normalize_weights(const std::vector<double
     sum += v;
   }
   if (!(sum > 0)) throw ParseError("preference weights must not all be zero");
+  // Scale by the largest weight first, so that weights near the float limit cannot overflow
+  // the sum into infinity (which would make every weight 0).
+  const double top = *std::max_element(w.begin(), w.end());
+  sum = 0;
+  for (double v : w) sum += v / top;
   std::vector<double> out(w.size());
-  for (size_t i = 0; i < w.size(); ++i) out[i] = w[i] / sum;
+  for (size_t i = 0; i < w.size(); ++i) out[i] = (w[i] / top) / sum;
   return out;
 }
 
@@ -239,7 +244,16 @@ ParsedCommand PreferenceParser::parse(const std::string& text,
   for (size_t i = 0; i < work.size(); ++i) {
     if (work[i] != '[') continue;
     size_t j = work.find(']', i + 1);
-    if (j == std::string::npos) break;
+    if (j == std::string::npos) {
+      // "[w=0.2,0.8" without its bracket is a mistake, not task words
+      bool looks_like_one = true;
+      try {
+        looks_like_one = parse_override(work.substr(i + 1)).has_value();
+      } catch (const ParseError&) {
+      }
+      if (looks_like_one) throw ParseError("preference override '" + work.substr(i) + "' is not closed with ']'");
+      break;
+    }
     auto ov = parse_override(work.substr(i + 1, j - i - 1));
     if (ov) {
       if (text_override) throw ParseError("more than one preference override in the instruction");

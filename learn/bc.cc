@@ -69,6 +69,15 @@ BcConfig BcConfig::from_json(const nlohmann::json& j) {
     throw std::invalid_argument("bc config: need 0 < keep_lo <= keep_hi <= 1");
   if (c.shift_pixels < 0 || c.shift_pixels > 16) throw std::invalid_argument("bc config: shift_pixels must be in 0..16");
   if (!(c.ema_decay >= 0 && c.ema_decay < 1)) throw std::invalid_argument("bc config: ema_decay must lie in [0, 1)");
+  if (!(c.lr > 0 && c.min_lr >= 0 && c.min_lr <= c.lr))
+    throw std::invalid_argument("bc config: need lr > 0 and 0 <= min_lr <= lr");
+  if (c.warmup < 0) throw std::invalid_argument("bc config: warmup must be >= 0");
+  if (!(c.weight_decay >= 0) || !(c.grad_clip > 0) || !(c.noise_sigma >= 0))
+    throw std::invalid_argument("bc config: need weight_decay >= 0, grad_clip > 0 and noise_sigma >= 0");
+  if (c.log_every < 1 || c.ckpt_every < 1) throw std::invalid_argument("bc config: log_every and ckpt_every must be >= 1");
+  if (c.eval_episodes < 0) throw std::invalid_argument("bc config: eval_episodes must be >= 0");
+  if (!(c.eval_keep > 0 && c.eval_keep <= 1)) throw std::invalid_argument("bc config: eval_keep must lie in (0, 1]");
+  if (c.workers < 1) throw std::invalid_argument("bc config: workers must be >= 1");
   return c;
 }
 

@@ -22,6 +22,8 @@ void EvalGrid::validate() const {
   if (perturbations.empty() || keep_ratios.empty() || preferences.empty())
     throw std::invalid_argument("evaluation grid needs at least one perturbation, keep ratio and preference");
   if (episodes < 1) throw std::invalid_argument("episodes per cell must be >= 1");
+  if (workers < 1) throw std::invalid_argument("workers must be >= 1");
+  if (exec_steps < 1) throw std::invalid_argument("actions executed per chunk (exec) must be >= 1");
   for (double k : keep_ratios)
     if (!(k > 0 && k <= 1)) throw std::invalid_argument("keep ratios must lie in (0, 1]");
   for (const auto& p : preferences)
@@ -166,6 +168,9 @@ EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, 
                     const std::function<void(const EvalEpisode&)>& on_episode,
                     const std::function<bool()>& should_stop, const RecorderFactory& record) {
   g.validate();
+  if (g.exec_steps > policy.config().chunk)
+    throw std::invalid_argument("actions executed per chunk (exec) must be at most the chunk, " +
+                                std::to_string(policy.config().chunk));
   auto cells = grid_cells(g);
   std::vector<char> finished(cells.size() * g.episodes, 0);
   for (const auto& e : done)

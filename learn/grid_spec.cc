@@ -5,6 +5,7 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "common/numbers.h"
 #include "lang/preference_parser.h"
 
 namespace sieve::learn {
@@ -57,7 +58,11 @@ PreferenceSpec parse_preference_item(const std::string& item) {
     auto parts = split_list(item, ',');
     std::vector<double> w;
     try {
-      for (auto& x : parts) w.push_back(std::stod(x));
+      for (auto& x : parts) {
+        auto v = parse_finite(x);
+        if (!v) throw std::invalid_argument(x);
+        w.push_back(*v);
+      }
       w = lang::PreferenceParser::normalize_weights(w);
     } catch (const std::exception&) {
       throw std::invalid_argument("bad preference weights '" + item +

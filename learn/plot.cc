@@ -23,9 +23,15 @@ void save(const cv::Mat& img, const std::string& path) {
 struct Axes {
   cv::Rect r;
   double x0, x1, y0, y1;
+  // A value's place along the axis, 0..1 inside it, held to [-1, 2] so that extreme or
+  // non-finite values (a diverged loss) never reach the drawing as wild integers.
+  static double frac(double v, double lo, double hi) {
+    double t = (v - lo) / (hi - lo);
+    return std::isfinite(t) ? std::clamp(t, -1.0, 2.0) : 0.0;
+  }
   cv::Point map(double x, double y) const {
-    return {r.x + static_cast<int>((x - x0) / (x1 - x0) * r.width),
-            r.y + r.height - static_cast<int>((y - y0) / (y1 - y0) * r.height)};
+    return {r.x + static_cast<int>(frac(x, x0, x1) * r.width),
+            r.y + r.height - static_cast<int>(frac(y, y0, y1) * r.height)};
   }
 };
 
@@ -86,11 +92,14 @@ void write_lines_png(const std::vector<Series>& series, const std::string& title
   Axes a{{70, 50, 460, 250}, 1e9, -1e9, 1e9, -1e9};
   for (const auto& s : series)
     for (size_t i = 0; i < s.x.size(); ++i) {
+      if (!std::isfinite(s.x[i]) || !std::isfinite(s.y[i])) continue;
       a.x0 = std::min(a.x0, s.x[i]);
       a.x1 = std::max(a.x1, s.x[i]);
       a.y0 = std::min(a.y0, s.y[i]);
       a.y1 = std::max(a.y1, s.y[i]);
     }
+  if (a.x0 > a.x1) a.x0 = a.x1 = 0;  // no finite point at all
+  if (a.y0 > a.y1) a.y0 = a.y1 = 0;
   if (a.x0 >= a.x1) a.x1 = a.x0 + 1;
   if (a.y0 >= a.y1) a.y1 = a.y0 + 1e-3;
   a.y0 = std::min(a.y0, 0.0);

@@ -3,6 +3,8 @@
 
 #include <charconv>
 #include <cmath>
+#include <cstdio>
+#include <limits>
 #include <cstring>
 #include <opencv2/imgproc.hpp>
 #include <random>
@@ -62,6 +64,8 @@ struct NumpyArray {
 
 NumpyArray parse_numpy(const json& j, const std::string& field) {
   NumpyArray a;
+  for (auto& [k, v] : j.items())
+    if (k != "__numpy__" && k != "shape" && k != "dtype") bad("'" + field + "' has unknown field '" + k + "'");
   if (!j.at("__numpy__").is_string()) bad("'" + field + ".__numpy__' must be a base64 string");
   if (!j.contains("dtype") || !j["dtype"].is_string()) bad("'" + field + ".dtype' must be a string");
   if (!j.contains("shape") || !j["shape"].is_array()) bad("'" + field + ".shape' must be an array");
@@ -114,10 +118,11 @@ cv::Mat parse_image(const json& j, const std::string& field, const Limits& lim) 
     const int h = static_cast<int>(j.size());
     if (h == 0 || !j[0].is_array()) bad("'" + field + "' as nested lists must be (H, W, 3)");
     const int w = static_cast<int>(j[0].size());
+    if (w == 0) bad("'" + field + "' as nested lists must be (H, W, 3) with W >= 1");
     if (h > lim.max_image_side || w > lim.max_image_side)
       throw api_error(422, field + ": image larger than the limit of " +
                                std::to_string(lim.max_image_side) + " pixels a side");
-    cv::Mat m(h, std::max(w, 1), CV_8UC3);
+    cv::Mat m(h, w, CV_8UC3);
     for (int y = 0; y < h; ++y) {
       if (!j[y].is_array() || static_cast<int>(j[y].size()) != w) bad("'" + field + "': ragged rows");
       for (int x = 0; x < w; ++x) {
@@ -430,7 +435,15 @@ InferInput make_input(const ActRequest& r, const Engine& engine, const lang::Pre
     if (static_cast<int>(r.state->size()) != cfg.state_dim)
       throw api_error(422, "'state' must have " + std::to_string(cfg.state_dim) + " entries, got " +
                                std::to_string(r.state->size()));
-    for (double s : *r.state) in.state.push_back(static_cast<float>(s));
+    for (double s : *r.state) {
+      // finite as a double but beyond float range would reach the network as infinity
+      if (!(std::fabs(s) <= std::numeric_limits<float>::max())) {
+        char v[32];
+        std::snprintf(v, sizeof v, "%g", s);
+        bad(std::string("'state' entries must be finite floats, got ") + v);
+      }
+      in.state.push_back(static_cast<float>(s));
+    }
   } else {
     in.state.assign(cfg.state_dim, 0.f);
     res->warnings.push_back("no 'state': zeros used");

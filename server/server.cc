@@ -6,6 +6,8 @@
 
 #include <opencv2/core.hpp>
 
+#include <algorithm>
+#include <cctype>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -156,8 +158,12 @@ Server::Server(ServerOptions opt) : impl_(std::make_unique<Impl>()), opt_(std::m
   // connecting at once overflowed it (nstat: TcpExtListenOverflows), the kernel dropped their
   // handshakes, and some first requests failed after the 1 s SYN retransmit. bind() below
   // listens again on the same socket with a deeper queue; this keeps the default options.
+  // httplib's default options set SO_REUSEPORT, with which a second server binds the same
+  // port and the kernel splits the clients between the two. SO_REUSEADDR alone allows a
+  // restart while old connections linger in TIME_WAIT and refuses a second listener.
   srv.set_socket_options([impl = impl_.get()](socket_t sock) {
-    httplib::default_socket_options(sock);
+    int yes = 1;
+    setsockopt(sock, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof yes);
     impl->listen_fd = sock;
   });
 
@@ -364,7 +370,10 @@ Server::Server(ServerOptions opt) : impl_(std::make_unique<Impl>()), opt_(std::m
   }
   auto job_id_of = [](const httplib::Request& req) { return path_segments(req.path).at(2); };
   auto unknown_job = [](const std::string& id) {
-    return api_error(404, "no evaluation job '" + id.substr(0, 64) + "'");
+    std::string shown = id.substr(0, 64);  // control bytes (a %00 in the path) would cut the message
+    for (auto& c : shown)
+      if (static_cast<unsigned char>(c) < 0x20 || c == 0x7f) c = '?';
+    return api_error(404, "no evaluation job '" + shown + "'");
   };
   auto post_evaluations = [this](const httplib::Request& req, httplib::Response& res) {
     if (media_type(req) != "application/json")
@@ -421,6 +430,14 @@ Server::Server(ServerOptions opt) : impl_(std::make_unique<Impl>()), opt_(std::m
     } catch (const std::exception&) {
       throw api_error(404, "episode " + ns + " of " + id + " has no video");
     }
+    // httplib answers satisfiable Range requests; one that starts past the end gets the
+    // error shape and the "bytes */size" Content-Range that RFC 9110 asks for.
+    for (const auto& [first, last] : req.ranges)
+      if (first >= static_cast<ssize_t>(data.size()) || (first < 0 && last == 0)) {
+        res.set_header("Content-Range", "bytes */" + std::to_string(data.size()));
+        throw api_error(416, "the requested range starts past the end of the video (" + std::to_string(data.size()) +
+                                 " bytes)");
+      }
     res.set_header("Cache-Control", "max-age=3600");
     res.set_content(data, "video/webm");  // httplib sets Content-Length (and answers Range requests)
   };
@@ -664,7 +681,11 @@ Server::Server(ServerOptions opt) : impl_(std::make_unique<Impl>()), opt_(std::m
       send_error(res, 500, "server_error", "unknown error");
     }
     double secs = ms_between(t0, Clock::now()) / 1e3;
-    if (res.status == -1) res.status = 200;  // httplib's "unset" (set_content leaves it)
+    // httplib's "unset" (set_content leaves it); httplib itself would answer a Range with 206
+    if (res.status == -1) res.status = req.ranges.empty() ? 200 : 206;
+    // httplib 0.11 applies a request's Range to error bodies too (cutting the JSON and adding
+    // a Content-Range for it). The Request is httplib's own, non-const object.
+    if (res.status >= 400) const_cast<httplib::Request&>(req).ranges.clear();
     metrics_.request(route, req.method, res.status, secs);
     if (opt_.access_log && route != "/v1/health" && route != "/v1/ready" && route != "/metrics")
       std::fprintf(stderr, "%s\n",
@@ -679,6 +700,20 @@ Server::Server(ServerOptions opt) : impl_(std::make_unique<Impl>()), opt_(std::m
   srv.Patch(".*", dispatch);
   srv.Delete(".*", dispatch);
   srv.Options(".*", dispatch);
+
+  // cpp-httplib 0.11 applies the body limit to bodies with a Content-Length, but reads a
+  // chunked body whole: such requests are refused before their body is read.
+  srv.set_pre_routing_handler([this](const httplib::Request& req, httplib::Response& res) {
+    auto te = req.get_header_value("Transfer-Encoding");
+    std::transform(te.begin(), te.end(), te.begin(), [](unsigned char c) { return std::tolower(c); });
+    if (te.find("chunked") == std::string::npos) return httplib::Server::HandlerResponse::Unhandled;
+    send_error(res, 411, "invalid_request_error",
+               "chunked request bodies are not accepted: send the body with a Content-Length (at most " +
+                   std::to_string(opt_.max_body_bytes) + " bytes)");
+    res.set_header("Connection", "close");
+    metrics_.request("unmatched", req.method, 411, 0);
+    return httplib::Server::HandlerResponse::Handled;
+  });
 
   // Errors httplib answers itself (413, 400 on a broken request line or multipart body, ...):
   // give them the JSON shape too. Our own error bodies are left alone.

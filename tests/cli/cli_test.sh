@@ -25,6 +25,11 @@ expect_fail "background" render --task hammer --perturb fog:2 --out "$tmp/x.png"
 expect_fail "severity must be" render --task hammer --perturb light:9 --out "$tmp/x.png"
 expect_fail "episodes" demos --suite goal --episodes 0 --out "$tmp/d"
 expect_fail "speed" demos --suite goal --episodes 1 --speed 2 --out "$tmp/d"
+expect_fail "bad --speed 'nan'" demos --suite goal --episodes 1 --speed nan --out "$tmp/d"
+expect_fail "bad --smoothness" demos --suite goal --episodes 1 --smoothness 0.1:0.2:0.3 --out "$tmp/d"
+expect_fail "--workers must be" demos --suite goal --episodes 1 --workers 0 --out "$tmp/d"
+expect_fail "must be >= 1" bench sim --episodes 0
+expect_fail "--speed must lie" bench sim --speed nan
 expect_fail "size" render --task hammer --size 4000 --out "$tmp/x.png"
 expect_fail "out" render --task hammer
 expect_fail "subcommand" frobnicate
@@ -100,6 +105,14 @@ fi
 # closes this drawer in 47 steps)
 expect_fail "--keep must lie" trace --task drawer-close --model "$tmp/bw/final.ckpt" --keep 0
 expect_fail "--exec must be" trace --task drawer-close --model "$tmp/bw/final.ckpt" --exec 99
+# eval: --exec past the chunk or below 1 (it used to read past the chunk or crash)
+expect_fail "--exec must be 1..4" eval --model "$tmp/bw/final.ckpt" --suite drawer-close --episodes 1 --exec 9
+expect_fail "exec) must be >= 1" eval --model "$tmp/bw/final.ckpt" --suite drawer-close --episodes 1 --exec 0
+expect_fail "workers must be >= 1" eval --model "$tmp/bw/final.ckpt" --suite drawer-close --episodes 1 --workers 0
+expect_fail "'0.5abc' is not a number" eval --model "$tmp/bw/final.ckpt" --suite drawer-close --keep 0.5abc
+expect_fail "is a folder, not a file" eval --model "$tmp" --suite drawer-close --episodes 1
+expect_fail "non-negative integer" eval --model "$tmp/bw/final.ckpt" --suite drawer-close --seed -1
+expect_fail "bad preference weights" eval --model "$tmp/bw/final.ckpt" --suite drawer-close --preference 0.5x,0.5
 expect_fail "preference" trace --task drawer-close --model "$tmp/bw/final.ckpt" --preference sideways
 shipped="$SIEVE_HOME/models/default.ckpt"
 "$sieve" trace --task drawer-close --seed 1000003 --model "$shipped" >"$tmp/trace.csv" 2>"$tmp/log"
@@ -157,6 +170,15 @@ if out="$("$sieve" plot --metric rollout_success --smooth 2 --out "$tmp/p.png" "
   pass=$((pass+1))
 else
   echo "FAIL: plot --smooth 2: $out"; fails=$((fails+1))
+fi
+# a diverged run (losses at the float limit) still plots; it used to die of a floating-point exception
+mkdir -p "$tmp/diverged"
+printf '%s\n' '{"step":1,"loss":1e308}' '{"step":2,"loss":-1e308}' '{"step":3,"loss":0.5}' >"$tmp/diverged/metrics.jsonl"
+if "$sieve" plot --metric loss --out "$tmp/d.png" "$tmp/diverged" >/dev/null 2>&1 &&
+   [ "$(head -c 8 "$tmp/d.png" | od -An -tx1 | tr -d ' ')" = "89504e470d0a1a0a" ]; then
+  pass=$((pass+1))
+else
+  echo "FAIL: plot of a diverged run"; fails=$((fails+1))
 fi
 
 echo "cli: $pass passed, $fails failed"

@@ -195,6 +195,20 @@ TEST(Parser, MalformedOverridesThrow) {
   EXPECT_THROW(p.parse("open [w=inf,1]"), ParseError);
   EXPECT_THROW(p.parse("open [w=abc]"), ParseError);
   EXPECT_THROW(p.parse("open [w=0.5,0.5] [w=0.5,0.5]"), ParseError);
+  EXPECT_THROW(p.parse("open the drawer [w=0.2,0.8"), ParseError);  // not closed
+  EXPECT_THROW(p.parse("open the drawer [0.2, 0.8"), ParseError);
+  // a bracket that opens task words is still words
+  EXPECT_EQ(p.parse("push the [red block").source, Source::kDefault);
+}
+
+TEST(Parser, WeightsNearTheFloatLimitStillNormalise) {
+  // the sum of the two overflows to infinity; the ratio is what counts
+  auto w = PreferenceParser::normalize_weights({1e308, 1e308});
+  EXPECT_DOUBLE_EQ(w[0], 0.5);
+  EXPECT_DOUBLE_EQ(w[1], 0.5);
+  w = PreferenceParser::normalize_weights({1e308, 3e307});
+  EXPECT_NEAR(w[0], 1 / 1.3, 1e-12);
+  EXPECT_NEAR(w[0] + w[1], 1.0, 1e-12);
 }
 
 TEST(Parser, CallerWeightsWinOverEverything) {

@@ -216,6 +216,15 @@ TEST(Bc, WeightAverageLeavesTheIterateAndResumes) {
   EXPECT_THROW(BcConfig::from_json({{"ema_decay", -0.1}}), std::invalid_argument);
 }
 
+TEST(Bc, ConfigErrorsAreCaughtBeforeTraining) {
+  // each of these used to train and then divide by zero, diverge or fail at the end
+  for (const char* bad : {R"({"log_every": 0})", R"({"ckpt_every": 0})", R"({"lr": -1})", R"({"lr": 0})",
+                          R"({"min_lr": 1})", R"({"warmup": -5})", R"({"eval_keep": 0})", R"({"eval_keep": 1.5})",
+                          R"({"workers": 0})", R"({"eval_episodes": -1})", R"({"grad_clip": 0})"})
+    EXPECT_THROW(BcConfig::from_json(nlohmann::json::parse(bad)), std::invalid_argument) << bad;
+  EXPECT_NO_THROW(BcConfig::from_json(nlohmann::json::parse(R"({"lr": 1e-3, "min_lr": 1e-3, "warmup": 0})")));
+}
+
 TEST(Eval, GridCellsAndAggregation) {
   EvalGrid g;
   g.tasks = {"button-press", "hammer"};

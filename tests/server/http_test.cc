@@ -134,6 +134,20 @@ void expect_error_shape(const httplib::Result& r, int status, const std::string&
 // Debian's libcpp-httplib listens with a backlog of 5; `sieve serve` deepens it, so that 64
 // clients connecting at once are all taken in by the kernel. Bound but not accepting: with a
 // backlog of 5 only about 6 handshakes complete and the rest wait for a SYN retransmit (1 s).
+TEST(HttpListen, ASecondServerCannotTakeTheSamePort) {
+  ServerOptions o;
+  o.port = 0;
+  o.dashboard_dir = std::string(SIEVE_SOURCE_DIR) + "/dashboard";
+  o.openapi_path = std::string(SIEVE_SOURCE_DIR) + "/api/openapi.yaml";
+  Server first(o);
+  std::string err;
+  ASSERT_TRUE(first.bind(&err)) << err;
+  o.port = first.port();
+  Server second(o);  // with SO_REUSEPORT the kernel would split clients between the two
+  EXPECT_FALSE(second.bind(&err));
+  EXPECT_NE(err.find("cannot bind"), std::string::npos) << err;
+}
+
 TEST(HttpListen, SixtyFourConnectsCompleteBeforeAnyAccept) {
   ServerOptions o;
   o.port = 0;
@@ -391,6 +405,11 @@ TEST_F(Http, FiftyHostileRequestsGetJsonErrorsAndTheServerStaysHealthy) {
       {"preference negative", "POST", "/v1/act", body([](json& b) { b["preference"] = {-1, 2}; }), "application/json", 400},
       {"preference zero", "POST", "/v1/act", body([](json& b) { b["preference"] = {0, 0}; }), "application/json", 400},
       {"preference override malformed", "POST", "/v1/act", body([](json& b) { b["instruction"] = "open [w=0.5]"; }), "application/json", 400},
+      {"preference override unclosed", "POST", "/v1/act", body([](json& b) { b["instruction"] = "open the drawer [w=0.2,0.8"; }), "application/json", 400},
+      {"state beyond float", "POST", "/v1/act", body([](json& b) { b["state"] = {1e308, 0, 0, 0}; }), "application/json", 400},
+      {"empty nested-list image", "POST", "/v1/act", body([](json& b) { b["images"]["front"] = json::array({json::array()}); b["resize"] = true; }), "application/json", 400},
+      {"numpy unknown key", "POST", "/v1/act", body([](json& b) { b["images"]["front"] = {{"__numpy__", "AAAA"}, {"dtype", "|u1"}, {"shape", {1, 1, 3}}, {"junk", 1}}; }), "application/json", 400},
+      {"openvla empty nested list", "POST", "/act", "{\"instruction\":\"x\",\"image\":[[]]}", "application/json", 400},
       {"seed negative", "POST", "/v1/act", body([](json& b) { b["seed"] = -5; }), "application/json", 400},
       {"seed string", "POST", "/v1/act", body([](json& b) { b["seed"] = "5"; }), "application/json", 400},
       {"deterministic int", "POST", "/v1/act", body([](json& b) { b["deterministic"] = 1; }), "application/json", 400},
@@ -445,6 +464,19 @@ TEST_F(Http, FiftyHostileRequestsGetJsonErrorsAndTheServerStaysHealthy) {
   httplib::MultipartFormDataItems bad_field = {{"instruction", "open", "", ""}, {"keep_ratio", "abc", "", ""}};
   expect_error_shape(c.Post("/v1/act", bad_field), 400, "multipart keep abc");
   expect_error_shape(c.Post("/v1/act", "--xyz\r\ngarbage", "multipart/form-data; boundary=xyz"), 400, "broken multipart");
+  // a chunked body, which httplib would read past the body limit, is refused before it is read
+  size_t sent = 0;
+  const std::string chunk(1024, 'a');
+  auto chunked = c.Post("/v1/act", [&](size_t, httplib::DataSink& sink) {
+    if (sent >= 2 * chunk.size()) {
+      sink.done();
+      return true;
+    }
+    sent += chunk.size();
+    return sink.write(chunk.data(), chunk.size());
+  }, "application/json");
+  expect_error_shape(chunked, 411, "chunked body");
+  EXPECT_EQ(c.Get("/v1/health")->status, 200);
   EXPECT_EQ(c.Get("/v1/ready")->status, 200);
 }
 
