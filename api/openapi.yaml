@@ -1221,10 +1221,14 @@ components:
           nullable: true
           type: object
         metadata:
-          description: the checkpoint manifest (JSON), or its raw text
+          description: the metadata stored in the checkpoint (JSON), or its raw text
           oneOf:
             - type: object
             - type: string
+        manifest:
+          description: the manifest beside the checkpoint (models/<name>.json; recipe, commit, seeds, evaluation), null without one
+          nullable: true
+          type: object
         forward_ms_by_k:
           type: array
           description: measured single-request forward latency per kept-token count
@@ -1352,7 +1356,7 @@ components:
             type: string
         perturbations:
           type: array
-          description: Canonical form, kinds joined by "," ("light:3,layout:1").
+          description: Canonical form, kinds joined by "+" ("light:3+layout:1"); "," is accepted on input.
           items:
             type: string
         keep_ratios:

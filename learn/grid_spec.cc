@@ -18,11 +18,7 @@ std::vector<std::string> split_list(const std::string& s, char sep) {
   return out;
 }
 
-sim::Perturbation parse_perturbation_entry(const std::string& text) {
-  std::string joined = text;
-  std::replace(joined.begin(), joined.end(), '+', ',');
-  return sim::Perturbation::parse(joined);
-}
+sim::Perturbation parse_perturbation_entry(const std::string& text) { return sim::Perturbation::parse(text); }
 
 std::vector<sim::Perturbation> parse_perturbation_list(const std::string& text) {
   std::vector<sim::Perturbation> out;

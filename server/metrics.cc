@@ -42,7 +42,11 @@ void Histogram::render(std::string& out, const std::string& name, const std::str
 }
 
 Metrics::Metrics()
-    : batch_({1, 2, 4, 8, 16, 32, 64}), kept_({1, 8, 16, 32, 48, 64, 96, 128, 256}) {}
+    : batch_({1, 2, 4, 8, 16, 32, 64}), kept_({1, 8, 16, 32, 48, 64, 96, 128, 256}) {
+  // The counters the server raises, at 0 from the start: a rate() over a counter that
+  // appears only on its first event misses that event.
+  for (const char* name : {"queue_full", "inference_errors", "auth_failures"}) events_[name] = 0;
+}
 
 void Metrics::request(const std::string& route, const std::string& method, int status,
                       double seconds) {

@@ -15,6 +15,7 @@
 #include <fstream>
 #include <functional>
 #include <nlohmann/json.hpp>
+#include <thread>
 #include <unordered_set>
 
 #include <sys/socket.h>
@@ -207,8 +208,10 @@ Server::Server(ServerOptions opt) : impl_(std::make_unique<Impl>()), opt_(std::m
       canon.push_back({{"word", w.word}, {"weights", {w.efficiency, 1 - w.efficiency}}});
     json meta = json::parse(m.metadata, nullptr, false);
     if (meta.is_discarded()) meta = m.metadata;
+    json manifest = json::parse(m.manifest, nullptr, false);  // models/<name>.json beside the checkpoint
+    if (!manifest.is_object()) manifest = nullptr;
     json eval = nullptr;
-    for (const json& src : {meta, json::parse(m.manifest, nullptr, false)})
+    for (const json& src : {meta, manifest})
       if (src.is_object())
         for (const char* k : {"evaluation", "eval", "evaluation_summary"})
           if (src.contains(k)) eval = src[k];
@@ -236,6 +239,7 @@ Server::Server(ServerOptions opt) : impl_(std::make_unique<Impl>()), opt_(std::m
         {"preference_vocabulary", words},
         {"evaluation", eval},
         {"metadata", meta},
+        {"manifest", manifest},
         {"forward_ms_by_k", timing},
         {"batching", {{"enabled", e->options().batching}, {"max_batch", e->options().max_batch},
                       {"max_wait_us", e->options().max_wait_us}, {"workers", e->options().workers},
@@ -764,7 +768,11 @@ bool Server::bind(std::string* err) {
   return true;
 }
 
-void Server::run() { impl_->srv.listen_after_bind(); }
+void Server::run() {
+  run_started_ = true;
+  if (stopping_) return;  // stopped before it began: see stop()
+  impl_->srv.listen_after_bind();
+}
 
 void Server::attach(std::shared_ptr<Engine> engine) {
   std::unordered_set<std::string> vocab;
@@ -782,6 +790,13 @@ std::shared_ptr<Engine> Server::engine() const {
 }
 
 void Server::stop() {
+  // httplib's stop() does nothing until its listen loop runs, so a stop that comes right
+  // after run() began (a model that fails to load at start-up) would leave run() serving
+  // for ever. Either run() sees stopping_ and never listens, or this sees run_started_ and
+  // waits for the loop before stopping it.
+  stopping_ = true;
+  if (impl_ && run_started_)
+    for (int i = 0; i < 500 && !impl_->srv.is_running(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(10));
   if (impl_) impl_->srv.stop();
   if (jobs_) jobs_->stop();
   if (render_) render_->stop();

@@ -83,6 +83,7 @@ class Server {
   Metrics metrics_;
   int port_ = 0;
   std::atomic<bool> draining_{false};
+  std::atomic<bool> run_started_{false}, stopping_{false};  // see stop()
   mutable std::mutex engine_mu_;
   std::shared_ptr<Engine> engine_;
   std::unique_ptr<lang::PreferenceParser> parser_;

@@ -27,7 +27,7 @@ std::string Perturbation::to_string() const {
   std::sort(s.begin(), s.end(), [](auto& a, auto& b) { return a.kind < b.kind; });
   std::string out;
   for (const auto& it : s) {
-    if (!out.empty()) out += ",";
+    if (!out.empty()) out += "+";  // the form every parser takes, `sieve eval --perturb` too
     out += std::string(perturb_kind_name(it.kind)) + ":" + std::to_string(it.severity);
   }
   return out;
@@ -41,7 +41,9 @@ Perturbation Perturbation::parse(const std::string& text) {
     for (auto& n : perturb_kind_names()) v += (v.empty() ? "" : ", ") + n;
     return v;
   };
-  std::stringstream ss(text);
+  std::string joined = text;  // kinds joined with '+' or ','
+  std::replace(joined.begin(), joined.end(), '+', ',');
+  std::stringstream ss(joined);
   std::string part;
   while (std::getline(ss, part, ',')) {
     auto colon = part.find(':');

@@ -171,6 +171,13 @@ if out="$("$sieve" plot --metric rollout_success --smooth 2 --out "$tmp/p.png" "
 else
   echo "FAIL: plot --smooth 2: $out"; fails=$((fails+1))
 fi
+# serve with a checkpoint that cannot load exits 1 at once (it used to keep listening, ignoring SIGTERM)
+for i in 1 2 3; do
+  timeout 30 "$sieve" serve --model "$tmp/missing.ckpt" --port 0 >"$tmp/serve.log" 2>&1; rc=$?
+  if [ $rc -eq 1 ] && grep -q "cannot load the model" "$tmp/serve.log"; then pass=$((pass+1))
+  else echo "FAIL: serve with a missing model: rc $rc: $(tail -2 "$tmp/serve.log")"; fails=$((fails+1)); fi
+done
+
 # a diverged run (losses at the float limit) still plots; it used to die of a floating-point exception
 mkdir -p "$tmp/diverged"
 printf '%s\n' '{"step":1,"loss":1e308}' '{"step":2,"loss":-1e308}' '{"step":3,"loss":0.5}' >"$tmp/diverged/metrics.jsonl"

@@ -48,7 +48,7 @@ TEST(JobRequest, FullGrid) {
   EXPECT_EQ(s.name, "n");
   EXPECT_EQ(s.grid.tasks, (std::vector<std::string>{"drawer-open", "hammer"}));
   ASSERT_EQ(s.grid.perturbations.size(), 3u);
-  EXPECT_EQ(s.grid.perturbations[2].to_string(), "light:3,layout:1");
+  EXPECT_EQ(s.grid.perturbations[2].to_string(), "light:3+layout:1");
   EXPECT_FLOAT_EQ(s.grid.preferences[0].w[0], 0.3f);
   EXPECT_FLOAT_EQ(s.grid.preferences[1].w[0], 0.25f);
   EXPECT_EQ(s.grid.preferences[1].label, "1,3");
@@ -87,7 +87,7 @@ TEST(JobRequest, NormalisedGridRoundTrips) {
   auto s = parse_job_request(R"({"tasks": ["hammer"], "perturbations": ["light:3+camera:2", "none"],
       "keep_ratios": [0.3, 0.7], "preferences": ["rapidly", [0.2, 0.8]], "episodes": 3, "videos": 1})");
   json j = job_spec_to_json(s);
-  EXPECT_EQ(j["perturbations"][0], "light:3,camera:2");
+  EXPECT_EQ(j["perturbations"][0], "light:3+camera:2");
   EXPECT_EQ(j["preferences"][0]["w"][0].get<double>(), 0.9);  // rounded, not 0.8999999761
   auto back = job_spec_from_json("x", j.dump());
   auto a = learn::grid_cells(s.grid), b = learn::grid_cells(back.grid);
@@ -113,8 +113,8 @@ TEST(JobResults, CsvAndJson) {
   EXPECT_EQ(csv.substr(0, csv.find('\n')),
             "task,perturbation,keep_ratio,preference,w_efficiency,w_safety,episodes,successes,success_rate,"
             "ci95_low,ci95_high,return_efficiency,return_safety,mean_length,mean_kept_tokens");
-  EXPECT_NE(csv.find("\nhammer,\"light:3,camera:2\",0.5,\"0.3,0.7\",0.3,0.7,2,1,0.5,"), std::string::npos) << csv;
-  EXPECT_NE(csv.find("\nhammer,\"light:3,camera:2\",0.5,carefully,0.3,0.7,1,1,1,"), std::string::npos) << csv;
+  EXPECT_NE(csv.find("\nhammer,light:3+camera:2,0.5,\"0.3,0.7\",0.3,0.7,2,1,0.5,"), std::string::npos) << csv;
+  EXPECT_NE(csv.find("\nhammer,light:3+camera:2,0.5,carefully,0.3,0.7,1,1,1,"), std::string::npos) << csv;
   json r = results_json(rep);
   ASSERT_EQ(r["cells"].size(), 2u);
   EXPECT_EQ(r["cells"][0]["returns"], json({-3.0, -2.0}));

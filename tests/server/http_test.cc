@@ -134,6 +134,25 @@ void expect_error_shape(const httplib::Result& r, int status, const std::string&
 // Debian's libcpp-httplib listens with a backlog of 5; `sieve serve` deepens it, so that 64
 // clients connecting at once are all taken in by the kernel. Bound but not accepting: with a
 // backlog of 5 only about 6 handshakes complete and the rest wait for a SYN retransmit (1 s).
+// Sends `request` on a fresh connection and returns everything the server writes until it
+// closes the connection (at most 5 s).
+std::string raw_exchange(int port, const std::string& request) {
+  int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_port = htons(static_cast<uint16_t>(port));
+  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  if (fd < 0 || ::connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr) != 0) return "connect failed";
+  timeval tv{5, 0};
+  ::setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+  ::send(fd, request.data(), request.size(), MSG_NOSIGNAL);
+  std::string out;
+  char buf[4096];
+  for (ssize_t n; (n = ::recv(fd, buf, sizeof buf, 0)) > 0;) out.append(buf, static_cast<size_t>(n));
+  ::close(fd);
+  return out;
+}
+
 TEST(HttpListen, ASecondServerCannotTakeTheSamePort) {
   ServerOptions o;
   o.port = 0;
@@ -464,19 +483,19 @@ TEST_F(Http, FiftyHostileRequestsGetJsonErrorsAndTheServerStaysHealthy) {
   httplib::MultipartFormDataItems bad_field = {{"instruction", "open", "", ""}, {"keep_ratio", "abc", "", ""}};
   expect_error_shape(c.Post("/v1/act", bad_field), 400, "multipart keep abc");
   expect_error_shape(c.Post("/v1/act", "--xyz\r\ngarbage", "multipart/form-data; boundary=xyz"), 400, "broken multipart");
-  // a chunked body, which httplib would read past the body limit, is refused before it is read
-  size_t sent = 0;
-  const std::string chunk(1024, 'a');
-  auto chunked = c.Post("/v1/act", [&](size_t, httplib::DataSink& sink) {
-    if (sent >= 2 * chunk.size()) {
-      sink.done();
-      return true;
-    }
-    sent += chunk.size();
-    return sink.write(chunk.data(), chunk.size());
-  }, "application/json");
-  expect_error_shape(chunked, 411, "chunked body");
-  EXPECT_EQ(c.Get("/v1/health")->status, 200);
+  // a chunked body, which httplib would read past the body limit, is refused on its headers,
+  // before any of it is read (sent by hand: the answer comes before the body)
+  {
+    std::string got = raw_exchange(srv_->port, "POST /v1/act HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+                                               "Transfer-Encoding: chunked\r\n\r\n");
+    EXPECT_EQ(got.rfind("HTTP/1.1 411", 0), 0u) << got.substr(0, 200);
+    auto body = got.find("\r\n\r\n");
+    ASSERT_NE(body, std::string::npos) << got;
+    auto j = json::parse(got.substr(body + 4), nullptr, false);
+    ASSERT_TRUE(j.is_object()) << got;
+    EXPECT_EQ(j["error"]["code"], 411);
+    EXPECT_EQ(c.Get("/v1/health")->status, 200);
+  }
   EXPECT_EQ(c.Get("/v1/ready")->status, 200);
 }
 

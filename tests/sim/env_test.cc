@@ -263,7 +263,9 @@ TEST(Perturbation, ParseAndErrors) {
   EXPECT_EQ(p.severity(PerturbKind::kLight), 3);
   EXPECT_EQ(p.severity(PerturbKind::kCamera), 2);
   EXPECT_EQ(p.severity(PerturbKind::kLayout), 0);
-  EXPECT_EQ(p.to_string(), "light:3,camera:2");
+  EXPECT_EQ(p.to_string(), "light:3+camera:2");
+  EXPECT_EQ(Perturbation::parse(p.to_string()).to_string(), p.to_string());  // round trip
+  EXPECT_EQ(Perturbation::parse("camera:2+light:3").to_string(), "light:3+camera:2");
   EXPECT_TRUE(Perturbation::parse("none").empty());
   for (const char* bad : {"fog:2", "light:0", "light:6", "light:x", "light:3,light:2", "light:33"})
     EXPECT_THROW(Perturbation::parse(bad), std::invalid_argument) << bad;
