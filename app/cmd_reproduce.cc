@@ -6,7 +6,8 @@
 // and its test evaluation; --recipe stops there. --full goes on, the most telling evidence
 // first: full-token GRPO from the same stage-I policy and both under perturbations (PARL-VLA
 // Table 1), the five preference words, full-token and mismatched-budget updates (Fig. 3),
-// fixed-budget GRPO (Table 3), expert relabelling, BC at fixed budgets 0.3 / 0.4 / 1.0,
+// fixed-budget GRPO (Table 3), expert relabelling, full-token BC and Table 1 for the stage-I
+// recipe against it, BC at fixed budgets 0.3 / 0.4,
 // multi-objective stage II (FiLM, concat, no BC, no warm-up, single-objective baselines), the
 // remaining evaluation grids and the baselines' joined front, plots. report.md holds every
 // table and each step's wall time, with the recipe's total. Each step writes a marker when it
@@ -390,11 +391,18 @@ int run_reproduce(const ReproduceArgs& a) {
                                   {"steps_per_round", q ? 30 : 2500}, {"beta", 0.3}, {"seed", 3000000}}}});
   p.step("dagger", {"train", "bc", "--config", dg, "--out", R + "/runs/dagger", "--quiet"});
   // The same two-step recipe at one fixed keep ratio: Table 3's fixed budgets, and at 1.0 the
-  // full-token-trained policy of Table 1.
-  for (std::string k : {"1.0", "0.3", "0.4"}) {  // 1.0 first: Table 1's full-token-trained policy
+  // full-token-trained policy of Table 1, whose comparison for the stage-I recipe follows at
+  // once: pruning-aware (spectrum) training at keep 0.5 against the full-token-trained policy,
+  // with every token and with evaluation-only pruning.
+  const std::string full = R + "/runs/bc_fixed_1.0_finetune/final.ckpt";
+  for (std::string k : {"1.0", "0.3", "0.4"}) {
     p.step("bc_fixed_" + k, {"train", "bc", "--config", bc, "--fixed-keep", k, "--out", R + "/runs/bc_fixed_" + k, "--quiet"});
     p.step("bc_fixed_" + k + "_finetune", {"train", "bc", "--config", ft, "--init", R + "/runs/bc_fixed_" + k + "/final.ckpt",
                                            "--fixed-keep", k, "--out", R + "/runs/bc_fixed_" + k + "_finetune", "--quiet"});
+    if (k != "1.0") continue;
+    eval("robust_full_trained", full, {"--keep", "1.0", "--perturb", perturb});
+    eval("robust_stage1", stage1, {"--keep", "0.5", "--perturb", perturb});
+    eval("robust_full_trained_fastv", full, {"--keep", "0.5", "--ranking", "fastv", "--perturb", perturb});
   }
 
   // 4. Multi-objective stage II on the stage-I backbone: FiLM, concat, no BC, no warm-up.
@@ -425,12 +433,6 @@ int run_reproduce(const ReproduceArgs& a) {
   eval("spectrum_bc_finetune", R + "/runs/bc_finetune/final.ckpt", {"--keep", "0.3,0.4,0.5"});
   eval("robust_full_tokens", grpo_final, {"--keep", "1.0", "--perturb", perturb});
   eval("robust_fastv", grpo_final, {"--keep", "0.5", "--ranking", "fastv", "--perturb", perturb});
-  // Table 1's comparison for the stage-I recipe: pruning-aware (spectrum) training at keep 0.5
-  // against the full-token-trained policy, with every token and with evaluation-only pruning.
-  const std::string full = R + "/runs/bc_fixed_1.0_finetune/final.ckpt";
-  eval("robust_stage1", stage1, {"--keep", "0.5", "--perturb", perturb});
-  eval("robust_full_trained", full, {"--keep", "1.0", "--perturb", perturb});
-  eval("robust_full_trained_fastv", full, {"--keep", "0.5", "--ranking", "fastv", "--perturb", perturb});
   for (std::string m : {"film", "concat", "film_fresh", "capql", "no_bc", "no_warmup"})
     eval("preference_" + m, R + "/runs/morl_" + m + "/final.ckpt", {"--keep", "0.5", "--preference", words});
   // the one of GRPO's policy and its start that is not shipped (the shipped one ran above)
