@@ -27,36 +27,36 @@ BcConfig BcConfig::from_json(const nlohmann::json& j) {
              "bc config");
   BcConfig c;
   try {
-    c.demos = j.value("demos", c.demos);
-    c.init = j.value("init", c.init);
+    read_key(j, "demos", c.demos);
+    read_key(j, "init", c.init);
     if (j.contains("dagger")) {
       const auto& d = j.at("dagger");
       check_keys(d, {"rounds", "episodes_per_task", "steps_per_round", "beta", "seed"}, "bc config dagger");
-      c.dagger.rounds = d.value("rounds", c.dagger.rounds);
-      c.dagger.episodes_per_task = d.value("episodes_per_task", c.dagger.episodes_per_task);
-      c.dagger.steps_per_round = d.value("steps_per_round", c.dagger.steps_per_round);
-      c.dagger.beta = d.value("beta", c.dagger.beta);
-      c.dagger.seed = d.value("seed", c.dagger.seed);
+      read_key(d, "rounds", c.dagger.rounds);
+      read_key(d, "episodes_per_task", c.dagger.episodes_per_task);
+      read_key(d, "steps_per_round", c.dagger.steps_per_round);
+      read_key(d, "beta", c.dagger.beta);
+      read_key(d, "seed", c.dagger.seed);
     }
     if (j.contains("model")) c.model = policy_config_from_json(j.at("model"));
-    c.steps = j.value("steps", c.steps);
-    c.batch = j.value("batch", c.batch);
-    c.lr = j.value("lr", c.lr);
-    c.min_lr = j.value("min_lr", c.min_lr);
-    c.warmup = j.value("warmup", c.warmup);
-    c.weight_decay = j.value("weight_decay", c.weight_decay);
-    c.grad_clip = j.value("grad_clip", c.grad_clip);
-    c.keep_lo = j.value("keep_lo", c.keep_lo);
-    c.keep_hi = j.value("keep_hi", c.keep_hi);
-    c.noise_sigma = j.value("noise_sigma", c.noise_sigma);
-    c.shift_pixels = j.value("shift_pixels", c.shift_pixels);
-    c.ema_decay = j.value("ema_decay", c.ema_decay);
-    c.log_every = j.value("log_every", c.log_every);
-    c.ckpt_every = j.value("ckpt_every", c.ckpt_every);
-    c.eval_episodes = j.value("eval_episodes", c.eval_episodes);
-    c.eval_keep = j.value("eval_keep", c.eval_keep);
-    c.workers = j.value("workers", c.workers);
-    c.seed = j.value("seed", c.seed);
+    read_key(j, "steps", c.steps);
+    read_key(j, "batch", c.batch);
+    read_key(j, "lr", c.lr);
+    read_key(j, "min_lr", c.min_lr);
+    read_key(j, "warmup", c.warmup);
+    read_key(j, "weight_decay", c.weight_decay);
+    read_key(j, "grad_clip", c.grad_clip);
+    read_key(j, "keep_lo", c.keep_lo);
+    read_key(j, "keep_hi", c.keep_hi);
+    read_key(j, "noise_sigma", c.noise_sigma);
+    read_key(j, "shift_pixels", c.shift_pixels);
+    read_key(j, "ema_decay", c.ema_decay);
+    read_key(j, "log_every", c.log_every);
+    read_key(j, "ckpt_every", c.ckpt_every);
+    read_key(j, "eval_episodes", c.eval_episodes);
+    read_key(j, "eval_keep", c.eval_keep);
+    read_key(j, "workers", c.workers);
+    read_key(j, "seed", c.seed);
   } catch (const nlohmann::json::exception& e) {
     throw std::invalid_argument(std::string("bc config: ") + e.what());
   }

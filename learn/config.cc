@@ -25,7 +25,7 @@ policy::PolicyConfig policy_config_from_json(const nlohmann::json& j) {
   check_keys(j, keys, "model config");
   policy::PolicyConfig c;
   try {
-#define X(f) c.f = j.value(#f, c.f);
+#define X(f) read_key(j, #f, c.f);
     SIEVE_POLICY_FIELDS(X)
 #undef X
     std::string head = j.value("head", std::string("film"));

@@ -180,7 +180,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
              "morl config");
   MorlConfig c;
   try {
-#define GET(k) c.k = j.value(#k, c.k)
+#define GET(k) read_key(j, #k, c.k)
     GET(init); GET(tasks); GET(variant); GET(head); GET(fresh_head); GET(weights); GET(bc_reg); GET(warmup); GET(iterations);
     GET(episodes_per_iter); GET(updates_per_iter); GET(batch); GET(gamma); GET(tau); GET(alpha);
     GET(lr_actor); GET(lr_critic); GET(warmup_updates); GET(warmup_actor_every); GET(policy_delay);

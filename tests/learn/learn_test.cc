@@ -220,9 +220,14 @@ TEST(Bc, ConfigErrorsAreCaughtBeforeTraining) {
   // each of these used to train and then divide by zero, diverge or fail at the end
   for (const char* bad : {R"({"log_every": 0})", R"({"ckpt_every": 0})", R"({"lr": -1})", R"({"lr": 0})",
                           R"({"min_lr": 1})", R"({"warmup": -5})", R"({"eval_keep": 0})", R"({"eval_keep": 1.5})",
-                          R"({"workers": 0})", R"({"eval_episodes": -1})", R"({"grad_clip": 0})"})
+                          R"({"workers": 0})", R"({"eval_episodes": -1})", R"({"grad_clip": 0})",
+                          // integers that a plain conversion would wrap or truncate
+                          R"({"steps": 1e20})", R"({"steps": 2.5})", R"({"seed": -1})", R"({"batch": 3000000000})",
+                          R"({"lr": "fast"})", R"({"model": {"d_model": 1.5}})"})
     EXPECT_THROW(BcConfig::from_json(nlohmann::json::parse(bad)), std::invalid_argument) << bad;
   EXPECT_NO_THROW(BcConfig::from_json(nlohmann::json::parse(R"({"lr": 1e-3, "min_lr": 1e-3, "warmup": 0})")));
+  EXPECT_EQ(BcConfig::from_json(nlohmann::json::parse(R"({"seed": 18446744073709551615})")).seed, UINT64_MAX);
+  EXPECT_EQ(BcConfig::from_json(nlohmann::json::parse(R"({"lr": 1})")).lr, 1.0);  // an integer is a fine real
 }
 
 TEST(Eval, GridCellsAndAggregation) {
