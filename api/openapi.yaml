@@ -1283,7 +1283,7 @@ components:
           enum: [mw8, goal, all]
         perturbations:
           type: array
-          description: '"none", "kind:severity" (kinds light, background, layout, camera; severity 1-5), or kinds joined with "+" into one combined perturbation. Default ["none"].'
+          description: '"none", "kind:severity" (kinds light, background, layout, camera, distractor; severity 1-5), or kinds joined with "+" into one combined perturbation. Default ["none"].'
           items:
             type: string
           minItems: 1

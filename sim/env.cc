@@ -107,10 +107,13 @@ const Observation& Env::reset(uint64_t seed, int instruction) {
   const int layout_sev = cfg_.perturb.severity(PerturbKind::kLayout);
   task_->reset(m, d, layout, 0.012 * layout_sev);
 
-  // Distractors: parked below the floor unless a layout perturbation places them.
-  if (layout_sev > 0) {
+  // Distractors: parked below the floor unless a layout or distractor perturbation places
+  // them. Alone, the distractor kind places layout's objects at the same spots but without
+  // collisions, so that it changes pixels and never physics.
+  const int distractor_sev = cfg_.perturb.severity(PerturbKind::kDistractor);
+  if (int s = std::max(layout_sev, distractor_sev)) {
     Rng dr = stream(seed, scene, "distractors");
-    const int n = std::min(4, (layout_sev * 4 + 4) / 5);
+    const int n = std::min(4, (s * 4 + 4) / 5);
     const double half_h[4] = {0.03, 0.04, 0.03, 0.02};
     for (int i = 0; i < n; ++i) {
       int b = require_id(m, mjOBJ_BODY, "distractor" + std::to_string(i));
@@ -118,6 +121,9 @@ const Observation& Env::reset(uint64_t seed, int instruction) {
       m->body_pos[3 * b + 0] = side * uniform(dr, 0.27, 0.42);
       m->body_pos[3 * b + 1] = uniform(dr, 0.40, 0.92);
       m->body_pos[3 * b + 2] = half_h[i];
+      if (layout_sev == 0)
+        for (int g = m->body_geomadr[b]; g < m->body_geomadr[b] + m->body_geomnum[b]; ++g)
+          m->geom_contype[g] = m->geom_conaffinity[g] = 0;
     }
   }
 

@@ -7,7 +7,7 @@
 namespace sieve::sim {
 
 const std::vector<std::string>& perturb_kind_names() {
-  static const std::vector<std::string> names = {"light", "background", "layout", "camera"};
+  static const std::vector<std::string> names = {"light", "background", "layout", "camera", "distractor"};
   return names;
 }
 

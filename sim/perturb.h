@@ -3,6 +3,8 @@
 //   background table, floor and wall textures and colours (evaluation-only set)
 //   layout     object positions outside the training range, static distractor objects
 //   camera     front camera pose (yaw, pitch about the table centre, distance)
+//   distractor layout's distractor objects alone, objects where training put them, and
+//              without collisions: a change of pixels only (LIBERO-Plus's `_add_N` layouts)
 // Training randomisation (EnvConfig::train_randomize) draws from a separate, milder set:
 // the training materials, small light and camera jitter, in-range positions only.
 #pragma once
@@ -11,11 +13,11 @@
 
 namespace sieve::sim {
 
-enum class PerturbKind { kLight = 0, kBackground, kLayout, kCamera };
-constexpr int kNumPerturbKinds = 4;
+enum class PerturbKind { kLight = 0, kBackground, kLayout, kCamera, kDistractor };
+constexpr int kNumPerturbKinds = 5;
 
 const char* perturb_kind_name(PerturbKind k);
-// "light", "background", "layout", "camera".
+// "light", "background", "layout", "camera", "distractor".
 const std::vector<std::string>& perturb_kind_names();
 
 struct PerturbItem {

@@ -168,7 +168,7 @@ TEST(Env, ActionMovesAtMostOneCentimetre) {
 TEST(Env, VisualPerturbationsChangePixelsNotPhysics) {
   Env base("door-open", cfg());
   auto r0 = rollout(base, 11, 40);
-  for (const char* p : {"light:4", "background:3", "camera:5", "light:2,background:5,camera:1"}) {
+  for (const char* p : {"light:4", "background:3", "camera:5", "distractor:5", "light:2,background:5,camera:1,distractor:3"}) {
     Env pert("door-open", cfg(true, p));
     auto r1 = rollout(pert, 11, 40);
     EXPECT_EQ(r0.first, r1.first) << p;
@@ -192,6 +192,34 @@ TEST(Env, LayoutPerturbationMovesObjectsAndAddsDistractors) {
   Env again("faucet-open", cfg(false));
   again.reset(5);
   EXPECT_EQ(again.model()->body_pos[3 * faucet], x0);
+}
+
+// The distractor kind is layout's distractors alone: the same spots, the task's objects left
+// where training puts them, and no collisions, so the arm can pass through them.
+TEST(Env, DistractorPerturbationPlacesLayoutsObjectsWithoutMovingTheTask) {
+  Env base("faucet-open", cfg(false)), layout("faucet-open", cfg(false, "layout:5")),
+      dis("faucet-open", cfg(false, "distractor:5"));
+  for (Env* e : {&base, &layout, &dis}) e->reset(5);
+  const mjModel* m = dis.model();
+  int faucet = mj_name2id(m, mjOBJ_BODY, "faucet");
+  for (int c = 0; c < 3; ++c) EXPECT_EQ(m->body_pos[3 * faucet + c], base.model()->body_pos[3 * faucet + c]);
+  for (int i = 0; i < 4; ++i) {
+    int b = mj_name2id(m, mjOBJ_BODY, ("distractor" + std::to_string(i)).c_str());
+    ASSERT_GE(b, 0);
+    for (int c = 0; c < 3; ++c) EXPECT_EQ(m->body_pos[3 * b + c], layout.model()->body_pos[3 * b + c]) << i;
+    EXPECT_GT(m->body_pos[3 * b + 2], 0.0) << i;
+    int g = m->body_geomadr[b];
+    EXPECT_EQ(m->geom_contype[g], 0) << i;
+    EXPECT_EQ(m->geom_conaffinity[g], 0) << i;
+    EXPECT_NE(layout.model()->geom_contype[g], 0) << i;  // layout's distractors still collide
+  }
+  // fewer objects at lower severity: ceil(4 s / 5)
+  Env one("faucet-open", cfg(false, "distractor:1"));
+  one.reset(5);
+  int d1 = mj_name2id(one.model(), mjOBJ_BODY, "distractor1");
+  EXPECT_LT(one.model()->body_pos[3 * d1 + 2], -1.0);
+  int d0 = mj_name2id(base.model(), mjOBJ_BODY, "distractor0");
+  EXPECT_LT(base.model()->body_pos[3 * d0 + 2], -1.0);
 }
 
 TEST(Env, GoalSuiteScenesIdenticalAcrossInstructions) {
@@ -266,6 +294,8 @@ TEST(Perturbation, ParseAndErrors) {
   EXPECT_EQ(p.to_string(), "light:3+camera:2");
   EXPECT_EQ(Perturbation::parse(p.to_string()).to_string(), p.to_string());  // round trip
   EXPECT_EQ(Perturbation::parse("camera:2+light:3").to_string(), "light:3+camera:2");
+  EXPECT_EQ(Perturbation::parse("distractor:4+light:1").to_string(), "light:1+distractor:4");
+  EXPECT_EQ(Perturbation::parse("distractor:4").severity(PerturbKind::kDistractor), 4);
   EXPECT_TRUE(Perturbation::parse("none").empty());
   for (const char* bad : {"fog:2", "light:0", "light:6", "light:x", "light:3,light:2", "light:33"})
     EXPECT_THROW(Perturbation::parse(bad), std::invalid_argument) << bad;
