@@ -585,7 +585,7 @@ components:
           schema:
             $ref: "#/components/schemas/Error"
     LengthRequired:
-      description: A chunked body (Transfer-Encoding chunked) is refused before it is read; send a Content-Length.
+      description: A chunked body (Transfer-Encoding chunked) is refused before it is read, and a request with no body at all is told so; send a Content-Length.
       content:
         application/json:
           schema:
@@ -677,6 +677,7 @@ components:
                 - unsupported_media_type_error
                 - unprocessable_input_error
                 - queue_full_error
+                - not_implemented_error
                 - unavailable_error
                 - timeout_error
                 - server_error

@@ -8,7 +8,10 @@ measures per perturbation:
 - change_kept / change_dropped: mean absolute pixel change (0-255) against the clean frame
   inside the kept patches and inside the dropped ones;
 - unchanged_kept: the fraction of kept patches whose mean change is under 1 grey level;
-- front_kept: how many of the kept tokens come from the front camera.
+- front_kept: how many of the kept tokens come from the front camera;
+- touched: patches per frame whose mean change is at least 4 grey levels (what the
+  perturbation visibly reaches), and touched_kept: the share of those the policy keeps,
+  pooled over frames (at keep ratio r, a scorer blind to the perturbation keeps about r).
 
 Pruning can only shield a policy from a perturbation that falls on the tokens it drops.
 
@@ -79,6 +82,9 @@ def patch_change(clean, other, patch):
     return out
 
 
+TOUCHED = 4.0  # grey levels: a patch the perturbation visibly reaches
+
+
 def mean(v):
     return sum(v) / len(v) if v else 0.0
 
@@ -93,7 +99,8 @@ def analyse(client, tasks, seeds, first_seed, perturbations, keep_ratio):
         out = client.act(frame["instruction"], images, state=frame["state"], keep_ratio=keep_ratio)
         return set(out["pruning"]["kept_indices"])
 
-    stats = {p: {k: [] for k in ("jaccard", "change_kept", "change_dropped", "unchanged_kept", "front_kept")}
+    stats = {p: {k: [] for k in ("jaccard", "change_kept", "change_dropped", "unchanged_kept", "front_kept",
+                                      "touched", "kept_touched")}
              for p in perturbations}
     for task in tasks:
         for seed in range(first_seed, first_seed + seeds):
@@ -114,7 +121,16 @@ def analyse(client, tasks, seeds, first_seed, perturbations, keep_ratio):
                 s["change_dropped"].append(mean(dc))
                 s["unchanged_kept"].append(sum(1 for v in kc if v < 1.0) / len(kc))
                 s["front_kept"].append(sum(1 for i in k1 if i < per_cam))
-    return {p: {k: round(mean(v), 3) for k, v in s.items()} for p, s in stats.items()}
+                touched = [i for i, v in enumerate(change) if v >= TOUCHED]
+                s["touched"].append(len(touched))
+                s["kept_touched"].append(sum(1 for i in touched if i in k1))
+    out = {}
+    for p, s in stats.items():
+        touched, kept_touched = s.pop("touched"), s.pop("kept_touched")
+        out[p] = {k: round(mean(v), 3) for k, v in s.items()}
+        out[p]["touched"] = round(mean(touched), 3)
+        out[p]["touched_kept"] = round(sum(kept_touched) / sum(touched), 3) if sum(touched) else None
+    return out
 
 
 def main():

@@ -150,6 +150,10 @@ class ClientTest(unittest.TestCase):
         self.assertEqual(res["none"]["unchanged_kept"], 1.0)
         self.assertGreater(res["background:3"]["change_kept"] + res["background:3"]["change_dropped"], 1.0)
         self.assertLess(res["background:3"]["unchanged_kept"], 1.0)
+        self.assertEqual(res["none"]["touched"], 0.0)
+        self.assertIsNone(res["none"]["touched_kept"])
+        self.assertGreater(res["background:3"]["touched"], 0.0)
+        self.assertTrue(0.0 <= res["background:3"]["touched_kept"] <= 1.0)
         with self.assertRaises(SieveError) as e:
             self.client.render("no-such-task")
         self.assertEqual(e.exception.status, 422)

@@ -28,6 +28,7 @@ inline const char* error_type_for(int status) {
     case 415: return "unsupported_media_type_error";
     case 422: return "unprocessable_input_error";
     case 429: return "queue_full_error";
+    case 501: return "not_implemented_error";
     case 503: return "unavailable_error";
     case 504: return "timeout_error";
     default: return status >= 500 ? "server_error" : "invalid_request_error";

@@ -15,6 +15,7 @@
 #include <fstream>
 #include <functional>
 #include <nlohmann/json.hpp>
+#include <set>
 #include <thread>
 #include <unordered_set>
 
@@ -707,9 +708,19 @@ Server::Server(ServerOptions opt) : impl_(std::make_unique<Impl>()), opt_(std::m
 
   // cpp-httplib 0.11 applies the body limit to bodies with a Content-Length, but reads a
   // chunked body whole: such requests are refused before their body is read.
+  // A body-carrying method without either header (`curl -X POST URL` with no -d) is told what
+  // is missing rather than httplib's bare 400.
   srv.set_pre_routing_handler([this](const httplib::Request& req, httplib::Response& res) {
     auto te = req.get_header_value("Transfer-Encoding");
     std::transform(te.begin(), te.end(), te.begin(), [](unsigned char c) { return std::tolower(c); });
+    const bool with_body = req.method == "POST" || req.method == "PUT" || req.method == "PATCH";
+    if (with_body && te.empty() && !req.has_header("Content-Length")) {
+      send_error(res, 411, "invalid_request_error",
+                 req.method + " " + req.path.substr(0, 200) +
+                     " has no body: send one with a Content-Length header (curl -d or --data-binary)");
+      metrics_.request("unmatched", req.method, 411, 0);
+      return httplib::Server::HandlerResponse::Handled;
+    }
     if (te.find("chunked") == std::string::npos) return httplib::Server::HandlerResponse::Unhandled;
     send_error(res, 411, "invalid_request_error",
                "chunked request bodies are not accepted: send the body with a Content-Length (at most " +
@@ -724,6 +735,18 @@ Server::Server(ServerOptions opt) : impl_(std::make_unique<Impl>()), opt_(std::m
   srv.set_error_handler(httplib::Server::HandlerWithResponse(
       [this](const httplib::Request& req, httplib::Response& res) {
     if (!res.body.empty()) return httplib::Server::HandlerResponse::Unhandled;
+    // httplib answers a method it has no handler for (TRACE, CONNECT, an unknown word) with
+    // 400; the request was readable, the method is what this server does not implement.
+    static const std::set<std::string> implemented = {"GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS"};
+    if (res.status == 400 && !req.method.empty() && !implemented.count(req.method)) {
+      std::string m = req.method.substr(0, 32);
+      for (char& c : m)
+        if (c < 0x21 || c > 0x7e) c = '?';
+      send_error(res, 501, "not_implemented_error",
+                 "method " + m + " is not implemented; this server answers GET, HEAD, POST, DELETE and OPTIONS");
+      metrics_.request("unmatched", "OTHER", 501, 0);
+      return httplib::Server::HandlerResponse::Handled;
+    }
     std::string msg = res.status == 413 ? "the request body is larger than the limit of " +
                                               std::to_string(opt_.max_body_bytes) + " bytes"
                       : res.status == 404 ? "no route " + req.path.substr(0, 200)

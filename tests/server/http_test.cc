@@ -496,6 +496,23 @@ TEST_F(Http, FiftyHostileRequestsGetJsonErrorsAndTheServerStaysHealthy) {
     EXPECT_EQ(j["error"]["code"], 411);
     EXPECT_EQ(c.Get("/v1/health")->status, 200);
   }
+  // a POST with no body at all (curl -X POST without -d) is told what is missing, and a
+  // method the server does not implement is 501, not httplib's bare 400
+  for (auto [request, status, says] : std::vector<std::tuple<std::string, int, std::string>>{
+           {"POST /v1/act HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n\r\n", 411, "Content-Length"},
+           {"TRACE /v1/act HTTP/1.1\r\nHost: x\r\n\r\n", 501, "TRACE"},
+           {"CONNECT /v1/act HTTP/1.1\r\nHost: x\r\n\r\n", 501, "CONNECT"}}) {
+    std::string got = raw_exchange(srv_->port, request);
+    SCOPED_TRACE(request.substr(0, 12));
+    EXPECT_EQ(got.rfind("HTTP/1.1 " + std::to_string(status), 0), 0u) << got.substr(0, 200);
+    auto body = got.find("\r\n\r\n");
+    ASSERT_NE(body, std::string::npos) << got;
+    auto j = json::parse(got.substr(body + 4), nullptr, false);
+    ASSERT_TRUE(j.is_object()) << got;
+    EXPECT_EQ(j["error"]["code"], status);
+    EXPECT_NE(j["error"]["message"].get<std::string>().find(says), std::string::npos) << j.dump();
+  }
+  EXPECT_EQ(c.Get("/v1/health")->status, 200);
   EXPECT_EQ(c.Get("/v1/ready")->status, 200);
 }
 
