@@ -390,16 +390,19 @@ int run_reproduce(const ReproduceArgs& a) {
                       {"dagger", {{"rounds", q ? 1 : 4}, {"episodes_per_task", q ? 1 : 12},
                                   {"steps_per_round", q ? 30 : 2500}, {"beta", 0.3}, {"seed", 3000000}}}});
   p.step("dagger", {"train", "bc", "--config", dg, "--out", R + "/runs/dagger", "--quiet"});
-  // The same two-step recipe at one fixed keep ratio: Table 3's fixed budgets, and at 1.0 the
+  // The same two-step recipe at one fixed keep ratio: Table 3's fixed budgets (against the
+  // spectrum's same two steps), and at 1.0, polished on stage I's data like stage I, the
   // full-token-trained policy of Table 1, whose comparison for the stage-I recipe follows at
   // once: pruning-aware (spectrum) training at keep 0.5 against the full-token-trained policy,
   // with every token and with evaluation-only pruning.
-  const std::string full = R + "/runs/bc_fixed_1.0_finetune/final.ckpt";
+  const std::string full = R + "/runs/bc_fixed_1.0_polish/final.ckpt";
   for (std::string k : {"1.0", "0.3", "0.4"}) {
     p.step("bc_fixed_" + k, {"train", "bc", "--config", bc, "--fixed-keep", k, "--out", R + "/runs/bc_fixed_" + k, "--quiet"});
     p.step("bc_fixed_" + k + "_finetune", {"train", "bc", "--config", ft, "--init", R + "/runs/bc_fixed_" + k + "/final.ckpt",
                                            "--fixed-keep", k, "--out", R + "/runs/bc_fixed_" + k + "_finetune", "--quiet"});
     if (k != "1.0") continue;
+    p.step("bc_fixed_1.0_polish", {"train", "bc", "--config", po, "--init", R + "/runs/bc_fixed_1.0_finetune/final.ckpt",
+                                   "--fixed-keep", "1.0", "--out", R + "/runs/bc_fixed_1.0_polish", "--quiet"});
     eval("robust_full_trained", full, {"--keep", "1.0", "--perturb", perturb});
     eval("robust_stage1", stage1, {"--keep", "0.5", "--perturb", perturb});
     eval("robust_full_trained_fastv", full, {"--keep", "0.5", "--ranking", "fastv", "--perturb", perturb});

@@ -157,7 +157,7 @@ std::string robustness_table(const std::string& dir) {
                             {"robust_rl_full_tokens", "full-token GRPO (fixed ρ = 1.0)"},
                             {"robust_rl_full_tokens_fastv", "full-token GRPO, evaluation-only pruning (FastV-style)"},
                             {"robust_stage1", "pruning-aware BC (stage I)"},
-                            {"robust_full_trained", "full-token BC (fixed ρ = 1.0)"},
+                            {"robust_full_trained", "full-token BC (fixed ρ = 1.0, polished like stage I)"},
                             {"robust_full_trained_fastv", "full-token BC, evaluation-only pruning (FastV-style)"}});
   if (rows.size() < 2) return "";
   auto kind = [](const json& c) { return c.value("perturbation", "none"); };

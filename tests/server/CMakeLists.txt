@@ -8,12 +8,13 @@ sieve_add_test(server_jobs_test job_store_test.cc eval_jobs_test.cc LIBS sieve_s
 
 # Contract: OpenAPI lint + every response validated against api/openapi.yaml (node + ajv).
 # Skips (77) when node or tests/server/contract/node_modules is missing: `npm ci` there.
+# (29 s on an idle machine; it timed out at 120 s once while a training job shared the cores.)
 find_program(NODE_EXECUTABLE node)
 if(NODE_EXECUTABLE)
   add_test(NAME server_contract
            COMMAND ${NODE_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/contract/contract_test.mjs
                    $<TARGET_FILE:sieve> ${SIEVE_SOURCE_DIR}/api/openapi.yaml)
-  set_tests_properties(server_contract PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 120
+  set_tests_properties(server_contract PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300
                        ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}")
 endif()
 # The curl examples of clients/ and the Python client against the built binary.
