@@ -8,7 +8,7 @@ sieve_add_test(server_jobs_test job_store_test.cc eval_jobs_test.cc LIBS sieve_s
 
 # Contract: OpenAPI lint + every response validated against api/openapi.yaml (node + ajv).
 # Skips (77) when node or tests/server/contract/node_modules is missing: `npm ci` there.
-# (29 s on an idle machine; it timed out at 120 s once while a training job shared the cores.)
+# (29 s on an idle machine; it timed out at 120 s once while other jobs shared the cores.)
 find_program(NODE_EXECUTABLE node)
 if(NODE_EXECUTABLE)
   add_test(NAME server_contract
