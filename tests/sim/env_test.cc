@@ -87,7 +87,7 @@ TEST(Env, LazyFramesAreTheEagerOnes) {
 }
 
 TEST(Env, WorkerProcessRendersTheSamePixels) {
-  for (const char* p : {"none", "light:3", "background:3", "layout:3", "camera:3"}) {
+  for (const char* p : {"none", "light:3", "background:3", "layout:3", "camera:3", "distractor:5"}) {
     SCOPED_TRACE(p);
     Env local("goal-red-to-plate", cfg(true, p));
     std::unique_ptr<Env> remote;
