@@ -99,9 +99,9 @@ def analyse(client, tasks, seeds, first_seed, perturbations, keep_ratio):
         out = client.act(frame["instruction"], images, state=frame["state"], keep_ratio=keep_ratio)
         return set(out["pruning"]["kept_indices"])
 
-    stats = {p: {k: [] for k in ("jaccard", "change_kept", "change_dropped", "unchanged_kept", "front_kept",
-                                      "touched", "kept_touched")}
+    stats = {p: {k: [] for k in ("jaccard", "change_kept", "change_dropped", "unchanged_kept", "front_kept")}
              for p in perturbations}
+    touched = {p: [0, 0] for p in perturbations}  # touched patches, and how many of them were kept
     for task in tasks:
         for seed in range(first_seed, first_seed + seeds):
             clean = client.render(task, seed, "none")
@@ -121,15 +121,14 @@ def analyse(client, tasks, seeds, first_seed, perturbations, keep_ratio):
                 s["change_dropped"].append(mean(dc))
                 s["unchanged_kept"].append(sum(1 for v in kc if v < 1.0) / len(kc))
                 s["front_kept"].append(sum(1 for i in k1 if i < per_cam))
-                touched = [i for i, v in enumerate(change) if v >= TOUCHED]
-                s["touched"].append(len(touched))
-                s["kept_touched"].append(sum(1 for i in touched if i in k1))
-    out = {}
-    for p, s in stats.items():
-        touched, kept_touched = s.pop("touched"), s.pop("kept_touched")
-        out[p] = {k: round(mean(v), 3) for k, v in s.items()}
-        out[p]["touched"] = round(mean(touched), 3)
-        out[p]["touched_kept"] = round(sum(kept_touched) / sum(touched), 3) if sum(touched) else None
+                hit = [i for i, v in enumerate(change) if v >= TOUCHED]
+                touched[p][0] += len(hit)
+                touched[p][1] += sum(1 for i in hit if i in k1)
+    frames = len(tasks) * seeds
+    out = {p: {k: round(mean(v), 3) for k, v in s.items()} for p, s in stats.items()}
+    for p, (n, kept_n) in touched.items():
+        out[p]["touched"] = round(n / frames, 3)
+        out[p]["touched_kept"] = round(kept_n / n, 3) if n else None
     return out
 
 

@@ -706,26 +706,23 @@ Server::Server(ServerOptions opt) : impl_(std::make_unique<Impl>()), opt_(std::m
   srv.Delete(".*", dispatch);
   srv.Options(".*", dispatch);
 
-  // cpp-httplib 0.11 applies the body limit to bodies with a Content-Length, but reads a
-  // chunked body whole: such requests are refused before their body is read.
-  // A body-carrying method without either header (`curl -X POST URL` with no -d) is told what
-  // is missing rather than httplib's bare 400.
+  // 411 before any body is read, for the two requests whose length httplib cannot bound or
+  // would answer with a bare 400: a chunked body (0.11 applies the body limit only to bodies
+  // with a Content-Length and reads a chunked one whole), and a body-carrying method with
+  // neither header (`curl -X POST URL` without -d).
   srv.set_pre_routing_handler([this](const httplib::Request& req, httplib::Response& res) {
     auto te = req.get_header_value("Transfer-Encoding");
     std::transform(te.begin(), te.end(), te.begin(), [](unsigned char c) { return std::tolower(c); });
+    const bool chunked = te.find("chunked") != std::string::npos;
     const bool with_body = req.method == "POST" || req.method == "PUT" || req.method == "PATCH";
-    if (with_body && te.empty() && !req.has_header("Content-Length")) {
-      send_error(res, 411, "invalid_request_error",
-                 req.method + " " + req.path.substr(0, 200) +
-                     " has no body: send one with a Content-Length header (curl -d or --data-binary)");
-      metrics_.request("unmatched", req.method, 411, 0);
-      return httplib::Server::HandlerResponse::Handled;
-    }
-    if (te.find("chunked") == std::string::npos) return httplib::Server::HandlerResponse::Unhandled;
+    if (!chunked && !(with_body && te.empty() && !req.has_header("Content-Length")))
+      return httplib::Server::HandlerResponse::Unhandled;
     send_error(res, 411, "invalid_request_error",
-               "chunked request bodies are not accepted: send the body with a Content-Length (at most " +
-                   std::to_string(opt_.max_body_bytes) + " bytes)");
-    res.set_header("Connection", "close");
+               chunked ? "chunked request bodies are not accepted: send the body with a Content-Length (at most " +
+                             std::to_string(opt_.max_body_bytes) + " bytes)"
+                       : req.method + " " + req.path.substr(0, 200) +
+                             " has no body: send one with a Content-Length header (curl -d or --data-binary)");
+    if (chunked) res.set_header("Connection", "close");  // the unread body must not be parsed as a request
     metrics_.request("unmatched", req.method, 411, 0);
     return httplib::Server::HandlerResponse::Handled;
   });
@@ -735,10 +732,10 @@ Server::Server(ServerOptions opt) : impl_(std::make_unique<Impl>()), opt_(std::m
   srv.set_error_handler(httplib::Server::HandlerWithResponse(
       [this](const httplib::Request& req, httplib::Response& res) {
     if (!res.body.empty()) return httplib::Server::HandlerResponse::Unhandled;
-    // httplib answers a method it has no handler for (TRACE, CONNECT, an unknown word) with
-    // 400; the request was readable, the method is what this server does not implement.
-    static const std::set<std::string> implemented = {"GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS"};
-    if (res.status == 400 && !req.method.empty() && !implemented.count(req.method)) {
+    // httplib answers a method none of the handlers above is registered for (TRACE, CONNECT,
+    // an unknown word) with 400; the request was readable, its method is not implemented.
+    static const std::set<std::string> dispatched = {"GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS"};
+    if (res.status == 400 && !req.method.empty() && !dispatched.count(req.method)) {
       std::string m = req.method.substr(0, 32);
       for (char& c : m)
         if (c < 0x21 || c > 0x7e) c = '?';
