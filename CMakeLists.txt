@@ -14,6 +14,7 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 
 option(SIEVE_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(SIEVE_BUILD_TESTS "Build the test suite" ON)
+option(SIEVE_FUZZ "Build the libFuzzer target over request parsing, tests/server (needs clang)" OFF)
 option(SIEVE_NATIVE "Optimise for the build machine's CPU (-march=native)" ON)
 
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
@@ -39,15 +40,15 @@ find_package(ZLIB REQUIRED)
 # Where the CLI finds scenes and assets when run from a build tree; SIEVE_HOME overrides it.
 set(SIEVE_SOURCE_DIR "${CMAKE_CURRENT_SOURCE_DIR}")
 
+# Layers in dependency order: common <- image, sim, lang, policy <- eval <- learn, server <- app.
 add_subdirectory(common)
+add_subdirectory(image)
 add_subdirectory(sim)
-# Later layers are added once their folder exists; SIEVE_SKIP lists folders to leave out.
-set(SIEVE_SKIP "" CACHE STRING "Folders to leave out of the build (e.g. policy;server)")
-foreach(dir lang policy learn server)
-  if(EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt" AND NOT dir IN_LIST SIEVE_SKIP)
-    add_subdirectory(${dir})
-  endif()
-endforeach()
+add_subdirectory(lang)
+add_subdirectory(policy)
+add_subdirectory(eval)
+add_subdirectory(learn)
+add_subdirectory(server)
 add_subdirectory(app)
 
 if(SIEVE_BUILD_TESTS)

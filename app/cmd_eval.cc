@@ -13,8 +13,8 @@
 #include "common/files.h"
 #include "common/numbers.h"
 #include "common/progress.h"
-#include "learn/eval.h"
-#include "learn/grid_spec.h"
+#include "eval/eval.h"
+#include "eval/grid_spec.h"
 #include "learn/plot.h"
 #include "policy/checkpoint.h"
 
@@ -29,12 +29,12 @@ struct EvalArgs {
 };
 
 int run_eval(const EvalArgs& a) {
-  learn::EvalGrid g;
+  eval::EvalGrid g;
   try {
     g.tasks = sim::resolve_tasks(a.suite);
-    g.perturbations = learn::parse_perturbation_list(a.perturb);
+    g.perturbations = eval::parse_perturbation_list(a.perturb);
     g.keep_ratios.clear();
-    for (const auto& k : learn::split_list(a.keep, ',')) {
+    for (const auto& k : eval::split_list(a.keep, ',')) {
       auto v = parse_finite(k);
       if (!v) throw std::invalid_argument("--keep: '" + k + "' is not a number (write keep ratios like 0.3,0.5)");
       g.keep_ratios.push_back(*v);
@@ -43,7 +43,7 @@ int run_eval(const EvalArgs& a) {
     throw UsageError(e.what());
   }
   try {
-    g.preferences = learn::parse_preference_list(a.preference);
+    g.preferences = eval::parse_preference_list(a.preference);
   } catch (const std::invalid_argument& e) {
     throw UsageError(a.preference.empty() ? "--preference is empty" : e.what());
   }
@@ -64,7 +64,7 @@ int run_eval(const EvalArgs& a) {
     throw UsageError("--exec must be 1.." + std::to_string(pol.config().chunk) + " (the policy's action chunk)");
   Progress bar("eval", static_cast<long>(g.total_episodes()));
   long ok = 0;
-  auto rep = learn::evaluate(pol, ck.tokenizer, g, {}, [&](const learn::EvalEpisode& e) {
+  auto rep = eval::evaluate(pol, ck.tokenizer, g, {}, [&](const eval::EvalEpisode& e) {
     ok += e.success;
     bar.tick(1, std::to_string(ok) + " ok");
   });

@@ -9,7 +9,7 @@
 
 #include "app/cli.h"
 #include "common/files.h"
-#include "learn/eval.h"
+#include "eval/eval.h"
 
 namespace sieve::app {
 namespace {
@@ -30,9 +30,9 @@ std::string report_name(const std::string& path) {
 int run_front(const FrontArgs& a) {
   std::vector<std::pair<std::string, nlohmann::json>> reports;
   for (const auto& path : a.reports) reports.emplace_back(report_name(path), load_json_file(path, "evaluation report"));
-  learn::EvalReport joined;
+  eval::EvalReport joined;
   try {
-    joined.fronts = learn::join_fronts(reports);
+    joined.fronts = eval::join_fronts(reports);
   } catch (const std::invalid_argument& e) {
     throw UsageError(e.what());
   }
@@ -51,7 +51,7 @@ int run_front(const FrontArgs& a) {
   std::snprintf(buf, sizeof buf,
                 "| **mean** | | | | **%.1f** | **%.3f** |\n\nreference point (%.0f, %.0f); expected utility over 50 "
                 "equally spaced weights\n",
-                hv, eu, learn::kHvReference[0], learn::kHvReference[1]);
+                hv, eu, eval::kHvReference[0], eval::kHvReference[1]);
   md += buf;
   std::fputs(md.c_str(), stdout);
   if (!a.md_out.empty()) {

@@ -27,7 +27,7 @@
 #include "common/binio.h"
 #include "common/files.h"
 #include "common/paths.h"
-#include "learn/eval.h"
+#include "eval/eval.h"
 #include "learn/report.h"
 
 namespace sieve::app {
@@ -328,8 +328,8 @@ int run_reproduce(const ReproduceArgs& a) {
   const std::string rl_json = validate("grpo_replay", grpo_final), bc_json = validate("bc_polish", stage1);
   // A dry walk before the gate has run names the steps as if GRPO were shipped.
   const bool gated = std::filesystem::exists(rl_json) && std::filesystem::exists(bc_json);
-  const long rl = gated || !p.dry() ? learn::report_successes(rl_json) : 0;
-  const long bc_only = gated || !p.dry() ? learn::report_successes(bc_json) : 0;
+  const long rl = gated || !p.dry() ? eval::report_successes(rl_json) : 0;
+  const long bc_only = gated || !p.dry() ? eval::report_successes(bc_json) : 0;
   const std::string shipped = rl >= bc_only ? grpo_final : stage1;
   if (!p.dry())
     write_file_atomic(R + "/tables/shipped_choice.md",

@@ -1,7 +1,6 @@
 // `sieve demos` records expert demonstrations; `sieve render` writes camera views and
 // contact sheets of the benchmark.
 #include <nlohmann/json.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include <cstdio>
@@ -11,6 +10,7 @@
 #include "common/files.h"
 #include "common/numbers.h"
 #include "common/progress.h"
+#include "image/png.h"
 #include "sim/runner.h"
 
 namespace sieve::app {
@@ -199,11 +199,7 @@ cv::Mat views(sim::Env& env, int size) {
   return out;
 }
 
-void write_png(const std::string& path, const cv::Mat& img) {
-  std::vector<uchar> buf;
-  if (!cv::imencode(".png", img, buf)) throw std::runtime_error("PNG encoding failed");
-  write_file_atomic(path, std::string(buf.begin(), buf.end()));
-}
+void write_png(const std::string& path, const cv::Mat& bgr) { image::write_png(path, bgr, image::PixelOrder::kBgr); }
 
 int run_render(const RenderArgs& a) {
   if (a.size < 8 || a.size > 512) throw UsageError("--size must be 8..512");

@@ -13,14 +13,12 @@
 
 #include "app/cli.h"
 #include "common/files.h"
-#include "learn/controller.h"
-#include "learn/grid_spec.h"
+#include "eval/controller.h"
+#include "eval/grid_spec.h"
+#include "image/overlay.h"
+#include "image/png.h"
 #include "policy/checkpoint.h"
 #include "sim/env.h"
-#ifdef HAVE_SIEVE_SERVER
-#include "server/image_codec.h"
-#include "server/overlay.h"
-#endif
 
 namespace sieve::app {
 namespace {
@@ -40,28 +38,15 @@ struct TraceArgs {
   int frame_every = 5, frame_scale = 4;
 };
 
-#ifdef HAVE_SIEVE_SERVER
 // Both views as the policy sees them (rendered at its image size), enlarged `scale` times
 // without smoothing, with the kept patches outlined and the dropped ones dimmed, side by
 // side with a 4-pixel gap; written as DIR/step_NNNN.png.
 void write_frame(sim::Env& env, const policy::PolicyConfig& pc, const std::vector<int>& kept, int scale,
                  const std::string& path) {
-  const int S = pc.image_size, side = pc.patches_per_side(), P = pc.patches_per_view(), big = S * scale, gap = 4;
-  std::vector<char> flags(static_cast<size_t>(pc.num_visual()), 0);
-  for (int i : kept)
-    if (i >= 0 && i < pc.num_visual()) flags[static_cast<size_t>(i)] = 1;
-  cv::Mat canvas(big, 2 * big + gap, CV_8UC3, cv::Scalar(255, 255, 255));
-  const char* cams[2] = {"front", "wrist"};
-  for (int v = 0; v < 2; ++v) {
-    auto rgb = env.render_camera(cams[v], S);
-    cv::Mat view(S, S, CV_8UC3, rgb.data()), up;
-    cv::resize(view, up, cv::Size(big, big), 0, 0, cv::INTER_NEAREST);
-    server::draw_kept_patches(up, flags.data() + static_cast<size_t>(v) * P, side);
-    up.copyTo(canvas(cv::Rect(v * (big + gap), 0, big, big)));
-  }
-  write_file_atomic(path, server::encode_png(canvas));
+  const int S = pc.image_size;
+  auto front = env.render_camera("front", S), wrist = env.render_camera("wrist", S);
+  image::write_png(path, image::kept_patch_canvas({front.data(), wrist.data()}, S, scale, pc.patches_per_side(), &kept));
 }
-#endif
 
 void print_contacts(const sim::Env& env) {
   const mjModel* m = env.model();
@@ -77,11 +62,11 @@ void print_contacts(const sim::Env& env) {
 int run_trace(const TraceArgs& a) {
   sim::EnvConfig cfg;
   cfg.render = false;
-  learn::PolicyRunConfig rc;
+  eval::PolicyRunConfig rc;
   try {
     cfg.perturb = sim::Perturbation::parse(a.perturb);
     sim::resolve_tasks(a.task);
-    rc.preference = learn::parse_preference_item(a.preference).w;
+    rc.preference = eval::parse_preference_item(a.preference).w;
   } catch (const std::invalid_argument& e) {
     throw UsageError(e.what());
   }
@@ -89,16 +74,13 @@ int run_trace(const TraceArgs& a) {
   if (a.speed && !(*a.speed > 0 && *a.speed <= 1)) throw UsageError("--speed must lie in (0, 1]");
   if (a.smoothness && !(*a.smoothness >= 0 && *a.smoothness < 0.95)) throw UsageError("--smoothness must lie in [0, 0.95)");
   if (!a.frames.empty() && a.model.empty()) throw UsageError("--frames needs --model (the frames show what the policy kept)");
-#ifndef HAVE_SIEVE_SERVER
-  if (!a.frames.empty()) throw UsageError("--frames needs a build with the server library (its overlay and PNG codec)");
-#endif
   if (a.frame_every < 1) throw UsageError("--frame-every must be >= 1");
   if (a.frame_scale < 1 || a.frame_scale > 16) throw UsageError("--frame-scale must be 1..16");
   rc.keep_ratio = a.keep;
   rc.exec_steps = a.exec;
   std::optional<policy::Checkpoint> ck;
   std::optional<policy::Policy> pol;
-  std::optional<learn::PolicyController> ctl;
+  std::optional<eval::PolicyController> ctl;
   if (!a.model.empty()) {
     ck.emplace(policy::load_checkpoint(a.model));
     pol.emplace(ck->make_policy());
@@ -140,9 +122,7 @@ int run_trace(const TraceArgs& a) {
     if (!a.frames.empty() && env.steps() % a.frame_every == 0) {
       char name[32];  // named as the CSV row that shows this state
       std::snprintf(name, sizeof name, "/step_%04d.png", env.steps() + 1);
-#ifdef HAVE_SIEVE_SERVER
       write_frame(env, pol->config(), ctl->last_kept(), a.frame_scale, a.frames + name);
-#endif
       ++frames_written;
     }
     auto r = env.step(act);

@@ -1,3 +1,4 @@
+// Checksummed, versioned binary containers: CRC-32, the writer and the reader. See binio.h.
 #include "common/binio.h"
 
 #include <zlib.h>

@@ -1,3 +1,4 @@
+// Whole-file reads and atomic (write, fsync, rename) writes. See files.h.
 #include "common/files.h"
 
 #include <fcntl.h>

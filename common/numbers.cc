@@ -1,3 +1,4 @@
+// Strict parsing of numbers a user typed: the whole text one finite number. See numbers.h.
 #include "common/numbers.h"
 
 #include <cctype>

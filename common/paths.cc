@@ -1,3 +1,4 @@
+// Finding Sieve's data (scenes, dashboard, models) from SIEVE_HOME or the build tree. See paths.h.
 #include "common/paths.h"
 
 #include <cstdlib>

@@ -1,3 +1,4 @@
+// Progress reporting: a redrawn bar on a terminal, periodic log lines otherwise. See progress.h.
 #include "common/progress.h"
 
 #include <unistd.h>

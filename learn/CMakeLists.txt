@@ -1,10 +1,18 @@
-# sieve_learn: the learners (BC, pruning-aware GRPO, multi-objective stage II) and the
-# evaluation grid with the papers' metrics. Joins sim and policy; neither knows the other.
-file(GLOB SIEVE_LEARN_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
-add_library(sieve_learn ${SIEVE_LEARN_SOURCES})
+# sieve_learn: the learners — behaviour cloning (with DAgger rounds), pruning-aware GRPO,
+# multi-objective stage II — their datasets, configs and run folders, and the report and
+# plots of the reproduction pipeline. Runs its policies through sieve_eval.
+add_library(sieve_learn
+  config.cc
+  dataset.cc
+  run_state.cc
+  bc.cc
+  dagger.cc
+  grpo.cc
+  linear_support.cc
+  morl.cc
+  plot.cc
+  report.cc)
 target_include_directories(sieve_learn PUBLIC ${CMAKE_SOURCE_DIR})
-target_link_libraries(sieve_learn PUBLIC sieve_common sieve_sim sieve_lang nlohmann_json::nlohmann_json
+target_link_libraries(sieve_learn PUBLIC sieve_eval sieve_image sieve_policy sieve_sim sieve_lang sieve_common
+                                         nlohmann_json::nlohmann_json
                       PRIVATE ${OpenCV_LIBS} spdlog::spdlog)
-if(TARGET sieve_policy)
-  target_link_libraries(sieve_learn PUBLIC sieve_policy)
-endif()

@@ -1,3 +1,4 @@
+// Stage I: behaviour cloning across keep ratios, with resume, averaging and validation. See bc.h.
 #include "learn/bc.h"
 
 #include <spdlog/spdlog.h>
@@ -10,10 +11,10 @@
 
 #include "common/files.h"
 #include "common/progress.h"
+#include "eval/eval.h"
 #include "learn/config.h"
 #include "learn/dagger.h"
 #include "learn/dataset.h"
-#include "learn/eval.h"
 #include "learn/run_state.h"
 #include "policy/checkpoint.h"
 #include "policy/optim.h"
@@ -262,12 +263,12 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
   // From here on the policy is the one final.ckpt holds.
   const policy::Policy& out_pol = ema ? *ema : pol;
   if (cfg.eval_episodes > 0) {
-    EvalGrid g;
+    eval::EvalGrid g;
     g.tasks = demo_tasks(data);
     g.keep_ratios = {cfg.eval_keep};
     g.episodes = cfg.eval_episodes;
     g.workers = cfg.workers;
-    auto rep = evaluate_to_json(out_pol, tok, g, run_dir + "/eval.json", quiet);
+    auto rep = eval::evaluate_to_json(out_pol, tok, g, run_dir + "/eval.json", quiet);
     auto j = rep.to_json();
     int ok = 0, n = 0;
     for (auto& c : rep.cells) {

@@ -1,3 +1,4 @@
+// The model and training configurations to and from JSON, with strict key checks. See config.h.
 #include "learn/config.h"
 
 #include <algorithm>

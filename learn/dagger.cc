@@ -1,3 +1,4 @@
+// DAgger rounds for stage I: the policy's own rollouts, relabelled by the expert. See dagger.h.
 #include "learn/dagger.h"
 
 #include <algorithm>
@@ -6,8 +7,8 @@
 #include <mutex>
 #include <stdexcept>
 
-#include "learn/controller.h"
-#include "learn/threads.h"
+#include "eval/controller.h"
+#include "eval/threads.h"
 #include "sim/runner.h"
 #include "sim/task.h"
 
@@ -24,12 +25,12 @@ struct LabelBook {
 class DaggerController : public sim::Controller {
  public:
   DaggerController(const policy::Policy& p, const policy::Tokenizer& tok, const DaggerRound& r, LabelBook& book)
-      : inner_(p, tok, PolicyRunConfig{}), round_(r), book_(book) {}
+      : inner_(p, tok, eval::PolicyRunConfig{}), round_(r), book_(book) {}
 
   void begin(sim::Env& env, const sim::EpisodeSpec& spec) override {
     style_ = spec.expert;
     sim::Rng rng(spec.seed * 2654435761ull + 11);
-    PolicyRunConfig rc;
+    eval::PolicyRunConfig rc;
     float w = static_cast<float>(sim::style_preference(spec.expert));
     rc.preference = {w, 1.0f - w};
     rc.keep_ratio = sim::uniform(rng, round_.keep_lo, round_.keep_hi + 1e-12);
@@ -50,8 +51,8 @@ class DaggerController : public sim::Controller {
   }
 
  private:
-  SingleThreadOmp one_thread_;  // made on the worker thread by the runner's factory
-  PolicyController inner_;
+  eval::SingleThreadOmp one_thread_;  // made on the worker thread by the runner's factory
+  eval::PolicyController inner_;
   const DaggerRound& round_;
   LabelBook& book_;
   sim::ExpertParams style_;

@@ -1,5 +1,6 @@
+// Demonstration folders as training data: loading, the vocabulary, BC batches. See dataset.h.
 #include "learn/dataset.h"
-#include "learn/grid_spec.h"
+#include "eval/grid_spec.h"
 
 #include <algorithm>
 #include <filesystem>
@@ -19,7 +20,7 @@ policy::Tokenizer task_tokenizer() {
 
 DemoSet DemoSet::load_dir(const std::string& dirs, bool only_success) {
   std::vector<std::string> files;
-  for (const auto& dir : split_list(dirs, ',')) {
+  for (const auto& dir : eval::split_list(dirs, ',')) {
     std::vector<std::string> here;
     std::error_code ec;
     for (const auto& e : std::filesystem::directory_iterator(dir, ec))

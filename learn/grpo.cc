@@ -14,17 +14,22 @@
 
 #include "common/files.h"
 #include "common/progress.h"
+#include "eval/controller.h"
+#include "eval/threads.h"
 #include "learn/bc.h"
 #include "learn/config.h"
-#include "learn/controller.h"
 #include "learn/run_state.h"
-#include "learn/threads.h"
 #include "policy/checkpoint.h"
 #include "policy/distribution.h"
 #include "policy/optim.h"
 #include "sim/runner.h"
 
 namespace sieve::learn {
+
+using eval::mix_seed;
+using eval::observation_to_batch;
+using eval::run_workers;
+using eval::SingleThreadOmp;
 
 namespace {
 

@@ -1,3 +1,4 @@
+// Optimistic linear support over two objectives (GPI-LS's preferences). See linear_support.h.
 #include "learn/linear_support.h"
 
 #include <algorithm>

@@ -13,14 +13,14 @@
 
 #include "common/files.h"
 #include "common/progress.h"
+#include "eval/controller.h"
+#include "eval/eval.h"
+#include "eval/grid_spec.h"
+#include "eval/threads.h"
 #include "learn/bc.h"
 #include "learn/config.h"
-#include "learn/controller.h"
-#include "learn/eval.h"
-#include "learn/grid_spec.h"
 #include "learn/linear_support.h"
 #include "learn/run_state.h"
-#include "learn/threads.h"
 #include "policy/checkpoint.h"
 #include "policy/critic.h"
 #include "policy/distribution.h"
@@ -31,6 +31,11 @@
 namespace sieve::learn {
 namespace {
 
+using eval::mix_seed;
+using eval::observation_to_batch;
+using eval::parse_preference_item;
+using eval::run_workers;
+using eval::SingleThreadOmp;
 using policy::Policy;
 using policy::VectorCritic;
 
@@ -562,7 +567,7 @@ std::string train_morl(const MorlConfig& cfg_in, const std::string& run_dir, boo
 
   nlohmann::json manifest = {{"name", "sieve-policy"}, {"stage", "morl"}, {"init", cfg.init}, {"config", cfg.to_json()}};
   if (cfg.eval_episodes > 0) {
-    EvalGrid g;
+    eval::EvalGrid g;
     g.tasks = tasks;
     g.keep_ratios = {cfg.keep_ratio};
     g.preferences.clear();
@@ -574,7 +579,7 @@ std::string train_morl(const MorlConfig& cfg_in, const std::string& run_dir, boo
     g.episodes = cfg.eval_episodes;
     g.workers = cfg.workers;
     g.exec_steps = cfg.exec_steps;
-    auto rep = evaluate_to_json(pol, tok, g, run_dir + "/eval.json", quiet);
+    auto rep = eval::evaluate_to_json(pol, tok, g, run_dir + "/eval.json", quiet);
     auto j = rep.to_json();
     write_file_atomic(run_dir + "/eval.md", rep.markdown());
     manifest["evaluation"] = {{"protocol", std::string(single_w >= 0 ? "eval_episodes per task at the trained weight"

@@ -1,12 +1,12 @@
+// PNG plots of Pareto fronts and training curves, drawn with OpenCV. See plot.h.
 #include "learn/plot.h"
 
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
 #include <cmath>
 
-#include "common/files.h"
+#include "image/png.h"
 
 namespace sieve::learn {
 
@@ -14,11 +14,7 @@ namespace {
 
 const cv::Scalar kColours[] = {{200, 80, 30}, {40, 140, 40}, {30, 30, 200}, {160, 40, 160}, {20, 150, 200}, {90, 90, 90}};
 
-void save(const cv::Mat& img, const std::string& path) {
-  std::vector<uchar> buf;
-  if (!cv::imencode(".png", img, buf)) throw std::runtime_error("PNG encoding failed");
-  write_file_atomic(path, std::string(buf.begin(), buf.end()));
-}
+void save(const cv::Mat& bgr, const std::string& path) { image::write_png(path, bgr, image::PixelOrder::kBgr); }
 
 struct Axes {
   cv::Rect r;
@@ -52,7 +48,7 @@ void draw_axes(cv::Mat& img, const Axes& a, const std::string& xl, const std::st
 
 }  // namespace
 
-void write_fronts_png(const EvalReport& r, const std::string& path) {
+void write_fronts_png(const eval::EvalReport& r, const std::string& path) {
   const int pw = 320, ph = 260, cols = 4;
   int n = static_cast<int>(r.fronts.size());
   int rows = std::max(1, (n + cols - 1) / cols);

@@ -3,13 +3,13 @@
 #include <string>
 #include <vector>
 
-#include "learn/eval.h"
+#include "eval/eval.h"
 
 namespace sieve::learn {
 
 // One panel per front (task, perturbation, keep): efficiency vs safety, a point per
 // preference, labelled, with the front's hypervolume and expected utility.
-void write_fronts_png(const EvalReport& r, const std::string& path);
+void write_fronts_png(const eval::EvalReport& r, const std::string& path);
 
 // Line plot of named series over x (e.g. approximate KL per iteration of several runs).
 struct Series {

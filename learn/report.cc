@@ -1,3 +1,4 @@
+// The report of a `sieve reproduce` folder: the papers' comparisons from its tables. See report.h.
 #include "learn/report.h"
 
 #include <algorithm>

@@ -1,3 +1,4 @@
+// `sieve bench model`: forward and update timings over keep ratios, GEMM rates. See bench.h.
 #include "policy/bench.h"
 
 #include <omp.h>

@@ -1,3 +1,4 @@
+// Policy checkpoints: writing and reading the versioned, checksummed file. See checkpoint.h.
 #include "policy/checkpoint.h"
 
 #include <stdexcept>

@@ -1,3 +1,4 @@
+// The twin vector-valued critics of stage II: forward, backward, Polyak targets. See critic.h.
 #include "policy/critic.h"
 
 #include <cstring>

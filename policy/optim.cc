@@ -1,3 +1,4 @@
+// AdamW, global-norm gradient clipping and learning-rate schedules. See optim.h.
 #include "policy/optim.h"
 
 #include <cmath>

@@ -1,3 +1,4 @@
+// The word-level instruction tokenizer and its vocabulary. See tokenizer.h.
 #include "policy/tokenizer.h"
 
 #include <algorithm>

@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Writes a shipped policy's manifest (models/NAME.json) from its run folder and an
-evaluation, and prints the README's table for it.
+evaluation, and prints the results table for it (docs/results.md).
 
   python3 scripts/model_card.py --run runs/bc --eval runs/bc/eval50.json \
       --made-by "sieve demos ..." --made-by "sieve train bc ..." --out models/default.json

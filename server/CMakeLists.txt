@@ -1,9 +1,9 @@
 # sieve_server: the REST policy server — route table over cpp-httplib, request parsing and
 # validation, image codecs, the batching inference engine, Prometheus metrics, and the
 # evaluation jobs (runner, SQLite job store, WebM episode videos). Links the policy (model),
-# lang (preference parser), learn (the evaluation grid, run in sim) and OpenCV (image codecs,
-# VideoWriter); cpp-httplib is Debian's compiled library found through pkg-config, OpenSSL
-# only for SHA-256 of checkpoints, SQLite for the job store.
+# lang (preference parser), eval (the evaluation grid, run in sim), image (PNG, the kept-patch
+# overlay) and OpenCV (image decoding, VideoWriter); cpp-httplib is Debian's compiled library
+# found through pkg-config, OpenSSL only for SHA-256 of checkpoints, SQLite for the job store.
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 find_package(OpenSSL REQUIRED COMPONENTS Crypto)
 find_package(SQLite3 REQUIRED)
@@ -12,24 +12,15 @@ add_library(sieve_server
   metrics.cc
   engine.cc
   act.cc
-  overlay.cc
   job_store.cc
   video.cc
   eval_jobs.cc
   render_service.cc
+  http.cc
+  routes.cc
   server.cc)
 target_include_directories(sieve_server PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(sieve_server
-  PUBLIC sieve_lang sieve_policy sieve_learn sieve_sim sieve_common nlohmann_json::nlohmann_json ${OpenCV_LIBS}
+  PUBLIC sieve_eval sieve_image sieve_lang sieve_policy sieve_sim sieve_common nlohmann_json::nlohmann_json ${OpenCV_LIBS}
          PkgConfig::HTTPLIB
   PRIVATE OpenSSL::Crypto SQLite::SQLite3 Threads::Threads)
-
-# libFuzzer target over request parsing and image decoding (clang only):
-#   CC=clang CXX=clang++ cmake -DSIEVE_FUZZ=ON ...; build sieve_fuzz_request
-option(SIEVE_FUZZ "Build the libFuzzer target over request parsing (needs clang)" OFF)
-if(SIEVE_FUZZ)
-  add_executable(sieve_fuzz_request fuzz_request.cc)
-  target_link_libraries(sieve_fuzz_request PRIVATE sieve_server)
-  target_compile_options(sieve_fuzz_request PRIVATE -fsanitize=fuzzer,address,undefined)
-  target_link_options(sieve_fuzz_request PRIVATE -fsanitize=fuzzer,address,undefined)
-endif()

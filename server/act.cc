@@ -9,9 +9,10 @@
 #include <opencv2/imgproc.hpp>
 #include <random>
 
+#include "image/overlay.h"
+#include "image/png.h"
 #include "server/api_error.h"
 #include "server/image_codec.h"
-#include "server/overlay.h"
 
 namespace sieve::server {
 namespace {
@@ -658,20 +659,10 @@ std::string act_response(const ActRequest& r, const Resolved& res, const InferOu
 
 std::string overlay_png(const InferInput& in, const InferOutput& out, const policy::PolicyConfig& cfg,
                         int scale) {
-  const int S = cfg.image_size, V = cfg.num_views, side = cfg.patches_per_side();
-  const int P = cfg.patches_per_view();
-  const int gap = 4;
-  cv::Mat canvas(S * scale, V * S * scale + (V - 1) * gap, CV_8UC3, cv::Scalar(255, 255, 255));
-  std::vector<char> kept(static_cast<size_t>(V) * P, 0);
-  for (int i : out.kept) kept[i] = 1;
-  for (int v = 0; v < V; ++v) {
-    cv::Mat view(S, S, CV_8UC3, const_cast<uint8_t*>(in.images.data() + static_cast<size_t>(v) * S * S * 3));
-    cv::Mat big;
-    cv::resize(view, big, cv::Size(S * scale, S * scale), 0, 0, cv::INTER_NEAREST);
-    draw_kept_patches(big, kept.data() + static_cast<size_t>(v) * P, side);
-    big.copyTo(canvas(cv::Rect(v * (S * scale + gap), 0, S * scale, S * scale)));
-  }
-  return encode_png(canvas);
+  const int S = cfg.image_size;
+  std::vector<const uint8_t*> views;
+  for (int v = 0; v < cfg.num_views; ++v) views.push_back(in.images.data() + static_cast<size_t>(v) * S * S * 3);
+  return image::encode_png(image::kept_patch_canvas(views, S, scale, cfg.patches_per_side(), &out.kept));
 }
 
 }  // namespace sieve::server

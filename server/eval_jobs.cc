@@ -14,7 +14,7 @@
 #include <sstream>
 
 #include "common/files.h"
-#include "learn/grid_spec.h"
+#include "eval/grid_spec.h"
 #include "server/api_error.h"
 #include "server/video.h"
 #include "sim/env.h"
@@ -77,7 +77,7 @@ bool is_final(const std::string& status) {
 
 // Records the first `videos` episodes of each cell as WebM; a failure to encode costs the
 // video, never the episode.
-class VideoRecorder : public learn::EpisodeRecorder {
+class VideoRecorder : public eval::EpisodeRecorder {
  public:
   VideoRecorder(const std::string& path, VideoOptions opt, std::function<void()> on_written)
       : video_(path, opt), size_(opt.size), path_(path), on_written_(std::move(on_written)) {}
@@ -91,7 +91,7 @@ class VideoRecorder : public learn::EpisodeRecorder {
       fail(e.what());
     }
   }
-  void finish(const learn::EvalEpisode&) override {
+  void finish(const eval::EvalEpisode&) override {
     if (failed_) return;
     try {
       video_.finish();
@@ -167,7 +167,7 @@ JobSpec parse_job_request(const std::string& body) {
       g.perturbations.clear();
       for (const auto& p : need_array(j["perturbations"], "perturbations")) {
         if (!p.is_string()) bad("'perturbations' must hold strings such as \"none\", \"light:3\", \"light:3+layout:1\"");
-        g.perturbations.push_back(learn::parse_perturbation_entry(p.get<std::string>()));
+        g.perturbations.push_back(eval::parse_perturbation_entry(p.get<std::string>()));
       }
     } else {
       g.perturbations = {sim::Perturbation{}};
@@ -185,11 +185,11 @@ JobSpec parse_job_request(const std::string& body) {
       g.preferences.clear();
       for (const auto& p : need_array(j["preferences"], "preferences")) {
         if (p.is_string()) {
-          g.preferences.push_back(learn::parse_preference_item(p.get<std::string>()));
+          g.preferences.push_back(eval::parse_preference_item(p.get<std::string>()));
         } else if (p.is_array()) {
           if (p.size() != 2) invalid("a preference given as weights must be [efficiency, safety]");
           g.preferences.push_back(
-              learn::preference_from_weights(need_number(p[0], "preferences[][0]"), need_number(p[1], "preferences[][1]")));
+              eval::preference_from_weights(need_number(p[0], "preferences[][0]"), need_number(p[1], "preferences[][1]")));
         } else {
           bad("'preferences' must hold words (\"carefully\") or weight pairs ([0.3, 0.7])");
         }
@@ -251,7 +251,7 @@ JobSpec job_spec_from_json(const std::string& name, const std::string& grid_json
   g.keep_ratios = j.at("keep_ratios").get<std::vector<double>>();
   g.preferences.clear();
   for (const auto& p : j.at("preferences")) {
-    learn::PreferenceSpec ps;
+    eval::PreferenceSpec ps;
     ps.label = p.at("label").get<std::string>();
     ps.w = {p.at("w").at(0).get<float>(), p.at("w").at(1).get<float>()};
     g.preferences.push_back(ps);
@@ -264,7 +264,7 @@ JobSpec job_spec_from_json(const std::string& name, const std::string& grid_json
   return s;
 }
 
-json results_json(const learn::EvalReport& r) {
+json results_json(const eval::EvalReport& r) {
   json cells = json::array(), fronts = json::array();
   for (const auto& c : r.cells)
     cells.push_back({{"task", c.task},
@@ -289,16 +289,16 @@ json results_json(const learn::EvalReport& r) {
                       {"labels", f.labels},
                       {"hypervolume", f.hypervolume},
                       {"expected_utility", f.expected_utility},
-                      {"reference", learn::kHvReference}});
+                      {"reference", eval::kHvReference}});
   }
   return {{"cells", cells},
           {"fronts", fronts},
           {"objectives", {"efficiency", "safety"}},
-          {"hypervolume_reference", learn::kHvReference},
+          {"hypervolume_reference", eval::kHvReference},
           {"expected_utility_weights", "50 equally spaced weights (1,0) .. (0,1)"}};
 }
 
-std::string results_csv(const learn::EvalReport& r) {
+std::string results_csv(const eval::EvalReport& r) {
   std::ostringstream o;
   o << "task,perturbation,keep_ratio,preference,w_efficiency,w_safety,episodes,successes,success_rate,"
        "ci95_low,ci95_high,return_efficiency,return_safety,mean_length,mean_kept_tokens\n";
@@ -431,7 +431,7 @@ void JobRunner::run_job(const JobRecord& job) {
   try {
     JobSpec spec = job_spec_from_json(job.name, job.grid_json);
     spec.grid.workers = opt_.workers;
-    std::vector<learn::EvalEpisode> done;
+    std::vector<eval::EvalEpisode> done;
     for (auto& r : store_->episodes(id)) done.push_back(r.episode);
     run->done_before = static_cast<int64_t>(done.size());
     run->start = std::chrono::steady_clock::now();
@@ -445,7 +445,7 @@ void JobRunner::run_job(const JobRecord& job) {
     std::set<int64_t> videos;  // episodes whose video is written
     const int per_cell = spec.grid.episodes;
     const std::string dir = opt_.video_dir + "/" + id;
-    learn::RecorderFactory record;
+    eval::RecorderFactory record;
     if (spec.videos > 0 && !opt_.video_dir.empty()) {
       make_dirs(dir);
       // A process killed while encoding leaves its temporary file; the episode runs again.
@@ -457,7 +457,7 @@ void JobRunner::run_job(const JobRecord& job) {
       vo.size = opt_.video_size - opt_.video_size % cfg.patches_per_side();
       vo.overlay = spec.overlay;
       vo.patch_side = cfg.patches_per_side();
-      record = [&, vo](size_t cell, int episode) -> std::unique_ptr<learn::EpisodeRecorder> {
+      record = [&, vo](size_t cell, int episode) -> std::unique_ptr<eval::EpisodeRecorder> {
         if (episode >= spec.videos) return nullptr;
         int64_t n = static_cast<int64_t>(cell) * per_cell + episode;
         return std::make_unique<VideoRecorder>(dir + "/" + std::to_string(n) + ".webm", vo, [&, n] {
@@ -467,7 +467,7 @@ void JobRunner::run_job(const JobRecord& job) {
       };
     }
     auto last = std::chrono::steady_clock::now();
-    auto on_episode = [&](const learn::EvalEpisode& e) {
+    auto on_episode = [&](const eval::EvalEpisode& e) {
       auto now = std::chrono::steady_clock::now();
       EpisodeRecord r;
       r.n = static_cast<int64_t>(e.cell) * per_cell + e.episode;
@@ -482,7 +482,7 @@ void JobRunner::run_job(const JobRecord& job) {
       if (store_->append_episode(id, r)) ++run->done_now;
     };
     auto should_stop = [&] { return run->cancel.load() || stopping_.load(); };
-    learn::evaluate(engine->model().policy, engine->model().tokenizer, spec.grid, done, on_episode, should_stop,
+    eval::evaluate(engine->model().policy, engine->model().tokenizer, spec.grid, done, on_episode, should_stop,
                     record);
     finish("done", "");
   } catch (const std::exception& e) {
@@ -515,9 +515,9 @@ json JobRunner::to_json(const JobRecord& j, bool with_results) {
               {"error", opt_str(j.error)}};
   if (with_results) {
     JobSpec spec = job_spec_from_json(j.name, j.grid_json);
-    std::vector<learn::EvalEpisode> eps;
+    std::vector<eval::EvalEpisode> eps;
     for (auto& r : store_->episodes(j.id)) eps.push_back(r.episode);
-    out["results"] = results_json(learn::summarize(spec.grid, eps));
+    out["results"] = results_json(eval::summarize(spec.grid, eps));
   }
   return out;
 }
@@ -538,7 +538,7 @@ std::optional<json> JobRunner::episodes_json(const std::string& id) {
   auto j = store_->get(id);
   if (!j) return std::nullopt;
   JobSpec spec = job_spec_from_json(j->name, j->grid_json);
-  auto cells = learn::grid_cells(spec.grid);
+  auto cells = eval::grid_cells(spec.grid);
   json list = json::array();
   for (const auto& r : store_->episodes(id)) {
     const auto& e = r.episode;
@@ -566,9 +566,9 @@ std::optional<std::string> JobRunner::results_csv(const std::string& id) {
   auto j = store_->get(id);
   if (!j) return std::nullopt;
   JobSpec spec = job_spec_from_json(j->name, j->grid_json);
-  std::vector<learn::EvalEpisode> eps;
+  std::vector<eval::EvalEpisode> eps;
   for (auto& r : store_->episodes(id)) eps.push_back(r.episode);
-  return server::results_csv(learn::summarize(spec.grid, eps));
+  return server::results_csv(eval::summarize(spec.grid, eps));
 }
 
 std::string JobRunner::video_path(const std::string& id, int64_t n) {

@@ -1,5 +1,5 @@
 // Evaluation jobs over HTTP: the request's grid (parsed and normalised), the job runner that
-// runs grids with learn::evaluate (the implementation `sieve eval` uses) on low-priority
+// runs grids with eval::evaluate (the implementation `sieve eval` uses) on low-priority
 // worker threads, persistence of every finished episode through a JobStore, resume after a
 // restart, cancellation, progress with an ETA, episode videos, and the JSON and CSV answers.
 //
@@ -15,7 +15,7 @@
 #include <string>
 #include <thread>
 
-#include "learn/eval.h"
+#include "eval/eval.h"
 #include "server/engine.h"
 #include "server/job_store.h"
 
@@ -24,7 +24,7 @@ namespace sieve::server {
 // A job's grid as submitted: the evaluation grid plus the video settings.
 struct JobSpec {
   std::string name;
-  learn::EvalGrid grid;
+  eval::EvalGrid grid;
   int videos = 0;        // episodes per cell to record (the first ones)
   bool overlay = false;  // kept-token overlay on the videos
 };
@@ -44,9 +44,9 @@ nlohmann::json job_spec_to_json(const JobSpec& s);
 JobSpec job_spec_from_json(const std::string& name, const std::string& grid_json);
 
 // Results in the shape of the API (cells and fronts; see api/openapi.yaml).
-nlohmann::json results_json(const learn::EvalReport& r);
+nlohmann::json results_json(const eval::EvalReport& r);
 // One CSV row per cell, with a header.
-std::string results_csv(const learn::EvalReport& r);
+std::string results_csv(const eval::EvalReport& r);
 
 struct RunnerOptions {
   int workers = 1;          // threads running the current job's episodes

@@ -169,12 +169,4 @@ cv::Mat raw_image(std::string_view bytes, int h, int w, int c, int max_side,
   return m;
 }
 
-std::string encode_png(const cv::Mat& rgb) {
-  cv::Mat bgr;
-  cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
-  std::vector<uchar> out;
-  cv::imencode(".png", bgr, out);
-  return std::string(out.begin(), out.end());
-}
-
 }  // namespace sieve::server

@@ -35,7 +35,4 @@ cv::Mat decode_image(std::string_view bytes, int max_side, const std::string& wh
 // (400 shape, 422 size) if bytes.size() != h*w*3 or a side exceeds max_side.
 cv::Mat raw_image(std::string_view bytes, int h, int w, int c, int max_side, const std::string& what);
 
-// PNG bytes of an RGB 8-bit image.
-std::string encode_png(const cv::Mat& rgb);
-
 }  // namespace sieve::server

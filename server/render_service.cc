@@ -1,9 +1,11 @@
+// POST /v1/render's renderer: first frames on one thread owning the GL state. See render_service.h.
 #include "server/render_service.h"
 
 #include <map>
 #include <memory>
 #include <opencv2/core.hpp>
 
+#include "image/png.h"
 #include "server/api_error.h"
 #include "server/image_codec.h"
 #include "sim/env.h"
@@ -21,7 +23,7 @@ std::map<std::string, std::unique_ptr<sim::Env>>& scene_cache() {
 
 std::string png_of(const std::vector<uint8_t>& rgb, int size) {
   cv::Mat m(size, size, CV_8UC3, const_cast<uint8_t*>(rgb.data()));
-  return encode_png(m);
+  return image::encode_png(m);
 }
 
 RenderResult render_now(const std::string& task, uint64_t seed, const std::string& perturbation, int size) {

@@ -1,3 +1,4 @@
+// Episode videos: the views side by side as WebM (VP8), written atomically. See video.h.
 #include "server/video.h"
 
 #include <fcntl.h>
@@ -10,12 +11,11 @@
 #include <stdexcept>
 
 #include "common/files.h"
-#include "server/overlay.h"
+#include "image/overlay.h"
 
 namespace sieve::server {
 namespace {
 
-constexpr int kGap = 4;  // white pixels between the views
 
 void fsync_path(const std::string& path) {
   int fd = ::open(path.c_str(), O_RDONLY);
@@ -41,21 +41,7 @@ EpisodeVideo::~EpisodeVideo() {
 }
 
 void EpisodeVideo::add_frame(const uint8_t* front, const uint8_t* wrist, const std::vector<int>& kept) {
-  const int S = opt_.size, side = opt_.patch_side, P = side * side;
-  cv::Mat canvas(S, 2 * S + kGap, CV_8UC3, cv::Scalar(255, 255, 255));
-  std::vector<char> flags;
-  if (opt_.overlay) {
-    flags.assign(2 * static_cast<size_t>(P), 0);
-    for (int i : kept)
-      if (i >= 0 && i < 2 * P) flags[static_cast<size_t>(i)] = 1;
-  }
-  const uint8_t* views[2] = {front, wrist};
-  for (int v = 0; v < 2; ++v) {
-    cv::Mat view(S, S, CV_8UC3, const_cast<uint8_t*>(views[v]));
-    cv::Mat roi = canvas(cv::Rect(v * (S + kGap), 0, S, S));
-    view.copyTo(roi);
-    if (opt_.overlay) draw_kept_patches(roi, flags.data() + static_cast<size_t>(v) * P, side);
-  }
+  cv::Mat canvas = image::kept_patch_canvas({front, wrist}, opt_.size, 1, opt_.patch_side, opt_.overlay ? &kept : nullptr);
   cv::Mat bgr;
   cv::cvtColor(canvas, bgr, cv::COLOR_RGB2BGR);
   if (!writer_) {

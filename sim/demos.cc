@@ -1,3 +1,4 @@
+// Recorded episodes and their demonstration file format: writing and reading. See demos.h.
 #include "sim/demos.h"
 
 #include <stdexcept>

@@ -1,3 +1,4 @@
+// One task's episode: reset, step, observe, score, perturb. See env.h.
 #include "sim/env.h"
 
 #include <algorithm>

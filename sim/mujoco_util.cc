@@ -1,3 +1,4 @@
+// RAII owners of MuJoCo's model and data, scene loading and the error hooks. See mujoco_util.h.
 #include "sim/mujoco_util.h"
 
 #include <spdlog/spdlog.h>

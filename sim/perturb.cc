@@ -1,3 +1,4 @@
+// Evaluation perturbations (light, background, layout, camera, distractor). See perturb.h.
 #include "sim/perturb.h"
 
 #include <algorithm>

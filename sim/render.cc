@@ -1,3 +1,4 @@
+// Offscreen RGB rendering of MuJoCo scenes through OSMesa. See render.h.
 #include "sim/render.h"
 
 #include <GL/osmesa.h>

@@ -1,3 +1,4 @@
+// Rendering in a worker process: the protocol over a socket pair, both sides. See render_process.h.
 #include "sim/render_process.h"
 
 #include <fcntl.h>

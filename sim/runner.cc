@@ -1,3 +1,4 @@
+// Many episodes on N worker threads, each with its own Envs and Controller. See runner.h.
 #include "sim/runner.h"
 
 #include <algorithm>

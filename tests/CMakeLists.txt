@@ -14,11 +14,11 @@ endfunction()
 
 add_subdirectory(common)
 add_subdirectory(sim)
-foreach(dir lang policy learn server)
-  if(EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt" AND TARGET sieve_${dir})
-    add_subdirectory(${dir})
-  endif()
-endforeach()
+add_subdirectory(lang)
+add_subdirectory(policy)
+add_subdirectory(eval)
+add_subdirectory(learn)
+add_subdirectory(server)
 
 # The command line as a user drives it.
 add_test(NAME cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.sh $<TARGET_FILE:sieve>)

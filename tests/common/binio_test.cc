@@ -1,3 +1,4 @@
+// Binary containers and atomic files: round trips, corrupted or foreign files refused, aligned new.
 #include "common/binio.h"
 
 #include <gtest/gtest.h>

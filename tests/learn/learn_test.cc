@@ -1,6 +1,6 @@
-// Learners and evaluation on a tiny model and a few recorded demonstrations: batches have
-// the right shapes and targets, a short BC run lowers its loss and resumes bit-exactly
-// after an interruption, the evaluation grid counts and aggregates correctly.
+// Learners on a tiny model and a few recorded demonstrations: batches have the right shapes
+// and targets, a short BC run lowers its loss and resumes bit-exactly after an
+// interruption, GRPO replays its rollouts' log-probabilities and resumes exactly.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -9,9 +9,7 @@
 
 #include "common/files.h"
 #include "learn/bc.h"
-#include "learn/controller.h"
 #include "learn/dataset.h"
-#include "learn/eval.h"
 #include "learn/grpo.h"
 #include "policy/checkpoint.h"
 #include "sim/runner.h"
@@ -229,166 +227,6 @@ TEST(Bc, ConfigErrorsAreCaughtBeforeTraining) {
   EXPECT_EQ(BcConfig::from_json(nlohmann::json::parse(R"({"seed": 18446744073709551615})")).seed, UINT64_MAX);
   EXPECT_EQ(BcConfig::from_json(nlohmann::json::parse(R"({"lr": 1})")).lr, 1.0);  // an integer is a fine real
 }
-
-TEST(Eval, GridCellsAndAggregation) {
-  EvalGrid g;
-  g.tasks = {"button-press", "hammer"};
-  g.keep_ratios = {0.5, 1.0};
-  g.preferences = {{"rapidly", {0.9f, 0.1f}}, {"carefully", {0.3f, 0.7f}}};
-  g.episodes = 3;
-  EXPECT_EQ(g.total_episodes(), 2u * 2 * 2 * 3);
-  auto cells = grid_cells(g);
-  ASSERT_EQ(cells.size(), 8u);
-  EXPECT_EQ(cells[1].preference.label, "carefully");
-  std::vector<EvalEpisode> eps = {{0, 0, true, 10, {5, -2}, 60}, {0, 1, false, 20, {1, -4}, 60},
-                                  {1, 0, true, 30, {2, -1}, 64}};
-  auto r = summarize(g, eps);
-  EXPECT_EQ(r.cells[0].episodes, 2);
-  EXPECT_EQ(r.cells[0].successes, 1);
-  EXPECT_DOUBLE_EQ(r.cells[0].returns[0], 3.0);
-  EXPECT_DOUBLE_EQ(r.cells[0].mean_length, 15.0);
-  EXPECT_EQ(r.cells[0].failed_seeds, std::vector<uint64_t>{g.seed + 1});  // episode 1 failed
-  EXPECT_TRUE(r.cells[1].failed_seeds.empty());
-  EXPECT_EQ(r.to_json()["cells"][0]["failed_seeds"][0], g.seed + 1);
-  ASSERT_EQ(r.fronts.size(), 4u);
-  ASSERT_EQ(r.fronts[0].points.size(), 2u);  // (3,-3) and (2,-1): neither dominates
-  EXPECT_NEAR(r.fronts[0].hypervolume, (3 + 30) * (-3 + 30) + (2 + 30) * (-1 + 3), 1e-9);
-  EXPECT_EQ(r.to_json()["cells"].size(), 8u);
-  EXPECT_EQ(r.to_json()["cells"][0]["suite"], "mw8");  // button-press
-  EXPECT_NE(r.markdown().find("button-press"), std::string::npos);
-  EvalGrid bad = g;
-  bad.keep_ratios = {1.5};
-  EXPECT_THROW(bad.validate(), std::invalid_argument);
-  bad = g;
-  bad.tasks = {"nope"};
-  EXPECT_THROW(bad.validate(), std::invalid_argument);
-}
-
-// Several reports' cells join into one front per (task, perturbation, keep ratio): two
-// single-point reports give the front of both points, with their hypervolume.
-TEST(Eval, JoinFrontsOfSeveralReports) {
-  EvalGrid g;
-  g.tasks = {"button-press"};
-  g.preferences = {{"1,0", {1.f, 0.f}}};
-  auto a = summarize(g, {{0, 0, true, 10, {3, -3}, 60}});
-  g.preferences = {{"0,1", {0.f, 1.f}}};
-  auto b = summarize(g, {{0, 0, true, 10, {2, -1}, 60}});
-  auto f = join_fronts({{"eff", a.to_json()}, {"safe", b.to_json()}});
-  ASSERT_EQ(f.size(), 1u);
-  EXPECT_EQ(f[0].task, "button-press");
-  EXPECT_EQ(f[0].labels, (std::vector<std::string>{"eff:1,0", "safe:0,1"}));
-  EXPECT_NEAR(f[0].hypervolume, (3 + 30) * (-3 + 30) + (2 + 30) * (-1 + 3), 1e-9);  // as one report's front
-  EXPECT_GT(f[0].hypervolume, a.fronts[0].hypervolume);
-  // a lone report gives back its own front
-  auto self = join_fronts({{"eff", a.to_json()}});
-  EXPECT_DOUBLE_EQ(self[0].hypervolume, a.fronts[0].hypervolume);
-  EXPECT_DOUBLE_EQ(self[0].expected_utility, a.fronts[0].expected_utility);
-  EXPECT_THROW(join_fronts({{"x", nlohmann::json::object()}}), std::invalid_argument);
-  auto broken = a.to_json();
-  broken["cells"][0].erase("returns");
-  EXPECT_THROW(join_fronts({{"x", broken}}), std::invalid_argument);
-}
-
-TEST(Eval, RunsAnUntrainedPolicyAndResumes) {
-  auto cfg = tiny_policy_config();
-  cfg.vocab_size = std::max(cfg.vocab_size, task_tokenizer().size());
-  policy::Policy p(cfg, 3);
-  auto tok = task_tokenizer();
-  EvalGrid g;
-  g.tasks = {"drawer-close"};
-  g.keep_ratios = {0.5};
-  g.episodes = 2;
-  g.workers = 2;
-  std::vector<EvalEpisode> seen;
-  // 16x16 policy on 16x16 renders
-  auto r = evaluate(p, tok, g, {}, [&](const EvalEpisode& e) { seen.push_back(e); });
-  EXPECT_EQ(seen.size(), 2u);
-  EXPECT_EQ(r.cells[0].episodes, 2);
-  EXPECT_NEAR(r.cells[0].mean_kept_tokens, 4.0, 1e-9);  // 8 patches, keep 0.5
-  // Resuming with one episode done runs only the other.
-  std::vector<EvalEpisode> again;
-  auto r2 = evaluate(p, tok, g, {seen[0]}, [&](const EvalEpisode& e) { again.push_back(e); });
-  ASSERT_EQ(again.size(), 1u);
-  EXPECT_NE(again[0].episode, seen[0].episode);
-  EXPECT_EQ(r2.cells[0].episodes, 2);
-  EXPECT_EQ(r2.cells[0].returns, r.cells[0].returns);  // deterministic policy and seeds
-}
-
-// What reproduce's validation gate compares: the successes of every cell of a report.
-TEST(Eval, ReportSuccessesSumsEveryCell) {
-  const std::string f = ::testing::TempDir() + "/report_successes.json";
-  write_file_atomic(f, R"({"cells": [{"task": "a", "successes": 27}, {"task": "b", "successes": 3}]})");
-  EXPECT_EQ(report_successes(f), 30);
-  write_file_atomic(f, R"({"cells": [{"task": "a"}]})");
-  EXPECT_THROW(report_successes(f), std::runtime_error);
-  EXPECT_THROW(report_successes(f + ".missing"), std::runtime_error);
-}
-
-// The means do not depend on the order in which workers finished their episodes.
-TEST(Eval, SummaryIsTheSameForAnyFinishingOrder) {
-  EvalGrid g;
-  g.tasks = {"drawer-close"};
-  g.keep_ratios = {0.5};
-  g.episodes = 3;
-  std::vector<EvalEpisode> eps = {{0, 0, true, 10, {0.1, -0.1}, 4},
-                                  {0, 1, true, 20, {0.2, -0.2}, 4},
-                                  {0, 2, false, 30, {0.3, -0.3}, 4}};
-  auto forward = summarize(g, eps);
-  std::reverse(eps.begin(), eps.end());
-  auto backward = summarize(g, eps);
-  EXPECT_EQ(forward.cells[0].returns, backward.cells[0].returns);  // bits, not approximately
-  EXPECT_EQ(forward.cells[0].failed_seeds, backward.cells[0].failed_seeds);
-  EXPECT_EQ(forward.cells[0].successes, 2);
-}
-
-// With lazy frames the env renders only at the steps where the policy plans a chunk, and the
-// episode is the same as with a frame rendered at every step.
-TEST(Eval, LazyFramesGiveTheSameEpisode) {
-  auto cfg = tiny_policy_config();
-  auto tok = task_tokenizer();
-  cfg.vocab_size = std::max(cfg.vocab_size, tok.size());
-  policy::Policy p(cfg, 7);
-  auto run = [&](bool lazy, long* frames) {
-    sim::EnvConfig ec;
-    ec.image_size = cfg.image_size;
-    ec.lazy_images = lazy;
-    sim::Env env("drawer-close", ec);
-    PolicyRunConfig rc;
-    rc.exec_steps = 2;
-    PolicyController ctl(p, tok, rc);
-    sim::EpisodeSpec spec;
-    spec.task = "drawer-close";
-    spec.seed = 11;
-    auto res = sim::run_episode(env, ctl, spec, false);
-    *frames = env.frames_rendered();
-    return std::make_pair(res, env.physics_state());
-  };
-  long eager_frames = 0, lazy_frames = 0;
-  auto [eager, eager_state] = run(false, &eager_frames);
-  auto [lazy, lazy_state] = run(true, &lazy_frames);
-  ASSERT_GT(eager.length, 10);
-  EXPECT_EQ(lazy.length, eager.length);
-  EXPECT_EQ(lazy.success, eager.success);
-  EXPECT_EQ(lazy.returns, eager.returns);
-  EXPECT_EQ(lazy_state, eager_state);
-  EXPECT_EQ(eager_frames, 1 + eager.length);           // reset plus every step
-  EXPECT_EQ(lazy_frames, (eager.length + 1) / 2);      // one per planned chunk of two
-  // A policy never reads frames that were not rendered.
-  sim::EnvConfig blind;
-  blind.image_size = cfg.image_size;
-  blind.render = false;
-  sim::Env env("drawer-close", blind);
-  PolicyController ctl(p, tok, PolicyRunConfig{});
-  sim::EpisodeSpec spec;
-  spec.task = "drawer-close";
-  EXPECT_THROW(sim::run_episode(env, ctl, spec, false), std::logic_error);
-}
-
-}  // namespace
-}  // namespace sieve::learn
-
-namespace sieve::learn {
-namespace {
 
 // A tiny untrained policy saved as a GRPO start; returns its path.
 std::string tiny_grpo_start(const std::string& name, uint64_t seed) {

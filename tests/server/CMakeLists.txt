@@ -1,6 +1,6 @@
 # Server tests: unit (codecs, parsing, engine, metrics), in-process HTTP (a Server on a free
 # port + httplib client), and contract tests that start the built `sieve serve` binary.
-sieve_add_test(server_unit_test server_unit_test.cc LIBS sieve_server)
+sieve_add_test(server_unit_test server_unit_test.cc routes_test.cc LIBS sieve_server)
 sieve_add_test(server_http_test http_test.cc LIBS sieve_server sieve_policy)
 # Evaluation jobs: the SQLite job store, grid parsing, CSV, WebM videos, the runner.
 find_package(SQLite3 REQUIRED)
@@ -22,6 +22,11 @@ add_test(NAME server_clients COMMAND bash ${SIEVE_SOURCE_DIR}/clients/test_clien
 set_tests_properties(server_clients PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 120
                      ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}")
 
+# server/README.md's option table matches `sieve serve --help` (every option, every default).
+add_test(NAME server_options_doc
+         COMMAND python3 ${CMAKE_CURRENT_SOURCE_DIR}/serve_options_doc_test.py $<TARGET_FILE:sieve>
+                 ${SIEVE_SOURCE_DIR}/server/README.md)
+
 # sieve_load: the bounded loopback load generator / latency benchmark (a program, not a test);
 # tests/server/bench_server.sh runs the figures of the README with it.
 add_executable(sieve_load load_client.cc)
@@ -34,4 +39,13 @@ if(PYTHON3_EXECUTABLE)
   add_test(NAME server_eval_resume
            COMMAND ${PYTHON3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/eval_resume_test.py $<TARGET_FILE:sieve>)
   set_tests_properties(server_eval_resume PROPERTIES TIMEOUT 300 ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}")
+endif()
+
+# libFuzzer target over request parsing and image decoding (clang only):
+#   CC=clang CXX=clang++ cmake -DSIEVE_FUZZ=ON ...; build sieve_fuzz_request
+if(SIEVE_FUZZ)
+  add_executable(sieve_fuzz_request fuzz_request.cc)
+  target_link_libraries(sieve_fuzz_request PRIVATE sieve_server)
+  target_compile_options(sieve_fuzz_request PRIVATE -fsanitize=fuzzer,address,undefined)
+  target_link_options(sieve_fuzz_request PRIVATE -fsanitize=fuzzer,address,undefined)
 endif()

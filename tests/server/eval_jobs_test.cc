@@ -90,7 +90,7 @@ TEST(JobRequest, NormalisedGridRoundTrips) {
   EXPECT_EQ(j["perturbations"][0], "light:3+camera:2");
   EXPECT_EQ(j["preferences"][0]["w"][0].get<double>(), 0.9);  // rounded, not 0.8999999761
   auto back = job_spec_from_json("x", j.dump());
-  auto a = learn::grid_cells(s.grid), b = learn::grid_cells(back.grid);
+  auto a = eval::grid_cells(s.grid), b = eval::grid_cells(back.grid);
   ASSERT_EQ(a.size(), b.size());
   for (size_t i = 0; i < a.size(); ++i) {
     EXPECT_EQ(a[i].task, b[i].task);
@@ -106,9 +106,9 @@ TEST(JobRequest, NormalisedGridRoundTrips) {
 TEST(JobResults, CsvAndJson) {
   auto s = parse_job_request(R"({"tasks": ["hammer"], "perturbations": ["light:3+camera:2"],
       "preferences": [[0.3, 0.7], "carefully"], "episodes": 2})");
-  std::vector<learn::EvalEpisode> eps = {{0, 0, true, 50, {-2, -1}, 64}, {0, 1, false, 150, {-4, -3}, 64},
+  std::vector<eval::EvalEpisode> eps = {{0, 0, true, 50, {-2, -1}, 64}, {0, 1, false, 150, {-4, -3}, 64},
                                          {1, 0, true, 60, {-1, -1}, 64}};
-  auto rep = learn::summarize(s.grid, eps);
+  auto rep = eval::summarize(s.grid, eps);
   std::string csv = results_csv(rep);
   EXPECT_EQ(csv.substr(0, csv.find('\n')),
             "task,perturbation,keep_ratio,preference,w_efficiency,w_safety,episodes,successes,success_rate,"

@@ -22,6 +22,7 @@
 #include <sys/socket.h>
 #include <unistd.h>
 
+#include "image/png.h"
 #include "policy/checkpoint.h"
 #include "server/image_codec.h"
 #include "server/server.h"
@@ -38,7 +39,7 @@ std::string png_bytes(int w, int h, int seed = 0) {
   cv::Mat m(h, w, CV_8UC3);
   for (int y = 0; y < h; ++y)
     for (int x = 0; x < w; ++x) m.at<cv::Vec3b>(y, x) = cv::Vec3b(uchar(x * 4 + seed), uchar(y * 4), uchar(seed * 3));
-  return encode_png(m);
+  return sieve::image::encode_png(m);
 }
 
 std::string fake_png_header(uint32_t w, uint32_t h) {

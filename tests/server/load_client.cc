@@ -23,6 +23,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 
+#include "image/png.h"
 #include "server/act.h"
 #include "server/engine.h"
 #include "server/image_codec.h"
@@ -40,7 +41,7 @@ std::string png(int seed) {
   cv::Mat m(64, 64, CV_8UC3);
   for (int y = 0; y < 64; ++y)
     for (int x = 0; x < 64; ++x) m.at<cv::Vec3b>(y, x) = cv::Vec3b(uchar(x * 4 + seed), uchar(y * 4), uchar(seed * 40));
-  return sieve::server::encode_png(m);
+  return sieve::image::encode_png(m);
 }
 
 // The act request of the benchmark: two 64x64 camera images as base64 PNG, or (raw) the

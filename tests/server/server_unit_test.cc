@@ -7,6 +7,7 @@
 #include <limits>
 #include <thread>
 
+#include "image/png.h"
 #include "server/act.h"
 #include "server/api_error.h"
 #include "server/engine.h"
@@ -23,7 +24,7 @@ std::string png_bytes(int w, int h, int seed = 0) {
   cv::Mat m(h, w, CV_8UC3);
   for (int y = 0; y < h; ++y)
     for (int x = 0; x < w; ++x) m.at<cv::Vec3b>(y, x) = cv::Vec3b(uchar(x * 4 + seed), uchar(y * 4), uchar(seed));
-  return encode_png(m);
+  return sieve::image::encode_png(m);
 }
 
 std::string jpeg_bytes(int w, int h) {

@@ -1,13 +1,13 @@
 // The hypervolume test vectors TV1-TV7 and the other metric vectors of the reference
 // (shared/reference/algorithms.md A3), checked against WFG, the 2-D sweep and the
 // inclusion-exclusion oracle; Wilson intervals against known values.
-#include "learn/metrics.h"
+#include "eval/metrics.h"
 
 #include <gtest/gtest.h>
 
 #include <random>
 
-namespace sieve::learn {
+namespace sieve::eval {
 namespace {
 
 struct Tv {
@@ -87,4 +87,4 @@ TEST(Metrics, Wilson) {
 }
 
 }  // namespace
-}  // namespace sieve::learn
+}  // namespace sieve::eval

@@ -1,4 +1,5 @@
-#include "learn/eval.h"
+// The evaluation grid: cells, episodes on workers, summary, fronts and reports. See eval.h.
+#include "eval/eval.h"
 
 #include <algorithm>
 #include <atomic>
@@ -11,11 +12,11 @@
 
 #include "common/files.h"
 #include "common/progress.h"
-#include "learn/metrics.h"
-#include "learn/threads.h"
+#include "eval/metrics.h"
+#include "eval/threads.h"
 #include "sim/task.h"
 
-namespace sieve::learn {
+namespace sieve::eval {
 
 void EvalGrid::validate() const {
   if (tasks.empty()) throw std::invalid_argument("evaluation grid has no tasks");
@@ -369,4 +370,4 @@ long report_successes(const std::string& path) {
   }
 }
 
-}  // namespace sieve::learn
+}  // namespace sieve::eval

@@ -1,4 +1,5 @@
-#include "learn/metrics.h"
+// Wilson intervals, Pareto filtering, hypervolume, expected utility and sparsity. See metrics.h.
+#include "eval/metrics.h"
 
 #include <algorithm>
 #include <cmath>
@@ -6,7 +7,7 @@
 #include <numeric>
 #include <stdexcept>
 
-namespace sieve::learn {
+namespace sieve::eval {
 
 std::pair<double, double> wilson95(int s, int n) {
   if (n <= 0) return {0.0, 1.0};
@@ -184,4 +185,4 @@ std::vector<Point> equally_spaced_weights(int dim, int n) {
   return out;
 }
 
-}  // namespace sieve::learn
+}  // namespace sieve::eval

@@ -11,10 +11,10 @@
 #include <string>
 #include <vector>
 
-#include "learn/controller.h"
+#include "eval/controller.h"
 #include "sim/perturb.h"
 
-namespace sieve::learn {
+namespace sieve::eval {
 
 struct PreferenceSpec {
   std::string label;  // e.g. "carefully" or "0.3,0.7"
@@ -126,4 +126,4 @@ long report_successes(const std::string& path);
 // std::invalid_argument naming the report that is not one.
 std::vector<EvalFront> join_fronts(const std::vector<std::pair<std::string, nlohmann::json>>& reports);
 
-}  // namespace sieve::learn
+}  // namespace sieve::eval

@@ -1,4 +1,5 @@
-#include "learn/grid_spec.h"
+// Text forms of grid entries: perturbation and preference lists as written. See grid_spec.h.
+#include "eval/grid_spec.h"
 
 #include <algorithm>
 #include <cstdio>
@@ -8,7 +9,7 @@
 #include "common/numbers.h"
 #include "lang/preference_parser.h"
 
-namespace sieve::learn {
+namespace sieve::eval {
 std::vector<std::string> split_list(const std::string& s, char sep) {
   std::vector<std::string> out;
   std::stringstream ss(s);
@@ -86,4 +87,4 @@ std::vector<PreferenceSpec> parse_preference_list(const std::string& text) {
   return out;
 }
 
-}  // namespace sieve::learn
+}  // namespace sieve::eval

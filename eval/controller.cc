@@ -1,9 +1,10 @@
-#include "learn/controller.h"
+// The policy as a simulator controller: observations to batches, chunks executed. See controller.h.
+#include "eval/controller.h"
 
 #include <algorithm>
 #include <stdexcept>
 
-namespace sieve::learn {
+namespace sieve::eval {
 
 void observation_to_batch(const sim::Observation& obs, const std::vector<int32_t>& tokens,
                           std::array<float, 2> pref, const policy::PruneConfig& prune,
@@ -59,4 +60,4 @@ sim::Action PolicyController::act(sim::Env& env, const sim::Observation&) {
   return a;
 }
 
-}  // namespace sieve::learn
+}  // namespace sieve::eval

@@ -10,7 +10,7 @@
 #include "policy/tokenizer.h"
 #include "sim/runner.h"
 
-namespace sieve::learn {
+namespace sieve::eval {
 
 struct PolicyRunConfig {
   double keep_ratio = 1.0;
@@ -49,4 +49,4 @@ void observation_to_batch(const sim::Observation& obs, const std::vector<int32_t
                           std::array<float, 2> pref, const policy::PruneConfig& prune,
                           policy::PolicyBatch& b);
 
-}  // namespace sieve::learn
+}  // namespace sieve::eval

@@ -15,7 +15,7 @@
 #include "policy/tensor.h"
 #include "sim/render_process.h"
 
-namespace sieve::learn {
+namespace sieve::eval {
 
 class SingleThreadOmp {
  public:
@@ -58,4 +58,4 @@ inline void run_workers(int workers, const std::function<void()>& worker) {
 // A seed derived from (a, b) for rollout streams.
 inline uint64_t mix_seed(uint64_t a, uint64_t b) { return policy::splitmix64(a * 0x9E3779B97F4A7C15ull ^ b); }
 
-}  // namespace sieve::learn
+}  // namespace sieve::eval

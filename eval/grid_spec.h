@@ -6,10 +6,10 @@
 #include <string>
 #include <vector>
 
-#include "learn/eval.h"
+#include "eval/eval.h"
 #include "sim/perturb.h"
 
-namespace sieve::learn {
+namespace sieve::eval {
 
 // The non-empty parts of `text` between separators ("0.3,,0.5" -> {"0.3", "0.5"}).
 std::vector<std::string> split_list(const std::string& text, char sep);
@@ -32,4 +32,4 @@ PreferenceSpec preference_from_weights(double efficiency, double safety);
 // The command-line list: items separated by ';' ("rapidly;0.5,0.5;carefully").
 std::vector<PreferenceSpec> parse_preference_list(const std::string& text);
 
-}  // namespace sieve::learn
+}  // namespace sieve::eval

@@ -6,7 +6,7 @@
 #include <utility>
 #include <vector>
 
-namespace sieve::learn {
+namespace sieve::eval {
 
 using Point = std::vector<double>;
 
@@ -37,4 +37,4 @@ double sparsity(const std::vector<Point>& front);
 // morl-baselines uses pymoo's Riesz-energy directions, which are not reproducible in C++.
 std::vector<Point> equally_spaced_weights(int dim, int n);
 
-}  // namespace sieve::learn
+}  // namespace sieve::eval
