@@ -4,8 +4,12 @@
 
 #include <sqlite3.h>
 
+#include <cstdlib>
 #include <mutex>
 #include <stdexcept>
+#include <vector>
+
+#include "common/files.h"
 
 namespace sieve::server {
 namespace {
@@ -268,6 +272,26 @@ class SqliteJobStore : public JobStore {
 
 std::unique_ptr<JobStore> open_sqlite_store(const std::string& path) {
   return std::make_unique<SqliteJobStore>(path);
+}
+
+JobStorage open_job_storage(const std::string& data_dir) {
+  JobStorage js;
+  if (!data_dir.empty()) {
+    make_dirs(data_dir);
+    js.store = open_sqlite_store(data_dir + "/jobs.sqlite");
+    js.video_dir = data_dir + "/videos";
+    return js;
+  }
+  const char* tmp = std::getenv("TMPDIR");
+  std::string tmpl = (tmp ? std::string(tmp) : std::string("/tmp")) + "/sieve-videos-XXXXXX";
+  std::vector<char> buf(tmpl.begin(), tmpl.end());
+  buf.push_back('\0');
+  if (::mkdtemp(buf.data())) {
+    js.video_dir = buf.data();
+    js.video_dir_temporary = true;
+  }
+  js.store = open_sqlite_store("");
+  return js;
 }
 
 }  // namespace sieve::server

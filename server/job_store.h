@@ -12,7 +12,7 @@
 #include <string>
 #include <vector>
 
-#include "learn/eval.h"
+#include "eval/eval.h"
 
 namespace sieve::server {
 
@@ -33,7 +33,7 @@ struct JobRecord {
 // One finished episode. n = cell * episodes_per_cell + episode, unique within a job.
 struct EpisodeRecord {
   int64_t n = 0;
-  learn::EvalEpisode episode{};
+  eval::EvalEpisode episode{};
   double seconds = 0;  // wall time of the episode
   bool video = false;
 };
@@ -63,6 +63,18 @@ class JobStore {
 // ":memory:". WAL journal, busy timeout, schema version checked. Throws std::runtime_error
 // naming the file on failure or on a database written by a newer schema.
 std::unique_ptr<JobStore> open_sqlite_store(const std::string& path);
+
+// Where a server's evaluation jobs live: the store and the folder for episode videos.
+struct JobStorage {
+  std::shared_ptr<JobStore> store;
+  std::string video_dir;       // "" if no folder could be made (jobs then record no videos)
+  bool video_dir_temporary = false;  // made for this process; its owner removes it on exit
+};
+
+// The job storage of a server: with a data dir, D/jobs.sqlite and D/videos (the folder is
+// created); without one, an in-memory database and a fresh folder under $TMPDIR (or /tmp).
+// Throws std::runtime_error if the data dir or the database cannot be opened.
+JobStorage open_job_storage(const std::string& data_dir);
 
 // The schema version this build writes (SQLite's user_version).
 constexpr int kJobStoreSchemaVersion = 1;

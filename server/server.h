@@ -1,5 +1,6 @@
-// The Sieve HTTP server: one route table over cpp-httplib, every handler wrapped once so that
-// errors leave only as {"error": {"code", "type", "message"}} with the matching status.
+// The Sieve HTTP server: one route table (Routes, routes.h) over cpp-httplib, every handler
+// wrapped once so that errors leave only as {"error": {"code", "type", "message"}} with the
+// matching status: ApiError as its own 4xx/5xx, anything else as a 500 with a request id.
 // Listening starts before the model loads (liveness answers at once, readiness says 503
 // until attach() hands over a started engine). Inference happens on the engine's workers;
 // HTTP threads parse, submit and wait, so /v1/health and /metrics never wait for the model.
@@ -24,8 +25,7 @@ class Server;
 
 namespace sieve::server {
 
-class JobRunner;
-class RenderService;
+class Routes;
 
 struct ServerOptions {
   std::string host = "127.0.0.1";
@@ -84,13 +84,7 @@ class Server {
   int port_ = 0;
   std::atomic<bool> draining_{false};
   std::atomic<bool> run_started_{false}, stopping_{false};  // see stop()
-  mutable std::mutex engine_mu_;
-  std::shared_ptr<Engine> engine_;
-  std::unique_ptr<lang::PreferenceParser> parser_;
-  // Evaluation jobs, renders for the dashboard.
-  std::string temp_video_dir_;          // videos without a data dir (removed on exit)
-  std::unique_ptr<JobRunner> jobs_;
-  std::unique_ptr<RenderService> render_;
+  std::unique_ptr<Routes> routes_;      // the handlers and what they share (routes.h)
 };
 
 }  // namespace sieve::server
