@@ -1,3 +1,4 @@
+// RunState (a training run's folder: config, metrics, last.ckpt) and the by-name optimiser-state helpers.
 #include "learn/run_state.h"
 
 #include <filesystem>
@@ -8,6 +9,30 @@
 #include "policy/checkpoint.h"
 
 namespace sieve::learn {
+
+const policy::NamedTensor& find_tensor(const policy::TensorGroup& g, const std::string& name, const std::string& what) {
+  for (const auto& t : g.tensors)
+    if (t.name == name) return t;
+  throw std::runtime_error(what + ": tensor group '" + g.name + "' lacks tensor '" + name + "'");
+}
+
+void append_adamw(const std::string& prefix, policy::AdamW& opt, std::vector<policy::NamedTensor>& out) {
+  out.push_back({prefix + "m", {static_cast<int64_t>(opt.m().size())}, opt.m()});
+  out.push_back({prefix + "v", {static_cast<int64_t>(opt.v().size())}, opt.v()});
+  std::vector<float> steps(opt.steps().begin(), opt.steps().end());
+  out.push_back({prefix + "steps", {static_cast<int64_t>(steps.size())}, steps});
+}
+
+void restore_adamw(const policy::TensorGroup& g, const std::string& prefix, policy::AdamW& opt, const std::string& what) {
+  const auto& m = find_tensor(g, prefix + "m", what);
+  const auto& v = find_tensor(g, prefix + "v", what);
+  const auto& steps = find_tensor(g, prefix + "steps", what);
+  if (m.data.size() != opt.m().size() || v.data.size() != opt.v().size() || steps.data.size() != opt.steps().size())
+    throw std::runtime_error(what + ": the optimiser state '" + g.name + "/" + prefix + "*' has another size than the model");
+  opt.m() = m.data;
+  opt.v() = v.data;
+  opt.steps().assign(steps.data.begin(), steps.data.end());
+}
 
 RunState::RunState(std::string dir, const nlohmann::json& config) : dir_(std::move(dir)) {
   make_dirs(dir_);
@@ -29,10 +54,8 @@ long RunState::resume(policy::Policy& p, policy::AdamW& opt, std::vector<policy:
   if (!(ck.config == p.config())) throw std::runtime_error("'" + path + "' was trained with another model config");
   policy::from_group(*ck.group("policy"), p.params(), path);
   const auto* adam = ck.group("adamw");
-  if (!adam || adam->tensors.size() != 3) throw std::runtime_error("'" + path + "' lacks the optimiser state");
-  opt.m() = adam->tensors[0].data;
-  opt.v() = adam->tensors[1].data;
-  opt.steps().assign(adam->tensors[2].data.begin(), adam->tensors[2].data.end());
+  if (!adam) throw std::runtime_error("'" + path + "' lacks the optimiser state");
+  restore_adamw(*adam, "", opt, "'" + path + "'");
   if (extra)
     for (auto& g : ck.groups)
       if (g.name != "policy" && g.name != "adamw") extra->push_back(g);
@@ -61,11 +84,7 @@ void RunState::log(const nlohmann::json& row) {
 void RunState::save(const policy::Policy& p, policy::AdamW& opt, const policy::Tokenizer& tok, long step,
                     const std::vector<policy::TensorGroup>& extra) {
   policy::TensorGroup adam{"adamw", {}};
-  const int64_t n = static_cast<int64_t>(opt.m().size());
-  adam.tensors.push_back({"m", {n}, opt.m()});
-  adam.tensors.push_back({"v", {n}, opt.v()});
-  std::vector<float> steps(opt.steps().begin(), opt.steps().end());
-  adam.tensors.push_back({"steps", {static_cast<int64_t>(steps.size())}, steps});
+  append_adamw("", opt, adam.tensors);
   nlohmann::json meta = {{"step", step}};
   std::vector<policy::TensorGroup> groups{adam};
   groups.insert(groups.end(), extra.begin(), extra.end());

@@ -11,6 +11,16 @@
 
 namespace sieve::learn {
 
+// The tensor `name` of group g, found by name; std::runtime_error naming `what`, the group and
+// the tensor when g lacks it.
+const policy::NamedTensor& find_tensor(const policy::TensorGroup& g, const std::string& name, const std::string& what);
+// Appends an optimiser's state to `out` as <prefix>m, <prefix>v (one float per parameter) and
+// <prefix>steps (one step count per slice), in that order.
+void append_adamw(const std::string& prefix, policy::AdamW& opt, std::vector<policy::NamedTensor>& out);
+// Restores an optimiser's state from the tensors <prefix>m, <prefix>v and <prefix>steps of g,
+// found by name; std::runtime_error naming `what` when one is missing or has another size.
+void restore_adamw(const policy::TensorGroup& g, const std::string& prefix, policy::AdamW& opt, const std::string& what);
+
 class RunState {
  public:
   // Writes config.json, or checks that an existing one matches (a resumed run must use the
