@@ -1,3 +1,4 @@
+// Multi-objective stage II: the replay buffer, episode collection and the twin-critic learner.
 #include "learn/morl.h"
 
 #include <spdlog/spdlog.h>
@@ -219,374 +220,512 @@ nlohmann::json MorlConfig::to_json() const {
   return j;
 }
 
-std::string train_morl(const MorlConfig& cfg_in, const std::string& run_dir, bool quiet, long stop_at) {
-  MorlConfig cfg = cfg_in;
+namespace {
+
+// The tasks a run trains on: its "tasks" resolved, or every task.
+std::vector<std::string> resolve_run_tasks(const MorlConfig& cfg) {
   if (cfg.init.empty()) throw std::invalid_argument("morl: no stage-I checkpoint (\"init\")");
   std::vector<std::string> tasks;
   for (const auto& t : cfg.tasks.empty() ? std::vector<std::string>{"all"} : cfg.tasks)
     for (auto& n : sim::resolve_tasks(t)) tasks.push_back(n);
-  auto ck = policy::load_checkpoint(cfg.init);
-  const Policy prior = ck.make_policy();  // frozen stage-I policy: backbone features, BC target head
-  const policy::Tokenizer tok = ck.tokenizer;
+  return tasks;
+}
+
+// The stage-I policy's config with the run's head kind (exec_steps must fit in one chunk).
+policy::PolicyConfig head_config(const MorlConfig& cfg, const Policy& prior) {
   policy::PolicyConfig pc = prior.config();
   if (cfg.exec_steps < 1 || cfg.exec_steps > pc.chunk)
     throw std::invalid_argument("morl: exec_steps must be 1.." + std::to_string(pc.chunk));
   pc.head = cfg.head == "concat" ? policy::HeadKind::kConcat : policy::HeadKind::kFilm;
+  return pc;
+}
+
+// The policy that trains (config pc): the stage-I weights, all of them, or every one but the
+// head's (log_std aside) when the head starts fresh (another kind, or fresh_head).
+Policy make_head_policy(const MorlConfig& cfg, const Policy& prior, const policy::PolicyConfig& pc) {
   Policy pol(pc, cfg.seed);
   if (pc.head == prior.config().head && !cfg.fresh_head) {
     pol.params().copy_values_from(prior.params());
-  } else {  // a fresh head (other kind, or fresh_head) on the stage-I backbone
-    auto& dst = pol.params();
-    const auto& src = prior.params();
-    for (size_t i = 0; i < dst.slices().size(); ++i) {
-      const auto& s = dst.slice(i);
-      if (s.name.rfind(Policy::kHeadPrefix, 0) == 0 && s.name != "head.log_std") continue;
-      const auto* o = src.find(s.name);
-      if (!o || o->shape != s.shape) throw std::runtime_error("morl: stage-I checkpoint lacks " + s.name);
-      std::copy_n(src.data() + o->offset, s.size, dst.data() + s.offset);
-    }
+    return pol;
   }
-  const int zd = pc.z_dim(), HA = pc.act_dim(), n = cfg.exec_steps * pc.action_dim;
+  auto& dst = pol.params();
+  const auto& src = prior.params();
+  for (size_t i = 0; i < dst.slices().size(); ++i) {
+    const auto& s = dst.slice(i);
+    if (s.name.rfind(Policy::kHeadPrefix, 0) == 0 && s.name != "head.log_std") continue;
+    const auto* o = src.find(s.name);
+    if (!o || o->shape != s.shape) throw std::runtime_error("morl: stage-I checkpoint lacks " + s.name);
+    std::copy_n(src.data() + o->offset, s.size, dst.data() + s.offset);
+  }
+  return pol;
+}
+
+// The twin critics' shape: backbone features z (z_dim), the executed actions (exec_steps *
+// action_dim) and the preference (K) in, one value per objective (K) out.
+policy::CriticConfig critic_config(const MorlConfig& cfg, const policy::PolicyConfig& pc) {
   policy::CriticConfig cc;
-  cc.z_dim = zd;
-  cc.act_dim = n;
+  cc.z_dim = pc.z_dim();
+  cc.act_dim = cfg.exec_steps * pc.action_dim;
   cc.pref_dim = K;
   cc.hidden = cfg.critic_hidden;
-  VectorCritic q1(cc, mix_seed(cfg.seed, 1)), q2(cc, mix_seed(cfg.seed, 2)), t1(cc, 1), t2(cc, 1);
-  t1.params().copy_values_from(q1.params());
-  t2.params().copy_values_from(q2.params());
+  return cc;
+}
+
+// AdamW without weight decay, for the head and both critics.
+policy::AdamWConfig no_weight_decay() {
   policy::AdamWConfig ac;
   ac.weight_decay = 0.0;
-  policy::AdamW opt(pol.params(), ac), o1(q1.params(), ac), o2(q2.params(), ac);
+  return ac;
+}
 
-  RunState state(run_dir, cfg.to_json());
+// What one iteration's episodes gave: mean success, mean return per objective, the number of
+// weights they were dealt over (0 without linear support).
+struct Collected {
+  double success = 0;
+  std::array<double, K> returns{};
+  size_t train_weights = 0;
+};
+
+// Running sums of one iteration's losses, for its metrics row.
+struct UpdateStats {
+  double critic_loss = 0, actor_loss = 0, bc_loss = 0, q_mean = 0;
+  int critic_updates = 0, actor_updates = 0;
+};
+
+// Buffers that the updates of one iteration share: head caches (B, HA) of the trained and the
+// prior head, critic caches (B, K), and one sample's pre-tanh action (n).
+struct UpdateScratch {
+  policy::HeadCache<float> hc, hp;
+  policy::CriticCache<float> c1, c2, ct1, ct2;
+  std::vector<float> uu;
+};
+
+// One stage-II run: the frozen stage-I policy, the head that learns, twin critics with their
+// targets, the three optimisers, the replay buffer and the preference schedule.
+class MorlTrainer {
+ public:
+  // Loads the stage-I policy, builds head, critics and optimisers, and resumes from last.ckpt.
+  MorlTrainer(const MorlConfig& cfg, const std::string& run_dir, bool quiet);
+  // Runs the iterations left (throws TrainingStopped after stop_at), evaluates, writes final.ckpt.
+  std::string train(long stop_at);
+
+ private:
+  void resume();
+  void save(long it);
+  std::vector<EpisodeJob> make_jobs(long it, std::vector<Vec2>& support_set, std::vector<size_t>& deal);
+  Collected collect(long it);
+  UpdateStats update();
+  void critic_step(const Batch& b, UpdateScratch& s, UpdateStats& st);
+  void actor_step(const Batch& b, UpdateScratch& s, UpdateStats& st);
+  nlohmann::json evaluate();
+
+  const MorlConfig cfg_;
+  const std::string run_dir_;
+  const bool quiet_;
+  const std::vector<std::string> tasks_;
+  const policy::Checkpoint init_;
+  const Policy prior_;  // frozen stage-I policy: backbone features, BC target head
+  const policy::Tokenizer tok_;
+  const policy::PolicyConfig pc_;
+  Policy pol_;
+  const int zd_, HA_, n_;  // feature width, whole chunk's action width, executed part's width
+  VectorCritic q1_, q2_, t1_, t2_;
+  policy::AdamW opt_, o1_, o2_;
+  RunState state_;
+  long start_ = 0, updates_ = 0;
+  // Preferences: the GPI-LS outer loop, or uniform.
+  const bool use_ls_;
+  // Single-objective baselines train at one weight only: w_eff = 1 (efficiency) or 0 (safety).
+  const double single_w_;
+  const std::string ls_path_;
+  LinearSupport lsup_;
+  Replay rb_;
+  size_t ls_ = 0;  // offset of head.log_std (HA) in the policy's parameters
+  long total_updates_ = 0;
+  policy::Rng urng_{0};
+};
+
+MorlTrainer::MorlTrainer(const MorlConfig& cfg, const std::string& run_dir, bool quiet)
+    : cfg_(cfg),
+      run_dir_(run_dir),
+      quiet_(quiet),
+      tasks_(resolve_run_tasks(cfg)),
+      init_(policy::load_checkpoint(cfg.init)),
+      prior_(init_.make_policy()),
+      tok_(init_.tokenizer),
+      pc_(head_config(cfg, prior_)),
+      pol_(make_head_policy(cfg, prior_, pc_)),
+      zd_(pc_.z_dim()),
+      HA_(pc_.act_dim()),
+      n_(cfg.exec_steps * pc_.action_dim),
+      q1_(critic_config(cfg, pc_), mix_seed(cfg.seed, 1)),
+      q2_(critic_config(cfg, pc_), mix_seed(cfg.seed, 2)),
+      t1_(critic_config(cfg, pc_), 1),
+      t2_(critic_config(cfg, pc_), 1),
+      opt_(pol_.params(), no_weight_decay()),
+      o1_(q1_.params(), no_weight_decay()),
+      o2_(q2_.params(), no_weight_decay()),
+      state_(run_dir, cfg.to_json()),
+      use_ls_(cfg.weights == "linear_support" || (cfg.weights == "auto" && cfg.variant == "gpi")),
+      single_w_(cfg.weights == "efficiency" ? 1.0 : cfg.weights == "safety" ? 0.0 : -1.0),
+      ls_path_(run_dir + "/linear_support.json"),
+      rb_(zd_, n_, cfg.buffer) {
+  t1_.params().copy_values_from(q1_.params());
+  t2_.params().copy_values_from(q2_.params());
+  resume();
+  ls_ = pol_.params().find("head.log_std")->offset;
+  if (start_ == 0)
+    for (int k = 0; k < HA_; ++k) pol_.params().data()[ls_ + k] = static_cast<float>(cfg_.init_log_std);
+  total_updates_ = cfg_.iterations * static_cast<long>(cfg_.updates_per_iter);
+  urng_ = policy::Rng(mix_seed(cfg_.seed, 99 + start_));
+}
+
+// Restores head, critics, targets, optimisers and update count from last.ckpt, the CCS from
+// linear_support.json; a fresh run keeps start_ at 0.
+void MorlTrainer::resume() {
   std::vector<policy::TensorGroup> extra;
-  long start = state.resume(pol, opt, &extra);
-  long updates = 0;
-  if (start > 0) {
+  start_ = state_.resume(pol_, opt_, &extra);
+  if (start_ > 0) {
+    const std::string what = "morl: " + run_dir_ + "/last.ckpt";
     auto group = [&](const std::string& name) -> const policy::TensorGroup& {
       for (auto& g : extra)
         if (g.name == name) return g;
-      throw std::runtime_error("morl: " + run_dir + "/last.ckpt lacks " + name);
+      throw std::runtime_error(what + " lacks " + name);
     };
-    policy::from_group(group("q1"), q1.params(), "q1");
-    policy::from_group(group("q2"), q2.params(), "q2");
-    policy::from_group(group("t1"), t1.params(), "t1");
-    policy::from_group(group("t2"), t2.params(), "t2");
+    policy::from_group(group("q1"), q1_.params(), "q1");
+    policy::from_group(group("q2"), q2_.params(), "q2");
+    policy::from_group(group("t1"), t1_.params(), "t1");
+    policy::from_group(group("t2"), t2_.params(), "t2");
     const auto& st = group("morl_state");
-    if (st.tensors.size() != 7) throw std::runtime_error("morl: bad morl_state in last.ckpt");
-    o1.m() = st.tensors[0].data;
-    o1.v() = st.tensors[1].data;
-    o1.steps().assign(st.tensors[2].data.begin(), st.tensors[2].data.end());
-    o2.m() = st.tensors[3].data;
-    o2.v() = st.tensors[4].data;
-    o2.steps().assign(st.tensors[5].data.begin(), st.tensors[5].data.end());
-    updates = static_cast<long>(st.tensors[6].data.at(0));
-    spdlog::info("morl: resuming at iteration {} ({} updates; the replay buffer refills)", start, updates);
+    restore_adamw(st, "q1.", o1_, what);
+    restore_adamw(st, "q2.", o2_, what);
+    updates_ = static_cast<long>(find_tensor(st, "updates", what).data.at(0));
+    spdlog::info("morl: resuming at iteration {} ({} updates; the replay buffer refills)", start_, updates_);
   }
-  // Preferences: the GPI-LS outer loop, or uniform.
-  const bool use_ls = cfg.weights == "linear_support" || (cfg.weights == "auto" && cfg.variant == "gpi");
-  // Single-objective baselines train at one weight only: w_eff = 1 (efficiency) or 0 (safety).
-  const double single_w = cfg.weights == "efficiency" ? 1.0 : cfg.weights == "safety" ? 0.0 : -1.0;
-  const std::string ls_path = run_dir + "/linear_support.json";
-  LinearSupport lsup;
-  if (use_ls && start > 0) {
+  if (use_ls_ && start_ > 0) {
     try {
-      auto j = nlohmann::json::parse(read_file(ls_path));
-      if (j.value("iteration", -1L) != start) throw std::runtime_error("it belongs to another iteration");
-      lsup = LinearSupport::from_json(j);
+      auto j = nlohmann::json::parse(read_file(ls_path_));
+      if (j.value("iteration", -1L) != start_) throw std::runtime_error("it belongs to another iteration");
+      lsup_ = LinearSupport::from_json(j);
     } catch (const std::exception& e) {
-      spdlog::warn("morl: linear support not restored from {} ({}); it starts again from the extrema", ls_path, e.what());
+      spdlog::warn("morl: linear support not restored from {} ({}); it starts again from the extrema", ls_path_, e.what());
     }
   }
-  auto save = [&](long it) {
-    auto adam_group = [](const std::string& p, policy::AdamW& o, std::vector<policy::NamedTensor>& v) {
-      v.push_back({p + "m", {static_cast<int64_t>(o.m().size())}, o.m()});
-      v.push_back({p + "v", {static_cast<int64_t>(o.v().size())}, o.v()});
-      std::vector<float> s(o.steps().begin(), o.steps().end());
-      v.push_back({p + "steps", {static_cast<int64_t>(s.size())}, s});
-    };
-    policy::TensorGroup st{"morl_state", {}};
-    adam_group("q1.", o1, st.tensors);
-    adam_group("q2.", o2, st.tensors);
-    st.tensors.push_back({"updates", {1}, {static_cast<float>(updates)}});
-    state.save(pol, opt, tok, it,
-               {policy::to_group("q1", q1.params()), policy::to_group("q2", q2.params()),
-                policy::to_group("t1", t1.params()), policy::to_group("t2", t2.params()), st});
-    if (use_ls) {
-      auto j = lsup.to_json();
-      j["iteration"] = it;
-      write_file_atomic(ls_path, j.dump(1) + "\n");
+}
+
+// Saves last.ckpt after iteration `it`: groups q1, q2, t1, t2, then morl_state (the critics'
+// optimisers as q1.m, q1.v, q1.steps, q2.m, q2.v, q2.steps, then updates), and the CCS.
+void MorlTrainer::save(long it) {
+  policy::TensorGroup st{"morl_state", {}};
+  append_adamw("q1.", o1_, st.tensors);
+  append_adamw("q2.", o2_, st.tensors);
+  st.tensors.push_back({"updates", {1}, {static_cast<float>(updates_)}});
+  state_.save(pol_, opt_, tok_, it,
+              {policy::to_group("q1", q1_.params()), policy::to_group("q2", q2_.params()),
+               policy::to_group("t1", t1_.params()), policy::to_group("t2", t2_.params()), st});
+  if (use_ls_) {
+    auto j = lsup_.to_json();
+    j["iteration"] = it;
+    write_file_atomic(ls_path_, j.dump(1) + "\n");
+  }
+}
+
+// The episodes of iteration `it`, one preference each. With linear support each weight of M
+// gets an equal share of the episodes, in shuffled order (GPI-LS draws from M uniformly): every
+// weight runs whenever there are at least |M| episodes, and no weight is tied to the same tasks
+// of the task cycle. support_set and deal receive M and each episode's index into it.
+std::vector<EpisodeJob> MorlTrainer::make_jobs(long it, std::vector<Vec2>& support_set, std::vector<size_t>& deal) {
+  if (use_ls_) {
+    support_set = lsup_.next_weights(4);
+    for (int e = 0; e < cfg_.episodes_per_iter; ++e) deal.push_back(e % support_set.size());
+    policy::Rng sh(mix_seed(cfg_.seed, 77 + it));
+    for (size_t i = deal.size(); i > 1; --i) std::swap(deal[i - 1], deal[sh.next_u64() % i]);
+  }
+  std::vector<EpisodeJob> jobs;
+  for (int e = 0; e < cfg_.episodes_per_iter; ++e) {
+    uint64_t s = mix_seed(cfg_.seed, it * 1000 + e);
+    policy::Rng r(s);
+    float w_eff = static_cast<float>(r.uniform());
+    if (use_ls_) w_eff = static_cast<float>(support_set[deal[e]][0]);
+    if (single_w_ >= 0) w_eff = static_cast<float>(single_w_);
+    jobs.push_back({tasks_[(it * cfg_.episodes_per_iter + e) % tasks_.size()], s % 1000000, w_eff});
+  }
+  return jobs;
+}
+
+// Step 1: stochastic episodes with the current head on the worker threads; their decisions
+// join the replay buffer and, with linear support, each weight's mean return joins the CCS.
+Collected MorlTrainer::collect(long it) {
+  std::vector<Vec2> support_set;
+  std::vector<size_t> deal;
+  const std::vector<EpisodeJob> jobs = make_jobs(it, support_set, deal);
+  std::vector<EpisodeOut> outs(jobs.size());
+  std::atomic<size_t> next{0};
+  run_workers(cfg_.workers, [&] {
+    SingleThreadOmp one;
+    policy::Activations<float> act;
+    std::map<std::string, std::unique_ptr<sim::Env>> envs;
+    for (size_t j; (j = next++) < jobs.size();) {
+      auto& env = envs[jobs[j].task];
+      if (!env) {
+        sim::EnvConfig ec;
+        ec.image_size = pc_.image_size;
+        ec.train_randomize = true;
+        ec.lazy_images = true;
+        env = std::make_unique<sim::Env>(jobs[j].task, ec);
+      }
+      policy::Rng rng(mix_seed(jobs[j].seed, 17));
+      outs[j] = run_episode(pol_, tok_, *env, jobs[j], cfg_, act, rng);
     }
-  };
+  });
+  Collected c;
+  for (auto& o : outs) {
+    c.success += o.success;
+    for (int k = 0; k < K; ++k) c.returns[k] += o.returns[k] / outs.size();
+    for (auto& item : o.items) rb_.push(item);
+  }
+  c.success /= outs.size();
+  if (use_ls_) {  // each weight's mean return over this iteration's episodes joins the CCS
+    for (size_t m = 0; m < support_set.size(); ++m) {
+      const Vec2& w = support_set[m];
+      std::array<double, K> v{};
+      int n_w = 0;
+      for (size_t j = 0; j < jobs.size(); ++j)
+        if (deal[j] == m) {
+          for (int k = 0; k < K; ++k) v[k] += outs[j].returns[k];
+          ++n_w;
+        }
+      const double u = static_cast<float>(w[0]);  // the weight the episodes really ran with
+      if (n_w > 0) lsup_.add_solution({v[0] / n_w, v[1] / n_w}, {u, 1.0 - u});
+    }
+  }
+  c.train_weights = support_set.size();
+  return c;
+}
 
-  Replay rb(zd, n, cfg.buffer);
-  const size_t ls = pol.params().find("head.log_std")->offset;
-  if (start == 0)
-    for (int k = 0; k < HA; ++k) pol.params().data()[ls + k] = static_cast<float>(cfg.init_log_std);
-  const long total_updates = cfg.iterations * static_cast<long>(cfg.updates_per_iter);
-  Progress bar("morl", cfg.iterations - start, quiet);
-  policy::Rng urng(mix_seed(cfg.seed, 99 + start));
+// Step 2: updates_per_iter critic updates from replay batches of B = batch; the actor updates
+// rarely during the critic warm-up, then every policy_delay critic updates.
+UpdateStats MorlTrainer::update() {
+  UpdateStats st;
+  if (rb_.size < cfg_.batch) return st;
+  // The update GEMMs are small (batch 128, width 256): one thread each is faster than an
+  // OpenMP team, which stalls at every barrier when the other core is busy.
+  SingleThreadOmp one_thread;
+  UpdateScratch s;
+  s.uu.resize(n_);
+  for (int u = 0; u < cfg_.updates_per_iter; ++u, ++updates_) {
+    Batch b = sample(rb_, cfg_.batch, urng_);
+    critic_step(b, s, st);
+    bool in_warmup = cfg_.warmup && updates_ < cfg_.warmup_updates;
+    if (updates_ % (in_warmup ? cfg_.warmup_actor_every : cfg_.policy_delay) == 0) actor_step(b, s, st);
+  }
+  return st;
+}
 
-  for (long it = start; it < cfg.iterations; ++it) {
+// One step of both critics towards y (B, K) = r + gamma (1 - done) (Q_t(z2, a2, w) - alpha
+// log pi(a2)), Q_t the target critic with the smaller scalarised value w . Q; then Polyak
+// averaging into the targets.
+void MorlTrainer::critic_step(const Batch& b, UpdateScratch& s, UpdateStats& st) {
+  const int B = b.B, n = n_, HA = HA_;
+  const float* log_std = pol_.params().data() + ls_;  // (HA)
+  pol_.head_forward(b.z2.data(), b.w.data(), B, s.hc);  // mu (B, HA)
+  std::vector<float> a2(static_cast<size_t>(B) * n), logp(B, 0.f);  // next actions (B, n), their log-probs (B)
+  for (int i = 0; i < B; ++i) {
+    const float* mu = s.hc.mu.data() + i * HA;
+    if (cfg_.variant == "capql") {
+      policy::squashed_sample<float>(mu, log_std, n, urng_, s.uu.data(), a2.data() + i * n);
+      logp[i] = policy::squashed_log_prob<float>(mu, log_std, s.uu.data(), n);
+    } else {
+      for (int k = 0; k < n; ++k) {
+        float e = std::clamp(static_cast<float>(0.2 * urng_.normal()), -0.5f, 0.5f);
+        a2[i * n + k] = std::clamp(std::tanh(mu[k]) + e, -1.f, 1.f);
+      }
+    }
+  }
+  t1_.forward(b.z2.data(), a2.data(), b.w.data(), B, s.ct1);
+  t2_.forward(b.z2.data(), a2.data(), b.w.data(), B, s.ct2);
+  auto pick = policy::min_scalarised(s.ct1.q.data(), s.ct2.q.data(), b.w.data(), B, K);
+  std::vector<float> y(static_cast<size_t>(B) * K);
+  for (int i = 0; i < B; ++i) {
+    const float* qt = (pick[i] ? s.ct2.q : s.ct1.q).data() + i * K;
+    for (int k = 0; k < K; ++k)
+      y[i * K + k] = b.r[i * K + k] +
+                     static_cast<float>(cfg_.gamma) * (1.f - b.done[i]) * (qt[k] - static_cast<float>(cfg_.alpha) * logp[i]);
+  }
+  q1_.forward(b.z.data(), b.a.data(), b.w.data(), B, s.c1);
+  q2_.forward(b.z.data(), b.a.data(), b.w.data(), B, s.c2);
+  std::vector<float> d1(y.size()), d2(y.size());  // dL/dQ (B, K) of each critic
+  double l = 0;
+  for (size_t i = 0; i < y.size(); ++i) {
+    d1[i] = (s.c1.q[i] - y[i]) / (B * K);
+    d2[i] = (s.c2.q[i] - y[i]) / (B * K);
+    l += 0.5 * ((s.c1.q[i] - y[i]) * (s.c1.q[i] - y[i]) + (s.c2.q[i] - y[i]) * (s.c2.q[i] - y[i])) / (B * K);
+    st.q_mean += (s.c1.q[i] + s.c2.q[i]) / (2.0 * y.size());
+  }
+  st.critic_loss += l;
+  ++st.critic_updates;
+  q1_.zero_grad();
+  q2_.zero_grad();
+  q1_.backward(s.c1, d1.data(), nullptr);
+  q2_.backward(s.c2, d2.data(), nullptr);
+  policy::clip_grad_norm(q1_.params(), 10.0);
+  policy::clip_grad_norm(q2_.params(), 10.0);
+  o1_.step(q1_.params(), cfg_.lr_critic);
+  o2_.step(q2_.params(), cfg_.lr_critic);
+  q1_.params().polyak_into(t1_.params(), static_cast<float>(cfg_.tau));
+  q2_.params().polyak_into(t2_.params(), static_cast<float>(cfg_.tau));
+}
+
+// One step of the head: reparameterised actions at = tanh(mu + exp(log_std) eps) (B, n),
+// loss -w . Q(z, at, w) / mean |w . Q| (+ alpha log pi for capql) + beta |mean - prior mean|^2
+// with beta annealed from bc_start to bc_end; log_std is then clamped to [-5, 0].
+void MorlTrainer::actor_step(const Batch& b, UpdateScratch& s, UpdateStats& st) {
+  const int B = b.B, n = n_, HA = HA_;
+  const float* log_std = pol_.params().data() + ls_;  // (HA)
+  double prog = total_updates_ > 0 ? std::min(1.0, double(updates_) / total_updates_) : 1.0;
+  double beta = cfg_.bc_reg ? cfg_.bc_start + (cfg_.bc_end - cfg_.bc_start) * prog : 0.0;
+  pol_.head_forward(b.z.data(), b.w.data(), B, s.hc);  // mu, mean (B, HA)
+  std::vector<float> eps(static_cast<size_t>(B) * n), at(static_cast<size_t>(B) * n);
+  for (int i = 0; i < B; ++i)
+    for (int k = 0; k < n; ++k) {
+      float e = static_cast<float>(urng_.normal());
+      eps[i * n + k] = e;
+      at[i * n + k] = std::tanh(s.hc.mu[i * HA + k] + std::exp(log_std[k]) * e);
+    }
+  q1_.forward(b.z.data(), at.data(), b.w.data(), B, s.c1);
+  q2_.forward(b.z.data(), at.data(), b.w.data(), B, s.c2);
+  auto pk = policy::min_scalarised(s.c1.q.data(), s.c2.q.data(), b.w.data(), B, K);
+  // Q term normalised by mean |w . Q| (detached, at least 1), as TD3+BC, so that the BC weight
+  // means the same at any return scale.
+  double qs = 0;
+  for (int i = 0; i < B; ++i)
+    for (int k = 0; k < K; ++k) qs += std::fabs(b.w[i * K + k] * 0.5 * (s.c1.q[i * K + k] + s.c2.q[i * K + k])) / B;
+  qs = std::max(qs, 1.0);
+  std::vector<float> dq1(static_cast<size_t>(B) * K, 0.f), dq2(dq1.size(), 0.f);  // dL/dQ (B, K)
+  double lp = 0;
+  for (int i = 0; i < B; ++i)
+    for (int k = 0; k < K; ++k) {
+      float g = -b.w[i * K + k] / static_cast<float>(B * qs);
+      if (cfg_.variant == "gpi") {
+        dq1[i * K + k] = 0.5f * g;
+        dq2[i * K + k] = 0.5f * g;
+        lp -= b.w[i * K + k] * 0.5 * (s.c1.q[i * K + k] + s.c2.q[i * K + k]) / (B * qs);
+      } else {
+        (pk[i] ? dq2 : dq1)[i * K + k] = g;
+        lp -= b.w[i * K + k] * (pk[i] ? s.c2.q : s.c1.q)[i * K + k] / (B * qs);
+      }
+    }
+  std::vector<float> da(static_cast<size_t>(B) * n, 0.f);  // dL/dat (B, n)
+  q1_.backward(s.c1, dq1.data(), da.data());
+  q2_.backward(s.c2, dq2.data(), da.data());  // critic grads are zeroed before their next step
+  std::vector<float> dmu(static_cast<size_t>(B) * HA, 0.f), dmean(static_cast<size_t>(B) * HA, 0.f),
+      dls(HA, 0.f);  // dL/dmu, dL/dmean (B, HA), dL/dlog_std (HA)
+  for (int i = 0; i < B; ++i)
+    for (int k = 0; k < n; ++k) {
+      float a = at[i * n + k], du = da[i * n + k] * (1 - a * a);
+      dmu[i * HA + k] += du;
+      dls[k] += du * std::exp(log_std[k]) * eps[i * n + k];
+    }
+  if (cfg_.variant == "capql" && cfg_.alpha > 0) {
+    float g = static_cast<float>(cfg_.alpha / (B * qs));
+    for (int i = 0; i < B; ++i) {
+      for (int k = 0; k < n; ++k) s.uu[k] = s.hc.mu[i * HA + k] + std::exp(log_std[k]) * eps[i * n + k];
+      lp += g * policy::squashed_log_prob<float>(s.hc.mu.data() + i * HA, log_std, s.uu.data(), n);
+      policy::squashed_rsample_log_prob_backward<float>(s.hc.mu.data() + i * HA, log_std, eps.data() + i * n, n, g,
+                                                        dmu.data() + i * HA, dls.data());
+    }
+  }
+  double bl = 0;
+  if (beta > 0) {
+    prior_.head_forward(b.z.data(), b.w.data(), B, s.hp);
+    for (size_t i = 0; i < dmean.size(); ++i) {
+      double d = s.hc.mean[i] - s.hp.mean[i];
+      bl += d * d / dmean.size();
+      dmean[i] = static_cast<float>(2 * beta * d / dmean.size());
+    }
+  }
+  st.actor_loss += lp;
+  st.bc_loss += bl;
+  ++st.actor_updates;
+  pol_.zero_grad();
+  pol_.head_backward(s.hc, dmu.data(), dmean.data(), nullptr);
+  float* gls = pol_.params().grad() + ls_;
+  for (int k = 0; k < HA; ++k) gls[k] += dls[k];
+  policy::clip_grad_norm(pol_.params(), 1.0, Policy::kHeadPrefix);
+  opt_.step(pol_.params(), cfg_.lr_actor, Policy::kHeadPrefix);
+  // keep the exploration noise in a sane range (CAPQL clamps log_std to [-20, 2])
+  float* lsv = pol_.params().data() + ls_;
+  for (int k = 0; k < HA; ++k) lsv[k] = std::clamp(lsv[k], -5.f, 0.f);
+}
+
+// The end-of-run evaluation (eval.json, eval.md) over the five preference words, or at the
+// trained weight alone for a single-objective baseline; its summary for final.ckpt's manifest.
+nlohmann::json MorlTrainer::evaluate() {
+  EvalGrid g;
+  g.tasks = tasks_;
+  g.keep_ratios = {cfg_.keep_ratio};
+  g.preferences.clear();
+  if (single_w_ >= 0)
+    g.preferences.push_back(parse_preference_item(single_w_ > 0 ? "1,0" : "0,1"));
+  else
+    for (const char* word : {"precisely", "carefully", "balanced", "swiftly", "rapidly"})
+      g.preferences.push_back(parse_preference_item(word));
+  g.episodes = cfg_.eval_episodes;
+  g.workers = cfg_.workers;
+  g.exec_steps = cfg_.exec_steps;
+  auto rep = evaluate_to_json(pol_, tok_, g, run_dir_ + "/eval.json", quiet_);
+  auto j = rep.to_json();
+  write_file_atomic(run_dir_ + "/eval.md", rep.markdown());
+  return {{"protocol", std::string(single_w_ >= 0 ? "eval_episodes per task at the trained weight"
+                                                  : "eval_episodes per task and preference word") +
+                           ", keep " + std::to_string(cfg_.keep_ratio)},
+          {"cells", j["cells"]},
+          {"fronts", j["fronts"]}};
+}
+
+std::string MorlTrainer::train(long stop_at) {
+  Progress bar("morl", cfg_.iterations - start_, quiet_);
+  for (long it = start_; it < cfg_.iterations; ++it) {
     auto t0 = std::chrono::steady_clock::now();
-    // 1. Collect: stochastic episodes with the current head, one preference per episode.
-    std::vector<EpisodeJob> jobs;
-    // With linear support each weight of M gets an equal share of the episodes, in shuffled
-    // order (GPI-LS draws from M uniformly): every weight runs whenever there are at least |M|
-    // episodes, and no weight is tied to the same tasks of the task cycle.
-    std::vector<Vec2> support_set;
-    std::vector<size_t> deal;
-    if (use_ls) {
-      support_set = lsup.next_weights(4);
-      for (int e = 0; e < cfg.episodes_per_iter; ++e) deal.push_back(e % support_set.size());
-      policy::Rng sh(mix_seed(cfg.seed, 77 + it));
-      for (size_t i = deal.size(); i > 1; --i) std::swap(deal[i - 1], deal[sh.next_u64() % i]);
-    }
-    for (int e = 0; e < cfg.episodes_per_iter; ++e) {
-      uint64_t s = mix_seed(cfg.seed, it * 1000 + e);
-      policy::Rng r(s);
-      float w_eff = static_cast<float>(r.uniform());
-      if (use_ls) w_eff = static_cast<float>(support_set[deal[e]][0]);
-      if (single_w >= 0) w_eff = static_cast<float>(single_w);
-      jobs.push_back({tasks[(it * cfg.episodes_per_iter + e) % tasks.size()], s % 1000000, w_eff});
-    }
-    std::vector<EpisodeOut> outs(jobs.size());
-    std::atomic<size_t> next{0};
-    run_workers(cfg.workers, [&] {
-      SingleThreadOmp one;
-      policy::Activations<float> act;
-      std::map<std::string, std::unique_ptr<sim::Env>> envs;
-      for (size_t j; (j = next++) < jobs.size();) {
-        auto& env = envs[jobs[j].task];
-        if (!env) {
-          sim::EnvConfig ec;
-          ec.image_size = pc.image_size;
-          ec.train_randomize = true;
-          ec.lazy_images = true;
-          env = std::make_unique<sim::Env>(jobs[j].task, ec);
-        }
-        policy::Rng rng(mix_seed(jobs[j].seed, 17));
-        outs[j] = run_episode(pol, tok, *env, jobs[j], cfg, act, rng);
-      }
-    });
-    double succ = 0;
-    std::array<double, K> ret{};
-    for (auto& o : outs) {
-      succ += o.success;
-      for (int k = 0; k < K; ++k) ret[k] += o.returns[k] / outs.size();
-      for (auto& item : o.items) rb.push(item);
-    }
-    succ /= outs.size();
-    if (use_ls) {  // each weight's mean return over this iteration's episodes joins the CCS
-      for (size_t m = 0; m < support_set.size(); ++m) {
-        const Vec2& w = support_set[m];
-        std::array<double, K> v{};
-        int n_w = 0;
-        for (size_t j = 0; j < jobs.size(); ++j)
-          if (deal[j] == m) {
-            for (int k = 0; k < K; ++k) v[k] += outs[j].returns[k];
-            ++n_w;
-          }
-        const double u = static_cast<float>(w[0]);  // the weight the episodes really ran with
-        if (n_w > 0) lsup.add_solution({v[0] / n_w, v[1] / n_w}, {u, 1.0 - u});
-      }
-    }
+    const Collected c = collect(it);
     auto t1c = std::chrono::steady_clock::now();
-
-    // 2. Updates from the replay buffer.
-    double lq = 0, lpi = 0, lbc = 0, qmean = 0;
-    int nq = 0, npi = 0;
-    if (rb.size >= cfg.batch) {
-      // The update GEMMs are small (batch 128, width 256): one thread each is faster than an
-      // OpenMP team, which stalls at every barrier when the other core is busy.
-      SingleThreadOmp one_thread;
-      policy::HeadCache<float> hc, hp;
-      policy::CriticCache<float> c1, c2, ct1, ct2;
-      const int B = cfg.batch;
-      const float* log_std = pol.params().data() + ls;
-      std::vector<float> uu(n);  // one sample's pre-tanh action
-      for (int u = 0; u < cfg.updates_per_iter; ++u, ++updates) {
-        Batch b = sample(rb, B, urng);
-        // Critic target from the target critic with the smaller scalarised value.
-        pol.head_forward(b.z2.data(), b.w.data(), B, hc);
-        std::vector<float> a2(static_cast<size_t>(B) * n), logp(B, 0.f);
-        for (int i = 0; i < B; ++i) {
-          const float* mu = hc.mu.data() + i * HA;
-          if (cfg.variant == "capql") {
-            policy::squashed_sample<float>(mu, log_std, n, urng, uu.data(), a2.data() + i * n);
-            logp[i] = policy::squashed_log_prob<float>(mu, log_std, uu.data(), n);
-          } else {
-            for (int k = 0; k < n; ++k) {
-              float e = std::clamp(static_cast<float>(0.2 * urng.normal()), -0.5f, 0.5f);
-              a2[i * n + k] = std::clamp(std::tanh(mu[k]) + e, -1.f, 1.f);
-            }
-          }
-        }
-        t1.forward(b.z2.data(), a2.data(), b.w.data(), B, ct1);
-        t2.forward(b.z2.data(), a2.data(), b.w.data(), B, ct2);
-        auto pick = policy::min_scalarised(ct1.q.data(), ct2.q.data(), b.w.data(), B, K);
-        std::vector<float> y(static_cast<size_t>(B) * K);
-        for (int i = 0; i < B; ++i) {
-          const float* qt = (pick[i] ? ct2.q : ct1.q).data() + i * K;
-          for (int k = 0; k < K; ++k)
-            y[i * K + k] = b.r[i * K + k] +
-                           static_cast<float>(cfg.gamma) * (1.f - b.done[i]) * (qt[k] - static_cast<float>(cfg.alpha) * logp[i]);
-        }
-        q1.forward(b.z.data(), b.a.data(), b.w.data(), B, c1);
-        q2.forward(b.z.data(), b.a.data(), b.w.data(), B, c2);
-        std::vector<float> d1(y.size()), d2(y.size());
-        double l = 0;
-        for (size_t i = 0; i < y.size(); ++i) {
-          d1[i] = (c1.q[i] - y[i]) / (B * K);
-          d2[i] = (c2.q[i] - y[i]) / (B * K);
-          l += 0.5 * ((c1.q[i] - y[i]) * (c1.q[i] - y[i]) + (c2.q[i] - y[i]) * (c2.q[i] - y[i])) / (B * K);
-          qmean += (c1.q[i] + c2.q[i]) / (2.0 * y.size());
-        }
-        lq += l;
-        ++nq;
-        q1.zero_grad();
-        q2.zero_grad();
-        q1.backward(c1, d1.data(), nullptr);
-        q2.backward(c2, d2.data(), nullptr);
-        policy::clip_grad_norm(q1.params(), 10.0);
-        policy::clip_grad_norm(q2.params(), 10.0);
-        o1.step(q1.params(), cfg.lr_critic);
-        o2.step(q2.params(), cfg.lr_critic);
-        q1.params().polyak_into(t1.params(), static_cast<float>(cfg.tau));
-        q2.params().polyak_into(t2.params(), static_cast<float>(cfg.tau));
-
-        // Actor: rare during the critic warm-up, then every policy_delay updates.
-        bool in_warmup = cfg.warmup && updates < cfg.warmup_updates;
-        if (updates % (in_warmup ? cfg.warmup_actor_every : cfg.policy_delay) != 0) continue;
-        double prog = total_updates > 0 ? std::min(1.0, double(updates) / total_updates) : 1.0;
-        double beta = cfg.bc_reg ? cfg.bc_start + (cfg.bc_end - cfg.bc_start) * prog : 0.0;
-        pol.head_forward(b.z.data(), b.w.data(), B, hc);
-        std::vector<float> eps(static_cast<size_t>(B) * n), at(static_cast<size_t>(B) * n);
-        for (int i = 0; i < B; ++i)
-          for (int k = 0; k < n; ++k) {
-            float e = static_cast<float>(urng.normal());
-            eps[i * n + k] = e;
-            at[i * n + k] = std::tanh(hc.mu[i * HA + k] + std::exp(log_std[k]) * e);
-          }
-        q1.forward(b.z.data(), at.data(), b.w.data(), B, c1);
-        q2.forward(b.z.data(), at.data(), b.w.data(), B, c2);
-        auto pk = policy::min_scalarised(c1.q.data(), c2.q.data(), b.w.data(), B, K);
-        // Q term normalised by mean |w . Q| (detached, at least 1), as TD3+BC, so that the BC weight
-        // means the same at any return scale.
-        double qs = 0;
-        for (int i = 0; i < B; ++i)
-          for (int k = 0; k < K; ++k) qs += std::fabs(b.w[i * K + k] * 0.5 * (c1.q[i * K + k] + c2.q[i * K + k])) / B;
-        qs = std::max(qs, 1.0);
-        std::vector<float> dq1(static_cast<size_t>(B) * K, 0.f), dq2(dq1.size(), 0.f);
-        double lp = 0;
-        for (int i = 0; i < B; ++i)
-          for (int k = 0; k < K; ++k) {
-            float g = -b.w[i * K + k] / static_cast<float>(B * qs);
-            if (cfg.variant == "gpi") {
-              dq1[i * K + k] = 0.5f * g;
-              dq2[i * K + k] = 0.5f * g;
-              lp -= b.w[i * K + k] * 0.5 * (c1.q[i * K + k] + c2.q[i * K + k]) / (B * qs);
-            } else {
-              (pk[i] ? dq2 : dq1)[i * K + k] = g;
-              lp -= b.w[i * K + k] * (pk[i] ? c2.q : c1.q)[i * K + k] / (B * qs);
-            }
-          }
-        std::vector<float> da(static_cast<size_t>(B) * n, 0.f);
-        q1.backward(c1, dq1.data(), da.data());
-        q2.backward(c2, dq2.data(), da.data());  // critic grads are zeroed before their next step
-        std::vector<float> dmu(static_cast<size_t>(B) * HA, 0.f), dmean(static_cast<size_t>(B) * HA, 0.f),
-            dls(HA, 0.f);
-        for (int i = 0; i < B; ++i)
-          for (int k = 0; k < n; ++k) {
-            float a = at[i * n + k], du = da[i * n + k] * (1 - a * a);
-            dmu[i * HA + k] += du;
-            dls[k] += du * std::exp(log_std[k]) * eps[i * n + k];
-          }
-        if (cfg.variant == "capql" && cfg.alpha > 0) {
-          float g = static_cast<float>(cfg.alpha / (B * qs));
-          for (int i = 0; i < B; ++i) {
-            for (int k = 0; k < n; ++k) uu[k] = hc.mu[i * HA + k] + std::exp(log_std[k]) * eps[i * n + k];
-            lp += g * policy::squashed_log_prob<float>(hc.mu.data() + i * HA, log_std, uu.data(), n);
-            policy::squashed_rsample_log_prob_backward<float>(hc.mu.data() + i * HA, log_std, eps.data() + i * n, n, g,
-                                                              dmu.data() + i * HA, dls.data());
-          }
-        }
-        double bl = 0;
-        if (beta > 0) {
-          prior.head_forward(b.z.data(), b.w.data(), B, hp);
-          for (size_t i = 0; i < dmean.size(); ++i) {
-            double d = hc.mean[i] - hp.mean[i];
-            bl += d * d / dmean.size();
-            dmean[i] = static_cast<float>(2 * beta * d / dmean.size());
-          }
-        }
-        lpi += lp;
-        lbc += bl;
-        ++npi;
-        pol.zero_grad();
-        pol.head_backward(hc, dmu.data(), dmean.data(), nullptr);
-        float* gls = pol.params().grad() + ls;
-        for (int k = 0; k < HA; ++k) gls[k] += dls[k];
-        policy::clip_grad_norm(pol.params(), 1.0, Policy::kHeadPrefix);
-        opt.step(pol.params(), cfg.lr_actor, Policy::kHeadPrefix);
-        // keep the exploration noise in a sane range (CAPQL clamps log_std to [-20, 2])
-        float* lsv = pol.params().data() + ls;
-        for (int k = 0; k < HA; ++k) lsv[k] = std::clamp(lsv[k], -5.f, 0.f);
-      }
-    }
+    const UpdateStats u = update();
     auto t2c = std::chrono::steady_clock::now();
-    state.log({{"step", it + 1},
-               {"updates", updates},
-               {"rollout_success", succ},
-               {"return_efficiency", ret[0]},
-               {"return_safety", ret[1]},
-               {"critic_loss", nq ? lq / nq : 0.0},
-               {"actor_loss", npi ? lpi / npi : 0.0},
-               {"bc_loss", npi ? lbc / npi : 0.0},
-               {"q_mean", nq ? qmean / nq : 0.0},
-               {"buffer", rb.size},
-               {"collect_s", std::chrono::duration<double>(t1c - t0).count()},
-               {"update_s", std::chrono::duration<double>(t2c - t1c).count()},
-               {"train_weights", support_set.size()},
-               {"ccs_size", lsup.ccs().size()}});
-    bar.tick(1, "success " + std::to_string(static_cast<int>(100 * succ)) + "%");
-    if (it + 1 < cfg.iterations && ((it + 1) % 5 == 0 || (stop_at > 0 && it + 1 == stop_at))) save(it + 1);
-    if (stop_at > 0 && it + 1 == stop_at && it + 1 < cfg.iterations) {
+    const int nq = u.critic_updates, npi = u.actor_updates;
+    state_.log({{"step", it + 1},
+                {"updates", updates_},
+                {"rollout_success", c.success},
+                {"return_efficiency", c.returns[0]},
+                {"return_safety", c.returns[1]},
+                {"critic_loss", nq ? u.critic_loss / nq : 0.0},
+                {"actor_loss", npi ? u.actor_loss / npi : 0.0},
+                {"bc_loss", npi ? u.bc_loss / npi : 0.0},
+                {"q_mean", nq ? u.q_mean / nq : 0.0},
+                {"buffer", rb_.size},
+                {"collect_s", std::chrono::duration<double>(t1c - t0).count()},
+                {"update_s", std::chrono::duration<double>(t2c - t1c).count()},
+                {"train_weights", c.train_weights},
+                {"ccs_size", lsup_.ccs().size()}});
+    bar.tick(1, "success " + std::to_string(static_cast<int>(100 * c.success)) + "%");
+    if (it + 1 < cfg_.iterations && ((it + 1) % 5 == 0 || (stop_at > 0 && it + 1 == stop_at))) save(it + 1);
+    if (stop_at > 0 && it + 1 == stop_at && it + 1 < cfg_.iterations) {
       bar.finish();
       throw TrainingStopped("stopped at iteration " + std::to_string(stop_at) + "; run again to resume");
     }
   }
   bar.finish();
-  save(cfg.iterations);
-
-  nlohmann::json manifest = {{"name", "sieve-policy"}, {"stage", "morl"}, {"init", cfg.init}, {"config", cfg.to_json()}};
-  if (cfg.eval_episodes > 0) {
-    EvalGrid g;
-    g.tasks = tasks;
-    g.keep_ratios = {cfg.keep_ratio};
-    g.preferences.clear();
-    if (single_w >= 0)
-      g.preferences.push_back(parse_preference_item(single_w > 0 ? "1,0" : "0,1"));
-    else
-      for (const char* word : {"precisely", "carefully", "balanced", "swiftly", "rapidly"})
-        g.preferences.push_back(parse_preference_item(word));
-    g.episodes = cfg.eval_episodes;
-    g.workers = cfg.workers;
-    g.exec_steps = cfg.exec_steps;
-    auto rep = evaluate_to_json(pol, tok, g, run_dir + "/eval.json", quiet);
-    auto j = rep.to_json();
-    write_file_atomic(run_dir + "/eval.md", rep.markdown());
-    manifest["evaluation"] = {{"protocol", std::string(single_w >= 0 ? "eval_episodes per task at the trained weight"
-                                                                      : "eval_episodes per task and preference word") +
-                                               ", keep " +
-                                               std::to_string(cfg.keep_ratio)},
-                              {"cells", j["cells"]},
-                              {"fronts", j["fronts"]}};
-  }
-  std::string final_path = run_dir + "/final.ckpt";
-  policy::save_checkpoint(final_path, pol, tok, manifest.dump());
+  save(cfg_.iterations);
+  nlohmann::json manifest = {{"name", "sieve-policy"}, {"stage", "morl"}, {"init", cfg_.init}, {"config", cfg_.to_json()}};
+  if (cfg_.eval_episodes > 0) manifest["evaluation"] = evaluate();
+  std::string final_path = run_dir_ + "/final.ckpt";
+  policy::save_checkpoint(final_path, pol_, tok_, manifest.dump());
   return final_path;
+}
+
+}  // namespace
+
+std::string train_morl(const MorlConfig& cfg, const std::string& run_dir, bool quiet, long stop_at) {
+  return MorlTrainer(cfg, run_dir, quiet).train(stop_at);
 }
 
 }  // namespace sieve::learn
