@@ -1,3 +1,4 @@
+// Pruning-aware GRPO: rollout recording, group-relative advantages and the clipped-surrogate update.
 #include "learn/grpo.h"
 
 #include <spdlog/spdlog.h>
@@ -284,6 +285,227 @@ std::pair<double, double> GrpoConfig::keep_range(double progress) const {
   return {0.25, 0.5};
 }
 
+namespace {
+
+// One rollout: member `member` of group `group` on `task`; a group's members share the initial
+// state (init_seed) and differ in their sampling (sample_seed).
+struct RolloutJob {
+  int group, member;
+  std::string task;
+  uint64_t init_seed, sample_seed;
+};
+
+// What one iteration's rollouts recorded: each job's decisions and its reward (1 on success).
+struct Rollouts {
+  std::vector<RolloutJob> jobs;
+  std::vector<std::vector<ChunkSample>> per_job;
+  std::vector<double> reward;
+};
+
+// The decisions the update learns from, each with its member's group-relative advantage.
+struct Advantages {
+  std::vector<const ChunkSample*> samples;
+  std::vector<double> sample_adv;
+  int kept_groups = 0;
+  double success = 0;  // mean reward over every rollout
+};
+
+// Running sums over one iteration's minibatches, for its metrics row.
+struct UpdateStats {
+  double kl_sum = 0, kl_max = 0, clip_sum = 0, loss_sum = 0, kl_first = 0;
+  int n_mb = 0;
+};
+
+// The G = group_size rollouts of each of the iteration's groups, group by group.
+std::vector<RolloutJob> make_rollout_jobs(const GrpoConfig& cfg, long it, const std::vector<std::string>& group_tasks) {
+  std::vector<RolloutJob> jobs;
+  for (int g = 0; g < cfg.groups_per_iter; ++g) {
+    const std::string& task = group_tasks[g];
+    uint64_t init_seed = mix_seed(cfg.seed, it * 1000 + g) % 1000000;
+    for (int m = 0; m < cfg.group_size; ++m) jobs.push_back({g, m, task, init_seed, mix_seed(mix_seed(cfg.seed, it), g * 100 + m)});
+  }
+  return jobs;
+}
+
+// Step 1: runs every job on the worker threads, recording each decision with its keep ratio
+// drawn from `keep`.
+Rollouts run_rollouts(const policy::Policy& pol, const policy::Tokenizer& tok, const GrpoConfig& cfg,
+                      std::pair<double, double> keep, std::vector<RolloutJob> jobs) {
+  Rollouts r;
+  r.jobs = std::move(jobs);
+  r.per_job.resize(r.jobs.size());
+  r.reward.assign(r.jobs.size(), 0);
+  std::atomic<size_t> next{0};
+  run_workers(cfg.workers, [&] {
+    SingleThreadOmp one_thread;
+    GrpoController ctl(pol, tok, cfg.noise_sigma);
+    FinishingController fin(ctl);
+    std::map<std::string, std::unique_ptr<sim::Env>> envs;
+    for (size_t j; (j = next++) < r.jobs.size();) {
+      const RolloutJob& job = r.jobs[j];
+      auto& env = envs[job.task];
+      if (!env) {
+        sim::EnvConfig ec;
+        ec.image_size = pol.config().image_size;
+        ec.lazy_images = true;
+        env = std::make_unique<sim::Env>(job.task, ec);
+      }
+      ctl.start(job.group, job.member, job.sample_seed, keep, &r.per_job[j]);
+      sim::EpisodeSpec spec;
+      spec.task = job.task;
+      spec.seed = job.init_seed;
+      auto res = sim::run_episode(*env, fin, spec, false);
+      fin.end();
+      r.reward[j] = res.success ? 1.0 : 0.0;
+    }
+  });
+  return r;
+}
+
+// Step 2: group-relative advantages (reward - group mean) / (sd + 1e-6); with dynamic_filter,
+// groups whose members all agree are dropped. Each group's mean informs the task sampler.
+Advantages group_advantages(const GrpoConfig& cfg, const Rollouts& r, const std::vector<std::string>& group_tasks,
+                            TaskSampler& sampler) {
+  Advantages a;
+  std::vector<double> adv(r.jobs.size(), 0);
+  for (double x : r.reward) a.success += x;
+  a.success /= r.jobs.size();
+  for (int g = 0; g < cfg.groups_per_iter; ++g) {
+    double mean = 0, var = 0;
+    const int G = cfg.group_size;
+    for (int m = 0; m < G; ++m) mean += r.reward[g * G + m];
+    mean /= G;
+    sampler.observe(group_tasks[g], mean);
+    for (int m = 0; m < G; ++m) var += (r.reward[g * G + m] - mean) * (r.reward[g * G + m] - mean);
+    double sd = std::sqrt(var / (G - 1));
+    bool degenerate = sd < 1e-12;
+    if (cfg.dynamic_filter && degenerate) continue;
+    ++a.kept_groups;
+    for (int m = 0; m < G; ++m) {
+      size_t j = g * G + m;
+      adv[j] = (r.reward[j] - mean) / (sd + 1e-6);
+      for (const auto& s : r.per_job[j]) {
+        a.samples.push_back(&s);
+        a.sample_adv.push_back(adv[j]);
+      }
+    }
+  }
+  return a;
+}
+
+// The minibatch of samples order[b0, b1) (B = b1 - b0): images, tokens, state (B, 4),
+// preference (B, 2) and the pruning to apply: as in the rollout (replay), every token
+// (full_tokens), or another budget and noise seed (mismatch).
+policy::PolicyBatch update_batch(const GrpoConfig& cfg, const Advantages& a, const std::vector<size_t>& order, size_t b0,
+                                 size_t b1) {
+  policy::PolicyBatch batch;
+  batch.batch = static_cast<int>(b1 - b0);
+  for (size_t i = b0; i < b1; ++i) {
+    const ChunkSample& s = *a.samples[order[i]];
+    batch.images_u8.insert(batch.images_u8.end(), s.images.begin(), s.images.end());
+    batch.tokens.push_back(s.tokens);
+    batch.state.insert(batch.state.end(), s.state.begin(), s.state.end());
+    batch.pref.insert(batch.pref.end(), s.pref.begin(), s.pref.end());
+    policy::PruneConfig p = s.prune;
+    if (cfg.update == UpdateMode::kFullTokens) {
+      p = policy::PruneConfig{};
+    } else if (cfg.update == UpdateMode::kMismatch) {
+      p.k = -1;
+      p.keep_ratio = s.keep_ratio >= 0.5 ? s.keep_ratio - 0.25 : s.keep_ratio + 0.25;
+      p.seed ^= 0x5bd1e995ull;
+    }
+    batch.prune.push_back(p);
+  }
+  return batch;
+}
+
+// One clipped-surrogate step on the minibatch order[b0, b1): the executed part of each chunk
+// gets its log-prob again (mu (B, H*A), shared log_std (H*A)), ratio r = exp(logp - old_logp),
+// loss -min(r A, clip(r, 1 - clip_low, 1 + clip_high) A); gradients flow only where the clip
+// is inactive. Adds the minibatch's k3 KL, clip fraction and loss to st.
+void minibatch_step(policy::Policy& pol, policy::AdamW& opt, const GrpoConfig& cfg, const Advantages& a,
+                    const std::vector<size_t>& order, size_t b0, size_t b1, policy::Activations<float>& act,
+                    UpdateStats& st) {
+  const auto& pc = pol.config();
+  const int n_act = pc.chunk * pc.action_dim;
+  const int B = static_cast<int>(b1 - b0);
+  const policy::PolicyBatch batch = update_batch(cfg, a, order, b0, b1);
+  auto out = pol.forward(batch, act);
+  policy::OutputGrad<float> g;
+  g.d_mu.assign(out.mu.size(), 0.f);  // (B, H*A)
+  g.d_log_std.assign(n_act, 0.f);      // (H*A)
+  double kl = 0, clipped = 0, loss = 0;
+  for (int i = 0; i < B; ++i) {
+    const ChunkSample& s = *a.samples[order[b0 + i]];
+    const double A = a.sample_adv[order[b0 + i]];
+    const int n = s.valid * pc.action_dim;
+    const float* mu = out.mu.data() + static_cast<size_t>(i) * n_act;
+    double logp = policy::squashed_log_prob<float>(mu, out.log_std.data(), s.u.data(), n);
+    double logr = logp - s.old_logp;
+    double r = std::exp(std::clamp(logr, -20.0, 20.0));
+    kl += (r - 1) - logr;  // k3 estimator of KL(old || new)
+    double rc = std::clamp(r, 1 - cfg.clip_low, 1 + cfg.clip_high);
+    loss += -std::min(r * A, rc * A);
+    bool active = A >= 0 ? r <= 1 + cfg.clip_high : r >= 1 - cfg.clip_low;
+    if (!active) clipped += 1;
+    if (active) {
+      float gl = static_cast<float>(-A * r / B);  // dL/dlogp
+      policy::squashed_log_prob_backward<float>(mu, out.log_std.data(), s.u.data(), n, gl,
+                                                g.d_mu.data() + static_cast<size_t>(i) * n_act, g.d_log_std.data());
+    }
+  }
+  kl /= B;
+  if (st.n_mb == 0) st.kl_first = kl;  // before any update: the pure rollout/update mismatch
+  st.kl_sum += kl;
+  st.kl_max = std::max(st.kl_max, kl);
+  st.clip_sum += clipped / B;
+  st.loss_sum += loss / B;
+  ++st.n_mb;
+  pol.zero_grad();
+  pol.backward(act, g);
+  policy::clip_grad_norm(pol.params(), cfg.grad_clip);
+  opt.step(pol.params(), cfg.lr);
+}
+
+// Step 3: `epochs` passes over the samples in minibatches, shuffled anew each pass.
+UpdateStats update_policy(policy::Policy& pol, policy::AdamW& opt, const GrpoConfig& cfg, const Advantages& a, long it) {
+  UpdateStats st;
+  policy::Rng shuffle(mix_seed(cfg.seed ^ 0xABCDEF, it));
+  std::vector<size_t> order(a.samples.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+  policy::Activations<float> act;
+  for (int ep = 0; ep < cfg.epochs && !a.samples.empty(); ++ep) {
+    for (size_t i = order.size(); i > 1; --i) std::swap(order[i - 1], order[shuffle.next_u64() % i]);
+    for (size_t b0 = 0; b0 < order.size(); b0 += cfg.minibatch)
+      minibatch_step(pol, opt, cfg, a, order, b0, std::min(order.size(), b0 + cfg.minibatch), act, st);
+  }
+  return st;
+}
+
+// The metrics row of iteration `it` (seconds: its wall time).
+nlohmann::json metrics_row(const GrpoConfig& cfg, long it, const Advantages& a, const UpdateStats& u,
+                           std::pair<double, double> keep, const std::vector<std::string>& group_tasks,
+                           const TaskSampler& sampler, double sec) {
+  nlohmann::json row = {{"step", it + 1},
+                        {"rollout_success", a.success},
+                        {"groups_kept", a.kept_groups},
+                        {"samples", a.samples.size()},
+                        {"approx_kl", u.n_mb ? u.kl_sum / u.n_mb : 0.0},
+                        {"approx_kl_max", u.kl_max},
+                        {"approx_kl_first", u.kl_first},
+                        {"clip_fraction", u.n_mb ? u.clip_sum / u.n_mb : 0.0},
+                        {"loss", u.n_mb ? u.loss_sum / u.n_mb : 0.0},
+                        {"keep_lo", keep.first},
+                        {"keep_hi", keep.second},
+                        {"update", mode_name(cfg.update)},
+                        {"tasks", group_tasks},
+                        {"seconds", sec}};
+  if (cfg.task_sampling == "adaptive") row["task_success"] = sampler.to_json();
+  return row;
+}
+
+}  // namespace
+
 std::string train_grpo(const GrpoConfig& cfg_in, const std::string& run_dir, bool quiet, long stop_at) {
   GrpoConfig cfg = cfg_in;
   if (cfg.init.empty()) throw std::invalid_argument("grpo: no initial checkpoint (\"init\")");
@@ -308,168 +530,20 @@ std::string train_grpo(const GrpoConfig& cfg_in, const std::string& run_dir, boo
     if (last.is_object() && last.contains("task_success")) sampler.restore(last["task_success"]);
   }
   Progress bar("grpo", cfg.iterations - start, quiet);
-  const int n_act = pc.chunk * pc.action_dim;
 
   for (long it = start; it < cfg.iterations; ++it) {
     auto t0 = std::chrono::steady_clock::now();
     auto keep = cfg.keep_range(static_cast<double>(it) / cfg.iterations);
-    // 1. Rollouts: G members per group share the initial state, differ in sampling.
-    struct Job {
-      int group, member;
-      std::string task;
-      uint64_t init_seed, sample_seed;
-    };
-    std::vector<Job> jobs;
     const std::vector<std::string> group_tasks = sampler.pick(it, cfg.groups_per_iter);
-    for (int g = 0; g < cfg.groups_per_iter; ++g) {
-      const std::string& task = group_tasks[g];
-      uint64_t init_seed = mix_seed(cfg.seed, it * 1000 + g) % 1000000;
-      for (int m = 0; m < cfg.group_size; ++m) jobs.push_back({g, m, task, init_seed, mix_seed(mix_seed(cfg.seed, it), g * 100 + m)});
-    }
-    std::vector<std::vector<ChunkSample>> per_job(jobs.size());
-    std::vector<double> reward(jobs.size(), 0);
-    std::atomic<size_t> next{0};
-    run_workers(cfg.workers, [&] {
-      SingleThreadOmp one_thread;
-      GrpoController ctl(pol, tok, cfg.noise_sigma);
-      FinishingController fin(ctl);
-      std::map<std::string, std::unique_ptr<sim::Env>> envs;
-      for (size_t j; (j = next++) < jobs.size();) {
-        const Job& job = jobs[j];
-        auto& env = envs[job.task];
-        if (!env) {
-          sim::EnvConfig ec;
-          ec.image_size = pc.image_size;
-          ec.lazy_images = true;
-          env = std::make_unique<sim::Env>(job.task, ec);
-        }
-        ctl.start(job.group, job.member, job.sample_seed, keep, &per_job[j]);
-        sim::EpisodeSpec spec;
-        spec.task = job.task;
-        spec.seed = job.init_seed;
-        auto res = sim::run_episode(*env, fin, spec, false);
-        fin.end();
-        reward[j] = res.success ? 1.0 : 0.0;
-      }
-    });
-
-    // 2. Group-relative advantages; drop groups whose members all agree.
-    std::vector<double> adv(jobs.size(), 0);
-    int kept_groups = 0;
-    double success = 0;
-    for (double r : reward) success += r;
-    success /= jobs.size();
-    std::vector<const ChunkSample*> samples;
-    std::vector<double> sample_adv;
-    for (int g = 0; g < cfg.groups_per_iter; ++g) {
-      double mean = 0, var = 0;
-      const int G = cfg.group_size;
-      for (int m = 0; m < G; ++m) mean += reward[g * G + m];
-      mean /= G;
-      sampler.observe(group_tasks[g], mean);
-      for (int m = 0; m < G; ++m) var += (reward[g * G + m] - mean) * (reward[g * G + m] - mean);
-      double sd = std::sqrt(var / (G - 1));
-      bool degenerate = sd < 1e-12;
-      if (cfg.dynamic_filter && degenerate) continue;
-      ++kept_groups;
-      for (int m = 0; m < G; ++m) {
-        size_t j = g * G + m;
-        adv[j] = (reward[j] - mean) / (sd + 1e-6);
-        for (const auto& s : per_job[j]) {
-          samples.push_back(&s);
-          sample_adv.push_back(adv[j]);
-        }
-      }
-    }
-
-    // 3. Clipped-surrogate updates, recomputing log-probs with the recorded (k, seed).
-    double kl_sum = 0, kl_max = 0, clip_sum = 0, loss_sum = 0, kl_first = 0;
-    int n_mb = 0;
-    policy::Rng shuffle(mix_seed(cfg.seed ^ 0xABCDEF, it));
-    std::vector<size_t> order(samples.size());
-    for (size_t i = 0; i < order.size(); ++i) order[i] = i;
-    policy::Activations<float> act;
-    for (int ep = 0; ep < cfg.epochs && !samples.empty(); ++ep) {
-      for (size_t i = order.size(); i > 1; --i) std::swap(order[i - 1], order[shuffle.next_u64() % i]);
-      for (size_t b0 = 0; b0 < order.size(); b0 += cfg.minibatch) {
-        size_t b1 = std::min(order.size(), b0 + cfg.minibatch);
-        const int B = static_cast<int>(b1 - b0);
-        policy::PolicyBatch batch;
-        batch.batch = B;
-        for (size_t i = b0; i < b1; ++i) {
-          const ChunkSample& s = *samples[order[i]];
-          batch.images_u8.insert(batch.images_u8.end(), s.images.begin(), s.images.end());
-          batch.tokens.push_back(s.tokens);
-          batch.state.insert(batch.state.end(), s.state.begin(), s.state.end());
-          batch.pref.insert(batch.pref.end(), s.pref.begin(), s.pref.end());
-          policy::PruneConfig p = s.prune;
-          if (cfg.update == UpdateMode::kFullTokens) {
-            p = policy::PruneConfig{};
-          } else if (cfg.update == UpdateMode::kMismatch) {
-            p.k = -1;
-            p.keep_ratio = s.keep_ratio >= 0.5 ? s.keep_ratio - 0.25 : s.keep_ratio + 0.25;
-            p.seed ^= 0x5bd1e995ull;
-          }
-          batch.prune.push_back(p);
-        }
-        auto out = pol.forward(batch, act);
-        policy::OutputGrad<float> g;
-        g.d_mu.assign(out.mu.size(), 0.f);
-        g.d_log_std.assign(n_act, 0.f);
-        double kl = 0, clipped = 0, loss = 0;
-        for (int i = 0; i < B; ++i) {
-          const ChunkSample& s = *samples[order[b0 + i]];
-          const double A = sample_adv[order[b0 + i]];
-          const int n = s.valid * pc.action_dim;
-          const float* mu = out.mu.data() + static_cast<size_t>(i) * n_act;
-          double logp = policy::squashed_log_prob<float>(mu, out.log_std.data(), s.u.data(), n);
-          double logr = logp - s.old_logp;
-          double r = std::exp(std::clamp(logr, -20.0, 20.0));
-          kl += (r - 1) - logr;  // k3 estimator of KL(old || new)
-          double rc = std::clamp(r, 1 - cfg.clip_low, 1 + cfg.clip_high);
-          loss += -std::min(r * A, rc * A);
-          bool active = A >= 0 ? r <= 1 + cfg.clip_high : r >= 1 - cfg.clip_low;
-          if (!active) clipped += 1;
-          if (active) {
-            float gl = static_cast<float>(-A * r / B);  // dL/dlogp
-            policy::squashed_log_prob_backward<float>(mu, out.log_std.data(), s.u.data(), n, gl,
-                                                      g.d_mu.data() + static_cast<size_t>(i) * n_act,
-                                                      g.d_log_std.data());
-          }
-        }
-        kl /= B;
-        if (n_mb == 0) kl_first = kl;  // before any update: the pure rollout/update mismatch
-        kl_sum += kl;
-        kl_max = std::max(kl_max, kl);
-        clip_sum += clipped / B;
-        loss_sum += loss / B;
-        ++n_mb;
-        pol.zero_grad();
-        pol.backward(act, g);
-        policy::clip_grad_norm(pol.params(), cfg.grad_clip);
-        opt.step(pol.params(), cfg.lr);
-      }
-    }
+    const Rollouts rollouts = run_rollouts(pol, tok, cfg, keep, make_rollout_jobs(cfg, it, group_tasks));
+    const Advantages adv = group_advantages(cfg, rollouts, group_tasks, sampler);
+    const UpdateStats upd = update_policy(pol, opt, cfg, adv, it);
     double sec = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    nlohmann::json row = {{"step", it + 1},
-                          {"rollout_success", success},
-                          {"groups_kept", kept_groups},
-                          {"samples", samples.size()},
-                          {"approx_kl", n_mb ? kl_sum / n_mb : 0.0},
-                          {"approx_kl_max", kl_max},
-                          {"approx_kl_first", kl_first},
-                          {"clip_fraction", n_mb ? clip_sum / n_mb : 0.0},
-                          {"loss", n_mb ? loss_sum / n_mb : 0.0},
-                          {"keep_lo", keep.first},
-                          {"keep_hi", keep.second},
-                          {"update", mode_name(cfg.update)},
-                          {"tasks", group_tasks},
-                          {"seconds", sec}};
-    if (cfg.task_sampling == "adaptive") row["task_success"] = sampler.to_json();
+    nlohmann::json row = metrics_row(cfg, it, adv, upd, keep, group_tasks, sampler, sec);
     state.log(row);
     spdlog::debug("grpo {}", row.dump());
-    bar.tick(1, "success " + std::to_string(success).substr(0, 4) + " kl " +
-                    std::to_string(n_mb ? kl_sum / n_mb : 0.0).substr(0, 7));
+    bar.tick(1, "success " + std::to_string(adv.success).substr(0, 4) + " kl " +
+                    std::to_string(upd.n_mb ? upd.kl_sum / upd.n_mb : 0.0).substr(0, 7));
     state.save(pol, opt, tok, it + 1);
     if (cfg.snapshot_every > 0 && (it + 1) % cfg.snapshot_every == 0 && it + 1 < cfg.iterations) {
       nlohmann::json snap = {{"name", "sieve-policy"}, {"stage", "grpo"}, {"init", cfg.init},
