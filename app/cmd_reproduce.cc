@@ -252,6 +252,256 @@ int write_report(const Pipeline& p, const std::string& mode) {
   return 0;
 }
 
+// The steps of one reproduce run, in the order they run. What later steps read (configs,
+// checkpoints, the shipped choice) is kept as members; a dry pipeline walks the same steps.
+class Reproduction {
+ public:
+  Reproduction(Pipeline& p, const ReproduceArgs& a)
+      : p_(p), a_(a), q_(a.quick), R_(p.dir()), W_(std::to_string(a.workers)), T_(R_ + "/tables/"),
+        suite_(q_ ? "drawer-close" : "all") {}
+  // The recipe up to GRPO's gate: demonstrations, stage I with two rounds of targeted extras,
+  // replay GRPO and the validation that picks the shipped policy.
+  void recipe();
+  // The test evaluation of the shipped policy (models/default.json's protocol).
+  void test_evaluation();
+  // --full's evidence after the recipe, the most telling first.
+  void evidence();
+
+ private:
+  std::string sz(long quick, long full) const { return std::to_string(q_ ? quick : full); }
+  std::string validate(const std::string& name, const std::string& model);
+  std::string targeted(const std::string& round, const std::string& report, const std::string& clean_seed,
+                       const std::string& noisy_seed);
+  void eval(const std::string& name, const std::string& model, std::vector<std::string> extra);
+  void demonstrations();
+  void stage1();
+  void grpo_gate();
+  void rl_comparisons();
+  void stage1_ablations();
+  void stage2();
+  void grids_and_plots();
+
+  Pipeline& p_;
+  const ReproduceArgs& a_;
+  const bool q_;
+  const std::string R_, W_, T_, suite_;
+  const std::string perturb_ = "none;light:3;background:3;layout:3";
+  const std::string words_ = "precisely;carefully;balanced;swiftly;rapidly";
+  std::string demos_, bc_, ft_, po_, stage1_, grpo_, grpo_final_, shipped_;
+};
+
+// A validation of `model` on the validation seeds (2000000.., held out from training and from
+// the test seeds) into runs/<name>/validation.json; returns that path.
+std::string Reproduction::validate(const std::string& name, const std::string& model) {
+  const std::string json = R_ + "/runs/" + name + "/validation.json";
+  p_.step("validate_" + name, {"eval", "--model", model, "--suite", "all", "--episodes", sz(1, 30), "--seed", "2000000",
+                               "--keep", "0.5", "--workers", W_, "--json", json});
+  return json;
+}
+
+// One round of targeted extras: clean and noise-injected (recovery) demonstrations of the tasks
+// `report` shows under 90 %; returns the two folders, comma-separated.
+std::string Reproduction::targeted(const std::string& round, const std::string& report, const std::string& clean_seed,
+                                   const std::string& noisy_seed) {
+  const std::string clean = R_ + "/data/" + round, noisy = R_ + "/data/" + round + "_noisy";
+  p_.step("demos_" + round, {"demos", "--weak-from", report, "--below", "0.9", "--episodes", sz(2, 100), "--seed",
+                             clean_seed, "--workers", W_, "--out", clean});
+  p_.step("demos_" + round + "_noisy", {"demos", "--weak-from", report, "--below", "0.9", "--episodes", sz(2, 80),
+                                        "--seed", noisy_seed, "--noise", "0.3", "--noise-rho", "0.7", "--workers", W_,
+                                        "--out", noisy});
+  return clean + "," + noisy;
+}
+
+// An evaluation grid (seeds 1000000.., held out from every training seed) into tables/<name>.json.
+void Reproduction::eval(const std::string& name, const std::string& model, std::vector<std::string> extra) {
+  std::vector<std::string> args{"eval", "--model", model, "--suite", suite_, "--episodes", sz(1, 50), "--workers", W_,
+                                "--json", T_ + name + ".json"};
+  args.insert(args.end(), extra.begin(), extra.end());
+  p_.step("eval_" + name, args);
+}
+
+void Reproduction::recipe() {
+  // The recipe first, so that its time is measured in one go. Its first steps are
+  // models/default.json's commands exactly.
+  demonstrations();
+  stage1();
+  grpo_gate();
+}
+
+// 1. Demonstrations, preference-labelled styles, training randomisation.
+void Reproduction::demonstrations() {
+  p_.step("demos", {"demos", "--suite", "all", "--episodes", sz(2, 40), "--seed", "100000", "--styles", "--randomize",
+                    "--workers", W_, "--out", R_ + "/data/demos"});
+  p_.step("demos2", {"demos", "--suite", "all", "--episodes", sz(2, 60), "--seed", "200000", "--styles", "--randomize",
+                     "--workers", W_, "--out", R_ + "/data/demos2"});
+  demos_ = R_ + "/data/demos," + R_ + "/data/demos2";
+}
+
+// 2. Stage I: BC across keep ratios, then two rounds of targeted extras, each chosen on the
+// validation seeds: the tasks the policy solves in under 90 % of 30 episodes get 100 clean and
+// 80 noise-injected (recovery) demonstrations, and the policy is trained further on everything
+// recorded so far: a 10 000-step fine-tune, then a 3000-step polish at a third of its learning rate.
+void Reproduction::stage1() {
+  nlohmann::json bc_over = {{"demos", demos_}, {"eval_episodes", 0}, {"workers", a_.workers}};
+  if (q_) bc_over["steps"] = 60;
+  bc_ = p_.config("bc", "configs/bc_default.json", bc_over);
+  p_.step("bc", {"train", "bc", "--config", bc_, "--out", R_ + "/runs/bc", "--quiet"});
+  const std::string ft_demos =
+      demos_ + "," + targeted("weak1", validate("bc", R_ + "/runs/bc/final.ckpt"), "300000", "260000");
+  nlohmann::json ft_over = {{"demos", ft_demos},
+                            {"init", R_ + "/runs/bc/final.ckpt"}, {"eval_episodes", 0}, {"workers", a_.workers}};
+  if (q_) ft_over["steps"] = 30;
+  ft_ = p_.config("bc_finetune", "configs/bc_finetune.json", ft_over);
+  p_.step("bc_finetune", {"train", "bc", "--config", ft_, "--out", R_ + "/runs/bc_finetune", "--quiet"});
+  const std::string po_demos =
+      ft_demos + "," + targeted("weak2", validate("bc_finetune", R_ + "/runs/bc_finetune/final.ckpt"), "310000", "270000");
+  nlohmann::json po_over = {{"demos", po_demos},
+                            {"init", R_ + "/runs/bc_finetune/final.ckpt"}, {"eval_episodes", 0}, {"workers", a_.workers}};
+  if (q_) po_over["steps"] = 20;
+  po_ = p_.config("bc_polish", "configs/bc_polish.json", po_over);
+  p_.step("bc_polish", {"train", "bc", "--config", po_, "--out", R_ + "/runs/bc_polish", "--quiet"});
+  stage1_ = R_ + "/runs/bc_polish/final.ckpt";
+}
+
+// 3. Pruning-aware GRPO with replay. GRPO's policy is shipped only if it does at least as well
+// as its start on the validation seeds: on this benchmark 60 iterations gain or lose a few
+// points depending on the start. The choice goes to tables/shipped_choice.md.
+void Reproduction::grpo_gate() {
+  nlohmann::json go = {{"init", stage1_}, {"workers", a_.workers}};
+  if (q_) go.update({{"iterations", 2}, {"groups_per_iter", 2}, {"group_size", 2}, {"minibatch", 16}});
+  grpo_ = p_.config("grpo", "configs/grpo_default.json", go);
+  p_.step("grpo_replay", {"train", "grpo", "--config", grpo_, "--update", "replay", "--out", R_ + "/runs/grpo_replay", "--quiet"});
+  grpo_final_ = R_ + "/runs/grpo_replay/final.ckpt";
+  const std::string rl_json = validate("grpo_replay", grpo_final_);
+  const std::string bc_json = validate("bc_polish", stage1_);
+  // A dry walk before the gate has run names the steps as if GRPO were shipped.
+  const bool gated = std::filesystem::exists(rl_json) && std::filesystem::exists(bc_json);
+  const long rl = gated || !p_.dry() ? learn::report_successes(rl_json) : 0;
+  const long bc_only = gated || !p_.dry() ? learn::report_successes(bc_json) : 0;
+  shipped_ = rl >= bc_only ? grpo_final_ : stage1_;
+  if (!p_.dry())
+    write_file_atomic(R_ + "/tables/shipped_choice.md",
+                      "Validation seeds (" + sz(1, 30) + " episodes per task from seed 2000000, keep 0.5): GRPO " +
+                          std::to_string(rl) + ", its start (the polished BC policy) " + std::to_string(bc_only) +
+                          " successes. Shipped: `" + shipped_ + "`.\n");
+}
+
+// The test protocol of models/default.json: every task, keep 0.5, the balanced preference.
+void Reproduction::test_evaluation() { eval("shipped", shipped_, {"--keep", "0.5"}); }
+
+void Reproduction::evidence() {
+  rl_comparisons();
+  stage1_ablations();
+  stage2();
+  grids_and_plots();
+}
+
+// Table 1: GRPO from the same stage-I policy with every token (RLinf's full-token RL,
+// PARL-VLA's baseline) against the shipped pruning-aware GRPO under perturbations; the five
+// preference words (MO-VLA Fig. 2); full-token and mismatched-budget updates (Fig. 3); GRPO at
+// fixed budgets 0.3 / 0.4 against the spectrum curriculum (Table 3).
+void Reproduction::rl_comparisons() {
+  p_.step("grpo_fixed_1.0", {"train", "grpo", "--config", grpo_, "--fixed-keep", "1.0", "--out", R_ + "/runs/grpo_fixed_1.0",
+                             "--quiet"});
+  eval("robust_pruned", grpo_final_, {"--keep", "0.5", "--perturb", perturb_});
+  eval("robust_rl_full_tokens", R_ + "/runs/grpo_fixed_1.0/final.ckpt", {"--keep", "1.0", "--perturb", perturb_});
+  eval("robust_rl_full_tokens_fastv", R_ + "/runs/grpo_fixed_1.0/final.ckpt",
+       {"--keep", "0.5", "--ranking", "fastv", "--perturb", perturb_});
+  eval("preference_shipped", shipped_, {"--keep", "0.5", "--preference", words_});
+  for (std::string mode : {"full_tokens", "mismatch"})
+    p_.step("grpo_" + mode, {"train", "grpo", "--config", grpo_, "--update", mode, "--out", R_ + "/runs/grpo_" + mode, "--quiet"});
+  eval("update_full_tokens", R_ + "/runs/grpo_full_tokens/final.ckpt", {"--keep", "0.5"});
+  eval("update_mismatch", R_ + "/runs/grpo_mismatch/final.ckpt", {"--keep", "0.5"});
+  p_.step("plot_kl", {"plot", "--metric", "approx_kl", "--title", "approximate KL per iteration", "--out",
+                      R_ + "/plots/grpo_kl.png", R_ + "/runs/grpo_replay", R_ + "/runs/grpo_full_tokens",
+                      R_ + "/runs/grpo_mismatch"});
+  p_.step("plot_grpo_success", {"plot", "--metric", "rollout_success", "--smooth", "5", "--title",
+                                "GRPO rollout success (mean of the last 5 iterations)", "--out",
+                                R_ + "/plots/grpo_success.png", R_ + "/runs/grpo_replay", R_ + "/runs/grpo_full_tokens",
+                                R_ + "/runs/grpo_mismatch"});
+  for (std::string k : {"0.3", "0.4"})
+    p_.step("grpo_fixed_" + k, {"train", "grpo", "--config", grpo_, "--fixed-keep", k, "--out", R_ + "/runs/grpo_fixed_" + k, "--quiet"});
+  eval("spectrum_replay", grpo_final_, {"--keep", "0.3,0.4,0.5"});
+  eval("fixed_0.3", R_ + "/runs/grpo_fixed_0.3/final.ckpt", {"--keep", "0.3,0.4,0.5"});
+  eval("fixed_0.4", R_ + "/runs/grpo_fixed_0.4/final.ckpt", {"--keep", "0.3,0.4,0.5"});
+}
+
+// Stage I ablations: expert relabelling rounds, which made the policy worse on this benchmark
+// (docs/learning.md); then the same two-step recipe at one fixed keep ratio: Table 3's fixed
+// budgets (against the spectrum's same two steps), and at 1.0, polished on stage I's data like
+// stage I, the full-token-trained policy of Table 1, whose comparison for the stage-I recipe
+// follows at once: pruning-aware (spectrum) training at keep 0.5 against the full-token-trained
+// policy, with every token and with evaluation-only pruning.
+void Reproduction::stage1_ablations() {
+  auto dg = p_.config("dagger", "configs/bc_dagger.json",
+                      {{"demos", demos_}, {"init", R_ + "/runs/bc/final.ckpt"}, {"eval_episodes", 0},
+                       {"workers", a_.workers},
+                       {"dagger", {{"rounds", q_ ? 1 : 4}, {"episodes_per_task", q_ ? 1 : 12},
+                                   {"steps_per_round", q_ ? 30 : 2500}, {"beta", 0.3}, {"seed", 3000000}}}});
+  p_.step("dagger", {"train", "bc", "--config", dg, "--out", R_ + "/runs/dagger", "--quiet"});
+  const std::string full = R_ + "/runs/bc_fixed_1.0_polish/final.ckpt";
+  for (std::string k : {"1.0", "0.3", "0.4"}) {
+    p_.step("bc_fixed_" + k, {"train", "bc", "--config", bc_, "--fixed-keep", k, "--out", R_ + "/runs/bc_fixed_" + k, "--quiet"});
+    p_.step("bc_fixed_" + k + "_finetune", {"train", "bc", "--config", ft_, "--init", R_ + "/runs/bc_fixed_" + k + "/final.ckpt",
+                                            "--fixed-keep", k, "--out", R_ + "/runs/bc_fixed_" + k + "_finetune", "--quiet"});
+    if (k != "1.0") continue;
+    p_.step("bc_fixed_1.0_polish", {"train", "bc", "--config", po_, "--init", R_ + "/runs/bc_fixed_1.0_finetune/final.ckpt",
+                                    "--fixed-keep", "1.0", "--out", R_ + "/runs/bc_fixed_1.0_polish", "--quiet"});
+    eval("robust_full_trained", full, {"--keep", "1.0", "--perturb", perturb_});
+    eval("robust_stage1", stage1_, {"--keep", "0.5", "--perturb", perturb_});
+    eval("robust_full_trained_fastv", full, {"--keep", "0.5", "--ranking", "fastv", "--perturb", perturb_});
+  }
+}
+
+// 4. Multi-objective stage II on the stage-I backbone: FiLM, concat, no BC, no warm-up.
+// configs/morl_default.json holds the settings docs/learning.md measured (GPI-LS, BC weight
+// 10); each run's own end-of-run evaluation is left to the 50-episode grids below.
+void Reproduction::stage2() {
+  nlohmann::json mo = {{"init", stage1_}, {"workers", a_.workers}, {"eval_episodes", q_ ? 1 : 0}};
+  if (q_) mo.update({{"iterations", 2}, {"episodes_per_iter", 4}, {"updates_per_iter", 20}, {"batch", 32},
+                     {"warmup_updates", 20}, {"tasks", {"drawer-close", "button-press"}}});
+  auto morl = p_.config("morl", "configs/morl_default.json", mo);
+  p_.step("morl_film", {"train", "morl", "--config", morl, "--out", R_ + "/runs/morl_film", "--quiet"});
+  p_.step("morl_concat", {"train", "morl", "--config", morl, "--head", "concat", "--out", R_ + "/runs/morl_concat", "--quiet"});
+  // concat's head starts fresh; a fresh FiLM head is its like-for-like comparison
+  p_.step("morl_film_fresh", {"train", "morl", "--config", morl, "--fresh-head", "--out", R_ + "/runs/morl_film_fresh", "--quiet"});
+  p_.step("morl_capql", {"train", "morl", "--config", morl, "--variant", "capql", "--out", R_ + "/runs/morl_capql", "--quiet"});
+  p_.step("morl_no_bc", {"train", "morl", "--config", morl, "--no-bc", "--out", R_ + "/runs/morl_no_bc", "--quiet"});
+  p_.step("morl_no_warmup", {"train", "morl", "--config", morl, "--no-warmup", "--out", R_ + "/runs/morl_no_warmup", "--quiet"});
+  for (std::string w : {"efficiency", "safety"})  // the single-objective baselines
+    p_.step("morl_" + w, {"train", "morl", "--config", morl, "--weights", w, "--out", R_ + "/runs/morl_" + w, "--quiet"});
+}
+
+// 5. The remaining evaluation grids and the single-objective baselines' joined front;
+// 6. the stage-II training curves.
+void Reproduction::grids_and_plots() {
+  const std::string& R = R_;
+  if (shipped_ != stage1_) eval("stage1", stage1_, {"--keep", "0.5"});  // else eval_shipped is this row
+  eval("stage1_before_finetune", R + "/runs/bc/final.ckpt", {"--keep", "0.5"});
+  eval("stage1_before_polish", R + "/runs/bc_finetune/final.ckpt", {"--keep", "0.5"});
+  eval("stage1_dagger", R + "/runs/dagger/final.ckpt", {"--keep", "0.5"});
+  for (std::string k : {"0.3", "0.4", "1.0"})
+    eval("bc_fixed_" + k, R + "/runs/bc_fixed_" + k + "_finetune/final.ckpt", {"--keep", "0.3,0.4,0.5"});
+  // their like-for-like spectrum counterpart: the same two steps with keep ratios U(0.25, 1)
+  eval("spectrum_bc_finetune", R + "/runs/bc_finetune/final.ckpt", {"--keep", "0.3,0.4,0.5"});
+  eval("robust_full_tokens", grpo_final_, {"--keep", "1.0", "--perturb", perturb_});
+  eval("robust_fastv", grpo_final_, {"--keep", "0.5", "--ranking", "fastv", "--perturb", perturb_});
+  for (std::string m : {"film", "concat", "film_fresh", "capql", "no_bc", "no_warmup"})
+    eval("preference_" + m, R + "/runs/morl_" + m + "/final.ckpt", {"--keep", "0.5", "--preference", words_});
+  // the one of GRPO's policy and its start that is not shipped (the shipped one ran above)
+  if (shipped_ == stage1_)
+    eval("preference_grpo", grpo_final_, {"--keep", "0.5", "--preference", words_});
+  else
+    eval("preference_stage1", stage1_, {"--keep", "0.5", "--preference", words_});
+  eval("single_efficiency", R + "/runs/morl_efficiency/final.ckpt", {"--keep", "0.5", "--preference", "1,0"});
+  eval("single_safety", R + "/runs/morl_safety/final.ckpt", {"--keep", "0.5", "--preference", "0,1"});
+  p_.step("front_single_objective", {"front", T_ + "single_efficiency.json", T_ + "single_safety.json", "--json",
+                                     T_ + "front_single_objective.json", "--markdown", T_ + "front_single_objective.md"});
+  p_.step("plot_morl", {"plot", "--metric", "rollout_success", "--title", "stage II rollout success", "--out",
+                        R + "/plots/morl_success.png", R + "/runs/morl_film", R + "/runs/morl_concat", R + "/runs/morl_capql",
+                        R + "/runs/morl_no_bc", R + "/runs/morl_no_warmup"});
+}
+
 int run_reproduce(const ReproduceArgs& a) {
   if (a.quick + a.full + a.recipe + a.report != 1)
     throw UsageError("choose one of --quick (smoke, minutes), --recipe (the shipped policy, about an hour), --full "
@@ -263,196 +513,14 @@ int run_reproduce(const ReproduceArgs& a) {
   if (a.workers < 1) throw UsageError("--workers must be >= 1");
   // --report walks --full's steps dry: the same names and order, nothing run.
   Pipeline p(a.out, a.quick, a.report);
-  const bool q = a.quick;
-  const std::string R = p.dir(), W = std::to_string(a.workers);
-  auto sz = [q](long quick, long full) { return std::to_string(q ? quick : full); };
   if (!a.report)
-    std::printf("sieve reproduce %s into %s\n", q ? "--quick" : a.recipe ? "--recipe" : "--full", R.c_str());
-
-  // The recipe first, so that its time is measured in one go. Its first steps are
-  // models/default.json's commands exactly.
-  // 1. Demonstrations, preference-labelled styles, training randomisation.
-  p.step("demos", {"demos", "--suite", "all", "--episodes", sz(2, 40), "--seed", "100000", "--styles", "--randomize",
-                   "--workers", W, "--out", R + "/data/demos"});
-  p.step("demos2", {"demos", "--suite", "all", "--episodes", sz(2, 60), "--seed", "200000", "--styles", "--randomize",
-                    "--workers", W, "--out", R + "/data/demos2"});
-  const std::string demos = R + "/data/demos," + R + "/data/demos2";
-  // 2. Stage I: BC across keep ratios.
-  nlohmann::json bc_over = {{"demos", demos}, {"eval_episodes", 0}, {"workers", a.workers}};
-  if (q) bc_over["steps"] = 60;
-  auto bc = p.config("bc", "configs/bc_default.json", bc_over);
-  p.step("bc", {"train", "bc", "--config", bc, "--out", R + "/runs/bc", "--quiet"});
-  // Two rounds of targeted extras, each chosen on the validation seeds (2000000.., held out
-  // from training and from the test seeds): the tasks the policy solves in under 90 % of 30
-  // episodes get 100 clean and 80 noise-injected (recovery) demonstrations, and the policy is
-  // trained further on everything recorded so far: a 10 000-step fine-tune, then a
-  // 3000-step polish at a third of its learning rate.
-  auto validate = [&](const std::string& name, const std::string& model) {
-    const std::string json = R + "/runs/" + name + "/validation.json";
-    p.step("validate_" + name, {"eval", "--model", model, "--suite", "all", "--episodes", sz(1, 30), "--seed", "2000000",
-                                "--keep", "0.5", "--workers", W, "--json", json});
-    return json;
-  };
-  auto targeted = [&](const std::string& round, const std::string& report, const std::string& clean_seed,
-                      const std::string& noisy_seed) {
-    const std::string clean = R + "/data/" + round, noisy = R + "/data/" + round + "_noisy";
-    p.step("demos_" + round, {"demos", "--weak-from", report, "--below", "0.9", "--episodes", sz(2, 100), "--seed",
-                              clean_seed, "--workers", W, "--out", clean});
-    p.step("demos_" + round + "_noisy", {"demos", "--weak-from", report, "--below", "0.9", "--episodes", sz(2, 80),
-                                         "--seed", noisy_seed, "--noise", "0.3", "--noise-rho", "0.7", "--workers", W,
-                                         "--out", noisy});
-    return clean + "," + noisy;
-  };
-  const std::string ft_demos = demos + "," + targeted("weak1", validate("bc", R + "/runs/bc/final.ckpt"), "300000", "260000");
-  nlohmann::json ft_over = {{"demos", ft_demos},
-                            {"init", R + "/runs/bc/final.ckpt"}, {"eval_episodes", 0}, {"workers", a.workers}};
-  if (q) ft_over["steps"] = 30;
-  auto ft = p.config("bc_finetune", "configs/bc_finetune.json", ft_over);
-  p.step("bc_finetune", {"train", "bc", "--config", ft, "--out", R + "/runs/bc_finetune", "--quiet"});
-  const std::string po_demos =
-      ft_demos + "," + targeted("weak2", validate("bc_finetune", R + "/runs/bc_finetune/final.ckpt"), "310000", "270000");
-  nlohmann::json po_over = {{"demos", po_demos},
-                            {"init", R + "/runs/bc_finetune/final.ckpt"}, {"eval_episodes", 0}, {"workers", a.workers}};
-  if (q) po_over["steps"] = 20;
-  auto po = p.config("bc_polish", "configs/bc_polish.json", po_over);
-  p.step("bc_polish", {"train", "bc", "--config", po, "--out", R + "/runs/bc_polish", "--quiet"});
-  const std::string stage1 = R + "/runs/bc_polish/final.ckpt";
-  // 3. Pruning-aware GRPO with replay.
-  nlohmann::json go = {{"init", stage1}, {"workers", a.workers}};
-  if (q) go.update({{"iterations", 2}, {"groups_per_iter", 2}, {"group_size", 2}, {"minibatch", 16}});
-  auto grpo = p.config("grpo", "configs/grpo_default.json", go);
-  p.step("grpo_replay", {"train", "grpo", "--config", grpo, "--update", "replay", "--out", R + "/runs/grpo_replay", "--quiet"});
-  const std::string grpo_final = R + "/runs/grpo_replay/final.ckpt";
-  // GRPO's policy is shipped only if it does at least as well as its start on the validation
-  // seeds: on this benchmark 60 iterations gain or lose a few points depending on the start.
-  const std::string rl_json = validate("grpo_replay", grpo_final), bc_json = validate("bc_polish", stage1);
-  // A dry walk before the gate has run names the steps as if GRPO were shipped.
-  const bool gated = std::filesystem::exists(rl_json) && std::filesystem::exists(bc_json);
-  const long rl = gated || !p.dry() ? learn::report_successes(rl_json) : 0;
-  const long bc_only = gated || !p.dry() ? learn::report_successes(bc_json) : 0;
-  const std::string shipped = rl >= bc_only ? grpo_final : stage1;
-  if (!p.dry())
-    write_file_atomic(R + "/tables/shipped_choice.md",
-                    "Validation seeds (" + sz(1, 30) + " episodes per task from seed 2000000, keep 0.5): GRPO " +
-                        std::to_string(rl) +
-                        ", its start (the polished BC policy) " + std::to_string(bc_only) + " successes. Shipped: `" +
-                        shipped + "`.\n");
+    std::printf("sieve reproduce %s into %s\n", a.quick ? "--quick" : a.recipe ? "--recipe" : "--full", p.dir().c_str());
+  Reproduction r(p, a);
+  r.recipe();
   p.end_recipe();
-
-  // Evaluation grids (seeds 1000000.., held out from every training seed).
-  const std::string suite = q ? "drawer-close" : "all", T = R + "/tables/";
-  auto eval = [&](const std::string& name, const std::string& model, std::vector<std::string> extra) {
-    std::vector<std::string> args{"eval", "--model", model, "--suite", suite, "--episodes", sz(1, 50), "--workers", W,
-                                  "--json", T + name + ".json"};
-    args.insert(args.end(), extra.begin(), extra.end());
-    p.step("eval_" + name, args);
-  };
-  // The test protocol of models/default.json: every task, keep 0.5, the balanced preference.
-  eval("shipped", shipped, {"--keep", "0.5"});
+  r.test_evaluation();
   if (a.recipe) return write_report(p, "--recipe");  // (a dry walk goes on: it lists --full's steps)
-
-  // The rest of the evidence, most telling first. Table 1: GRPO from the same stage-I policy
-  // with every token (RLinf's full-token RL, PARL-VLA's baseline), against the shipped
-  // pruning-aware GRPO, under perturbations.
-  const std::string perturb = "none;light:3;background:3;layout:3";
-  p.step("grpo_fixed_1.0", {"train", "grpo", "--config", grpo, "--fixed-keep", "1.0", "--out", R + "/runs/grpo_fixed_1.0",
-                            "--quiet"});
-  eval("robust_pruned", grpo_final, {"--keep", "0.5", "--perturb", perturb});
-  eval("robust_rl_full_tokens", R + "/runs/grpo_fixed_1.0/final.ckpt", {"--keep", "1.0", "--perturb", perturb});
-  eval("robust_rl_full_tokens_fastv", R + "/runs/grpo_fixed_1.0/final.ckpt",
-       {"--keep", "0.5", "--ranking", "fastv", "--perturb", perturb});
-  // MO-VLA Fig. 2: the shipped policy steered by the five words.
-  const std::string words = "precisely;carefully;balanced;swiftly;rapidly";
-  eval("preference_shipped", shipped, {"--keep", "0.5", "--preference", words});
-  // Fig. 3: GRPO with full-token and mismatched-budget updates.
-  for (std::string mode : {"full_tokens", "mismatch"})
-    p.step("grpo_" + mode, {"train", "grpo", "--config", grpo, "--update", mode, "--out", R + "/runs/grpo_" + mode, "--quiet"});
-  eval("update_full_tokens", R + "/runs/grpo_full_tokens/final.ckpt", {"--keep", "0.5"});
-  eval("update_mismatch", R + "/runs/grpo_mismatch/final.ckpt", {"--keep", "0.5"});
-  p.step("plot_kl", {"plot", "--metric", "approx_kl", "--title", "approximate KL per iteration", "--out",
-                     R + "/plots/grpo_kl.png", R + "/runs/grpo_replay", R + "/runs/grpo_full_tokens",
-                     R + "/runs/grpo_mismatch"});
-  p.step("plot_grpo_success", {"plot", "--metric", "rollout_success", "--smooth", "5", "--title",
-                               "GRPO rollout success (mean of the last 5 iterations)", "--out",
-                               R + "/plots/grpo_success.png", R + "/runs/grpo_replay", R + "/runs/grpo_full_tokens",
-                               R + "/runs/grpo_mismatch"});
-  // Table 3: fixed-budget GRPO 0.3 / 0.4 against the spectrum curriculum.
-  for (std::string k : {"0.3", "0.4"})
-    p.step("grpo_fixed_" + k, {"train", "grpo", "--config", grpo, "--fixed-keep", k, "--out", R + "/runs/grpo_fixed_" + k, "--quiet"});
-  eval("spectrum_replay", grpo_final, {"--keep", "0.3,0.4,0.5"});
-  eval("fixed_0.3", R + "/runs/grpo_fixed_0.3/final.ckpt", {"--keep", "0.3,0.4,0.5"});
-  eval("fixed_0.4", R + "/runs/grpo_fixed_0.4/final.ckpt", {"--keep", "0.3,0.4,0.5"});
-  // Stage I ablation: expert relabelling rounds, which made the policy worse on this
-  // benchmark (docs/learning.md).
-  auto dg = p.config("dagger", "configs/bc_dagger.json",
-                     {{"demos", demos}, {"init", R + "/runs/bc/final.ckpt"}, {"eval_episodes", 0},
-                      {"workers", a.workers},
-                      {"dagger", {{"rounds", q ? 1 : 4}, {"episodes_per_task", q ? 1 : 12},
-                                  {"steps_per_round", q ? 30 : 2500}, {"beta", 0.3}, {"seed", 3000000}}}});
-  p.step("dagger", {"train", "bc", "--config", dg, "--out", R + "/runs/dagger", "--quiet"});
-  // The same two-step recipe at one fixed keep ratio: Table 3's fixed budgets (against the
-  // spectrum's same two steps), and at 1.0, polished on stage I's data like stage I, the
-  // full-token-trained policy of Table 1, whose comparison for the stage-I recipe follows at
-  // once: pruning-aware (spectrum) training at keep 0.5 against the full-token-trained policy,
-  // with every token and with evaluation-only pruning.
-  const std::string full = R + "/runs/bc_fixed_1.0_polish/final.ckpt";
-  for (std::string k : {"1.0", "0.3", "0.4"}) {
-    p.step("bc_fixed_" + k, {"train", "bc", "--config", bc, "--fixed-keep", k, "--out", R + "/runs/bc_fixed_" + k, "--quiet"});
-    p.step("bc_fixed_" + k + "_finetune", {"train", "bc", "--config", ft, "--init", R + "/runs/bc_fixed_" + k + "/final.ckpt",
-                                           "--fixed-keep", k, "--out", R + "/runs/bc_fixed_" + k + "_finetune", "--quiet"});
-    if (k != "1.0") continue;
-    p.step("bc_fixed_1.0_polish", {"train", "bc", "--config", po, "--init", R + "/runs/bc_fixed_1.0_finetune/final.ckpt",
-                                   "--fixed-keep", "1.0", "--out", R + "/runs/bc_fixed_1.0_polish", "--quiet"});
-    eval("robust_full_trained", full, {"--keep", "1.0", "--perturb", perturb});
-    eval("robust_stage1", stage1, {"--keep", "0.5", "--perturb", perturb});
-    eval("robust_full_trained_fastv", full, {"--keep", "0.5", "--ranking", "fastv", "--perturb", perturb});
-  }
-
-  // 4. Multi-objective stage II on the stage-I backbone: FiLM, concat, no BC, no warm-up.
-  // configs/morl_default.json holds the settings docs/learning.md measured (GPI-LS, BC weight
-  // 10); each run's own end-of-run evaluation is left to the 50-episode grids below.
-  nlohmann::json mo = {{"init", stage1}, {"workers", a.workers}, {"eval_episodes", q ? 1 : 0}};
-  if (q) mo.update({{"iterations", 2}, {"episodes_per_iter", 4}, {"updates_per_iter", 20}, {"batch", 32},
-                    {"warmup_updates", 20}, {"tasks", {"drawer-close", "button-press"}}});
-  auto morl = p.config("morl", "configs/morl_default.json", mo);
-  p.step("morl_film", {"train", "morl", "--config", morl, "--out", R + "/runs/morl_film", "--quiet"});
-  p.step("morl_concat", {"train", "morl", "--config", morl, "--head", "concat", "--out", R + "/runs/morl_concat", "--quiet"});
-  // concat's head starts fresh; a fresh FiLM head is its like-for-like comparison
-  p.step("morl_film_fresh", {"train", "morl", "--config", morl, "--fresh-head", "--out", R + "/runs/morl_film_fresh", "--quiet"});
-  p.step("morl_capql", {"train", "morl", "--config", morl, "--variant", "capql", "--out", R + "/runs/morl_capql", "--quiet"});
-  p.step("morl_no_bc", {"train", "morl", "--config", morl, "--no-bc", "--out", R + "/runs/morl_no_bc", "--quiet"});
-  p.step("morl_no_warmup", {"train", "morl", "--config", morl, "--no-warmup", "--out", R + "/runs/morl_no_warmup", "--quiet"});
-  for (std::string w : {"efficiency", "safety"})  // the single-objective baselines
-    p.step("morl_" + w, {"train", "morl", "--config", morl, "--weights", w, "--out", R + "/runs/morl_" + w, "--quiet"});
-
-  // 5. Evaluation grids.
-  if (shipped != stage1) eval("stage1", stage1, {"--keep", "0.5"});  // else eval_shipped is this row
-  eval("stage1_before_finetune", R + "/runs/bc/final.ckpt", {"--keep", "0.5"});
-  eval("stage1_before_polish", R + "/runs/bc_finetune/final.ckpt", {"--keep", "0.5"});
-  eval("stage1_dagger", R + "/runs/dagger/final.ckpt", {"--keep", "0.5"});
-  for (std::string k : {"0.3", "0.4", "1.0"})
-    eval("bc_fixed_" + k, R + "/runs/bc_fixed_" + k + "_finetune/final.ckpt", {"--keep", "0.3,0.4,0.5"});
-  // their like-for-like spectrum counterpart: the same two steps with keep ratios U(0.25, 1)
-  eval("spectrum_bc_finetune", R + "/runs/bc_finetune/final.ckpt", {"--keep", "0.3,0.4,0.5"});
-  eval("robust_full_tokens", grpo_final, {"--keep", "1.0", "--perturb", perturb});
-  eval("robust_fastv", grpo_final, {"--keep", "0.5", "--ranking", "fastv", "--perturb", perturb});
-  for (std::string m : {"film", "concat", "film_fresh", "capql", "no_bc", "no_warmup"})
-    eval("preference_" + m, R + "/runs/morl_" + m + "/final.ckpt", {"--keep", "0.5", "--preference", words});
-  // the one of GRPO's policy and its start that is not shipped (the shipped one ran above)
-  if (shipped == stage1)
-    eval("preference_grpo", grpo_final, {"--keep", "0.5", "--preference", words});
-  else
-    eval("preference_stage1", stage1, {"--keep", "0.5", "--preference", words});
-  eval("single_efficiency", R + "/runs/morl_efficiency/final.ckpt", {"--keep", "0.5", "--preference", "1,0"});
-  eval("single_safety", R + "/runs/morl_safety/final.ckpt", {"--keep", "0.5", "--preference", "0,1"});
-  p.step("front_single_objective", {"front", T + "single_efficiency.json", T + "single_safety.json", "--json",
-                                    T + "front_single_objective.json", "--markdown", T + "front_single_objective.md"});
-
-  // 6. Training curves.
-  p.step("plot_morl", {"plot", "--metric", "rollout_success", "--title", "stage II rollout success", "--out",
-                       R + "/plots/morl_success.png", R + "/runs/morl_film", R + "/runs/morl_concat", R + "/runs/morl_capql",
-                       R + "/runs/morl_no_bc", R + "/runs/morl_no_warmup"});
-
+  r.evidence();
   return write_report(p, a.report ? "--report: the steps finished so far" : "--full");
 }
 
