@@ -101,11 +101,11 @@ nlohmann::json BcConfig::to_json() const {
   return j;
 }
 
-std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool quiet, long stop_at) {
-  BcConfig cfg = cfg_in;
-  make_dirs(run_dir);
-  DemoSet data = DemoSet::load_dir(cfg.demos);
-  policy::Tokenizer tok = task_tokenizer();
+namespace {
+
+// The policy BC starts from: cfg.init's checkpoint (its config and tokenizer replace cfg.model
+// and tok), or a fresh policy of cfg.model sized to the demonstrations and the vocabulary.
+std::unique_ptr<policy::Policy> start_policy(BcConfig& cfg, const DemoSet& data, policy::Tokenizer& tok) {
   std::unique_ptr<policy::Policy> pol_ptr;
   if (!cfg.init.empty()) {
     auto ck = policy::load_checkpoint(cfg.init);
@@ -121,6 +121,81 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
     cfg.model.validate();
     pol_ptr = std::make_unique<policy::Policy>(cfg.model, cfg.seed);
   }
+  return pol_ptr;
+}
+
+// One batch's masked MSE on the action chunk; leaves its gradient in pol (zeroed first).
+//   out.mean, b.target, b.mask: (B, H * action_dim); the loss is over the valid steps only.
+double bc_loss_and_grad(policy::Policy& pol, const BcBatch& b, policy::Activations<float>& act) {
+  auto out = pol.forward(b.batch, act);
+  double msum = 0, loss = 0;
+  for (float m : b.mask) msum += m;
+  msum = std::max(1.0, msum);
+  policy::OutputGrad<float> g;
+  g.d_mean.resize(out.mean.size());
+  for (size_t i = 0; i < out.mean.size(); ++i) {
+    double d = (out.mean[i] - b.target[i]) * b.mask[i];
+    loss += d * d;
+    g.d_mean[i] = static_cast<float>(2 * d / msum);
+  }
+  loss /= msum;
+  pol.zero_grad();
+  pol.backward(act, g);
+  return loss;
+}
+
+// After the last step: final_raw.ckpt (with a weight average), the optional evaluation on
+// the demonstrations' tasks, and final.ckpt with its manifest; returns final.ckpt's path.
+std::string finish_bc(const BcConfig& cfg, const std::string& run_dir, bool quiet, const DemoSet& data,
+                      long demo_eps, long demo_steps, const policy::Policy& pol, const policy::Policy* ema,
+                      const policy::Tokenizer& tok) {
+  nlohmann::json manifest = {{"name", "sieve-policy"},
+                             {"stage", "bc"},
+                             {"config", cfg.to_json()},
+                             {"demonstrations", {{"episodes", demo_eps}, {"steps", demo_steps}}}};
+  if (cfg.dagger.rounds > 0)
+    manifest["dagger"] = {{"rounds", cfg.dagger.rounds},
+                          {"episodes", static_cast<long>(data.episodes.size()) - demo_eps},
+                          {"steps", static_cast<long>(data.samples.size()) - demo_steps}};
+  if (ema) {  // the last iterate beside the average, for comparison
+    nlohmann::json raw = manifest;
+    raw["weights"] = "last iterate (final.ckpt holds the weight average)";
+    policy::save_checkpoint(run_dir + "/final_raw.ckpt", pol, tok, raw.dump());
+    manifest["weights"] = "exponential moving average, decay " + std::to_string(cfg.ema_decay);
+  }
+  // From here on the policy is the one final.ckpt holds.
+  const policy::Policy& out_pol = ema ? *ema : pol;
+  if (cfg.eval_episodes > 0) {
+    eval::EvalGrid g;
+    g.tasks = demo_tasks(data);
+    g.keep_ratios = {cfg.eval_keep};
+    g.episodes = cfg.eval_episodes;
+    g.workers = cfg.workers;
+    auto rep = eval::evaluate_to_json(out_pol, tok, g, run_dir + "/eval.json", quiet);
+    auto j = rep.to_json();
+    int ok = 0, n = 0;
+    for (auto& c : rep.cells) {
+      ok += c.successes;
+      n += c.episodes;
+      spdlog::info("eval {:<20} {:>3}/{:<3} keep {:.2f}", c.task, c.successes, c.episodes, c.keep_ratio);
+    }
+    manifest["evaluation"] = {{"episodes", n}, {"successes", ok}, {"success_rate", n ? double(ok) / n : 0.0},
+                              {"keep_ratio", cfg.eval_keep}, {"seed", g.seed}, {"cells", j["cells"]}};
+    spdlog::info("eval: {}/{} = {:.1f}% at keep {:.2f}", ok, n, n ? 100.0 * ok / n : 0.0, cfg.eval_keep);
+  }
+  std::string final_path = run_dir + "/final.ckpt";
+  policy::save_checkpoint(final_path, out_pol, tok, manifest.dump());
+  return final_path;
+}
+
+}  // namespace
+
+std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool quiet, long stop_at) {
+  BcConfig cfg = cfg_in;
+  make_dirs(run_dir);
+  DemoSet data = DemoSet::load_dir(cfg.demos);
+  policy::Tokenizer tok = task_tokenizer();
+  std::unique_ptr<policy::Policy> pol_ptr = start_policy(cfg, data, tok);
   policy::Policy& pol = *pol_ptr;
   spdlog::info("bc: {} episodes, {} steps of demonstrations, vocabulary {}", data.episodes.size(),
                data.samples.size(), tok.size());
@@ -199,20 +274,7 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
     for (auto& i : ids) i = static_cast<int>(rng() % data.samples.size());
     BcBatch b = make_bc_batch(data, ids, tok, cfg.model, rng, cfg.keep_lo, cfg.keep_hi, cfg.noise_sigma,
                                  cfg.shift_pixels);
-    auto out = pol.forward(b.batch, act);
-    double msum = 0, loss = 0;
-    for (float m : b.mask) msum += m;
-    msum = std::max(1.0, msum);
-    policy::OutputGrad<float> g;
-    g.d_mean.resize(out.mean.size());
-    for (size_t i = 0; i < out.mean.size(); ++i) {
-      double d = (out.mean[i] - b.target[i]) * b.mask[i];
-      loss += d * d;
-      g.d_mean[i] = static_cast<float>(2 * d / msum);
-    }
-    loss /= msum;
-    pol.zero_grad();
-    pol.backward(act, g);
+    const double loss = bc_loss_and_grad(pol, b, act);
     double gnorm = policy::clip_grad_norm(pol.params(), cfg.grad_clip);
     double rate = lr.at(step);
     opt.step(pol.params(), rate);
@@ -246,43 +308,7 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
   bar.finish();
   save_state(total);
 
-  nlohmann::json manifest = {{"name", "sieve-policy"},
-                             {"stage", "bc"},
-                             {"config", cfg.to_json()},
-                             {"demonstrations", {{"episodes", demo_eps}, {"steps", demo_steps}}}};
-  if (cfg.dagger.rounds > 0)
-    manifest["dagger"] = {{"rounds", cfg.dagger.rounds},
-                          {"episodes", static_cast<long>(data.episodes.size()) - demo_eps},
-                          {"steps", static_cast<long>(data.samples.size()) - demo_steps}};
-  if (ema) {  // the last iterate beside the average, for comparison
-    nlohmann::json raw = manifest;
-    raw["weights"] = "last iterate (final.ckpt holds the weight average)";
-    policy::save_checkpoint(run_dir + "/final_raw.ckpt", pol, tok, raw.dump());
-    manifest["weights"] = "exponential moving average, decay " + std::to_string(cfg.ema_decay);
-  }
-  // From here on the policy is the one final.ckpt holds.
-  const policy::Policy& out_pol = ema ? *ema : pol;
-  if (cfg.eval_episodes > 0) {
-    eval::EvalGrid g;
-    g.tasks = demo_tasks(data);
-    g.keep_ratios = {cfg.eval_keep};
-    g.episodes = cfg.eval_episodes;
-    g.workers = cfg.workers;
-    auto rep = eval::evaluate_to_json(out_pol, tok, g, run_dir + "/eval.json", quiet);
-    auto j = rep.to_json();
-    int ok = 0, n = 0;
-    for (auto& c : rep.cells) {
-      ok += c.successes;
-      n += c.episodes;
-      spdlog::info("eval {:<20} {:>3}/{:<3} keep {:.2f}", c.task, c.successes, c.episodes, c.keep_ratio);
-    }
-    manifest["evaluation"] = {{"episodes", n}, {"successes", ok}, {"success_rate", n ? double(ok) / n : 0.0},
-                              {"keep_ratio", cfg.eval_keep}, {"seed", g.seed}, {"cells", j["cells"]}};
-    spdlog::info("eval: {}/{} = {:.1f}% at keep {:.2f}", ok, n, n ? 100.0 * ok / n : 0.0, cfg.eval_keep);
-  }
-  std::string final_path = run_dir + "/final.ckpt";
-  policy::save_checkpoint(final_path, out_pol, tok, manifest.dump());
-  return final_path;
+  return finish_bc(cfg, run_dir, quiet, data, demo_eps, demo_steps, pol, ema.get(), tok);
 }
 
 }  // namespace sieve::learn

@@ -21,7 +21,9 @@
 
 namespace httplib {
 class Server;
-}
+struct Request;
+struct Response;
+}  // namespace httplib
 
 namespace sieve::server {
 
@@ -77,6 +79,14 @@ class Server {
   std::shared_ptr<Engine> engine() const;
 
  private:
+  // Every request httplib reads: the route table, CORS, the API key, the handler, errors as
+  // JSON, metrics and the access log.
+  void dispatch(const httplib::Request& req, httplib::Response& res);
+  // Answers 411 before any body is read when httplib could not bound it; true if it did.
+  bool refuse_unbounded_body(const httplib::Request& req, httplib::Response& res);
+  // Gives the errors httplib answers itself the JSON error shape; true if it did.
+  bool shape_httplib_error(const httplib::Request& req, httplib::Response& res);
+
   struct Impl;
   std::unique_ptr<Impl> impl_;
   ServerOptions opt_;

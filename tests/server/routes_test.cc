@@ -13,6 +13,7 @@
 #include "server/http.h"
 #include "server/metrics.h"
 #include "server/routes.h"
+#include "tests/server/fixtures.h"
 
 #include <httplib.h>
 
@@ -30,19 +31,6 @@ int api_status(F f) {
     return e.status;
   }
   return 0;
-}
-
-std::shared_ptr<Engine> small_engine() {
-  sieve::policy::PolicyConfig c;
-  c.num_layers = 1;
-  c.d_model = 32;
-  c.num_heads = 2;
-  c.pref_embed = 16;
-  c.head_hidden1 = 32;
-  c.head_hidden2 = 16;
-  auto e = std::make_shared<Engine>(random_model(c, 3, {"open the drawer", "press the button"}), EngineOptions{});
-  e->start();
-  return e;
 }
 
 struct RoutesFixture : ::testing::Test {

@@ -14,6 +14,7 @@
 #include "server/image_codec.h"
 #include "server/metrics.h"
 #include "server/server.h"
+#include "tests/server/fixtures.h"
 
 using namespace sieve::server;
 using nlohmann::json;
@@ -51,20 +52,6 @@ int status_of(const std::function<void()>& f) {
     return e.status;
   }
   return 0;
-}
-
-std::shared_ptr<Engine> small_engine(EngineOptions o = {}) {
-  sieve::policy::PolicyConfig c;
-  c.num_layers = 1;
-  c.d_model = 32;
-  c.num_heads = 2;
-  c.pref_embed = 16;
-  c.head_hidden1 = 32;
-  c.head_hidden2 = 16;
-  auto m = random_model(c, 3, {"open the drawer", "press the button", "close the window"});
-  auto e = std::make_shared<Engine>(std::move(m), o);
-  e->start();
-  return e;
 }
 
 TEST(Base64, RoundTripAndErrors) {
