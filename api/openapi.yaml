@@ -683,6 +683,11 @@ components:
                 - server_error
             message:
               type: string
+            request_id:
+              type: string
+              description: >-
+                On a 500 (an error of the server's own): the id under which the server's log
+                holds the details; also sent as X-Request-Id. The message does not repeat them.
     Health:
       type: object
       required: [status]
