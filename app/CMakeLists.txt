@@ -5,6 +5,7 @@ add_executable(sieve
   cmd_sim.cc
   cmd_bench_sim.cc
   cmd_bench.cc
+  cmd_bench_eval.cc
   cmd_trace.cc
   cmd_train.cc
   cmd_eval.cc

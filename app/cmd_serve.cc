@@ -151,7 +151,7 @@ sieve::app::CommandRegistrar reg("serve", [](CLI::App& root) -> sieve::app::Comm
   s->add_option("--data-dir", a->server.data_dir,
                 "folder for the evaluation-job database and videos (created; without it jobs are kept in memory)");
   s->add_option("--runs-dir", a->server.runs_dir, "training run folder shown by /v1/training (default: the checkpoint manifest's run_dir)");
-  s->add_option("--eval-workers", a->server.eval_workers, "threads running evaluation-job episodes")->capture_default_str();
+  s->add_option("--eval-workers", a->server.eval_workers, "workers running evaluation-job episodes (processes; threads for a job with videos)")->capture_default_str();
   s->add_option("--eval-queue", a->server.eval_queue, "evaluation jobs waiting before 429")->capture_default_str()
       ->check(sieve::app::kNonNegativeInteger);
   s->add_option("--eval-nice", a->server.eval_nice, "niceness of the evaluation threads (0..19)")->capture_default_str();

@@ -1,8 +1,12 @@
 // The evaluation grid: cells, episodes on workers, summary, fronts and reports. See eval.h.
 #include "eval/eval.h"
 
+#include <unistd.h>
+
 #include <algorithm>
 #include <atomic>
+#include <cstdio>
+#include <cstdlib>
 #include <cmath>
 #include <map>
 #include <mutex>
@@ -12,8 +16,10 @@
 
 #include "common/files.h"
 #include "common/progress.h"
+#include "eval/episode_workers.h"
 #include "eval/metrics.h"
 #include "eval/threads.h"
+#include "policy/checkpoint.h"
 #include "sim/task.h"
 
 namespace sieve::eval {
@@ -146,20 +152,27 @@ std::vector<EvalFront> join_fronts(const std::vector<std::pair<std::string, nloh
 
 namespace {
 
-// Passes each action through and shows the recorder the frame it was chosen for.
-class RecordingController : public sim::Controller {
+// The policy as a checkpoint file for the episode worker processes to load; removed with it.
+class TempCheckpoint {
  public:
-  RecordingController(PolicyController& inner, EpisodeRecorder& rec) : inner_(inner), rec_(rec) {}
-  void begin(sim::Env& env, const sim::EpisodeSpec& spec) override { inner_.begin(env, spec); }
-  sim::Action act(sim::Env& env, const sim::Observation& obs) override {
-    sim::Action a = inner_.act(env, obs);
-    rec_.step(env, inner_.last_kept());
-    return a;
+  TempCheckpoint(const policy::Policy& p, const policy::Tokenizer& tok) {
+    const char* tmp = std::getenv("TMPDIR");
+    std::string tmpl = std::string(tmp && *tmp ? tmp : "/tmp") + "/sieve-eval-policy-XXXXXX";
+    std::vector<char> buf(tmpl.begin(), tmpl.end());
+    buf.push_back('\0');
+    int fd = ::mkstemp(buf.data());
+    if (fd < 0) throw std::runtime_error("cannot create a temporary file under " + tmpl);
+    ::close(fd);
+    path_ = buf.data();
+    policy::save_checkpoint(path_, p, tok, "{}");
   }
+  ~TempCheckpoint() { std::remove(path_.c_str()); }
+  TempCheckpoint(const TempCheckpoint&) = delete;
+  TempCheckpoint& operator=(const TempCheckpoint&) = delete;
+  const std::string& path() const { return path_; }
 
  private:
-  PolicyController& inner_;
-  EpisodeRecorder& rec_;
+  std::string path_;
 };
 
 }  // namespace
@@ -182,6 +195,35 @@ EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, 
     if (!finished[i]) todo.push_back(i);
 
   std::vector<EvalEpisode> all = done;
+  std::vector<EpisodeJob> jobs;
+  for (size_t idx : todo) {
+    const auto& c = cells[idx / g.episodes];
+    EpisodeJob j;
+    j.task = c.task;
+    j.perturbation = c.perturbation;
+    j.keep_ratio = c.keep_ratio;
+    j.preference = c.preference.w;
+    j.exec_steps = g.exec_steps;
+    j.ranking = g.ranking;
+    j.seed = g.seed + static_cast<uint64_t>(idx % g.episodes);
+    jobs.push_back(std::move(j));
+  }
+  auto episode_of = [&](size_t n, const EpisodeOutcome& o) {
+    const size_t idx = todo[n];
+    return EvalEpisode{idx / g.episodes, static_cast<int>(idx % g.episodes), o.success, o.length, o.returns,
+                       o.mean_kept};
+  };
+  const int nw = std::max(1, std::min<int>(g.workers, static_cast<int>(todo.size())));
+  // Several workers and no per-step recorder (videos read the Env in this process): episode
+  // worker processes, each with its own GL; otherwise threads.
+  if (nw > 1 && !record && episode_processes_enabled()) {
+    TempCheckpoint ck(policy, tok);
+    run_in_worker_processes(ck.path(), jobs, nw, [&](size_t n, const EpisodeOutcome& o) {
+      all.push_back(episode_of(n, o));
+      if (on_episode) on_episode(all.back());
+    }, should_stop);
+    return summarize(g, all);
+  }
   std::mutex mu;
   std::atomic<size_t> next{0};
   std::atomic<bool> stop{false};
@@ -189,8 +231,7 @@ EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, 
   auto worker = [&] {
     try {
       SingleThreadOmp one_thread;
-      PolicyController ctl(policy, tok, PolicyRunConfig{});
-      std::map<std::string, std::unique_ptr<sim::Env>> envs;
+      EpisodeRunner runner(policy, tok);
       while (!stop) {
         if (should_stop && should_stop()) {
           stop = true;
@@ -198,36 +239,9 @@ EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, 
         }
         size_t n = next++;
         if (n >= todo.size()) break;
-        size_t idx = todo[n], ci = idx / g.episodes;
-        int ep = static_cast<int>(idx % g.episodes);
-        const auto& c = cells[ci];
-        auto& env = envs[c.task + "|" + c.perturbation];
-        if (!env) {
-          sim::EnvConfig ec;
-          ec.image_size = policy.config().image_size;
-          ec.lazy_images = true;
-          ec.perturb = sim::Perturbation::parse(c.perturbation);
-          env = std::make_unique<sim::Env>(c.task, ec);
-        }
-        PolicyRunConfig rc;
-        rc.keep_ratio = c.keep_ratio;
-        rc.preference = c.preference.w;
-        rc.exec_steps = g.exec_steps;
-        rc.ranking = g.ranking;
-        ctl.set_config(rc);
-        sim::EpisodeSpec spec;
-        spec.task = c.task;
-        spec.seed = g.seed + static_cast<uint64_t>(ep);
-        spec.perturb = sim::Perturbation::parse(c.perturbation);
-        std::unique_ptr<EpisodeRecorder> rec = record ? record(ci, ep) : nullptr;
-        sim::EpisodeResult res;
-        if (rec) {
-          RecordingController rc_ctl(ctl, *rec);
-          res = sim::run_episode(*env, rc_ctl, spec, false);
-        } else {
-          res = sim::run_episode(*env, ctl, spec, false);
-        }
-        EvalEpisode e{ci, ep, res.success, res.length, res.returns, ctl.mean_kept()};
+        const size_t idx = todo[n];
+        std::unique_ptr<EpisodeRecorder> rec = record ? record(idx / g.episodes, static_cast<int>(idx % g.episodes)) : nullptr;
+        const EvalEpisode e = episode_of(n, runner.run(jobs[n], rec.get()));
         if (rec) rec->finish(e);
         std::lock_guard<std::mutex> lock(mu);
         all.push_back(e);
@@ -239,7 +253,6 @@ EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, 
       stop = true;
     }
   };
-  int nw = std::max(1, std::min<int>(g.workers, static_cast<int>(todo.size())));
   run_workers(nw, worker);  // worker catches its own errors into `error`
   if (error) std::rethrow_exception(error);
   return summarize(g, all);

@@ -3,7 +3,6 @@
 
 #include <fcntl.h>
 #include <signal.h>
-#include <spawn.h>
 #include <sys/prctl.h>
 #include <sys/socket.h>
 #include <sys/uio.h>
@@ -18,9 +17,9 @@
 #include <stdexcept>
 #include <string>
 
+#include "common/worker_process.h"
 #include "sim/render.h"
 
-extern char** environ;
 
 namespace sieve::sim {
 
@@ -225,39 +224,10 @@ class WorkerClient {
 
   void start() {
     if (fd_ >= 0) return;
-    int sv[2];
-    if (socketpair(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0, sv) != 0)
-      throw std::runtime_error(std::string("socketpair: ") + std::strerror(errno));
-    posix_spawn_file_actions_t fa;
-    posix_spawn_file_actions_init(&fa);
-    posix_spawn_file_actions_adddup2(&fa, sv[1], kWorkerFd);  // dup2 clears CLOEXEC
-    std::vector<std::string> env_s;
-    for (char** e = environ; *e; ++e)
-      if (std::strncmp(*e, kWorkerEnv, std::strlen(kWorkerEnv)) != 0) env_s.emplace_back(*e);
-    env_s.push_back(std::string(kWorkerEnv) + "=" + std::to_string(kWorkerFd));
-    std::vector<char*> envp;
-    for (auto& s : env_s) envp.push_back(s.data());
-    envp.push_back(nullptr);
-    char arg0[] = "sieve-render-worker";
-    char* argv[] = {arg0, nullptr};
-    // The worker starts with no signal blocked, whatever this thread blocks.
-    posix_spawnattr_t attr;
-    posix_spawnattr_init(&attr);
-    sigset_t none;
-    sigemptyset(&none);
-    posix_spawnattr_setsigmask(&attr, &none);
-    posix_spawnattr_setflags(&attr, POSIX_SPAWN_SETSIGMASK);
-    pid_t pid = 0;
-    int rc = posix_spawn(&pid, "/proc/self/exe", &fa, &attr, argv, envp.data());
-    posix_spawnattr_destroy(&attr);
-    posix_spawn_file_actions_destroy(&fa);
-    ::close(sv[1]);
-    if (rc != 0) {
-      ::close(sv[0]);
-      throw std::runtime_error(std::string("cannot start a render worker process: ") + std::strerror(rc));
-    }
-    fd_ = sv[0];
-    pid_ = pid;
+    WorkerProcess w = spawn_self("sieve-render-worker", kWorkerFd, kWorkerEnv,
+                                 {std::string(kWorkerEnv) + "=" + std::to_string(kWorkerFd)});
+    fd_ = w.fd;
+    pid_ = w.pid;
   }
 
   int fd_ = -1;

@@ -127,6 +127,18 @@ if sed -n 2p "$tmp/trace.csv" | grep -q "^step,x,y,z,grip,ax,ay,az,ag,phase,ex,e
 else
   echo "FAIL: trace --model against eval ($want): $(tail -n 2 "$tmp/trace.csv") $(cat "$tmp/log")"; fails=$((fails+1))
 fi
+# The worker count never changes a result: the shipped policy over two tasks and two
+# perturbations gives the same JSON from 1 thread, 2 and 3 episode worker processes, and from
+# 2 threads (SIEVE_EPISODE_PROCESSES=0)
+for w in 1 2 3; do
+  "$sieve" eval --model "$shipped" --suite drawer-close,button-press --perturb "none;light:3" --episodes 2 \
+    --seed 1000000 --workers $w --json "$tmp/w$w.json" >/dev/null 2>&1
+done
+SIEVE_EPISODE_PROCESSES=0 "$sieve" eval --model "$shipped" --suite drawer-close,button-press --perturb "none;light:3" \
+  --episodes 2 --seed 1000000 --workers 2 --json "$tmp/w2t.json" >/dev/null 2>&1
+if [ -s "$tmp/w1.json" ] && cmp -s "$tmp/w1.json" "$tmp/w2.json" && cmp -s "$tmp/w1.json" "$tmp/w3.json" &&
+   cmp -s "$tmp/w1.json" "$tmp/w2t.json"; then pass=$((pass+1))
+else echo "FAIL: eval JSON differs between 1, 2, 3 worker processes and 2 threads"; fails=$((fails+1)); fi
 # trace --frames: what the policy saw every N steps (both views at 64 px, enlarged 4x, 4 px
 # apart); writing them leaves the episode exactly as it was
 expect_fail "--frames needs --model" trace --task drawer-close --frames "$tmp/fr"

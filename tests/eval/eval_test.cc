@@ -2,11 +2,13 @@
 // reports join into one front, an untrained policy runs and resumes, the summary does not
 // depend on finishing order, and lazy frames give the same episode.
 #include <gtest/gtest.h>
+#include <signal.h>
 
 #include <algorithm>
 
 #include "common/files.h"
 #include "eval/controller.h"
+#include "eval/episode_workers.h"
 #include "eval/eval.h"
 #include "policy/checkpoint.h"
 #include "sim/runner.h"
@@ -170,6 +172,65 @@ TEST(Eval, LazyFramesGiveTheSameEpisode) {
   sim::EpisodeSpec spec;
   spec.task = "drawer-close";
   EXPECT_THROW(sim::run_episode(env, ctl, spec, false), std::logic_error);
+}
+
+}  // namespace
+}  // namespace sieve::eval
+
+namespace sieve::eval {
+namespace {
+
+using learn::task_tokenizer;
+using learn::tiny_policy_config;
+
+// An episode worker process killed with SIGKILL mid-run is restarted and its episode runs
+// again elsewhere: every episode is counted once, and the report equals a one-worker run.
+TEST(EpisodeWorkers, AKilledWorkerIsRestartedAndNoEpisodeIsLostOrCountedTwice) {
+  if (!episode_processes_enabled()) GTEST_SKIP() << "SIEVE_EPISODE_PROCESSES=0";
+  auto cfg = tiny_policy_config();
+  auto tok = task_tokenizer();
+  cfg.vocab_size = std::max(cfg.vocab_size, tok.size());
+  policy::Policy p(cfg, 5);
+  EvalGrid g;
+  g.tasks = {"drawer-close", "button-press"};
+  g.keep_ratios = {0.5};
+  g.episodes = 4;
+  g.workers = 1;
+  auto one = evaluate(p, tok, g);
+  g.workers = 2;
+  std::vector<std::pair<size_t, int>> seen;
+  int killed = 0;
+  auto two = evaluate(p, tok, g, {}, [&](const EvalEpisode& e) {
+    seen.push_back({e.cell, e.episode});
+    if (killed == 0)
+      for (int pid : episode_worker_pids()) killed += ::kill(pid, SIGKILL) == 0;
+  });
+  EXPECT_GE(killed, 1);
+  std::sort(seen.begin(), seen.end());
+  EXPECT_EQ(seen.size(), 8u);
+  EXPECT_TRUE(std::adjacent_find(seen.begin(), seen.end()) == seen.end());  // none twice
+  ASSERT_EQ(two.cells.size(), one.cells.size());
+  for (size_t c = 0; c < one.cells.size(); ++c) {
+    EXPECT_EQ(two.cells[c].episodes, 4);
+    EXPECT_EQ(two.cells[c].successes, one.cells[c].successes);
+    EXPECT_EQ(two.cells[c].returns, one.cells[c].returns);  // bits: the same episodes
+  }
+  EXPECT_TRUE(episode_worker_pids().empty());  // every worker reaped
+}
+
+// An error inside a worker (here a policy the workers cannot load) ends the run with a
+// message instead of hanging.
+TEST(EpisodeWorkers, AWorkerErrorEndsTheRunWithItsMessage) {
+  if (!episode_processes_enabled()) GTEST_SKIP() << "SIEVE_EPISODE_PROCESSES=0";
+  EpisodeJob j;
+  j.task = "drawer-close";
+  j.perturbation = "none";
+  try {
+    run_in_worker_processes(::testing::TempDir() + "/no-such.ckpt", {j, j}, 2, [](size_t, const EpisodeOutcome&) {});
+    ADD_FAILURE() << "no error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("cannot load the policy"), std::string::npos) << e.what();
+  }
 }
 
 }  // namespace

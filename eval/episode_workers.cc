@@ -1,0 +1,350 @@
+// Evaluation episodes on the calling thread and on episode worker processes (both sides of
+// the socket). See episode_workers.h.
+#include "eval/episode_workers.h"
+
+#include <poll.h>
+#include <signal.h>
+#include <sys/prctl.h>
+#include <sys/socket.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <spdlog/spdlog.h>
+
+#include <atomic>
+#include <cerrno>
+#include <cstdlib>
+#include <cstring>
+#include <deque>
+#include <mutex>
+#include <nlohmann/json.hpp>
+#include <stdexcept>
+
+#include "common/worker_process.h"
+#include "eval/eval.h"
+#include "eval/threads.h"
+#include "policy/checkpoint.h"
+
+namespace sieve::eval {
+
+namespace {
+
+using nlohmann::json;
+
+constexpr const char* kFdEnv = "SIEVE_EPISODE_WORKER_FD";
+constexpr const char* kPolicyEnv = "SIEVE_EPISODE_WORKER_POLICY";
+constexpr int kWorkerFd = 198;     // the socket's number in the child
+constexpr int kMaxTriesPerJob = 3;  // a job whose worker dies this often ends the run
+
+// Passes a recorder every step the policy takes.
+class RecordingController : public sim::Controller {
+ public:
+  RecordingController(PolicyController& inner, EpisodeRecorder& rec) : inner_(inner), rec_(rec) {}
+  void begin(sim::Env& env, const sim::EpisodeSpec& spec) override { inner_.begin(env, spec); }
+  sim::Action act(sim::Env& env, const sim::Observation& obs) override {
+    sim::Action a = inner_.act(env, obs);
+    rec_.step(env, inner_.last_kept());
+    return a;
+  }
+
+ private:
+  PolicyController& inner_;
+  EpisodeRecorder& rec_;
+};
+
+json job_json(size_t i, const EpisodeJob& j) {
+  return {{"i", i},           {"task", j.task},   {"perturbation", j.perturbation},
+          {"keep", j.keep_ratio}, {"w", {j.preference[0], j.preference[1]}}, {"exec", j.exec_steps},
+          {"ranking", static_cast<int>(j.ranking)}, {"seed", j.seed}};
+}
+
+EpisodeJob job_of(const json& m) {
+  EpisodeJob j;
+  j.task = m.at("task").get<std::string>();
+  j.perturbation = m.at("perturbation").get<std::string>();
+  j.keep_ratio = m.at("keep").get<double>();
+  j.preference = {m.at("w").at(0).get<float>(), m.at("w").at(1).get<float>()};
+  j.exec_steps = m.at("exec").get<int>();
+  j.ranking = static_cast<policy::Ranking>(m.at("ranking").get<int>());
+  j.seed = m.at("seed").get<uint64_t>();
+  return j;
+}
+
+// Writes all of s; false when the peer is gone (MSG_NOSIGNAL: no SIGPIPE).
+bool send_line(int fd, std::string s) {
+  s += '\n';
+  size_t off = 0;
+  while (off < s.size()) {
+    ssize_t w = ::send(fd, s.data() + off, s.size() - off, MSG_NOSIGNAL);
+    if (w < 0 && errno == EINTR) continue;
+    if (w <= 0) return false;
+    off += static_cast<size_t>(w);
+  }
+  return true;
+}
+
+// Reads what is available into buf; false on end of file or error.
+bool read_some(int fd, std::string& buf) {
+  char tmp[4096];
+  for (;;) {
+    ssize_t r = ::read(fd, tmp, sizeof tmp);
+    if (r < 0 && errno == EINTR) continue;
+    if (r <= 0) return false;
+    buf.append(tmp, static_cast<size_t>(r));
+    return true;
+  }
+}
+
+// Takes one complete line out of buf, if there is one.
+bool take_line(std::string& buf, std::string& line) {
+  size_t nl = buf.find('\n');
+  if (nl == std::string::npos) return false;
+  line = buf.substr(0, nl);
+  buf.erase(0, nl + 1);
+  return true;
+}
+
+// ---- the child's side ------------------------------------------------------------------
+
+// Serves jobs on fd until the parent closes it: one JSON line in, one JSON line out.
+int worker_main(int fd, const char* ckpt_path) {
+  SingleThreadOmp one_thread;
+  std::unique_ptr<policy::Checkpoint> ck;
+  std::unique_ptr<policy::Policy> pol;
+  std::string load_error;
+  try {
+    ck = std::make_unique<policy::Checkpoint>(policy::load_checkpoint(ckpt_path ? ckpt_path : ""));
+    pol = std::make_unique<policy::Policy>(ck->make_policy());
+  } catch (const std::exception& e) {
+    load_error = std::string("cannot load the policy: ") + e.what();
+  }
+  std::unique_ptr<EpisodeRunner> runner;
+  if (pol) runner = std::make_unique<EpisodeRunner>(*pol, ck->tokenizer);
+  std::string buf, line;
+  while (true) {
+    while (!take_line(buf, line))
+      if (!read_some(fd, buf)) return 0;  // the parent is done with us
+    json reply;
+    size_t i = 0;
+    try {
+      json m = json::parse(line);
+      i = m.at("i").get<size_t>();
+      if (!runner) throw std::runtime_error(load_error);
+      EpisodeOutcome o = runner->run(job_of(m));
+      reply = {{"i", i}, {"success", o.success}, {"length", o.length},
+               {"returns", {o.returns[0], o.returns[1]}}, {"mean_kept", o.mean_kept}};
+    } catch (const std::exception& e) {
+      reply = {{"i", i}, {"error", e.what()}};
+    }
+    if (!send_line(fd, reply.dump(-1, ' ', false, json::error_handler_t::replace))) return 0;
+  }
+}
+
+// A process started with SIEVE_EPISODE_WORKER_FD set is an episode worker: it serves the
+// socket and exits before main() runs (the render workers' pattern, sim/render_process.cc).
+struct WorkerEntry {
+  WorkerEntry() {
+    const char* v = std::getenv(kFdEnv);
+    if (!v) return;
+    const int fd = std::atoi(v);
+    prctl(PR_SET_PDEATHSIG, SIGKILL);  // never outlive the parent
+    close_range(3, static_cast<unsigned>(fd) - 1, 0);
+    close_range(static_cast<unsigned>(fd) + 1, ~0U, 0);
+    const char* path = std::getenv(kPolicyEnv);
+    std::string p = path ? path : "";
+    unsetenv(kFdEnv);
+    unsetenv(kPolicyEnv);
+    std::_Exit(worker_main(fd, p.c_str()));
+  }
+} worker_entry;
+
+// ---- the parent's side -----------------------------------------------------------------
+
+std::mutex g_pids_mu;
+std::vector<int> g_pids;
+
+void note_pid(int pid, bool alive) {
+  std::lock_guard<std::mutex> lk(g_pids_mu);
+  if (alive) {
+    g_pids.push_back(pid);
+  } else {
+    for (size_t k = 0; k < g_pids.size(); ++k)
+      if (g_pids[k] == pid) g_pids.erase(g_pids.begin() + static_cast<long>(k--));
+  }
+}
+
+struct Worker {
+  pid_t pid = -1;
+  int fd = -1;
+  long job = -1;  // the job it runs, -1 when idle
+  std::string buf;
+};
+
+void spawn(Worker& w, const std::string& ckpt_path) {
+  WorkerProcess p = spawn_self("sieve-episode-worker", kWorkerFd, "SIEVE_EPISODE_WORKER_",
+                               {std::string(kFdEnv) + "=" + std::to_string(kWorkerFd),
+                                std::string(kPolicyEnv) + "=" + ckpt_path});
+  w = Worker{};
+  w.pid = p.pid;
+  w.fd = p.fd;
+  note_pid(p.pid, true);
+}
+
+// How a child ended, in words.
+std::string reap(Worker& w) {
+  if (w.fd >= 0) ::close(w.fd);
+  w.fd = -1;
+  int status = 0;
+  std::string how = "ended";
+  if (w.pid > 0 && waitpid(w.pid, &status, 0) == w.pid) {
+    if (WIFSIGNALED(status)) how = std::string("was killed by signal ") + std::to_string(WTERMSIG(status));
+    else if (WIFEXITED(status)) how = "exited with status " + std::to_string(WEXITSTATUS(status));
+  }
+  note_pid(w.pid, false);
+  w.pid = -1;
+  return how;
+}
+
+// Owns the children: on any exit from the run, closes their sockets (they exit on EOF),
+// kills those still running and waits for all.
+struct Pool {
+  std::vector<Worker> workers;
+  ~Pool() {
+    for (auto& w : workers) {
+      if (w.pid > 0 && w.job >= 0) ::kill(w.pid, SIGKILL);
+      if (w.pid > 0) reap(w);
+    }
+  }
+};
+
+std::string describe(const EpisodeJob& j) {
+  return j.task + " seed " + std::to_string(j.seed) + " (" + j.perturbation + ", keep " +
+         std::to_string(j.keep_ratio).substr(0, 4) + ")";
+}
+
+}  // namespace
+
+EpisodeRunner::EpisodeRunner(const policy::Policy& policy, const policy::Tokenizer& tok)
+    : policy_(policy), ctl_(policy, tok, PolicyRunConfig{}) {}
+
+EpisodeOutcome EpisodeRunner::run(const EpisodeJob& job, EpisodeRecorder* rec) {
+  auto& env = envs_[job.task + "|" + job.perturbation];
+  if (!env) {
+    sim::EnvConfig ec;
+    ec.image_size = policy_.config().image_size;
+    ec.lazy_images = true;
+    ec.perturb = sim::Perturbation::parse(job.perturbation);
+    env = std::make_unique<sim::Env>(job.task, ec);
+  }
+  PolicyRunConfig rc;
+  rc.keep_ratio = job.keep_ratio;
+  rc.preference = job.preference;
+  rc.exec_steps = job.exec_steps;
+  rc.ranking = job.ranking;
+  ctl_.set_config(rc);
+  sim::EpisodeSpec spec;
+  spec.task = job.task;
+  spec.seed = job.seed;
+  spec.perturb = sim::Perturbation::parse(job.perturbation);
+  sim::EpisodeResult res;
+  if (rec) {
+    RecordingController rc_ctl(ctl_, *rec);
+    res = sim::run_episode(*env, rc_ctl, spec, false);
+  } else {
+    res = sim::run_episode(*env, ctl_, spec, false);
+  }
+  return {res.success, res.length, res.returns, ctl_.mean_kept()};
+}
+
+namespace {
+std::atomic<int> g_processes{-1};  // -1: not yet read from SIEVE_EPISODE_PROCESSES
+}  // namespace
+
+bool episode_processes_enabled() {
+  if (g_processes.load() < 0) {
+    const char* v = std::getenv("SIEVE_EPISODE_PROCESSES");
+    g_processes = (v && std::strcmp(v, "0") == 0) ? 0 : 1;
+  }
+  return g_processes.load() == 1;
+}
+
+void set_episode_processes(bool on) { g_processes = on ? 1 : 0; }
+
+std::vector<int> episode_worker_pids() {
+  std::lock_guard<std::mutex> lk(g_pids_mu);
+  return g_pids;
+}
+
+void run_in_worker_processes(const std::string& ckpt_path, const std::vector<EpisodeJob>& jobs, int workers,
+                             const std::function<void(size_t, const EpisodeOutcome&)>& on_done,
+                             const std::function<bool()>& should_stop) {
+  std::deque<size_t> pending;
+  for (size_t i = 0; i < jobs.size(); ++i) pending.push_back(i);
+  std::vector<int> tries(jobs.size(), 0);
+  Pool pool;
+  pool.workers.resize(static_cast<size_t>(std::max(1, std::min<int>(workers, static_cast<int>(jobs.size())))));
+  for (auto& w : pool.workers) spawn(w, ckpt_path);
+  bool stopping = false;
+  // A worker died with job j: say so, restart it, and put j back at the front.
+  auto lost = [&](Worker& w) {
+    const long j = w.job;
+    const std::string how = reap(w);
+    w.job = -1;
+    if (j >= 0) {
+      const auto& job = jobs[static_cast<size_t>(j)];
+      if (++tries[static_cast<size_t>(j)] >= kMaxTriesPerJob)
+        throw std::runtime_error("episode " + describe(job) + ": its worker process " + how + " " +
+                                 std::to_string(kMaxTriesPerJob) + " times");
+      spdlog::warn("episode worker process {} while running {}; restarting it, the episode runs again", how,
+                   describe(job));
+      pending.push_front(static_cast<size_t>(j));
+    }
+    spawn(w, ckpt_path);
+  };
+  while (true) {
+    for (auto& w : pool.workers) {
+      if (w.job >= 0) continue;
+      if (!stopping && should_stop && should_stop()) stopping = true;
+      if (stopping || pending.empty()) continue;
+      w.job = static_cast<long>(pending.front());
+      pending.pop_front();
+      if (!send_line(w.fd, job_json(static_cast<size_t>(w.job), jobs[static_cast<size_t>(w.job)]).dump())) lost(w);
+    }
+    std::vector<pollfd> fds;
+    std::vector<Worker*> busy;
+    for (auto& w : pool.workers)
+      if (w.job >= 0) {
+        fds.push_back({w.fd, POLLIN, 0});
+        busy.push_back(&w);
+      }
+    if (busy.empty()) break;  // every job done, or stopping with none running
+    if (::poll(fds.data(), fds.size(), -1) < 0) {
+      if (errno == EINTR) continue;
+      throw std::runtime_error(std::string("poll: ") + std::strerror(errno));
+    }
+    for (size_t k = 0; k < busy.size(); ++k) {
+      if (!(fds[k].revents & (POLLIN | POLLHUP | POLLERR))) continue;
+      Worker& w = *busy[k];
+      if (!read_some(w.fd, w.buf)) {
+        lost(w);
+        continue;
+      }
+      std::string line;
+      while (take_line(w.buf, line)) {
+        json m = json::parse(line);
+        if (m.contains("error"))
+          throw std::runtime_error("episode " + describe(jobs[static_cast<size_t>(w.job)]) + ": " +
+                                   m["error"].get<std::string>());
+        const size_t i = m.at("i").get<size_t>();
+        if (static_cast<long>(i) != w.job) throw std::runtime_error("episode worker answered the wrong job");
+        EpisodeOutcome o{m.at("success").get<bool>(), m.at("length").get<int>(),
+                         {m.at("returns").at(0).get<double>(), m.at("returns").at(1).get<double>()},
+                         m.at("mean_kept").get<double>()};
+        w.job = -1;
+        on_done(i, o);
+      }
+    }
+  }
+}
+
+}  // namespace sieve::eval
