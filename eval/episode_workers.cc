@@ -111,15 +111,15 @@ int worker_main(int fd, const char* ckpt_path) {
   SingleThreadOmp one_thread;
   std::unique_ptr<policy::Checkpoint> ck;
   std::unique_ptr<policy::Policy> pol;
+  std::unique_ptr<EpisodeRunner> runner;
   std::string load_error;
   try {
     ck = std::make_unique<policy::Checkpoint>(policy::load_checkpoint(ckpt_path ? ckpt_path : ""));
     pol = std::make_unique<policy::Policy>(ck->make_policy());
+    runner = std::make_unique<EpisodeRunner>(*pol, ck->tokenizer);
   } catch (const std::exception& e) {
     load_error = std::string("cannot load the policy: ") + e.what();
   }
-  std::unique_ptr<EpisodeRunner> runner;
-  if (pol) runner = std::make_unique<EpisodeRunner>(*pol, ck->tokenizer);
   std::string buf, line;
   while (true) {
     while (!take_line(buf, line))
@@ -135,6 +135,8 @@ int worker_main(int fd, const char* ckpt_path) {
                {"returns", {o.returns[0], o.returns[1]}}, {"mean_kept", o.mean_kept}};
     } catch (const std::exception& e) {
       reply = {{"i", i}, {"error", e.what()}};
+    } catch (...) {
+      reply = {{"i", i}, {"error", "an exception of unknown type"}};
     }
     if (!send_line(fd, reply.dump(-1, ' ', false, json::error_handler_t::replace))) return 0;
   }
@@ -148,6 +150,10 @@ struct WorkerEntry {
     if (!v) return;
     const int fd = std::atoi(v);
     prctl(PR_SET_PDEATHSIG, SIGKILL);  // never outlive the parent
+    // A Ctrl-C or a service manager's SIGTERM reaches the whole group; the parent decides when
+    // workers end (it closes their socket), so a stop is never mistaken for a crash.
+    signal(SIGINT, SIG_IGN);
+    signal(SIGTERM, SIG_IGN);
     close_range(3, static_cast<unsigned>(fd) - 1, 0);
     close_range(static_cast<unsigned>(fd) + 1, ~0U, 0);
     const char* path = std::getenv(kPolicyEnv);
@@ -196,7 +202,11 @@ std::string reap(Worker& w) {
   w.fd = -1;
   int status = 0;
   std::string how = "ended";
-  if (w.pid > 0 && waitpid(w.pid, &status, 0) == w.pid) {
+  pid_t r = -1;
+  if (w.pid > 0)
+    do r = waitpid(w.pid, &status, 0);
+    while (r < 0 && errno == EINTR);
+  if (w.pid > 0 && r == w.pid) {
     if (WIFSIGNALED(status)) how = std::string("was killed by signal ") + std::to_string(WTERMSIG(status));
     else if (WIFEXITED(status)) how = "exited with status " + std::to_string(WEXITSTATUS(status));
   }
@@ -210,10 +220,11 @@ std::string reap(Worker& w) {
 struct Pool {
   std::vector<Worker> workers;
   ~Pool() {
-    for (auto& w : workers) {
-      if (w.pid > 0 && w.job >= 0) ::kill(w.pid, SIGKILL);
-      if (w.pid > 0) reap(w);
-    }
+    for (auto& w : workers)
+      if (w.pid > 0) {
+        ::kill(w.pid, SIGKILL);  // idle ones would exit on EOF, but one stuck starting up would not
+        reap(w);
+      }
   }
 };
 
@@ -278,37 +289,46 @@ std::vector<int> episode_worker_pids() {
 void run_in_worker_processes(const std::string& ckpt_path, const std::vector<EpisodeJob>& jobs, int workers,
                              const std::function<void(size_t, const EpisodeOutcome&)>& on_done,
                              const std::function<bool()>& should_stop) {
+  if (jobs.empty()) return;
   std::deque<size_t> pending;
   for (size_t i = 0; i < jobs.size(); ++i) pending.push_back(i);
   std::vector<int> tries(jobs.size(), 0);
+  int refused = 0;  // jobs in a row that a fresh worker could not even be sent
   Pool pool;
   pool.workers.resize(static_cast<size_t>(std::max(1, std::min<int>(workers, static_cast<int>(jobs.size())))));
   for (auto& w : pool.workers) spawn(w, ckpt_path);
   bool stopping = false;
-  // A worker died with job j: say so, restart it, and put j back at the front.
+  // A worker died while running its job: say so and put the job back at the front. The
+  // worker is started again when there is work for it.
   auto lost = [&](Worker& w) {
-    const long j = w.job;
+    const size_t j = static_cast<size_t>(w.job);
     const std::string how = reap(w);
     w.job = -1;
-    if (j >= 0) {
-      const auto& job = jobs[static_cast<size_t>(j)];
-      if (++tries[static_cast<size_t>(j)] >= kMaxTriesPerJob)
-        throw std::runtime_error("episode " + describe(job) + ": its worker process " + how + " " +
-                                 std::to_string(kMaxTriesPerJob) + " times");
-      spdlog::warn("episode worker process {} while running {}; restarting it, the episode runs again", how,
-                   describe(job));
-      pending.push_front(static_cast<size_t>(j));
-    }
-    spawn(w, ckpt_path);
+    if (++tries[j] >= kMaxTriesPerJob)
+      throw std::runtime_error("episode " + describe(jobs[j]) + ": its worker process " + how + " " +
+                               std::to_string(kMaxTriesPerJob) + " times");
+    spdlog::warn("episode worker process {} while running {}; restarting it, the episode runs again", how,
+                 describe(jobs[j]));
+    pending.push_front(j);
   };
   while (true) {
     for (auto& w : pool.workers) {
       if (w.job >= 0) continue;
       if (!stopping && should_stop && should_stop()) stopping = true;
       if (stopping || pending.empty()) continue;
-      w.job = static_cast<long>(pending.front());
+      if (w.pid < 0) spawn(w, ckpt_path);
+      const size_t j = pending.front();
       pending.pop_front();
-      if (!send_line(w.fd, job_json(static_cast<size_t>(w.job), jobs[static_cast<size_t>(w.job)]).dump())) lost(w);
+      if (send_line(w.fd, job_json(j, jobs[j]).dump())) {
+        w.job = static_cast<long>(j);
+        refused = 0;
+        continue;
+      }
+      // The worker died before it got the job (idle, or starting): the job never ran.
+      reap(w);
+      pending.push_front(j);
+      if (++refused > 2 * static_cast<int>(pool.workers.size()) + kMaxTriesPerJob)
+        throw std::runtime_error("episode worker processes die before they take a job");
     }
     std::vector<pollfd> fds;
     std::vector<Worker*> busy;
@@ -317,7 +337,10 @@ void run_in_worker_processes(const std::string& ckpt_path, const std::vector<Epi
         fds.push_back({w.fd, POLLIN, 0});
         busy.push_back(&w);
       }
-    if (busy.empty()) break;  // every job done, or stopping with none running
+    if (busy.empty()) {
+      if (stopping || pending.empty()) break;  // every job done, or stopping with none running
+      continue;                                // a job went back to pending: hand it out again
+    }
     if (::poll(fds.data(), fds.size(), -1) < 0) {
       if (errno == EINTR) continue;
       throw std::runtime_error(std::string("poll: ") + std::strerror(errno));
@@ -330,18 +353,21 @@ void run_in_worker_processes(const std::string& ckpt_path, const std::vector<Epi
         continue;
       }
       std::string line;
-      while (take_line(w.buf, line)) {
-        json m = json::parse(line);
-        if (m.contains("error"))
-          throw std::runtime_error("episode " + describe(jobs[static_cast<size_t>(w.job)]) + ": " +
-                                   m["error"].get<std::string>());
-        const size_t i = m.at("i").get<size_t>();
-        if (static_cast<long>(i) != w.job) throw std::runtime_error("episode worker answered the wrong job");
-        EpisodeOutcome o{m.at("success").get<bool>(), m.at("length").get<int>(),
-                         {m.at("returns").at(0).get<double>(), m.at("returns").at(1).get<double>()},
-                         m.at("mean_kept").get<double>()};
+      while (w.job >= 0 && take_line(w.buf, line)) {
+        const size_t j = static_cast<size_t>(w.job);
+        EpisodeOutcome o;
+        try {
+          json m = json::parse(line);
+          if (m.contains("error")) throw std::runtime_error(m["error"].get<std::string>());
+          if (m.at("i").get<size_t>() != j) throw std::runtime_error("the worker answered another job");
+          o = {m.at("success").get<bool>(), m.at("length").get<int>(),
+               {m.at("returns").at(0).get<double>(), m.at("returns").at(1).get<double>()},
+               m.at("mean_kept").get<double>()};
+        } catch (const std::exception& e) {
+          throw std::runtime_error("episode " + describe(jobs[j]) + ": " + e.what());
+        }
         w.job = -1;
-        on_done(i, o);
+        on_done(j, o);
       }
     }
   }

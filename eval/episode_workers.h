@@ -70,9 +70,9 @@ void set_episode_processes(bool on);
 // the checkpoint at ckpt_path. on_done(i, outcome) runs on the calling thread, once per job
 // i, in the order jobs finish. should_stop (optional) is asked before each job is handed out:
 // once it says true no new job starts and the running ones finish. A worker that dies is
-// restarted (its job retried, at most 3 times per job, then std::runtime_error naming the
-// episode); an exception inside a worker ends the run with std::runtime_error carrying its
-// message.
+// restarted and its job runs again (a job whose worker dies 3 times ends the run with
+// std::runtime_error naming the episode); an exception inside a worker, or a reply that does
+// not parse, ends the run with std::runtime_error carrying the message and the episode.
 void run_in_worker_processes(const std::string& ckpt_path, const std::vector<EpisodeJob>& jobs, int workers,
                              const std::function<void(size_t, const EpisodeOutcome&)>& on_done,
                              const std::function<bool()>& should_stop = {});

@@ -164,7 +164,12 @@ class TempCheckpoint {
     if (fd < 0) throw std::runtime_error("cannot create a temporary file under " + tmpl);
     ::close(fd);
     path_ = buf.data();
-    policy::save_checkpoint(path_, p, tok, "{}");
+    try {
+      policy::save_checkpoint(path_, p, tok, "{}");
+    } catch (...) {
+      std::remove(path_.c_str());
+      throw;
+    }
   }
   ~TempCheckpoint() { std::remove(path_.c_str()); }
   TempCheckpoint(const TempCheckpoint&) = delete;

@@ -83,6 +83,8 @@ void send_internal_error(const httplib::Request& req, httplib::Response& res, co
                     {"error", what}}
                    .dump(-1, ' ', false, json::error_handler_t::replace)
                    .c_str());
+  res.headers.erase("X-Request-Id");  // a handler's own (act echoes the body's request_id)
+  res.headers.erase("X-Sieve-Kept");
   res.set_header("X-Request-Id", id);
   send_error(res, 500, "server_error", "internal server error; the server log has the details under request id " + id,
              0, id);

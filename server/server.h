@@ -46,7 +46,7 @@ struct ServerOptions {
   // Evaluation jobs (see eval_jobs.h).
   std::string data_dir;                 // jobs.sqlite and videos/; "" keeps jobs in memory
   std::string runs_dir;                 // training run folder for /v1/training ("" = the manifest's)
-  int eval_workers = 1;                 // threads running the current job's episodes
+  int eval_workers = 1;                 // workers running the current job's episodes (processes; threads with videos)
   size_t eval_queue = 16;               // queued jobs before POST /v1/evaluations answers 429
   int eval_nice = 10;                   // niceness of the evaluation threads
 };

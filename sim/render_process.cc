@@ -175,6 +175,10 @@ struct WorkerEntry {
     const char* v = std::getenv(kWorkerEnv);
     if (!v) return;
     int fd = std::atoi(v);
+    // The parent ends the worker (it closes the socket, or dies); a Ctrl-C or SIGTERM sent to
+    // the whole group must not look like a crash in the middle of a frame.
+    signal(SIGINT, SIG_IGN);
+    signal(SIGTERM, SIG_IGN);
     close_range(3, static_cast<unsigned>(fd) - 1, 0);  // nothing else of the parent's
     close_range(static_cast<unsigned>(fd) + 1, ~0U, 0);
     worker_main(fd);
