@@ -4,10 +4,4 @@
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$root/scripts/build.sh"
-if "$root/build/sieve" serve --help >/dev/null 2>&1; then
-  exec "$root/build/sieve" serve --model "$root/models/default.ckpt" "$@"
-fi
-# Until the server is part of the build: show the benchmark instead.
-mkdir -p "$root/out"
-"$root/build/sieve" render --grid --size 96 --out "$root/out/contact_sheet.png"
-exec "$root/build/sieve" bench sim --episodes 20
+exec "$root/build/sieve" serve --model "$root/models/default.ckpt" "$@"
