@@ -5,6 +5,7 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -60,5 +61,23 @@ void write_file_atomic(const std::string& path, const std::string& data) {
     throw std::runtime_error("cannot rename '" + tmp + "' to '" + path + "': " + std::strerror(e));
   }
 }
+
+namespace {
+
+// mkdtemp or mkstemp on <$TMPDIR or /tmp>/<prefix>XXXXXX.
+std::string make_temp(const std::string& prefix, bool dir) {
+  const char* tmp = std::getenv("TMPDIR");
+  std::string path = std::string(tmp && *tmp ? tmp : "/tmp") + "/" + prefix + "XXXXXX";
+  if (dir) return ::mkdtemp(path.data()) ? path : "";
+  int fd = ::mkstemp(path.data());
+  if (fd < 0) return "";
+  ::close(fd);
+  return path;
+}
+
+}  // namespace
+
+std::string make_temp_dir(const std::string& prefix) { return make_temp(prefix, true); }
+std::string make_temp_file(const std::string& prefix) { return make_temp(prefix, false); }
 
 }  // namespace sieve

@@ -15,4 +15,9 @@ void write_file_atomic(const std::string& path, const std::string& data);
 // Creates a folder and its parents; throws std::runtime_error on failure.
 void make_dirs(const std::string& path);
 
+// A new, empty folder (mkdtemp) or file (mkstemp) named <$TMPDIR or /tmp>/<prefix>XXXXXX;
+// returns its path, or "" if it cannot be made. The caller removes it.
+std::string make_temp_dir(const std::string& prefix);
+std::string make_temp_file(const std::string& prefix);
+
 }  // namespace sieve

@@ -11,6 +11,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cerrno>
 #include <cstdlib>
@@ -52,10 +53,15 @@ class RecordingController : public sim::Controller {
   EpisodeRecorder& rec_;
 };
 
-json job_json(size_t i, const EpisodeJob& j) {
-  return {{"i", i},           {"task", j.task},   {"perturbation", j.perturbation},
-          {"keep", j.keep_ratio}, {"w", {j.preference[0], j.preference[1]}}, {"exec", j.exec_steps},
-          {"ranking", static_cast<int>(j.ranking)}, {"seed", j.seed}};
+// A worker has one job at a time, so neither line names the job.
+json job_json(const EpisodeJob& j) {
+  return {{"task", j.task},
+          {"perturbation", j.perturbation},
+          {"keep", j.keep_ratio},
+          {"w", {j.preference[0], j.preference[1]}},
+          {"exec", j.exec_steps},
+          {"ranking", static_cast<int>(j.ranking)},
+          {"seed", j.seed}};
 }
 
 EpisodeJob job_of(const json& m) {
@@ -86,13 +92,12 @@ bool send_line(int fd, std::string s) {
 // Reads what is available into buf; false on end of file or error.
 bool read_some(int fd, std::string& buf) {
   char tmp[4096];
-  for (;;) {
-    ssize_t r = ::read(fd, tmp, sizeof tmp);
-    if (r < 0 && errno == EINTR) continue;
-    if (r <= 0) return false;
-    buf.append(tmp, static_cast<size_t>(r));
-    return true;
-  }
+  ssize_t r;
+  do r = ::read(fd, tmp, sizeof tmp);
+  while (r < 0 && errno == EINTR);
+  if (r <= 0) return false;
+  buf.append(tmp, static_cast<size_t>(r));
+  return true;
 }
 
 // Takes one complete line out of buf, if there is one.
@@ -107,14 +112,14 @@ bool take_line(std::string& buf, std::string& line) {
 // ---- the child's side ------------------------------------------------------------------
 
 // Serves jobs on fd until the parent closes it: one JSON line in, one JSON line out.
-int worker_main(int fd, const char* ckpt_path) {
+int worker_main(int fd, const std::string& ckpt_path) {
   SingleThreadOmp one_thread;
   std::unique_ptr<policy::Checkpoint> ck;
   std::unique_ptr<policy::Policy> pol;
   std::unique_ptr<EpisodeRunner> runner;
   std::string load_error;
   try {
-    ck = std::make_unique<policy::Checkpoint>(policy::load_checkpoint(ckpt_path ? ckpt_path : ""));
+    ck = std::make_unique<policy::Checkpoint>(policy::load_checkpoint(ckpt_path));
     pol = std::make_unique<policy::Policy>(ck->make_policy());
     runner = std::make_unique<EpisodeRunner>(*pol, ck->tokenizer);
   } catch (const std::exception& e) {
@@ -125,18 +130,15 @@ int worker_main(int fd, const char* ckpt_path) {
     while (!take_line(buf, line))
       if (!read_some(fd, buf)) return 0;  // the parent is done with us
     json reply;
-    size_t i = 0;
     try {
-      json m = json::parse(line);
-      i = m.at("i").get<size_t>();
       if (!runner) throw std::runtime_error(load_error);
-      EpisodeOutcome o = runner->run(job_of(m));
-      reply = {{"i", i}, {"success", o.success}, {"length", o.length},
+      EpisodeOutcome o = runner->run(job_of(json::parse(line)));
+      reply = {{"success", o.success}, {"length", o.length},
                {"returns", {o.returns[0], o.returns[1]}}, {"mean_kept", o.mean_kept}};
     } catch (const std::exception& e) {
-      reply = {{"i", i}, {"error", e.what()}};
+      reply = {{"error", e.what()}};
     } catch (...) {
-      reply = {{"i", i}, {"error", "an exception of unknown type"}};
+      reply = {{"error", "an exception of unknown type"}};
     }
     if (!send_line(fd, reply.dump(-1, ' ', false, json::error_handler_t::replace))) return 0;
   }
@@ -157,10 +159,10 @@ struct WorkerEntry {
     close_range(3, static_cast<unsigned>(fd) - 1, 0);
     close_range(static_cast<unsigned>(fd) + 1, ~0U, 0);
     const char* path = std::getenv(kPolicyEnv);
-    std::string p = path ? path : "";
+    const std::string ckpt = path ? path : "";
     unsetenv(kFdEnv);
     unsetenv(kPolicyEnv);
-    std::_Exit(worker_main(fd, p.c_str()));
+    std::_Exit(worker_main(fd, ckpt));
   }
 } worker_entry;
 
@@ -171,12 +173,8 @@ std::vector<int> g_pids;
 
 void note_pid(int pid, bool alive) {
   std::lock_guard<std::mutex> lk(g_pids_mu);
-  if (alive) {
-    g_pids.push_back(pid);
-  } else {
-    for (size_t k = 0; k < g_pids.size(); ++k)
-      if (g_pids[k] == pid) g_pids.erase(g_pids.begin() + static_cast<long>(k--));
-  }
+  if (alive) g_pids.push_back(pid);
+  else g_pids.erase(std::remove(g_pids.begin(), g_pids.end(), pid), g_pids.end());
 }
 
 struct Worker {
@@ -239,12 +237,13 @@ EpisodeRunner::EpisodeRunner(const policy::Policy& policy, const policy::Tokeniz
     : policy_(policy), ctl_(policy, tok, PolicyRunConfig{}) {}
 
 EpisodeOutcome EpisodeRunner::run(const EpisodeJob& job, EpisodeRecorder* rec) {
+  const sim::Perturbation perturb = sim::Perturbation::parse(job.perturbation);
   auto& env = envs_[job.task + "|" + job.perturbation];
   if (!env) {
     sim::EnvConfig ec;
     ec.image_size = policy_.config().image_size;
     ec.lazy_images = true;
-    ec.perturb = sim::Perturbation::parse(job.perturbation);
+    ec.perturb = perturb;
     env = std::make_unique<sim::Env>(job.task, ec);
   }
   PolicyRunConfig rc;
@@ -256,7 +255,7 @@ EpisodeOutcome EpisodeRunner::run(const EpisodeJob& job, EpisodeRecorder* rec) {
   sim::EpisodeSpec spec;
   spec.task = job.task;
   spec.seed = job.seed;
-  spec.perturb = sim::Perturbation::parse(job.perturbation);
+  spec.perturb = perturb;
   sim::EpisodeResult res;
   if (rec) {
     RecordingController rc_ctl(ctl_, *rec);
@@ -319,7 +318,7 @@ void run_in_worker_processes(const std::string& ckpt_path, const std::vector<Epi
       if (w.pid < 0) spawn(w, ckpt_path);
       const size_t j = pending.front();
       pending.pop_front();
-      if (send_line(w.fd, job_json(j, jobs[j]).dump())) {
+      if (send_line(w.fd, job_json(jobs[j]).dump())) {
         w.job = static_cast<long>(j);
         refused = 0;
         continue;
@@ -359,7 +358,6 @@ void run_in_worker_processes(const std::string& ckpt_path, const std::vector<Epi
         try {
           json m = json::parse(line);
           if (m.contains("error")) throw std::runtime_error(m["error"].get<std::string>());
-          if (m.at("i").get<size_t>() != j) throw std::runtime_error("the worker answered another job");
           o = {m.at("success").get<bool>(), m.at("length").get<int>(),
                {m.at("returns").at(0).get<double>(), m.at("returns").at(1).get<double>()},
                m.at("mean_kept").get<double>()};

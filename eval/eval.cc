@@ -1,12 +1,9 @@
 // The evaluation grid: cells, episodes on workers, summary, fronts and reports. See eval.h.
 #include "eval/eval.h"
 
-#include <unistd.h>
-
 #include <algorithm>
 #include <atomic>
 #include <cstdio>
-#include <cstdlib>
 #include <cmath>
 #include <map>
 #include <mutex>
@@ -156,14 +153,8 @@ namespace {
 class TempCheckpoint {
  public:
   TempCheckpoint(const policy::Policy& p, const policy::Tokenizer& tok) {
-    const char* tmp = std::getenv("TMPDIR");
-    std::string tmpl = std::string(tmp && *tmp ? tmp : "/tmp") + "/sieve-eval-policy-XXXXXX";
-    std::vector<char> buf(tmpl.begin(), tmpl.end());
-    buf.push_back('\0');
-    int fd = ::mkstemp(buf.data());
-    if (fd < 0) throw std::runtime_error("cannot create a temporary file under " + tmpl);
-    ::close(fd);
-    path_ = buf.data();
+    path_ = make_temp_file("sieve-eval-policy-");
+    if (path_.empty()) throw std::runtime_error("cannot create a temporary file for the policy");
     try {
       policy::save_checkpoint(path_, p, tok, "{}");
     } catch (...) {
@@ -245,7 +236,8 @@ EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, 
         size_t n = next++;
         if (n >= todo.size()) break;
         const size_t idx = todo[n];
-        std::unique_ptr<EpisodeRecorder> rec = record ? record(idx / g.episodes, static_cast<int>(idx % g.episodes)) : nullptr;
+        std::unique_ptr<EpisodeRecorder> rec;
+        if (record) rec = record(idx / g.episodes, static_cast<int>(idx % g.episodes));
         const EvalEpisode e = episode_of(n, runner.run(jobs[n], rec.get()));
         if (rec) rec->finish(e);
         std::lock_guard<std::mutex> lock(mu);

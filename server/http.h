@@ -2,6 +2,7 @@
 // (routes.cc): JSON and error responses, the media type of a request, path matching.
 // Stateless functions over httplib's request and response types.
 #pragma once
+#include <chrono>
 #include <exception>
 #include <nlohmann/json.hpp>
 #include <string>
@@ -13,6 +14,13 @@ struct Response;
 }  // namespace httplib
 
 namespace sieve::server {
+
+using Clock = std::chrono::steady_clock;
+
+// Milliseconds from a to b.
+inline double ms_between(Clock::time_point a, Clock::time_point b) {
+  return std::chrono::duration<double, std::milli>(b - a).count();
+}
 
 // Sets status and the body {"error": {"code", "type", "message"}} (plus "request_id" when
 // given, and Retry-After when retry_after > 0).

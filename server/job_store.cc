@@ -4,10 +4,8 @@
 
 #include <sqlite3.h>
 
-#include <cstdlib>
 #include <mutex>
 #include <stdexcept>
-#include <vector>
 
 #include "common/files.h"
 
@@ -282,14 +280,8 @@ JobStorage open_job_storage(const std::string& data_dir) {
     js.video_dir = data_dir + "/videos";
     return js;
   }
-  const char* tmp = std::getenv("TMPDIR");
-  std::string tmpl = (tmp ? std::string(tmp) : std::string("/tmp")) + "/sieve-videos-XXXXXX";
-  std::vector<char> buf(tmpl.begin(), tmpl.end());
-  buf.push_back('\0');
-  if (::mkdtemp(buf.data())) {
-    js.video_dir = buf.data();
-    js.video_dir_temporary = true;
-  }
+  js.video_dir = make_temp_dir("sieve-videos-");
+  js.video_dir_temporary = !js.video_dir.empty();
   js.store = open_sqlite_store("");
   return js;
 }

@@ -25,11 +25,6 @@ namespace sieve::server {
 namespace {
 
 using nlohmann::json;
-using Clock = std::chrono::steady_clock;
-
-double ms_between(Clock::time_point a, Clock::time_point b) {
-  return std::chrono::duration<double, std::milli>(b - a).count();
-}
 
 // Runs the parsing and validation of a request: what the request's own content makes the
 // parsers throw (a JSON value of the wrong type, a missing key, a value out of range) is the
@@ -94,10 +89,7 @@ void Routes::attach(std::shared_ptr<Engine> engine) {
   jobs_->attach(std::move(engine));
 }
 
-std::shared_ptr<Engine> Routes::engine() const {
-  std::lock_guard<std::mutex> lk(engine_mu_);
-  return engine_;
-}
+std::shared_ptr<Engine> Routes::engine() const { return model().first; }
 
 std::pair<std::shared_ptr<Engine>, std::shared_ptr<const lang::PreferenceParser>> Routes::model() const {
   std::lock_guard<std::mutex> lk(engine_mu_);

@@ -17,13 +17,9 @@
 
 #include "lang/preference_parser.h"
 #include "server/engine.h"
+#include "server/http.h"
 #include "server/metrics.h"
 #include "server/server.h"
-
-namespace httplib {
-struct Request;
-struct Response;
-}  // namespace httplib
 
 namespace sieve::server {
 

@@ -31,11 +31,6 @@ namespace {
 constexpr int kListenBacklog = 1024;  // connections waiting to be accepted (the kernel caps it at somaxconn)
 
 using nlohmann::json;
-using Clock = std::chrono::steady_clock;
-
-double ms_between(Clock::time_point a, Clock::time_point b) {
-  return std::chrono::duration<double, std::milli>(b - a).count();
-}
 
 }  // namespace
 
