@@ -47,4 +47,8 @@ inline const CLI::Validator kNonNegativeInteger(
 // UsageError.
 nlohmann::json load_json_file(const std::string& path, const std::string& what);
 
+// CPU seconds (user + system) of this process and of its children that have been reaped
+// (benchmarks: a worker pool's processes are reaped when its run ends).
+double cpu_seconds();
+
 }  // namespace sieve::app

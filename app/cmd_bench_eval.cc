@@ -2,7 +2,6 @@
 // over every task, with 1 worker and with N as threads and as episode worker processes, side
 // by side in one run, and whether all three gave the same results. A program that prints
 // figures and JSON, not a test.
-#include <sys/resource.h>
 
 #include <nlohmann/json.hpp>
 
@@ -10,6 +9,7 @@
 #include <cstdio>
 
 #include "app/cli.h"
+#include "app/side_by_side.h"
 #include "common/files.h"
 #include "common/paths.h"
 #include "eval/episode_workers.h"
@@ -22,24 +22,14 @@ namespace {
 
 struct BenchEvalArgs {
   std::string model, suite = "all", json;
-  int episodes = 4, workers = 2;
+  int episodes = 4, workers = 2, rounds = 1;
   double keep = 0.5;
   uint64_t seed = 5000000;
 };
 
-// CPU seconds (user + system) of this process and of its children that have been reaped.
-double cpu_seconds() {
-  double s = 0;
-  for (int who : {RUSAGE_SELF, RUSAGE_CHILDREN}) {
-    rusage u{};
-    getrusage(who, &u);
-    s += u.ru_utime.tv_sec + u.ru_utime.tv_usec * 1e-6 + u.ru_stime.tv_sec + u.ru_stime.tv_usec * 1e-6;
-  }
-  return s;
-}
-
 int run_bench_eval(const BenchEvalArgs& a) {
-  if (a.episodes < 1 || a.workers < 2 || a.workers > 64) throw UsageError("--episodes must be >= 1, --workers 2..64");
+  if (a.episodes < 1 || a.workers < 2 || a.workers > 64 || a.rounds < 1 || a.rounds > 100)
+    throw UsageError("--episodes must be >= 1, --workers 2..64, --rounds 1..100");
   const std::string path = a.model.empty() ? sieve_path("models/default.ckpt") : a.model;
   policy::Checkpoint ck;
   try {
@@ -61,41 +51,13 @@ int run_bench_eval(const BenchEvalArgs& a) {
   std::printf("sieve bench eval: %s, %zu tasks x %d episodes, keep %.2f, seed %llu\n", path.c_str(), g.tasks.size(),
               a.episodes, a.keep, static_cast<unsigned long long>(a.seed));
   nlohmann::json out = {{"model", path}, {"episodes", n}, {"keep_ratio", a.keep}, {"seed", a.seed}};
-  struct Run {
-    std::string name;
-    int workers;
-    bool processes;
-  };
-  const std::vector<Run> runs = {{"1 worker", 1, false},
-                                 {std::to_string(a.workers) + " threads", a.workers, false},
-                                 {std::to_string(a.workers) + " processes", a.workers, true}};
-  std::string first;
-  double base_s = 0;
-  bool same = true;
-  for (const auto& r : runs) {
-    eval::set_episode_processes(r.processes);
+  auto produced = [&](const WorkerRun& r) {
     g.workers = r.workers;
-    const double cpu0 = cpu_seconds();
-    const auto t0 = std::chrono::steady_clock::now();
-    auto rep = eval::evaluate(pol, ck.tokenizer, g);
-    const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    const double cpu = cpu_seconds() - cpu0;
-    const std::string j = rep.to_json().dump();
-    if (first.empty()) {
-      first = j;
-      base_s = wall;
-    }
-    same = same && j == first;
-    long ok = 0;
-    for (const auto& c : rep.cells) ok += c.successes;
-    std::printf("%-12s %6.2f s  %5.2f episodes/s  %.3f CPU-s/episode  %.2fx of 1 worker  %ld/%.0f successes\n",
-                r.name.c_str(), wall, n / wall, cpu / n, base_s / wall, ok, n);
-    out["runs"].push_back({{"name", r.name}, {"workers", r.workers}, {"processes", r.processes}, {"seconds", wall},
-                           {"episodes_per_s", n / wall}, {"cpu_s_per_episode", cpu / n},
-                           {"speedup", base_s / wall}, {"successes", ok}});
-  }
-  std::printf("results identical across the three runs: %s\n", same ? "yes" : "NO");
-  out["identical"] = same;
+    return eval::evaluate(pol, ck.tokenizer, g).to_json().dump();
+  };
+  nlohmann::json runs = time_side_by_side(worker_runs(a.workers), a.rounds, n, produced);
+  const bool same = runs["identical"].get<bool>();
+  out.update(runs);
   if (!a.json.empty()) {
     write_file_atomic(a.json, out.dump(2) + "\n");
     std::printf("wrote %s\n", a.json.c_str());
@@ -110,6 +72,7 @@ CommandRegistrar bench_eval_reg("bench eval", [](CLI::App& bench) -> CommandFn {
   s->add_option("--suite", a->suite, "mw8, goal, all, a task, or a comma-separated list of these")->capture_default_str();
   s->add_option("--episodes", a->episodes, "episodes per task")->capture_default_str();
   s->add_option("--workers", a->workers, "workers of the parallel runs (2..64)")->capture_default_str();
+  s->add_option("--rounds", a->rounds, "times the three runs take turns (figures are medians)")->capture_default_str();
   s->add_option("--keep", a->keep, "keep ratio")->capture_default_str();
   s->add_option("--seed", a->seed, "first episode seed")->capture_default_str()->check(kNonNegativeInteger);
   s->add_option("--json", a->json, "write the figures as JSON");

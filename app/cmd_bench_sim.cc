@@ -1,5 +1,6 @@
 // `sieve bench sim`: the benchmark's own figures — expert success per task, render time per
-// frame, physics step time, and episodes per minute with 1 and N workers. A program that
+// frame, physics step time, and episodes/s and CPU-s per episode with 1 worker, N threads and
+// N worker processes. A program that
 // prints figures and JSON, not a test.
 #include <nlohmann/json.hpp>
 
@@ -7,6 +8,7 @@
 #include <cstdio>
 
 #include "app/cli.h"
+#include "app/side_by_side.h"
 #include "common/files.h"
 #include "common/progress.h"
 #include "sim/runner.h"
@@ -21,7 +23,7 @@ double seconds_since(Clock::time_point t) {
 
 struct BenchSimArgs {
   std::string suite = "all", json, speed = "1";
-  int episodes = 100, workers = 2, frames = 300;
+  int episodes = 100, workers = 2, frames = 300, rounds = 1;
   double speed_value = 1.0, smoothness = 0.0;
 };
 
@@ -47,8 +49,8 @@ int run_bench_sim(const BenchSimArgs& a) {
   } catch (const std::invalid_argument& e) {
     throw UsageError(e.what());
   }
-  if (a.episodes < 1 || a.workers < 1 || a.frames < 1)
-    throw UsageError("--episodes, --workers and --frames must be >= 1");
+  if (a.episodes < 1 || a.workers < 1 || a.frames < 1 || a.rounds < 1)
+    throw UsageError("--episodes, --workers, --frames and --rounds must be >= 1");
   if (!(a.speed_value > 0 && a.speed_value <= 1)) throw UsageError("--speed must lie in (0, 1]");
   if (!(a.smoothness >= 0 && a.smoothness <= 0.95)) throw UsageError("--smoothness must lie in [0, 0.95]");
   nlohmann::json out;
@@ -108,26 +110,24 @@ int run_bench_sim(const BenchSimArgs& a) {
     out["mj_step_us"] = us;
   }
 
-  // 3. Episodes per minute with rendering of both cameras at 64x64.
-  for (int w : {1, a.workers}) {
-    sim::RunOptions opt;
-    opt.workers = w;
-    opt.render = true;
-    opt.lazy_images = false;  // the expert never looks: render every step, as the label says
-    opt.image_size = 64;
-    auto specs = specs_for(tasks, std::max(2, 16 / static_cast<int>(tasks.size())), a.speed_value,
-                           a.smoothness);
-    auto t0 = Clock::now();
-    auto res = sim::run_episodes(specs, factory, opt);
-    double sec = seconds_since(t0);
-    long steps = 0;
-    for (auto& r : res) steps += r.length;
-    double epm = 60.0 * res.size() / sec;
-    std::printf("episodes with 2x64x64 rendering, %d worker(s): %.1f episodes/min, %.0f steps/s\n",
-                w, epm, steps / sec);
-    out["episodes_per_minute"][std::to_string(w)] = epm;
-    out["steps_per_second"][std::to_string(w)] = steps / sec;
-    if (w == a.workers) break;
+  // 3. Expert episodes with both cameras rendered at 64x64 every step: 1 worker, N threads
+  // (rendering through render worker processes) and N worker processes, side by side.
+  {
+    auto specs = specs_for(tasks, std::max(2, 16 / static_cast<int>(tasks.size())), a.speed_value, a.smoothness);
+    std::printf("expert episodes with 2x64x64 rendering every step (%zu episodes):\n", specs.size());
+    auto produced = [&](const WorkerRun& r) {
+      sim::RunOptions opt;
+      opt.workers = r.workers;
+      opt.render = true;
+      opt.lazy_images = false;  // the expert never looks: render every step, as the label says
+      opt.image_size = 64;
+      std::string fingerprint;
+      for (const auto& e : sim::run_expert_episodes(specs, opt))
+        fingerprint += std::to_string(e.length) + " " + std::to_string(e.returns[0]) + " " +
+                       std::to_string(e.returns[1]) + "\n";
+      return fingerprint;
+    };
+    out["episodes"] = time_side_by_side(worker_runs(a.workers), a.rounds, static_cast<double>(specs.size()), produced);
   }
   if (!a.json.empty()) {
     write_file_atomic(a.json, out.dump(2) + "\n");
@@ -141,7 +141,8 @@ CommandRegistrar bench_sim_reg("bench sim", [](CLI::App& bench) -> CommandFn {
   auto* s = bench.add_subcommand("sim", "expert success, render and physics timings, episodes/min");
   s->add_option("--suite", a->suite, "mw8, goal, all, a task, or a comma-separated list of these")->capture_default_str();
   s->add_option("--episodes", a->episodes, "seeded episodes per task for expert success")->capture_default_str();
-  s->add_option("--workers", a->workers, "worker threads")->capture_default_str();
+  s->add_option("--workers", a->workers, "workers of the parallel runs")->capture_default_str();
+  s->add_option("--rounds", a->rounds, "times the episode runs take turns (figures are medians)")->capture_default_str();
   s->add_option("--speed", a->speed_value, "expert speed (0,1]")->capture_default_str();
   s->add_option("--smoothness", a->smoothness, "expert smoothing [0,0.95]")->capture_default_str();
   s->add_option("--frames", a->frames, "frames per render timing")->capture_default_str();

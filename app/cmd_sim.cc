@@ -153,7 +153,7 @@ int run_demos(const DemosArgs& a) {
     }
     bar.tick(1, std::to_string(ok) + " ok");
   };
-  sim::run_episodes(specs, [] { return std::make_unique<sim::ExpertController>(); }, opt);
+  sim::run_expert_episodes(specs, opt);
   bar.finish();
   nlohmann::json summary;
   summary["suite"] = suite;

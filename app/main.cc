@@ -1,5 +1,6 @@
 // `sieve`: one program, many subcommands (demos, render, bench, train, eval, serve ...).
 #include <spdlog/spdlog.h>
+#include <sys/resource.h>
 
 #include <algorithm>
 #include <cstdio>
@@ -7,6 +8,7 @@
 
 #include "app/cli.h"
 #include "common/files.h"
+#include "common/worker_pool.h"
 
 namespace sieve::app {
 std::vector<Registered>& command_registry() {
@@ -23,9 +25,20 @@ nlohmann::json load_json_file(const std::string& path, const std::string& what) 
     throw UsageError(e.what());
   }
 }
+
+double cpu_seconds() {
+  double s = 0;
+  for (int who : {RUSAGE_SELF, RUSAGE_CHILDREN}) {
+    rusage u{};
+    getrusage(who, &u);
+    s += u.ru_utime.tv_sec + u.ru_utime.tv_usec * 1e-6 + u.ru_stime.tv_sec + u.ru_stime.tv_usec * 1e-6;
+  }
+  return s;
+}
 }  // namespace sieve::app
 
 int main(int argc, char** argv) {
+  sieve::serve_if_pool_worker();  // a worker process of this binary never reaches the commands
   using namespace sieve::app;
   CLI::App root{"Sieve: a pruning-aware, preference-conditioned VLA policy — train, serve, evaluate"};
   root.require_subcommand(1);

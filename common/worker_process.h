@@ -1,7 +1,7 @@
 // Starting a worker process that is a fresh exec of this binary (/proc/self/exe), joined to
-// the parent by a socket pair: the render workers (sim/render_process.h) and the episode
-// workers (eval/episode_workers.h). The child recognises its role by an environment variable
-// before main() runs.
+// the parent by a socket pair: the render workers (sim/render_process.h) and the pools'
+// workers (common/worker_pool.h). The child recognises its role by an environment variable:
+// a render worker before main() runs, a pool worker at the top of main().
 #pragma once
 #include <sys/types.h>
 

@@ -1,15 +1,11 @@
 // Evaluation episodes and the processes that run them. An EpisodeJob names one episode of a
 // grid cell (task, perturbation, token budget, preference, seed); an EpisodeRunner runs jobs
-// on the calling thread with its own Envs and controller. Episode worker processes are the
-// way to use several cores: each is a fresh exec of this binary that owns its MuJoCo data, its
-// OSMesa context and a copy of the policy, and renders in process with no lock; only jobs go
-// in and outcomes come out (one JSON line each way over a socket pair). A worker that dies is
-// reported with the episode it was running and restarted; its episode runs again elsewhere,
-// so no episode is lost or counted twice. Outcomes depend on the job alone, so the worker
-// count never changes a result.
-//
-// SIEVE_EPISODE_PROCESSES=0 runs workers as threads instead (rendering through
-// sim/render_process.h), as before.
+// on the calling thread with its own Envs and controller. Several cores are used through a
+// pool of worker processes (common/worker_pool.h): each owns its MuJoCo data, its OSMesa
+// context and a copy of the policy, loaded from a checkpoint file the jobs name, and renders
+// in process with no lock. Outcomes depend on the job alone, so the worker count never
+// changes a result. Without worker processes (SIEVE_EPISODE_PROCESSES=0) workers are threads
+// that render through sim/render_process.h.
 #pragma once
 #include <array>
 #include <cstdint>
@@ -20,6 +16,7 @@
 #include <vector>
 
 #include "eval/controller.h"
+#include "policy/checkpoint.h"
 #include "policy/policy.h"
 #include "policy/tokenizer.h"
 #include "sim/env.h"
@@ -60,24 +57,39 @@ class EpisodeRunner {
   std::map<std::string, std::unique_ptr<sim::Env>> envs_;
 };
 
-// Whether evaluation workers beyond the first are processes (SIEVE_EPISODE_PROCESSES unset
-// or not "0").
-bool episode_processes_enabled();
-// Overrides SIEVE_EPISODE_PROCESSES for this process (benchmarks compare the two).
-void set_episode_processes(bool on);
+// The policy as a checkpoint file for worker processes to load, under a name no other file
+// has had (workers reload when a job names another file); removed with the object.
+class PolicyFile {
+ public:
+  PolicyFile(const policy::Policy& p, const policy::Tokenizer& tok);
+  ~PolicyFile();
+  PolicyFile(const PolicyFile&) = delete;
+  PolicyFile& operator=(const PolicyFile&) = delete;
+  const std::string& path() const { return path_; }
 
-// Runs jobs on `workers` episode worker processes that load the policy and tokenizer from
-// the checkpoint at ckpt_path. on_done(i, outcome) runs on the calling thread, once per job
-// i, in the order jobs finish. should_stop (optional) is asked before each job is handed out:
-// once it says true no new job starts and the running ones finish. A worker that dies is
-// restarted and its job runs again (a job whose worker dies 3 times ends the run with
-// std::runtime_error naming the episode); an exception inside a worker, or a reply that does
-// not parse, ends the run with std::runtime_error carrying the message and the episode.
+ private:
+  std::string path_;
+};
+
+// In a worker process: the policy of the checkpoint at path, loaded when a job first names
+// the file and kept until one names another. `generation` changes with every load, so that
+// what a job kind built on the policy knows when to rebuild.
+struct WorkerPolicy {
+  std::unique_ptr<policy::Checkpoint> ck;
+  std::unique_ptr<policy::Policy> pol;
+  long generation = 0;
+};
+const WorkerPolicy& worker_policy(const std::string& path);
+
+// Runs jobs on `workers` worker processes (common/worker_pool.h) that load the policy and
+// tokenizer from the checkpoint at ckpt_path. on_done(i, outcome) runs on the calling thread,
+// once per job i, in the order jobs finish. should_stop (optional) is asked before each job is
+// handed out: once it says true no new job starts and the running ones finish. A worker that
+// dies is restarted and its job runs again (a job whose worker dies 3 times ends the run with
+// std::runtime_error naming the episode); an exception inside a worker ends the run with
+// std::runtime_error carrying the message and the episode.
 void run_in_worker_processes(const std::string& ckpt_path, const std::vector<EpisodeJob>& jobs, int workers,
                              const std::function<void(size_t, const EpisodeOutcome&)>& on_done,
                              const std::function<bool()>& should_stop = {});
-
-// The process ids of the episode workers now running (tests kill one to check recovery).
-std::vector<int> episode_worker_pids();
 
 }  // namespace sieve::eval

@@ -13,6 +13,7 @@
 
 #include "common/files.h"
 #include "common/progress.h"
+#include "common/worker_pool.h"
 #include "eval/episode_workers.h"
 #include "eval/metrics.h"
 #include "eval/threads.h"
@@ -147,32 +148,6 @@ std::vector<EvalFront> join_fronts(const std::vector<std::pair<std::string, nloh
   return out;
 }
 
-namespace {
-
-// The policy as a checkpoint file for the episode worker processes to load; removed with it.
-class TempCheckpoint {
- public:
-  TempCheckpoint(const policy::Policy& p, const policy::Tokenizer& tok) {
-    path_ = make_temp_file("sieve-eval-policy-");
-    if (path_.empty()) throw std::runtime_error("cannot create a temporary file for the policy");
-    try {
-      policy::save_checkpoint(path_, p, tok, "{}");
-    } catch (...) {
-      std::remove(path_.c_str());
-      throw;
-    }
-  }
-  ~TempCheckpoint() { std::remove(path_.c_str()); }
-  TempCheckpoint(const TempCheckpoint&) = delete;
-  TempCheckpoint& operator=(const TempCheckpoint&) = delete;
-  const std::string& path() const { return path_; }
-
- private:
-  std::string path_;
-};
-
-}  // namespace
-
 EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, const EvalGrid& g,
                     const std::vector<EvalEpisode>& done,
                     const std::function<void(const EvalEpisode&)>& on_episode,
@@ -212,8 +187,8 @@ EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, 
   const int nw = std::max(1, std::min<int>(g.workers, static_cast<int>(todo.size())));
   // Several workers and no per-step recorder (videos read the Env in this process): episode
   // worker processes, each with its own GL; otherwise threads.
-  if (nw > 1 && !record && episode_processes_enabled()) {
-    TempCheckpoint ck(policy, tok);
+  if (nw > 1 && !record && worker_processes_enabled()) {
+    PolicyFile ck(policy, tok);
     run_in_worker_processes(ck.path(), jobs, nw, [&](size_t n, const EpisodeOutcome& o) {
       all.push_back(episode_of(n, o));
       if (on_episode) on_episode(all.back());

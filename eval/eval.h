@@ -98,7 +98,7 @@ std::vector<EvalCell> grid_cells(const EvalGrid& g);
 // Runs the grid. `done` lists episodes already finished (resumed jobs): they are not run
 // again. on_episode is called (serialised) as each new episode finishes; returning true
 // from should_stop (polled between episodes) stops early. `record` picks episodes to record.
-// With g.workers > 1 the episodes run on episode worker processes (eval/episode_workers.h),
+// With g.workers > 1 the episodes run on worker processes (eval/episode_workers.h),
 // or on threads when `record` is set or SIEVE_EPISODE_PROCESSES=0; the report is the same.
 EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, const EvalGrid& g,
                     const std::vector<EvalEpisode>& done = {},

@@ -13,9 +13,12 @@
 #include <mutex>
 #include <thread>
 
+#include "common/binio.h"
 #include "common/files.h"
 #include "common/progress.h"
+#include "common/worker_pool.h"
 #include "eval/controller.h"
+#include "eval/episode_workers.h"
 #include "eval/threads.h"
 #include "learn/bc.h"
 #include "learn/config.h"
@@ -332,37 +335,147 @@ std::vector<RolloutJob> make_rollout_jobs(const GrpoConfig& cfg, long it, const 
   return jobs;
 }
 
-// Step 1: runs every job on the worker threads, recording each decision with its keep ratio
-// drawn from `keep`.
+constexpr char kRolloutMagic[9] = "SIEVEGRR";
+constexpr char kSamplesMagic[9] = "SIEVEGRS";
+
+// One rollout on the calling thread's controller and Envs, its decisions into `out`; returns
+// its reward.
+double rollout(const policy::Policy& pol, GrpoController& ctl, std::map<std::string, std::unique_ptr<sim::Env>>& envs,
+               const RolloutJob& job, std::pair<double, double> keep, std::vector<ChunkSample>& out) {
+  auto& env = envs[job.task];
+  if (!env) {
+    sim::EnvConfig ec;
+    ec.image_size = pol.config().image_size;
+    ec.lazy_images = true;
+    env = std::make_unique<sim::Env>(job.task, ec);
+  }
+  FinishingController fin(ctl);
+  ctl.start(job.group, job.member, job.sample_seed, keep, &out);
+  sim::EpisodeSpec spec;
+  spec.task = job.task;
+  spec.seed = job.init_seed;
+  auto res = sim::run_episode(*env, fin, spec, false);
+  fin.end();
+  return res.success ? 1.0 : 0.0;
+}
+
+std::string rollout_request(const std::string& policy_path, const RolloutJob& job, std::pair<double, double> keep,
+                            double sigma) {
+  BinaryWriter w(kRolloutMagic, 1);
+  w.put_string(policy_path);
+  w.put_string(job.task);
+  w.put<int32_t>(job.group);
+  w.put<int32_t>(job.member);
+  w.put<uint64_t>(job.init_seed);
+  w.put<uint64_t>(job.sample_seed);
+  w.put<double>(keep.first);
+  w.put<double>(keep.second);
+  w.put<double>(sigma);
+  return w.finish();
+}
+
+// The worker's side of a rollout: its reward, then every decision.
+std::string serve_rollout(const std::string& request) {
+  static SingleThreadOmp one_thread;
+  static std::map<std::string, std::unique_ptr<sim::Env>> envs;
+  BinaryReader r(request, kRolloutMagic, 1, "a rollout job");
+  const eval::WorkerPolicy& wp = eval::worker_policy(r.get_string());
+  RolloutJob job;
+  job.task = r.get_string();
+  job.group = r.get<int32_t>();
+  job.member = r.get<int32_t>();
+  job.init_seed = r.get<uint64_t>();
+  job.sample_seed = r.get<uint64_t>();
+  std::pair<double, double> keep;
+  keep.first = r.get<double>();
+  keep.second = r.get<double>();
+  const double sigma = r.get<double>();
+  GrpoController ctl(*wp.pol, wp.ck->tokenizer, sigma);
+  std::vector<ChunkSample> out;
+  const double reward = rollout(*wp.pol, ctl, envs, job, keep, out);
+  BinaryWriter w(kSamplesMagic, 1);
+  w.put<double>(reward);
+  w.put<uint64_t>(out.size());
+  for (const auto& s : out) {
+    w.put<int32_t>(s.group);
+    w.put<int32_t>(s.member);
+    w.put<int32_t>(s.index);
+    w.put_vector(s.images);
+    w.put(s.state);
+    w.put_vector(s.tokens);
+    w.put(s.pref);
+    w.put<double>(s.prune.keep_ratio);
+    w.put<int32_t>(s.prune.k);
+    w.put<uint8_t>(s.prune.noise ? 1 : 0);
+    w.put<double>(s.prune.sigma);
+    w.put<uint64_t>(s.prune.seed);
+    w.put<int32_t>(static_cast<int32_t>(s.prune.ranking));
+    w.put<double>(s.keep_ratio);
+    w.put_vector(s.u);
+    w.put<int32_t>(s.valid);
+    w.put<float>(s.old_logp);
+  }
+  return w.finish();
+}
+
+const WorkerKind rollout_kind("grpo_rollout", serve_rollout);
+
+double read_rollout(std::string reply, const std::string& name, std::vector<ChunkSample>& out) {
+  BinaryReader r(std::move(reply), kSamplesMagic, 1, name);
+  const double reward = r.get<double>();
+  const uint64_t n = r.get<uint64_t>();
+  if (n > r.remaining()) r.fail("more decisions than bytes");
+  out.resize(n);
+  for (auto& s : out) {
+    s.group = r.get<int32_t>();
+    s.member = r.get<int32_t>();
+    s.index = r.get<int32_t>();
+    s.images = r.get_vector<uint8_t>();
+    s.state = r.get<std::array<float, 4>>();
+    s.tokens = r.get_vector<int32_t>();
+    s.pref = r.get<std::array<float, 2>>();
+    s.prune.keep_ratio = r.get<double>();
+    s.prune.k = r.get<int32_t>();
+    s.prune.noise = r.get<uint8_t>() != 0;
+    s.prune.sigma = r.get<double>();
+    s.prune.seed = r.get<uint64_t>();
+    s.prune.ranking = static_cast<policy::Ranking>(r.get<int32_t>());
+    s.keep_ratio = r.get<double>();
+    s.u = r.get_vector<float>();
+    s.valid = r.get<int32_t>();
+    s.old_logp = r.get<float>();
+  }
+  if (!r.at_end()) r.fail("trailing bytes");
+  return reward;
+}
+
+// Step 1: runs every job, recording each decision with its keep ratio drawn from `keep`: on
+// the pool's worker processes (which load this iteration's weights from a file), or on
+// cfg.workers threads without one.
 Rollouts run_rollouts(const policy::Policy& pol, const policy::Tokenizer& tok, const GrpoConfig& cfg,
-                      std::pair<double, double> keep, std::vector<RolloutJob> jobs) {
+                      std::pair<double, double> keep, std::vector<RolloutJob> jobs, WorkerPool* pool) {
   Rollouts r;
   r.jobs = std::move(jobs);
   r.per_job.resize(r.jobs.size());
   r.reward.assign(r.jobs.size(), 0);
+  auto name = [&](size_t j) {
+    return "rollout " + r.jobs[j].task + " group " + std::to_string(r.jobs[j].group) + " member " +
+           std::to_string(r.jobs[j].member);
+  };
+  if (pool) {
+    eval::PolicyFile file(pol, tok);
+    std::vector<PoolJob> pj;
+    for (size_t j = 0; j < r.jobs.size(); ++j)
+      pj.push_back({"grpo_rollout", rollout_request(file.path(), r.jobs[j], keep, cfg.noise_sigma), name(j)});
+    pool->run(pj, [&](size_t j, std::string& reply) { r.reward[j] = read_rollout(std::move(reply), name(j), r.per_job[j]); });
+    return r;
+  }
   std::atomic<size_t> next{0};
   run_workers(cfg.workers, [&] {
     SingleThreadOmp one_thread;
     GrpoController ctl(pol, tok, cfg.noise_sigma);
-    FinishingController fin(ctl);
     std::map<std::string, std::unique_ptr<sim::Env>> envs;
-    for (size_t j; (j = next++) < r.jobs.size();) {
-      const RolloutJob& job = r.jobs[j];
-      auto& env = envs[job.task];
-      if (!env) {
-        sim::EnvConfig ec;
-        ec.image_size = pol.config().image_size;
-        ec.lazy_images = true;
-        env = std::make_unique<sim::Env>(job.task, ec);
-      }
-      ctl.start(job.group, job.member, job.sample_seed, keep, &r.per_job[j]);
-      sim::EpisodeSpec spec;
-      spec.task = job.task;
-      spec.seed = job.init_seed;
-      auto res = sim::run_episode(*env, fin, spec, false);
-      fin.end();
-      r.reward[j] = res.success ? 1.0 : 0.0;
-    }
+    for (size_t j; (j = next++) < r.jobs.size();) r.reward[j] = rollout(pol, ctl, envs, r.jobs[j], keep, r.per_job[j]);
   });
   return r;
 }
@@ -535,12 +648,15 @@ std::string train_grpo(const GrpoConfig& cfg_in, const std::string& run_dir, boo
     if (last.is_object() && last.contains("task_success")) sampler.restore(last["task_success"]);
   }
   Progress bar("grpo", cfg.iterations - start, quiet);
+  // Rollouts on worker processes kept for the whole run (each keeps its Envs).
+  std::unique_ptr<WorkerPool> pool;
+  if (cfg.workers > 1 && worker_processes_enabled()) pool = std::make_unique<WorkerPool>(cfg.workers);
 
   for (long it = start; it < cfg.iterations; ++it) {
     auto t0 = std::chrono::steady_clock::now();
     auto keep = cfg.keep_range(static_cast<double>(it) / cfg.iterations);
     const std::vector<std::string> group_tasks = sampler.pick(it, cfg.groups_per_iter);
-    const Rollouts rollouts = run_rollouts(pol, tok, cfg, keep, make_rollout_jobs(cfg, it, group_tasks));
+    const Rollouts rollouts = run_rollouts(pol, tok, cfg, keep, make_rollout_jobs(cfg, it, group_tasks), pool.get());
     const Advantages adv = group_advantages(cfg, rollouts, group_tasks, sampler);
     const UpdateStats upd = update_policy(pol, opt, cfg, adv, it);
     double sec = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();

@@ -12,9 +12,12 @@
 #include <mutex>
 #include <thread>
 
+#include "common/binio.h"
 #include "common/files.h"
 #include "common/progress.h"
+#include "common/worker_pool.h"
 #include "eval/controller.h"
+#include "eval/episode_workers.h"
 #include "eval/eval.h"
 #include "eval/grid_spec.h"
 #include "eval/threads.h"
@@ -173,6 +176,93 @@ EpisodeOut run_episode(const Policy& pol, const policy::Tokenizer& tok, sim::Env
     out.items.push_back(std::move(cur));
   }
   return out;
+}
+
+constexpr char kMorlJobMagic[9] = "SIEVEMRJ";
+constexpr char kMorlOutMagic[9] = "SIEVEMRO";
+
+// An Env of the training distribution for `task`, made once per task.
+sim::Env& training_env(std::map<std::string, std::unique_ptr<sim::Env>>& envs, const std::string& task, int image_size) {
+  auto& env = envs[task];
+  if (!env) {
+    sim::EnvConfig ec;
+    ec.image_size = image_size;
+    ec.train_randomize = true;
+    ec.lazy_images = true;
+    env = std::make_unique<sim::Env>(task, ec);
+  }
+  return *env;
+}
+
+// One collection episode, as the calling thread or a worker process runs it.
+EpisodeOut collect_episode(const Policy& pol, const policy::Tokenizer& tok, sim::Env& env, const EpisodeJob& job,
+                           const MorlConfig& cfg, policy::Activations<float>& act) {
+  policy::Rng rng(mix_seed(job.seed, 17));
+  return run_episode(pol, tok, env, job, cfg, act, rng);
+}
+
+std::string collect_request(const std::string& policy_path, const EpisodeJob& job, const MorlConfig& cfg) {
+  BinaryWriter w(kMorlJobMagic, 1);
+  w.put_string(policy_path);
+  w.put_string(job.task);
+  w.put<uint64_t>(job.seed);
+  w.put<float>(job.w_eff);
+  w.put<double>(cfg.keep_ratio);
+  w.put<int32_t>(cfg.exec_steps);
+  return w.finish();
+}
+
+// The worker's side of a collection episode: success, returns, then every replay item.
+std::string serve_collect(const std::string& request) {
+  static SingleThreadOmp one_thread;
+  static std::map<std::string, std::unique_ptr<sim::Env>> envs;
+  static policy::Activations<float> act;
+  BinaryReader r(request, kMorlJobMagic, 1, "a collection job");
+  const eval::WorkerPolicy& wp = eval::worker_policy(r.get_string());
+  EpisodeJob job;
+  job.task = r.get_string();
+  job.seed = r.get<uint64_t>();
+  job.w_eff = r.get<float>();
+  MorlConfig cfg;
+  cfg.keep_ratio = r.get<double>();
+  cfg.exec_steps = r.get<int32_t>();
+  sim::Env& env = training_env(envs, job.task, wp.pol->config().image_size);
+  const EpisodeOut o = collect_episode(*wp.pol, wp.ck->tokenizer, env, job, cfg, act);
+  BinaryWriter w(kMorlOutMagic, 1);
+  w.put<uint8_t>(o.success ? 1 : 0);
+  w.put(o.returns);
+  w.put<uint64_t>(o.items.size());
+  for (const auto& it : o.items) {
+    w.put_vector(it.z);
+    w.put_vector(it.z2);
+    w.put_vector(it.a);
+    w.put(it.r);
+    w.put(it.w);
+    w.put<uint8_t>(it.done ? 1 : 0);
+  }
+  return w.finish();
+}
+
+const WorkerKind collect_kind("morl_collect", serve_collect);
+
+EpisodeOut read_collected(std::string reply, const std::string& name) {
+  BinaryReader r(std::move(reply), kMorlOutMagic, 1, name);
+  EpisodeOut o;
+  o.success = r.get<uint8_t>() != 0;
+  o.returns = r.get<std::array<double, K>>();
+  const uint64_t n = r.get<uint64_t>();
+  if (n > r.remaining()) r.fail("more items than bytes");
+  o.items.resize(n);
+  for (auto& it : o.items) {
+    it.z = r.get_vector<float>();
+    it.z2 = r.get_vector<float>();
+    it.a = r.get_vector<float>();
+    it.r = r.get<std::array<float, K>>();
+    it.w = r.get<std::array<float, K>>();
+    it.done = r.get<uint8_t>() != 0;
+  }
+  if (!r.at_end()) r.fail("trailing bytes");
+  return o;
 }
 
 }  // namespace
@@ -348,6 +438,9 @@ class MorlTrainer {
   size_t ls_ = 0;  // offset of head.log_std (HA) in the policy's parameters
   long total_updates_ = 0;
   policy::Rng urng_{0};
+  // Collection on worker processes kept for the whole run (each keeps its Envs); none with
+  // one worker or without worker processes.
+  std::unique_ptr<WorkerPool> pool_;
 };
 
 MorlTrainer::MorlTrainer(const MorlConfig& cfg, const std::string& run_dir, bool quiet)
@@ -383,6 +476,7 @@ MorlTrainer::MorlTrainer(const MorlConfig& cfg, const std::string& run_dir, bool
     for (int k = 0; k < HA_; ++k) pol_.params().data()[ls_ + k] = static_cast<float>(cfg_.init_log_std);
   total_updates_ = cfg_.iterations * static_cast<long>(cfg_.updates_per_iter);
   urng_ = policy::Rng(mix_seed(cfg_.seed, 99 + start_));
+  if (cfg_.workers > 1 && worker_processes_enabled()) pool_ = std::make_unique<WorkerPool>(cfg_.workers);
 }
 
 // Restores head, critics, targets, optimisers and update count from last.ckpt, the CCS from
@@ -458,31 +552,29 @@ std::vector<EpisodeJob> MorlTrainer::make_jobs(long it, std::vector<Vec2>& suppo
   return jobs;
 }
 
-// Step 1: stochastic episodes with the current head on the worker threads; their decisions
+// Step 1: stochastic episodes with the current head on the worker processes (or threads); their decisions
 // join the replay buffer and, with linear support, each weight's mean return joins the CCS.
 Collected MorlTrainer::collect(long it) {
   std::vector<Vec2> support_set;
   std::vector<size_t> deal;
   const std::vector<EpisodeJob> jobs = make_jobs(it, support_set, deal);
   std::vector<EpisodeOut> outs(jobs.size());
-  std::atomic<size_t> next{0};
-  run_workers(cfg_.workers, [&] {
-    SingleThreadOmp one;
-    policy::Activations<float> act;
-    std::map<std::string, std::unique_ptr<sim::Env>> envs;
-    for (size_t j; (j = next++) < jobs.size();) {
-      auto& env = envs[jobs[j].task];
-      if (!env) {
-        sim::EnvConfig ec;
-        ec.image_size = pc_.image_size;
-        ec.train_randomize = true;
-        ec.lazy_images = true;
-        env = std::make_unique<sim::Env>(jobs[j].task, ec);
-      }
-      policy::Rng rng(mix_seed(jobs[j].seed, 17));
-      outs[j] = run_episode(pol_, tok_, *env, jobs[j], cfg_, act, rng);
-    }
-  });
+  auto name = [&](size_t j) { return "collection episode " + jobs[j].task + " seed " + std::to_string(jobs[j].seed); };
+  if (pool_) {
+    eval::PolicyFile file(pol_, tok_);
+    std::vector<PoolJob> pj;
+    for (size_t j = 0; j < jobs.size(); ++j) pj.push_back({"morl_collect", collect_request(file.path(), jobs[j], cfg_), name(j)});
+    pool_->run(pj, [&](size_t j, std::string& reply) { outs[j] = read_collected(std::move(reply), name(j)); });
+  } else {
+    std::atomic<size_t> next{0};
+    run_workers(cfg_.workers, [&] {
+      SingleThreadOmp one;
+      policy::Activations<float> act;
+      std::map<std::string, std::unique_ptr<sim::Env>> envs;
+      for (size_t j; (j = next++) < jobs.size();)
+        outs[j] = collect_episode(pol_, tok_, training_env(envs, jobs[j].task, pc_.image_size), jobs[j], cfg_, act);
+    });
+  }
   Collected c;
   for (auto& o : outs) {
     c.success += o.success;

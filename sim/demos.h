@@ -8,6 +8,11 @@
 #include <string>
 #include <vector>
 
+namespace sieve {
+class BinaryReader;
+class BinaryWriter;
+}  // namespace sieve
+
 namespace sieve::sim {
 
 struct DemoEpisode {
@@ -28,5 +33,10 @@ void write_demo_file(const std::string& path, const std::vector<DemoEpisode>& ep
 // Reads and validates (magic, version, checksum, array sizes); throws std::runtime_error
 // naming the file on any problem.
 std::vector<DemoEpisode> read_demo_file(const std::string& path);
+
+// One episode in that layout, into or out of any container (worker processes send them).
+// put throws std::invalid_argument like write_demo_file; get fails through the reader.
+void put_demo_episode(BinaryWriter& w, const DemoEpisode& e);
+DemoEpisode get_demo_episode(BinaryReader& r);
 
 }  // namespace sieve::sim

@@ -10,7 +10,10 @@
 #include <random>
 #include <stdexcept>
 #include <thread>
+#include <utility>
 
+#include "common/binio.h"
+#include "common/worker_pool.h"
 #include "sim/render_process.h"
 
 namespace sieve::sim {
@@ -43,6 +46,11 @@ class MotionNoise {
   std::normal_distribution<double> gauss_{0.0, 1.0};
   double n_[3];
 };
+
+// The Env an episode needs, as a cache key.
+std::string env_key(const EpisodeSpec& s) {
+  return s.task + "|" + s.perturb.to_string() + "|" + (s.train_randomize ? "r" : "-");
+}
 
 }  // namespace
 
@@ -106,8 +114,7 @@ std::vector<EpisodeResult> run_episodes(const std::vector<EpisodeSpec>& specs,
         size_t i = next++;
         if (i >= specs.size()) break;
         const EpisodeSpec& s = specs[i];
-        std::string key = s.task + "|" + s.perturb.to_string() + "|" + (s.train_randomize ? "r" : "-");
-        auto& env = envs[key];
+        auto& env = envs[env_key(s)];
         if (!env) {
           EnvConfig cfg;
           cfg.image_size = opt.image_size;
@@ -144,6 +151,98 @@ std::vector<EpisodeResult> run_episodes(const std::vector<EpisodeSpec>& specs,
     for (auto& t : threads) t.join();
   }
   if (error) std::rethrow_exception(error);
+  return results;
+}
+
+namespace {
+
+constexpr char kSpecMagic[9] = "SIEVEXPJ";
+constexpr char kResultMagic[9] = "SIEVEXPR";
+
+std::string expert_request(const EpisodeSpec& s, const RunOptions& opt) {
+  BinaryWriter w(kSpecMagic, 1);
+  w.put_string(s.task);
+  w.put<uint64_t>(s.seed);
+  w.put<int32_t>(s.instruction);
+  w.put_string(s.perturb.to_string());
+  w.put<uint8_t>(s.train_randomize ? 1 : 0);
+  w.put<double>(s.expert.speed);
+  w.put<double>(s.expert.smoothness);
+  w.put<double>(s.exec_noise);
+  w.put<double>(s.exec_noise_rho);
+  w.put<int32_t>(opt.image_size);
+  w.put<uint8_t>(opt.render ? 1 : 0);
+  w.put<uint8_t>(opt.lazy_images ? 1 : 0);
+  w.put<uint8_t>(opt.record ? 1 : 0);
+  return w.finish();
+}
+
+// The worker's side: one expert episode; its outcome, then its trace when recorded.
+std::string serve_expert_episode(const std::string& request) {
+  static std::map<std::string, std::unique_ptr<Env>> envs;
+  BinaryReader r(request, kSpecMagic, 1, "an expert episode job");
+  EpisodeSpec s;
+  s.task = r.get_string();
+  s.seed = r.get<uint64_t>();
+  s.instruction = r.get<int32_t>();
+  s.perturb = Perturbation::parse(r.get_string());
+  s.train_randomize = r.get<uint8_t>() != 0;
+  s.expert.speed = r.get<double>();
+  s.expert.smoothness = r.get<double>();
+  s.exec_noise = r.get<double>();
+  s.exec_noise_rho = r.get<double>();
+  EnvConfig cfg;
+  cfg.image_size = r.get<int32_t>();
+  cfg.render = r.get<uint8_t>() != 0;
+  cfg.lazy_images = r.get<uint8_t>() != 0;
+  const bool record = r.get<uint8_t>() != 0;
+  cfg.train_randomize = s.train_randomize;
+  cfg.perturb = s.perturb;
+  auto& env = envs[env_key(s) + "|" + std::to_string(cfg.image_size) + (cfg.render ? "" : "|dark")];
+  if (!env) env = std::make_unique<Env>(s.task, cfg);
+  ExpertController ctl;
+  const EpisodeResult res = run_episode(*env, ctl, s, record);
+  BinaryWriter w(kResultMagic, 1);
+  w.put_string(res.instruction);
+  w.put<uint8_t>(res.success ? 1 : 0);
+  w.put<int32_t>(res.length);
+  w.put(res.returns);
+  w.put<double>(res.reward_sum);
+  w.put<uint8_t>(record ? 1 : 0);
+  if (record) put_demo_episode(w, res.trace);
+  return w.finish();
+}
+
+const WorkerKind expert_kind("expert_episode", serve_expert_episode);
+
+}  // namespace
+
+std::vector<EpisodeResult> run_expert_episodes(const std::vector<EpisodeSpec>& specs, const RunOptions& opt) {
+  const int n = std::max(1, std::min<int>(opt.workers, static_cast<int>(specs.size())));
+  if (n == 1 || !worker_processes_enabled())
+    return run_episodes(specs, [] { return std::make_unique<ExpertController>(); }, opt);
+  for (const auto& s : specs)
+    if (!(s.exec_noise >= 0 && s.exec_noise_rho >= 0 && s.exec_noise_rho < 1))
+      throw std::invalid_argument("exec_noise must be >= 0 and exec_noise_rho in [0, 1)");
+  std::vector<PoolJob> jobs;
+  jobs.reserve(specs.size());
+  for (const auto& s : specs)
+    jobs.push_back({"expert_episode", expert_request(s, opt), "expert episode " + s.task + " seed " + std::to_string(s.seed)});
+  std::vector<EpisodeResult> results(specs.size());
+  WorkerPool pool(n);
+  pool.run(jobs, [&](size_t i, std::string& reply) {
+    BinaryReader r(std::move(reply), kResultMagic, 1, jobs[i].name + "'s result");
+    EpisodeResult& res = results[i];
+    res.spec = specs[i];
+    res.instruction = r.get_string();
+    res.success = r.get<uint8_t>() != 0;
+    res.length = r.get<int32_t>();
+    res.returns = r.get<std::array<double, kNumObjectives>>();
+    res.reward_sum = r.get<double>();
+    if (r.get<uint8_t>() != 0) res.trace = get_demo_episode(r);
+    if (!r.at_end()) r.fail("trailing bytes");
+    if (opt.on_episode) opt.on_episode(res);
+  });
   return results;
 }
 

@@ -81,6 +81,11 @@ std::vector<EpisodeResult> run_episodes(const std::vector<EpisodeSpec>& specs,
                                         const ControllerFactory& make_controller,
                                         const RunOptions& opt);
 
+// The scripted expert's episodes (demonstrations): as run_episodes with ExpertController, but
+// with several workers on worker processes (common/worker_pool.h), each rendering in process;
+// results, traces included, are the same for any worker count.
+std::vector<EpisodeResult> run_expert_episodes(const std::vector<EpisodeSpec>& specs, const RunOptions& opt);
+
 // Runs one episode on the calling thread with an existing Env.
 EpisodeResult run_episode(Env& env, Controller& ctl, const EpisodeSpec& spec, bool record);
 

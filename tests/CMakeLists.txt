@@ -2,11 +2,15 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
+# The tests' main(), which also serves worker-pool jobs (common/worker_pool.h).
+add_library(sieve_test_main STATIC test_main.cc)
+target_link_libraries(sieve_test_main PUBLIC sieve_common GTest::gtest)
+
 # sieve_add_test(name src... LIBS lib...): one gtest executable, its tests discovered by CTest.
 function(sieve_add_test name)
   cmake_parse_arguments(T "" "" "LIBS;SOURCES" ${ARGN})
   add_executable(${name} ${T_SOURCES} ${T_UNPARSED_ARGUMENTS})
-  target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest GTest::gtest_main)
+  target_link_libraries(${name} PRIVATE ${T_LIBS} sieve_test_main GTest::gtest)
   target_compile_definitions(${name} PRIVATE SIEVE_SOURCE_DIR="${SIEVE_SOURCE_DIR}"
                                              SIEVE_BINARY_DIR="${CMAKE_BINARY_DIR}")
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}")

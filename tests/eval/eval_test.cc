@@ -7,6 +7,7 @@
 #include <algorithm>
 
 #include "common/files.h"
+#include "common/worker_pool.h"
 #include "eval/controller.h"
 #include "eval/episode_workers.h"
 #include "eval/eval.h"
@@ -186,7 +187,7 @@ using learn::tiny_policy_config;
 // An episode worker process killed with SIGKILL mid-run is restarted and its episode runs
 // again elsewhere: every episode is counted once, and the report equals a one-worker run.
 TEST(EpisodeWorkers, AKilledWorkerIsRestartedAndNoEpisodeIsLostOrCountedTwice) {
-  if (!episode_processes_enabled()) GTEST_SKIP() << "SIEVE_EPISODE_PROCESSES=0";
+  if (!worker_processes_enabled()) GTEST_SKIP() << "SIEVE_EPISODE_PROCESSES=0";
   auto cfg = tiny_policy_config();
   auto tok = task_tokenizer();
   cfg.vocab_size = std::max(cfg.vocab_size, tok.size());
@@ -203,7 +204,7 @@ TEST(EpisodeWorkers, AKilledWorkerIsRestartedAndNoEpisodeIsLostOrCountedTwice) {
   auto two = evaluate(p, tok, g, {}, [&](const EvalEpisode& e) {
     seen.push_back({e.cell, e.episode});
     if (killed == 0)
-      for (int pid : episode_worker_pids()) killed += ::kill(pid, SIGKILL) == 0;
+      for (int pid : pool_worker_pids()) killed += ::kill(pid, SIGKILL) == 0;
   });
   EXPECT_GE(killed, 1);
   std::sort(seen.begin(), seen.end());
@@ -215,13 +216,13 @@ TEST(EpisodeWorkers, AKilledWorkerIsRestartedAndNoEpisodeIsLostOrCountedTwice) {
     EXPECT_EQ(two.cells[c].successes, one.cells[c].successes);
     EXPECT_EQ(two.cells[c].returns, one.cells[c].returns);  // bits: the same episodes
   }
-  EXPECT_TRUE(episode_worker_pids().empty());  // every worker reaped
+  EXPECT_TRUE(pool_worker_pids().empty());  // every worker reaped
 }
 
 // An error inside a worker (here a policy the workers cannot load) ends the run with a
 // message instead of hanging.
 TEST(EpisodeWorkers, AWorkerErrorEndsTheRunWithItsMessage) {
-  if (!episode_processes_enabled()) GTEST_SKIP() << "SIEVE_EPISODE_PROCESSES=0";
+  if (!worker_processes_enabled()) GTEST_SKIP() << "SIEVE_EPISODE_PROCESSES=0";
   EpisodeJob j;
   j.task = "drawer-close";
   j.perturbation = "none";

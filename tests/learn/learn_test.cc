@@ -8,6 +8,7 @@
 #include <sstream>
 
 #include "common/files.h"
+#include "common/worker_pool.h"
 #include "learn/bc.h"
 #include "learn/dataset.h"
 #include "learn/grpo.h"
@@ -324,6 +325,44 @@ TEST(Grpo, AdaptiveSamplingFollowsMixedTasks) {
   TaskSampler back(tasks, true, 7);
   back.restore(ad.to_json());
   for (long it = 0; it < 20; ++it) EXPECT_EQ(back.pick(it, 3), ad.pick(it, 3));
+}
+
+// Rollouts on worker processes (which load each iteration's weights from a file), on threads
+// and on one worker give the same rollouts, the same updates and the same weights, bit for bit.
+TEST(Grpo, SameWeightsOnOneWorkerThreadsAndWorkerProcesses) {
+  if (!worker_processes_enabled()) GTEST_SKIP() << "SIEVE_EPISODE_PROCESSES=0";
+  const std::string init = tiny_grpo_start("grpo_workers_init.ckpt", 11);
+  auto run = [&](int workers, bool processes, const std::string& name) {
+    GrpoConfig g;
+    g.init = init;
+    g.tasks = {"drawer-close", "button-press"};
+    g.iterations = 2;
+    g.groups_per_iter = 2;
+    g.group_size = 2;
+    g.dynamic_filter = false;
+    g.workers = workers;
+    set_worker_processes(processes);
+    std::string dir = ::testing::TempDir() + "/" + name;
+    std::filesystem::remove_all(dir);
+    const std::string out = train_grpo(g, dir, true);
+    set_worker_processes(true);
+    std::vector<nlohmann::json> rows;
+    std::istringstream in(read_file(dir + "/metrics.jsonl"));
+    for (std::string line; std::getline(in, line);) {
+      auto j = nlohmann::json::parse(line);
+      rows.push_back({{"samples", j.at("samples")}, {"success", j.at("rollout_success")}, {"kl", j.at("approx_kl")}});
+    }
+    return std::make_pair(policy::load_checkpoint(out).make_policy(), rows);
+  };
+  auto one = run(1, true, "grpo_w1");
+  auto threads = run(2, false, "grpo_w2t");
+  auto procs = run(2, true, "grpo_w2p");
+  EXPECT_GT(one.second.at(0).at("samples").get<int>(), 0);
+  EXPECT_EQ(one.second, threads.second);
+  EXPECT_EQ(one.second, procs.second);
+  EXPECT_EQ(max_weight_diff(one.first, threads.first), 0.0);
+  EXPECT_EQ(max_weight_diff(one.first, procs.first), 0.0);
+  EXPECT_TRUE(pool_worker_pids().empty());  // the run's workers ended with it
 }
 
 // A run stopped after its first iteration and resumed gives the same tasks, estimates and

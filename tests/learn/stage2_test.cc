@@ -7,6 +7,7 @@
 #include <filesystem>
 
 #include "common/files.h"
+#include "common/worker_pool.h"
 #include "learn/bc.h"
 #include "learn/dagger.h"
 #include "learn/dataset.h"
@@ -139,6 +140,35 @@ double max_diff(const policy::Policy& a, const policy::Policy& b, bool head) {
       mx = std::max(mx, static_cast<double>(std::fabs(pa.data()[s.offset + k] - pb.data()[s.offset + k])));
   }
   return mx;
+}
+
+// Collection on worker processes, on threads and on one worker fills the replay buffer with
+// the same items: the same head and critics, bit for bit.
+TEST(Morl, SameHeadOnOneWorkerThreadsAndWorkerProcesses) {
+  if (!worker_processes_enabled()) GTEST_SKIP() << "SIEVE_EPISODE_PROCESSES=0";
+  auto init = tiny_checkpoint("morl_workers_init");
+  auto run = [&](int workers, bool processes, const std::string& name) {
+    MorlConfig cfg = tiny_morl(init);
+    cfg.iterations = 2;
+    cfg.workers = workers;
+    set_worker_processes(processes);
+    const std::string dir = fresh_dir(name);
+    train_morl(cfg, dir, true);
+    set_worker_processes(true);
+    return policy::load_checkpoint(dir + "/last.ckpt");  // the head with its critics
+  };
+  auto one = run(1, true, "morl_w1"), threads = run(2, false, "morl_w2t"), procs = run(2, true, "morl_w2p");
+  for (const auto* other : {&threads, &procs}) {
+    EXPECT_EQ(max_diff(one.make_policy(), other->make_policy(), true), 0.0);
+    for (const char* g : {"q1", "q2"}) {
+      ASSERT_NE(one.group(g), nullptr);
+      ASSERT_NE(other->group(g), nullptr);
+      ASSERT_EQ(one.group(g)->tensors.size(), other->group(g)->tensors.size());
+      for (size_t t = 0; t < one.group(g)->tensors.size(); ++t)
+        EXPECT_EQ(one.group(g)->tensors[t].data, other->group(g)->tensors[t].data) << g;
+    }
+  }
+  EXPECT_TRUE(pool_worker_pids().empty());
 }
 
 TEST(Morl, TrainsTheHeadOnlyAndResumes) {

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "common/worker_pool.h"
 #include "sim/env.h"
 #include "sim/runner.h"
 
@@ -83,6 +84,49 @@ TEST(Runner, SameResultsForAnyWorkerCount) {
     EXPECT_EQ(a[i].trace.front, b[i].trace.front);
     EXPECT_EQ(a[i].trace.wrist, b[i].trace.wrist);
   }
+}
+
+// Demonstrations on worker processes: the same outcomes and the same recorded frames, states
+// and actions as one worker; each trace reaches the callback once.
+TEST(Runner, ExpertEpisodesOnWorkerProcessesMatchOneWorker) {
+  if (!worker_processes_enabled()) GTEST_SKIP() << "SIEVE_EPISODE_PROCESSES=0";
+  auto s = specs({"hammer", "goal-blue-to-plate", "window-open"}, 2, 9);
+  s[1].exec_noise = 0.3;
+  s[2].train_randomize = true;
+  RunOptions one, two;
+  one.image_size = two.image_size = 16;
+  one.record = two.record = true;
+  two.workers = 2;
+  int seen = 0;
+  two.on_episode = [&](EpisodeResult& r) {
+    ++seen;
+    EXPECT_EQ(r.trace.task, r.spec.task);
+  };
+  auto a = run_expert_episodes(s, one), b = run_expert_episodes(s, two);
+  EXPECT_EQ(seen, static_cast<int>(s.size()));
+  ASSERT_EQ(a.size(), b.size());
+  for (size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(a[i].instruction, b[i].instruction);
+    EXPECT_EQ(a[i].success, b[i].success);
+    EXPECT_EQ(a[i].length, b[i].length);
+    EXPECT_EQ(a[i].returns, b[i].returns);
+    EXPECT_EQ(a[i].reward_sum, b[i].reward_sum);
+    EXPECT_FALSE(a[i].trace.front.empty());
+    EXPECT_EQ(a[i].trace.front, b[i].trace.front);
+    EXPECT_EQ(a[i].trace.wrist, b[i].trace.wrist);
+    EXPECT_EQ(a[i].trace.state, b[i].trace.state);
+    EXPECT_EQ(a[i].trace.action, b[i].trace.action);
+    EXPECT_EQ(a[i].trace.reward, b[i].trace.reward);
+  }
+  std::vector<EpisodeSpec> bad = s;
+  bad[1].task = "not-a-task";
+  try {
+    run_expert_episodes(bad, two);
+    ADD_FAILURE() << "no error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("not-a-task"), std::string::npos) << e.what();
+  }
+  EXPECT_TRUE(pool_worker_pids().empty());
 }
 
 TEST(Runner, WorkerErrorsPropagate) {
