@@ -15,11 +15,16 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 option(SIEVE_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(SIEVE_BUILD_TESTS "Build the test suite" ON)
 option(SIEVE_FUZZ "Build the libFuzzer target over request parsing, tests/server (needs clang)" OFF)
-option(SIEVE_NATIVE "Optimise for the build machine's CPU (-march=native)" ON)
+option(SIEVE_NATIVE "Optimise for the build machine's CPU (-march=native) instead of x86-64-v3" OFF)
 
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+# One instruction set on every x86-64 machine (AVX2 + FMA, x86-64-v3): Eigen's kernels then
+# take the same paths and the same float results everywhere; -march=native would use AVX-512
+# where a host has it and change the weights a training run ends with.
 if(SIEVE_NATIVE)
   add_compile_options(-march=native)
+elseif(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
+  add_compile_options(-march=x86-64-v3 -mtune=generic)
 endif()
 if(SIEVE_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer)

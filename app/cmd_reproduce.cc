@@ -37,6 +37,7 @@ struct ReproduceArgs {
   bool quick = false, full = false, recipe = false, report = false;
   std::string out = "report";
   int workers = 2;
+  uint64_t seed = 0;  // the draw: 0 is the shipped lineage's seeds
 };
 
 std::string self_exe() {
@@ -269,6 +270,17 @@ class Reproduction {
 
  private:
   std::string sz(long quick, long full) const { return std::to_string(q_ ? quick : full); }
+  // A training stream's seed in this draw: the shipped lineage's `base` for draw 0. Demonstration
+  // seeds move by 10 000 000 per draw, so no draw's demonstrations reach the validation
+  // (2000000..) or test (1000000..) seeds, which every draw shares.
+  std::string demo_seed(uint64_t base) const { return std::to_string(base + a_.seed * 10000000ull); }
+  // A config's seed (initialisation, batches, rollouts) in this draw, into its overrides.
+  nlohmann::json seeded(const std::string& base_config, nlohmann::json over) const {
+    if (a_.seed == 0) return over;
+    const auto j = nlohmann::json::parse(read_file(sieve_path(base_config)));
+    over["seed"] = j.value("seed", uint64_t{1}) + 1000 * a_.seed;
+    return over;
+  }
   std::string validate(const std::string& name, const std::string& model);
   std::string targeted(const std::string& round, const std::string& report, const std::string& clean_seed,
                        const std::string& noisy_seed);
@@ -330,9 +342,9 @@ void Reproduction::recipe() {
 
 // 1. Demonstrations, preference-labelled styles, training randomisation.
 void Reproduction::demonstrations() {
-  p_.step("demos", {"demos", "--suite", "all", "--episodes", sz(2, 40), "--seed", "100000", "--styles", "--randomize",
+  p_.step("demos", {"demos", "--suite", "all", "--episodes", sz(2, 40), "--seed", demo_seed(100000), "--styles", "--randomize",
                     "--workers", W_, "--out", R_ + "/data/demos"});
-  p_.step("demos2", {"demos", "--suite", "all", "--episodes", sz(2, 60), "--seed", "200000", "--styles", "--randomize",
+  p_.step("demos2", {"demos", "--suite", "all", "--episodes", sz(2, 60), "--seed", demo_seed(200000), "--styles", "--randomize",
                      "--workers", W_, "--out", R_ + "/data/demos2"});
   demos_ = R_ + "/data/demos," + R_ + "/data/demos2";
 }
@@ -344,21 +356,21 @@ void Reproduction::demonstrations() {
 void Reproduction::stage1() {
   nlohmann::json bc_over = {{"demos", demos_}, {"eval_episodes", 0}, {"workers", a_.workers}};
   if (q_) bc_over["steps"] = 60;
-  bc_ = p_.config("bc", "configs/bc_default.json", bc_over);
+  bc_ = p_.config("bc", "configs/bc_default.json", seeded("configs/bc_default.json", bc_over));
   p_.step("bc", {"train", "bc", "--config", bc_, "--out", R_ + "/runs/bc", "--quiet"});
   const std::string ft_demos =
-      demos_ + "," + targeted("weak1", validate("bc", R_ + "/runs/bc/final.ckpt"), "300000", "260000");
+      demos_ + "," + targeted("weak1", validate("bc", R_ + "/runs/bc/final.ckpt"), demo_seed(300000), demo_seed(260000));
   nlohmann::json ft_over = {{"demos", ft_demos},
                             {"init", R_ + "/runs/bc/final.ckpt"}, {"eval_episodes", 0}, {"workers", a_.workers}};
   if (q_) ft_over["steps"] = 30;
-  ft_ = p_.config("bc_finetune", "configs/bc_finetune.json", ft_over);
+  ft_ = p_.config("bc_finetune", "configs/bc_finetune.json", seeded("configs/bc_finetune.json", ft_over));
   p_.step("bc_finetune", {"train", "bc", "--config", ft_, "--out", R_ + "/runs/bc_finetune", "--quiet"});
   const std::string po_demos =
-      ft_demos + "," + targeted("weak2", validate("bc_finetune", R_ + "/runs/bc_finetune/final.ckpt"), "310000", "270000");
+      ft_demos + "," + targeted("weak2", validate("bc_finetune", R_ + "/runs/bc_finetune/final.ckpt"), demo_seed(310000), demo_seed(270000));
   nlohmann::json po_over = {{"demos", po_demos},
                             {"init", R_ + "/runs/bc_finetune/final.ckpt"}, {"eval_episodes", 0}, {"workers", a_.workers}};
   if (q_) po_over["steps"] = 20;
-  po_ = p_.config("bc_polish", "configs/bc_polish.json", po_over);
+  po_ = p_.config("bc_polish", "configs/bc_polish.json", seeded("configs/bc_polish.json", po_over));
   p_.step("bc_polish", {"train", "bc", "--config", po_, "--out", R_ + "/runs/bc_polish", "--quiet"});
   stage1_ = R_ + "/runs/bc_polish/final.ckpt";
 }
@@ -369,7 +381,7 @@ void Reproduction::stage1() {
 void Reproduction::grpo_gate() {
   nlohmann::json go = {{"init", stage1_}, {"workers", a_.workers}};
   if (q_) go.update({{"iterations", 2}, {"groups_per_iter", 2}, {"group_size", 2}, {"minibatch", 16}});
-  grpo_ = p_.config("grpo", "configs/grpo_default.json", go);
+  grpo_ = p_.config("grpo", "configs/grpo_default.json", seeded("configs/grpo_default.json", go));
   p_.step("grpo_replay", {"train", "grpo", "--config", grpo_, "--update", "replay", "--out", R_ + "/runs/grpo_replay", "--quiet"});
   grpo_final_ = R_ + "/runs/grpo_replay/final.ckpt";
   const std::string rl_json = validate("grpo_replay", grpo_final_);
@@ -514,14 +526,16 @@ int run_reproduce(const ReproduceArgs& a) {
   // --report walks --full's steps dry: the same names and order, nothing run.
   Pipeline p(a.out, a.quick, a.report);
   if (!a.report)
-    std::printf("sieve reproduce %s into %s\n", a.quick ? "--quick" : a.recipe ? "--recipe" : "--full", p.dir().c_str());
+    std::printf("sieve reproduce %s into %s (draw %llu)\n", a.quick ? "--quick" : a.recipe ? "--recipe" : "--full",
+                p.dir().c_str(), static_cast<unsigned long long>(a.seed));
   Reproduction r(p, a);
   r.recipe();
   p.end_recipe();
   r.test_evaluation();
-  if (a.recipe) return write_report(p, "--recipe");  // (a dry walk goes on: it lists --full's steps)
+  const std::string draw = a.seed ? " --seed " + std::to_string(a.seed) : std::string();
+  if (a.recipe) return write_report(p, "--recipe" + draw);  // (a dry walk goes on: it lists --full's steps)
   r.evidence();
-  return write_report(p, a.report ? "--report: the steps finished so far" : "--full");
+  return write_report(p, a.report ? "--report: the steps finished so far" : "--full" + draw);
 }
 
 CommandRegistrar reproduce_reg("reproduce", [](CLI::App& root) -> CommandFn {
@@ -532,7 +546,12 @@ CommandRegistrar reproduce_reg("reproduce", [](CLI::App& root) -> CommandFn {
   s->add_flag("--full", a->full, "the recipe, every ablation and every table (hours; rerun to resume)");
   s->add_flag("--report", a->report, "rewrite report.md from the steps a folder has finished and list those still to run, running nothing");
   s->add_option("--out", a->out, "report folder")->capture_default_str();
-  s->add_option("--workers", a->workers, "worker threads for rollouts and evaluation")->capture_default_str();
+  s->add_option("--workers", a->workers, "workers (processes) for demonstrations, rollouts and evaluation")->capture_default_str();
+  s->add_option("--seed", a->seed,
+                "the draw: every training stream's seed (demonstrations, initialisation, batches, rollouts) moves "
+                "with it; validation and test seeds do not; 0 is the shipped policy's lineage")
+      ->capture_default_str()
+      ->check(kNonNegativeInteger);
   return [a] { return run_reproduce(*a); };
 });
 

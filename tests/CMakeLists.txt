@@ -22,6 +22,7 @@ add_subdirectory(lang)
 add_subdirectory(policy)
 add_subdirectory(eval)
 add_subdirectory(learn)
+add_subdirectory(golden)
 add_subdirectory(server)
 
 # The command line as a user drives it.
