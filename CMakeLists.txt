@@ -41,6 +41,8 @@ find_package(CLI11 REQUIRED)
 find_package(spdlog REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(ZLIB REQUIRED)
+# OpenMPI: runs on several processes or machines under mpirun (common/ranks.h)
+find_package(MPI REQUIRED COMPONENTS C)
 
 # Where the CLI finds scenes and assets when run from a build tree; SIEVE_HOME overrides it.
 set(SIEVE_SOURCE_DIR "${CMAKE_CURRENT_SOURCE_DIR}")

@@ -5,8 +5,15 @@
 
 #include <nlohmann/json.hpp>
 
+#include <fcntl.h>
+#include <spawn.h>
+#include <sys/wait.h>
+
+#include <cerrno>
 #include <chrono>
 #include <cstdio>
+#include <cstring>
+#include <filesystem>
 
 #include "app/cli.h"
 #include "app/side_by_side.h"
@@ -17,6 +24,8 @@
 #include "policy/checkpoint.h"
 #include "sim/task.h"
 
+extern char** environ;
+
 namespace sieve::app {
 namespace {
 
@@ -26,6 +35,42 @@ struct BenchEvalArgs {
   double keep = 0.5;
   uint64_t seed = 5000000;
 };
+
+// `workers` separate `sieve eval --workers 1` programs, started together, each over its share
+// of every task's episodes (the same episodes as the grid's, split by seed), waited for.
+void separate_runs(const std::string& model, const BenchEvalArgs& a, int workers) {
+  const std::string dir = make_temp_dir("sieve-bench-eval-");
+  std::vector<pid_t> pids;
+  for (int i = 0; i < workers; ++i) {
+    const int first = a.episodes * i / workers, count = a.episodes * (i + 1) / workers - first;
+    if (count == 0) continue;
+    std::vector<std::string> args = {"sieve", "eval", "--model", model, "--suite", a.suite, "--episodes",
+                                     std::to_string(count), "--seed", std::to_string(a.seed + first), "--keep",
+                                     std::to_string(a.keep), "--workers", "1", "--json",
+                                     dir + "/part" + std::to_string(i) + ".json"};
+    std::vector<char*> argv;
+    for (auto& x : args) argv.push_back(x.data());
+    argv.push_back(nullptr);
+    posix_spawn_file_actions_t fa;
+    posix_spawn_file_actions_init(&fa);
+    posix_spawn_file_actions_addopen(&fa, 1, "/dev/null", O_WRONLY, 0);
+    posix_spawn_file_actions_addopen(&fa, 2, "/dev/null", O_WRONLY, 0);
+    pid_t pid = 0;
+    const int rc = posix_spawn(&pid, "/proc/self/exe", &fa, nullptr, argv.data(), environ);
+    posix_spawn_file_actions_destroy(&fa);
+    if (rc != 0) throw std::runtime_error(std::string("cannot start a separate run: ") + std::strerror(rc));
+    pids.push_back(pid);
+  }
+  bool ok = true;
+  for (pid_t pid : pids) {
+    int status = 0;
+    while (waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+    }
+    ok = ok && WIFEXITED(status) && WEXITSTATUS(status) == 0;
+  }
+  std::filesystem::remove_all(dir);
+  if (!ok) throw std::runtime_error("a separate `sieve eval` run failed");
+}
 
 int run_bench_eval(const BenchEvalArgs& a) {
   if (a.episodes < 1 || a.workers < 2 || a.workers > 64 || a.rounds < 1 || a.rounds > 100)
@@ -52,10 +97,16 @@ int run_bench_eval(const BenchEvalArgs& a) {
               a.episodes, a.keep, static_cast<unsigned long long>(a.seed));
   nlohmann::json out = {{"model", path}, {"episodes", n}, {"keep_ratio", a.keep}, {"seed", a.seed}};
   auto produced = [&](const WorkerRun& r) {
+    if (r.separate) {
+      separate_runs(path, a, r.workers);
+      return std::string();
+    }
     g.workers = r.workers;
     return eval::evaluate(pol, ck.tokenizer, g).to_json().dump();
   };
-  nlohmann::json runs = time_side_by_side(worker_runs(a.workers), a.rounds, n, produced);
+  std::vector<WorkerRun> runs_to_time = worker_runs(a.workers);
+  runs_to_time.push_back({std::to_string(a.workers) + " separate", a.workers, false, true});
+  nlohmann::json runs = time_side_by_side(runs_to_time, a.rounds, n, produced);
   const bool same = runs["identical"].get<bool>();
   out.update(runs);
   if (!a.json.empty()) {

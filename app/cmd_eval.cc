@@ -13,6 +13,7 @@
 #include "common/files.h"
 #include "common/numbers.h"
 #include "common/progress.h"
+#include "common/ranks.h"
 #include "eval/eval.h"
 #include "eval/grid_spec.h"
 #include "learn/plot.h"
@@ -62,13 +63,16 @@ int run_eval(const EvalArgs& a) {
   auto pol = ck.make_policy();
   if (g.exec_steps > pol.config().chunk)
     throw UsageError("--exec must be 1.." + std::to_string(pol.config().chunk) + " (the policy's action chunk)");
-  Progress bar("eval", static_cast<long>(g.total_episodes()));
+  // Under mpirun every rank runs its share of the grid and gets the whole report; rank 0
+  // alone shows progress and writes (common/ranks.h).
+  Progress bar("eval", static_cast<long>(ranks::share(g.total_episodes())), !ranks::root());
   long ok = 0;
   auto rep = eval::evaluate(pol, ck.tokenizer, g, {}, [&](const eval::EvalEpisode& e) {
     ok += e.success;
     bar.tick(1, std::to_string(ok) + " ok");
   });
   bar.finish();
+  if (!ranks::root()) return 0;
   auto j = rep.to_json();
   j["model"] = a.model;
   j["grid"] = {{"episodes", g.episodes}, {"seed", g.seed}, {"exec_steps", g.exec_steps}, {"ranking", a.ranking}};

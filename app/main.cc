@@ -8,6 +8,7 @@
 
 #include "app/cli.h"
 #include "common/files.h"
+#include "common/ranks.h"
 #include "common/worker_pool.h"
 
 namespace sieve::app {
@@ -79,14 +80,27 @@ int main(int argc, char** argv) {
     }
     if (it == runs.end()) it = runs.find(sub->get_name());
     if (it == runs.end()) continue;
+    // Under mpirun this process is one rank of the run (common/ranks.h). An error on one rank
+    // ends every rank with its message, so none is left waiting for it.
+    sieve::ranks::init(argc, argv);
+    auto fail = [&](const std::string& msg, int rc) {
+      if (sieve::ranks::size() > 1) sieve::ranks::abort_all("sieve " + sub->get_name() + ": " + msg);
+      std::fprintf(stderr, "sieve %s: %s\n", sub->get_name().c_str(), msg.c_str());
+      return rc;
+    };
+    // A command that does not deal its work to ranks would run N times over and write the
+    // same files at once.
+    if (sieve::ranks::size() > 1 && it->first != "eval" && it->first != "train grpo" && it->first != "train morl")
+      return fail("runs on one process only; under mpirun only `sieve eval`, `sieve train grpo` and `sieve train morl` "
+                  "deal their work to ranks so far", 2);
     try {
-      return it->second();
+      const int rc = it->second();
+      sieve::ranks::finalize();
+      return rc;
     } catch (const UsageError& e) {
-      std::fprintf(stderr, "sieve %s: %s\n", sub->get_name().c_str(), e.what());
-      return 2;
+      return fail(e.what(), 2);
     } catch (const std::exception& e) {
-      std::fprintf(stderr, "sieve %s: error: %s\n", sub->get_name().c_str(), e.what());
-      return 1;
+      return fail(std::string("error: ") + e.what(), 1);
     }
   }
   return 1;

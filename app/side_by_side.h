@@ -21,6 +21,9 @@ struct WorkerRun {
   std::string name;
   int workers;
   bool processes;
+  // N separate one-worker programs over a share of the work each, sharing nothing: the most
+  // N workers can give on this machine, whatever the design. Not compared for identity.
+  bool separate = false;
 };
 
 inline std::vector<WorkerRun> worker_runs(int n) {
@@ -34,7 +37,7 @@ inline double median_of(std::vector<double> v) {
 }
 
 // Runs work(run) for every run, `rounds` times in turn; work returns what the run produced
-// (results that must be the same for every run). Prints one line per run and round, then the
+// (results that must be the same for every run but a separate one). Prints one line per run and round, then the
 // medians; returns the figures as JSON, with "identical" telling whether every run produced
 // the same. `episodes` is the episodes each call runs.
 inline nlohmann::json time_side_by_side(const std::vector<WorkerRun>& runs, int rounds, double episodes,
@@ -52,7 +55,7 @@ inline nlohmann::json time_side_by_side(const std::vector<WorkerRun>& runs, int 
       const double c = cpu_seconds() - cpu0;
       set_worker_processes(true);
       if (round == 0 && i == 0) first = produced;
-      same = same && produced == first;
+      if (!runs[i].separate) same = same && produced == first;
       wall[i].push_back(w);
       cpu[i].push_back(c);
       std::printf("  round %d  %-12s %6.2f s  %5.2f episodes/s  %.3f CPU-s/episode\n", round + 1, runs[i].name.c_str(), w,

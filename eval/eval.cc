@@ -11,8 +11,10 @@
 #include <stdexcept>
 #include <tuple>
 
+#include "common/binio.h"
 #include "common/files.h"
 #include "common/progress.h"
+#include "common/ranks.h"
 #include "common/worker_pool.h"
 #include "eval/episode_workers.h"
 #include "eval/metrics.h"
@@ -148,6 +150,46 @@ std::vector<EvalFront> join_fronts(const std::vector<std::pair<std::string, nloh
   return out;
 }
 
+namespace {
+
+constexpr char kEpisodesMagic[9] = "SIEVEEPS";
+
+// The episodes every rank ran, joined: `all` holds the `n_done` episodes finished before this
+// run, then this rank's new ones; the result holds those and every other rank's new ones.
+std::vector<EvalEpisode> join_ranks(std::vector<EvalEpisode> all, size_t n_done) {
+  if (ranks::size() == 1) return all;
+  BinaryWriter w(kEpisodesMagic, 1);
+  w.put<uint64_t>(all.size() - n_done);
+  for (size_t i = n_done; i < all.size(); ++i) {
+    const EvalEpisode& e = all[i];
+    w.put<uint64_t>(e.cell);
+    w.put<int32_t>(e.episode);
+    w.put<uint8_t>(e.success ? 1 : 0);
+    w.put<int32_t>(e.length);
+    w.put(e.returns);
+    w.put<double>(e.mean_kept);
+  }
+  all.resize(n_done);
+  const auto parts = ranks::all_gather(w.finish());
+  for (size_t r = 0; r < parts.size(); ++r) {
+    BinaryReader rd(parts[r], kEpisodesMagic, 1, "rank " + std::to_string(r) + "'s episodes");
+    const uint64_t n = rd.get<uint64_t>();
+    for (uint64_t i = 0; i < n; ++i) {
+      EvalEpisode e{};
+      e.cell = rd.get<uint64_t>();
+      e.episode = rd.get<int32_t>();
+      e.success = rd.get<uint8_t>() != 0;
+      e.length = rd.get<int32_t>();
+      e.returns = rd.get<std::array<double, 2>>();
+      e.mean_kept = rd.get<double>();
+      all.push_back(e);
+    }
+  }
+  return all;
+}
+
+}  // namespace
+
 EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, const EvalGrid& g,
                     const std::vector<EvalEpisode>& done,
                     const std::function<void(const EvalEpisode&)>& on_episode,
@@ -161,9 +203,11 @@ EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, 
   for (const auto& e : done)
     if (e.cell < cells.size() && e.episode >= 0 && e.episode < g.episodes)
       finished[e.cell * g.episodes + e.episode] = 1;
+  // Under mpirun each rank runs the episodes dealt to it (index % ranks) and the ranks join
+  // their episodes at the end; summarize() orders them, so the report is a 1-process run's.
   std::vector<size_t> todo;
   for (size_t i = 0; i < finished.size(); ++i)
-    if (!finished[i]) todo.push_back(i);
+    if (!finished[i] && ranks::mine(i)) todo.push_back(i);
 
   std::vector<EvalEpisode> all = done;
   std::vector<EpisodeJob> jobs;
@@ -193,7 +237,7 @@ EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, 
       all.push_back(episode_of(n, o));
       if (on_episode) on_episode(all.back());
     }, should_stop);
-    return summarize(g, all);
+    return summarize(g, join_ranks(std::move(all), done.size()));
   }
   std::mutex mu;
   std::atomic<size_t> next{0};
@@ -227,15 +271,15 @@ EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, 
   };
   run_workers(nw, worker);  // worker catches its own errors into `error`
   if (error) std::rethrow_exception(error);
-  return summarize(g, all);
+  return summarize(g, join_ranks(std::move(all), done.size()));
 }
 
 EvalReport evaluate_to_json(const policy::Policy& policy, const policy::Tokenizer& tok, const EvalGrid& g,
                             const std::string& json_path, bool quiet) {
-  Progress bar("eval", static_cast<long>(g.total_episodes()), quiet);
+  Progress bar("eval", static_cast<long>(ranks::share(g.total_episodes())), quiet || !ranks::root());
   auto rep = evaluate(policy, tok, g, {}, [&](const EvalEpisode&) { bar.tick(); });
   bar.finish();
-  write_file_atomic(json_path, rep.to_json().dump(2) + "\n");
+  if (ranks::root()) write_file_atomic(json_path, rep.to_json().dump(2) + "\n");
   return rep;
 }
 

@@ -16,6 +16,7 @@
 #include "common/binio.h"
 #include "common/files.h"
 #include "common/progress.h"
+#include "common/ranks.h"
 #include "common/worker_pool.h"
 #include "eval/controller.h"
 #include "eval/episode_workers.h"
@@ -337,6 +338,7 @@ std::vector<RolloutJob> make_rollout_jobs(const GrpoConfig& cfg, long it, const 
 
 constexpr char kRolloutMagic[9] = "SIEVEGRR";
 constexpr char kSamplesMagic[9] = "SIEVEGRS";
+constexpr char kSharedMagic[9] = "SIEVEGRX";
 
 // One rollout on the calling thread's controller and Envs, its decisions into `out`; returns
 // its reward.
@@ -374,26 +376,8 @@ std::string rollout_request(const std::string& policy_path, const RolloutJob& jo
   return w.finish();
 }
 
-// The worker's side of a rollout: its reward, then every decision.
-std::string serve_rollout(const std::string& request) {
-  static SingleThreadOmp one_thread;
-  static std::map<std::string, std::unique_ptr<sim::Env>> envs;
-  BinaryReader r(request, kRolloutMagic, 1, "a rollout job");
-  const eval::WorkerPolicy& wp = eval::worker_policy(r.get_string());
-  RolloutJob job;
-  job.task = r.get_string();
-  job.group = r.get<int32_t>();
-  job.member = r.get<int32_t>();
-  job.init_seed = r.get<uint64_t>();
-  job.sample_seed = r.get<uint64_t>();
-  std::pair<double, double> keep;
-  keep.first = r.get<double>();
-  keep.second = r.get<double>();
-  const double sigma = r.get<double>();
-  GrpoController ctl(*wp.pol, wp.ck->tokenizer, sigma);
-  std::vector<ChunkSample> out;
-  const double reward = rollout(*wp.pol, ctl, envs, job, keep, out);
-  BinaryWriter w(kSamplesMagic, 1);
+// One rollout's reward and decisions, into a container (a worker's reply, a rank's share).
+void put_rollout(BinaryWriter& w, double reward, const std::vector<ChunkSample>& out) {
   w.put<double>(reward);
   w.put<uint64_t>(out.size());
   for (const auto& s : out) {
@@ -415,13 +399,36 @@ std::string serve_rollout(const std::string& request) {
     w.put<int32_t>(s.valid);
     w.put<float>(s.old_logp);
   }
+}
+
+// The worker's side of a rollout: its reward, then every decision.
+std::string serve_rollout(const std::string& request) {
+  static SingleThreadOmp one_thread;
+  static std::map<std::string, std::unique_ptr<sim::Env>> envs;
+  BinaryReader r(request, kRolloutMagic, 1, "a rollout job");
+  const eval::WorkerPolicy& wp = eval::worker_policy(r.get_string());
+  RolloutJob job;
+  job.task = r.get_string();
+  job.group = r.get<int32_t>();
+  job.member = r.get<int32_t>();
+  job.init_seed = r.get<uint64_t>();
+  job.sample_seed = r.get<uint64_t>();
+  std::pair<double, double> keep;
+  keep.first = r.get<double>();
+  keep.second = r.get<double>();
+  const double sigma = r.get<double>();
+  GrpoController ctl(*wp.pol, wp.ck->tokenizer, sigma);
+  std::vector<ChunkSample> out;
+  const double reward = rollout(*wp.pol, ctl, envs, job, keep, out);
+  BinaryWriter w(kSamplesMagic, 1);
+  put_rollout(w, reward, out);
   return w.finish();
 }
 
 const WorkerKind rollout_kind("grpo_rollout", serve_rollout);
 
-double read_rollout(std::string reply, const std::string& name, std::vector<ChunkSample>& out) {
-  BinaryReader r(std::move(reply), kSamplesMagic, 1, name);
+// put_rollout's counterpart: the reward, and the decisions into out.
+double get_rollout(BinaryReader& r, std::vector<ChunkSample>& out) {
   const double reward = r.get<double>();
   const uint64_t n = r.get<uint64_t>();
   if (n > r.remaining()) r.fail("more decisions than bytes");
@@ -445,8 +452,36 @@ double read_rollout(std::string reply, const std::string& name, std::vector<Chun
     s.valid = r.get<int32_t>();
     s.old_logp = r.get<float>();
   }
+  return reward;
+}
+
+double read_rollout(std::string reply, const std::string& name, std::vector<ChunkSample>& out) {
+  BinaryReader r(std::move(reply), kSamplesMagic, 1, name);
+  const double reward = get_rollout(r, out);
   if (!r.at_end()) r.fail("trailing bytes");
   return reward;
+}
+
+// Under mpirun: every rank's rollouts (those of `local` here) at every rank, so that each runs
+// the same update on the same data and the weights stay identical everywhere.
+void share_rollouts(Rollouts& r, const std::vector<size_t>& local) {
+  BinaryWriter w(kSharedMagic, 1);
+  w.put<uint64_t>(local.size());
+  for (size_t j : local) {
+    w.put<uint64_t>(j);
+    put_rollout(w, r.reward[j], r.per_job[j]);
+  }
+  const auto parts = ranks::all_gather(w.finish());
+  for (size_t k = 0; k < parts.size(); ++k) {
+    if (static_cast<int>(k) == ranks::rank()) continue;
+    BinaryReader rd(parts[k], kSharedMagic, 1, "rank " + std::to_string(k) + "'s rollouts");
+    const uint64_t n = rd.get<uint64_t>();
+    for (uint64_t i = 0; i < n; ++i) {
+      const uint64_t j = rd.get<uint64_t>();
+      if (j >= r.jobs.size()) rd.fail("a rollout index out of range");
+      r.reward[j] = get_rollout(rd, r.per_job[j]);
+    }
+  }
 }
 
 // Step 1: runs every job, recording each decision with its keep ratio drawn from `keep`: on
@@ -462,21 +497,30 @@ Rollouts run_rollouts(const policy::Policy& pol, const policy::Tokenizer& tok, c
     return "rollout " + r.jobs[j].task + " group " + std::to_string(r.jobs[j].group) + " member " +
            std::to_string(r.jobs[j].member);
   };
+  // Under mpirun each rank runs the rollouts dealt to it (j % ranks) and the ranks share them.
+  std::vector<size_t> local;
+  for (size_t j = 0; j < r.jobs.size(); ++j)
+    if (ranks::mine(j)) local.push_back(j);
   if (pool) {
     eval::PolicyFile file(pol, tok);
     std::vector<PoolJob> pj;
-    for (size_t j = 0; j < r.jobs.size(); ++j)
+    for (size_t j : local)
       pj.push_back({"grpo_rollout", rollout_request(file.path(), r.jobs[j], keep, cfg.noise_sigma), name(j)});
-    pool->run(pj, [&](size_t j, std::string& reply) { r.reward[j] = read_rollout(std::move(reply), name(j), r.per_job[j]); });
-    return r;
+    pool->run(pj, [&](size_t k, std::string& reply) {
+      const size_t j = local[k];
+      r.reward[j] = read_rollout(std::move(reply), name(j), r.per_job[j]);
+    });
+  } else {
+    std::atomic<size_t> next{0};
+    run_workers(cfg.workers, [&] {
+      SingleThreadOmp one_thread;
+      GrpoController ctl(pol, tok, cfg.noise_sigma);
+      std::map<std::string, std::unique_ptr<sim::Env>> envs;
+      for (size_t k; (k = next++) < local.size();)
+        r.reward[local[k]] = rollout(pol, ctl, envs, r.jobs[local[k]], keep, r.per_job[local[k]]);
+    });
   }
-  std::atomic<size_t> next{0};
-  run_workers(cfg.workers, [&] {
-    SingleThreadOmp one_thread;
-    GrpoController ctl(pol, tok, cfg.noise_sigma);
-    std::map<std::string, std::unique_ptr<sim::Env>> envs;
-    for (size_t j; (j = next++) < r.jobs.size();) r.reward[j] = rollout(pol, ctl, envs, r.jobs[j], keep, r.per_job[j]);
-  });
+  if (ranks::size() > 1) share_rollouts(r, local);
   return r;
 }
 
@@ -647,7 +691,7 @@ std::string train_grpo(const GrpoConfig& cfg_in, const std::string& run_dir, boo
     nlohmann::json last = last_metrics_row(run_dir);
     if (last.is_object() && last.contains("task_success")) sampler.restore(last["task_success"]);
   }
-  Progress bar("grpo", cfg.iterations - start, quiet);
+  Progress bar("grpo", cfg.iterations - start, quiet || !ranks::root());
   // Rollouts on worker processes kept for the whole run (each keeps its Envs).
   std::unique_ptr<WorkerPool> pool;
   if (cfg.workers > 1 && worker_processes_enabled()) pool = std::make_unique<WorkerPool>(cfg.workers);
@@ -666,7 +710,7 @@ std::string train_grpo(const GrpoConfig& cfg_in, const std::string& run_dir, boo
     bar.tick(1, "success " + std::to_string(adv.success).substr(0, 4) + " kl " +
                     std::to_string(upd.n_mb ? upd.kl_sum / upd.n_mb : 0.0).substr(0, 7));
     state.save(pol, opt, tok, it + 1);
-    if (cfg.snapshot_every > 0 && (it + 1) % cfg.snapshot_every == 0 && it + 1 < cfg.iterations) {
+    if (ranks::root() && cfg.snapshot_every > 0 && (it + 1) % cfg.snapshot_every == 0 && it + 1 < cfg.iterations) {
       nlohmann::json snap = {{"name", "sieve-policy"}, {"stage", "grpo"}, {"init", cfg.init},
                              {"iteration", it + 1}, {"config", cfg.to_json()}};
       policy::save_checkpoint(run_dir + "/iter_" + std::to_string(it + 1) + ".ckpt", pol, tok, snap.dump());
@@ -679,7 +723,7 @@ std::string train_grpo(const GrpoConfig& cfg_in, const std::string& run_dir, boo
   bar.finish();
   nlohmann::json manifest = {{"name", "sieve-policy"}, {"stage", "grpo"}, {"init", cfg.init}, {"config", cfg.to_json()}};
   std::string final_path = run_dir + "/final.ckpt";
-  policy::save_checkpoint(final_path, pol, tok, manifest.dump());
+  if (ranks::root()) policy::save_checkpoint(final_path, pol, tok, manifest.dump());
   return final_path;
 }
 

@@ -15,6 +15,7 @@
 #include "common/binio.h"
 #include "common/files.h"
 #include "common/progress.h"
+#include "common/ranks.h"
 #include "common/worker_pool.h"
 #include "eval/controller.h"
 #include "eval/episode_workers.h"
@@ -180,6 +181,7 @@ EpisodeOut run_episode(const Policy& pol, const policy::Tokenizer& tok, sim::Env
 
 constexpr char kMorlJobMagic[9] = "SIEVEMRJ";
 constexpr char kMorlOutMagic[9] = "SIEVEMRO";
+constexpr char kMorlSharedMagic[9] = "SIEVEMRX";
 
 // An Env of the training distribution for `task`, made once per task.
 sim::Env& training_env(std::map<std::string, std::unique_ptr<sim::Env>>& envs, const std::string& task, int image_size) {
@@ -212,6 +214,21 @@ std::string collect_request(const std::string& policy_path, const EpisodeJob& jo
   return w.finish();
 }
 
+// One collection episode's outcome and replay items, into a container.
+void put_collected(BinaryWriter& w, const EpisodeOut& o) {
+  w.put<uint8_t>(o.success ? 1 : 0);
+  w.put(o.returns);
+  w.put<uint64_t>(o.items.size());
+  for (const auto& it : o.items) {
+    w.put_vector(it.z);
+    w.put_vector(it.z2);
+    w.put_vector(it.a);
+    w.put(it.r);
+    w.put(it.w);
+    w.put<uint8_t>(it.done ? 1 : 0);
+  }
+}
+
 // The worker's side of a collection episode: success, returns, then every replay item.
 std::string serve_collect(const std::string& request) {
   static SingleThreadOmp one_thread;
@@ -227,26 +244,15 @@ std::string serve_collect(const std::string& request) {
   cfg.keep_ratio = r.get<double>();
   cfg.exec_steps = r.get<int32_t>();
   sim::Env& env = training_env(envs, job.task, wp.pol->config().image_size);
-  const EpisodeOut o = collect_episode(*wp.pol, wp.ck->tokenizer, env, job, cfg, act);
   BinaryWriter w(kMorlOutMagic, 1);
-  w.put<uint8_t>(o.success ? 1 : 0);
-  w.put(o.returns);
-  w.put<uint64_t>(o.items.size());
-  for (const auto& it : o.items) {
-    w.put_vector(it.z);
-    w.put_vector(it.z2);
-    w.put_vector(it.a);
-    w.put(it.r);
-    w.put(it.w);
-    w.put<uint8_t>(it.done ? 1 : 0);
-  }
+  put_collected(w, collect_episode(*wp.pol, wp.ck->tokenizer, env, job, cfg, act));
   return w.finish();
 }
 
 const WorkerKind collect_kind("morl_collect", serve_collect);
 
-EpisodeOut read_collected(std::string reply, const std::string& name) {
-  BinaryReader r(std::move(reply), kMorlOutMagic, 1, name);
+// put_collected's counterpart.
+EpisodeOut get_collected(BinaryReader& r) {
   EpisodeOut o;
   o.success = r.get<uint8_t>() != 0;
   o.returns = r.get<std::array<double, K>>();
@@ -261,8 +267,36 @@ EpisodeOut read_collected(std::string reply, const std::string& name) {
     it.w = r.get<std::array<float, K>>();
     it.done = r.get<uint8_t>() != 0;
   }
+  return o;
+}
+
+EpisodeOut read_collected(std::string reply, const std::string& name) {
+  BinaryReader r(std::move(reply), kMorlOutMagic, 1, name);
+  EpisodeOut o = get_collected(r);
   if (!r.at_end()) r.fail("trailing bytes");
   return o;
+}
+
+// Under mpirun: every rank's collection episodes (those of `local` here) at every rank, so
+// that each fills the same replay buffer and runs the same updates.
+void share_collected(std::vector<EpisodeOut>& outs, const std::vector<size_t>& local) {
+  BinaryWriter w(kMorlSharedMagic, 1);
+  w.put<uint64_t>(local.size());
+  for (size_t j : local) {
+    w.put<uint64_t>(j);
+    put_collected(w, outs[j]);
+  }
+  const auto parts = ranks::all_gather(w.finish());
+  for (size_t k = 0; k < parts.size(); ++k) {
+    if (static_cast<int>(k) == ranks::rank()) continue;
+    BinaryReader rd(parts[k], kMorlSharedMagic, 1, "rank " + std::to_string(k) + "'s collection episodes");
+    const uint64_t n = rd.get<uint64_t>();
+    for (uint64_t i = 0; i < n; ++i) {
+      const uint64_t j = rd.get<uint64_t>();
+      if (j >= outs.size()) rd.fail("an episode index out of range");
+      outs[j] = get_collected(rd);
+    }
+  }
 }
 
 }  // namespace
@@ -522,7 +556,7 @@ void MorlTrainer::save(long it) {
   state_.save(pol_, opt_, tok_, it,
               {policy::to_group("q1", q1_.params()), policy::to_group("q2", q2_.params()),
                policy::to_group("t1", t1_.params()), policy::to_group("t2", t2_.params()), st});
-  if (use_ls_) {
+  if (use_ls_ && ranks::root()) {
     auto j = lsup_.to_json();
     j["iteration"] = it;
     write_file_atomic(ls_path_, j.dump(1) + "\n");
@@ -560,21 +594,28 @@ Collected MorlTrainer::collect(long it) {
   const std::vector<EpisodeJob> jobs = make_jobs(it, support_set, deal);
   std::vector<EpisodeOut> outs(jobs.size());
   auto name = [&](size_t j) { return "collection episode " + jobs[j].task + " seed " + std::to_string(jobs[j].seed); };
+  // Under mpirun each rank runs the episodes dealt to it (j % ranks) and the ranks share them.
+  std::vector<size_t> local;
+  for (size_t j = 0; j < jobs.size(); ++j)
+    if (ranks::mine(j)) local.push_back(j);
   if (pool_) {
     eval::PolicyFile file(pol_, tok_);
     std::vector<PoolJob> pj;
-    for (size_t j = 0; j < jobs.size(); ++j) pj.push_back({"morl_collect", collect_request(file.path(), jobs[j], cfg_), name(j)});
-    pool_->run(pj, [&](size_t j, std::string& reply) { outs[j] = read_collected(std::move(reply), name(j)); });
+    for (size_t j : local) pj.push_back({"morl_collect", collect_request(file.path(), jobs[j], cfg_), name(j)});
+    pool_->run(pj, [&](size_t k, std::string& reply) { outs[local[k]] = read_collected(std::move(reply), name(local[k])); });
   } else {
     std::atomic<size_t> next{0};
     run_workers(cfg_.workers, [&] {
       SingleThreadOmp one;
       policy::Activations<float> act;
       std::map<std::string, std::unique_ptr<sim::Env>> envs;
-      for (size_t j; (j = next++) < jobs.size();)
+      for (size_t k; (k = next++) < local.size();) {
+        const size_t j = local[k];
         outs[j] = collect_episode(pol_, tok_, training_env(envs, jobs[j].task, pc_.image_size), jobs[j], cfg_, act);
+      }
     });
   }
+  if (ranks::size() > 1) share_collected(outs, local);
   Collected c;
   for (auto& o : outs) {
     c.success += o.success;
@@ -772,7 +813,7 @@ nlohmann::json MorlTrainer::evaluate() {
   g.exec_steps = cfg_.exec_steps;
   auto rep = eval::evaluate_to_json(pol_, tok_, g, run_dir_ + "/eval.json", quiet_);
   auto j = rep.to_json();
-  write_file_atomic(run_dir_ + "/eval.md", rep.markdown());
+  if (ranks::root()) write_file_atomic(run_dir_ + "/eval.md", rep.markdown());
   return {{"protocol", std::string(single_w_ >= 0 ? "eval_episodes per task at the trained weight"
                                                   : "eval_episodes per task and preference word") +
                            ", keep " + std::to_string(cfg_.keep_ratio)},
@@ -781,7 +822,7 @@ nlohmann::json MorlTrainer::evaluate() {
 }
 
 std::string MorlTrainer::train(long stop_at) {
-  Progress bar("morl", cfg_.iterations - start_, quiet_);
+  Progress bar("morl", cfg_.iterations - start_, quiet_ || !ranks::root());
   for (long it = start_; it < cfg_.iterations; ++it) {
     auto t0 = std::chrono::steady_clock::now();
     const Collected c = collect(it);
@@ -815,7 +856,7 @@ std::string MorlTrainer::train(long stop_at) {
   nlohmann::json manifest = {{"name", "sieve-policy"}, {"stage", "morl"}, {"init", cfg_.init}, {"config", cfg_.to_json()}};
   if (cfg_.eval_episodes > 0) manifest["evaluation"] = evaluate();
   std::string final_path = run_dir_ + "/final.ckpt";
-  policy::save_checkpoint(final_path, pol_, tok_, manifest.dump());
+  if (ranks::root()) policy::save_checkpoint(final_path, pol_, tok_, manifest.dump());
   return final_path;
 }
 

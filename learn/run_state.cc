@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "common/files.h"
+#include "common/ranks.h"
 #include "policy/checkpoint.h"
 
 namespace sieve::learn {
@@ -42,7 +43,7 @@ RunState::RunState(std::string dir, const nlohmann::json& config) : dir_(std::mo
     if (old.is_discarded() || old != config)
       throw std::runtime_error("'" + path + "' holds a different configuration; use a new --out folder "
                                "or the same configuration to resume");
-  } else {
+  } else if (ranks::root()) {
     write_file_atomic(path, config.dump(2) + "\n");
   }
 }
@@ -63,7 +64,7 @@ long RunState::resume(policy::Policy& p, policy::AdamW& opt, std::vector<policy:
   long step = meta.at("step").get<long>();
   // Keep only metrics up to the resumed step.
   std::string mpath = dir_ + "/metrics.jsonl";
-  if (std::filesystem::exists(mpath)) {
+  if (ranks::root() && std::filesystem::exists(mpath)) {
     std::istringstream in(read_file(mpath));
     std::string line, kept;
     while (std::getline(in, line)) {
@@ -76,6 +77,7 @@ long RunState::resume(policy::Policy& p, policy::AdamW& opt, std::vector<policy:
 }
 
 void RunState::log(const nlohmann::json& row) {
+  if (!ranks::root()) return;
   std::ofstream out(dir_ + "/metrics.jsonl", std::ios::app);
   out << row.dump() << "\n";
   out.flush();
@@ -83,6 +85,7 @@ void RunState::log(const nlohmann::json& row) {
 
 void RunState::save(const policy::Policy& p, policy::AdamW& opt, const policy::Tokenizer& tok, long step,
                     const std::vector<policy::TensorGroup>& extra) {
+  if (!ranks::root()) return;
   policy::TensorGroup adam{"adamw", {}};
   append_adamw("", opt, adam.tensors);
   nlohmann::json meta = {{"step", step}};

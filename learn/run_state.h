@@ -1,5 +1,6 @@
 // A training run's directory: config.json, metrics.jsonl and last.ckpt (policy weights and
-// AdamW moments, written atomically), so a killed run resumes where it last saved.
+// AdamW moments, written atomically), so a killed run resumes where it last saved. Under
+// mpirun every rank holds the same state and rank 0 alone writes (common/ranks.h).
 #pragma once
 #include <nlohmann/json.hpp>
 #include <string>

@@ -83,6 +83,12 @@ Renderer::Renderer(const mjModel* m) {
   mjv_defaultCamera(&cam_);
   mjr_defaultContext(&con_);
   mjv_makeScene(m, &scene_, 1000);
+  // Sieve's scenes have no skybox texture in view, no reflective material and no haze, so
+  // these passes draw nothing that reaches a pixel (every task under every perturbation kind
+  // renders the same bytes with them off) and cost about 5 % of a 64x64 frame.
+  scene_.flags[mjRND_HAZE] = 0;
+  scene_.flags[mjRND_SKYBOX] = 0;
+  scene_.flags[mjRND_REFLECTION] = 0;
   mjr_makeContext(m, &con_, mjFONTSCALE_50);
   mjr_setBuffer(mjFB_OFFSCREEN, &con_);
   if (con_.currentBuffer != mjFB_OFFSCREEN) {

@@ -132,38 +132,36 @@ std::string golden_demos() {
   return dir;
 }
 
+// A shipped config with some keys replaced.
+nlohmann::json config_with(const std::string& rel, const nlohmann::json& over) {
+  auto j = nlohmann::json::parse(read_file(sieve_path(rel)));
+  j.update(over);
+  return j;
+}
+
+// The weights of a finished run's final.ckpt, as a stage's hashes; the run's folder is fresh.
+template <typename Train>
+nlohmann::json trained(const std::string& name, Train train) {
+  const std::string run = ::testing::TempDir() + "/" + name;
+  std::filesystem::remove_all(run);
+  return {{"weights", weights_hash(policy::load_checkpoint(train(run)).make_policy())}};
+}
+
 // 3. The training kernels: 200 BC steps of the shipped model's shape from its seed.
 TEST(Golden, TwoHundredBcSteps) {
-  auto j = nlohmann::json::parse(read_file(sieve_path("configs/bc_default.json")));
-  j["demos"] = golden_demos();
-  j["steps"] = 200;
-  j["warmup"] = 20;
-  j["ckpt_every"] = 1000;
-  j["eval_episodes"] = 0;
-  j["workers"] = 2;
-  const learn::BcConfig cfg = learn::BcConfig::from_json(j);
-  const std::string run = ::testing::TempDir() + "/golden_bc";
-  std::filesystem::remove_all(run);
-  const std::string out = learn::train_bc(cfg, run, true);
-  check_stage("bc_200", {{"weights", weights_hash(policy::load_checkpoint(out).make_policy())}});
+  const auto cfg = learn::BcConfig::from_json(config_with(
+      "configs/bc_default.json",
+      {{"demos", golden_demos()}, {"steps", 200}, {"warmup", 20}, {"ckpt_every", 1000}, {"eval_episodes", 0}, {"workers", 2}}));
+  check_stage("bc_200", trained("golden_bc", [&](const std::string& run) { return learn::train_bc(cfg, run, true); }));
 }
 
 // 4. Rollouts and the clipped update: 2 GRPO iterations from the shipped policy.
 TEST(Golden, TwoGrpoIterations) {
-  auto j = nlohmann::json::parse(read_file(sieve_path("configs/grpo_default.json")));
-  j["init"] = shipped();
-  j["iterations"] = 2;
-  j["groups_per_iter"] = 2;
-  j["group_size"] = 4;
-  j["minibatch"] = 16;
-  j["dynamic_filter"] = false;
-  j["tasks"] = {"hammer", "goal-press-blue"};
-  j["workers"] = 2;
-  const learn::GrpoConfig cfg = learn::GrpoConfig::from_json(j);
-  const std::string run = ::testing::TempDir() + "/golden_grpo";
-  std::filesystem::remove_all(run);
-  const std::string out = learn::train_grpo(cfg, run, true);
-  check_stage("grpo_2", {{"weights", weights_hash(policy::load_checkpoint(out).make_policy())}});
+  const auto cfg = learn::GrpoConfig::from_json(config_with(
+      "configs/grpo_default.json", {{"init", shipped()}, {"iterations", 2}, {"groups_per_iter", 2}, {"group_size", 4},
+                                    {"minibatch", 16}, {"dynamic_filter", false}, {"tasks", {"hammer", "goal-press-blue"}},
+                                    {"workers", 2}}));
+  check_stage("grpo_2", trained("golden_grpo", [&](const std::string& run) { return learn::train_grpo(cfg, run, true); }));
 }
 
 }  // namespace

@@ -1,0 +1,106 @@
+// Ranks of an OpenMPI run. See ranks.h.
+#include "common/ranks.h"
+
+#define OMPI_SKIP_MPICXX 1  // the C API only
+#include <mpi.h>
+
+#include <cstdint>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <stdexcept>
+
+#include "common/binio.h"
+#include "common/files.h"
+
+namespace sieve::ranks {
+
+namespace {
+int g_rank = 0, g_size = 1;
+bool g_mpi = false;
+
+void check(int rc, const char* what) {
+  if (rc == MPI_SUCCESS) return;
+  char msg[MPI_MAX_ERROR_STRING];
+  int n = 0;
+  MPI_Error_string(rc, msg, &n);
+  throw std::runtime_error(std::string(what) + ": " + std::string(msg, static_cast<size_t>(n)));
+}
+
+// What must be the same on every rank: the binary's bytes and the command line.
+std::string launch_fingerprint(int argc, char** argv) {
+  std::string exe;
+  try {
+    exe = read_file("/proc/self/exe");
+  } catch (const std::exception&) {
+  }
+  std::string args;
+  for (int i = 1; i < argc; ++i) (args += argv[i]) += '\0';
+  char buf[40];
+  std::snprintf(buf, sizeof buf, "%08x %08x", crc32_of(exe.data(), exe.size()), crc32_of(args.data(), args.size()));
+  return buf;
+}
+}  // namespace
+
+void init(int argc, char** argv) {
+  const char* world = std::getenv("OMPI_COMM_WORLD_SIZE");
+  if (!world) return;
+  int provided = 0;
+  check(MPI_Init_thread(&argc, &argv, MPI_THREAD_FUNNELED, &provided), "MPI_Init_thread");
+  g_mpi = true;
+  // Errors come back as codes (and become exceptions) instead of aborting inside MPI.
+  MPI_Comm_set_errhandler(MPI_COMM_WORLD, MPI_ERRORS_RETURN);
+  check(MPI_Comm_rank(MPI_COMM_WORLD, &g_rank), "MPI_Comm_rank");
+  check(MPI_Comm_size(MPI_COMM_WORLD, &g_size), "MPI_Comm_size");
+  const std::string fp = launch_fingerprint(argc, argv);
+  const auto all = all_gather(fp);
+  for (int r = 1; r < g_size; ++r)
+    if (all[static_cast<size_t>(r)] != all[0]) {
+      if (g_rank == 0)
+        std::fprintf(stderr,
+                     "sieve: rank %d runs another binary or other arguments than rank 0 (binary and "
+                     "arguments %s against %s): every rank must run the same command\n",
+                     r, all[static_cast<size_t>(r)].c_str(), all[0].c_str());
+      MPI_Finalize();
+      std::exit(2);
+    }
+}
+
+void finalize() {
+  if (g_mpi) MPI_Finalize();
+  g_mpi = false;
+}
+
+int rank() { return g_rank; }
+int size() { return g_size; }
+
+std::vector<std::string> all_gather(const std::string& mine) {
+  if (!g_mpi || g_size == 1) return {mine};
+  const long long n = static_cast<long long>(mine.size());
+  if (n > INT32_MAX) throw std::runtime_error("ranks: more than 2 GiB from one rank");
+  const int len = static_cast<int>(n);
+  std::vector<int> lens(static_cast<size_t>(g_size)), offs(static_cast<size_t>(g_size));
+  check(MPI_Allgather(&len, 1, MPI_INT, lens.data(), 1, MPI_INT, MPI_COMM_WORLD), "MPI_Allgather");
+  long long total = 0;
+  for (int r = 0; r < g_size; ++r) {
+    offs[static_cast<size_t>(r)] = static_cast<int>(total);
+    total += lens[static_cast<size_t>(r)];
+  }
+  if (total > INT32_MAX) throw std::runtime_error("ranks: more than 2 GiB gathered");
+  std::string buf(static_cast<size_t>(total), '\0');
+  check(MPI_Allgatherv(mine.data(), len, MPI_BYTE, buf.data(), lens.data(), offs.data(), MPI_BYTE, MPI_COMM_WORLD),
+        "MPI_Allgatherv");
+  std::vector<std::string> out;
+  for (int r = 0; r < g_size; ++r)
+    out.push_back(buf.substr(static_cast<size_t>(offs[static_cast<size_t>(r)]), static_cast<size_t>(lens[static_cast<size_t>(r)])));
+  return out;
+}
+
+void abort_all(const std::string& why) {
+  std::fprintf(stderr, "sieve: rank %d of %d: %s\n", g_rank, g_size, why.c_str());
+  std::fflush(stderr);
+  if (g_mpi) MPI_Abort(MPI_COMM_WORLD, 1);
+  std::exit(1);
+}
+
+}  // namespace sieve::ranks

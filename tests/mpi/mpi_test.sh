@@ -1,0 +1,86 @@
+#!/usr/bin/env bash
+# Sieve under OpenMPI's mpirun. `sieve eval` on 2 ranks (each with 1 and with 2 worker
+# processes of its own) and on 3 writes the same JSON and Markdown bytes as one process; GRPO
+# and stage II on 2 ranks end with the same final.ckpt bytes as one process, and a GRPO run
+# stopped on 2 ranks resumes on 1 to the same bytes; ranks that run other arguments
+# stop at start with a message; a command that does not deal work to ranks refuses to run
+# under mpirun; a rank killed mid-run ends the run (non-zero, the rank named), not a hang.
+# Usage: mpi_eval_test.sh PATH_TO_SIEVE
+set -u
+sieve="$1"
+tmp="$(mktemp -d)"
+trap 'rm -rf "$tmp"' EXIT
+export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
+# this machine's slots may be fewer than the ranks; workers are processes of their own
+mpi=(mpirun --oversubscribe --bind-to none)
+shipped="${SIEVE_HOME:-.}/models/default.ckpt"
+fails=0
+pass=0
+ok() { pass=$((pass+1)); }
+bad() { echo "FAIL: $*"; fails=$((fails+1)); }
+
+grid=(eval --model "$shipped" --suite drawer-close,hammer,goal-press-red --perturb "none;light:3" --episodes 3
+      --seed 1000000 --keep 0.5)
+"$sieve" "${grid[@]}" --workers 1 --json "$tmp/one.json" >"$tmp/one.log" 2>&1 || bad "one process: $(tail -3 "$tmp/one.log")"
+for w in 1 2; do
+  timeout 300 "${mpi[@]}" -np 2 "$sieve" "${grid[@]}" --workers $w --json "$tmp/mpi$w.json" >"$tmp/mpi$w.log" 2>&1 ||
+    bad "mpirun -np 2, --workers $w: $(tail -5 "$tmp/mpi$w.log")"
+  if [ -s "$tmp/one.json" ] && cmp -s "$tmp/one.json" "$tmp/mpi$w.json" && cmp -s "$tmp/one.md" "$tmp/mpi$w.md"; then ok
+  else bad "2 ranks with --workers $w wrote other bytes than one process"; fi
+done
+# 3 ranks over 18 episodes: shares of 6 each, the same report again
+timeout 300 "${mpi[@]}" -np 3 "$sieve" "${grid[@]}" --workers 1 --json "$tmp/mpi3r.json" >"$tmp/mpi3r.log" 2>&1 ||
+  bad "mpirun -np 3: $(tail -5 "$tmp/mpi3r.log")"
+if cmp -s "$tmp/one.json" "$tmp/mpi3r.json"; then ok; else bad "3 ranks wrote other bytes than one process"; fi
+
+# ranks with other arguments (MPMD: rank 1 evaluates another seed) stop at start
+out="$(timeout 120 "${mpi[@]}" -np 1 "$sieve" "${grid[@]}" --workers 1 : -np 1 "$sieve" "${grid[@]}" --workers 1 --json "$tmp/x.json" 2>&1)"
+rc=$?
+if [ $rc -ne 0 ] && grep -q "rank 1 runs another binary or other arguments" <<<"$out"; then ok
+else bad "mismatched ranks: rc $rc: $out"; fi
+# a command that does not deal its work to ranks refuses
+out="$(timeout 120 "${mpi[@]}" -np 2 "$sieve" demos --suite drawer-close --episodes 1 --out "$tmp/d" 2>&1)"
+rc=$?
+if [ $rc -ne 0 ] && grep -q "deal their work to ranks so far" <<<"$out"; then ok
+else bad "demos under mpirun: rc $rc: $out"; fi
+# a rank killed mid-run: mpirun ends the run and names it
+( timeout 300 "${mpi[@]}" -np 2 "$sieve" eval --model "$shipped" --suite all --episodes 20 --workers 1 --json "$tmp/k.json" \
+    >"$tmp/k.log" 2>&1; echo $? >"$tmp/k.rc" ) &
+for i in $(seq 1 100); do
+  pid=$(pgrep -f "sieve eval --model $shipped --suite all --episodes 20" | while read -r p; do
+          [ "$(tr '\0' '\n' </proc/$p/environ 2>/dev/null | grep -c '^OMPI_COMM_WORLD_RANK=1$')" = 1 ] && echo "$p"; done | head -1)
+  [ -n "$pid" ] && break
+  sleep 0.1
+done
+sleep 1
+[ -n "$pid" ] && kill -9 "$pid"
+for i in $(seq 1 300); do [ -s "$tmp/k.rc" ] && break; sleep 0.1; done
+if [ -n "$pid" ] && [ -s "$tmp/k.rc" ] && [ "$(cat "$tmp/k.rc")" != 0 ] && grep -qi "rank 1" "$tmp/k.log" && [ ! -e "$tmp/k.json" ]; then ok
+else bad "killed rank: pid '${pid:-}', rc '$(cat "$tmp/k.rc" 2>/dev/null)', $(tail -5 "$tmp/k.log")"; fi
+wait
+
+# training: rollouts and collection dealt to ranks, the update the same on every rank
+cat >"$tmp/grpo.json" <<JSON
+{"init": "$shipped", "tasks": ["drawer-close", "hammer"], "iterations": 2, "groups_per_iter": 2, "group_size": 2,
+ "minibatch": 16, "dynamic_filter": false, "workers": 1}
+JSON
+cat >"$tmp/morl.json" <<JSON
+{"init": "$shipped", "tasks": ["drawer-close", "button-press"], "iterations": 2, "episodes_per_iter": 4,
+ "updates_per_iter": 20, "batch": 32, "warmup_updates": 10, "warmup_actor_every": 5, "eval_episodes": 0, "workers": 1}
+JSON
+for t in grpo morl; do
+  "$sieve" train $t --config "$tmp/$t.json" --out "$tmp/${t}1" --quiet >"$tmp/${t}1.log" 2>&1 || bad "$t, one process: $(tail -3 "$tmp/${t}1.log")"
+  timeout 300 "${mpi[@]}" -np 2 "$sieve" train $t --config "$tmp/$t.json" --out "$tmp/${t}2" --quiet >"$tmp/${t}2.log" 2>&1 ||
+    bad "$t, 2 ranks: $(tail -5 "$tmp/${t}2.log")"
+  if [ -s "$tmp/${t}1/final.ckpt" ] && cmp -s "$tmp/${t}1/final.ckpt" "$tmp/${t}2/final.ckpt"; then ok
+  else bad "train $t on 2 ranks ended with other weights than on one process"; fi
+done
+timeout 300 "${mpi[@]}" -np 2 "$sieve" train grpo --config "$tmp/grpo.json" --out "$tmp/grpo_r" --quiet --stop-at 1 \
+  >"$tmp/grpo_r.log" 2>&1
+"$sieve" train grpo --config "$tmp/grpo.json" --out "$tmp/grpo_r" --quiet >>"$tmp/grpo_r.log" 2>&1 ||
+  bad "grpo resumed on one process: $(tail -3 "$tmp/grpo_r.log")"
+if [ -s "$tmp/grpo_r/final.ckpt" ] && cmp -s "$tmp/grpo1/final.ckpt" "$tmp/grpo_r/final.ckpt"; then ok
+else bad "grpo stopped on 2 ranks and resumed on 1 ended with other weights"; fi
+
+echo "mpi: $pass passed, $fails failed"
+[ $fails -eq 0 ]
