@@ -96,6 +96,29 @@ std::vector<std::string> all_gather(const std::string& mine) {
   return out;
 }
 
+void share_dealt(const std::vector<size_t>& local, size_t count, const std::function<void(BinaryWriter&, size_t)>& put,
+                 const std::function<void(BinaryReader&, size_t)>& get, const std::string& what) {
+  static constexpr char kMagic[9] = "SIEVERNK";
+  BinaryWriter w(kMagic, 1);
+  w.put<uint64_t>(local.size());
+  for (size_t i : local) {
+    w.put<uint64_t>(i);
+    put(w, i);
+  }
+  const auto parts = all_gather(w.finish());
+  for (size_t k = 0; k < parts.size(); ++k) {
+    if (static_cast<int>(k) == g_rank) continue;
+    BinaryReader r(parts[k], kMagic, 1, "rank " + std::to_string(k) + "'s " + what);
+    const uint64_t n = r.get<uint64_t>();
+    for (uint64_t j = 0; j < n; ++j) {
+      const uint64_t i = r.get<uint64_t>();
+      if (i >= count) r.fail("an index out of range");
+      get(r, i);
+    }
+    if (!r.at_end()) r.fail("trailing bytes");
+  }
+}
+
 void abort_all(const std::string& why) {
   std::fprintf(stderr, "sieve: rank %d of %d: %s\n", g_rank, g_size, why.c_str());
   std::fflush(stderr);

@@ -6,8 +6,14 @@
 // environment) there is one rank, MPI is never initialised, and every call below is a no-op.
 #pragma once
 #include <cstddef>
+#include <functional>
 #include <string>
 #include <vector>
+
+namespace sieve {
+class BinaryReader;
+class BinaryWriter;
+}  // namespace sieve
 
 namespace sieve::ranks {
 
@@ -30,6 +36,11 @@ inline size_t share(size_t n) {
 
 // Every rank's bytes, in rank order, at every rank (an all-gather of variable size).
 std::vector<std::string> all_gather(const std::string& mine);
+// The items of a dealt list (0..count-1) that every rank ran, at every rank: put(w, i) writes
+// this rank's item i (for each i of `local`), get(r, i) reads another rank's item i in place.
+// `what` names the items in messages ("rollouts").
+void share_dealt(const std::vector<size_t>& local, size_t count, const std::function<void(BinaryWriter&, size_t)>& put,
+                 const std::function<void(BinaryReader&, size_t)>& get, const std::string& what);
 // Ends every rank of the run with `why` (from any rank, e.g. after an error it cannot share).
 [[noreturn]] void abort_all(const std::string& why);
 

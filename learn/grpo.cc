@@ -338,7 +338,6 @@ std::vector<RolloutJob> make_rollout_jobs(const GrpoConfig& cfg, long it, const 
 
 constexpr char kRolloutMagic[9] = "SIEVEGRR";
 constexpr char kSamplesMagic[9] = "SIEVEGRS";
-constexpr char kSharedMagic[9] = "SIEVEGRX";
 
 // One rollout on the calling thread's controller and Envs, its decisions into `out`; returns
 // its reward.
@@ -462,28 +461,6 @@ double read_rollout(std::string reply, const std::string& name, std::vector<Chun
   return reward;
 }
 
-// Under mpirun: every rank's rollouts (those of `local` here) at every rank, so that each runs
-// the same update on the same data and the weights stay identical everywhere.
-void share_rollouts(Rollouts& r, const std::vector<size_t>& local) {
-  BinaryWriter w(kSharedMagic, 1);
-  w.put<uint64_t>(local.size());
-  for (size_t j : local) {
-    w.put<uint64_t>(j);
-    put_rollout(w, r.reward[j], r.per_job[j]);
-  }
-  const auto parts = ranks::all_gather(w.finish());
-  for (size_t k = 0; k < parts.size(); ++k) {
-    if (static_cast<int>(k) == ranks::rank()) continue;
-    BinaryReader rd(parts[k], kSharedMagic, 1, "rank " + std::to_string(k) + "'s rollouts");
-    const uint64_t n = rd.get<uint64_t>();
-    for (uint64_t i = 0; i < n; ++i) {
-      const uint64_t j = rd.get<uint64_t>();
-      if (j >= r.jobs.size()) rd.fail("a rollout index out of range");
-      r.reward[j] = get_rollout(rd, r.per_job[j]);
-    }
-  }
-}
-
 // Step 1: runs every job, recording each decision with its keep ratio drawn from `keep`: on
 // the pool's worker processes (which load this iteration's weights from a file), or on
 // cfg.workers threads without one.
@@ -520,7 +497,12 @@ Rollouts run_rollouts(const policy::Policy& pol, const policy::Tokenizer& tok, c
         r.reward[local[k]] = rollout(pol, ctl, envs, r.jobs[local[k]], keep, r.per_job[local[k]]);
     });
   }
-  if (ranks::size() > 1) share_rollouts(r, local);
+  // Under mpirun every rank gets every rank's rollouts, so that each runs the same update on the
+  // same data and the weights stay identical everywhere.
+  if (ranks::size() > 1)
+    ranks::share_dealt(
+        local, r.jobs.size(), [&](BinaryWriter& w, size_t j) { put_rollout(w, r.reward[j], r.per_job[j]); },
+        [&](BinaryReader& rd, size_t j) { r.reward[j] = get_rollout(rd, r.per_job[j]); }, "rollouts");
   return r;
 }
 

@@ -181,7 +181,6 @@ EpisodeOut run_episode(const Policy& pol, const policy::Tokenizer& tok, sim::Env
 
 constexpr char kMorlJobMagic[9] = "SIEVEMRJ";
 constexpr char kMorlOutMagic[9] = "SIEVEMRO";
-constexpr char kMorlSharedMagic[9] = "SIEVEMRX";
 
 // An Env of the training distribution for `task`, made once per task.
 sim::Env& training_env(std::map<std::string, std::unique_ptr<sim::Env>>& envs, const std::string& task, int image_size) {
@@ -275,28 +274,6 @@ EpisodeOut read_collected(std::string reply, const std::string& name) {
   EpisodeOut o = get_collected(r);
   if (!r.at_end()) r.fail("trailing bytes");
   return o;
-}
-
-// Under mpirun: every rank's collection episodes (those of `local` here) at every rank, so
-// that each fills the same replay buffer and runs the same updates.
-void share_collected(std::vector<EpisodeOut>& outs, const std::vector<size_t>& local) {
-  BinaryWriter w(kMorlSharedMagic, 1);
-  w.put<uint64_t>(local.size());
-  for (size_t j : local) {
-    w.put<uint64_t>(j);
-    put_collected(w, outs[j]);
-  }
-  const auto parts = ranks::all_gather(w.finish());
-  for (size_t k = 0; k < parts.size(); ++k) {
-    if (static_cast<int>(k) == ranks::rank()) continue;
-    BinaryReader rd(parts[k], kMorlSharedMagic, 1, "rank " + std::to_string(k) + "'s collection episodes");
-    const uint64_t n = rd.get<uint64_t>();
-    for (uint64_t i = 0; i < n; ++i) {
-      const uint64_t j = rd.get<uint64_t>();
-      if (j >= outs.size()) rd.fail("an episode index out of range");
-      outs[j] = get_collected(rd);
-    }
-  }
 }
 
 }  // namespace
@@ -615,7 +592,11 @@ Collected MorlTrainer::collect(long it) {
       }
     });
   }
-  if (ranks::size() > 1) share_collected(outs, local);
+  // Under mpirun every rank gets every rank's episodes: the same replay buffer, the same updates.
+  if (ranks::size() > 1)
+    ranks::share_dealt(
+        local, outs.size(), [&](BinaryWriter& w, size_t j) { put_collected(w, outs[j]); },
+        [&](BinaryReader& rd, size_t j) { outs[j] = get_collected(rd); }, "collection episodes");
   Collected c;
   for (auto& o : outs) {
     c.success += o.success;
