@@ -63,7 +63,7 @@ int run(const ServeArgs& a) {
   if (!(so.default_keep_ratio > 0 && so.default_keep_ratio <= 1)) throw sieve::app::UsageError("--keep must be in (0, 1]");
   if (eo.workers < 1 || eo.max_batch < 1 || eo.queue_capacity < 1 || so.http_threads < 4)
     throw sieve::app::UsageError("--workers, --max-batch, --queue must be >= 1 and --http-threads >= 4");
-  if (!(a.max_body_mb > 0)) throw sieve::app::UsageError("--max-body-mb must be > 0");
+  if (!(a.max_body_mb > 0 && a.max_body_mb <= 4096)) throw sieve::app::UsageError("--max-body-mb must be in (0, 4096]");
   std::string model_path = a.model;
   if (model_path.empty() && !a.init_random) {
     model_path = sieve::sieve_path("models/default.ckpt");
@@ -85,6 +85,7 @@ int run(const ServeArgs& a) {
   }
   if (so.eval_workers < 1 || so.eval_queue < 1) throw sieve::app::UsageError("--eval-workers and --eval-queue must be >= 1");
   if (so.eval_nice < 0 || so.eval_nice > 19) throw sieve::app::UsageError("--eval-nice must be in 0..19");
+  if (eo.worker_nice < 0 || eo.worker_nice > 19) throw sieve::app::UsageError("--worker-nice must be in 0..19");
 
   // Signals go to a sigwait below, not to whichever thread runs; block them before threads start.
   sigset_t sigs;
@@ -166,7 +167,7 @@ sieve::app::CommandRegistrar reg("serve", [](CLI::App& root) -> sieve::app::Comm
   s->add_option("--worker-nice", a->engine.worker_nice, "niceness of the inference threads (0..19)")->capture_default_str();
   s->add_option("--eigen-threads", a->engine.eigen_threads, "threads inside one GEMM (0: Eigen's default)")->capture_default_str();
   s->add_option("--http-threads", a->server.http_threads, "HTTP connections served at once")->capture_default_str();
-  s->add_option("--max-body-mb", a->max_body_mb, "request body limit (MiB)")->capture_default_str();
+  s->add_option("--max-body-mb", a->max_body_mb, "request body limit (MiB, at most 4096)")->capture_default_str();
   s->add_option("--max-image-side", a->server.limits.max_image_side, "largest image side accepted (pixels)")->capture_default_str();
   s->add_option("--keep", a->server.default_keep_ratio, "default keep ratio")->capture_default_str();
   s->add_option("--request-timeout", a->server.request_timeout_s, "seconds to wait for the model before 504")->capture_default_str();

@@ -28,6 +28,9 @@ expect_fail "speed" demos --suite goal --episodes 1 --speed 2 --out "$tmp/d"
 expect_fail "bad --speed 'nan'" demos --suite goal --episodes 1 --speed nan --out "$tmp/d"
 expect_fail "bad --smoothness" demos --suite goal --episodes 1 --smoothness 0.1:0.2:0.3 --out "$tmp/d"
 expect_fail "--workers must be" demos --suite goal --episodes 1 --workers 0 --out "$tmp/d"
+# serve refuses out-of-range options before it binds
+expect_fail "--worker-nice must be in 0..19" serve --init-random --port 0 --worker-nice 40
+expect_fail "--max-body-mb must be in" serve --init-random --port 0 --max-body-mb 1e30
 expect_fail "must be >= 1" bench sim --episodes 0
 expect_fail "--speed must lie" bench sim --speed nan
 expect_fail "size" render --task hammer --size 4000 --out "$tmp/x.png"
