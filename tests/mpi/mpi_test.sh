@@ -46,9 +46,20 @@ else bad "demos under mpirun: rc $rc: $out"; fi
 # a rank killed mid-run: mpirun ends the run and names it
 ( timeout 300 "${mpi[@]}" -np 2 "$sieve" eval --model "$shipped" --suite all --episodes 20 --workers 1 --json "$tmp/k.json" \
     >"$tmp/k.log" 2>&1; echo $? >"$tmp/k.rc" ) &
+# rank 1: the process whose environment says so and whose command line is this eval (no pgrep:
+# /proc is read directly, so the test needs nothing beyond bash and coreutils)
+rank1() {
+  local d
+  for d in /proc/[0-9]*; do
+    tr '\0' ' ' 2>/dev/null <"$d/cmdline" | grep -q -- "eval --model $shipped --suite all --episodes 20" || continue
+    tr '\0' '\n' 2>/dev/null <"$d/environ" | grep -qx 'OMPI_COMM_WORLD_RANK=1' || continue
+    echo "${d#/proc/}"
+    return
+  done
+}
+pid=
 for i in $(seq 1 100); do
-  pid=$(pgrep -f "sieve eval --model $shipped --suite all --episodes 20" | while read -r p; do
-          [ "$(tr '\0' '\n' </proc/$p/environ 2>/dev/null | grep -c '^OMPI_COMM_WORLD_RANK=1$')" = 1 ] && echo "$p"; done | head -1)
+  pid=$(rank1)
   [ -n "$pid" ] && break
   sleep 0.1
 done
