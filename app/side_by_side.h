@@ -53,7 +53,6 @@ inline nlohmann::json time_side_by_side(const std::vector<WorkerRun>& runs, int 
       const std::string produced = work(runs[i]);
       const double w = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
       const double c = cpu_seconds() - cpu0;
-      set_worker_processes(true);
       if (round == 0 && i == 0) first = produced;
       if (!runs[i].separate) same = same && produced == first;
       wall[i].push_back(w);

@@ -19,13 +19,18 @@
 namespace sieve::sim {
 namespace {
 
+// std::invalid_argument unless the spec's motion noise is valid.
+void check_exec_noise(const EpisodeSpec& s) {
+  if (!(s.exec_noise >= 0 && s.exec_noise_rho >= 0 && s.exec_noise_rho < 1))
+    throw std::invalid_argument("exec_noise must be >= 0 and exec_noise_rho in [0, 1)");
+}
+
 // EpisodeSpec::exec_noise: the AR(1) process added to the executed xyz motion.
 class MotionNoise {
  public:
   explicit MotionNoise(const EpisodeSpec& s)
       : sigma_(s.exec_noise), rho_(s.exec_noise_rho), rng_(s.seed * 0x9E3779B97F4A7C15ULL + 0xD1B54A32D192ED03ULL) {
-    if (!(sigma_ >= 0 && rho_ >= 0 && rho_ < 1))
-      throw std::invalid_argument("exec_noise must be >= 0 and exec_noise_rho in [0, 1)");
+    check_exec_noise(s);
     for (double& n : n_) n = sigma_ * gauss_(rng_);
   }
   // a with the current noise added (clipped to the action range); advances the process.
@@ -221,9 +226,7 @@ std::vector<EpisodeResult> run_expert_episodes(const std::vector<EpisodeSpec>& s
   const int n = std::max(1, std::min<int>(opt.workers, static_cast<int>(specs.size())));
   if (n == 1 || !worker_processes_enabled())
     return run_episodes(specs, [] { return std::make_unique<ExpertController>(); }, opt);
-  for (const auto& s : specs)
-    if (!(s.exec_noise >= 0 && s.exec_noise_rho >= 0 && s.exec_noise_rho < 1))
-      throw std::invalid_argument("exec_noise must be >= 0 and exec_noise_rho in [0, 1)");
+  for (const auto& s : specs) check_exec_noise(s);  // before any worker starts: the same error as one worker's
   std::vector<PoolJob> jobs;
   jobs.reserve(specs.size());
   for (const auto& s : specs)
