@@ -12,7 +12,8 @@ add_executable(sieve
   cmd_front.cc
   cmd_plot.cc
   cmd_reproduce.cc
-  cmd_serve.cc)
+  cmd_serve.cc
+  cmd_weights.cc)
 set_target_properties(sieve PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
 target_link_libraries(sieve PRIVATE sieve_server sieve_learn sieve_eval sieve_image sieve_policy sieve_lang sieve_sim
                                     sieve_common CLI11::CLI11 spdlog::spdlog nlohmann_json::nlohmann_json

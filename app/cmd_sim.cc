@@ -3,13 +3,16 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <algorithm>
 #include <cstdio>
 #include <map>
 
 #include "app/cli.h"
+#include "common/binio.h"
 #include "common/files.h"
 #include "common/numbers.h"
 #include "common/progress.h"
+#include "common/ranks.h"
 #include "image/png.h"
 #include "sim/runner.h"
 
@@ -126,7 +129,7 @@ int run_demos(const DemosArgs& a) {
       }
       specs.push_back(s);
     }
-  Progress bar("demos", static_cast<long>(specs.size()));
+  Progress bar("demos", static_cast<long>(tasks.size() * ranks::share(static_cast<size_t>(a.episodes))), !ranks::root());
   std::map<std::string, std::pair<int, int>> counts;  // task -> episodes, successes
   long ok = 0;
   sim::RunOptions opt;
@@ -153,8 +156,56 @@ int run_demos(const DemosArgs& a) {
     }
     bar.tick(1, std::to_string(ok) + " ok");
   };
-  sim::run_expert_episodes(specs, opt);
+  if (ranks::size() == 1) {
+    sim::run_expert_episodes(specs, opt);
+  } else {
+    // Under mpirun: task by task, episode i of the task runs on rank i % size, and rank 0
+    // gathers the task's episodes (only its writer holds them) and writes the same file as
+    // one process.
+    opt.on_episode = [&](sim::EpisodeResult&) { bar.tick(1, "rank 0's share"); };
+    static constexpr char kMagic[9] = "SIEVEDMO";
+    for (size_t t0 = 0; t0 < specs.size(); t0 += static_cast<size_t>(a.episodes)) {
+      std::vector<sim::EpisodeSpec> mine;
+      for (size_t i = 0; i < static_cast<size_t>(a.episodes); ++i)
+        if (ranks::mine(i)) mine.push_back(specs[t0 + i]);
+      BinaryWriter w(kMagic, 1);
+      w.put<uint64_t>(mine.size());
+      for (auto& r : sim::run_expert_episodes(mine, opt)) {
+        w.put<uint64_t>(r.spec.seed);
+        w.put<uint8_t>(r.success ? 1 : 0);
+        sim::put_demo_episode(w, r.trace);
+      }
+      const auto parts = ranks::gather_to_root(w.finish());
+      for (size_t k = 0; k < parts.size(); ++k) {  // rank 0 only
+        BinaryReader rd(parts[k], kMagic, 1, "rank " + std::to_string(k) + "'s demonstrations");
+        const uint64_t n = rd.get<uint64_t>();
+        for (uint64_t j = 0; j < n; ++j) {
+          sim::EpisodeResult r;
+          r.spec = specs[t0];
+          r.spec.seed = rd.get<uint64_t>();
+          r.success = rd.get<uint8_t>() != 0;
+          r.trace = sim::get_demo_episode(rd);
+          auto& c = counts[r.spec.task];
+          c.first++;
+          c.second += r.success;
+          ok += r.success;
+          auto& v = by_task[r.spec.task];
+          v.emplace_back(r.spec.seed, std::move(r.trace));
+          if (static_cast<int>(v.size()) == a.episodes) {
+            std::sort(v.begin(), v.end(), [](auto& x, auto& y) { return x.first < y.first; });
+            std::vector<sim::DemoEpisode> eps;
+            for (auto& p : v) eps.push_back(std::move(p.second));
+            sim::write_demo_file(a.out + "/" + r.spec.task + ".demo", eps);
+            v.clear();
+            v.shrink_to_fit();
+          }
+        }
+        if (!rd.at_end()) rd.fail("trailing bytes");
+      }
+    }
+  }
   bar.finish();
+  if (!ranks::root()) return 0;
   nlohmann::json summary;
   summary["suite"] = suite;
   summary["tasks"] = nlohmann::json::object();

@@ -1,9 +1,11 @@
 // `sieve`: one program, many subcommands (demos, render, bench, train, eval, serve ...).
+#include <omp.h>
 #include <spdlog/spdlog.h>
 #include <sys/resource.h>
 
 #include <algorithm>
 #include <cstdio>
+#include <cstdlib>
 #include <map>
 
 #include "app/cli.h"
@@ -90,9 +92,19 @@ int main(int argc, char** argv) {
     };
     // A command that does not deal its work to ranks would run N times over and write the
     // same files at once.
-    if (sieve::ranks::size() > 1 && it->first != "eval" && it->first != "train grpo" && it->first != "train morl")
-      return fail("runs on one process only; under mpirun only `sieve eval`, `sieve train grpo` and `sieve train morl` "
-                  "deal their work to ranks so far", 2);
+    static const char* const kRankAware[] = {"eval", "demos", "train bc", "train grpo", "train morl"};
+    if (sieve::ranks::size() > 1 &&
+        std::none_of(std::begin(kRankAware), std::end(kRankAware), [&](const char* c) { return it->first == c; }))
+      return fail("runs on one process only; under mpirun only `sieve eval`, `sieve demos`, `sieve train bc`, "
+                  "`sieve train grpo` and `sieve train morl` deal their work to ranks (`sieve reproduce --launch "
+                  "'mpirun ...'` runs each of its steps that way)", 2);
+    // Ranks on one host share its cores: each takes its share of OpenMP threads (the batch
+    // loops and GEMMs) unless OMP_NUM_THREADS says otherwise.
+    if (sieve::ranks::size() > 1 && !std::getenv("OMP_NUM_THREADS")) {
+      const char* local = std::getenv("OMPI_COMM_WORLD_LOCAL_SIZE");
+      const int on_host = local ? std::max(1, std::atoi(local)) : 1;
+      omp_set_num_threads(std::max(1, omp_get_num_procs() / on_host));
+    }
     try {
       const int rc = it->second();
       sieve::ranks::finalize();

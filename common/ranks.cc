@@ -4,6 +4,7 @@
 #define OMPI_SKIP_MPICXX 1  // the C API only
 #include <mpi.h>
 
+#include <algorithm>
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
@@ -94,6 +95,38 @@ std::vector<std::string> all_gather(const std::string& mine) {
   for (int r = 0; r < g_size; ++r)
     out.push_back(buf.substr(static_cast<size_t>(offs[static_cast<size_t>(r)]), static_cast<size_t>(lens[static_cast<size_t>(r)])));
   return out;
+}
+
+std::vector<std::string> gather_to_root(const std::string& mine) {
+  if (!g_mpi || g_size == 1) return {mine};
+  const long long n = static_cast<long long>(mine.size());
+  if (n > INT32_MAX) throw std::runtime_error("ranks: more than 2 GiB from one rank");
+  const int len = static_cast<int>(n);
+  std::vector<int> lens(static_cast<size_t>(g_size)), offs(static_cast<size_t>(g_size));
+  check(MPI_Gather(&len, 1, MPI_INT, lens.data(), 1, MPI_INT, 0, MPI_COMM_WORLD), "MPI_Gather");
+  long long total = 0;
+  for (int r = 0; r < g_size; ++r) {
+    offs[static_cast<size_t>(r)] = static_cast<int>(total);
+    total += lens[static_cast<size_t>(r)];
+  }
+  if (g_rank == 0 && total > INT32_MAX) abort_all("ranks: more than 2 GiB gathered at rank 0");
+  std::string buf(g_rank == 0 ? static_cast<size_t>(total) : 0, '\0');
+  check(MPI_Gatherv(mine.data(), len, MPI_BYTE, buf.data(), lens.data(), offs.data(), MPI_BYTE, 0, MPI_COMM_WORLD),
+        "MPI_Gatherv");
+  std::vector<std::string> out;
+  if (g_rank != 0) return out;
+  for (int r = 0; r < g_size; ++r)
+    out.push_back(buf.substr(static_cast<size_t>(offs[static_cast<size_t>(r)]), static_cast<size_t>(lens[static_cast<size_t>(r)])));
+  return out;
+}
+
+void same_everywhere(uint64_t value, const std::string& what) {
+  if (!g_mpi || g_size == 1) return;
+  std::vector<uint64_t> all(static_cast<size_t>(g_size));
+  check(MPI_Allgather(&value, 1, MPI_UINT64_T, all.data(), 1, MPI_UINT64_T, MPI_COMM_WORLD), "MPI_Allgather");
+  for (int r = 1; r < g_size; ++r)
+    if (all[static_cast<size_t>(r)] != all[0])
+      abort_all(what + " differ between rank 0 and rank " + std::to_string(r) + ": the ranks drifted apart");
 }
 
 void share_dealt(const std::vector<size_t>& local, size_t count, const std::function<void(BinaryWriter&, size_t)>& put,

@@ -6,6 +6,7 @@
 // environment) there is one rank, MPI is never initialised, and every call below is a no-op.
 #pragma once
 #include <cstddef>
+#include <cstdint>
 #include <functional>
 #include <string>
 #include <vector>
@@ -41,6 +42,14 @@ std::vector<std::string> all_gather(const std::string& mine);
 // `what` names the items in messages ("rollouts").
 void share_dealt(const std::vector<size_t>& local, size_t count, const std::function<void(BinaryWriter&, size_t)>& put,
                  const std::function<void(BinaryReader&, size_t)>& get, const std::string& what);
+// Rank 0 gets every rank's bytes, in rank order (a gather of variable size); the other ranks
+// get an empty list. For results only rank 0 writes (demonstrations), so that no rank holds
+// the whole run's output but the one that writes it.
+std::vector<std::string> gather_to_root(const std::string& mine);
+// Ends every rank with a message if `value` (e.g. a hash of the weights) is not the same on
+// every rank: ranks that drifted apart stop at once instead of writing a mixed run.
+void same_everywhere(uint64_t value, const std::string& what);
+
 // Ends every rank of the run with `why` (from any rank, e.g. after an error it cannot share).
 [[noreturn]] void abort_all(const std::string& why);
 

@@ -5,12 +5,15 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <memory>
 
+#include "common/binio.h"
 #include "common/files.h"
 #include "common/progress.h"
+#include "common/ranks.h"
 #include "eval/eval.h"
 #include "learn/config.h"
 #include "learn/dagger.h"
@@ -23,7 +26,7 @@ namespace sieve::learn {
 
 BcConfig BcConfig::from_json(const nlohmann::json& j) {
   check_keys(j, {"stage", "demos", "init", "dagger", "model", "steps", "batch", "lr", "min_lr", "warmup", "weight_decay",
-                 "grad_clip", "keep_lo", "keep_hi", "noise_sigma", "shift_pixels", "ema_decay", "log_every", "ckpt_every",
+                 "grad_clip", "keep_lo", "keep_hi", "noise_sigma", "shift_pixels", "ema_decay", "batch_parts", "log_every", "ckpt_every",
                  "eval_episodes", "eval_keep", "workers", "seed"},
              "bc config");
   BcConfig c;
@@ -52,6 +55,7 @@ BcConfig BcConfig::from_json(const nlohmann::json& j) {
     read_key(j, "noise_sigma", c.noise_sigma);
     read_key(j, "shift_pixels", c.shift_pixels);
     read_key(j, "ema_decay", c.ema_decay);
+    read_key(j, "batch_parts", c.batch_parts);
     read_key(j, "log_every", c.log_every);
     read_key(j, "ckpt_every", c.ckpt_every);
     read_key(j, "eval_episodes", c.eval_episodes);
@@ -70,6 +74,8 @@ BcConfig BcConfig::from_json(const nlohmann::json& j) {
     throw std::invalid_argument("bc config: need 0 < keep_lo <= keep_hi <= 1");
   if (c.shift_pixels < 0 || c.shift_pixels > 16) throw std::invalid_argument("bc config: shift_pixels must be in 0..16");
   if (!(c.ema_decay >= 0 && c.ema_decay < 1)) throw std::invalid_argument("bc config: ema_decay must lie in [0, 1)");
+  if (c.batch_parts < 1 || c.batch_parts > c.batch)
+    throw std::invalid_argument("bc config: batch_parts must lie in 1..batch (" + std::to_string(c.batch) + ")");
   if (!(c.lr > 0 && c.min_lr >= 0 && c.min_lr <= c.lr))
     throw std::invalid_argument("bc config: need lr > 0 and 0 <= min_lr <= lr");
   if (c.warmup < 0) throw std::invalid_argument("bc config: warmup must be >= 0");
@@ -98,6 +104,7 @@ nlohmann::json BcConfig::to_json() const {
           {"workers", workers},    {"seed", seed}};
   if (shift_pixels > 0) j["shift_pixels"] = shift_pixels;  // absent when off: older run folders resume
   if (ema_decay > 0) j["ema_decay"] = ema_decay;
+  if (batch_parts != 2) j["batch_parts"] = batch_parts;  // absent at the default: older run folders resume
   return j;
 }
 
@@ -126,10 +133,15 @@ std::unique_ptr<policy::Policy> start_policy(BcConfig& cfg, const DemoSet& data,
 
 // One batch's masked MSE on the action chunk; leaves its gradient in pol (zeroed first).
 //   out.mean, b.target, b.mask: (B, H * action_dim); the loss is over the valid steps only.
-double bc_loss_and_grad(policy::Policy& pol, const BcBatch& b, policy::Activations<float>& act) {
+// msum > 0 is the valid-step count the loss divides by (a rank's rows of a larger batch
+// divide by the whole batch's); 0 counts b's own.
+double bc_loss_and_grad(policy::Policy& pol, const BcBatch& b, policy::Activations<float>& act, double msum = 0) {
+  pol.zero_grad();
+  if (b.batch.batch == 0) return 0;  // a rank with no rows of this step's batch
   auto out = pol.forward(b.batch, act);
-  double msum = 0, loss = 0;
-  for (float m : b.mask) msum += m;
+  double loss = 0;
+  if (msum <= 0)
+    for (float m : b.mask) msum += m;
   msum = std::max(1.0, msum);
   policy::OutputGrad<float> g;
   g.d_mean.resize(out.mean.size());
@@ -139,8 +151,45 @@ double bc_loss_and_grad(policy::Policy& pol, const BcBatch& b, policy::Activatio
     g.d_mean[i] = static_cast<float>(2 * d / msum);
   }
   loss /= msum;
-  pol.zero_grad();
   pol.backward(act, g);
+  return loss;
+}
+
+// Under mpirun: the batch's loss and gradient with its `parts` parts (as Policy::forward
+// splits it) dealt to ranks, part p on rank p % ranks, each part's gradient alone, then the
+// sum in part order at every rank: the bits of one process's forward and backward with
+// Activations::batch_parts = parts. Returns this rank's parts' share of the loss.
+double dealt_loss_and_grad(policy::Policy& pol, const BcBatch& b, int parts, policy::Activations<float>& act,
+                           std::vector<float>& buf) {
+  double msum = 0, loss = 0;
+  for (float m : b.mask) msum += m;
+  const int B = b.batch.batch, np = std::max(1, std::min(B, parts));
+  const size_t n = pol.params().size();
+  act.batch_parts = 1;
+  buf.clear();
+  int off = 0;
+  for (int t = 0; t < np; ++t) {
+    const int len = B / np + (t < B % np ? 1 : 0);
+    if (ranks::mine(static_cast<size_t>(t))) {
+      std::vector<int> ids(static_cast<size_t>(len));
+      for (int i = 0; i < len; ++i) ids[static_cast<size_t>(i)] = off + i;
+      loss += bc_loss_and_grad(pol, bc_rows(b, ids), act, msum);
+      buf.insert(buf.end(), pol.params().grad(), pol.params().grad() + n);
+    }
+    off += len;
+  }
+  const auto got = ranks::all_gather(std::string(reinterpret_cast<const char*>(buf.data()), buf.size() * sizeof(float)));
+  float* g = pol.params().grad();
+  for (int t = 0; t < np; ++t) {
+    const size_t r = static_cast<size_t>(t % ranks::size()), k = static_cast<size_t>(t / ranks::size());
+    if (got[r].size() < (k + 1) * n * sizeof(float))
+      throw std::runtime_error("bc: rank " + std::to_string(r) + " sent too few gradients");
+    const float* src = reinterpret_cast<const float*>(got[r].data()) + k * n;
+    if (t == 0)
+      std::copy_n(src, n, g);
+    else
+      for (size_t i = 0; i < n; ++i) g[i] += src[i];
+  }
   return loss;
 }
 
@@ -160,7 +209,7 @@ std::string finish_bc(const BcConfig& cfg, const std::string& run_dir, bool quie
   if (ema) {  // the last iterate beside the average, for comparison
     nlohmann::json raw = manifest;
     raw["weights"] = "last iterate (final.ckpt holds the weight average)";
-    policy::save_checkpoint(run_dir + "/final_raw.ckpt", pol, tok, raw.dump());
+    if (ranks::root()) policy::save_checkpoint(run_dir + "/final_raw.ckpt", pol, tok, raw.dump());
     manifest["weights"] = "exponential moving average, decay " + std::to_string(cfg.ema_decay);
   }
   // From here on the policy is the one final.ckpt holds.
@@ -177,14 +226,14 @@ std::string finish_bc(const BcConfig& cfg, const std::string& run_dir, bool quie
     for (auto& c : rep.cells) {
       ok += c.successes;
       n += c.episodes;
-      spdlog::info("eval {:<20} {:>3}/{:<3} keep {:.2f}", c.task, c.successes, c.episodes, c.keep_ratio);
+      if (ranks::root()) spdlog::info("eval {:<20} {:>3}/{:<3} keep {:.2f}", c.task, c.successes, c.episodes, c.keep_ratio);
     }
     manifest["evaluation"] = {{"episodes", n}, {"successes", ok}, {"success_rate", n ? double(ok) / n : 0.0},
                               {"keep_ratio", cfg.eval_keep}, {"seed", g.seed}, {"cells", j["cells"]}};
-    spdlog::info("eval: {}/{} = {:.1f}% at keep {:.2f}", ok, n, n ? 100.0 * ok / n : 0.0, cfg.eval_keep);
+    if (ranks::root()) spdlog::info("eval: {}/{} = {:.1f}% at keep {:.2f}", ok, n, n ? 100.0 * ok / n : 0.0, cfg.eval_keep);
   }
   std::string final_path = run_dir + "/final.ckpt";
-  policy::save_checkpoint(final_path, out_pol, tok, manifest.dump());
+  if (ranks::root()) policy::save_checkpoint(final_path, out_pol, tok, manifest.dump());
   return final_path;
 }
 
@@ -197,8 +246,12 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
   policy::Tokenizer tok = task_tokenizer();
   std::unique_ptr<policy::Policy> pol_ptr = start_policy(cfg, data, tok);
   policy::Policy& pol = *pol_ptr;
-  spdlog::info("bc: {} episodes, {} steps of demonstrations, vocabulary {}", data.episodes.size(),
-               data.samples.size(), tok.size());
+  if (ranks::size() > 1 && cfg.dagger.rounds > 0)
+    throw std::invalid_argument("bc: expert-relabelling rounds (dagger) run on one process only, not under mpirun");
+  if (ranks::root())
+    spdlog::info("bc: {} episodes, {} steps of demonstrations, vocabulary {}{}", data.episodes.size(),
+                 data.samples.size(), tok.size(),
+                 ranks::size() > 1 ? ", each batch's parts dealt to " + std::to_string(ranks::size()) + " ranks" : "");
   const long demo_eps = static_cast<long>(data.episodes.size()), demo_steps = static_cast<long>(data.samples.size());
 
   policy::AdamWConfig ac;
@@ -207,7 +260,7 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
   RunState state(run_dir, cfg.to_json());
   std::vector<policy::TensorGroup> extra;
   long start = state.resume(pol, opt, &extra);
-  if (start > 0) spdlog::info("bc: resuming at step {}", start);
+  if (start > 0 && ranks::root()) spdlog::info("bc: resuming at step {}", start);
   // The weight average starts at the starting weights, or continues from last.ckpt.
   std::unique_ptr<policy::Policy> ema;
   if (cfg.ema_decay > 0) {
@@ -219,6 +272,11 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
     }
   }
   auto save_state = [&](long step) {
+    // Every rank holds the same weights (the same reduced gradient, the same update); a
+    // rank whose weights differ stops the run before a checkpoint mixes them.
+    if (ranks::size() > 1)
+      ranks::same_everywhere(crc32_of(pol.params().data(), pol.params().size() * sizeof(float)),
+                             "bc: the weights at step " + std::to_string(step));
     std::vector<policy::TensorGroup> groups;
     if (ema) groups.push_back(policy::to_group("ema", ema->params()));
     state.save(pol, opt, tok, step, groups);
@@ -261,7 +319,17 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
 
   policy::LrSchedule lr{policy::LrShape::kCosine, cfg.lr, cfg.min_lr, cfg.warmup, total};
   policy::Activations<float> act;
-  Progress bar("bc", total - start, quiet);
+  Progress bar("bc", total - start, quiet || !ranks::root());
+  // Under mpirun every rank builds the whole batch (the same bytes as one process) and runs
+  // forward and backward on its parts of it; the gradients are gathered and summed in part
+  // order, and clipping and the update then run alike on every rank.
+  if (ranks::size() > std::min(cfg.batch, cfg.batch_parts))
+    throw std::invalid_argument("bc: " + std::to_string(ranks::size()) + " ranks, but a batch splits into " +
+                                std::to_string(std::min(cfg.batch, cfg.batch_parts)) +
+                                " parts (batch_parts): raise batch_parts to at least the number of ranks");
+  act.batch_parts = cfg.batch_parts;
+  policy::Activations<float> part_act;
+  std::vector<float> part_grads;
   auto t_last = std::chrono::steady_clock::now();
   double loss_acc = 0;
   int loss_n = 0;
@@ -274,7 +342,8 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
     for (auto& i : ids) i = static_cast<int>(rng() % data.samples.size());
     BcBatch b = make_bc_batch(data, ids, tok, cfg.model, rng, cfg.keep_lo, cfg.keep_hi, cfg.noise_sigma,
                                  cfg.shift_pixels);
-    const double loss = bc_loss_and_grad(pol, b, act);
+    const double loss =
+        ranks::size() == 1 ? bc_loss_and_grad(pol, b, act) : dealt_loss_and_grad(pol, b, cfg.batch_parts, part_act, part_grads);
     double gnorm = policy::clip_grad_norm(pol.params(), cfg.grad_clip);
     double rate = lr.at(step);
     opt.step(pol.params(), rate);
@@ -290,6 +359,15 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
       auto now = std::chrono::steady_clock::now();
       double sec = std::chrono::duration<double>(now - t_last).count();
       t_last = now;
+      if (ranks::size() > 1) {  // each rank summed its parts' share of the loss
+        double sum = 0;
+        for (const auto& part : ranks::all_gather(std::string(reinterpret_cast<const char*>(&loss_acc), sizeof loss_acc))) {
+          double l = 0;
+          std::memcpy(&l, part.data(), std::min(part.size(), sizeof l));
+          sum += l;
+        }
+        loss_acc = sum;
+      }
       state.log({{"step", step + 1},
                  {"loss", loss_acc / loss_n},
                  {"lr", rate},

@@ -49,6 +49,12 @@ struct BcConfig {
   // step t of the run. final.ckpt then holds the average and final_raw.ckpt the last
   // iterate; the average resumes from last.ckpt with the rest. 0: off.
   double ema_decay = 0.0;
+  // Each step's batch splits into this many parts (at most the batch), forward and backward
+  // run on each alone and their gradients are summed in part order (Activations::
+  // batch_parts). The bytes of a run depend on this number, not on the cores of the machine;
+  // 2 is the shipped recipe's. Under mpirun part p runs on rank p % ranks and the run ends
+  // with the same bytes as one process, for up to batch_parts ranks.
+  int batch_parts = 2;
   int log_every = 25;
   int ckpt_every = 200;
   int eval_episodes = 10;   // per task at the end (keep 0.5, balanced preference); 0: skip

@@ -618,6 +618,7 @@ UpdateStats update_policy(policy::Policy& pol, policy::AdamW& opt, const GrpoCon
   std::vector<size_t> order(a.samples.size());
   for (size_t i = 0; i < order.size(); ++i) order[i] = i;
   policy::Activations<float> act;
+  act.batch_parts = 2;  // a minibatch's gradient in 2 parts on any machine, as BC's default (learn/bc.h)
   for (int ep = 0; ep < cfg.epochs && !a.samples.empty(); ++ep) {
     for (size_t i = order.size(); i > 1; --i) std::swap(order[i - 1], order[shuffle.next_u64() % i]);
     for (size_t b0 = 0; b0 < order.size(); b0 += cfg.minibatch)

@@ -505,7 +505,8 @@ PolicyOutput<T> PolicyT<T>::forward(const PolicyBatch& bt, Activations<T>& a) co
   const int B = bt.batch, N = cfg_.num_visual();
   // Data parallel: one contiguous sub-batch per thread, each run serially (single-threaded
   // GEMMs), so threads meet only once per pass -- robust when cores are shared.
-  const int nt = std::max(1, std::min(B, omp_get_max_threads()));
+  const int nt = std::max(1, std::min(B, a.batch_parts > 0 ? a.batch_parts : omp_get_max_threads()));
+  const int threads = std::max(1, std::min(nt, omp_get_max_threads()));
   a.B = B;
   a.parts.resize(nt);
   a.part_off.assign(nt + 1, 0);
@@ -519,9 +520,8 @@ PolicyOutput<T> PolicyT<T>::forward(const PolicyBatch& bt, Activations<T>& a) co
       subs[t] =
           slice_batch(bt, a.part_off[t], a.part_off[t + 1], img, cfg_.state_dim, cfg_.pref_dim);
     std::exception_ptr err;
-#pragma omp parallel num_threads(nt)
-    {
-      int t = omp_get_thread_num();
+#pragma omp parallel for num_threads(threads) schedule(static, 1)
+    for (int t = 0; t < nt; ++t) {
       try {
         forward_serial(subs[t], a.parts[t]);
       } catch (...) {
@@ -576,27 +576,39 @@ void PolicyT<T>::backward(const Activations<T>& a, const OutputGrad<T>& g, bool 
     gs[t].d_mu = slice_rows(g.d_mu, b0, b1, A);
     gs[t].d_z = slice_rows(g.d_z, b0, b1, Z);
   }
-  // thread 0 accumulates into the gradient buffer, the others into scratch copies that are
-  // then added in thread order, each thread summing a disjoint range (deterministic).
+  // part 0 accumulates into the gradient buffer, the others into scratch copies that are
+  // then added in part order, each thread summing a disjoint range (deterministic, and the
+  // same bits for any thread count).
   a.grad_parts.resize(nt - 1);
   const size_t np = p_.size();
-#pragma omp parallel num_threads(nt)
+  const int threads = std::max(1, std::min(nt, omp_get_max_threads()));
+  std::exception_ptr err;
+#pragma omp parallel num_threads(threads)
   {
-    int t = omp_get_thread_num();
-    T* gb = p_.grad();
-    if (t > 0) {
-      a.grad_parts[t - 1].assign(np, T(0));
-      gb = a.grad_parts[t - 1].data();
+#pragma omp for schedule(static, 1)
+    for (int t = 0; t < nt; ++t) {
+      try {
+        T* gb = p_.grad();
+        if (t > 0) {
+          a.grad_parts[t - 1].assign(np, T(0));
+          gb = a.grad_parts[t - 1].data();
+        }
+        backward_serial(a.parts[t], gs[t], straight_through, gb);
+      } catch (...) {
+#pragma omp critical
+        err = std::current_exception();
+      }
     }
-    backward_serial(a.parts[t], gs[t], straight_through, gb);
-#pragma omp barrier
-    size_t i0 = np * t / nt, i1 = np * (t + 1) / nt;
+    // (the loop's implied barrier: every part is done)
+    const int t = omp_get_thread_num(), nth = omp_get_num_threads();
+    size_t i0 = np * t / nth, i1 = np * (t + 1) / nth;
     T* dst = p_.grad();
     for (int j = 0; j < nt - 1; ++j) {
       const T* src = a.grad_parts[j].data();
       for (size_t i = i0; i < i1; ++i) dst[i] += src[i];
     }
   }
+  if (err) std::rethrow_exception(err);
 }
 
 // ---------------------------------------------------------------------------------------

@@ -13,8 +13,8 @@
 // Forward is const and writes everything backward needs into a caller-owned Activations,
 // so one PolicyT may serve many threads, each with its own Activations. backward() and
 // the optimiser touch the parameter gradients: one trainer thread at a time. A batch is
-// split into one sub-batch per OpenMP thread (omp_get_max_threads(), at most B); each
-// runs serially, and backward sums per-thread gradients in a fixed order.
+// split into sub-batches (Activations::batch_parts, or one per OpenMP thread), each run
+// serially on one thread, and backward sums the parts' gradients in part order.
 #pragma once
 #include <cstdint>
 #include <string>
@@ -129,6 +129,11 @@ struct Activations {
   HeadCache<T> head;
   double flops = 0;  // matmul FLOPs of the last forward (2 per multiply-add)
   int rows() const { return seq_off.empty() ? 0 : seq_off.back(); }
+  // Sub-batches forward splits a batch into (at most B): 0 is one per OpenMP thread; > 0
+  // exactly this many, whatever the thread count (threads then take parts in turn). A
+  // gradient's bits depend on the split, so trainers fix it: their bytes then do not depend
+  // on the machine's cores.
+  int batch_parts = 0;
   // Data-parallel split (top level only): sub-batch t covers samples [part_off[t], part_off[t+1])
   std::vector<Activations<T>> parts;
   std::vector<int> part_off;

@@ -4,7 +4,9 @@
 # and stage II on 2 ranks end with the same final.ckpt bytes as one process, and a GRPO run
 # stopped on 2 ranks resumes on 1 to the same bytes; ranks that run other arguments
 # stop at start with a message; a command that does not deal work to ranks refuses to run
-# under mpirun; a rank killed mid-run ends the run (non-zero, the rank named), not a hang.
+# under mpirun; demonstrations on 2 ranks are the same files, and BC on 2 ranks (and on 4
+# with 4 batch parts, and stopped on 2 then resumed on 1) the same final.ckpt, as one
+# process; a rank killed mid-run ends the run (non-zero, the rank named), not a hang.
 # Usage: mpi_eval_test.sh PATH_TO_SIEVE
 set -u
 sieve="$1"
@@ -39,10 +41,54 @@ rc=$?
 if [ $rc -ne 0 ] && grep -q "rank 1 runs another binary or other arguments" <<<"$out"; then ok
 else bad "mismatched ranks: rc $rc: $out"; fi
 # a command that does not deal its work to ranks refuses
-out="$(timeout 120 "${mpi[@]}" -np 2 "$sieve" demos --suite drawer-close --episodes 1 --out "$tmp/d" 2>&1)"
+out="$(timeout 120 "${mpi[@]}" -np 2 "$sieve" render --task drawer-close --out "$tmp/r.png" 2>&1)"
 rc=$?
-if [ $rc -ne 0 ] && grep -q "deal their work to ranks so far" <<<"$out"; then ok
-else bad "demos under mpirun: rc $rc: $out"; fi
+if [ $rc -ne 0 ] && grep -q "deal their work to ranks" <<<"$out"; then ok
+else bad "render under mpirun: rc $rc: $out"; fi
+
+# demonstrations: episodes dealt to 2 ranks, rank 0 writes the same files as one process
+demos=(demos --suite drawer-close,button-press --episodes 3 --workers 1)
+"$sieve" "${demos[@]}" --out "$tmp/d1" >"$tmp/d1.log" 2>&1 || bad "demos, one process: $(tail -3 "$tmp/d1.log")"
+timeout 300 "${mpi[@]}" -np 2 "$sieve" "${demos[@]}" --out "$tmp/d2" >"$tmp/d2.log" 2>&1 ||
+  bad "demos, 2 ranks: $(tail -5 "$tmp/d2.log")"
+same=1
+for f in drawer-close.demo button-press.demo summary.json; do
+  [ -s "$tmp/d1/$f" ] && cmp -s "$tmp/d1/$f" "$tmp/d2/$f" || same=0
+done
+if [ $same -eq 1 ]; then ok; else bad "demos on 2 ranks wrote other files than one process"; fi
+
+# BC: each batch's parts dealt to ranks, the gradients summed in part order: the same
+# final.ckpt (with its closing evaluation) on 1 process, on 2 ranks, on 4 ranks with 4 parts,
+# and after a run stopped on 2 ranks resumes on 1; more ranks than parts refuse at start
+bc_json() {
+  cat <<JSON
+{"stage": "bc", "demos": "$tmp/d1", "steps": 120, "batch": 16, "lr": 0.001, "warmup": 10, "ckpt_every": 50,
+ "eval_episodes": 1, "workers": 1, "seed": 3 $1}
+JSON
+}
+bc_json "" >"$tmp/bc.json"
+bc_json ', "batch_parts": 4' >"$tmp/bc4.json"
+"$sieve" train bc --config "$tmp/bc.json" --out "$tmp/bc1" --quiet >"$tmp/bc1.log" 2>&1 || bad "bc, one process: $(tail -3 "$tmp/bc1.log")"
+timeout 300 "${mpi[@]}" -np 2 "$sieve" train bc --config "$tmp/bc.json" --out "$tmp/bc2" --quiet >"$tmp/bc2.log" 2>&1 ||
+  bad "bc, 2 ranks: $(tail -5 "$tmp/bc2.log")"
+if [ -s "$tmp/bc1/final.ckpt" ] && cmp -s "$tmp/bc1/final.ckpt" "$tmp/bc2/final.ckpt"; then ok
+else bad "train bc on 2 ranks ended with other weights than on one process"; fi
+OMP_NUM_THREADS=1 "$sieve" train bc --config "$tmp/bc4.json" --out "$tmp/bc4a" --quiet >"$tmp/bc4a.log" 2>&1 ||
+  bad "bc, 4 parts, one thread: $(tail -3 "$tmp/bc4a.log")"
+timeout 300 "${mpi[@]}" -np 4 "$sieve" train bc --config "$tmp/bc4.json" --out "$tmp/bc4b" --quiet >"$tmp/bc4b.log" 2>&1 ||
+  bad "bc, 4 ranks: $(tail -5 "$tmp/bc4b.log")"
+if [ -s "$tmp/bc4a/final.ckpt" ] && cmp -s "$tmp/bc4a/final.ckpt" "$tmp/bc4b/final.ckpt"; then ok
+else bad "train bc with 4 parts: 4 ranks and one single-threaded process ended with other weights"; fi
+timeout 300 "${mpi[@]}" -np 2 "$sieve" train bc --config "$tmp/bc.json" --out "$tmp/bc_r" --quiet --stop-at 50 \
+  >"$tmp/bc_r.log" 2>&1
+"$sieve" train bc --config "$tmp/bc.json" --out "$tmp/bc_r" --quiet >>"$tmp/bc_r.log" 2>&1 ||
+  bad "bc resumed on one process: $(tail -3 "$tmp/bc_r.log")"
+if [ -s "$tmp/bc_r/final.ckpt" ] && cmp -s "$tmp/bc1/final.ckpt" "$tmp/bc_r/final.ckpt"; then ok
+else bad "bc stopped on 2 ranks and resumed on 1 ended with other weights"; fi
+out="$(timeout 120 "${mpi[@]}" -np 3 "$sieve" train bc --config "$tmp/bc.json" --out "$tmp/bc3" --quiet 2>&1)"
+rc=$?
+if [ $rc -ne 0 ] && grep -q "raise batch_parts" <<<"$out" && [ ! -e "$tmp/bc3/last.ckpt" ]; then ok
+else bad "bc on more ranks than parts: rc $rc: $out"; fi
 # a rank killed mid-run: mpirun ends the run and names it
 ( timeout 300 "${mpi[@]}" -np 2 "$sieve" eval --model "$shipped" --suite all --episodes 20 --workers 1 --json "$tmp/k.json" \
     >"$tmp/k.log" 2>&1; echo $? >"$tmp/k.rc" ) &
