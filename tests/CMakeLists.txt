@@ -30,6 +30,10 @@ add_test(NAME cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.sh 
 set_tests_properties(cli_test PROPERTIES ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}" TIMEOUT 300)
 add_test(NAME mpi_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/mpi/mpi_test.sh $<TARGET_FILE:sieve>)
 set_tests_properties(mpi_test PROPERTIES ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}" TIMEOUT 600)
+# Two ranks on two "hosts": network namespaces joined by a veth pair, TCP between them.
+add_test(NAME mpi_two_hosts_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/mpi/two_hosts_test.sh $<TARGET_FILE:sieve>)
+set_tests_properties(mpi_two_hosts_test PROPERTIES ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}" TIMEOUT 300
+                     SKIP_RETURN_CODE 77)
 # The whole learning pipeline at toy size, then resumed.
 add_test(NAME reproduce_quick_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/reproduce_quick_test.sh $<TARGET_FILE:sieve>)
 set_tests_properties(reproduce_quick_test PROPERTIES ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}" TIMEOUT 1200)
