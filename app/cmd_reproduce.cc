@@ -38,6 +38,7 @@ struct ReproduceArgs {
   std::string out = "report";
   int workers = 2;
   uint64_t seed = 0;  // the draw: 0 is the shipped lineage's seeds
+  std::string launch;  // e.g. "mpirun -np 4 --hostfile H": the prefix of every step that deals work to ranks
 };
 
 std::string self_exe() {
@@ -65,8 +66,8 @@ class Pipeline {
  public:
   // A dry pipeline (--report) walks the steps without running or writing anything: it only
   // learns which of them have finished.
-  Pipeline(std::string dir, bool quick, bool dry = false)
-      : dir_(std::move(dir)), quick_(quick), dry_(dry), exe_(self_exe()) {
+  Pipeline(std::string dir, bool quick, bool dry = false, std::string launch = "")
+      : dir_(std::move(dir)), quick_(quick), dry_(dry), exe_(self_exe()), launch_(std::move(launch)) {
     if (dry_) return;
     make_dirs(dir_ + "/steps");
     make_dirs(dir_ + "/configs");
@@ -133,7 +134,10 @@ class Pipeline {
       std::printf("[skip] %s (done)\n", name.c_str());
       return;
     }
+    // The commands that deal their work to ranks run under the launcher; the marker records
+    // the arguments alone, so a run resumes with another launcher, another rank count or none.
     std::string cmd = quote(exe_) + quoted_args;
+    if (!launch_.empty() && rank_aware(args)) cmd = launch_ + " " + cmd;
     std::string log = dir_ + "/steps/" + name + ".log";
     std::printf("[run ] %s\n", name.c_str());
     std::fflush(stdout);
@@ -147,6 +151,12 @@ class Pipeline {
     std::printf("[done] %s in %.1f min\n", name.c_str(), seconds / 60);
     nlohmann::json m = {{"command", cmd}, {"args", quoted_args}, {"configs", configs}, {"seconds", seconds}};
     write_file_atomic(marker, m.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
+  }
+  // Whether `sieve <args>` deals its work to ranks under mpirun (app/main.cc's list).
+  static bool rank_aware(const std::vector<std::string>& args) {
+    if (args.empty()) return false;
+    if (args[0] == "eval" || args[0] == "demos") return true;
+    return args[0] == "train" && args.size() > 1 && (args[1] == "bc" || args[1] == "grpo" || args[1] == "morl");
   }
   // Markers of steps that this pipeline does not have (an older pipeline's), for --report.
   std::vector<std::string> foreign_markers() const {
@@ -231,6 +241,7 @@ class Pipeline {
   bool quick_, dry_;
   std::string exe_;
   std::vector<Timing> timings_;
+  std::string launch_;
   size_t recipe_steps_ = 0;
 };
 
@@ -524,7 +535,7 @@ int run_reproduce(const ReproduceArgs& a) {
   }
   if (a.workers < 1) throw UsageError("--workers must be >= 1");
   // --report walks --full's steps dry: the same names and order, nothing run.
-  Pipeline p(a.out, a.quick, a.report);
+  Pipeline p(a.out, a.quick, a.report, a.launch);
   if (!a.report)
     std::printf("sieve reproduce %s into %s (draw %llu)\n", a.quick ? "--quick" : a.recipe ? "--recipe" : "--full",
                 p.dir().c_str(), static_cast<unsigned long long>(a.seed));
@@ -552,6 +563,10 @@ CommandRegistrar reproduce_reg("reproduce", [](CLI::App& root) -> CommandFn {
                 "with it; validation and test seeds do not; 0 is the shipped policy's lineage")
       ->capture_default_str()
       ->check(kNonNegativeInteger);
+  s->add_option("--launch", a->launch,
+                "run every step that deals its work to ranks (demos, eval, train bc|grpo|morl) under this launcher, "
+                "e.g. 'mpirun -np 4 --hostfile hosts'; the results are the same bytes, and a run resumes with "
+                "another launcher or none (the folder must be at the same path on every host)");
   return [a] { return run_reproduce(*a); };
 });
 

@@ -158,9 +158,10 @@ double bc_loss_and_grad(policy::Policy& pol, const BcBatch& b, policy::Activatio
 // Under mpirun: the batch's loss and gradient with its `parts` parts (as Policy::forward
 // splits it) dealt to ranks, part p on rank p % ranks, each part's gradient alone, then the
 // sum in part order at every rank: the bits of one process's forward and backward with
-// Activations::batch_parts = parts. Returns this rank's parts' share of the loss.
+// Activations::batch_parts = parts. Returns this rank's parts' share of the loss; adds the
+// time spent in the gather to *gather_seconds.
 double dealt_loss_and_grad(policy::Policy& pol, const BcBatch& b, int parts, policy::Activations<float>& act,
-                           std::vector<float>& buf) {
+                           std::vector<float>& buf, double* gather_seconds) {
   double msum = 0, loss = 0;
   for (float m : b.mask) msum += m;
   const int B = b.batch.batch, np = std::max(1, std::min(B, parts));
@@ -178,7 +179,9 @@ double dealt_loss_and_grad(policy::Policy& pol, const BcBatch& b, int parts, pol
     }
     off += len;
   }
+  const auto t0 = std::chrono::steady_clock::now();
   const auto got = ranks::all_gather(std::string(reinterpret_cast<const char*>(buf.data()), buf.size() * sizeof(float)));
+  *gather_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   float* g = pol.params().grad();
   for (int t = 0; t < np; ++t) {
     const size_t r = static_cast<size_t>(t % ranks::size()), k = static_cast<size_t>(t / ranks::size());
@@ -246,8 +249,6 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
   policy::Tokenizer tok = task_tokenizer();
   std::unique_ptr<policy::Policy> pol_ptr = start_policy(cfg, data, tok);
   policy::Policy& pol = *pol_ptr;
-  if (ranks::size() > 1 && cfg.dagger.rounds > 0)
-    throw std::invalid_argument("bc: expert-relabelling rounds (dagger) run on one process only, not under mpirun");
   if (ranks::root())
     spdlog::info("bc: {} episodes, {} steps of demonstrations, vocabulary {}{}", data.episodes.size(),
                  data.samples.size(), tok.size(),
@@ -300,18 +301,23 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
       dr.keep_hi = cfg.keep_hi;
       dr.seed = cfg.dagger.seed + static_cast<uint64_t>(r) * 100000;
       dr.workers = cfg.workers;
-      Progress rbar("dagger " + std::to_string(r), static_cast<long>(dr.tasks.size() * dr.episodes_per_task), quiet);
+      Progress rbar("dagger " + std::to_string(r), static_cast<long>(dr.tasks.size() * dr.episodes_per_task),
+                    quiet || !ranks::root());
       int ok = 0;
       eps = collect_dagger(pol, tok, dr, [&](bool s) {
         ok += s;
         rbar.tick(1, std::to_string(ok) + " ok");
       });
       rbar.finish();
-      make_dirs(dagger_dir);
-      sim::write_demo_file(path, eps);
+      // Under mpirun every rank collects the round itself (the same episodes: they depend
+      // on the seeds and the weights alone) and rank 0 writes it.
+      if (ranks::root()) {
+        make_dirs(dagger_dir);
+        sim::write_demo_file(path, eps);
+      }
       state.log({{"step", round_start(r)}, {"dagger_round", r}, {"beta", dr.beta},
                  {"rollout_success", eps.empty() ? 0.0 : double(ok) / eps.size()}, {"episodes", eps.size()}});
-      spdlog::info("dagger round {}: {}/{} rollouts succeeded (beta {:.2f})", r, ok, eps.size(), dr.beta);
+      if (ranks::root()) spdlog::info("dagger round {}: {}/{} rollouts succeeded (beta {:.2f})", r, ok, eps.size(), dr.beta);
     }
     data.add(std::move(eps));
   };
@@ -323,15 +329,15 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
   // Under mpirun every rank builds the whole batch (the same bytes as one process) and runs
   // forward and backward on its parts of it; the gradients are gathered and summed in part
   // order, and clipping and the update then run alike on every rank.
-  if (ranks::size() > std::min(cfg.batch, cfg.batch_parts))
-    throw std::invalid_argument("bc: " + std::to_string(ranks::size()) + " ranks, but a batch splits into " +
-                                std::to_string(std::min(cfg.batch, cfg.batch_parts)) +
-                                " parts (batch_parts): raise batch_parts to at least the number of ranks");
+  if (ranks::root() && ranks::size() > std::min(cfg.batch, cfg.batch_parts))
+    spdlog::warn("bc: {} ranks, but a batch splits into {} parts (batch_parts): ranks {}.. wait during BC; a larger "
+                 "batch_parts uses them (and changes the run's bytes)",
+                 ranks::size(), std::min(cfg.batch, cfg.batch_parts), std::min(cfg.batch, cfg.batch_parts));
   act.batch_parts = cfg.batch_parts;
   policy::Activations<float> part_act;
   std::vector<float> part_grads;
   auto t_last = std::chrono::steady_clock::now();
-  double loss_acc = 0;
+  double loss_acc = 0, gather_s = 0;
   int loss_n = 0;
   for (long step = start; step < total; ++step) {
     for (int r = 0; r < cfg.dagger.rounds; ++r)
@@ -343,7 +349,7 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
     BcBatch b = make_bc_batch(data, ids, tok, cfg.model, rng, cfg.keep_lo, cfg.keep_hi, cfg.noise_sigma,
                                  cfg.shift_pixels);
     const double loss =
-        ranks::size() == 1 ? bc_loss_and_grad(pol, b, act) : dealt_loss_and_grad(pol, b, cfg.batch_parts, part_act, part_grads);
+        ranks::size() == 1 ? bc_loss_and_grad(pol, b, act) : dealt_loss_and_grad(pol, b, cfg.batch_parts, part_act, part_grads, &gather_s);
     double gnorm = policy::clip_grad_norm(pol.params(), cfg.grad_clip);
     double rate = lr.at(step);
     opt.step(pol.params(), rate);
@@ -368,11 +374,17 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
         }
         loss_acc = sum;
       }
-      state.log({{"step", step + 1},
-                 {"loss", loss_acc / loss_n},
-                 {"lr", rate},
-                 {"grad_norm", gnorm},
-                 {"samples_per_s", loss_n * cfg.batch / std::max(1e-9, sec)}});
+      nlohmann::json row = {{"step", step + 1},
+                            {"loss", loss_acc / loss_n},
+                            {"lr", rate},
+                            {"grad_norm", gnorm},
+                            {"samples_per_s", loss_n * cfg.batch / std::max(1e-9, sec)}};
+      if (ranks::size() > 1) {  // rank 0's wait in the gradients' all-gather, per step
+        row["gather_ms_per_step"] = 1000 * gather_s / loss_n;
+        row["ranks"] = ranks::size();
+      }
+      state.log(row);
+      gather_s = 0;
       loss_acc = 0;
       loss_n = 0;
     }

@@ -53,7 +53,8 @@ struct BcConfig {
   // run on each alone and their gradients are summed in part order (Activations::
   // batch_parts). The bytes of a run depend on this number, not on the cores of the machine;
   // 2 is the shipped recipe's. Under mpirun part p runs on rank p % ranks and the run ends
-  // with the same bytes as one process, for up to batch_parts ranks.
+  // with the same bytes as one process on any number of ranks (ranks beyond batch_parts
+  // wait).
   int batch_parts = 2;
   int log_every = 25;
   int ckpt_every = 200;

@@ -309,6 +309,7 @@ struct Rollouts {
   std::vector<RolloutJob> jobs;
   std::vector<std::vector<ChunkSample>> per_job;
   std::vector<double> reward;
+  double share_seconds = 0;  // under mpirun: the all-gather of the ranks' rollouts
 };
 
 // The decisions the update learns from, each with its member's group-relative advantage.
@@ -499,10 +500,13 @@ Rollouts run_rollouts(const policy::Policy& pol, const policy::Tokenizer& tok, c
   }
   // Under mpirun every rank gets every rank's rollouts, so that each runs the same update on the
   // same data and the weights stay identical everywhere.
-  if (ranks::size() > 1)
+  if (ranks::size() > 1) {
+    const auto t0 = std::chrono::steady_clock::now();
     ranks::share_dealt(
         local, r.jobs.size(), [&](BinaryWriter& w, size_t j) { put_rollout(w, r.reward[j], r.per_job[j]); },
         [&](BinaryReader& rd, size_t j) { r.reward[j] = get_rollout(rd, r.per_job[j]); }, "rollouts");
+    r.share_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  }
   return r;
 }
 
@@ -684,10 +688,16 @@ std::string train_grpo(const GrpoConfig& cfg_in, const std::string& run_dir, boo
     auto keep = cfg.keep_range(static_cast<double>(it) / cfg.iterations);
     const std::vector<std::string> group_tasks = sampler.pick(it, cfg.groups_per_iter);
     const Rollouts rollouts = run_rollouts(pol, tok, cfg, keep, make_rollout_jobs(cfg, it, group_tasks), pool.get());
+    const auto t1 = std::chrono::steady_clock::now();
     const Advantages adv = group_advantages(cfg, rollouts, group_tasks, sampler);
     const UpdateStats upd = update_policy(pol, opt, cfg, adv, it);
-    double sec = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const auto t2 = std::chrono::steady_clock::now();
+    double sec = std::chrono::duration<double>(t2 - t0).count();
     nlohmann::json row = metrics_row(cfg, it, adv, upd, keep, group_tasks, sampler, sec);
+    // where the iteration's time went: rollouts (with their sharing between ranks) and update
+    row["rollout_seconds"] = std::chrono::duration<double>(t1 - t0).count();
+    row["update_seconds"] = std::chrono::duration<double>(t2 - t1).count();
+    if (ranks::size() > 1) row["share_seconds"] = rollouts.share_seconds;
     state.log(row);
     spdlog::debug("grpo {}", row.dump());
     bar.tick(1, "success " + std::to_string(adv.success).substr(0, 4) + " kl " +

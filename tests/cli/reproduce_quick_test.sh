@@ -2,7 +2,8 @@
 # `sieve reproduce --quick` end to end (a few minutes): every step of the --full pipeline at
 # toy size exits 0 and leaves its marker; the report holds the papers' comparison tables and
 # the validation gate's choice names a checkpoint that exists; a second run resumes by
-# skipping every step. Usage: reproduce_quick_test.sh PATH_TO_SIEVE
+# skipping every step; every step that deals work to ranks, run under `mpirun -np 2`
+# (--launch), gives the same tables. Usage: reproduce_quick_test.sh PATH_TO_SIEVE
 set -u
 sieve="$1"
 tmp="$(mktemp -d)"
@@ -90,6 +91,25 @@ else
   fail "--report on a partial folder exited non-zero: $(cat "$tmp/report2.log")"
 fi
 "$sieve" reproduce --report --out "$tmp/none" >/dev/null 2>&1 && fail "--report on a missing folder exited 0"
+
+# every step that deals work to ranks under `mpirun -np 2` (--launch): the same tables as one
+# process (paths aside: each run names its own folder)
+m="$tmp/m"
+export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
+if "$sieve" reproduce --quick --out "$m" --launch "mpirun --oversubscribe --bind-to none -np 2" >"$tmp/mpi.log" 2>&1; then
+  grep -q "mpirun" "$m/steps/bc.log" 2>/dev/null && fail "the step log holds mpirun's own complaints: $(tail -3 "$m/steps/bc.log")"
+  python3 - "$r" "$m" <<'PY' || fails=$((fails+1))
+import pathlib, sys
+r, m = sys.argv[1], sys.argv[2]
+names = sorted(p.name for p in pathlib.Path(r, "tables").glob("*.json"))
+differ = [n for n in names if pathlib.Path(m, "tables", n).read_text().replace(m, r) != pathlib.Path(r, "tables", n).read_text()]
+if not names or differ: sys.exit("FAIL: under --launch mpirun -np 2 these tables differ: %s" % (differ or "none written"))
+PY
+else
+  tail -5 "$tmp/mpi.log"
+  for f in "$m"/steps/*.log; do echo "== $f"; tail -3 "$f"; done | tail -20
+  fail "reproduce --quick --launch 'mpirun -np 2' exited non-zero"
+fi
 
 if [ $fails -ne 0 ]; then echo "$fails failure(s)"; exit 1; fi
 echo "reproduce --quick: $ran steps, report and resume OK"

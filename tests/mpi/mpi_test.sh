@@ -59,7 +59,8 @@ if [ $same -eq 1 ]; then ok; else bad "demos on 2 ranks wrote other files than o
 
 # BC: each batch's parts dealt to ranks, the gradients summed in part order: the same
 # final.ckpt (with its closing evaluation) on 1 process, on 2 ranks, on 4 ranks with 4 parts,
-# and after a run stopped on 2 ranks resumes on 1; more ranks than parts refuse at start
+# on 3 ranks with 2 parts (the third waits, with a warning), and after a run stopped on 2
+# ranks resumes on 1
 bc_json() {
   cat <<JSON
 {"stage": "bc", "demos": "$tmp/d1", "steps": 120, "batch": 16, "lr": 0.001, "warmup": 10, "ckpt_every": 50,
@@ -85,9 +86,9 @@ timeout 300 "${mpi[@]}" -np 2 "$sieve" train bc --config "$tmp/bc.json" --out "$
   bad "bc resumed on one process: $(tail -3 "$tmp/bc_r.log")"
 if [ -s "$tmp/bc_r/final.ckpt" ] && cmp -s "$tmp/bc1/final.ckpt" "$tmp/bc_r/final.ckpt"; then ok
 else bad "bc stopped on 2 ranks and resumed on 1 ended with other weights"; fi
-out="$(timeout 120 "${mpi[@]}" -np 3 "$sieve" train bc --config "$tmp/bc.json" --out "$tmp/bc3" --quiet 2>&1)"
+out="$(timeout 300 "${mpi[@]}" -np 3 "$sieve" train bc --config "$tmp/bc.json" --out "$tmp/bc3" --quiet 2>&1)"
 rc=$?
-if [ $rc -ne 0 ] && grep -q "raise batch_parts" <<<"$out" && [ ! -e "$tmp/bc3/last.ckpt" ]; then ok
+if [ $rc -eq 0 ] && grep -q "ranks 2.. wait during BC" <<<"$out" && cmp -s "$tmp/bc1/final.ckpt" "$tmp/bc3/final.ckpt"; then ok
 else bad "bc on more ranks than parts: rc $rc: $out"; fi
 # a rank killed mid-run: mpirun ends the run and names it
 ( timeout 300 "${mpi[@]}" -np 2 "$sieve" eval --model "$shipped" --suite all --episodes 20 --workers 1 --json "$tmp/k.json" \
