@@ -129,8 +129,8 @@ void same_everywhere(uint64_t value, const std::string& what) {
       abort_all(what + " differ between rank 0 and rank " + std::to_string(r) + ": the ranks drifted apart");
 }
 
-void share_dealt(const std::vector<size_t>& local, size_t count, const std::function<void(BinaryWriter&, size_t)>& put,
-                 const std::function<void(BinaryReader&, size_t)>& get, const std::string& what) {
+size_t share_dealt(const std::vector<size_t>& local, size_t count, const std::function<void(BinaryWriter&, size_t)>& put,
+                   const std::function<void(BinaryReader&, size_t)>& get, const std::string& what) {
   static constexpr char kMagic[9] = "SIEVERNK";
   BinaryWriter w(kMagic, 1);
   w.put<uint64_t>(local.size());
@@ -139,8 +139,10 @@ void share_dealt(const std::vector<size_t>& local, size_t count, const std::func
     put(w, i);
   }
   const auto parts = all_gather(w.finish());
+  size_t received = 0;
   for (size_t k = 0; k < parts.size(); ++k) {
     if (static_cast<int>(k) == g_rank) continue;
+    received += parts[k].size();
     BinaryReader r(parts[k], kMagic, 1, "rank " + std::to_string(k) + "'s " + what);
     const uint64_t n = r.get<uint64_t>();
     for (uint64_t j = 0; j < n; ++j) {
@@ -150,6 +152,7 @@ void share_dealt(const std::vector<size_t>& local, size_t count, const std::func
     }
     if (!r.at_end()) r.fail("trailing bytes");
   }
+  return received;
 }
 
 void abort_all(const std::string& why) {

@@ -39,8 +39,8 @@ inline size_t share(size_t n) {
 std::vector<std::string> all_gather(const std::string& mine);
 // The items of a dealt list (0..count-1) that every rank ran, at every rank: put(w, i) writes
 // this rank's item i (for each i of `local`), get(r, i) reads another rank's item i in place.
-// `what` names the items in messages ("rollouts").
-void share_dealt(const std::vector<size_t>& local, size_t count, const std::function<void(BinaryWriter&, size_t)>& put,
+// `what` names the items in messages ("rollouts"). Returns the bytes this rank received.
+size_t share_dealt(const std::vector<size_t>& local, size_t count, const std::function<void(BinaryWriter&, size_t)>& put,
                  const std::function<void(BinaryReader&, size_t)>& get, const std::string& what);
 // Rank 0 gets every rank's bytes, in rank order (a gather of variable size); the other ranks
 // get an empty list. For results only rank 0 writes (demonstrations), so that no rank holds

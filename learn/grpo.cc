@@ -309,7 +309,8 @@ struct Rollouts {
   std::vector<RolloutJob> jobs;
   std::vector<std::vector<ChunkSample>> per_job;
   std::vector<double> reward;
-  double share_seconds = 0;  // under mpirun: the all-gather of the ranks' rollouts
+  double share_seconds = 0;  // under mpirun: the all-gather of the ranks' rollouts (waiting included)
+  size_t share_bytes = 0;     // and the bytes this rank received
 };
 
 // The decisions the update learns from, each with its member's group-relative advantage.
@@ -502,7 +503,7 @@ Rollouts run_rollouts(const policy::Policy& pol, const policy::Tokenizer& tok, c
   // same data and the weights stay identical everywhere.
   if (ranks::size() > 1) {
     const auto t0 = std::chrono::steady_clock::now();
-    ranks::share_dealt(
+    r.share_bytes = ranks::share_dealt(
         local, r.jobs.size(), [&](BinaryWriter& w, size_t j) { put_rollout(w, r.reward[j], r.per_job[j]); },
         [&](BinaryReader& rd, size_t j) { r.reward[j] = get_rollout(rd, r.per_job[j]); }, "rollouts");
     r.share_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -697,7 +698,10 @@ std::string train_grpo(const GrpoConfig& cfg_in, const std::string& run_dir, boo
     // where the iteration's time went: rollouts (with their sharing between ranks) and update
     row["rollout_seconds"] = std::chrono::duration<double>(t1 - t0).count();
     row["update_seconds"] = std::chrono::duration<double>(t2 - t1).count();
-    if (ranks::size() > 1) row["share_seconds"] = rollouts.share_seconds;
+    if (ranks::size() > 1) {
+      row["share_seconds"] = rollouts.share_seconds;
+      row["share_bytes_received"] = rollouts.share_bytes;
+    }
     state.log(row);
     spdlog::debug("grpo {}", row.dump());
     bar.tick(1, "success " + std::to_string(adv.success).substr(0, 4) + " kl " +

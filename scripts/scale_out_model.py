@@ -6,8 +6,8 @@ measured on this machine. Writes a Markdown table and an SVG plot; standard libr
 Usage: scripts/scale_out_model.py MEASURED.json OUT.md OUT.svg [--bandwidth-gbit 10] [--latency-us 20]
 
 The model (every input but the network is measured; see docs/scale-out.md):
-  episodes   W core-seconds of episodes over C = N*c cores: W / C, plus one episode's tail
-             per batch of episodes that must finish together
+  episodes   n episodes over C = N*c cores: ceil(n / C) episodes' time, but no less than the
+             longest episode (3x the mean: the 200-step horizon against a mean of ~60)
   BC step    its compute (one core) over P parts on P cores, plus the all-gather of every
              part's gradient (4 bytes per weight per part) to every rank at the network's
              bandwidth (the bit-exact reduction); the best P, or BC on one node alone
@@ -49,8 +49,8 @@ def main():
     # GRPO on this machine (2 cores): rollouts took w2_rollout_s on 2 workers -> core-seconds
     roll_core = 2 * g["w2_rollout_s"]
     update = g["w2_update_s"]  # replicated on every rank: it does not shrink with ranks
-    share_2 = g.get("np2_share_s", 0.0)  # the rollouts' all-gather at 2 ranks on loopback
-    share_bytes = share_2 * 2e9 if share_2 else 0.0  # loopback moves ~2 GB/s: bytes, roughly
+    # the rollouts' all-gather: at 2 ranks each received half of an iteration's rollouts
+    share_bytes = 2 * g["np2_share_bytes_received"]
     # a BC step split in P parts costs step_core * eff / P on P cores: eff from the measured
     # 1-thread and 2-thread steps (2 parts on 2 threads against 2 parts on 1 thread)
     eff = max(1.0, 2 * bc["two_threads_ms_per_step"] / bc["one_thread_ms_per_step"])
@@ -64,11 +64,11 @@ def main():
     morl_iters = 8 * 24
     morl_iter_core = 2 * 4.2 * 0.8  # measured 4.2 s per iteration on 2 cores, ~80 % episodes
 
-    def episodes(n_eps, core_s, C, batch=None):
-        # work over C cores, plus a tail of one episode per round of `batch` that must finish
-        rounds = 1 if batch is None else math.ceil(n_eps / batch)
-        per_round = n_eps / rounds
-        return rounds * (math.ceil(per_round / C) * core_s)
+    TAIL = 3.0  # the longest episode against the mean: the 200-step horizon over a mean of ~60
+
+    def episodes(n_eps, core_s, C):
+        # the work over C cores, but no less than the longest episode
+        return max(math.ceil(n_eps / C) * core_s, TAIL * core_s)
 
     def allgather(bytes_per_rank, N):
         return 0.0 if N == 1 else (N - 1) * bytes_per_rank / bw + math.ceil(math.log2(N)) * lat
@@ -88,7 +88,7 @@ def main():
 
     def grpo_iter(N, c):
         C = N * c
-        roll = math.ceil(32 / C) * (roll_core / 32)
+        roll = episodes(32, roll_core / 32, C)
         comm = allgather(share_bytes / N, N) if N > 1 else 0.0
         return roll + update + comm, roll, update, comm
 
@@ -117,7 +117,7 @@ def main():
               f"Inputs (measured, `{measured}`): {ep:.3f} s per evaluation episode per core, "
               f"{step_core * 1000:.1f} ms per BC step on one core, {bc['params']} weights "
               f"({grad_bytes / 1e6:.2f} MB per part's gradient), GRPO rollouts {roll_core:.1f} core-s and update "
-              f"{update:.2f} s per iteration.")
+              f"{update:.2f} s per iteration, {share_bytes / 1e6:.1f} MB of rollouts all-gathered per iteration.")
     open(out_md, "w").write("\n".join(md) + "\n")
 
     # the plot: projected hours of reproduce --full against nodes, for 2 and 32 cores, with

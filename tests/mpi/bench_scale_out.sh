@@ -80,7 +80,8 @@ for r in $(seq 1 "$ROUNDS"); do
 import json
 rows=[json.loads(l) for l in open('$TMP/$g/metrics.jsonl')]
 n=len(rows)
-print(sum(r['rollout_seconds'] for r in rows)/n, sum(r['update_seconds'] for r in rows)/n, sum(r.get('share_seconds',0) for r in rows)/n)" >> "$TMP/$g.split"
+print(sum(r['rollout_seconds'] for r in rows)/n, sum(r['update_seconds'] for r in rows)/n, sum(r.get('share_seconds',0) for r in rows)/n,
+      sum(r.get('share_bytes_received',0) for r in rows)/n)" >> "$TMP/$g.split"
   done
 done
 # (the manifests differ: each names its own workers; the weights must not)
@@ -106,7 +107,7 @@ r = {
          "note": "wall times include start-up and loading; per-step figures are whole-run wall time / steps"},
   "grpo": {"iterations": iters, "one_process_two_workers_s": $gw2, "np2_one_worker_s": $gnp2,
            "w2_rollout_s": $(split g1 1), "w2_update_s": $(split g1 2),
-           "np2_rollout_s": $(split g2 1), "np2_update_s": $(split g2 2), "np2_share_s": $(split g2 3),
+           "np2_rollout_s": $(split g2 1), "np2_update_s": $(split g2 2), "np2_share_s": $(split g2 3), "np2_share_bytes_received": $(split g2 4),
            "same_weights": "$same_grpo" == "true"},
 }
 json.dump(r, open(sys.argv[1], "w"), indent=1)
@@ -120,6 +121,6 @@ print(f"bc {steps} steps: 1 thread {b['one_thread_ms_per_step']:.1f} ms/step, 2 
 print(f"grpo {iters} iterations: 1 process 2 workers {g['one_process_two_workers_s']:.1f} s "
       f"(rollout {g['w2_rollout_s']:.2f} s, update {g['w2_update_s']:.2f} s per iteration), 2 ranks "
       f"{g['np2_one_worker_s']:.1f} s (rollout {g['np2_rollout_s']:.2f}, update {g['np2_update_s']:.2f}, "
-      f"sharing {g['np2_share_s']:.3f}); same weights: {g['same_weights']}")
+      f"sharing {g['np2_share_s']:.3f} s, {g['np2_share_bytes_received']/1e6:.1f} MB received); same weights: {g['same_weights']}")
 print("wrote", sys.argv[1])
 PY
