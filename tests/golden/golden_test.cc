@@ -7,6 +7,7 @@
 // remade to make a machine pass. SIEVE_GOLDEN_UPDATE=1 writes the file anew (after a change
 // that is meant to change results, e.g. a benchmark change), and says so.
 #include <gtest/gtest.h>
+#include <omp.h>
 
 #include <cstdio>
 #include <cstdlib>
@@ -153,6 +154,23 @@ TEST(Golden, TwoHundredBcSteps) {
       "configs/bc_default.json",
       {{"demos", golden_demos()}, {"steps", 200}, {"warmup", 20}, {"ckpt_every", 1000}, {"eval_episodes", 0}, {"workers", 2}}));
   check_stage("bc_200", trained("golden_bc", [&](const std::string& run) { return learn::train_bc(cfg, run, true); }));
+}
+
+// The same 200 steps on 1 and on 3 threads: a batch splits into batch_parts parts whatever
+// the thread count, so a machine with other cores than the golden one's gets the same bytes.
+TEST(Golden, BcStepsAreTheSameOnOneAndThreeThreads) {
+  if (updating()) GTEST_SKIP() << "updating the golden file";
+  const auto cfg = learn::BcConfig::from_json(config_with(
+      "configs/bc_default.json",
+      {{"demos", golden_demos()}, {"steps", 200}, {"warmup", 20}, {"ckpt_every", 1000}, {"eval_episodes", 0}, {"workers", 2}}));
+  const int before = omp_get_max_threads();
+  for (int threads : {1, 3}) {
+    omp_set_num_threads(threads);
+    const auto got = trained("golden_bc_threads", [&](const std::string& run) { return learn::train_bc(cfg, run, true); });
+    omp_set_num_threads(before);
+    ASSERT_TRUE(golden().contains("bc_200"));
+    EXPECT_EQ(golden()["bc_200"], got) << "200 BC steps on " << threads << " thread(s) give other weights";
+  }
 }
 
 // 4. Rollouts and the clipped update: 2 GRPO iterations from the shipped policy.
