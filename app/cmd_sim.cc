@@ -139,7 +139,7 @@ int run_demos(const DemosArgs& a) {
   // Each task's file is written as soon as its last episode finishes, and every trace is
   // moved out of the runner's results, so traces are held once and never pile up.
   std::map<std::string, std::vector<std::pair<uint64_t, sim::DemoEpisode>>> by_task;
-  opt.on_episode = [&](sim::EpisodeResult& r) {
+  auto keep = [&](sim::EpisodeResult& r) {
     auto& c = counts[r.spec.task];
     c.first++;
     c.second += r.success;
@@ -154,6 +154,9 @@ int run_demos(const DemosArgs& a) {
       v.clear();
       v.shrink_to_fit();
     }
+  };
+  opt.on_episode = [&](sim::EpisodeResult& r) {
+    keep(r);
     bar.tick(1, std::to_string(ok) + " ok");
   };
   if (ranks::size() == 1) {
@@ -185,20 +188,7 @@ int run_demos(const DemosArgs& a) {
           r.spec.seed = rd.get<uint64_t>();
           r.success = rd.get<uint8_t>() != 0;
           r.trace = sim::get_demo_episode(rd);
-          auto& c = counts[r.spec.task];
-          c.first++;
-          c.second += r.success;
-          ok += r.success;
-          auto& v = by_task[r.spec.task];
-          v.emplace_back(r.spec.seed, std::move(r.trace));
-          if (static_cast<int>(v.size()) == a.episodes) {
-            std::sort(v.begin(), v.end(), [](auto& x, auto& y) { return x.first < y.first; });
-            std::vector<sim::DemoEpisode> eps;
-            for (auto& p : v) eps.push_back(std::move(p.second));
-            sim::write_demo_file(a.out + "/" + r.spec.task + ".demo", eps);
-            v.clear();
-            v.shrink_to_fit();
-          }
+          keep(r);
         }
         if (!rd.at_end()) rd.fail("trailing bytes");
       }

@@ -41,6 +41,16 @@ std::string launch_fingerprint(int argc, char** argv) {
   std::snprintf(buf, sizeof buf, "%08x %08x", crc32_of(exe.data(), exe.size()), crc32_of(args.data(), args.size()));
   return buf;
 }
+// Each rank's offset in a gather of `lens` bytes per rank; returns the total.
+long long offsets(const std::vector<int>& lens, std::vector<int>& offs) {
+  offs.assign(lens.size(), 0);
+  long long total = 0;
+  for (size_t r = 0; r < lens.size(); ++r) {
+    offs[r] = static_cast<int>(std::min<long long>(total, INT32_MAX));
+    total += lens[r];
+  }
+  return total;
+}
 }  // namespace
 
 void init(int argc, char** argv) {
@@ -80,13 +90,9 @@ std::vector<std::string> all_gather(const std::string& mine) {
   const long long n = static_cast<long long>(mine.size());
   if (n > INT32_MAX) throw std::runtime_error("ranks: more than 2 GiB from one rank");
   const int len = static_cast<int>(n);
-  std::vector<int> lens(static_cast<size_t>(g_size)), offs(static_cast<size_t>(g_size));
+  std::vector<int> lens(static_cast<size_t>(g_size)), offs;
   check(MPI_Allgather(&len, 1, MPI_INT, lens.data(), 1, MPI_INT, MPI_COMM_WORLD), "MPI_Allgather");
-  long long total = 0;
-  for (int r = 0; r < g_size; ++r) {
-    offs[static_cast<size_t>(r)] = static_cast<int>(total);
-    total += lens[static_cast<size_t>(r)];
-  }
+  const long long total = offsets(lens, offs);
   if (total > INT32_MAX) throw std::runtime_error("ranks: more than 2 GiB gathered");
   std::string buf(static_cast<size_t>(total), '\0');
   check(MPI_Allgatherv(mine.data(), len, MPI_BYTE, buf.data(), lens.data(), offs.data(), MPI_BYTE, MPI_COMM_WORLD),
@@ -102,13 +108,9 @@ std::vector<std::string> gather_to_root(const std::string& mine) {
   const long long n = static_cast<long long>(mine.size());
   if (n > INT32_MAX) throw std::runtime_error("ranks: more than 2 GiB from one rank");
   const int len = static_cast<int>(n);
-  std::vector<int> lens(static_cast<size_t>(g_size)), offs(static_cast<size_t>(g_size));
+  std::vector<int> lens(static_cast<size_t>(g_size)), offs;
   check(MPI_Gather(&len, 1, MPI_INT, lens.data(), 1, MPI_INT, 0, MPI_COMM_WORLD), "MPI_Gather");
-  long long total = 0;
-  for (int r = 0; r < g_size; ++r) {
-    offs[static_cast<size_t>(r)] = static_cast<int>(total);
-    total += lens[static_cast<size_t>(r)];
-  }
+  const long long total = offsets(lens, offs);
   if (g_rank == 0 && total > INT32_MAX) abort_all("ranks: more than 2 GiB gathered at rank 0");
   std::string buf(g_rank == 0 ? static_cast<size_t>(total) : 0, '\0');
   check(MPI_Gatherv(mine.data(), len, MPI_BYTE, buf.data(), lens.data(), offs.data(), MPI_BYTE, 0, MPI_COMM_WORLD),
