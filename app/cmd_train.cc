@@ -8,6 +8,7 @@
 
 #include "app/cli.h"
 #include "common/files.h"
+#include "common/ranks.h"
 #include "learn/bc.h"
 #include "learn/grpo.h"
 #include "learn/morl.h"
@@ -50,10 +51,11 @@ Config parse_config(const nlohmann::json& j) {
 // Runs a learner and prints where its result went: the final checkpoint, or the resumable
 // last.ckpt when it stopped at --stop-at on purpose.
 int train_and_report(const std::function<std::string()>& train, const std::string& out) {
-  try {
-    std::printf("wrote %s\n", train().c_str());
+  try {  // (under mpirun rank 0 alone writes, and says so)
+    const std::string path = train();
+    if (ranks::root()) std::printf("wrote %s\n", path.c_str());
   } catch (const learn::TrainingStopped& e) {
-    std::printf("%s (%s/last.ckpt)\n", e.what(), out.c_str());
+    if (ranks::root()) std::printf("%s (%s/last.ckpt)\n", e.what(), out.c_str());
   }
   return 0;
 }

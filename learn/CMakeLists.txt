@@ -4,6 +4,7 @@
 add_library(sieve_learn
   config.cc
   dataset.cc
+  data_parallel.cc
   run_state.cc
   bc.cc
   dagger.cc

@@ -17,6 +17,7 @@
 #include "eval/eval.h"
 #include "learn/config.h"
 #include "learn/dagger.h"
+#include "learn/data_parallel.h"
 #include "learn/dataset.h"
 #include "learn/run_state.h"
 #include "policy/checkpoint.h"
@@ -155,44 +156,25 @@ double bc_loss_and_grad(policy::Policy& pol, const BcBatch& b, policy::Activatio
   return loss;
 }
 
-// Under mpirun: the batch's loss and gradient with its `parts` parts (as Policy::forward
-// splits it) dealt to ranks, part p on rank p % ranks, each part's gradient alone, then the
-// sum in part order at every rank: the bits of one process's forward and backward with
+// Under mpirun: the batch's loss and gradient with its `parts` parts dealt to ranks
+// (learn/data_parallel.h): the bits of one process's forward and backward with
 // Activations::batch_parts = parts. Returns this rank's parts' share of the loss; adds the
 // time spent in the gather to *gather_seconds.
 double dealt_loss_and_grad(policy::Policy& pol, const BcBatch& b, int parts, policy::Activations<float>& act,
                            std::vector<float>& buf, double* gather_seconds) {
   double msum = 0, loss = 0;
   for (float m : b.mask) msum += m;
-  const int B = b.batch.batch, np = std::max(1, std::min(B, parts));
-  const size_t n = pol.params().size();
+  const auto ranges = batch_part_ranges(b.batch.batch, parts);
   act.batch_parts = 1;
   buf.clear();
-  int off = 0;
-  for (int t = 0; t < np; ++t) {
-    const int len = B / np + (t < B % np ? 1 : 0);
-    if (ranks::mine(static_cast<size_t>(t))) {
-      std::vector<int> ids(static_cast<size_t>(len));
-      for (int i = 0; i < len; ++i) ids[static_cast<size_t>(i)] = off + i;
-      loss += bc_loss_and_grad(pol, bc_rows(b, ids), act, msum);
-      buf.insert(buf.end(), pol.params().grad(), pol.params().grad() + n);
-    }
-    off += len;
+  for (size_t t = 0; t < ranges.size(); ++t) {
+    if (!ranks::mine(t)) continue;
+    std::vector<int> ids;
+    for (int i = ranges[t].first; i < ranges[t].second; ++i) ids.push_back(i);
+    loss += bc_loss_and_grad(pol, bc_rows(b, ids), act, msum);
+    buf.insert(buf.end(), pol.params().grad(), pol.params().grad() + pol.params().size());
   }
-  const auto t0 = std::chrono::steady_clock::now();
-  const auto got = ranks::all_gather(std::string(reinterpret_cast<const char*>(buf.data()), buf.size() * sizeof(float)));
-  *gather_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  float* g = pol.params().grad();
-  for (int t = 0; t < np; ++t) {
-    const size_t r = static_cast<size_t>(t % ranks::size()), k = static_cast<size_t>(t / ranks::size());
-    if (got[r].size() < (k + 1) * n * sizeof(float))
-      throw std::runtime_error("bc: rank " + std::to_string(r) + " sent too few gradients");
-    const float* src = reinterpret_cast<const float*>(got[r].data()) + k * n;
-    if (t == 0)
-      std::copy_n(src, n, g);
-    else
-      for (size_t i = 0; i < n; ++i) g[i] += src[i];
-  }
+  sum_part_grads(pol, static_cast<int>(ranges.size()), buf, gather_seconds);
   return loss;
 }
 

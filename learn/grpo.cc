@@ -7,6 +7,7 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <deque>
 #include <fstream>
 #include <map>
@@ -23,6 +24,7 @@
 #include "eval/threads.h"
 #include "learn/bc.h"
 #include "learn/config.h"
+#include "learn/data_parallel.h"
 #include "learn/run_state.h"
 #include "policy/checkpoint.h"
 #include "policy/distribution.h"
@@ -225,8 +227,8 @@ void TaskSampler::restore(const nlohmann::json& j) {
 }
 
 GrpoConfig GrpoConfig::from_json(const nlohmann::json& j) {
-  check_keys(j, {"stage", "init", "tasks", "iterations", "groups_per_iter", "group_size", "minibatch", "epochs",
-                 "lr", "clip_low", "clip_high", "grad_clip", "noise_sigma", "dynamic_filter", "update",
+  check_keys(j, {"stage", "init", "tasks", "iterations", "groups_per_iter", "group_size", "minibatch", "batch_parts",
+                 "epochs", "lr", "clip_low", "clip_high", "grad_clip", "noise_sigma", "dynamic_filter", "update",
                  "fixed_keep", "task_sampling", "init_log_std", "snapshot_every", "workers", "seed"},
              "grpo config");
   GrpoConfig c;
@@ -237,6 +239,7 @@ GrpoConfig GrpoConfig::from_json(const nlohmann::json& j) {
     read_key(j, "groups_per_iter", c.groups_per_iter);
     read_key(j, "group_size", c.group_size);
     read_key(j, "minibatch", c.minibatch);
+    read_key(j, "batch_parts", c.batch_parts);
     read_key(j, "epochs", c.epochs);
     read_key(j, "lr", c.lr);
     read_key(j, "clip_low", c.clip_low);
@@ -261,6 +264,8 @@ GrpoConfig GrpoConfig::from_json(const nlohmann::json& j) {
   if (c.iterations < 1 || c.groups_per_iter < 1 || c.group_size < 2 || c.minibatch < 1 || c.epochs < 1)
     throw std::invalid_argument("grpo config: iterations, groups, minibatch, epochs >= 1 and group_size >= 2");
   if (c.fixed_keep > 1) throw std::invalid_argument("grpo config: fixed_keep must be <= 1");
+  if (c.batch_parts < 1 || c.batch_parts > c.minibatch)
+    throw std::invalid_argument("grpo config: batch_parts must lie in 1..minibatch");
   if (c.task_sampling != "round_robin" && c.task_sampling != "adaptive")
     throw std::invalid_argument("grpo config: task_sampling must be round_robin or adaptive");
   if (c.init_log_std && !(*c.init_log_std >= -10 && *c.init_log_std <= 2))
@@ -284,6 +289,7 @@ nlohmann::json GrpoConfig::to_json() const {
   if (task_sampling != "round_robin") j["task_sampling"] = task_sampling;
   if (snapshot_every > 0) j["snapshot_every"] = snapshot_every;
   if (init_log_std) j["init_log_std"] = *init_log_std;
+  if (batch_parts != 2) j["batch_parts"] = batch_parts;
   return j;
 }
 
@@ -578,8 +584,42 @@ void minibatch_step(policy::Policy& pol, policy::AdamW& opt, const GrpoConfig& c
   const auto& pc = pol.config();
   const int n_act = pc.chunk * pc.action_dim;
   const int B = static_cast<int>(b1 - b0);
-  const policy::PolicyBatch batch = update_batch(cfg, a, order, b0, b1);
-  auto out = pol.forward(batch, act);
+  // Under mpirun the minibatch's parts are dealt to ranks (learn/data_parallel.h): each rank
+  // runs forward on its parts, the ranks all-gather the parts' mu, every rank computes every
+  // row's loss terms alike, and backward runs on each rank's parts; the gradients are summed in
+  // part order, the bits one process computes.
+  const bool dealt = ranks::size() > 1;
+  const auto ranges = batch_part_ranges(B, act.batch_parts);
+  std::vector<policy::Activations<float>> part_act(dealt ? ranges.size() : 0);
+  std::vector<policy::PolicyBatch> batches(dealt ? ranges.size() : 1);  // alive until backward
+  policy::PolicyOutput<float> out;
+  if (!dealt) {
+    batches[0] = update_batch(cfg, a, order, b0, b1);
+    out = pol.forward(batches[0], act);
+  } else {
+    std::vector<float> my_mu;
+    for (size_t t = 0; t < ranges.size(); ++t) {
+      if (!ranks::mine(t)) continue;
+      part_act[t].batch_parts = 1;
+      batches[t] = update_batch(cfg, a, order, b0 + ranges[t].first, b0 + ranges[t].second);
+      auto o = pol.forward(batches[t], part_act[t]);
+      my_mu.insert(my_mu.end(), o.mu.begin(), o.mu.end());
+      out.log_std = o.log_std;
+    }
+    const auto got = ranks::all_gather(std::string(reinterpret_cast<const char*>(my_mu.data()), my_mu.size() * sizeof(float)));
+    std::vector<size_t> at(got.size(), 0);
+    out.mu.resize(static_cast<size_t>(B) * n_act);
+    for (size_t t = 0; t < ranges.size(); ++t) {
+      const size_t r = t % got.size(), bytes = static_cast<size_t>(ranges[t].second - ranges[t].first) * n_act * sizeof(float);
+      if (at[r] + bytes > got[r].size()) throw std::runtime_error("grpo: rank " + std::to_string(r) + " sent too few rows");
+      std::memcpy(out.mu.data() + static_cast<size_t>(ranges[t].first) * n_act, got[r].data() + at[r], bytes);
+      at[r] += bytes;
+    }
+    if (out.log_std.empty()) {  // a rank with no part of this minibatch
+      const float* ls = pol.params().data() + pol.params().find("head.log_std")->offset;
+      out.log_std.assign(ls, ls + n_act);
+    }
+  }
   policy::OutputGrad<float> g;
   g.d_mu.assign(out.mu.size(), 0.f);  // (B, H*A)
   g.d_log_std.assign(n_act, 0.f);      // (H*A)
@@ -611,7 +651,22 @@ void minibatch_step(policy::Policy& pol, policy::AdamW& opt, const GrpoConfig& c
   st.loss_sum += loss / B;
   ++st.n_mb;
   pol.zero_grad();
-  pol.backward(act, g);
+  if (!dealt) {
+    pol.backward(act, g);
+  } else {
+    std::vector<float> mine;
+    for (size_t t = 0; t < ranges.size(); ++t) {
+      if (!ranks::mine(t)) continue;
+      policy::OutputGrad<float> gt;  // the part's rows; the shared log_std term goes with part 0, as in one process
+      gt.d_mu.assign(g.d_mu.begin() + static_cast<long>(ranges[t].first) * n_act,
+                     g.d_mu.begin() + static_cast<long>(ranges[t].second) * n_act);
+      if (t == 0) gt.d_log_std = g.d_log_std;
+      pol.zero_grad();
+      pol.backward(part_act[t], gt);
+      mine.insert(mine.end(), pol.params().grad(), pol.params().grad() + pol.params().size());
+    }
+    sum_part_grads(pol, static_cast<int>(ranges.size()), mine);
+  }
   policy::clip_grad_norm(pol.params(), cfg.grad_clip);
   opt.step(pol.params(), cfg.lr);
 }
@@ -623,7 +678,7 @@ UpdateStats update_policy(policy::Policy& pol, policy::AdamW& opt, const GrpoCon
   std::vector<size_t> order(a.samples.size());
   for (size_t i = 0; i < order.size(); ++i) order[i] = i;
   policy::Activations<float> act;
-  act.batch_parts = 2;  // a minibatch's gradient in 2 parts on any machine, as BC's default (learn/bc.h)
+  act.batch_parts = cfg.batch_parts;  // the same parts on any machine, and dealt to ranks under mpirun
   for (int ep = 0; ep < cfg.epochs && !a.samples.empty(); ++ep) {
     for (size_t i = order.size(); i > 1; --i) std::swap(order[i - 1], order[shuffle.next_u64() % i]);
     for (size_t b0 = 0; b0 < order.size(); b0 += cfg.minibatch)
@@ -706,6 +761,10 @@ std::string train_grpo(const GrpoConfig& cfg_in, const std::string& run_dir, boo
     spdlog::debug("grpo {}", row.dump());
     bar.tick(1, "success " + std::to_string(adv.success).substr(0, 4) + " kl " +
                     std::to_string(upd.n_mb ? upd.kl_sum / upd.n_mb : 0.0).substr(0, 7));
+    // every rank summed the same part gradients: a rank whose weights differ stops the run
+    if (ranks::size() > 1)
+      ranks::same_everywhere(crc32_of(pol.params().data(), pol.params().size() * sizeof(float)),
+                             "grpo: the weights after iteration " + std::to_string(it + 1));
     state.save(pol, opt, tok, it + 1);
     if (ranks::root() && cfg.snapshot_every > 0 && (it + 1) % cfg.snapshot_every == 0 && it + 1 < cfg.iterations) {
       nlohmann::json snap = {{"name", "sieve-policy"}, {"stage", "grpo"}, {"init", cfg.init},

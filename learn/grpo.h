@@ -24,6 +24,9 @@ struct GrpoConfig {
   int groups_per_iter = 4;
   int group_size = 8;
   int minibatch = 64;
+  // Each minibatch's parts (learn/bc.h's batch_parts): the update's bits depend on this, not on
+  // the cores; under mpirun part p runs on rank p % ranks.
+  int batch_parts = 2;
   int epochs = 1;                   // passes over each iteration's data
   double lr = 2e-5;
   double clip_low = 0.2, clip_high = 0.28;

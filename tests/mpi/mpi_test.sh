@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Sieve under OpenMPI's mpirun. `sieve eval` on 2 ranks (each with 1 and with 2 worker
 # processes of its own) and on 3 writes the same JSON and Markdown bytes as one process; GRPO
-# and stage II on 2 ranks end with the same final.ckpt bytes as one process, and a GRPO run
+# (data-parallel update: on 2, 3 and 4 ranks) and stage II on 2 ranks end with the same
+# final.ckpt bytes as one process, and a GRPO run
 # stopped on 2 ranks resumes on 1 to the same bytes; ranks that run other arguments
 # stop at start with a message; a command that does not deal work to ranks refuses to run
 # under mpirun; demonstrations on 2 ranks are the same files, and BC on 2 ranks (and on 4
@@ -133,6 +134,19 @@ for t in grpo morl; do
   if [ -s "$tmp/${t}1/final.ckpt" ] && cmp -s "$tmp/${t}1/final.ckpt" "$tmp/${t}2/final.ckpt"; then ok
   else bad "train $t on 2 ranks ended with other weights than on one process"; fi
 done
+# GRPO's update is data-parallel like BC's: 3 ranks over its 2 parts (the third waits), and
+# 4 parts on 4 ranks against one single-threaded process, end with the same bytes
+timeout 300 "${mpi[@]}" -np 3 "$sieve" train grpo --config "$tmp/grpo.json" --out "$tmp/grpo3" --quiet >"$tmp/grpo3.log" 2>&1 ||
+  bad "grpo, 3 ranks: $(tail -5 "$tmp/grpo3.log")"
+if [ -s "$tmp/grpo1/final.ckpt" ] && cmp -s "$tmp/grpo1/final.ckpt" "$tmp/grpo3/final.ckpt"; then ok
+else bad "train grpo on 3 ranks ended with other weights than on one process"; fi
+sed 's/"minibatch": 16,/"minibatch": 16, "batch_parts": 4,/' "$tmp/grpo.json" >"$tmp/grpo4.json"
+OMP_NUM_THREADS=1 "$sieve" train grpo --config "$tmp/grpo4.json" --out "$tmp/grpo4a" --quiet >"$tmp/grpo4a.log" 2>&1 ||
+  bad "grpo, 4 parts, one thread: $(tail -3 "$tmp/grpo4a.log")"
+timeout 300 "${mpi[@]}" -np 4 "$sieve" train grpo --config "$tmp/grpo4.json" --out "$tmp/grpo4b" --quiet >"$tmp/grpo4b.log" 2>&1 ||
+  bad "grpo, 4 ranks: $(tail -5 "$tmp/grpo4b.log")"
+if [ -s "$tmp/grpo4a/final.ckpt" ] && cmp -s "$tmp/grpo4a/final.ckpt" "$tmp/grpo4b/final.ckpt"; then ok
+else bad "train grpo with 4 parts: 4 ranks and one single-threaded process ended with other weights"; fi
 timeout 300 "${mpi[@]}" -np 2 "$sieve" train grpo --config "$tmp/grpo.json" --out "$tmp/grpo_r" --quiet --stop-at 1 \
   >"$tmp/grpo_r.log" 2>&1
 "$sieve" train grpo --config "$tmp/grpo.json" --out "$tmp/grpo_r" --quiet >>"$tmp/grpo_r.log" 2>&1 ||
