@@ -21,6 +21,27 @@ fails=0
 pass=0
 ok() { pass=$((pass+1)); }
 bad() { echo "FAIL: $*"; fails=$((fails+1)); }
+# four_parts KIND CONFIG: `train KIND` with 4 batch parts on 4 ranks ends with the bytes of one
+# single-threaded process
+four_parts() {
+  local k=$1 cfg=$2
+  OMP_NUM_THREADS=1 "$sieve" train "$k" --config "$cfg" --out "$tmp/${k}4a" --quiet >"$tmp/${k}4a.log" 2>&1 ||
+    bad "$k, 4 parts, one thread: $(tail -3 "$tmp/${k}4a.log")"
+  timeout 300 "${mpi[@]}" -np 4 "$sieve" train "$k" --config "$cfg" --out "$tmp/${k}4b" --quiet >"$tmp/${k}4b.log" 2>&1 ||
+    bad "$k, 4 ranks: $(tail -5 "$tmp/${k}4b.log")"
+  if [ -s "$tmp/${k}4a/final.ckpt" ] && cmp -s "$tmp/${k}4a/final.ckpt" "$tmp/${k}4b/final.ckpt"; then ok
+  else bad "train $k with 4 parts: 4 ranks and one single-threaded process ended with other weights"; fi
+}
+# stop_resume KIND CONFIG STEP ONE: stopped at STEP on 2 ranks, resumed on 1: the bytes of ONE
+stop_resume() {
+  local k=$1 cfg=$2 step=$3 one=$4
+  timeout 300 "${mpi[@]}" -np 2 "$sieve" train "$k" --config "$cfg" --out "$tmp/${k}_r" --quiet --stop-at "$step" \
+    >"$tmp/${k}_r.log" 2>&1
+  "$sieve" train "$k" --config "$cfg" --out "$tmp/${k}_r" --quiet >>"$tmp/${k}_r.log" 2>&1 ||
+    bad "$k resumed on one process: $(tail -3 "$tmp/${k}_r.log")"
+  if [ -s "$tmp/${k}_r/final.ckpt" ] && cmp -s "$one" "$tmp/${k}_r/final.ckpt"; then ok
+  else bad "$k stopped on 2 ranks and resumed on 1 ended with other weights"; fi
+}
 
 grid=(eval --model "$shipped" --suite drawer-close,hammer,goal-press-red --perturb "none;light:3" --episodes 3
       --seed 1000000 --keep 0.5)
@@ -75,18 +96,8 @@ timeout 300 "${mpi[@]}" -np 2 "$sieve" train bc --config "$tmp/bc.json" --out "$
   bad "bc, 2 ranks: $(tail -5 "$tmp/bc2.log")"
 if [ -s "$tmp/bc1/final.ckpt" ] && cmp -s "$tmp/bc1/final.ckpt" "$tmp/bc2/final.ckpt"; then ok
 else bad "train bc on 2 ranks ended with other weights than on one process"; fi
-OMP_NUM_THREADS=1 "$sieve" train bc --config "$tmp/bc4.json" --out "$tmp/bc4a" --quiet >"$tmp/bc4a.log" 2>&1 ||
-  bad "bc, 4 parts, one thread: $(tail -3 "$tmp/bc4a.log")"
-timeout 300 "${mpi[@]}" -np 4 "$sieve" train bc --config "$tmp/bc4.json" --out "$tmp/bc4b" --quiet >"$tmp/bc4b.log" 2>&1 ||
-  bad "bc, 4 ranks: $(tail -5 "$tmp/bc4b.log")"
-if [ -s "$tmp/bc4a/final.ckpt" ] && cmp -s "$tmp/bc4a/final.ckpt" "$tmp/bc4b/final.ckpt"; then ok
-else bad "train bc with 4 parts: 4 ranks and one single-threaded process ended with other weights"; fi
-timeout 300 "${mpi[@]}" -np 2 "$sieve" train bc --config "$tmp/bc.json" --out "$tmp/bc_r" --quiet --stop-at 50 \
-  >"$tmp/bc_r.log" 2>&1
-"$sieve" train bc --config "$tmp/bc.json" --out "$tmp/bc_r" --quiet >>"$tmp/bc_r.log" 2>&1 ||
-  bad "bc resumed on one process: $(tail -3 "$tmp/bc_r.log")"
-if [ -s "$tmp/bc_r/final.ckpt" ] && cmp -s "$tmp/bc1/final.ckpt" "$tmp/bc_r/final.ckpt"; then ok
-else bad "bc stopped on 2 ranks and resumed on 1 ended with other weights"; fi
+four_parts bc "$tmp/bc4.json"
+stop_resume bc "$tmp/bc.json" 50 "$tmp/bc1/final.ckpt"
 out="$(timeout 300 "${mpi[@]}" -np 3 "$sieve" train bc --config "$tmp/bc.json" --out "$tmp/bc3" --quiet 2>&1)"
 rc=$?
 if [ $rc -eq 0 ] && grep -q "ranks 2.. wait during BC" <<<"$out" && cmp -s "$tmp/bc1/final.ckpt" "$tmp/bc3/final.ckpt"; then ok
@@ -141,18 +152,8 @@ timeout 300 "${mpi[@]}" -np 3 "$sieve" train grpo --config "$tmp/grpo.json" --ou
 if [ -s "$tmp/grpo1/final.ckpt" ] && cmp -s "$tmp/grpo1/final.ckpt" "$tmp/grpo3/final.ckpt"; then ok
 else bad "train grpo on 3 ranks ended with other weights than on one process"; fi
 sed 's/"minibatch": 16,/"minibatch": 16, "batch_parts": 4,/' "$tmp/grpo.json" >"$tmp/grpo4.json"
-OMP_NUM_THREADS=1 "$sieve" train grpo --config "$tmp/grpo4.json" --out "$tmp/grpo4a" --quiet >"$tmp/grpo4a.log" 2>&1 ||
-  bad "grpo, 4 parts, one thread: $(tail -3 "$tmp/grpo4a.log")"
-timeout 300 "${mpi[@]}" -np 4 "$sieve" train grpo --config "$tmp/grpo4.json" --out "$tmp/grpo4b" --quiet >"$tmp/grpo4b.log" 2>&1 ||
-  bad "grpo, 4 ranks: $(tail -5 "$tmp/grpo4b.log")"
-if [ -s "$tmp/grpo4a/final.ckpt" ] && cmp -s "$tmp/grpo4a/final.ckpt" "$tmp/grpo4b/final.ckpt"; then ok
-else bad "train grpo with 4 parts: 4 ranks and one single-threaded process ended with other weights"; fi
-timeout 300 "${mpi[@]}" -np 2 "$sieve" train grpo --config "$tmp/grpo.json" --out "$tmp/grpo_r" --quiet --stop-at 1 \
-  >"$tmp/grpo_r.log" 2>&1
-"$sieve" train grpo --config "$tmp/grpo.json" --out "$tmp/grpo_r" --quiet >>"$tmp/grpo_r.log" 2>&1 ||
-  bad "grpo resumed on one process: $(tail -3 "$tmp/grpo_r.log")"
-if [ -s "$tmp/grpo_r/final.ckpt" ] && cmp -s "$tmp/grpo1/final.ckpt" "$tmp/grpo_r/final.ckpt"; then ok
-else bad "grpo stopped on 2 ranks and resumed on 1 ended with other weights"; fi
+four_parts grpo "$tmp/grpo4.json"
+stop_resume grpo "$tmp/grpo.json" 1 "$tmp/grpo1/final.ckpt"
 
 echo "mpi: $pass passed, $fails failed"
 [ $fails -eq 0 ]
