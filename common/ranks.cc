@@ -85,42 +85,37 @@ void finalize() {
 int rank() { return g_rank; }
 int size() { return g_size; }
 
-std::vector<std::string> all_gather(const std::string& mine) {
+namespace {
+// Every rank's bytes, in rank order, at every rank (to_root: at rank 0 only; the others get
+// an empty list).
+std::vector<std::string> gather(const std::string& mine, bool to_root) {
   if (!g_mpi || g_size == 1) return {mine};
   const long long n = static_cast<long long>(mine.size());
   if (n > INT32_MAX) throw std::runtime_error("ranks: more than 2 GiB from one rank");
   const int len = static_cast<int>(n);
   std::vector<int> lens(static_cast<size_t>(g_size)), offs;
-  check(MPI_Allgather(&len, 1, MPI_INT, lens.data(), 1, MPI_INT, MPI_COMM_WORLD), "MPI_Allgather");
+  check(to_root ? MPI_Gather(&len, 1, MPI_INT, lens.data(), 1, MPI_INT, 0, MPI_COMM_WORLD)
+                : MPI_Allgather(&len, 1, MPI_INT, lens.data(), 1, MPI_INT, MPI_COMM_WORLD),
+        "gathering the sizes");
+  const bool here = !to_root || g_rank == 0;
   const long long total = offsets(lens, offs);
-  if (total > INT32_MAX) throw std::runtime_error("ranks: more than 2 GiB gathered");
-  std::string buf(static_cast<size_t>(total), '\0');
-  check(MPI_Allgatherv(mine.data(), len, MPI_BYTE, buf.data(), lens.data(), offs.data(), MPI_BYTE, MPI_COMM_WORLD),
-        "MPI_Allgatherv");
+  if (here && total > INT32_MAX) {
+    if (to_root) abort_all("ranks: more than 2 GiB gathered at rank 0");
+    throw std::runtime_error("ranks: more than 2 GiB gathered");
+  }
+  std::string buf(here ? static_cast<size_t>(total) : 0, '\0');
+  check(to_root ? MPI_Gatherv(mine.data(), len, MPI_BYTE, buf.data(), lens.data(), offs.data(), MPI_BYTE, 0, MPI_COMM_WORLD)
+                : MPI_Allgatherv(mine.data(), len, MPI_BYTE, buf.data(), lens.data(), offs.data(), MPI_BYTE, MPI_COMM_WORLD),
+        "gathering the bytes");
   std::vector<std::string> out;
-  for (int r = 0; r < g_size; ++r)
-    out.push_back(buf.substr(static_cast<size_t>(offs[static_cast<size_t>(r)]), static_cast<size_t>(lens[static_cast<size_t>(r)])));
+  if (!here) return out;
+  for (size_t r = 0; r < lens.size(); ++r) out.push_back(buf.substr(static_cast<size_t>(offs[r]), static_cast<size_t>(lens[r])));
   return out;
 }
+}  // namespace
 
-std::vector<std::string> gather_to_root(const std::string& mine) {
-  if (!g_mpi || g_size == 1) return {mine};
-  const long long n = static_cast<long long>(mine.size());
-  if (n > INT32_MAX) throw std::runtime_error("ranks: more than 2 GiB from one rank");
-  const int len = static_cast<int>(n);
-  std::vector<int> lens(static_cast<size_t>(g_size)), offs;
-  check(MPI_Gather(&len, 1, MPI_INT, lens.data(), 1, MPI_INT, 0, MPI_COMM_WORLD), "MPI_Gather");
-  const long long total = offsets(lens, offs);
-  if (g_rank == 0 && total > INT32_MAX) abort_all("ranks: more than 2 GiB gathered at rank 0");
-  std::string buf(g_rank == 0 ? static_cast<size_t>(total) : 0, '\0');
-  check(MPI_Gatherv(mine.data(), len, MPI_BYTE, buf.data(), lens.data(), offs.data(), MPI_BYTE, 0, MPI_COMM_WORLD),
-        "MPI_Gatherv");
-  std::vector<std::string> out;
-  if (g_rank != 0) return out;
-  for (int r = 0; r < g_size; ++r)
-    out.push_back(buf.substr(static_cast<size_t>(offs[static_cast<size_t>(r)]), static_cast<size_t>(lens[static_cast<size_t>(r)])));
-  return out;
-}
+std::vector<std::string> all_gather(const std::string& mine) { return gather(mine, false); }
+std::vector<std::string> gather_to_root(const std::string& mine) { return gather(mine, true); }
 
 void same_everywhere(uint64_t value, const std::string& what) {
   if (!g_mpi || g_size == 1) return;

@@ -169,9 +169,7 @@ double dealt_loss_and_grad(policy::Policy& pol, const BcBatch& b, int parts, pol
   buf.clear();
   for (size_t t = 0; t < ranges.size(); ++t) {
     if (!ranks::mine(t)) continue;
-    std::vector<int> ids;
-    for (int i = ranges[t].first; i < ranges[t].second; ++i) ids.push_back(i);
-    loss += bc_loss_and_grad(pol, bc_rows(b, ids), act, msum);
+    loss += bc_loss_and_grad(pol, bc_rows(b, ranges[t].first, ranges[t].second), act, msum);
     buf.insert(buf.end(), pol.params().grad(), pol.params().grad() + pol.params().size());
   }
   sum_part_grads(pol, static_cast<int>(ranges.size()), buf, gather_seconds);

@@ -151,26 +151,12 @@ BcBatch make_bc_batch(const DemoSet& data, const std::vector<int>& ids, const po
   return out;
 }
 
-BcBatch bc_rows(const BcBatch& b, const std::vector<int>& rows) {
-  const auto& in = b.batch;
-  const size_t B = static_cast<size_t>(in.batch);
-  if (B == 0 || in.prune.size() != B) throw std::invalid_argument("bc_rows: a batch of per-sample pruning is needed");
-  const size_t img = in.images_u8.size() / B, st = in.state.size() / B, pf = in.pref.size() / B,
-               out_n = b.target.size() / B;
+BcBatch bc_rows(const BcBatch& b, int b0, int b1) {
+  const size_t width = b.target.size() / static_cast<size_t>(std::max(1, b.batch.batch));
   BcBatch out;
-  auto& o = out.batch;
-  o.batch = static_cast<int>(rows.size());
-  for (int r : rows) {
-    if (r < 0 || static_cast<size_t>(r) >= B) throw std::invalid_argument("bc_rows: row out of range");
-    const size_t i = static_cast<size_t>(r);
-    o.images_u8.insert(o.images_u8.end(), in.images_u8.begin() + i * img, in.images_u8.begin() + (i + 1) * img);
-    o.tokens.push_back(in.tokens[i]);
-    o.state.insert(o.state.end(), in.state.begin() + i * st, in.state.begin() + (i + 1) * st);
-    o.pref.insert(o.pref.end(), in.pref.begin() + i * pf, in.pref.begin() + (i + 1) * pf);
-    o.prune.push_back(in.prune[i]);
-    out.target.insert(out.target.end(), b.target.begin() + i * out_n, b.target.begin() + (i + 1) * out_n);
-    out.mask.insert(out.mask.end(), b.mask.begin() + i * out_n, b.mask.begin() + (i + 1) * out_n);
-  }
+  out.batch = policy::slice_batch(b.batch, b0, b1);
+  out.target.assign(b.target.begin() + b0 * width, b.target.begin() + b1 * width);
+  out.mask.assign(b.mask.begin() + b0 * width, b.mask.begin() + b1 * width);
   return out;
 }
 

@@ -56,10 +56,8 @@ BcBatch make_bc_batch(const DemoSet& data, const std::vector<int>& sample_ids,
                       const policy::Tokenizer& tok, const policy::PolicyConfig& cfg, sim::Rng& rng,
                       double keep_lo, double keep_hi, double noise_sigma = 0.0, int shift_pixels = 0);
 
-// The rows `rows` (ascending sample indices of b) of a batch, in that order: one rank's share
-// of a data-parallel step. Each sample's images, tokens, state, preference, pruning,
-// target and mask move together.
-BcBatch bc_rows(const BcBatch& b, const std::vector<int>& rows);
+// Samples [b0, b1) of a batch, targets and masks with them: one part of a data-parallel step.
+BcBatch bc_rows(const BcBatch& b, int b0, int b1);
 
 // Copies an S x S RGB image translated by (dx, dy) pixels: out(x, y) = in(x - dx, y - dy),
 // coordinates clamped to the image (edge replication).

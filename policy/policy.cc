@@ -471,9 +471,10 @@ void PolicyT<T>::check_batch(const PolicyBatch& bt) const {
   }
 }
 
-namespace {
-// Samples [b0, b1) of a batch.
-PolicyBatch slice_batch(const PolicyBatch& bt, int b0, int b1, size_t img, int sd, int kd) {
+PolicyBatch slice_batch(const PolicyBatch& bt, int b0, int b1) {
+  const size_t B = static_cast<size_t>(std::max(1, bt.batch));
+  const size_t img = (bt.images_u8.empty() ? bt.images_f.size() : bt.images_u8.size()) / B;
+  const int sd = static_cast<int>(bt.state.size() / B), kd = static_cast<int>(bt.pref.size() / B);
   PolicyBatch s;
   s.batch = b1 - b0;
   if (!bt.images_u8.empty())
@@ -492,6 +493,7 @@ PolicyBatch slice_batch(const PolicyBatch& bt, int b0, int b1, size_t img, int s
   return s;
 }
 
+namespace {
 template <typename T>
 std::vector<T> slice_rows(const std::vector<T>& v, int b0, int b1, size_t width) {
   if (v.empty()) return {};
@@ -514,11 +516,8 @@ PolicyOutput<T> PolicyT<T>::forward(const PolicyBatch& bt, Activations<T>& a) co
   if (nt == 1) {
     forward_serial(bt, a.parts[0]);
   } else {
-    const size_t img = static_cast<size_t>(cfg_.num_views) * cfg_.image_size * cfg_.image_size * 3;
     std::vector<PolicyBatch> subs(nt);
-    for (int t = 0; t < nt; ++t)
-      subs[t] =
-          slice_batch(bt, a.part_off[t], a.part_off[t + 1], img, cfg_.state_dim, cfg_.pref_dim);
+    for (int t = 0; t < nt; ++t) subs[t] = slice_batch(bt, a.part_off[t], a.part_off[t + 1]);
     std::exception_ptr err;
 #pragma omp parallel for num_threads(threads) schedule(static, 1)
     for (int t = 0; t < nt; ++t) {

@@ -90,6 +90,9 @@ struct PolicyBatch {
   std::vector<PruneConfig> prune;            // size 1 (shared) or B
 };
 
+// Samples [b0, b1) of a batch (every per-sample field; a shared pruning config stays shared).
+PolicyBatch slice_batch(const PolicyBatch& bt, int b0, int b1);
+
 template <typename T>
 struct HeadCache {
   int B = 0;
