@@ -16,6 +16,7 @@
 #include "common/ranks.h"
 #include "eval/eval.h"
 #include "eval/grid_spec.h"
+#include "eval/remote_policy.h"
 #include "learn/plot.h"
 #include "policy/checkpoint.h"
 
@@ -27,7 +28,36 @@ struct EvalArgs {
               plot, ranking = "learned";
   int episodes = 10, workers = 2, exec = 2;
   uint64_t seed = 1000000;
+  // A remote policy (--policy-url) instead of --model.
+  std::string policy_url, protocol = "sieve", action_map = "auto", unnorm_key;
+  std::vector<std::string> policy_headers;
+  int timeout_ms = 10000, retries = 2, image_size = 0, max_policy_errors = 5;
+  bool openvla_oft = false;
 };
+
+eval::RemotePolicy remote_of(const EvalArgs& a) {
+  eval::RemotePolicy p;
+  try {
+    p.url = a.policy_url;
+    if (a.protocol == "sieve") p.protocol = eval::RemoteProtocol::kSieve;
+    else if (a.protocol == "openvla") p.protocol = eval::RemoteProtocol::kOpenVla;
+    else throw std::invalid_argument("--protocol must be sieve or openvla");
+    for (const auto& h : a.policy_headers) p.headers.push_back(eval::parse_header_line(h));
+    p.timeout_ms = a.timeout_ms;
+    p.retries = a.retries;
+    p.image_size = a.image_size;
+    p.action_map = eval::parse_action_map(a.action_map);
+    p.openvla_oft = a.openvla_oft;
+    p.unnorm_key = a.unnorm_key;
+    p.max_consecutive_errors = a.max_policy_errors;
+    if (p.openvla_oft && p.protocol != eval::RemoteProtocol::kOpenVla)
+      throw std::invalid_argument("--openvla-oft goes with --protocol openvla");
+    p.validate();
+  } catch (const std::invalid_argument& e) {
+    throw UsageError(e.what());
+  }
+  return p;
+}
 
 int run_eval(const EvalArgs& a) {
   eval::EvalGrid g;
@@ -59,22 +89,47 @@ int run_eval(const EvalArgs& a) {
   } catch (const std::invalid_argument& e) {
     throw UsageError(e.what());
   }
-  auto ck = policy::load_checkpoint(a.model);
-  auto pol = ck.make_policy();
-  if (g.exec_steps > pol.config().chunk)
-    throw UsageError("--exec must be 1.." + std::to_string(pol.config().chunk) + " (the policy's action chunk)");
+  if (a.model.empty() == a.policy_url.empty())
+    throw UsageError("name the policy to evaluate: --model CHECKPOINT or --policy-url URL (one of them)");
   // Under mpirun every rank runs its share of the grid and gets the whole report; rank 0
   // alone shows progress and writes (common/ranks.h).
   Progress bar("eval", static_cast<long>(ranks::share(g.total_episodes())), !ranks::root());
-  long ok = 0;
-  auto rep = eval::evaluate(pol, ck.tokenizer, g, {}, [&](const eval::EvalEpisode& e) {
-    ok += e.success;
-    bar.tick(1, std::to_string(ok) + " ok");
-  });
+  long ok = 0, errors = 0;
+  auto tick = [&](const eval::EvalEpisode& e) {
+    ok += e.success && !e.policy_error;
+    errors += e.policy_error;
+    bar.tick(1, std::to_string(ok) + " ok" + (errors ? ", " + std::to_string(errors) + " policy errors" : ""));
+  };
+  eval::EvalReport rep;
+  if (!a.policy_url.empty()) {
+    const eval::RemotePolicy remote = remote_of(a);
+    try {
+      rep = eval::evaluate_remote(remote, g, {}, tick);
+    } catch (const eval::PolicyCallError& e) {
+      bar.finish();
+      throw std::runtime_error(std::string("cannot use the policy at ") + eval::public_url(remote.url) + ": " + e.what());
+    } catch (const std::invalid_argument& e) {
+      bar.finish();
+      throw UsageError(e.what());
+    }
+  } else {
+    auto ck = policy::load_checkpoint(a.model);
+    auto pol = ck.make_policy();
+    if (g.exec_steps > pol.config().chunk)
+      throw UsageError("--exec must be 1.." + std::to_string(pol.config().chunk) + " (the policy's action chunk)");
+    rep = eval::evaluate(pol, ck.tokenizer, g, {}, tick);
+  }
   bar.finish();
   if (!ranks::root()) return 0;
   auto j = rep.to_json();
-  j["model"] = a.model;
+  if (!a.model.empty()) j["model"] = a.model;
+  if (rep.policy.is_object()) {
+    const auto& c = rep.policy["calls"];
+    std::fprintf(stderr, "sieve eval: %ld decisions from %s in %.1f s: %.1f decisions/s on %d workers, %.2f ms a call, "
+                 "%ld retries, %d policy errors\n", c["decisions"].get<long>(), rep.policy["url"].get<std::string>().c_str(),
+                 c["seconds"].get<double>(), c["decisions_per_s"].get<double>(), c["workers"].get<int>(),
+                 c["mean_call_ms"].get<double>(), c["retries"].get<long>(), rep.policy_errors());
+  }
   j["grid"] = {{"episodes", g.episodes}, {"seed", g.seed}, {"exec_steps", g.exec_steps}, {"ranking", a.ranking}};
   std::string md = rep.markdown();
   std::printf("%s\n", md.c_str());
@@ -98,7 +153,23 @@ int run_eval(const EvalArgs& a) {
 CommandRegistrar eval_reg("eval", [](CLI::App& root) -> CommandFn {
   auto a = std::make_shared<EvalArgs>();
   auto* s = root.add_subcommand("eval", "evaluate a checkpoint over tasks x perturbations x keep ratios x preferences");
-  s->add_option("--model", a->model, "checkpoint")->required();
+  s->add_option("--model", a->model, "checkpoint to evaluate (or --policy-url)");
+  s->add_option("--policy-url", a->policy_url,
+                "evaluate the policy served at this URL instead (http(s)://host:port[/prefix]; docs/remote-policies.md)");
+  s->add_option("--protocol", a->protocol, "the remote's wire format: sieve (POST /v1/act) or openvla (POST /act, json-numpy)")
+      ->capture_default_str();
+  s->add_option("--policy-header", a->policy_headers, "header sent with every policy call, 'Name: value' (repeatable; never printed)");
+  s->add_option("--timeout-ms", a->timeout_ms, "per-try timeout of a policy call")->capture_default_str();
+  s->add_option("--retries", a->retries, "retries of a policy call after connection errors, timeouts, 429 and 5xx")
+      ->capture_default_str();
+  s->add_option("--max-policy-errors", a->max_policy_errors, "stop after this many episodes in a row with a policy error")
+      ->capture_default_str();
+  s->add_option("--image-size", a->image_size, "frame side sent to the remote (0: its /v1/model's, or 64)")->capture_default_str();
+  s->add_option("--action-map", a->action_map,
+                "how the remote's actions map onto (dx, dy, dz, grip): auto, sieve, xyz-rpy-grip, xyz-rpy-grip01, xyz-rpy-closegrip")
+      ->capture_default_str();
+  s->add_flag("--openvla-oft", a->openvla_oft, "OpenVLA-OFT keys: full_image, wrist_image, state, and the whole action chunk back");
+  s->add_option("--unnorm-key", a->unnorm_key, "OpenVLA's unnorm_key (dataset statistics) sent with each call");
   s->add_option("--suite", a->suite, "mw8, goal, all, a task, or a comma-separated list of these")->capture_default_str();
   s->add_option("--episodes", a->episodes, "episodes per cell")->capture_default_str();
   s->add_option("--keep", a->keep, "keep ratios, e.g. 0.3,0.5,0.7")->capture_default_str();

@@ -158,6 +158,9 @@ sieve::app::CommandRegistrar reg("serve", [](CLI::App& root) -> sieve::app::Comm
   s->add_option("--eval-nice", a->server.eval_nice, "niceness of the evaluation threads (0..19)")->capture_default_str();
   s->add_option("--api-key-file", a->api_key_file, "require one of these keys (one a line) on all but health, readiness, dashboard");
   s->add_option("--cors-origin", a->server.cors_origins, "allowed browser Origin (repeatable; * for any)");
+  s->add_option("--allow-policy-host", a->server.allow_policy_hosts,
+                "host (or host:port) whose policy servers evaluation jobs may call (repeatable; default none, "
+                "loopback included)");
   s->add_option("--workers", a->engine.workers, "inference threads")->capture_default_str();
   s->add_option("--max-batch", a->engine.max_batch, "requests per model execution")->capture_default_str();
   s->add_option("--max-wait-us", a->engine.max_wait_us, "longest wait for a fuller batch")->capture_default_str();

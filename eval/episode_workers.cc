@@ -15,10 +15,11 @@ namespace sieve::eval {
 
 namespace {
 
-// Passes a recorder every step the policy takes.
+// Passes a recorder every step the policy takes (a PolicyController or a RemoteController).
+template <class Inner>
 class RecordingController : public sim::Controller {
  public:
-  RecordingController(PolicyController& inner, EpisodeRecorder& rec) : inner_(inner), rec_(rec) {}
+  RecordingController(Inner& inner, EpisodeRecorder& rec) : inner_(inner), rec_(rec) {}
   void begin(sim::Env& env, const sim::EpisodeSpec& spec) override { inner_.begin(env, spec); }
   sim::Action act(sim::Env& env, const sim::Observation& obs) override {
     sim::Action a = inner_.act(env, obs);
@@ -27,7 +28,7 @@ class RecordingController : public sim::Controller {
   }
 
  private:
-  PolicyController& inner_;
+  Inner& inner_;
   EpisodeRecorder& rec_;
 };
 
@@ -124,34 +125,85 @@ const WorkerPolicy& worker_policy(const std::string& path) {
 EpisodeRunner::EpisodeRunner(const policy::Policy& policy, const policy::Tokenizer& tok)
     : policy_(policy), ctl_(policy, tok, PolicyRunConfig{}) {}
 
-EpisodeOutcome EpisodeRunner::run(const EpisodeJob& job, EpisodeRecorder* rec) {
-  const sim::Perturbation perturb = sim::Perturbation::parse(job.perturbation);
-  auto& env = envs_[job.task + "|" + job.perturbation];
+namespace {
+
+// The runner's Env for a job's task and perturbation, made on first use.
+sim::Env& job_env(std::map<std::string, std::unique_ptr<sim::Env>>& envs, const EpisodeJob& job,
+                  const sim::Perturbation& perturb, int image_size) {
+  auto& env = envs[job.task + "|" + job.perturbation];
   if (!env) {
     sim::EnvConfig ec;
-    ec.image_size = policy_.config().image_size;
+    ec.image_size = image_size;
     ec.lazy_images = true;
     ec.perturb = perturb;
     env = std::make_unique<sim::Env>(job.task, ec);
   }
+  return *env;
+}
+
+EpisodeOutcome outcome_of(const sim::EpisodeResult& res, double mean_kept) {
+  EpisodeOutcome o;
+  o.success = res.success;
+  o.length = res.length;
+  o.returns = res.returns;
+  o.mean_kept = mean_kept;
+  return o;
+}
+
+sim::EpisodeSpec job_spec(const EpisodeJob& job, const sim::Perturbation& perturb) {
+  sim::EpisodeSpec spec;
+  spec.task = job.task;
+  spec.seed = job.seed;
+  spec.perturb = perturb;
+  return spec;
+}
+
+}  // namespace
+
+EpisodeOutcome EpisodeRunner::run(const EpisodeJob& job, EpisodeRecorder* rec) {
+  const sim::Perturbation perturb = sim::Perturbation::parse(job.perturbation);
+  sim::Env& env = job_env(envs_, job, perturb, policy_.config().image_size);
   PolicyRunConfig rc;
   rc.keep_ratio = job.keep_ratio;
   rc.preference = job.preference;
   rc.exec_steps = job.exec_steps;
   rc.ranking = job.ranking;
   ctl_.set_config(rc);
-  sim::EpisodeSpec spec;
-  spec.task = job.task;
-  spec.seed = job.seed;
-  spec.perturb = perturb;
+  const sim::EpisodeSpec spec = job_spec(job, perturb);
   sim::EpisodeResult res;
   if (rec) {
-    RecordingController rc_ctl(ctl_, *rec);
-    res = sim::run_episode(*env, rc_ctl, spec, false);
+    RecordingController<PolicyController> rc_ctl(ctl_, *rec);
+    res = sim::run_episode(env, rc_ctl, spec, false);
   } else {
-    res = sim::run_episode(*env, ctl_, spec, false);
+    res = sim::run_episode(env, ctl_, spec, false);
   }
-  return {res.success, res.length, res.returns, ctl_.mean_kept()};
+  return outcome_of(res, ctl_.mean_kept());
+}
+
+RemoteEpisodeRunner::RemoteEpisodeRunner(const RemotePolicy& p, const RemoteInfo& info, RemoteStats& stats)
+    : info_(info), ctl_(p, info, stats) {}
+
+EpisodeOutcome RemoteEpisodeRunner::run(const EpisodeJob& job, const std::string& preference_label,
+                                        EpisodeRecorder* rec) {
+  const sim::Perturbation perturb = sim::Perturbation::parse(job.perturbation);
+  sim::Env& env = job_env(envs_, job, perturb, info_.image_size);
+  ctl_.set_episode(job.keep_ratio, job.preference, preference_label, job.exec_steps);
+  const sim::EpisodeSpec spec = job_spec(job, perturb);
+  sim::EpisodeResult res;
+  try {
+    if (rec) {
+      RecordingController<RemoteController> rc_ctl(ctl_, *rec);
+      res = sim::run_episode(env, rc_ctl, spec, false);
+    } else {
+      res = sim::run_episode(env, ctl_, spec, false);
+    }
+  } catch (const PolicyCallError& e) {
+    EpisodeOutcome o;
+    o.policy_error = true;
+    o.error = e.what();
+    return o;
+  }
+  return outcome_of(res, ctl_.mean_kept());
 }
 
 void run_in_worker_processes(const std::string& ckpt_path, const std::vector<EpisodeJob>& jobs, int workers,

@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "eval/controller.h"
+#include "eval/remote_policy.h"
 #include "policy/checkpoint.h"
 #include "policy/policy.h"
 #include "policy/tokenizer.h"
@@ -41,6 +42,8 @@ struct EpisodeOutcome {
   int length = 0;
   std::array<double, 2> returns{};  // efficiency, safety
   double mean_kept = 0;             // visual tokens kept per forward
+  bool policy_error = false;        // a remote policy's call failed: no verdict on the task
+  std::string error;                // what failed, when policy_error
 };
 
 // Runs jobs one after another on the calling thread (Envs are cached per task and
@@ -54,6 +57,20 @@ class EpisodeRunner {
  private:
   const policy::Policy& policy_;
   PolicyController ctl_;
+  std::map<std::string, std::unique_ptr<sim::Env>> envs_;
+};
+
+// EpisodeRunner's twin for a policy behind an HTTP server (eval/remote_policy.h): frames of
+// the remote's image size; a call that fails after its retries ends the episode as a
+// policy error (EpisodeOutcome::policy_error) instead of throwing.
+class RemoteEpisodeRunner {
+ public:
+  RemoteEpisodeRunner(const RemotePolicy& p, const RemoteInfo& info, RemoteStats& stats);
+  EpisodeOutcome run(const EpisodeJob& job, const std::string& preference_label, EpisodeRecorder* rec = nullptr);
+
+ private:
+  RemoteInfo info_;
+  RemoteController ctl_;
   std::map<std::string, std::unique_ptr<sim::Env>> envs_;
 };
 

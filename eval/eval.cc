@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <chrono>
 #include <cstdio>
 #include <cmath>
 #include <map>
@@ -18,6 +19,7 @@
 #include "common/worker_pool.h"
 #include "eval/episode_workers.h"
 #include "eval/metrics.h"
+#include "eval/remote_policy.h"
 #include "eval/threads.h"
 #include "policy/checkpoint.h"
 #include "sim/task.h"
@@ -72,6 +74,10 @@ EvalReport summarize(const EvalGrid& g, const std::vector<EvalEpisode>& eps_in) 
   std::vector<double> len(r.cells.size(), 0), kept(r.cells.size(), 0);
   for (const auto& e : eps) {
     auto& c = r.cells.at(e.cell);
+    if (e.policy_error) {
+      c.policy_errors++;
+      continue;
+    }
     c.episodes++;
     c.successes += e.success;
     if (!e.success) c.failed_seeds.push_back(g.seed + static_cast<uint64_t>(e.episode));
@@ -158,7 +164,7 @@ constexpr char kEpisodesMagic[9] = "SIEVEEPS";
 // run, then this rank's new ones; the result holds those and every other rank's new ones.
 std::vector<EvalEpisode> join_ranks(std::vector<EvalEpisode> all, size_t n_done) {
   if (ranks::size() == 1) return all;
-  BinaryWriter w(kEpisodesMagic, 1);
+  BinaryWriter w(kEpisodesMagic, 2);
   w.put<uint64_t>(all.size() - n_done);
   for (size_t i = n_done; i < all.size(); ++i) {
     const EvalEpisode& e = all[i];
@@ -168,11 +174,13 @@ std::vector<EvalEpisode> join_ranks(std::vector<EvalEpisode> all, size_t n_done)
     w.put<int32_t>(e.length);
     w.put(e.returns);
     w.put<double>(e.mean_kept);
+    w.put<uint8_t>(e.policy_error ? 1 : 0);
+    w.put_string(e.error);
   }
   all.resize(n_done);
   const auto parts = ranks::all_gather(w.finish());
   for (size_t r = 0; r < parts.size(); ++r) {
-    BinaryReader rd(parts[r], kEpisodesMagic, 1, "rank " + std::to_string(r) + "'s episodes");
+    BinaryReader rd(parts[r], kEpisodesMagic, 2, "rank " + std::to_string(r) + "'s episodes");
     const uint64_t n = rd.get<uint64_t>();
     for (uint64_t i = 0; i < n; ++i) {
       EvalEpisode e{};
@@ -182,10 +190,114 @@ std::vector<EvalEpisode> join_ranks(std::vector<EvalEpisode> all, size_t n_done)
       e.length = rd.get<int32_t>();
       e.returns = rd.get<std::array<double, 2>>();
       e.mean_kept = rd.get<double>();
+      e.policy_error = rd.get<uint8_t>() != 0;
+      e.error = rd.get_string();
       all.push_back(e);
     }
   }
   return all;
+}
+
+}  // namespace
+
+namespace {
+
+// The grid's episodes still to run on this rank: their indices (cell * episodes + episode)
+// and their jobs.
+struct Todo {
+  std::vector<size_t> index;
+  std::vector<EpisodeJob> jobs;
+  std::vector<EvalCell> cells;
+};
+
+Todo episodes_to_run(const EvalGrid& g, const std::vector<EvalEpisode>& done) {
+  Todo t;
+  t.cells = grid_cells(g);
+  std::vector<char> finished(t.cells.size() * g.episodes, 0);
+  for (const auto& e : done)
+    if (e.cell < t.cells.size() && e.episode >= 0 && e.episode < g.episodes)
+      finished[e.cell * g.episodes + e.episode] = 1;
+  // Under mpirun each rank runs the episodes dealt to it (index % ranks) and the ranks join
+  // their episodes at the end; summarize() orders them, so the report is a 1-process run's.
+  for (size_t i = 0; i < finished.size(); ++i)
+    if (!finished[i] && ranks::mine(i)) t.index.push_back(i);
+  for (size_t idx : t.index) {
+    const auto& c = t.cells[idx / g.episodes];
+    EpisodeJob j;
+    j.task = c.task;
+    j.perturbation = c.perturbation;
+    j.keep_ratio = c.keep_ratio;
+    j.preference = c.preference.w;
+    j.exec_steps = g.exec_steps;
+    j.ranking = g.ranking;
+    j.seed = g.seed + static_cast<uint64_t>(idx % g.episodes);
+    t.jobs.push_back(std::move(j));
+  }
+  return t;
+}
+
+EvalEpisode episode_of(const EvalGrid& g, const Todo& t, size_t n, const EpisodeOutcome& o) {
+  const size_t idx = t.index[n];
+  EvalEpisode e;
+  e.cell = idx / g.episodes;
+  e.episode = static_cast<int>(idx % g.episodes);
+  e.success = o.success;
+  e.length = o.length;
+  e.returns = o.returns;
+  e.mean_kept = o.mean_kept;
+  e.policy_error = o.policy_error;
+  e.error = o.error;
+  return e;
+}
+
+// One worker thread's episode function: runs job n (recording into rec when given).
+using ThreadEpisode = std::function<EpisodeOutcome(size_t n, EpisodeRecorder* rec)>;
+
+// Runs the todo's episodes on nw threads, each with the episode function make() builds on
+// it, appending to `all`. max_errors > 0 stops the run with std::runtime_error after that
+// many policy errors in a row (in the order episodes finish).
+void run_on_threads(int nw, const EvalGrid& g, const Todo& t, const std::function<ThreadEpisode()>& make,
+                    std::vector<EvalEpisode>& all, const std::function<void(const EvalEpisode&)>& on_episode,
+                    const std::function<bool()>& should_stop, const RecorderFactory& record, int max_errors) {
+  std::mutex mu;
+  std::atomic<size_t> next{0};
+  std::atomic<bool> stop{false};
+  std::exception_ptr error;
+  int in_a_row = 0;
+  auto worker = [&] {
+    try {
+      SingleThreadOmp one_thread;
+      ThreadEpisode run = make();
+      while (!stop) {
+        if (should_stop && should_stop()) {
+          stop = true;
+          break;
+        }
+        size_t n = next++;
+        if (n >= t.index.size()) break;
+        const size_t idx = t.index[n];
+        std::unique_ptr<EpisodeRecorder> rec;
+        if (record) rec = record(idx / g.episodes, static_cast<int>(idx % g.episodes));
+        const EvalEpisode e = episode_of(g, t, n, run(n, rec.get()));
+        if (rec) rec->finish(e);
+        std::lock_guard<std::mutex> lock(mu);
+        all.push_back(e);
+        if (on_episode) on_episode(e);
+        in_a_row = e.policy_error ? in_a_row + 1 : 0;
+        if (max_errors > 0 && in_a_row >= max_errors && !error) {
+          error = std::make_exception_ptr(std::runtime_error(
+              "the policy failed " + std::to_string(in_a_row) + " episodes in a row; the last error: " + e.error));
+          stop = true;
+        }
+      }
+    } catch (...) {
+      std::lock_guard<std::mutex> lock(mu);
+      if (!error) error = std::current_exception();
+      stop = true;
+    }
+  };
+  run_workers(nw, worker);  // worker catches its own errors into `error`
+  if (error) std::rethrow_exception(error);
 }
 
 }  // namespace
@@ -198,80 +310,58 @@ EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, 
   if (g.exec_steps > policy.config().chunk)
     throw std::invalid_argument("actions executed per chunk (exec) must be at most the chunk, " +
                                 std::to_string(policy.config().chunk));
-  auto cells = grid_cells(g);
-  std::vector<char> finished(cells.size() * g.episodes, 0);
-  for (const auto& e : done)
-    if (e.cell < cells.size() && e.episode >= 0 && e.episode < g.episodes)
-      finished[e.cell * g.episodes + e.episode] = 1;
-  // Under mpirun each rank runs the episodes dealt to it (index % ranks) and the ranks join
-  // their episodes at the end; summarize() orders them, so the report is a 1-process run's.
-  std::vector<size_t> todo;
-  for (size_t i = 0; i < finished.size(); ++i)
-    if (!finished[i] && ranks::mine(i)) todo.push_back(i);
-
+  const Todo t = episodes_to_run(g, done);
   std::vector<EvalEpisode> all = done;
-  std::vector<EpisodeJob> jobs;
-  for (size_t idx : todo) {
-    const auto& c = cells[idx / g.episodes];
-    EpisodeJob j;
-    j.task = c.task;
-    j.perturbation = c.perturbation;
-    j.keep_ratio = c.keep_ratio;
-    j.preference = c.preference.w;
-    j.exec_steps = g.exec_steps;
-    j.ranking = g.ranking;
-    j.seed = g.seed + static_cast<uint64_t>(idx % g.episodes);
-    jobs.push_back(std::move(j));
-  }
-  auto episode_of = [&](size_t n, const EpisodeOutcome& o) {
-    const size_t idx = todo[n];
-    return EvalEpisode{idx / g.episodes, static_cast<int>(idx % g.episodes), o.success, o.length, o.returns,
-                       o.mean_kept};
-  };
-  const int nw = std::max(1, std::min<int>(g.workers, static_cast<int>(todo.size())));
+  const int nw = std::max(1, std::min<int>(g.workers, static_cast<int>(t.index.size())));
   // Several workers and no per-step recorder (videos read the Env in this process): episode
   // worker processes, each with its own GL; otherwise threads.
   if (nw > 1 && !record && worker_processes_enabled()) {
     PolicyFile ck(policy, tok);
-    run_in_worker_processes(ck.path(), jobs, nw, [&](size_t n, const EpisodeOutcome& o) {
-      all.push_back(episode_of(n, o));
+    run_in_worker_processes(ck.path(), t.jobs, nw, [&](size_t n, const EpisodeOutcome& o) {
+      all.push_back(episode_of(g, t, n, o));
       if (on_episode) on_episode(all.back());
     }, should_stop);
     return summarize(g, join_ranks(std::move(all), done.size()));
   }
-  std::mutex mu;
-  std::atomic<size_t> next{0};
-  std::atomic<bool> stop{false};
-  std::exception_ptr error;
-  auto worker = [&] {
-    try {
-      SingleThreadOmp one_thread;
-      EpisodeRunner runner(policy, tok);
-      while (!stop) {
-        if (should_stop && should_stop()) {
-          stop = true;
-          break;
-        }
-        size_t n = next++;
-        if (n >= todo.size()) break;
-        const size_t idx = todo[n];
-        std::unique_ptr<EpisodeRecorder> rec;
-        if (record) rec = record(idx / g.episodes, static_cast<int>(idx % g.episodes));
-        const EvalEpisode e = episode_of(n, runner.run(jobs[n], rec.get()));
-        if (rec) rec->finish(e);
-        std::lock_guard<std::mutex> lock(mu);
-        all.push_back(e);
-        if (on_episode) on_episode(e);
-      }
-    } catch (...) {
-      std::lock_guard<std::mutex> lock(mu);
-      if (!error) error = std::current_exception();
-      stop = true;
-    }
-  };
-  run_workers(nw, worker);  // worker catches its own errors into `error`
-  if (error) std::rethrow_exception(error);
+  run_on_threads(nw, g, t, [&]() -> ThreadEpisode {
+    auto runner = std::make_shared<EpisodeRunner>(policy, tok);
+    return [runner, &t](size_t n, EpisodeRecorder* rec) { return runner->run(t.jobs[n], rec); };
+  }, all, on_episode, should_stop, record, 0);
   return summarize(g, join_ranks(std::move(all), done.size()));
+}
+
+EvalReport evaluate_remote(const RemotePolicy& p, const EvalGrid& g, const std::vector<EvalEpisode>& done,
+                           const std::function<void(const EvalEpisode&)>& on_episode,
+                           const std::function<bool()>& should_stop, const RecorderFactory& record) {
+  g.validate();
+  p.validate();
+  const RemoteInfo info = probe_remote(p);
+  if (info.chunk > 0 && g.exec_steps > info.chunk)
+    throw std::invalid_argument("actions executed per chunk (exec) must be at most the remote's chunk, " +
+                                std::to_string(info.chunk));
+  const Todo t = episodes_to_run(g, done);
+  std::vector<EvalEpisode> all = done;
+  const int nw = std::max(1, std::min<int>(g.workers, static_cast<int>(t.index.size())));
+  RemoteStats stats;
+  const auto t0 = std::chrono::steady_clock::now();
+  run_on_threads(nw, g, t, [&]() -> ThreadEpisode {
+    auto runner = std::make_shared<RemoteEpisodeRunner>(p, info, stats);
+    return [runner, &t, &g](size_t n, EpisodeRecorder* rec) {
+      return runner->run(t.jobs[n], t.cells[t.index[n] / g.episodes].preference.label, rec);
+    };
+  }, all, on_episode, should_stop, record, p.max_consecutive_errors);
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EvalReport rep = summarize(g, join_ranks(std::move(all), done.size()));
+  rep.policy = describe_remote(p);
+  if (!info.model.empty()) rep.policy["model"] = info.model;
+  rep.policy["calls"] = {{"decisions", stats.calls.load()},
+                         {"retries", stats.retries.load()},
+                         {"failed", stats.failures.load()},
+                         {"seconds", seconds},
+                         {"decisions_per_s", seconds > 0 ? stats.calls.load() / seconds : 0.0},
+                         {"mean_call_ms", stats.calls ? stats.call_us.load() / 1e3 / stats.calls.load() : 0.0},
+                         {"workers", nw}};
+  return rep;
 }
 
 EvalReport evaluate_to_json(const policy::Policy& policy, const policy::Tokenizer& tok, const EvalGrid& g,
@@ -308,6 +398,7 @@ nlohmann::json EvalReport::to_json() const {
                           {"returns", {{"efficiency", c.returns[0]}, {"safety", c.returns[1]}}},
                           {"mean_length", c.mean_length},
                           {"mean_kept_tokens", c.mean_kept_tokens},
+                          {"policy_errors", c.policy_errors},
                           {"failed_seeds", c.failed_seeds}});
   j["fronts"] = nlohmann::json::array();
   for (const auto& f : fronts) {
@@ -321,19 +412,36 @@ nlohmann::json EvalReport::to_json() const {
                            {"hypervolume", f.hypervolume},
                            {"expected_utility", f.expected_utility}});
   }
+  j["policy_errors"] = policy_errors();
+  if (!policy.is_null()) j["policy"] = policy;
   j["hypervolume_reference"] = kHvReference;
   j["expected_utility_weights"] = "50 equally spaced weights (1,0) .. (0,1)";
   return j;
 }
 
+int EvalReport::policy_errors() const {
+  int n = 0;
+  for (const auto& c : cells) n += c.policy_errors;
+  return n;
+}
+
 std::string EvalReport::markdown() const {
   std::ostringstream o;
+  if (policy.is_object())
+    o << "Policy: " << policy.value("url", "") << " (" << policy.value("protocol", "") << " protocol"
+      << (policy.contains("model") ? ", " + policy["model"].get<std::string>() : "") << ")\n\n";
+  if (const int errors = policy_errors())
+    o << "**" << errors << " episode(s) ended with a policy error** (the remote's call failed after its retries); "
+      << "they are not counted in the success rates below, and the \"errors\" column counts them.\n\n";
   // Table 1 (PARL-VLA shape): success per task, columns = perturbation x keep ratio, averaged
   // over preferences.
   std::vector<std::pair<std::string, double>> cols;
   std::vector<std::string> tasks;
   std::map<std::tuple<std::string, std::string, double>, std::pair<int, int>> agg;
+  std::map<std::pair<std::string, double>, int> col_errors;
+  const bool errors = policy_errors() > 0;
   for (const auto& c : cells) {
+    col_errors[{c.perturbation, c.keep_ratio}] += c.policy_errors;
     std::pair<std::string, double> col{c.perturbation, c.keep_ratio};
     if (std::find(cols.begin(), cols.end(), col) == cols.end()) cols.push_back(col);
     if (std::find(tasks.begin(), tasks.end(), c.task) == tasks.end()) tasks.push_back(c.task);
@@ -365,20 +473,30 @@ std::string EvalReport::markdown() const {
     o << "\n";
   }
   o << "| **average** |";
-  for (auto& t : col_tot) {
+  for (size_t i = 0; i < col_tot.size(); ++i) {
+    const auto& t = col_tot[i];
     std::snprintf(buf, sizeof buf, " **%.1f** (%d/%d) |", t.second ? 100.0 * t.first / t.second : 0.0,
                   t.first, t.second);
     o << buf;
   }
-  o << "\n\n";
+  o << "\n";
+  if (errors) {
+    o << "| policy errors |";
+    for (const auto& c : cols) o << " " << col_errors[c] << " |";
+    o << "\n";
+  }
+  o << "\n";
   // Table 2 (MO-VLA shape): per front, each preference's success and returns, HV and EU.
   o << "### Preferences: success, mean returns (efficiency, safety), hypervolume (ref ("
     << kHvReference[0] << ", " << kHvReference[1] << ")) and expected utility\n\n";
-  o << "| task | perturbation | ρ | preference | success % | R_eff | R_safe |\n|---|---|---|---|---|---|---|\n";
+  o << "| task | perturbation | ρ | preference | success % | R_eff | R_safe |" << (errors ? " errors |" : "")
+    << "\n|---|---|---|---|---|---|---|" << (errors ? "---|" : "") << "\n";
   for (const auto& c : cells) {
     std::snprintf(buf, sizeof buf, " %.2f | %s | %.1f | %.2f | %.2f |", c.keep_ratio,
                   c.preference.label.c_str(), 100 * c.success_rate, c.returns[0], c.returns[1]);
-    o << "| " << c.task << " | " << c.perturbation << " |" << buf << "\n";
+    o << "| " << c.task << " | " << c.perturbation << " |" << buf;
+    if (errors) o << " " << c.policy_errors << " |";
+    o << "\n";
   }
   o << "\n| task | perturbation | ρ | hypervolume | expected utility |\n|---|---|---|---|---|\n";
   for (const auto& f : fronts) {

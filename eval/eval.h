@@ -49,6 +49,7 @@ struct EvalCell {
   std::pair<double, double> ci95{0, 1};
   std::array<double, 2> returns{};  // mean efficiency, safety
   double mean_length = 0, mean_kept_tokens = 0;
+  int policy_errors = 0;  // episodes whose (remote) policy call failed: not in episodes or successes
   std::vector<uint64_t> failed_seeds;  // episode seeds that failed, ascending: replay them one by one
 };
 
@@ -63,6 +64,8 @@ struct EvalFront {
 struct EvalReport {
   std::vector<EvalCell> cells;
   std::vector<EvalFront> fronts;
+  nlohmann::json policy;  // a remote policy's description and call counts; null for a local one
+  int policy_errors() const;
   nlohmann::json to_json() const;
   // Tables shaped like PARL-VLA Table 1 (success by perturbation x keep ratio) and MO-VLA
   // Table 1 (per task: success and returns per preference, hypervolume, expected utility).
@@ -71,12 +74,14 @@ struct EvalReport {
 
 // One finished episode of the grid (for progress reporting and persistence).
 struct EvalEpisode {
-  size_t cell;     // index into the cells in grid order
-  int episode;     // 0-based within the cell
-  bool success;
-  int length;
-  std::array<double, 2> returns;
-  double mean_kept;
+  size_t cell = 0;  // index into the cells in grid order
+  int episode = 0;  // 0-based within the cell
+  bool success = false;
+  int length = 0;
+  std::array<double, 2> returns{};
+  double mean_kept = 0;
+  bool policy_error = false;  // the policy's call failed; success, length and returns mean nothing
+  std::string error;          // what failed, when policy_error
 };
 
 // Records one episode's frames (episode videos). step() runs on the worker thread before
@@ -105,6 +110,18 @@ EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, 
                     const std::function<void(const EvalEpisode&)>& on_episode = {},
                     const std::function<bool()>& should_stop = {},
                     const RecorderFactory& record = {});
+
+struct RemotePolicy;
+// evaluate() for a policy behind an HTTP server (eval/remote_policy.h): the episodes run on
+// g.workers threads (rendering in process workers), every decision a call to the remote. An
+// episode whose call fails after its retries is passed to on_episode with policy_error set
+// and counted apart from the task's failures. After p.max_consecutive_errors such episodes
+// in a row the run stops with std::runtime_error naming the last error; the episodes
+// finished until then have been passed to on_episode. The report's `policy` says which
+// remote was evaluated (no credentials) and counts its calls.
+EvalReport evaluate_remote(const RemotePolicy& p, const EvalGrid& g, const std::vector<EvalEpisode>& done = {},
+                           const std::function<void(const EvalEpisode&)>& on_episode = {},
+                           const std::function<bool()>& should_stop = {}, const RecorderFactory& record = {});
 
 // A training run's closing evaluation: evaluate() with a progress bar (unless quiet), the
 // report written atomically to json_path.

@@ -3,8 +3,8 @@
 # evaluation jobs (runner, SQLite job store, WebM episode videos). Links the policy (model),
 # lang (preference parser), eval (the evaluation grid, run in sim), image (PNG, the kept-patch
 # overlay) and OpenCV (image decoding, VideoWriter); cpp-httplib is Debian's compiled library
-# found through pkg-config, OpenSSL only for SHA-256 of checkpoints, SQLite for the job store.
-pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+# (found by the top-level CMakeLists through pkg-config), OpenSSL only for SHA-256 of
+# checkpoints, SQLite for the job store.
 find_package(OpenSSL REQUIRED COMPONENTS Crypto)
 find_package(SQLite3 REQUIRED)
 add_library(sieve_server

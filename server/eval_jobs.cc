@@ -113,6 +113,85 @@ class VideoRecorder : public eval::EpisodeRecorder {
   bool failed_ = false;
 };
 
+// "policy": {"url", "protocol"?, "headers"?: {name: value}, "timeout_ms"?, "retries"?,
+// "action_map"?, "image_size"?, "oft"?, "unnorm_key"?, "max_consecutive_errors"?}.
+eval::RemotePolicy parse_job_policy(const json& j) {
+  if (!j.is_object()) bad("'policy' must be an object {\"url\", \"protocol\", \"headers\"?}");
+  static const std::vector<std::string> known = {"url", "protocol", "headers", "timeout_ms", "retries", "action_map",
+                                                 "image_size", "oft", "unnorm_key", "max_consecutive_errors"};
+  for (auto& [k, v] : j.items())
+    if (std::find(known.begin(), known.end(), k) == known.end()) bad("unknown field 'policy." + k + "'");
+  eval::RemotePolicy p;
+  if (!j.contains("url") || !j["url"].is_string()) bad("'policy.url' must be a string such as \"http://host:8000\"");
+  p.url = j["url"].get<std::string>();
+  if (p.url.size() > 2048) invalid("'policy.url' is longer than 2048 bytes");
+  auto integer = [&](const char* k, int* out) {
+    if (!j.contains(k)) return;
+    const int64_t v = need_integer(j[k], std::string("policy.") + k);
+    if (v < INT32_MIN || v > INT32_MAX) invalid(std::string("'policy.") + k + "' is out of range");
+    *out = static_cast<int>(v);
+  };
+  try {
+    if (j.contains("protocol")) {
+      if (!j["protocol"].is_string()) bad("'policy.protocol' must be \"sieve\" or \"openvla\"");
+      const std::string proto = j["protocol"].get<std::string>();
+      if (proto == "sieve") p.protocol = eval::RemoteProtocol::kSieve;
+      else if (proto == "openvla") p.protocol = eval::RemoteProtocol::kOpenVla;
+      else invalid("'policy.protocol' must be \"sieve\" or \"openvla\"");
+    }
+    if (j.contains("headers")) {
+      if (!j["headers"].is_object()) bad("'policy.headers' must be an object name -> value");
+      for (auto& [k, v] : j["headers"].items()) {
+        if (!v.is_string()) bad("'policy.headers' values must be strings");
+        p.headers.push_back(eval::parse_header_line(k + ": " + v.get<std::string>()));
+      }
+    }
+    integer("timeout_ms", &p.timeout_ms);
+    integer("retries", &p.retries);
+    integer("image_size", &p.image_size);
+    integer("max_consecutive_errors", &p.max_consecutive_errors);
+    if (j.contains("action_map")) {
+      if (!j["action_map"].is_string()) bad("'policy.action_map' must be a string");
+      p.action_map = eval::parse_action_map(j["action_map"].get<std::string>());
+    }
+    if (j.contains("oft")) {
+      if (!j["oft"].is_boolean()) bad("'policy.oft' must be a boolean");
+      p.openvla_oft = j["oft"].get<bool>();
+    }
+    if (j.contains("unnorm_key")) {
+      if (!j["unnorm_key"].is_string()) bad("'policy.unnorm_key' must be a string");
+      p.unnorm_key = j["unnorm_key"].get<std::string>();
+    }
+    p.validate();
+  } catch (const std::invalid_argument& e) {
+    invalid(std::string("policy: ") + e.what());
+  }
+  return p;
+}
+
+// The stored form of a remote policy: as eval::describe_remote shows it (no header values, no
+// URL query), which policy_from_json reads back without the credentials.
+json policy_to_json(const eval::RemotePolicy& p) {
+  json d = eval::describe_remote(p);
+  d["credentials"] = !p.headers.empty() || eval::parse_policy_url(p.url).query.size() > 0;
+  return d;
+}
+
+eval::RemotePolicy policy_from_json(const json& d) {
+  eval::RemotePolicy p;
+  p.url = d.at("url").get<std::string>();
+  p.protocol = d.at("protocol").get<std::string>() == "openvla" ? eval::RemoteProtocol::kOpenVla
+                                                                 : eval::RemoteProtocol::kSieve;
+  p.timeout_ms = d.value("timeout_ms", p.timeout_ms);
+  p.retries = d.value("retries", p.retries);
+  p.action_map = eval::parse_action_map(d.value("action_map", std::string("auto")));
+  p.image_size = d.value("image_size", 0);
+  p.openvla_oft = d.value("oft", false);
+  p.unnorm_key = d.value("unnorm_key", std::string());
+  p.max_consecutive_errors = d.value("max_consecutive_errors", p.max_consecutive_errors);
+  return p;
+}
+
 }  // namespace
 
 std::string iso_now() {
@@ -133,7 +212,7 @@ JobSpec parse_job_request(const std::string& body) {
   }
   if (!j.is_object()) bad("the body must be a JSON object, got " + std::string(j.type_name()));
   static const std::vector<std::string> known = {"name",     "tasks", "suite",  "perturbations", "keep_ratios",
-                                                 "preferences", "episodes", "seed", "videos", "overlay"};
+                                                 "preferences", "episodes", "seed", "videos", "overlay", "policy"};
   for (auto& [k, v] : j.items())
     if (std::find(known.begin(), known.end(), k) == known.end()) bad("unknown field '" + k + "'");
   JobSpec s;
@@ -219,6 +298,7 @@ JobSpec parse_job_request(const std::string& body) {
     if (!j["overlay"].is_boolean()) bad("'overlay' must be a boolean");
     s.overlay = j["overlay"].get<bool>();
   }
+  if (j.contains("policy") && !j["policy"].is_null()) s.policy = parse_job_policy(j["policy"]);
   if (g.total_episodes() > kMaxGridEpisodes)
     invalid("the grid has " + std::to_string(g.total_episodes()) + " episodes; the limit is " +
             std::to_string(kMaxGridEpisodes));
@@ -235,9 +315,11 @@ json job_spec_to_json(const JobSpec& s) {
   json perts = json::array(), prefs = json::array();
   for (const auto& p : g.perturbations) perts.push_back(p.to_string());
   for (const auto& p : g.preferences) prefs.push_back({{"label", p.label}, {"w", weights(p.w)}});
-  return {{"tasks", g.tasks},     {"perturbations", perts}, {"keep_ratios", g.keep_ratios},
-          {"preferences", prefs}, {"episodes", g.episodes}, {"seed", g.seed},
-          {"videos", s.videos},   {"overlay", s.overlay},   {"exec_steps", g.exec_steps}};
+  json j = {{"tasks", g.tasks},     {"perturbations", perts}, {"keep_ratios", g.keep_ratios},
+            {"preferences", prefs}, {"episodes", g.episodes}, {"seed", g.seed},
+            {"videos", s.videos},   {"overlay", s.overlay},   {"exec_steps", g.exec_steps}};
+  if (s.policy) j["policy"] = policy_to_json(*s.policy);
+  return j;
 }
 
 JobSpec job_spec_from_json(const std::string& name, const std::string& grid_json) {
@@ -261,6 +343,7 @@ JobSpec job_spec_from_json(const std::string& name, const std::string& grid_json
   g.exec_steps = j.value("exec_steps", 2);
   s.videos = j.value("videos", 0);
   s.overlay = j.value("overlay", false);
+  if (j.contains("policy")) s.policy = policy_from_json(j["policy"]);
   return s;
 }
 
@@ -278,6 +361,7 @@ json results_json(const eval::EvalReport& r) {
                      {"returns", {c.returns[0], c.returns[1]}},
                      {"mean_length", c.mean_length},
                      {"mean_kept_tokens", c.mean_kept_tokens},
+                     {"policy_errors", c.policy_errors},
                      {"failed_seeds", c.failed_seeds}});
   for (const auto& f : r.fronts) {
     json pts = json::array();
@@ -293,6 +377,7 @@ json results_json(const eval::EvalReport& r) {
   }
   return {{"cells", cells},
           {"fronts", fronts},
+          {"policy_errors", r.policy_errors()},
           {"objectives", {"efficiency", "safety"}},
           {"hypervolume_reference", eval::kHvReference},
           {"expected_utility_weights", "50 equally spaced weights (1,0) .. (0,1)"}};
@@ -301,7 +386,7 @@ json results_json(const eval::EvalReport& r) {
 std::string results_csv(const eval::EvalReport& r) {
   std::ostringstream o;
   o << "task,perturbation,keep_ratio,preference,w_efficiency,w_safety,episodes,successes,success_rate,"
-       "ci95_low,ci95_high,return_efficiency,return_safety,mean_length,mean_kept_tokens\n";
+       "ci95_low,ci95_high,return_efficiency,return_safety,mean_length,mean_kept_tokens,policy_errors\n";
   char buf[256];
   for (const auto& c : r.cells) {
     std::snprintf(buf, sizeof buf, "%g,%g,%g,%d,%d,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g", c.keep_ratio, c.preference.w[0],
@@ -311,7 +396,7 @@ std::string results_csv(const eval::EvalReport& r) {
     // keep_ratio goes before the preference label.
     size_t comma = s.find(',');
     o << csv_field(c.task) << ',' << csv_field(c.perturbation) << ',' << s.substr(0, comma) << ','
-      << csv_field(c.preference.label) << s.substr(comma) << '\n';
+      << csv_field(c.preference.label) << s.substr(comma) << ',' << c.policy_errors << '\n';
   }
   return o.str();
 }
@@ -367,6 +452,7 @@ JobRecord JobRunner::submit(const JobSpec& spec) {
                                std::to_string(opt_.max_queued) + "); retry later",
                       30);
     store_->create(r);
+    if (spec.policy) secrets_[r.id] = {spec.policy->url, spec.policy->headers};
     queue_.push_back(r.id);
   }
   cv_.notify_all();
@@ -379,7 +465,10 @@ std::optional<JobRecord> JobRunner::cancel(const std::string& id) {
   if (!j) return std::nullopt;
   if (is_final(j->status)) return j;
   auto it = std::find(queue_.begin(), queue_.end(), id);
-  if (it != queue_.end()) queue_.erase(it);
+  if (it != queue_.end()) {
+    queue_.erase(it);
+    secrets_.erase(id);
+  }
   if (running_ && running_->id == id) running_->cancel = true;
   store_->set_status(id, "cancelled", "", iso_now());
   return store_->get(id);
@@ -404,6 +493,7 @@ void JobRunner::loop() {
     if (job && !is_final(job->status)) run_job(*job);
     std::lock_guard<std::mutex> lk(mu_);
     running_.reset();
+    secrets_.erase(id);  // finished, or left for a next process, which cannot have them
   }
 }
 
@@ -431,6 +521,17 @@ void JobRunner::run_job(const JobRecord& job) {
   try {
     JobSpec spec = job_spec_from_json(job.name, job.grid_json);
     spec.grid.workers = opt_.workers;
+    if (spec.policy) {
+      std::lock_guard<std::mutex> lk(mu_);
+      auto it = secrets_.find(id);
+      if (it != secrets_.end()) {
+        spec.policy->url = it->second.first;
+        spec.policy->headers = it->second.second;
+      } else if (json::parse(job.grid_json)["policy"].value("credentials", false)) {
+        throw std::runtime_error("the remote policy's headers and URL query are kept in memory only, and the server "
+                                 "restarted since this job was submitted: submit it again");
+      }
+    }
     std::vector<eval::EvalEpisode> done;
     for (auto& r : store_->episodes(id)) done.push_back(r.episode);
     run->done_before = static_cast<int64_t>(done.size());
@@ -455,7 +556,8 @@ void JobRunner::run_job(const JobRecord& job) {
       const auto& cfg = engine->model().policy.config();
       VideoOptions vo;
       vo.size = opt_.video_size - opt_.video_size % cfg.patches_per_side();
-      vo.overlay = spec.overlay;
+      // A remote policy's kept patches are on its own grid, which this server does not know.
+      vo.overlay = spec.overlay && !spec.policy;
       vo.patch_side = cfg.patches_per_side();
       record = [&, vo](size_t cell, int episode) -> std::unique_ptr<eval::EpisodeRecorder> {
         if (episode >= spec.videos) return nullptr;
@@ -482,8 +584,11 @@ void JobRunner::run_job(const JobRecord& job) {
       if (store_->append_episode(id, r)) ++run->done_now;
     };
     auto should_stop = [&] { return run->cancel.load() || stopping_.load(); };
-    eval::evaluate(engine->model().policy, engine->model().tokenizer, spec.grid, done, on_episode, should_stop,
-                    record);
+    if (spec.policy)
+      eval::evaluate_remote(*spec.policy, spec.grid, done, on_episode, should_stop, record);
+    else
+      eval::evaluate(engine->model().policy, engine->model().tokenizer, spec.grid, done, on_episode, should_stop,
+                     record);
     finish("done", "");
   } catch (const std::exception& e) {
     finish("failed", e.what());
@@ -511,6 +616,10 @@ json JobRunner::to_json(const JobRecord& j, bool with_results) {
               {"started", opt_str(j.started)},
               {"finished", opt_str(j.finished)},
               {"grid", grid},
+              {"policy", grid.is_object() && grid.contains("policy")
+                             ? json{{"kind", "remote"}, {"url", grid["policy"].value("url", "")},
+                                    {"protocol", grid["policy"].value("protocol", "")}}
+                             : json{{"kind", "local"}}},
               {"progress", {{"done", j.done}, {"total", j.total}, {"eta_s", eta}}},
               {"error", opt_str(j.error)}};
   if (with_results) {
@@ -557,7 +666,8 @@ std::optional<json> JobRunner::episodes_json(const std::string& id) {
                     {"returns", {e.returns[0], e.returns[1]}},
                     {"mean_kept_tokens", e.mean_kept},
                     {"seconds", r.seconds},
-                    {"video", r.video}});
+                    {"video", r.video},
+                    {"policy_error", e.policy_error ? json(e.error) : json(nullptr)}});
   }
   return json{{"episodes", list}};
 }

@@ -8,14 +8,17 @@
 #include <atomic>
 #include <condition_variable>
 #include <deque>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <set>
 #include <string>
 #include <thread>
 
 #include "eval/eval.h"
+#include "eval/remote_policy.h"
 #include "server/engine.h"
 #include "server/job_store.h"
 
@@ -27,6 +30,9 @@ struct JobSpec {
   eval::EvalGrid grid;
   int videos = 0;        // episodes per cell to record (the first ones)
   bool overlay = false;  // kept-token overlay on the videos
+  // A remote policy (eval/remote_policy.h) instead of the server's own model. Its headers and
+  // URL query (credentials) stay in this process's memory: the stored grid has neither.
+  std::optional<eval::RemotePolicy> policy;
 };
 
 // Limits of one job's grid.
@@ -39,7 +45,9 @@ constexpr size_t kMaxGridAxis = 32;  // entries per list (perturbations, keep ra
 // bad perturbation, keep ratio or preference, episodes out of range, too large).
 JobSpec parse_job_request(const std::string& body);
 // The normalised grid: {tasks, perturbations, keep_ratios, preferences [{label, w}], episodes,
-// seed, videos, overlay, exec_steps}; job_spec_from_json reads it back (resumed jobs).
+// seed, videos, overlay, exec_steps, policy?}; job_spec_from_json reads it back (resumed
+// jobs). "policy" is eval::describe_remote's (no credentials) plus "credentials": whether the
+// submitted policy had headers or a URL query, which job_spec_from_json cannot restore.
 nlohmann::json job_spec_to_json(const JobSpec& s);
 JobSpec job_spec_from_json(const std::string& name, const std::string& grid_json);
 
@@ -99,6 +107,8 @@ class JobRunner {
   };
   void loop();
   void run_job(const JobRecord& job);
+  // Remote policies' URLs with their queries and their headers, by job id (never stored).
+  std::map<std::string, std::pair<std::string, std::vector<std::pair<std::string, std::string>>>> secrets_;
   nlohmann::json to_json(const JobRecord& j, bool with_results);
 
   std::shared_ptr<JobStore> store_;

@@ -4,29 +4,11 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "common/base64.h"
 #include "server/api_error.h"
 
 namespace sieve::server {
 namespace {
-
-constexpr char kB64[] = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-
-// Decoding table: 0..63 a digit ('-' and '_' too: the URL-safe alphabet), kWs whitespace,
-// kPad '=', kBad anything else. A table lookup per byte instead of a chain of comparisons
-// (the base64 of the camera images is most of an act request's bytes).
-constexpr int8_t kWs = -2, kPad = -3, kBad = -1;
-struct B64Table {
-  int8_t v[256];
-  constexpr B64Table() : v() {
-    for (int i = 0; i < 256; ++i) v[i] = kBad;
-    for (int i = 0; i < 64; ++i) v[static_cast<unsigned char>(kB64[i])] = static_cast<int8_t>(i);
-    v[int{'-'}] = 62;
-    v[int{'_'}] = 63;
-    v[int{' '}] = v[int{'\n'}] = v[int{'\r'}] = v[int{'\t'}] = kWs;
-    v[int{'='}] = kPad;
-  }
-};
-constexpr B64Table kB64Table;
 
 uint32_t be32(const unsigned char* p) {
   return (uint32_t(p[0]) << 24) | (uint32_t(p[1]) << 16) | (uint32_t(p[2]) << 8) | uint32_t(p[3]);
@@ -35,61 +17,14 @@ uint32_t be32(const unsigned char* p) {
 }  // namespace
 
 std::string base64_decode(std::string_view in, const std::string& what) {
-  if (in.substr(0, 5) == "data:") {
-    size_t comma = in.find(',');
-    if (comma == std::string_view::npos || in.substr(0, comma).find(";base64") == std::string_view::npos)
-      throw api_error(400, what + ": a data URL must be base64 (data:<mime>;base64,...)");
-    in.remove_prefix(comma + 1);
+  try {
+    return sieve::base64_decode(in);
+  } catch (const std::invalid_argument& e) {
+    throw api_error(400, what + ": " + e.what());
   }
-  std::string out(in.size() / 4 * 3 + 3, '\0');
-  char* o = out.data();
-  uint32_t acc = 0;
-  int bits = 0;
-  size_t pad = 0;
-  for (size_t i = 0; i < in.size(); ++i) {
-    int v = kB64Table.v[static_cast<unsigned char>(in[i])];
-    if (v >= 0 && pad == 0) {
-      acc = (acc << 6) | static_cast<uint32_t>(v);
-      bits += 6;
-      if (bits >= 8) {
-        bits -= 8;
-        *o++ = static_cast<char>((acc >> bits) & 0xFF);
-      }
-    } else if (v == kWs) {
-      continue;
-    } else if (v == kPad) {
-      ++pad;
-    } else {
-      throw api_error(400, what + ": invalid base64 at byte " + std::to_string(i));
-    }
-  }
-  out.resize(static_cast<size_t>(o - out.data()));
-  if (pad > 2 || bits >= 6) throw api_error(400, what + ": truncated base64");
-  return out;
 }
 
-std::string base64_encode(std::string_view in) {
-  std::string out;
-  out.reserve((in.size() + 2) / 3 * 4);
-  size_t i = 0;
-  for (; i + 2 < in.size(); i += 3) {
-    uint32_t v = (uint32_t(uint8_t(in[i])) << 16) | (uint32_t(uint8_t(in[i + 1])) << 8) |
-                 uint32_t(uint8_t(in[i + 2]));
-    out += kB64[(v >> 18) & 63];
-    out += kB64[(v >> 12) & 63];
-    out += kB64[(v >> 6) & 63];
-    out += kB64[v & 63];
-  }
-  if (i < in.size()) {
-    uint32_t v = uint32_t(uint8_t(in[i])) << 16;
-    if (i + 1 < in.size()) v |= uint32_t(uint8_t(in[i + 1])) << 8;
-    out += kB64[(v >> 18) & 63];
-    out += kB64[(v >> 12) & 63];
-    out += i + 1 < in.size() ? kB64[(v >> 6) & 63] : '=';
-    out += '=';
-  }
-  return out;
-}
+std::string base64_encode(std::string_view in) { return sieve::base64_encode(in); }
 
 std::optional<ImageHeader> sniff_image(std::string_view bytes) {
   const auto* p = reinterpret_cast<const unsigned char*>(bytes.data());

@@ -12,7 +12,8 @@
 namespace sieve::server {
 namespace {
 
-// Schema 1. user_version holds kJobStoreSchemaVersion.
+// Schema 2 (user_version holds kJobStoreSchemaVersion). Schema 1 lacked episodes.policy_error;
+// kMigrations[v] takes a database of schema v (0: new) to the current one.
 constexpr const char* kSchema = R"sql(
 CREATE TABLE IF NOT EXISTS jobs (
   seq       INTEGER PRIMARY KEY AUTOINCREMENT,
@@ -38,10 +39,16 @@ CREATE TABLE IF NOT EXISTS episodes (
   mean_kept REAL NOT NULL,
   seconds   REAL NOT NULL,
   video     INTEGER NOT NULL DEFAULT 0,
+  policy_error TEXT,
   PRIMARY KEY (job, n),
   UNIQUE (job, cell, episode)
 );
 )sql";
+
+constexpr const char* kMigrations[] = {
+    kSchema,                                                 // 0 -> 2 (a new database)
+    "ALTER TABLE episodes ADD COLUMN policy_error TEXT;",    // 1 -> 2
+};
 
 class Stmt {
  public:
@@ -77,6 +84,7 @@ class Stmt {
   }
   int64_t integer(int c) const { return sqlite3_column_int64(s_, c); }
   double real(int c) const { return sqlite3_column_double(s_, c); }
+  bool null(int c) const { return sqlite3_column_type(s_, c) == SQLITE_NULL; }
 
  private:
   void check(int rc) {
@@ -111,7 +119,7 @@ class SqliteJobStore : public JobStore {
       if (version < kJobStoreSchemaVersion) {
         exec("BEGIN IMMEDIATE");
         try {
-          exec(kSchema);
+          exec(kMigrations[version]);
           exec("PRAGMA user_version=" + std::to_string(kJobStoreSchemaVersion));
           exec("COMMIT");
         } catch (...) {
@@ -173,12 +181,13 @@ class SqliteJobStore : public JobStore {
     bool added = false;
     transaction([&] {
       Stmt s(db_, "INSERT OR IGNORE INTO episodes (job, n, cell, episode, success, length, ret_eff, ret_safe, "
-                  "mean_kept, seconds, video) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
+                  "mean_kept, seconds, video, policy_error) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
       const auto& e = r.episode;
       s.bind(1, id).bind(2, r.n).bind(3, static_cast<int64_t>(e.cell)).bind(4, static_cast<int64_t>(e.episode));
       s.bind(5, static_cast<int64_t>(e.success)).bind(6, static_cast<int64_t>(e.length));
       s.bind(7, e.returns[0]).bind(8, e.returns[1]).bind(9, e.mean_kept).bind(10, r.seconds);
       s.bind(11, static_cast<int64_t>(r.video));
+      if (e.policy_error) s.bind(12, e.error.empty() ? std::string("policy error") : e.error);
       s.step();
       added = sqlite3_changes(db_) > 0;
     });
@@ -188,8 +197,8 @@ class SqliteJobStore : public JobStore {
   std::vector<EpisodeRecord> episodes(const std::string& id) override {
     std::lock_guard<std::mutex> lk(mu_);
     std::vector<EpisodeRecord> out;
-    Stmt s(db_, "SELECT n, cell, episode, success, length, ret_eff, ret_safe, mean_kept, seconds, video "
-                "FROM episodes WHERE job = ? ORDER BY n");
+    Stmt s(db_, "SELECT n, cell, episode, success, length, ret_eff, ret_safe, mean_kept, seconds, video, "
+                "policy_error FROM episodes WHERE job = ? ORDER BY n");
     s.bind(1, id);
     while (s.step()) {
       EpisodeRecord r;
@@ -202,6 +211,10 @@ class SqliteJobStore : public JobStore {
       r.episode.mean_kept = s.real(7);
       r.seconds = s.real(8);
       r.video = s.integer(9) != 0;
+      if (!s.null(10)) {
+        r.episode.policy_error = true;
+        r.episode.error = s.text(10);
+      }
       out.push_back(r);
     }
     return out;

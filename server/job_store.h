@@ -77,6 +77,6 @@ struct JobStorage {
 JobStorage open_job_storage(const std::string& data_dir);
 
 // The schema version this build writes (SQLite's user_version).
-constexpr int kJobStoreSchemaVersion = 1;
+constexpr int kJobStoreSchemaVersion = 2;
 
 }  // namespace sieve::server

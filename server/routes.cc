@@ -12,6 +12,7 @@
 
 #include "common/files.h"
 #include "common/paths.h"
+#include "eval/remote_policy.h"
 #include "server/api_error.h"
 #include "server/eval_jobs.h"
 #include "server/http.h"
@@ -312,8 +313,16 @@ void Routes::post_evaluations(const httplib::Request& req, httplib::Response& re
   if (draining_) throw api_error(503, "the server is shutting down", 1);
   JobSpec spec;
   parse_request([&] { spec = parse_job_request(req.body); });
-  auto e = engine();
-  if (e) {
+  if (spec.policy) {
+    // Checked before anything connects: a server that fetched any URL a client names would let
+    // its clients reach whatever the server can reach (SSRF).
+    if (!policy_host_allowed(spec.policy->url, opt_.allow_policy_hosts)) {
+      const auto u = eval::parse_policy_url(spec.policy->url);
+      throw api_error(422, "the policy host '" + u.host + ":" + std::to_string(u.port) +
+                               "' is not allowed: start the server with --allow-policy-host " + u.host +
+                               (opt_.allow_policy_hosts.empty() ? " (no host is allowed by default)" : ""));
+    }
+  } else if (auto e = engine()) {
     const auto& c = e->model().policy.config();
     if (c.num_views != 2) throw api_error(422, "evaluation needs a policy with front and wrist cameras");
   }

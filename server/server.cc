@@ -22,6 +22,7 @@
 
 #include "common/files.h"
 #include "common/paths.h"
+#include "eval/remote_policy.h"
 #include "server/api_error.h"
 #include "server/http.h"
 #include "server/routes.h"
@@ -49,6 +50,23 @@ std::vector<std::string> read_api_keys(const std::string& path) {
   }
   if (keys.empty()) throw std::runtime_error(path + ": no API key in the file");
   return keys;
+}
+
+bool policy_host_allowed(const std::string& url, const std::vector<std::string>& allowed) {
+  eval::PolicyUrl u;
+  try {
+    u = eval::parse_policy_url(url);
+  } catch (const std::invalid_argument&) {
+    return false;
+  }
+  const std::string with_port = (u.host.find(':') != std::string::npos ? "[" + u.host + "]" : u.host) + ":" +
+                                std::to_string(u.port);
+  for (std::string a : allowed) {
+    for (auto& c : a) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+    if (a.size() > 2 && a.front() == '[' && a.back() == ']') a = a.substr(1, a.size() - 2);
+    if (a == u.host || a == with_port) return true;
+  }
+  return false;
 }
 
 bool key_matches(const std::string& given, const std::vector<std::string>& keys) {

@@ -49,7 +49,15 @@ struct ServerOptions {
   int eval_workers = 1;                 // workers running the current job's episodes (processes; threads with videos)
   size_t eval_queue = 16;               // queued jobs before POST /v1/evaluations answers 429
   int eval_nice = 10;                   // niceness of the evaluation threads
+  // Hosts whose policies evaluation jobs may call ("host" or "host:port"); empty: none, so a
+  // job naming a remote policy is refused with 422 before any connection is made.
+  std::vector<std::string> allow_policy_hosts;
 };
+
+// Whether a policy URL's host (and port) is allowed by the list: an entry "host" allows any
+// port of that host, "host:port" ([v6]:port for IPv6) that port only; names compare without
+// case and are not resolved, so "localhost" and "127.0.0.1" are different entries.
+bool policy_host_allowed(const std::string& url, const std::vector<std::string>& allowed);
 
 // Reads API keys from a file: one a line, blank lines and '#' comments ignored. Throws
 // std::runtime_error if the file cannot be read or holds no key.
