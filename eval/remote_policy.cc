@@ -268,7 +268,11 @@ std::string post_with_retries(httplib::Client& cli, const httplib::Headers& head
     const auto t0 = std::chrono::steady_clock::now();
     auto res = body.empty() ? cli.Get(target, headers) : cli.Post(target, headers, body, "application/json");
     if (!res) {
-      last = "no answer from " + shown + " (" + httplib::to_string(res.error()) + ")";
+      const auto ms = std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::steady_clock::now() - t0).count();
+      if (ms >= p.timeout_ms * 9 / 10)
+        last = "no answer from " + shown + " within " + std::to_string(p.timeout_ms) + " ms";
+      else
+        last = "no answer from " + shown + " (" + httplib::to_string(res.error()) + ")";
       continue;
     }
     if (res->status == 200) {
@@ -302,7 +306,9 @@ RemoteInfo probe_remote(const RemotePolicy& p) {
   httplib::Headers headers;
   for (const auto& [k, v] : p.headers) headers.emplace(k, v);
   RemoteStats stats;
-  const std::string shown = public_url(p.url) + "/v1/model";
+  std::string shown = public_url(p.url);
+  while (!shown.empty() && shown.back() == '/') shown.pop_back();
+  shown += "/v1/model";
   const std::string body =
       post_with_retries(cli, headers, u.path + "/v1/model" + (u.query.empty() ? "" : "?" + u.query), shown, "", p, stats);
   try {
@@ -405,7 +411,9 @@ std::vector<std::vector<float>> RemoteController::parse_answer(const std::string
 sim::Action RemoteController::act(sim::Env& env, const sim::Observation&) {
   if (queue_.empty()) {
     const sim::Observation& obs = env.observe_images();
-    const std::string shown = public_url(p_.url) + (p_.protocol == RemoteProtocol::kSieve ? "/v1/act" : "/act");
+    std::string shown = public_url(p_.url);
+    while (!shown.empty() && shown.back() == '/') shown.pop_back();
+    shown += p_.protocol == RemoteProtocol::kSieve ? "/v1/act" : "/act";
     const auto rows = parse_answer(post_with_retries(http_->cli, http_->headers, route_, shown, request_body(obs), p_, stats_));
     const size_t n = std::min(rows.size(), static_cast<size_t>(exec_steps_));
     for (size_t h = 0; h < n; ++h) {

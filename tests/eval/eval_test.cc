@@ -21,6 +21,17 @@ namespace {
 using learn::task_tokenizer;
 using learn::tiny_policy_config;
 
+EvalEpisode ep(size_t cell, int episode, bool success, int length, std::array<double, 2> returns, double kept) {
+  EvalEpisode e;
+  e.cell = cell;
+  e.episode = episode;
+  e.success = success;
+  e.length = length;
+  e.returns = returns;
+  e.mean_kept = kept;
+  return e;
+}
+
 TEST(Eval, GridCellsAndAggregation) {
   EvalGrid g;
   g.tasks = {"button-press", "hammer"};
@@ -31,8 +42,8 @@ TEST(Eval, GridCellsAndAggregation) {
   auto cells = grid_cells(g);
   ASSERT_EQ(cells.size(), 8u);
   EXPECT_EQ(cells[1].preference.label, "carefully");
-  std::vector<EvalEpisode> eps = {{0, 0, true, 10, {5, -2}, 60}, {0, 1, false, 20, {1, -4}, 60},
-                                  {1, 0, true, 30, {2, -1}, 64}};
+  std::vector<EvalEpisode> eps = {ep(0, 0, true, 10, {5, -2}, 60), ep(0, 1, false, 20, {1, -4}, 60),
+                                  ep(1, 0, true, 30, {2, -1}, 64)};
   auto r = summarize(g, eps);
   EXPECT_EQ(r.cells[0].episodes, 2);
   EXPECT_EQ(r.cells[0].successes, 1);
@@ -57,13 +68,35 @@ TEST(Eval, GridCellsAndAggregation) {
 
 // Several reports' cells join into one front per (task, perturbation, keep ratio): two
 // single-point reports give the front of both points, with their hypervolume.
+TEST(Eval, PolicyErrorsAreCountedApartFromFailures) {
+  EvalGrid g;
+  g.tasks = {"drawer-close"};
+  g.episodes = 3;
+  std::vector<EvalEpisode> eps = {ep(0, 0, true, 10, {1, -1}, 4), ep(0, 1, false, 30, {3, -3}, 4),
+                                  ep(0, 2, false, 0, {0, 0}, 0)};
+  eps[2].policy_error = true;
+  eps[2].error = "HTTP 500";
+  auto r = summarize(g, eps);
+  EXPECT_EQ(r.cells[0].episodes, 2);
+  EXPECT_EQ(r.cells[0].successes, 1);
+  EXPECT_EQ(r.cells[0].policy_errors, 1);
+  EXPECT_EQ(r.policy_errors(), 1);
+  EXPECT_DOUBLE_EQ(r.cells[0].returns[0], 2.0);  // the error's zeros are not averaged in
+  EXPECT_EQ(r.cells[0].failed_seeds, std::vector<uint64_t>{g.seed + 1});
+  EXPECT_EQ(r.to_json()["policy_errors"], 1);
+  const std::string md = r.markdown();
+  EXPECT_NE(md.find("1 episode(s) ended with a policy error"), std::string::npos) << md;
+  EXPECT_NE(md.find("| policy errors | 1 |"), std::string::npos) << md;
+  EXPECT_EQ(summarize(g, {eps[0]}).markdown().find("policy error"), std::string::npos);
+}
+
 TEST(Eval, JoinFrontsOfSeveralReports) {
   EvalGrid g;
   g.tasks = {"button-press"};
   g.preferences = {{"1,0", {1.f, 0.f}}};
-  auto a = summarize(g, {{0, 0, true, 10, {3, -3}, 60}});
+  auto a = summarize(g, {ep(0, 0, true, 10, {3, -3}, 60)});
   g.preferences = {{"0,1", {0.f, 1.f}}};
-  auto b = summarize(g, {{0, 0, true, 10, {2, -1}, 60}});
+  auto b = summarize(g, {ep(0, 0, true, 10, {2, -1}, 60)});
   auto f = join_fronts({{"eff", a.to_json()}, {"safe", b.to_json()}});
   ASSERT_EQ(f.size(), 1u);
   EXPECT_EQ(f[0].task, "button-press");
@@ -121,9 +154,9 @@ TEST(Eval, SummaryIsTheSameForAnyFinishingOrder) {
   g.tasks = {"drawer-close"};
   g.keep_ratios = {0.5};
   g.episodes = 3;
-  std::vector<EvalEpisode> eps = {{0, 0, true, 10, {0.1, -0.1}, 4},
-                                  {0, 1, true, 20, {0.2, -0.2}, 4},
-                                  {0, 2, false, 30, {0.3, -0.3}, 4}};
+  std::vector<EvalEpisode> eps = {ep(0, 0, true, 10, {0.1, -0.1}, 4),
+                                  ep(0, 1, true, 20, {0.2, -0.2}, 4),
+                                  ep(0, 2, false, 30, {0.3, -0.3}, 4)};
   auto forward = summarize(g, eps);
   std::reverse(eps.begin(), eps.end());
   auto backward = summarize(g, eps);

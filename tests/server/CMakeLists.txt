@@ -49,3 +49,12 @@ if(SIEVE_FUZZ)
   target_compile_options(sieve_fuzz_request PRIVATE -fsanitize=fuzzer,address,undefined)
   target_link_options(sieve_fuzz_request PRIVATE -fsanitize=fuzzer,address,undefined)
 endif()
+
+# Remote policies (eval/remote_policy.h): sieve eval and evaluation jobs against a loopback
+# Sieve server (both protocols equal the local run) and against misbehaving remotes; the
+# allowlist; credentials never shown.
+if(PYTHON3_EXECUTABLE)
+  add_test(NAME server_remote_policy
+           COMMAND ${PYTHON3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/remote_policy_test.py $<TARGET_FILE:sieve>)
+  set_tests_properties(server_remote_policy PROPERTIES TIMEOUT 600 ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}")
+endif()

@@ -27,6 +27,17 @@ int status_of(const std::string& body) {
   }
 }
 
+eval::EvalEpisode ep(size_t cell, int episode, bool success, int length, std::array<double, 2> returns) {
+  eval::EvalEpisode e;
+  e.cell = cell;
+  e.episode = episode;
+  e.success = success;
+  e.length = length;
+  e.returns = returns;
+  e.mean_kept = 64;
+  return e;
+}
+
 TEST(JobRequest, Defaults) {
   auto s = parse_job_request(R"({"suite": "mw8"})");
   EXPECT_EQ(s.grid.tasks.size(), 8u);
@@ -106,17 +117,24 @@ TEST(JobRequest, NormalisedGridRoundTrips) {
 TEST(JobResults, CsvAndJson) {
   auto s = parse_job_request(R"({"tasks": ["hammer"], "perturbations": ["light:3+camera:2"],
       "preferences": [[0.3, 0.7], "carefully"], "episodes": 2})");
-  std::vector<eval::EvalEpisode> eps = {{0, 0, true, 50, {-2, -1}, 64}, {0, 1, false, 150, {-4, -3}, 64},
-                                         {1, 0, true, 60, {-1, -1}, 64}};
+  std::vector<eval::EvalEpisode> eps = {ep(0, 0, true, 50, {-2, -1}), ep(0, 1, false, 150, {-4, -3}),
+                                         ep(1, 0, true, 60, {-1, -1}), ep(1, 1, false, 0, {0, 0})};
+  eps.back().policy_error = true;  // no verdict: counted apart, not as a failure
+  eps.back().error = "no answer within 300 ms";
   auto rep = eval::summarize(s.grid, eps);
   std::string csv = results_csv(rep);
   EXPECT_EQ(csv.substr(0, csv.find('\n')),
             "task,perturbation,keep_ratio,preference,w_efficiency,w_safety,episodes,successes,success_rate,"
-            "ci95_low,ci95_high,return_efficiency,return_safety,mean_length,mean_kept_tokens");
+            "ci95_low,ci95_high,return_efficiency,return_safety,mean_length,mean_kept_tokens,policy_errors");
   EXPECT_NE(csv.find("\nhammer,light:3+camera:2,0.5,\"0.3,0.7\",0.3,0.7,2,1,0.5,"), std::string::npos) << csv;
   EXPECT_NE(csv.find("\nhammer,light:3+camera:2,0.5,carefully,0.3,0.7,1,1,1,"), std::string::npos) << csv;
   json r = results_json(rep);
   ASSERT_EQ(r["cells"].size(), 2u);
+  EXPECT_EQ(r["cells"][0]["policy_errors"], 0);
+  EXPECT_EQ(r["cells"][1]["policy_errors"], 1);
+  EXPECT_EQ(r["cells"][1]["episodes"], 1);
+  EXPECT_EQ(r["policy_errors"], 1);
+  EXPECT_NE(csv.find(",1\n"), std::string::npos) << csv;
   EXPECT_EQ(r["cells"][0]["returns"], json({-3.0, -2.0}));
   EXPECT_EQ(r["cells"][0]["ci95"].size(), 2u);
   ASSERT_EQ(r["fronts"].size(), 1u);
@@ -239,7 +257,7 @@ TEST(JobRunner, RunsAJobWithAVideoAndResumesWithoutRepeats) {
   store->create(rec);
   EpisodeRecord first;
   first.n = 0;
-  first.episode = {0, 0, false, 123, {-5, -1}, 64};  // a marker: a re-run would overwrite it
+  first.episode = ep(0, 0, false, 123, {-5, -1});  // a marker: a re-run would overwrite it
   store->append_episode(rec.id, first);
 
   JobRunner r(store, ro);

@@ -135,6 +135,46 @@ TEST(JobStore, ReopensFromDiskWithEverything) {
   fs::remove_all(dir);
 }
 
+TEST(JobStore, MigratesASchema1DatabaseAndKeepsPolicyErrors) {
+  const std::string dir = temp_dir();
+  const std::string db = dir + "/jobs.sqlite";
+  {
+    // A database as schema 1 wrote it: episodes without policy_error.
+    sqlite3* h = nullptr;
+    ASSERT_EQ(sqlite3_open(db.c_str(), &h), SQLITE_OK);
+    const char* v1 = R"sql(
+      CREATE TABLE jobs (seq INTEGER PRIMARY KEY AUTOINCREMENT, id TEXT NOT NULL UNIQUE, name TEXT NOT NULL,
+        status TEXT NOT NULL, created TEXT NOT NULL, started TEXT NOT NULL DEFAULT '', finished TEXT NOT NULL
+        DEFAULT '', error TEXT NOT NULL DEFAULT '', grid TEXT NOT NULL, total INTEGER NOT NULL);
+      CREATE TABLE episodes (job TEXT NOT NULL REFERENCES jobs(id), n INTEGER NOT NULL, cell INTEGER NOT NULL,
+        episode INTEGER NOT NULL, success INTEGER NOT NULL, length INTEGER NOT NULL, ret_eff REAL NOT NULL,
+        ret_safe REAL NOT NULL, mean_kept REAL NOT NULL, seconds REAL NOT NULL, video INTEGER NOT NULL DEFAULT 0,
+        PRIMARY KEY (job, n), UNIQUE (job, cell, episode));
+      INSERT INTO jobs (id, name, status, created, grid, total) VALUES ('e-old', '', 'done', 'x', '{}', 2);
+      INSERT INTO episodes VALUES ('e-old', 0, 0, 0, 1, 90, -3.0, -1.0, 64.0, 0.5, 0);
+      PRAGMA user_version=1;)sql";
+    ASSERT_EQ(sqlite3_exec(h, v1, nullptr, nullptr, nullptr), SQLITE_OK);
+    sqlite3_close(h);
+  }
+  auto store = open_sqlite_store(db);
+  auto old = store->episodes("e-old");
+  ASSERT_EQ(old.size(), 1u);
+  EXPECT_TRUE(old[0].episode.success);
+  EXPECT_FALSE(old[0].episode.policy_error);
+  EpisodeRecord bad = episode(0, 1, 1);
+  bad.n = 1;
+  bad.episode.policy_error = true;
+  bad.episode.error = "no answer from http://policy:8000/act within 300 ms";
+  EXPECT_TRUE(store->append_episode("e-old", bad));
+  store.reset();
+  auto again = open_sqlite_store(db)->episodes("e-old");
+  ASSERT_EQ(again.size(), 2u);
+  EXPECT_FALSE(again[0].episode.policy_error);
+  EXPECT_TRUE(again[1].episode.policy_error);
+  EXPECT_EQ(again[1].episode.error, bad.episode.error);
+  fs::remove_all(dir);
+}
+
 TEST(JobStore, RefusesANewerSchema) {
   const std::string dir = temp_dir();
   const std::string db = dir + "/jobs.sqlite";
