@@ -1336,7 +1336,93 @@ components:
           description: Episodes per cell to record as video (the first ones; default 0).
         overlay:
           type: boolean
-          description: Outline the kept visual tokens on the videos (default false).
+          description: Outline the kept visual tokens on the videos (default false; not for a remote policy).
+        policy:
+          $ref: "#/components/schemas/RemotePolicyRequest"
+    RemotePolicyRequest:
+      type: object
+      additionalProperties: false
+      required: [url]
+      description: Evaluate a policy served elsewhere instead of this server's model (docs/remote-policies.md).
+        Refused with 422 unless the URL's host is in the server's --allow-policy-host list; checked before any
+        connection is made. Redirects are not followed. Header values and the URL's query are used for the calls
+        but never stored, shown or logged (a job that had them cannot resume after a restart).
+      properties:
+        url:
+          type: string
+          maxLength: 2048
+          description: http(s)://host[:port][/prefix][?query]; /v1/act (sieve) or /act (openvla) is appended to the path.
+          example: "http://policy-box:8000"
+        protocol:
+          type: string
+          enum: [sieve, openvla]
+          description: Sieve's POST /v1/act, or OpenVLA's POST /act with json-numpy bodies (default sieve).
+        headers:
+          type: object
+          description: Sent with every call (e.g. Authorization); never echoed back.
+          additionalProperties:
+            type: string
+        timeout_ms:
+          type: integer
+          minimum: 1
+          maximum: 600000
+          description: Per-try timeout of a call (default 10000).
+        retries:
+          type: integer
+          minimum: 0
+          maximum: 10
+          description: Tries after the first on connection errors, timeouts, 408, 429 and 5xx (default 2).
+        action_map:
+          type: string
+          enum: [auto, sieve, xyz-rpy-grip, xyz-rpy-grip01, xyz-rpy-closegrip]
+          description: How the remote's actions map onto (dx, dy, dz, grip) (default auto).
+        image_size:
+          type: integer
+          minimum: 0
+          maximum: 512
+          description: Frame side sent (0, the default, asks a Sieve remote's /v1/model, else 64).
+        oft:
+          type: boolean
+          description: OpenVLA-OFT keys (full_image, wrist_image, state, return_chunk).
+        unnorm_key:
+          type: string
+        max_consecutive_errors:
+          type: integer
+          minimum: 1
+          description: Episodes in a row with a policy error before the job fails (default 5).
+    RemotePolicy:
+      type: object
+      additionalProperties: false
+      required: [url, protocol, header_names, timeout_ms, retries, action_map, max_consecutive_errors, credentials]
+      description: A job's remote policy as stored and shown, without credentials.
+      properties:
+        url:
+          type: string
+          description: Without its query string.
+        protocol:
+          type: string
+          enum: [sieve, openvla]
+        header_names:
+          type: array
+          items:
+            type: string
+        timeout_ms:
+          type: integer
+        retries:
+          type: integer
+        action_map:
+          type: string
+        max_consecutive_errors:
+          type: integer
+        image_size:
+          type: integer
+        oft:
+          type: boolean
+        unnorm_key:
+          type: string
+        credentials:
+          type: boolean
+          description: Whether the request had headers or a URL query, which are kept in memory only.
     LabelledPreference:
       type: object
       additionalProperties: false
@@ -1384,6 +1470,8 @@ components:
         exec_steps:
           type: integer
           description: Actions executed per predicted chunk.
+        policy:
+          $ref: "#/components/schemas/RemotePolicy"
     EvaluationCell:
       type: object
       additionalProperties: false
@@ -1421,6 +1509,10 @@ components:
           type: number
         mean_kept_tokens:
           type: number
+        policy_errors:
+          type: integer
+          description: Episodes whose (remote) policy call failed after its retries; not in `episodes`,
+            `successes` or the means.
         failed_seeds:
           type: array
           description: Seeds of the episodes that failed, ascending; each replays that episode
@@ -1478,6 +1570,9 @@ components:
           description: Per (task, perturbation, keep ratio), the front over preferences.
           items:
             $ref: "#/components/schemas/EvaluationFront"
+        policy_errors:
+          type: integer
+          description: Episodes of the job that ended with a policy error, over all cells.
         objectives:
           type: array
           items:
@@ -1514,6 +1609,20 @@ components:
           nullable: true
         grid:
           $ref: "#/components/schemas/EvaluationGrid"
+        policy:
+          type: object
+          additionalProperties: false
+          required: [kind]
+          description: Which policy the job evaluates; "local" is this server's model.
+          properties:
+            kind:
+              type: string
+              enum: [local, remote]
+            url:
+              type: string
+            protocol:
+              type: string
+              enum: [sieve, openvla]
         progress:
           type: object
           additionalProperties: false
@@ -1570,6 +1679,10 @@ components:
           description: Wall time of the episode.
         video:
           type: boolean
+        policy_error:
+          type: string
+          nullable: true
+          description: Why the policy's call failed (the episode has no verdict); null for an episode that ran.
     RenderRequest:
       type: object
       additionalProperties: false

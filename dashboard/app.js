@@ -202,7 +202,7 @@
   function jobTable(jobs, refresh) {
     if (!jobs.length) return h('p', { class: 'muted' }, 'No evaluation jobs yet. Submit a grid above.');
     return h('div', { class: 'table-wrap' }, h('table', { class: 'jobs' },
-      h('thead', {}, h('tr', {}, ['job', 'status', 'progress', 'grid', 'created', ''].map((t) => h('th', { scope: 'col' }, t)))),
+      h('thead', {}, h('tr', {}, ['job', 'status', 'progress', 'policy', 'grid', 'created', ''].map((t) => h('th', { scope: 'col' }, t)))),
       h('tbody', {}, jobs.map((j) => {
         const g = j.grid || {};
         const live = j.status === 'queued' || j.status === 'running';
@@ -210,10 +210,17 @@
           h('td', {}, h('a', { href: `#/jobs/${encodeURIComponent(j.id)}` }, j.name || j.id), h('span', { class: 'cell-sub mono' }, j.id)),
           h('td', {}, statusBadge(j.status), j.error ? h('span', { class: 'cell-sub' }, j.error) : null),
           h('td', {}, progressCell(j)),
+          h('td', { class: 'job-policy' }, policyLabel(j)),
           h('td', {}, h('span', { class: 'hint' }, gridSummary(g))),
           h('td', {}, when(j.created)),
           h('td', {}, live ? h('button', { type: 'button', class: 'danger', onclick: () => cancelJob(j.id, refresh) }, 'Cancel') : null));
       }))));
+  }
+  // Which policy a job evaluates: this server's model, or a remote one (URL and protocol).
+  function policyLabel(job) {
+    const p = job.policy || { kind: 'local' };
+    if (p.kind !== 'remote') return h('span', { class: 'hint' }, "this server's model");
+    return h('span', {}, h('span', { class: 'mono' }, p.url), h('span', { class: 'cell-sub' }, `remote, ${p.protocol} protocol`));
   }
   function gridSummary(g) {
     const n = (a) => (Array.isArray(a) ? a.length : 0);
@@ -251,6 +258,13 @@
           h('label', {}, h('input', { type: 'checkbox', name: 'pref', value: w, checked: w === 'balanced' }), w))),
         h('label', { class: 'field' }, 'weights (efficiency,safety pairs separated by ";")',
           h('input', { type: 'text', id: 'f-weights', placeholder: '0.2,0.8; 0.6,0.4' }))),
+      h('fieldset', {}, h('legend', {}, 'Policy'),
+        h('p', { class: 'hint' }, "Leave the URL empty to evaluate this server's model. A remote policy server must be on a host the server allows (--allow-policy-host)."),
+        h('div', { class: 'form-grid' },
+          h('label', {}, 'remote policy URL (optional)', h('input', { type: 'url', id: 'f-policy-url', placeholder: 'http://policy-box:8000' })),
+          h('label', {}, 'its protocol', h('select', { id: 'f-policy-protocol' },
+            h('option', { value: 'sieve' }, 'Sieve (POST /v1/act)'), h('option', { value: 'openvla' }, 'OpenVLA (POST /act, json-numpy)'))),
+          h('label', {}, 'header sent with each call (optional)', h('input', { type: 'text', id: 'f-policy-header', placeholder: 'Authorization: Bearer …', autocomplete: 'off' })))),
       h('div', { class: 'form-grid' },
         h('label', {}, 'keep ratios', h('input', { type: 'text', id: 'f-keep', value: '0.5', 'aria-describedby': 'keep-hint' }),
           h('span', { class: 'hint', id: 'keep-hint' }, 'e.g. 0.25, 0.5, 1')),
@@ -298,6 +312,16 @@
       body.seed = Number($('#f-seed', form).value);
       body.videos = Number($('#f-videos', form).value);
       body.overlay = $('#f-overlay', form).checked;
+      const url = $('#f-policy-url', form).value.trim();
+      if (url) {
+        body.policy = { url, protocol: $('#f-policy-protocol', form).value };
+        const header = $('#f-policy-header', form).value.trim();
+        if (header) {
+          const colon = header.indexOf(':');
+          if (colon < 1) throw new Error('Write the header as "Name: value".');
+          body.policy.headers = { [header.slice(0, colon).trim()]: header.slice(colon + 1).trim() };
+        }
+      }
       return body;
     };
     const updateSummary = () => {
@@ -392,12 +416,16 @@
         live ? h('button', { type: 'button', class: 'danger', id: 'cancel-job', onclick: () => cancelJob(job.id, refresh) }, 'Cancel job') : null),
       job.error ? h('p', { class: 'inline-error' }, 'Error: ' + job.error) : null,
       h('dl', { class: 'kv' },
+        h('dt', {}, 'policy'), h('dd', { id: 'job-policy' }, policyLabel(job)),
         h('dt', {}, 'tasks'), h('dd', {}, (g.tasks || []).join(', ')),
         h('dt', {}, 'perturbations'), h('dd', {}, (g.perturbations || []).join(', ')),
         h('dt', {}, 'keep ratios'), h('dd', {}, (g.keep_ratios || []).join(', ')),
         h('dt', {}, 'preferences'), h('dd', {}, prefs.join('; ')),
         h('dt', {}, 'episodes per cell'), h('dd', {}, `${g.episodes ?? '—'} (seeds ${g.seed ?? '?'}…), videos ${g.videos ?? 0} per cell${g.overlay ? ' with overlay' : ''}`),
         h('dt', {}, 'created / started / finished'), h('dd', {}, `${when(job.created)} / ${when(job.started)} / ${when(job.finished)}`)),
+      job.results && job.results.policy_errors
+        ? h('p', { class: 'inline-error', id: 'policy-errors' }, `${job.results.policy_errors} episode(s) ended with a policy error: the remote's call failed after its retries. They are not counted in the tables below; the episode list says why.`)
+        : null,
       h('p', {}, csv));
   }
 
@@ -507,7 +535,8 @@
       return h('tr', { 'data-episode': e.n },
         h('td', { class: 'num' }, e.n), h('td', {}, e.task), h('td', {}, e.perturbation), h('td', { class: 'num' }, e.keep_ratio),
         h('td', {}, pref), h('td', { class: 'num' }, e.episode),
-        h('td', {}, e.success ? h('span', { class: 'status done' }, 'success') : h('span', { class: 'status failed' }, 'failure')),
+        h('td', {}, e.policy_error ? h('span', { class: 'status cancelled', title: e.policy_error }, 'policy error')
+          : e.success ? h('span', { class: 'status done' }, 'success') : h('span', { class: 'status failed' }, 'failure')),
         h('td', { class: 'num' }, e.length), h('td', { class: 'num' }, num(r[0])), h('td', { class: 'num' }, num(r[1])), videoCell);
     });
     return h('div', {},

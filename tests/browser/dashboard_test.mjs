@@ -55,7 +55,8 @@ writeFileSync(join(dataDir, 'keys'), KEY + '\n');
 const runDir = join(dataDir, 'run');  // training logs appear here half-way through the test
 mkdirSync(runDir);
 const proc = spawn(sieveBin, ['serve', '--init-random', '--port', '0', '--data-dir', join(dataDir, 'data'),
-                              '--api-key-file', join(dataDir, 'keys'), '--runs-dir', runDir], { stdio: ['ignore', 'pipe', 'pipe'] });
+                              '--api-key-file', join(dataDir, 'keys'), '--runs-dir', runDir,
+                              '--allow-policy-host', '127.0.0.1'], { stdio: ['ignore', 'pipe', 'pipe'] });
 // However this script ends (a failed await at the top level included), the server goes too.
 process.on('exit', () => { if (proc.exitCode === null && proc.signalCode === null) proc.kill('SIGKILL'); });
 let serverLog = '';
@@ -284,7 +285,38 @@ await page.goto(base + '/#/jobs');
 await page.waitForSelector(`tr[data-job="${cancelId}"] .status.cancelled`, { timeout: 5000 });
 await page.waitForSelector(`tr[data-job="${jobId}"] .status.done`, { timeout: 5000 });
 check(true, 'the job list shows both jobs with their status');
+check((await page.locator(`tr[data-job="${jobId}"] .job-policy`).textContent()).includes("this server's model"), 'the job list names a local job\'s policy');
 await shot('jobs');
+
+// ---- 8. a remote policy: the server evaluates its own /v1/act over HTTP, with the key as a header ----
+await page.check('#grid-form input[name=task][value="drawer-open"]');
+await page.fill('#f-episodes', '2');
+await page.fill('#f-videos', '0');
+await page.fill('#f-name', 'remote job');
+await page.fill('#f-policy-url', base);
+await page.selectOption('#f-policy-protocol', 'sieve');
+await page.fill('#f-policy-header', 'Authorization: Bearer ' + KEY);
+await page.click('#f-submit');
+await page.waitForURL(/#\/jobs\/e-/, { timeout: 10000 });
+const remoteId = decodeURIComponent(page.url().split('#/jobs/')[1]);
+check(remoteId !== jobId && remoteId !== cancelId, 'the form created a remote job', remoteId);
+await page.waitForSelector('#job-status.done, #job-status.failed', { timeout: 300000 });
+const remote = (await getJson(`/v1/evaluations/${remoteId}`)).body;
+check(remote.status === 'done', 'the remote job finished', `${remote.status} ${remote.error}`);
+check(remote.policy && remote.policy.kind === 'remote' && remote.policy.url === base, 'the job records its remote policy', JSON.stringify(remote.policy));
+check(!JSON.stringify(remote).includes(KEY), 'the job JSON holds no header value');
+const policyText = await page.locator('#job-policy').textContent();
+check(policyText.includes(base) && policyText.includes('sieve protocol'), 'the job page names the remote policy and its protocol', policyText);
+const remoteCells = remote.results.cells;
+check(remoteCells.length === 1 && remoteCells[0].episodes + remoteCells[0].policy_errors === 2 && remote.results.policy_errors === 0,
+      'the remote job\'s cell has its 2 episodes and no policy error', JSON.stringify(remoteCells));
+const shown = await page.locator('#table-success tbody tr[data-task="drawer-open"] td').first();
+check(Number(await shown.getAttribute('data-n')) === remoteCells[0].episodes && Number(await shown.getAttribute('data-s')) === remoteCells[0].successes,
+      'the remote job\'s success cell equals its results');
+await shot('remote-job');
+await page.goto(base + '/#/jobs');
+await page.waitForSelector(`tr[data-job="${remoteId}"] .job-policy`, { timeout: 5000 });
+check((await page.locator(`tr[data-job="${remoteId}"] .job-policy`).textContent()).includes(base), 'the job list shows the remote policy\'s URL');
 
 check(pageErrors.length === 0, 'no script errors in the page', pageErrors.join('\n'));
 await finish(failures ? 1 : 0);
