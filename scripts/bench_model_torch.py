@@ -26,8 +26,9 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 import policy_ref  # noqa: E402  (param_specs, counter_uniform)
 
 
-def read_checkpoint(path):
-    """Parses policy/checkpoint.h's format: returns (config dict, {name: float32 tensor})."""
+def read_checkpoint(path, with_vocabulary=False):
+    """Parses policy/checkpoint.h's format: returns (config dict, {name: float32 tensor}), and
+    the tokenizer's words in id order after them when with_vocabulary."""
     data = open(path, "rb").read()
     if data[:8] != b"SIEVEPOL":
         raise SystemExit("%s: not a Sieve checkpoint" % path)
@@ -56,8 +57,7 @@ def read_checkpoint(path):
     for k in list(cfg):
         if k not in ("prune_tau", "log_std_init"):
             cfg[k] = int(cfg[k])
-    for _ in range(u32()):
-        string()  # vocabulary
+    vocabulary = [string() for _ in range(u32())]
     string()  # metadata
     groups = {}
     for _ in range(u32()):
@@ -74,6 +74,8 @@ def read_checkpoint(path):
             pos += 4 * n
             tensors[name] = t.clone()
         groups[gname] = tensors
+    if with_vocabulary:
+        return cfg, groups["policy"], vocabulary
     return cfg, groups["policy"]
 
 

@@ -8,6 +8,11 @@
 #      thread as the server's workers run it)
 #   2. throughput at 16 concurrent clients, dynamic batching on vs off
 #   3. 64 connections x 60 s of mixed act + health: 5xx, health p99, RSS before/after
+#   4. the peer: Sieve's OpenVLA route POST /act against an OpenVLA-style Python server
+#      (clients/openvla_reference_server.py: FastAPI + uvicorn + the PyTorch twin, the pattern of
+#      OpenVLA's deploy.py) serving the same checkpoint; the same load client and body (json-numpy
+#      frames, the chunk back), p50 at 1 client and throughput at 16. Skipped, with a line saying
+#      so, where python3-fastapi, python3-uvicorn or python3-torch is missing.
 # SERVE_ARGS are added to every `sieve serve` (e.g. "--workers 2").
 set -euo pipefail
 B=${1:-build}
@@ -66,8 +71,31 @@ start
 echo "== 64 connections, ${LOAD_SECONDS} s, act + health" >&2
 "$LOAD" --port "$PORT" --clients 64 --seconds "$LOAD_SECONDS" --health 0.5 --keep 0.5 --pid "$PID" > "$TMP/l.json" || true
 printf '"load_64": %s,\n' "$(cat "$TMP/l.json")" >> "$OUT"
-printf '"load_average_after": "%s"\n}\n' "$(cut -d' ' -f1-3 /proc/loadavg)" >> "$OUT"
 stop
+# 4. the peer, side by side: Sieve's /act, then the Python reference on the same checkpoint.
+ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
+start
+for c in 1 16; do
+  echo "== POST /act (OpenVLA body), $c clients: sieve" >&2
+  "$LOAD" --port "$PORT" --openvla 1 --clients $c --seconds 8 --health 0 --keep 0.5 > "$TMP/p.json" || true
+  printf '"openvla_sieve_%s": %s,\n' $c "$(cat "$TMP/p.json")" >> "$OUT"
+done
+stop
+if /usr/bin/python3 -c "import fastapi, uvicorn, torch" 2>/dev/null; then
+  PEER_PORT=$(/usr/bin/python3 -c "import socket; s=socket.socket(); s.bind(('127.0.0.1', 0)); print(s.getsockname()[1])")
+  /usr/bin/python3 "$ROOT/clients/openvla_reference_server.py" --checkpoint "$TMP/m.ckpt" --port "$PEER_PORT" 2> "$TMP/peer_err" &
+  PID=$!
+  for _ in $(seq 1 600); do curl -sf "http://127.0.0.1:$PEER_PORT/health" > /dev/null && break; sleep 0.1; done
+  for c in 1 16; do
+    echo "== POST /act (OpenVLA body), $c clients: Python reference (FastAPI + PyTorch)" >&2
+    "$LOAD" --port "$PEER_PORT" --openvla 1 --clients $c --seconds 8 --health 0 --keep 0.5 > "$TMP/p.json" || true
+    printf '"openvla_peer_%s": %s,\n' $c "$(cat "$TMP/p.json")" >> "$OUT"
+  done
+  stop
+else
+  echo "== the Python peer is skipped: install python3-fastapi python3-uvicorn python3-torch (scripts/install_deps.sh --dev)" >&2
+fi
+printf '"load_average_after": "%s"\n}\n' "$(cut -d' ' -f1-3 /proc/loadavg)" >> "$OUT"
 python3 - "$OUT" <<'PY'
 import json, sys
 j = json.load(open(sys.argv[1]))
@@ -88,5 +116,14 @@ for k in ("0.5", "1.0"):
 w2 = j["throughput_off_2workers_keep_0.5"]
 print(f"16 clients keep 0.5, batching off, 2 workers: {w2['act_per_second']:.1f} req/s (p50 {w2['act']['p50_ms']:.1f} ms)")
 l = j["load_64"]
+for c in (1, 16):
+    sv, pe = j.get(f"openvla_sieve_{c}"), j.get(f"openvla_peer_{c}")
+    if sv and pe and sv["act"].get("n") and pe["act"].get("n"):
+        print(f"POST /act (OpenVLA body), {c} clients: Sieve p50 {sv['act']['p50_ms']:.2f} ms, {sv['act_per_second']:.0f} req/s | "
+              f"Python reference p50 {pe['act']['p50_ms']:.2f} ms, {pe['act_per_second']:.0f} req/s | "
+              f"p50 ratio {pe['act']['p50_ms']/sv['act']['p50_ms']:.1f}x, throughput ratio {sv['act_per_second']/pe['act_per_second']:.1f}x; "
+              f"statuses {sv['statuses']} / {pe['statuses']}")
+    elif sv:
+        print(f"POST /act (OpenVLA body), {c} clients: Sieve p50 {sv['act'].get('p50_ms', 0):.2f} ms; no peer figures")
 print(f"64 conn load: act {l['act']['n']} (p50 {l['act'].get('p50_ms',0):.1f} ms), health p99 {l['health'].get('p99_ms',0):.2f} ms, 5xx {l['server_5xx']}, conn errors {l['connection_errors']} {l.get('connection_error_kinds', {})}, statuses {l['statuses']}, RSS {l['rss_kb_before']} -> {l['rss_kb_after']} kB, every 5 s {l['rss_kb_every_5s']}")
 PY

@@ -5,6 +5,9 @@
 //     C connections for S seconds; each request is /v1/health with probability --health,
 //     else POST /v1/act (two 64x64 PNGs). Prints per-route p50/p90/p99/max, statuses,
 //     act throughput, and the server's RSS before and after when --pid is given.
+//   sieve_load --port P --openvla 1 ...
+//     The same, with OpenVLA-OFT's POST /act body (json-numpy frames, the chunk back): times
+//     Sieve's /act and an OpenVLA-style Python server (clients/openvla_reference_server.py) alike.
 //   sieve_load --inprocess CKPT [--keep 0.5] [--n 300]
 //     The same act body parsed and validated as the server does, then the forward run
 //     directly on this thread: the in-process baseline for the HTTP latency.
@@ -65,6 +68,21 @@ std::string act_body(double keep, bool raw = false) {
       .dump();
 }
 
+// The same pixels and instruction as OpenVLA-OFT's `POST /act` body (json-numpy uint8 frames,
+// the whole chunk back): what Sieve's /act and a Python peer (clients/openvla_reference_server.py)
+// both take, so that one load client times both.
+std::string openvla_body(double keep) {
+  json j{{"instruction", "open the drawer carefully"}, {"state", {0.0, 0.5, 0.2, 1.0}}, {"keep_ratio", keep},
+         {"return_chunk", true}};
+  for (auto [key, seed] : {std::pair<const char*, int>{"full_image", 1}, {"wrist_image", 2}}) {
+    cv::Mat m = sieve::server::decode_image(png(seed), 1024, key);
+    j[key] = {{"__numpy__", sieve::server::base64_encode(std::string_view(reinterpret_cast<const char*>(m.data), m.total() * 3))},
+              {"dtype", "|u1"},
+              {"shape", {m.rows, m.cols, 3}}};
+  }
+  return j.dump();
+}
+
 long rss_kb(int pid) {
   std::ifstream f("/proc/" + std::to_string(pid) + "/status");
   std::string line;
@@ -86,6 +104,7 @@ int main(int argc, char** argv) {
   int port = 8080, clients = 16, pid = -1, n = 300, batch = 16;
   double seconds = 10, health = 0.5, keep = 0.5;
   std::string inprocess;
+  bool openvla = false;
   for (int i = 1; i + 1 < argc; i += 2) {
     std::string k = argv[i], v = argv[i + 1];
     if (k == "--port") port = std::stoi(v);
@@ -97,6 +116,7 @@ int main(int argc, char** argv) {
     else if (k == "--n") n = std::stoi(v);
     else if (k == "--batch") batch = std::clamp(std::stoi(v), 1, 256);
     else if (k == "--inprocess") inprocess = v;
+    else if (k == "--openvla") openvla = v == "1";
     else {
       std::fprintf(stderr, "unknown option %s\n", k.c_str());
       return 2;
@@ -105,7 +125,8 @@ int main(int argc, char** argv) {
   // Bounded: loopback only, at most 256 connections and 300 s.
   clients = std::clamp(clients, 1, 256);
   seconds = std::clamp(seconds, 0.1, 300.0);
-  const std::string body = act_body(keep);
+  const std::string body = openvla ? openvla_body(keep) : act_body(keep);
+  const std::string route = openvla ? "/act" : "/v1/act";
 
   if (!inprocess.empty()) {
     // Where the time of one act request goes, stage by stage, on this thread (no HTTP):
@@ -226,7 +247,7 @@ int main(int argc, char** argv) {
       while (Clock::now() < end) {
         bool is_health = u(rng) < health;
         auto t0 = Clock::now();
-        auto r = is_health ? cli.Get("/v1/health") : cli.Post("/v1/act", body, "application/json");
+        auto r = is_health ? cli.Get("/v1/health") : cli.Post(route, body, "application/json");
         double ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
         if (!r) {
           ++conn_errors;

@@ -289,6 +289,39 @@ def main():
             check(csv.splitlines()[0].endswith(",policy_errors"), "the CSV has a policy_errors column")
             print(f"    dying remote: job failed {time.time() - t0:.1f} s after submission")
         check(call(base, "GET", "/v1/health")[0] == 200, "the server answers after every job")
+
+        # 4. The Python reference remote (OpenVLA's deploy.py pattern, the PyTorch twin of the
+        # policy), where its Debian packages are installed (scripts/install_deps.sh --dev).
+        probe = subprocess.run(["/usr/bin/python3", "-c", "import fastapi, uvicorn, torch"], capture_output=True)
+        if probe.returncode != 0:
+            print("skip the Python reference remote: python3-fastapi, python3-uvicorn or python3-torch is missing")
+        else:
+            import socket
+            s = socket.socket()
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+            s.close()
+            root = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..")
+            peer = subprocess.Popen(["/usr/bin/python3", os.path.join(root, "clients", "openvla_reference_server.py"),
+                                     "--checkpoint", MODEL, "--port", str(port)], stderr=subprocess.DEVNULL)
+            try:
+                url = "http://127.0.0.1:%d" % port
+                deadline = time.time() + 60
+                while time.time() < deadline:
+                    try:
+                        if call(url, "GET", "/health")[0] == 200:
+                            break
+                    except OSError:
+                        time.sleep(0.3)
+                p = run_eval(["--policy-url", url, "--protocol", "openvla", "--openvla-oft"], os.path.join(tmp, "peer.json"))
+                check(p.returncode == 0, "the Python reference remote is evaluated: " + p.stderr[-200:])
+                if p.returncode == 0 and os.path.exists(os.path.join(tmp, "local.json")):
+                    strip = lambda cs: [c[:5] for c in cs]  # the twin rounds differently: successes and lengths
+                    check(strip(cells(os.path.join(tmp, "peer.json"))) == strip(cells(os.path.join(tmp, "local.json"))),
+                          "the PyTorch twin behind FastAPI gives the local run's successes and lengths")
+            finally:
+                peer.terminate()
+                peer.wait(timeout=30)
     finally:
         server.terminate()
         server.wait(timeout=60)
