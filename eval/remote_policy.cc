@@ -247,6 +247,9 @@ struct RemoteController::Http {
     cli.set_write_timeout(std::chrono::duration_cast<std::chrono::microseconds>(t));
     cli.set_follow_location(false);
     cli.set_keep_alive(true);
+    // A request is sent in two writes (headers, body): without TCP_NODELAY, Nagle's algorithm
+    // holds the body until the server's delayed ACK, about 40 ms on Linux, per decision.
+    cli.set_tcp_nodelay(true);
     for (const auto& [k, v] : p.headers) headers.emplace(k, v);
   }
   httplib::Client cli;

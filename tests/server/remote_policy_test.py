@@ -127,6 +127,7 @@ MODEL_INFO = json.dumps({"name": "remote", "version": "test", "hash": "sha256:0"
 
 class Handler(http.server.BaseHTTPRequestHandler):
     protocol_version = "HTTP/1.1"
+    wbufsize = 1 << 16  # one write per answer (unbuffered, headers and body wait on delayed ACKs)
 
     def log_message(self, *a):
         pass
@@ -138,6 +139,7 @@ class Handler(http.server.BaseHTTPRequestHandler):
             self.send_header("Content-Length", str(len(body)))
             self.end_headers()
             self.wfile.write(body)
+            self.wfile.flush()
         except (BrokenPipeError, ConnectionResetError):
             pass  # the client gave up waiting (the slow remote)
 
