@@ -88,7 +88,8 @@ const tmp = mkdtempSync(join(tmpdir(), "sieve-contract-"));
 const KEY = "contract-test-key";
 writeFileSync(join(tmp, "keys"), "# test key\n" + KEY + "\n");
 const proc = spawn(sieveBin, ["serve", "--init-random", "--port", "0", "--api-key-file", join(tmp, "keys"),
-  "--max-body-mb", "1", "--data-dir", join(tmp, "data"), "--eval-queue", "2"], { stdio: ["ignore", "pipe", "pipe"] });
+  "--max-body-mb", "1", "--data-dir", join(tmp, "data"), "--eval-queue", "2", "--allow-policy-host", "127.0.0.1"],
+  { stdio: ["ignore", "pipe", "pipe"] });
 let stderr = "";
 proc.stderr.on("data", (d) => { stderr += d; });
 const port = await new Promise((resolve, reject) => {
@@ -249,6 +250,24 @@ try {
     if (list && list.evaluations[0]?.id !== job.id) fail("list: newest job first");
     const { data: del } = await call("cancel a finished job", "DELETE", "/v1/evaluations/" + job.id, { headers: auth, expect: 200, specPath: jp });
     if (del && del.status !== "done") fail("cancel of a finished job changed it to " + del.status);
+    // A remote policy: this server's own /v1/act over loopback, the key as a header. Every
+    // answer (the job with its stored policy, its results, its episodes) against the schema.
+    const remoteGrid = { name: "remote", tasks: ["button-press"], episodes: 2,
+                         policy: { url: `http://127.0.0.1:${port}`, protocol: "sieve", headers: { Authorization: "Bearer " + KEY }, timeout_ms: 20000 } };
+    const { data: rj } = await call("create remote evaluation", "POST", "/v1/evaluations", { ...json(remoteGrid), expect: 202 });
+    if (rj) {
+      let r = rj;
+      const t2 = Date.now();
+      while (r && (r.status === "queued" || r.status === "running")) {
+        if (Date.now() - t2 > 90000) { fail("remote evaluation did not finish in 90 s"); break; }
+        await new Promise((res) => setTimeout(res, 250));
+        ({ data: r } = await call("poll remote evaluation", "GET", "/v1/evaluations/" + rj.id, { headers: auth, expect: 200, specPath: jp }));
+      }
+      if (r && (r.status !== "done" || r.policy.kind !== "remote" || r.grid.policy.credentials !== true ||
+                r.results.policy_errors !== 0 || JSON.stringify(r).includes(KEY)))
+        fail("remote evaluation: " + JSON.stringify(r).slice(0, 600));
+      await call("remote episodes", "GET", `/v1/evaluations/${rj.id}/episodes`, { headers: auth, expect: 200, specPath: jp + "/episodes" });
+    }
     // Queue limit (--eval-queue 2): a big job runs, two wait, the next is refused; all cancelled.
     const big = { suite: "all", episodes: 50 };
     const ids = [];
@@ -299,6 +318,9 @@ try {
     ["evaluation bad perturbation", "POST", "/v1/evaluations", json({ suite: "mw8", perturbations: ["fog:2"] }), 422],
     ["evaluation bad preference", "POST", "/v1/evaluations", json({ suite: "mw8", preferences: ["sideways"] }), 422],
     ["evaluation episodes 0", "POST", "/v1/evaluations", json({ suite: "mw8", episodes: 0 }), 422],
+    ["evaluation policy host not allowed", "POST", "/v1/evaluations", json({ suite: "mw8", policy: { url: "http://10.0.0.1:8000" } }), 422],
+    ["evaluation policy file URL", "POST", "/v1/evaluations", json({ suite: "mw8", policy: { url: "file:///etc/passwd" } }), 422],
+    ["evaluation policy unknown field", "POST", "/v1/evaluations", json({ suite: "mw8", policy: { url: "http://127.0.0.1:1", verb: "GET" } }), 400],
     ["evaluation text/plain", "POST", "/v1/evaluations", { body: "{}", headers: { ...auth, "Content-Type": "text/plain" } }, 415],
     ["evaluation unknown id", "GET", "/v1/evaluations/e-0", { headers: auth }, 404, "/v1/evaluations/{id}"],
     ["cancel unknown id", "DELETE", "/v1/evaluations/e-0", { headers: auth }, 404, "/v1/evaluations/{id}"],
