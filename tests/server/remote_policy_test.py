@@ -247,7 +247,7 @@ def main():
             other.terminate()
             other.wait(timeout=30)
 
-        status, body = call(base, "POST", "/v1/evaluations", {**grid, "name": "remote self", "policy": {"url": base}})
+        status, body = call(base, "POST", "/v1/evaluations", {**grid, "name": "remote self", "videos": 1, "policy": {"url": base}})
         check(status == 202, f"a job against the server itself is accepted ({status} {body[:160]!r})")
         if status == 202:
             j = wait_job(base, json.loads(body)["id"])
@@ -258,6 +258,11 @@ def main():
                     c["returns"][0], c["returns"][1]) for c in json.loads(res)["results"]["cells"]]
             if os.path.exists(os.path.join(tmp, "local.json")):
                 check(got == cells(os.path.join(tmp, "local.json")), "the loopback job's cells equal the local run")
+            eps = json.loads(call(base, "GET", f"/v1/evaluations/{j['id']}/episodes")[1])["episodes"]
+            with_video = [e["n"] for e in eps if e["video"]]
+            check(with_video == [0, 2, 4, 6], f"the loopback job recorded the first episode of each cell ({with_video})")
+            vs, vb = call(base, "GET", f"/v1/evaluations/{j['id']}/episodes/0/video")
+            check(vs == 200 and vb[:4] == bytes.fromhex("1a45dfa3"), "its video is a WebM")
             status, lst = call(base, "GET", "/v1/evaluations")
             check(any(e["id"] == j["id"] and e["policy"]["kind"] == "remote" for e in json.loads(lst)["evaluations"]),
                   "the job list shows the policy")
