@@ -74,23 +74,22 @@ printf '"load_64": %s,\n' "$(cat "$TMP/l.json")" >> "$OUT"
 stop
 # 4. the peer, side by side: Sieve's /act, then the Python reference on the same checkpoint.
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
+openvla_load() {  # openvla_load NAME PORT: 1 and 16 clients with the OpenVLA-OFT body
+  for c in 1 16; do
+    echo "== POST /act (OpenVLA body), $c clients: $1" >&2
+    "$LOAD" --port "$2" --openvla 1 --clients $c --seconds 8 --health 0 --keep 0.5 > "$TMP/p.json" || true
+    printf '"openvla_%s_%s": %s,\n' "$1" $c "$(cat "$TMP/p.json")" >> "$OUT"
+  done
+}
 start
-for c in 1 16; do
-  echo "== POST /act (OpenVLA body), $c clients: sieve" >&2
-  "$LOAD" --port "$PORT" --openvla 1 --clients $c --seconds 8 --health 0 --keep 0.5 > "$TMP/p.json" || true
-  printf '"openvla_sieve_%s": %s,\n' $c "$(cat "$TMP/p.json")" >> "$OUT"
-done
+openvla_load sieve "$PORT"
 stop
 if /usr/bin/python3 -c "import fastapi, uvicorn, torch" 2>/dev/null; then
   PEER_PORT=$(/usr/bin/python3 -c "import socket; s=socket.socket(); s.bind(('127.0.0.1', 0)); print(s.getsockname()[1])")
   /usr/bin/python3 "$ROOT/clients/openvla_reference_server.py" --checkpoint "$TMP/m.ckpt" --port "$PEER_PORT" 2> "$TMP/peer_err" &
   PID=$!
   for _ in $(seq 1 600); do curl -sf "http://127.0.0.1:$PEER_PORT/health" > /dev/null && break; sleep 0.1; done
-  for c in 1 16; do
-    echo "== POST /act (OpenVLA body), $c clients: Python reference (FastAPI + PyTorch)" >&2
-    "$LOAD" --port "$PEER_PORT" --openvla 1 --clients $c --seconds 8 --health 0 --keep 0.5 > "$TMP/p.json" || true
-    printf '"openvla_peer_%s": %s,\n' $c "$(cat "$TMP/p.json")" >> "$OUT"
-  done
+  openvla_load peer "$PEER_PORT"  # the Python reference (FastAPI + PyTorch)
   stop
 else
   echo "== the Python peer is skipped: install python3-fastapi python3-uvicorn python3-torch (scripts/install_deps.sh --dev)" >&2

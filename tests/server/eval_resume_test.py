@@ -10,14 +10,13 @@ kill unchanged, and every episode marked with a video must serve a WebM.
 """
 import json
 import os
-import re
 import signal
 import subprocess
 import sys
 import tempfile
 import time
-import urllib.error
-import urllib.request
+
+from serve_fixture import call, start_server, wait_ready
 
 SIEVE = sys.argv[1]
 GRID = {
@@ -40,29 +39,7 @@ def check(cond, msg):
 
 
 def start(data_dir):
-    proc = subprocess.Popen([SIEVE, "serve", "--init-random", "--port", "0", "--data-dir", data_dir],
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    deadline = time.time() + 30
-    while time.time() < deadline:
-        line = proc.stdout.readline()
-        m = re.search(r"listening on http://127\.0\.0\.1:(\d+)", line)
-        if m:
-            return proc, "http://127.0.0.1:" + m.group(1)
-        if proc.poll() is not None:
-            break
-    proc.kill()
-    raise SystemExit("FAIL: the server did not start")
-
-
-def call(base, method, path, body=None):
-    data = json.dumps(body).encode() if body is not None else None
-    req = urllib.request.Request(base + path, data=data, method=method,
-                                 headers={"Content-Type": "application/json"} if data else {})
-    try:
-        with urllib.request.urlopen(req, timeout=30) as r:
-            return r.status, r.headers.get("Content-Type", ""), r.read()
-    except urllib.error.HTTPError as e:
-        return e.code, e.headers.get("Content-Type", ""), e.read()
+    return start_server(SIEVE, "--init-random", "--data-dir", data_dir)
 
 
 def get_json(base, path):
@@ -70,18 +47,6 @@ def get_json(base, path):
     if status != 200:
         raise SystemExit(f"FAIL: GET {path} answered {status}: {body[:200]!r}")
     return json.loads(body)
-
-
-def wait_ready(base):
-    deadline = time.time() + 60
-    while time.time() < deadline:
-        try:
-            if call(base, "GET", "/v1/ready")[0] == 200:
-                return
-        except OSError:
-            pass
-        time.sleep(0.1)
-    raise SystemExit("FAIL: not ready after 60 s")
 
 
 def main():

@@ -26,8 +26,8 @@ import sys
 import tempfile
 import threading
 import time
-import urllib.error
-import urllib.request
+
+from serve_fixture import call as fixture_call, start_server
 
 SIEVE = sys.argv[1]
 MODEL = os.path.join(os.environ.get("SIEVE_HOME", "."), "models", "default.ckpt")
@@ -41,37 +41,13 @@ def check(cond, msg):
         failures.append(msg)
 
 
-def start_server(*extra, log=None):
-    proc = subprocess.Popen([SIEVE, "serve", "--model", MODEL, "--port", "0", "--no-batching", *extra],
-                            stdout=subprocess.PIPE, stderr=log or subprocess.DEVNULL, text=True)
-    deadline = time.time() + 60
-    while time.time() < deadline:
-        line = proc.stdout.readline()
-        m = re.search(r"listening on http://127\.0\.0\.1:(\d+)", line)
-        if m:
-            base = "http://127.0.0.1:" + m.group(1)
-            while time.time() < deadline:
-                try:
-                    if call(base, "GET", "/v1/ready")[0] == 200:
-                        return proc, base
-                except OSError:
-                    pass
-                time.sleep(0.2)
-        if proc.poll() is not None:
-            break
-    proc.kill()
-    raise SystemExit("FAIL: the server did not start")
+def start(*extra, log=None):
+    return start_server(SIEVE, "--model", MODEL, "--no-batching", *extra, stderr=log)
 
 
 def call(base, method, path, body=None):
-    data = json.dumps(body).encode() if body is not None else None
-    req = urllib.request.Request(base + path, data=data, method=method,
-                                 headers={"Content-Type": "application/json"} if data else {})
-    try:
-        with urllib.request.urlopen(req, timeout=30) as r:
-            return r.status, r.read()
-    except urllib.error.HTTPError as e:
-        return e.code, e.read()
+    status, _, data = fixture_call(base, method, path, body)
+    return status, data
 
 
 def wait_job(base, job_id, timeout=240):
@@ -177,7 +153,7 @@ def main():
     tmp = tempfile.mkdtemp(prefix="sieve-remote-")
     log_path = os.path.join(tmp, "server.log")
     log = open(log_path, "w")
-    server, base = start_server("--allow-policy-host", "127.0.0.1", "--data-dir", os.path.join(tmp, "data"), log=log)
+    server, base = start("--allow-policy-host", "127.0.0.1", "--data-dir", os.path.join(tmp, "data"), log=log)
     try:
         # 1. Remote equals local, both protocols.
         local = run_eval(["--model", MODEL], os.path.join(tmp, "local.json"))
@@ -232,7 +208,7 @@ def main():
 
         # 3. Evaluation jobs.
         grid = {"tasks": TASKS.split(","), "preferences": ["balanced", "carefully"], "episodes": 2, "keep_ratios": [0.5]}
-        other, other_base = start_server()  # no --allow-policy-host
+        other, other_base = start()  # no --allow-policy-host
         try:
             r = Remote("ok")
             status, body = call(other_base, "POST", "/v1/evaluations", {**grid, "policy": {"url": r.url}})

@@ -223,13 +223,18 @@ try {
     const jp = "/v1/evaluations/{id}";
     if (jobRes.headers.get("location") !== "/v1/evaluations/" + job.id) fail("create evaluation: Location header");
     if (job.progress.total !== 4 || job.grid.preferences[1].w[0] !== 0.2) fail("create evaluation: grid " + JSON.stringify(job.grid));
-    let j = job;
-    const t1 = Date.now();
-    while (j && (j.status === "queued" || j.status === "running")) {
-      if (Date.now() - t1 > 90000) { fail("evaluation did not finish in 90 s"); break; }
-      await new Promise((r) => setTimeout(r, 250));
-      ({ data: j } = await call("poll evaluation", "GET", "/v1/evaluations/" + job.id, { headers: auth, expect: 200, specPath: jp }));
-    }
+    // Polls a job (each answer checked against the schema) until it ends or 90 s pass.
+    const waitJob = async (first, what) => {
+      let j = first;
+      const t1 = Date.now();
+      while (j && (j.status === "queued" || j.status === "running")) {
+        if (Date.now() - t1 > 90000) { fail(what + " did not finish in 90 s"); break; }
+        await new Promise((r) => setTimeout(r, 250));
+        ({ data: j } = await call("poll " + what, "GET", "/v1/evaluations/" + first.id, { headers: auth, expect: 200, specPath: jp }));
+      }
+      return j;
+    };
+    const j = await waitJob(job, "evaluation");
     if (j && (j.status !== "done" || j.progress.done !== 4 || j.results.cells.length !== 2 ||
               j.results.cells.some((c) => c.episodes !== 2) || j.results.fronts[0].points.length !== 2))
       fail("evaluation results: " + JSON.stringify(j).slice(0, 600));
@@ -256,13 +261,7 @@ try {
                          policy: { url: `http://127.0.0.1:${port}`, protocol: "sieve", headers: { Authorization: "Bearer " + KEY }, timeout_ms: 20000 } };
     const { data: rj } = await call("create remote evaluation", "POST", "/v1/evaluations", { ...json(remoteGrid), expect: 202 });
     if (rj) {
-      let r = rj;
-      const t2 = Date.now();
-      while (r && (r.status === "queued" || r.status === "running")) {
-        if (Date.now() - t2 > 90000) { fail("remote evaluation did not finish in 90 s"); break; }
-        await new Promise((res) => setTimeout(res, 250));
-        ({ data: r } = await call("poll remote evaluation", "GET", "/v1/evaluations/" + rj.id, { headers: auth, expect: 200, specPath: jp }));
-      }
+      const r = await waitJob(rj, "remote evaluation");
       if (r && (r.status !== "done" || r.policy.kind !== "remote" || r.grid.policy.credentials !== true ||
                 r.results.policy_errors !== 0 || JSON.stringify(r).includes(KEY)))
         fail("remote evaluation: " + JSON.stringify(r).slice(0, 600));
