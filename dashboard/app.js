@@ -681,6 +681,8 @@
     try { tr = await api.get('/v1/training'); } catch (e) {
       if (e.status === 404) {
         setView(tok, 'Training', h('div', { class: 'notice', id: 'training-none' }, h('strong', {}, 'No training logs for this checkpoint.'),
+          h('p', {}, 'To see a run\'s curves here, start the server with ', h('code', {}, '--runs-dir RUN'),
+            ', the folder that ', h('code', {}, 'sieve train … --out RUN'), ' wrote (it holds metrics.jsonl).'),
           h('p', { class: 'muted' }, `The server answered: ${e.message}`)));
       } else { setView(tok, 'Training', h('p', { class: 'inline-error' }, e.message)); showError(e, 'GET /v1/training'); }
       return;

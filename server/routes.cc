@@ -483,7 +483,9 @@ void Routes::get_training(const httplib::Request&, httplib::Response& res) {
   } catch (const std::exception&) {
   }
   std::ifstream in(run + "/metrics.jsonl");
-  if (!in) throw api_error(404, "no training logs (metrics.jsonl) in " + run);
+  if (!in)
+    throw api_error(404, "no training logs (metrics.jsonl) for this checkpoint: start the server with --runs-dir "
+                         "RUN, the folder a `sieve train` run wrote");
   std::vector<json> rows;
   std::string line;
   size_t skipped = 0;

@@ -155,6 +155,12 @@ def main():
     log = open(log_path, "w")
     server, base = start("--allow-policy-host", "127.0.0.1", "--data-dir", os.path.join(tmp, "data"), log=log)
     try:
+        # 0. The shipped model's training log comes with the checkout (models/default_run).
+        status, body = call(base, "GET", "/v1/training")
+        tr = json.loads(body) if status == 200 else {}
+        check(status == 200 and len(tr.get("metrics", [])) >= 10 and tr.get("stage") == "grpo",
+              f"/v1/training answers for models/default.ckpt on a checkout ({status}, {len(tr.get('metrics', []))} rows)")
+
         # 1. Remote equals local, both protocols.
         local = run_eval(["--model", MODEL], os.path.join(tmp, "local.json"))
         check(local.returncode == 0, "local sieve eval ran: " + local.stderr[-300:])
