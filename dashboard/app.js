@@ -142,6 +142,9 @@
   }
   const colKey = (c) => `${c.perturbation} @ ${c.keep_ratio}`;
   function uniq(list) { return [...new Set(list)]; }
+  // Markdown-style `code` spans of a manifest's text as <code> elements, the rest as text.
+  function withCode(text) { return String(text).split('`').map((part, i) => (i % 2 ? h('code', {}, part) : part)); }
+  function plural(n, word) { return `${n} ${word}${n === 1 ? '' : 's'}`; }
 
   // ---------- views ----------
   const main = () => $('#main');
@@ -376,7 +379,11 @@
       const job = await api.get(path);
       const live = job.status === 'queued' || job.status === 'running';
       const headKey = JSON.stringify({ ...job, results: undefined });
-      if (headKey !== lastHead) { lastHead = headKey; head.replaceChildren(jobHeader(job, path, refresh)); }
+      if (headKey !== lastHead) {
+        lastHead = headKey;
+        head.replaceChildren(jobHeader(job, path, refresh));
+        if (state.route === tok) document.title = `${job.name || job.id} · Sieve`;
+      }
       const done = job.progress ? job.progress.done : 0;
       if (done !== lastDone || !live) {
         lastDone = done;
@@ -384,11 +391,8 @@
         const choose = (c) => { frontChoice = c; front.replaceChildren(frontView(job, c, choose)); };
         front.replaceChildren(frontView(job, frontChoice, choose));
       }
-      // The episode list is fetched when the job ends, and every few polls while it runs.
-      if (!live && episodesShown !== done) {
-        episodesShown = done;
-        episodes.replaceChildren(await episodeList(path));
-      } else if (live && done > 0 && done - Math.max(0, episodesShown) >= 10) {
+      // The episode list follows the progress: fetched again whenever more episodes finished.
+      if (episodesShown !== done && (done > 0 || !live)) {
         episodesShown = done;
         episodes.replaceChildren(await episodeList(path));
       }
@@ -483,7 +487,7 @@
               return [h('td', { class: 'num' }, pct(c.success_rate), h('span', { class: 'cell-sub' }, `${c.successes}/${c.episodes}`)),
                       h('td', { class: 'num' }, num(c.ret[0])), h('td', { class: 'num' }, num(c.ret[1]))];
             }),
-            h('td', { class: 'num' }, f ? num(f.hypervolume, 1) : '—'), h('td', { class: 'num' }, f ? num(f.expected_utility, 3) : '—'));
+            h('td', { class: 'num' }, f && f.pts.length ? num(f.hypervolume, 1) : '—'), h('td', { class: 'num' }, f && f.pts.length ? num(f.expected_utility, 3) : '—'));
         }))));
     });
     return [h('p', { class: 'hint' }, 'Each cell: success rate over all preferences, its 95% Wilson interval, and successes/episodes.'),
@@ -510,7 +514,10 @@
       h('div', { class: 'front-row' }, paretoPlot(f.pts, f.labels, { title: key(f) }), pointTable),
       h('p', { class: 'front-meta', id: 'front-meta' },
         `Hypervolume ${num(f.hypervolume, 2)} with reference point ${ref} (efficiency, safety); `,
-        `expected utility ${num(f.expected_utility, 3)}${eu}. Filled points are non-dominated; the dashed line is the front.`));
+        `expected utility ${num(f.expected_utility, 3)}${eu}. Filled points are non-dominated; the dashed line is the front.`),
+      f.pts.length === 1
+        ? h('p', { class: 'hint', id: 'front-one-point' }, 'One point so far: a front needs finished episodes of two or more preferences. Until then its hypervolume is the area the one point dominates, and its expected utility that point\'s.')
+        : null);
   }
 
   async function episodeList(path) {
@@ -647,7 +654,7 @@
     return h('div', { class: 'cols' },
       h('section', { class: 'card', 'aria-labelledby': 'act-title' }, h('h3', { id: 'act-title' }, 'Action chunk'),
         h('table', { id: 'action-chunk' },
-          h('caption', {}, `${a.chunk} steps × ${a.action_dim} (each in [-1, 1])${a.deterministic ? ', mean action' : ''}`),
+          h('caption', {}, `${a.chunk} steps × ${a.action_dim} (each in [-1, 1])${a.deterministic ? ', mean action' : ''}. dx, dy, dz move the gripper up to 1 cm per step at ±1; grip +1 opens it, −1 closes it.`),
           h('thead', {}, h('tr', {}, h('th', { scope: 'col' }, 'step'), names.map((n) => h('th', { scope: 'col', class: 'num' }, n)))),
           h('tbody', {}, a.actions.map((row, i) => h('tr', {}, h('th', { scope: 'row' }, i + 1), row.map((v) => h('td', { class: 'num' }, v.toFixed(3))))))),
         h('h3', {}, 'Parsed command'),
@@ -735,10 +742,10 @@
             h('dt', {}, 'visual tokens'), h('dd', {}, `${m.tokens.total} (${m.tokens.per_camera} per camera, patch ${m.tokens.patch_size}); keep ratio ${num(m.tokens.keep_ratio_min, 3)}–${num(m.tokens.keep_ratio_max)}, default ${num(m.tokens.default_keep_ratio)}`),
             h('dt', {}, 'objectives'), h('dd', {}, m.objectives.join(', ')),
             h('dt', {}, 'preference words'), h('dd', {}, m.preference_words.map((p) => `${p.word} (${p.weights.map((w) => num(w)).join(', ')})`).join('; ')),
-            h('dt', {}, 'batching'), h('dd', {}, m.batching.enabled ? `on, up to ${m.batching.max_batch}, wait ≤ ${m.batching.max_wait_us} µs, ${m.batching.workers} workers` : `off, ${m.batching.workers} workers`))),
+            h('dt', {}, 'batching'), h('dd', {}, m.batching.enabled ? `on, up to ${m.batching.max_batch}, wait ≤ ${m.batching.max_wait_us} µs, ${plural(m.batching.workers, 'worker')}` : `off, ${plural(m.batching.workers, 'worker')}`))),
         h('section', { class: 'card' }, h('h3', {}, 'Evaluation summary'),
           ev ? h('div', {},
-            protocol ? h('p', {}, protocol) : null,
+            protocol ? h('p', { id: 'model-protocol' }, ...withCode(protocol)) : null,
             typeof ev.success_rate === 'number' ? h('p', {}, h('strong', {}, pct(ev.success_rate)), ` success (${ev.successes ?? '?'}/${ev.episodes ?? '?'} episodes)`) : null,
             evCells.length ? h('table', { id: 'model-eval' }, h('thead', {}, h('tr', {}, ['task', 'ρ', 'success', '95% interval', 'n/N'].map((t) => h('th', { scope: 'col' }, t)))),
               h('tbody', {}, evCells.map((c) => h('tr', {}, h('th', { scope: 'row' }, c.task), h('td', { class: 'num' }, c.keep_ratio ?? '—'),

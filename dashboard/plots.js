@@ -78,7 +78,7 @@
     const svg = el('svg', { class: 'plot line-chart', viewBox: `0 0 ${W} ${H}`, width: W, height: H, role: 'img', 'aria-label': desc });
     svg.appendChild(el('title', {}, desc));
     svg.appendChild(el('text', { x: 48, y: 16, class: 'title' }, opts.title));
-    if (last) svg.appendChild(el('text', { x: W - 10, y: 16, 'text-anchor': 'end' }, `last ${fmt(last.y)}`));
+    if (last) svg.appendChild(el('text', { x: W - 10, y: 16, 'text-anchor': 'end' }, `latest value ${fmt(last.y)}`));
     const box = { x: 56, y: 26, w: W - 72, h: H - 70 };
     const xd = extent(pts.map((p) => p.x), 0), yd = extent(pts.map((p) => p.y), 0.08);
     const { sx, sy } = frame(svg, box, xd, yd, opts.xlabel, opts.ylabel || '');

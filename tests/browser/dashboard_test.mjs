@@ -143,6 +143,7 @@ check(/^e-[0-9a-f]+$/.test(jobId), 'the form created a job and opened its page',
 await page.waitForSelector('#job-status.done, #job-status.failed, #job-status.cancelled', { timeout: 300000 });
 const status = await page.locator('#job-status').textContent();
 check(status === 'done', 'the job finished', status);
+check((await page.title()) === 'browser test · Sieve', 'the tab title names the job', await page.title());
 console.log(`job ${jobId} ${status} (${elapsed()})`);
 const job = (await getJson(`/v1/evaluations/${jobId}`)).body;
 const cells = job.results.cells;
@@ -259,6 +260,7 @@ await shot('training');
 await page.goto(base + '/#/model');
 await page.waitForSelector('#model-card');
 check((await page.locator('#model-card').textContent()).includes(model.hash), 'the model card shows the checkpoint hash');
+check(!/\b1 workers\b/.test(await page.locator('#model-card').textContent()), 'the model card says "1 worker", not "1 workers"');
 await shot('model');
 
 // ---- 7. a server error is shown; cancelling a job ----
@@ -313,10 +315,14 @@ check(remoteCells.length === 1 && remoteCells[0].episodes + remoteCells[0].polic
 const shown = await page.locator('#table-success tbody tr[data-task="drawer-open"] td').first();
 check(Number(await shown.getAttribute('data-n')) === remoteCells[0].episodes && Number(await shown.getAttribute('data-s')) === remoteCells[0].successes,
       'the remote job\'s success cell equals its results');
+check(await page.locator('#front-one-point').count() === 1, 'a one-preference job says its front has one point');
 await shot('remote-job');
 await page.goto(base + '/#/jobs');
 await page.waitForSelector(`tr[data-job="${remoteId}"] .job-policy`, { timeout: 5000 });
 check((await page.locator(`tr[data-job="${remoteId}"] .job-policy`).textContent()).includes(base), 'the job list shows the remote policy\'s URL');
 
 check(pageErrors.length === 0, 'no script errors in the page', pageErrors.join('\n'));
+// A browser asks for /favicon.ico (a 404 in every console) unless the page names its icon;
+// headless Chromium does not ask, so the test checks the page itself.
+check(await page.evaluate(() => !!document.querySelector('link[rel="icon"]')), 'the page names its icon (no /favicon.ico request)');
 await finish(failures ? 1 : 0);
