@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <map>
+#include <unordered_set>
 
 namespace sieve::lang {
 namespace {
@@ -14,8 +15,9 @@ namespace {
 constexpr double kRapidly = 0.9, kSwiftly = 0.7, kBalanced = 0.5, kCarefully = 0.3,
                  kPrecisely = 0.1;
 
-// Vocabulary: word or phrase (lowercase, single spaces) -> canonical word.
-const std::vector<std::pair<const char*, const char*>> kWords = {
+// Vocabulary: word or phrase (lowercase, single spaces) -> canonical word. The hand table
+// first; words() adds the WordNet lexicon's entries it does not have.
+const std::vector<std::pair<const char*, const char*>> kHandWords = {
     // rapidly 0.9
     {"rapidly", "rapidly"}, {"rapid", "rapidly"}, {"quickly", "rapidly"}, {"quick", "rapidly"},
     {"fast", "rapidly"}, {"faster", "rapidly"}, {"fastest", "rapidly"}, {"hastily", "rapidly"},
@@ -43,7 +45,44 @@ const std::vector<std::pair<const char*, const char*>> kWords = {
     {"accurate", "precisely"}, {"meticulously", "precisely"}, {"exactly", "precisely"},
     {"methodically", "precisely"}, {"with precision", "precisely"},
     {"with great care", "precisely"},
+    // idioms and phrases WordNet does not hold (or holds as nouns and verbs)
+    {"on the double", "rapidly"}, {"in no time", "rapidly"}, {"right away", "rapidly"},
+    {"at once", "rapidly"}, {"without delay", "rapidly"}, {"hurry up", "rapidly"},
+    {"speed up", "rapidly"}, {"hurrying", "rapidly"}, {"rushing", "rapidly"},
+    {"speed matters", "rapidly"}, {"time is short", "rapidly"}, {"like lightning", "rapidly"},
+    {"quick as you can", "rapidly"},
+    {"leisurely", "carefully"}, {"at leisure", "carefully"}, {"tenderly", "carefully"},
+    {"with caution", "carefully"}, {"nice and easy", "carefully"}, {"easy does it", "carefully"},
+    {"take it easy", "carefully"}, {"slow down", "carefully"}, {"go easy", "carefully"},
+    {"step by step", "precisely"}, {"with accuracy", "precisely"},
+    // the tuning half's misses that WordNet files away from the five words' senses
+    {"wary", "carefully"}, {"warily", "carefully"}, {"watchful", "carefully"},
+    {"watchfully", "carefully"}, {"attentive", "carefully"}, {"attentively", "carefully"},
+    {"deliberate", "carefully"}, {"deliberately", "carefully"}, {"expeditious", "swiftly"},
+    {"expeditiously", "swiftly"}, {"posthaste", "rapidly"},
 };
+
+// The WordNet lexicon (scripts/wordnet_lexicon.py; the lexicon_wordnet test checks it).
+const std::pair<const char*, const char*> kWordNetWords[] = {
+#include "lang/lexicon_wordnet.inc"
+};
+
+const std::vector<std::pair<std::string, std::string>>& words() {
+  static const std::vector<std::pair<std::string, std::string>> w = [] {
+    std::vector<std::pair<std::string, std::string>> out;
+    for (auto& [k, c] : kHandWords) out.emplace_back(k, c);
+    for (auto& [k, c] : kWordNetWords) {
+      std::string key(k);
+      for (auto& ch : key)
+        if (ch == '-') ch = ' ';  // "slow-moving" is read as two words
+      bool have = false;
+      for (auto& e : out) have = have || e.first == key;
+      if (!have) out.emplace_back(key, c);
+    }
+    return out;
+  }();
+  return w;
+}
 
 const std::map<std::string, double> kCanonical = {{"rapidly", kRapidly},
                                                   {"swiftly", kSwiftly},
@@ -60,6 +99,26 @@ const std::map<std::string, double> kSofteners = {
     {"slightly", 0.5}, {"somewhat", 0.5}, {"fairly", 0.5}, {"bit", 0.5}, {"little", 0.5},
     {"kinda", 0.5},    {"rather", 0.3}};
 const std::vector<std::string> kNegations = {"not", "never", "don't", "dont", "no", "without"};
+// Nouns of an objective, read in the phrases "with (the utmost | great | extra) N", "N first",
+// "N matters", "N is key", "at (full | top | high) N": speed and haste towards efficiency, care,
+// caution, safety, accuracy and precision towards safety.
+const std::map<std::string, std::string> kObjectiveNouns = {
+    {"speed", "rapidly"}, {"haste", "rapidly"}, {"urgency", "rapidly"}, {"care", "carefully"},
+    {"caution", "carefully"}, {"safety", "carefully"}, {"gentleness", "carefully"},
+    {"accuracy", "precisely"}, {"precision", "precisely"}, {"exactness", "precisely"}};
+const std::vector<std::string> kNounDegree = {"the", "utmost", "great", "extra", "some", "more", "full",
+                                              "top", "high", "all", "maximum", "every"};
+// "at a moderate pace": paces that ask for neither objective.
+const std::vector<std::string> kEvenPaces = {"moderate", "medium", "even", "average", "steady", "normal",
+                                             "regular", "usual"};
+const std::vector<std::string> kPaceNouns = {"pace", "speed", "rate", "tempo"};
+
+// Harm a command asks to avoid ("don't break anything"), and what may follow the verb.
+const std::unordered_set<std::string> kHarm = {
+    "break", "breaking", "drop", "dropping", "spill", "spilling", "crash", "crashing", "knock",
+    "knocking", "bump", "bumping", "damage", "damaging", "hit", "hitting", "smash", "smashing",
+    "scratch", "scratching", "hurt", "hurting", "harm", "harming", "slam", "slamming"};
+const std::vector<std::string> kHarmObjects = {"anything", "it", "something", "things", "them", "stuff"};
 // Words left dangling at either end once the preference words are gone.
 const std::vector<std::string> kConnectors = {"and", "but", "yet", "or", "while", "be",
                                               "please", "then", "a", "so", "but"};
@@ -182,13 +241,13 @@ int edit_distance(const std::string& a, const std::string& b, int cap) {
 PreferenceParser::PreferenceParser(std::unordered_set<std::string> protected_words)
     : protected_(std::move(protected_words)) {
   // A vocabulary word is never "protected" away from itself.
-  for (auto& [w, c] : kWords) protected_.erase(w);
+  for (auto& [w, c] : words()) protected_.erase(w);
 }
 
 const std::vector<WordEntry>& PreferenceParser::vocabulary() {
   static const std::vector<WordEntry> v = [] {
     std::vector<WordEntry> out;
-    for (auto& [w, c] : kWords) out.push_back({w, c, kCanonical.at(c)});
+    for (auto& [w, c] : words()) out.push_back({w, c, kCanonical.at(c)});
     return out;
   }();
   return v;
@@ -204,7 +263,7 @@ const std::vector<WordEntry>& PreferenceParser::canonical_words() {
 }
 
 std::optional<std::vector<double>> PreferenceParser::weights_of(const std::string& word) {
-  for (auto& [w, c] : kWords)
+  for (auto& [w, c] : words())
     if (word == w) {
       double e = kCanonical.at(c);
       return std::vector<double>{e, 1.0 - e};
@@ -266,19 +325,20 @@ ParsedCommand PreferenceParser::parse(const std::string& text,
   // 2. Preference expressions over the tokens.
   static const auto phrases = [] {
     std::vector<std::pair<std::vector<std::string>, std::string>> p;  // words, vocab entry
-    for (auto& [w, c] : kWords) p.push_back({split_words(w), w});
+    for (auto& [w, c] : words()) p.push_back({split_words(w), w});
     std::stable_sort(p.begin(), p.end(),
                      [](auto& a, auto& b) { return a.first.size() > b.first.size(); });
     return p;
   }();
   auto canonical_of = [](const std::string& w) {
-    for (auto& [v, c] : kWords)
+    for (auto& [v, c] : words())
       if (w == v) return std::string(c);
     return std::string();
   };
 
   std::vector<Token> toks = tokenize(work);
   std::vector<bool> removed(toks.size(), false);
+  std::vector<std::pair<size_t, size_t>> spans;  // token ranges of the matches
   for (size_t i = 0; i < toks.size(); ++i) {
     if (removed[i]) continue;
     std::string entry;
@@ -299,7 +359,7 @@ ParsedCommand PreferenceParser::parse(const std::string& text,
       // One-edit typo of exactly one canonical word's family.
       std::string found, found_canon;
       bool ambiguous = false;
-      for (auto& [w, c] : kWords) {
+      for (auto& [w, c] : words()) {
         std::string ws(w);
         if (ws.find(' ') != std::string::npos || ws.size() < 4) continue;
         if (edit_distance(toks[i].lower, ws, 1) <= 1) {
@@ -330,7 +390,9 @@ ParsedCommand PreferenceParser::parse(const std::string& text,
       bool is_mod = kIntensifiers.count(w) || kSofteners.count(w) || contains(kNegations, w) ||
                     (w == "a" && first < toks.size() &&
                      (toks[first].lower == "bit" || toks[first].lower == "little") &&
-                     first != i);
+                     first != i) ||
+                    // "without any rush", "no real hurry": a determiner between a negation and its word
+                    ((w == "any" || w == "the" || w == "real") && first >= 2 && contains(kNegations, toks[first - 2].lower));
       if (!is_mod) break;
       --first;
     }
@@ -350,9 +412,116 @@ ParsedCommand PreferenceParser::parse(const std::string& text,
     m.end = toks[i + len - 1].end;
     m.text = text.substr(m.begin, m.end - m.begin);
     for (size_t k = first; k < i + len; ++k) removed[k] = true;
+    spans.push_back({first, i + len - 1});
     r.matches.push_back(std::move(m));
     i += len - 1;
   }
+
+  // 2a. An objective named by a noun ("with the utmost care", "speed first", "at top speed"), and
+  // even paces ("at a moderate pace", "neither fast nor slow").
+  auto add_match = [&](size_t first, size_t last, const std::string& word, const std::string& canon, double e) {
+    Match m;
+    m.word = word;
+    m.canonical = canon;
+    m.efficiency = e;
+    m.begin = toks[first].begin;
+    m.end = toks[last].end;
+    m.text = text.substr(m.begin, m.end - m.begin);
+    for (size_t k = first; k <= last; ++k) removed[k] = true;
+    spans.push_back({first, last});
+    r.matches.push_back(std::move(m));
+  };
+  for (size_t i = 0; i < toks.size(); ++i) {
+    if (removed[i]) continue;
+    // at (a|an) <even pace word> <pace noun>
+    if (toks[i].lower == "at") {
+      size_t k = i + 1;
+      if (k < toks.size() && (toks[k].lower == "a" || toks[k].lower == "an")) ++k;
+      if (k + 1 < toks.size() && !removed[k] && !removed[k + 1] && contains(kEvenPaces, toks[k].lower) &&
+          contains(kPaceNouns, toks[k + 1].lower)) {
+        add_match(i, k + 1, toks[k].lower + " " + toks[k + 1].lower, "balanced", kBalanced);
+        i = k + 1;
+        continue;
+      }
+    }
+    auto noun = kObjectiveNouns.find(toks[i].lower);
+    if (noun == kObjectiveNouns.end()) continue;
+    const double e = kCanonical.at(noun->second);
+    size_t first = i, last = i;
+    while (first > 0 && !removed[first - 1] && contains(kNounDegree, toks[first - 1].lower)) --first;
+    const bool with = first > 0 && !removed[first - 1] && (toks[first - 1].lower == "with" || toks[first - 1].lower == "at");
+    const bool without = first > 0 && !removed[first - 1] &&
+                         (toks[first - 1].lower == "without" || toks[first - 1].lower == "no");
+    const bool after = i + 1 < toks.size() && !removed[i + 1] &&
+                       (toks[i + 1].lower == "first" || toks[i + 1].lower == "matters" ||
+                        (toks[i + 1].lower == "is" && i + 2 < toks.size() &&
+                         (toks[i + 2].lower == "key" || toks[i + 2].lower == "everything")));
+    if (with) add_match(first - 1, last, noun->first, noun->second, e);
+    else if (without) add_match(first - 1, last, noun->first, noun->second, 0.5 - 0.5 * (e - 0.5));
+    else if (after) add_match(first, i + 1 + (toks[i + 1].lower == "is" ? 1 : 0), noun->first, noun->second, e);
+  }
+  // "neither fast nor slow": two opposite expressions both denied ask for the balance.
+  for (size_t i = 0; i < toks.size(); ++i) {
+    if (toks[i].lower != "neither" || removed[i]) continue;
+    size_t nor = i + 1;
+    while (nor < toks.size() && toks[nor].lower != "nor") ++nor;
+    if (nor >= toks.size()) continue;
+    int seen = 0;
+    const size_t limit = toks[std::min(nor + 3, toks.size() - 1)].end;
+    for (auto& m : r.matches)
+      if (m.begin > toks[i].begin && m.begin < limit) {
+        m.efficiency = kBalanced;
+        ++seen;
+      }
+    if (seen) removed[i] = removed[nor] = true;
+  }
+
+  // 2b. Care stated as harm to avoid: a negation, then within three words a harm verb ("don't
+  // break anything", "without dropping it", "avoid bumping the handle") stands for "carefully".
+  for (size_t i = 0; i < toks.size(); ++i) {
+    if (removed[i] || !(contains(kNegations, toks[i].lower) || toks[i].lower == "avoid")) continue;
+    size_t h = i + 1;
+    while (h < toks.size() && h <= i + 3 && !removed[h] && !kHarm.count(toks[h].lower)) ++h;
+    if (h >= toks.size() || h > i + 3 || removed[h]) continue;
+    size_t first = i, last = h;
+    if (first > 0 && toks[i].lower == "not" && toks[first - 1].lower == "do" && !removed[first - 1]) --first;
+    if (last + 1 < toks.size() && !removed[last + 1] && contains(kHarmObjects, toks[last + 1].lower)) ++last;
+    Match m;
+    m.word = "(" + toks[i].lower + " " + toks[h].lower + ")";
+    m.canonical = "carefully";
+    m.efficiency = kCarefully;
+    m.begin = toks[first].begin;
+    m.end = toks[last].end;
+    m.text = text.substr(m.begin, m.end - m.begin);
+    for (size_t k = first; k <= last; ++k) removed[k] = true;
+    spans.push_back({first, last});
+    r.matches.push_back(std::move(m));
+    i = last;
+  }
+  std::sort(r.matches.begin(), r.matches.end(), [](const Match& a, const Match& b) { return a.begin < b.begin; });
+
+  // 2c. The filler a matched expression leaves: "as fast as you can", "in a careful and slow
+  // way", "carefully and gently" lose their "as", "as you can", "in a", "way" and "and".
+  auto is = [&](size_t k, const char* w) { return k < toks.size() && !removed[k] && toks[k].lower == w; };
+  for (auto [first, last] : spans) {
+    if (first > 0 && is(first - 1, "as") && is(last + 1, "as")) {
+      size_t k = last + 2;
+      size_t end = 0;
+      if (is(k, "possible")) end = k;
+      else if ((is(k, "you") || is(k, "i") || is(k, "we")) && (is(k + 1, "can") || is(k + 1, "could"))) end = k + 1;
+      if (end) for (size_t j = first - 1; j <= end; ++j) if (j < first || j > last) removed[j] = true;
+    }
+    if (first >= 2 && is(first - 2, "in") && (is(first - 1, "a") || is(first - 1, "an"))) {
+      size_t k = last + 1;
+      // "in a careful and slow way": the way may follow the next match
+      while (k < toks.size() && (removed[k] || (contains(kConnectors, toks[k].lower) && k + 1 < toks.size() && removed[k + 1]))) ++k;
+      if (k < toks.size() && (is(k, "way") || is(k, "manner") || is(k, "fashion"))) {
+        removed[first - 2] = removed[first - 1] = removed[k] = true;
+      }
+    }
+  }
+  for (size_t k = 1; k + 1 < toks.size(); ++k)
+    if (!removed[k] && removed[k - 1] && removed[k + 1] && contains(kConnectors, toks[k].lower)) removed[k] = true;
 
   // 3. The task instruction: the remaining words, dangling connectors trimmed at both ends.
   std::vector<size_t> kept;

@@ -5,15 +5,22 @@
 // Vocabulary. MO-VLA's five words, as efficiency weights e (safety = 1 - e):
 //   rapidly 0.9 · swiftly 0.7 · balanced 0.5 · carefully 0.3 · precisely 0.1
 // plus common synonyms of each (quickly, fast → rapidly; gently, safely, slowly → carefully;
-// accurately, meticulously → precisely; …) and a few phrases ("as fast as possible",
-// "with care", "take your time"). See kWords in preference_parser.cc for the full table.
+// accurately, meticulously → precisely; …), idioms ("on the double", "nice and easy", "step by
+// step"), and the WordNet lexicon (lang/lexicon_wordnet.inc, made by scripts/wordnet_lexicon.py
+// from WordNet 3.0's synonyms, pertainyms, similar-to and antonym links of the five words'
+// senses: "gingerly", "unhurriedly", "pronto", "recklessly", …). See kHandWords in
+// preference_parser.cc for the hand table. Also read: objective nouns ("with the utmost care",
+// "speed first", "at top speed"), even paces ("at a moderate pace", "neither fast nor slow"),
+// harm to avoid ("don't break anything", "without dropping it": carefully), and the filler a
+// matched expression leaves ("as fast as you can", "in a careful and slow way").
 //
 // Modifiers in front of a word, applied right to left:
 //   intensifiers push e toward its extreme (0 or 1):   e' = e + f (x - e),  x = e > 0.5 ? 1 : 0
 //     very/really/so/quite 0.5 · extremely/super/ultra/incredibly 0.75 · extra/more 0.4
 //   softeners pull e toward 0.5:                       e' = 0.5 + (1 - f)(e - 0.5)
 //     slightly/somewhat/fairly/bit 0.5 · moderately-as-modifier is not one (it is a word)
-//   negation ("not", "never", "don't", "no") mirrors and halves: e' = 0.5 - 0.5 (e - 0.5)
+//   negation ("not", "never", "don't", "no", "without"; "without any rush") mirrors and halves:
+//   e' = 0.5 - 0.5 (e - 0.5)
 // Balanced (0.5) is unchanged by any modifier. Several preference words are averaged.
 //
 // Typos. A word of 5 or more letters within one edit (insertion, deletion, substitution

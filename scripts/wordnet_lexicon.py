@@ -1,0 +1,204 @@
+#!/usr/bin/env python3
+"""Builds the preference parser's WordNet lexicon (lang/lexicon_wordnet.inc) from Debian's
+WordNet 3.0 database (wordnet-base: /usr/share/wordnet), so that words the hand table never
+listed still steer the policy ("gingerly", "leisurely", "pronto", "hastily"...).
+
+From the senses of MO-VLA's five words (SEEDS below) it follows, within adjectives and adverbs:
+synonyms (the synset's other lemmas), pertainyms (an adverb's adjective, and the adverbs of an
+adjective), similar-to (adjective clusters) and antonyms. An antonym mirrors the polarity as the
+parser's negation does (e' = 0.5 - 0.5 (e - 0.5): the opposite of "rapidly" is "carefully").
+Each word keeps the efficiency of its nearest path to a seed; a word reached with two
+directions is dropped as ambiguous. REVIEWED_OUT lists the words read and refused (senses that
+drift, words a task instruction uses). The output is a C++ initialiser list, one entry a line:
+  {"gingerly", "carefully"},  // similar-to of careful (carefully)
+
+    python3 scripts/wordnet_lexicon.py > lang/lexicon_wordnet.inc      # regenerate
+    python3 scripts/wordnet_lexicon.py --check lang/lexicon_wordnet.inc  # the build's check
+
+--check exits 0 when the file is what WordNet gives, 1 with a diff when not, 77 (skip) without
+the database.
+"""
+import argparse
+import difflib
+import os
+import sys
+
+WN = os.environ.get("WNHOME", "/usr/share/wordnet")
+CANON = {"rapidly": 0.9, "swiftly": 0.7, "balanced": 0.5, "carefully": 0.3, "precisely": 0.1}
+# (lemma, part of speech, sense numbers to start from (1-based, as WordNet's index lists them),
+# the canonical word it stands for, how many relations to follow from it). The five words go
+# four steps; a few words of the parser's hand table that WordNet files far from them
+# ("leisurely" is more than four antonym and similar-to steps from "rapidly") go two.
+SEEDS = [("rapidly", "r", [1], "rapidly", 4), ("swiftly", "r", [1], "swiftly", 4),
+         ("carefully", "r", [1, 2], "carefully", 4), ("precisely", "r", [1, 2], "precisely", 4),
+         ("balanced", "a", [1], "balanced", 4),
+         ("hastily", "r", [1], "rapidly", 2), ("hurriedly", "r", [1], "rapidly", 2),
+         ("promptly", "r", [2], "swiftly", 2), ("gently", "r", [1, 2, 3], "carefully", 2),
+         ("slowly", "r", [1], "carefully", 2)]
+# Read and refused: senses that drift from speed or care, and words task instructions use.
+REVIEWED_OUT = {
+    "just", "on the button", "on the dot", "on the nose", "incisively", "apace",  # "precisely" senses off the point
+    "exact", "right", "correct", "accurate",  # adjectives of exactness reached from "precisely": kept by the hand table
+    "unbalanced", "imbalanced", "balanced", "poised", "counterbalanced", "harmonious", "proportionate", "symmetrical",
+    "well-balanced", "equilibrate", "equilibrated", "labile", "stable", "unstable", "isotonic", "tasteful",
+    "fast", "quick", "rapid", "swift",  # the hand table has these
+    "hot", "flying", "high-speed", "high-velocity", "fast-paced", "meteoric", "smart", "express", "instantaneous",
+    "immediate", "instant", "winged", "windy", "blistering", "double-quick", "expeditious",
+    "straightaway", "straight off", "jiffy", "quick-witted", "ready", "alert", "agile", "nimble", "spry", "lissome",
+    "lithe", "supple", "light", "light-footed", "lightsome", "tripping", "prompt", "fleet", "speedy", "rushing",
+    "blue", "brisk", "bright", "warm", "sharp", "cold", "close",
+    # read from the depth-3 list and refused: senses of exactness, size, truth or shape, not of speed or care
+    "certain", "sure", "dead", "direct", "fine", "nice", "very", "narrow", "minute", "particular", "perfect",
+    "literal", "mathematical", "photographic", "microscopic", "microscopically", "skillful", "straight", "general",
+    "free", "liberal", "odd", "round", "rough", "loose", "passing", "wrong", "incorrect", "casual", "brainish",
+    "approximate", "approximative", "bumper-to-bumper", "long-play", "long-playing", "sulky", "lazy", "tight",
+    "religiously", "closely", "drawn-out", "detailed", "elaborate", "elaborated", "blow-by-blow", "verbatim",
+    "word-perfect", "letter-perfect", "finespun", "hairsplitting", "protective", "fabian", "studious", "studiously",
+    "pokey", "poky", "easy", "counterpoised", "self-balancing", "proportionately", "disproportionately",
+    "restrained", "laggard", "dilatory", "strict",
+    "as a formality", "pro forma", "disproportional", "disproportionate", "erroneous", "fallacious", "false",
+    "falsely", "incorrectly", "liberally", "mistaken", "religious",
+    "intense", "moderate", "temperate", "mild-mannered", "discreet", "readily",
+}
+
+
+def load(pos):
+    """{offset: (lemmas, pointers, gloss)} of data.<pos>; pointers (symbol, offset, pos, source/target)."""
+    name = {"a": "adj", "r": "adv"}[pos]
+    out = {}
+    with open(os.path.join(WN, "data." + name), encoding="latin-1") as f:
+        for line in f:
+            if line.startswith("  "):
+                continue
+            head, _, gloss = line.partition(" | ")
+            t = head.split()
+            off, n = t[0], int(t[3], 16)
+            lemmas = [t[4 + 2 * i] for i in range(n)]
+            i = 4 + 2 * n
+            np_ = int(t[i])
+            ptrs = [(t[i + 1 + 4 * k], t[i + 2 + 4 * k], t[i + 3 + 4 * k], t[i + 4 + 4 * k]) for k in range(np_)]
+            out[off] = ([clean(l) for l in lemmas], ptrs, gloss.strip())
+    return out
+
+
+def clean(lemma):
+    """WordNet's lemma as the parser reads words: lower case, spaces, no (a)/(p) markers."""
+    if "(" in lemma:
+        lemma = lemma[:lemma.index("(")]
+    return lemma.replace("_", " ").lower()
+
+
+def index(pos):
+    name = {"a": "adj", "r": "adv"}[pos]
+    out = {}
+    with open(os.path.join(WN, "index." + name), encoding="latin-1") as f:
+        for line in f:
+            if line.startswith("  "):
+                continue
+            t = line.split()
+            n_syn, n_ptr = int(t[2]), int(t[3])
+            out[t[0]] = t[6 + n_ptr:6 + n_ptr + n_syn]
+    return out
+
+
+def ly_forms(adj):
+    """The adverbs English's -ly rules make of an adjective (WordNet's index spells them with _)."""
+    if " " in adj or "-" in adj:
+        return []
+    out = [adj + "ly"]
+    if adj.endswith("y"):
+        out.append(adj[:-1] + "ily")
+    if adj.endswith("le"):
+        out.append(adj[:-1] + "y")
+    if adj.endswith("ic"):
+        out.append(adj + "ally")
+    return out
+
+
+def mirror(e):
+    return 0.5 - 0.5 * (e - 0.5)
+
+
+def nearest(e):
+    return min(CANON, key=lambda c: (abs(CANON[c] - e), -CANON[c] if e >= 0.5 else CANON[c]))
+
+
+def build():
+    data = {"a": load("a"), "r": load("r")}
+    idx = {"a": index("a"), "r": index("r")}
+    # adverbs of each adjective synset (the reverse of the adverbs' pertainym pointers)
+    adverbs_of = {}
+    for off, (_, ptrs, _) in data["r"].items():
+        for sym, o, p, _ in ptrs:
+            if sym == "\\" and p in ("a", "s"):
+                adverbs_of.setdefault(o, set()).add(off)
+    best = {}  # word -> (depth, efficiency, why)
+    frontier = []
+    for lemma, pos, senses, canon, reach in SEEDS:
+        for s in senses:
+            frontier.append((pos, idx[pos][lemma][s - 1], CANON[canon], 0, lemma, reach))
+    seen = set()
+    while frontier:
+        pos, off, e, depth, why, reach = frontier.pop(0)
+        if (pos, off, e) in seen or depth > reach:
+            continue
+        seen.add((pos, off, e))
+        lemmas, ptrs, _ = data[pos][off]
+        for w in lemmas:
+            prev = best.get(w)
+            if prev is None or depth < prev[0]:
+                best[w] = (depth, e, why)
+            elif depth == prev[0] and prev[1] is not None and nearest(prev[1]) != nearest(e):
+                best[w] = (depth, None, why)  # two directions at one distance: ambiguous
+        nxt = []
+        for sym, o, p, _ in ptrs:
+            p = "a" if p == "s" else p
+            if p not in data:
+                continue
+            if sym in ("\\", "&"):
+                nxt.append((p, o, e, sym))
+            elif sym == "!":
+                nxt.append((p, o, mirror(e), sym))
+        if pos == "a":
+            nxt += [("r", o, e, "adverb") for o in adverbs_of.get(off, ())]
+        rel = {"\\": "pertainym", "&": "similar-to", "!": "antonym", "adverb": "adverb"}
+        for p, o, e2, sym in nxt:
+            frontier.append((p, o, e2, depth + 1, f"{rel[sym]} of {lemmas[0]} ({why})", reach))
+    # An adjective's adverb that WordNet lists but files under another sense ("gradual" ->
+    # "gradually"): English's -ly rules, kept only where index.adv has the result.
+    for w, (depth, e, why) in list(best.items()):
+        if e is None or w in REVIEWED_OUT:
+            continue
+        for adv in ly_forms(w):
+            if adv in idx["r"] and adv not in best:
+                best[adv] = (depth + 1, e, f"-ly adverb of {w} ({why})")
+    rows = []
+    for w, (depth, e, why) in sorted(best.items()):
+        if e is None or w in REVIEWED_OUT or w in CANON or not all(c.isalpha() or c in " -'" for c in w):
+            continue
+        rows.append(f'{{"{w}", "{nearest(e)}"}},  // {why if depth else "synonym of " + why}')
+    return "// Generated by scripts/wordnet_lexicon.py from WordNet 3.0 (wordnet-base); do not edit.\n" + \
+           "// The build's lexicon_wordnet test checks it against the database.\n" + "\n".join(rows) + "\n"
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--check", metavar="FILE", help="compare FILE with what WordNet gives")
+    a = ap.parse_args()
+    if not os.path.exists(os.path.join(WN, "data.adv")):
+        print(f"SKIP: no WordNet database at {WN} (apt-get install wordnet-base)")
+        sys.exit(77 if a.check else 1)
+    text = build()
+    if not a.check:
+        sys.stdout.write(text)
+        return
+    have = open(a.check).read()
+    if have != text:
+        sys.stdout.writelines(difflib.unified_diff(have.splitlines(True), text.splitlines(True), a.check, "WordNet"))
+        print(f"{a.check} differs from what WordNet gives: regenerate it with scripts/wordnet_lexicon.py")
+        sys.exit(1)
+    print(f"{a.check}: {text.count(chr(10)) - 2} entries, as WordNet gives")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,111 @@
+// The preference parser on phrasings it was not written from (tests/lang/phrasings.tsv): the
+// direction each one asks for (towards efficiency, towards safety, balanced, both named, or
+// none), on the tuning half and on the held-out half that no rule was written against. The
+// split is a hash of the text, so adding a line never moves another. Prints both accuracies.
+// The goal for the held-out half is 95 %; measured 2026-12-18 it is 84.4 % (114/135), so the
+// test holds an 83 % floor against regressions until the parser reaches the goal. Tuning failures are
+// listed (they are what rules may be written against); held-out failures are counted only.
+#include <gtest/gtest.h>
+#include <zlib.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <sstream>
+
+#include "lang/preference_parser.h"
+
+namespace sieve::lang {
+namespace {
+
+struct Phrasing {
+  std::string text, expect;
+};
+
+std::vector<Phrasing> load() {
+  std::ifstream in(std::string(SIEVE_SOURCE_DIR) + "/tests/lang/phrasings.tsv");
+  std::vector<Phrasing> out;
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.empty() || line[0] == '#') continue;
+    const auto tab = line.find('\t');
+    if (tab == std::string::npos) continue;
+    out.push_back({line.substr(0, tab), line.substr(tab + 1)});
+  }
+  return out;
+}
+
+bool held_out(const std::string& text) {
+  return crc32(0, reinterpret_cast<const Bytef*>(text.data()), static_cast<uInt>(text.size())) % 2 == 1;
+}
+
+bool direction_ok(const ParsedCommand& c, const std::string& expect) {
+  const double e = c.weights[0];
+  if (expect == "eff") return e > 0.5 + 1e-9;
+  if (expect == "safe") return e < 0.5 - 1e-9;
+  if (expect == "bal") return std::fabs(e - 0.5) < 1e-9 && c.source == Source::kWords;
+  if (expect == "mix") {  // both objectives named: strictly between the two
+    double lo = 1, hi = 0;
+    for (const auto& m : c.matches) lo = std::min(lo, m.efficiency), hi = std::max(hi, m.efficiency);
+    return lo < 0.5 && hi > 0.5 && e > lo + 1e-9 && e < hi - 1e-9;
+  }
+  if (expect == "none") return c.source == Source::kDefault;
+  ADD_FAILURE() << "unknown direction '" << expect << "'";
+  return false;
+}
+
+TEST(Phrasings, HeldOutDirectionsHoldTheirMeasuredFloor) {
+  const auto all = load();
+  ASSERT_GE(all.size(), 200u) << "tests/lang/phrasings.tsv";
+  PreferenceParser parser;
+  int n[2] = {0, 0}, ok[2] = {0, 0};
+  for (const auto& p : all) {
+    const int h = held_out(p.text) ? 1 : 0;
+    const auto c = parser.parse(p.text);
+    const bool good = direction_ok(c, p.expect);
+    ++n[h];
+    ok[h] += good;
+    if (!good && !h)
+      std::printf("tuning miss: \"%s\" (%s) -> e %.3f, task \"%s\"\n", p.text.c_str(), p.expect.c_str(), c.weights[0],
+                  c.instruction.c_str());
+  }
+  std::printf("phrasings: tuning %d/%d = %.1f %%, held-out %d/%d = %.1f %%\n", ok[0], n[0], 100.0 * ok[0] / n[0], ok[1],
+              n[1], 100.0 * ok[1] / n[1]);
+  EXPECT_GE(n[1], 100);
+  EXPECT_GE(ok[1], 0.83 * n[1]) << "held-out direction accuracy fell below its measured 83 % (the goal is 95 %)";
+  EXPECT_GE(ok[0], 0.95 * n[0]) << "tuning direction accuracy below 95 %";
+}
+
+TEST(Phrasings, TheFiveWordsKeepTheirWeights) {
+  PreferenceParser parser;
+  const std::pair<const char*, double> five[] = {
+      {"rapidly", 0.9}, {"swiftly", 0.7}, {"balanced", 0.5}, {"carefully", 0.3}, {"precisely", 0.1}};
+  for (auto [w, e] : five) {
+    const auto c = parser.parse(std::string("open the drawer ") + w);
+    EXPECT_DOUBLE_EQ(c.weights[0], e) << w;
+    EXPECT_EQ(c.instruction, "open the drawer") << w;
+  }
+}
+
+TEST(Phrasings, TheTaskLosesTheWholeExpression) {
+  PreferenceParser parser;
+  const std::pair<const char*, const char*> cases[] = {
+      {"open the drawer as fast as you can", "open the drawer"},
+      {"hurry up and open the drawer", "open the drawer"},
+      {"open the drawer in a careful and slow way", "open the drawer"},
+      {"open the drawer quickly but don't break anything", "open the drawer"},
+      {"put the red block on the plate without dropping it", "put the red block on the plate"},
+      {"press the red button as precisely as possible", "press the red button"},
+      {"close the window carefully and gently", "close the window"},
+  };
+  for (auto [in, task] : cases) EXPECT_EQ(parser.parse(in).instruction, task) << in;
+  // Both objectives named: between the two.
+  const auto c = parser.parse("quickly but don't break anything");
+  EXPECT_GT(c.weights[0], 0.3);
+  EXPECT_LT(c.weights[0], 0.9);
+  EXPECT_EQ(c.matches.size(), 2u);
+}
+
+}  // namespace
+}  // namespace sieve::lang
