@@ -62,22 +62,26 @@ REVIEWED_OUT = {
 }
 
 
+def records(kind, pos):
+    """The lines of WordNet's KIND.adj or KIND.adv (kind "data" or "index"), licence header skipped."""
+    with open(os.path.join(WN, kind + "." + {"a": "adj", "r": "adv"}[pos]), encoding="latin-1") as f:
+        for line in f:
+            if not line.startswith("  "):
+                yield line
+
+
 def load(pos):
     """{offset: (lemmas, pointers, gloss)} of data.<pos>; pointers (symbol, offset, pos, source/target)."""
-    name = {"a": "adj", "r": "adv"}[pos]
     out = {}
-    with open(os.path.join(WN, "data." + name), encoding="latin-1") as f:
-        for line in f:
-            if line.startswith("  "):
-                continue
-            head, _, gloss = line.partition(" | ")
-            t = head.split()
-            off, n = t[0], int(t[3], 16)
-            lemmas = [t[4 + 2 * i] for i in range(n)]
-            i = 4 + 2 * n
-            np_ = int(t[i])
-            ptrs = [(t[i + 1 + 4 * k], t[i + 2 + 4 * k], t[i + 3 + 4 * k], t[i + 4 + 4 * k]) for k in range(np_)]
-            out[off] = ([clean(l) for l in lemmas], ptrs, gloss.strip())
+    for line in records("data", pos):
+        head, _, gloss = line.partition(" | ")
+        t = head.split()
+        off, n = t[0], int(t[3], 16)
+        lemmas = [t[4 + 2 * i] for i in range(n)]
+        i = 4 + 2 * n
+        np_ = int(t[i])
+        ptrs = [(t[i + 1 + 4 * k], t[i + 2 + 4 * k], t[i + 3 + 4 * k], t[i + 4 + 4 * k]) for k in range(np_)]
+        out[off] = ([clean(l) for l in lemmas], ptrs, gloss.strip())
     return out
 
 
@@ -89,15 +93,12 @@ def clean(lemma):
 
 
 def index(pos):
-    name = {"a": "adj", "r": "adv"}[pos]
+    """{lemma: [synset offsets in sense order]} of index.<pos>."""
     out = {}
-    with open(os.path.join(WN, "index." + name), encoding="latin-1") as f:
-        for line in f:
-            if line.startswith("  "):
-                continue
-            t = line.split()
-            n_syn, n_ptr = int(t[2]), int(t[3])
-            out[t[0]] = t[6 + n_ptr:6 + n_ptr + n_syn]
+    for line in records("index", pos):
+        t = line.split()
+        n_syn, n_ptr = int(t[2]), int(t[3])
+        out[t[0]] = t[6 + n_ptr:6 + n_ptr + n_syn]
     return out
 
 
