@@ -144,6 +144,13 @@
   function uniq(list) { return [...new Set(list)]; }
   // Markdown-style `code` spans of a manifest's text as <code> elements, the rest as text.
   function withCode(text) { return String(text).split('`').map((part, i) => (i % 2 ? h('code', {}, part) : part)); }
+  // An object URL for a download, replacing (and revoking) the one made before under `key`.
+  const downloads = {};
+  function downloadUrl(key, text, type) {
+    if (downloads[key]) URL.revokeObjectURL(downloads[key]);
+    downloads[key] = URL.createObjectURL(new Blob([text], { type }));
+    return downloads[key];
+  }
   function plural(n, word) { return `${n} ${word}${n === 1 ? '' : 's'}`; }
 
   // ---------- views ----------
@@ -394,7 +401,7 @@
       // The episode list follows the progress: fetched again whenever more episodes finished.
       if (episodesShown !== done && (done > 0 || !live)) {
         episodesShown = done;
-        episodes.replaceChildren(await episodeList(path));
+        episodes.replaceChildren(await episodeList(path, job));
       }
       return live;
     };
@@ -408,6 +415,8 @@
     const g = job.grid || {};
     const live = job.status === 'queued' || job.status === 'running';
     const csv = h('a', { href: path + '/results.csv', download: `${job.id}.csv`, id: 'csv-link' }, 'Download results (CSV)');
+    const jsonUrl = downloadUrl('job-json', JSON.stringify(job, null, 2) + '\n', 'application/json');
+    const jsonLink = h('a', { href: jsonUrl, download: `${job.id}.json`, id: 'json-link' }, 'the job with its results (JSON)');
     csv.addEventListener('click', async (ev) => {
       if (!apiKey()) return;  // a plain link works without a key
       ev.preventDefault();
@@ -430,7 +439,7 @@
       job.results && job.results.policy_errors
         ? h('p', { class: 'inline-error', id: 'policy-errors' }, `${job.results.policy_errors} episode(s) ended with a policy error: the remote's call failed after its retries. They are not counted in the tables below; the episode list says why.`)
         : null,
-      h('p', {}, csv));
+      h('p', {}, csv, ' · ', jsonLink));
   }
 
   function successCell(s, n, ci) {
@@ -520,7 +529,8 @@
         : null);
   }
 
-  async function episodeList(path) {
+  async function episodeList(path, job) {
+    const local = !(job && job.policy && job.policy.kind === 'remote');
     let eps;
     try { eps = (await api.get(path + '/episodes')).episodes || []; } catch (e) {
       showError(e, 'GET ' + path + '/episodes');
@@ -539,17 +549,28 @@
       }
       const pref = typeof e.preference === 'string' ? e.preference : e.preference ? e.preference.label : '';
       const r = pair(e.returns);
+      const tryLink = `#/try?${new URLSearchParams({ task: e.task, seed: String(e.seed), perturbation: e.perturbation }).toString()}`;
+      const trace = `sieve trace --task ${e.task} --seed ${e.seed} --perturb '${e.perturbation}' --model ${local ? (state.model && state.model.path) || 'CKPT' : 'CKPT'} --keep ${e.keep_ratio} --preference '${pref}'`;
       return h('tr', { 'data-episode': e.n },
         h('td', { class: 'num' }, e.n), h('td', {}, e.task), h('td', {}, e.perturbation), h('td', { class: 'num' }, e.keep_ratio),
-        h('td', {}, pref), h('td', { class: 'num' }, e.episode),
+        h('td', {}, pref), h('td', { class: 'num' }, e.episode), h('td', { class: 'num', 'data-seed': e.seed }, e.seed),
         h('td', {}, e.policy_error ? h('span', { class: 'status cancelled', title: e.policy_error }, 'policy error')
           : e.success ? h('span', { class: 'status done' }, 'success') : h('span', { class: 'status failed' }, 'failure')),
-        h('td', { class: 'num' }, e.length), h('td', { class: 'num' }, num(r[0])), h('td', { class: 'num' }, num(r[1])), videoCell);
+        h('td', { class: 'num' }, e.length), h('td', { class: 'num' }, num(r[0])), h('td', { class: 'num' }, num(r[1])),
+        h('td', {}, h('a', { href: tryLink, class: 'try-link' }, 'first frame in try-it'),
+          h('code', { class: 'cell-sub trace-cmd', title: 'replays this episode step by step' }, trace)),
+        videoCell);
     });
+    const csvRows = [['n', 'task', 'perturbation', 'keep_ratio', 'preference', 'episode', 'seed', 'outcome', 'steps', 'return_efficiency', 'return_safety', 'mean_kept_tokens', 'policy_error']]
+      .concat(eps.map((e) => [e.n, e.task, e.perturbation, e.keep_ratio, typeof e.preference === 'string' ? e.preference : (e.preference || {}).label, e.episode, e.seed,
+        e.policy_error ? 'policy_error' : e.success ? 'success' : 'failure', e.length, pair(e.returns)[0], pair(e.returns)[1], e.mean_kept_tokens ?? '', e.policy_error || '']));
+    const csvText = csvRows.map((row) => row.map((v) => { const t = String(v ?? ''); return /[",\n]/.test(t) ? `"${t.replace(/"/g, '""')}"` : t; }).join(',')).join('\n') + '\n';
+    const csvUrl = downloadUrl('episodes-csv', csvText, 'text/csv');
     return h('div', {},
-      h('p', { class: 'muted' }, `${eps.length} episodes, ${withVideo} with video.`),
+      h('p', { class: 'muted' }, `${eps.length} episodes, ${withVideo} with video. `,
+        h('a', { href: csvUrl, download: 'episodes.csv', id: 'episodes-csv' }, 'Download the episodes (CSV)')),
       h('div', { class: 'episodes-wrap' }, h('table', { id: 'episodes' },
-        h('thead', {}, h('tr', {}, ['#', 'task', 'perturbation', 'ρ', 'preference', 'episode', 'outcome', 'steps', 'R_eff', 'R_safe', 'video']
+        h('thead', {}, h('tr', {}, ['#', 'task', 'perturbation', 'ρ', 'preference', 'episode', 'seed', 'outcome', 'steps', 'R_eff', 'R_safe', 'replay', 'video']
           .map((t) => h('th', { scope: 'col' }, t)))),
         h('tbody', {}, rows))));
   }
@@ -640,9 +661,16 @@
           h('div', { class: 'actions-row' }, h('button', { type: 'button', class: 'primary', id: 'try-run', onclick: run }, 'Run the policy')),
           err)),
       out);
+    // #/try?task=T&seed=S&perturbation=P&command=C (the episode list links here): that episode's first frames.
+    const q = new URLSearchParams((location.hash.split('?')[1]) || '');
+    if (q.has('seed')) seed.value = q.get('seed');
+    if (q.has('perturbation')) pert.value = q.get('perturbation');
+    if (q.has('command')) { cmd.value = q.get('command'); cmd.dataset.auto = '0'; }
     try {
       const T = await loadTasks();
-      taskSel.replaceChildren(...T.tasks.map((t) => h('option', { value: t.name, selected: t.name === 'drawer-open' }, t.name)));
+      const want = q.get('task') || 'drawer-open';
+      taskSel.replaceChildren(...T.tasks.map((t) => h('option', { value: t.name, selected: t.name === want }, t.name)));
+      if (q.has('task')) await render();
     } catch (e) { showError(e, 'GET /v1/tasks'); taskSel.replaceChildren(h('option', { value: '' }, 'task list unavailable')); }
   }
 
@@ -744,6 +772,7 @@
             h('dt', {}, 'preference words'), h('dd', {}, m.preference_words.map((p) => `${p.word} (${p.weights.map((w) => num(w)).join(', ')})`).join('; ')),
             h('dt', {}, 'batching'), h('dd', {}, m.batching.enabled ? `on, up to ${m.batching.max_batch}, wait ≤ ${m.batching.max_wait_us} µs, ${plural(m.batching.workers, 'worker')}` : `off, ${plural(m.batching.workers, 'worker')}`))),
         h('section', { class: 'card' }, h('h3', {}, 'Evaluation summary'),
+          h('p', {}, h('a', { href: '#/jobs', id: 'model-evaluations' }, "This server's evaluation jobs"), ' (run a grid on this model there).'),
           ev ? h('div', {},
             protocol ? h('p', { id: 'model-protocol' }, ...withCode(protocol)) : null,
             typeof ev.success_rate === 'number' ? h('p', {}, h('strong', {}, pct(ev.success_rate)), ` success (${ev.successes ?? '?'}/${ev.episodes ?? '?'} episodes)`) : null,
@@ -764,7 +793,7 @@
     for (const u of state.objectUrls.splice(0)) URL.revokeObjectURL(u);
     const hash = location.hash || '#/jobs';
     state.route = hash + ':' + Date.now();
-    const parts = hash.slice(2).split('/');
+    const parts = hash.slice(2).split('?')[0].split('/');
     const section = parts[0] || 'jobs';
     for (const a of document.querySelectorAll('nav a')) {
       if (a.dataset.nav === section) a.setAttribute('aria-current', 'page'); else a.removeAttribute('aria-current');

@@ -200,8 +200,24 @@ const csv = await page.locator('#csv-link').getAttribute('href');
 const csvRes = await fetch(base + csv, { headers: auth });
 const csvText = await csvRes.text();
 check(csvRes.status === 200 && csvText.trim().split('\n').length === 1 + cells.length, 'the CSV link gives a header and one row per cell', `${csvRes.status} ${csvText.split('\n').length} lines`);
+const apiEps = (await getJson(`/v1/evaluations/${jobId}/episodes`)).body.episodes;
+const firstSeed = await page.locator('#episodes tbody tr').first().locator('td[data-seed]').textContent();
+check(Number(firstSeed) === apiEps[0].seed, 'the episode table shows each episode\'s seed', `${firstSeed} vs ${apiEps[0].seed}`);
+const traceCmd = await page.locator('#episodes tbody tr').first().locator('.trace-cmd').textContent();
+check(traceCmd.startsWith(`sieve trace --task ${apiEps[0].task} --seed ${apiEps[0].seed} `), 'each episode shows the sieve trace command that replays it', traceCmd);
+const epCsv = await page.evaluate(async () => (await fetch(document.querySelector('#episodes-csv').href)).text());
+const epLines = epCsv.trim().split('\n');
+check(epLines.length === 1 + apiEps.length && epLines[0].split(',').includes('seed') && epLines[1].split(',')[6] === String(apiEps[0].seed),
+      'the per-episode CSV has a header and one row per episode, with the seed', `${epLines.length} lines: ${epLines[0]}`);
+const jobDl = await page.evaluate(async () => JSON.parse(await (await fetch(document.querySelector('#json-link').href)).text()));
+check(jobDl.id === jobId && jobDl.results.cells.length === cells.length, 'the job JSON download holds the job and its results');
+const tryHref = await page.locator('#episodes tbody tr').first().locator('a.try-link').getAttribute('href');
 await page.evaluate(() => window.scrollTo(0, 0));
 await shot('job');
+await page.goto(base + '/' + tryHref);
+await page.waitForFunction(() => document.querySelectorAll('#try-views img').length === 2, null, { timeout: 10000 }).catch(() => null);
+check(await page.inputValue('#try-task') === apiEps[0].task && await page.inputValue('#try-seed') === String(apiEps[0].seed) &&
+      await page.locator('#try-views img').count() === 2, 'an episode\'s try-it link opens try-it on that task and seed, rendered', tryHref);
 
 // ---- 5. try it: render, act, overlay ----
 await page.goto(base + '/#/try');
@@ -261,6 +277,7 @@ await page.goto(base + '/#/model');
 await page.waitForSelector('#model-card');
 check((await page.locator('#model-card').textContent()).includes(model.hash), 'the model card shows the checkpoint hash');
 check(!/\b1 workers\b/.test(await page.locator('#model-card').textContent()), 'the model card says "1 worker", not "1 workers"');
+check(await page.locator('#model-evaluations').getAttribute('href') === '#/jobs', 'the model card links to its evaluation jobs');
 await shot('model');
 
 // ---- 7. a server error is shown; cancelling a job ----
