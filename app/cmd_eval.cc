@@ -52,7 +52,6 @@ eval::RemotePolicy remote_of(const EvalArgs& a) {
     p.max_consecutive_errors = a.max_policy_errors;
     if (p.openvla_oft && p.protocol != eval::RemoteProtocol::kOpenVla)
       throw std::invalid_argument("--openvla-oft goes with --protocol openvla");
-    p.validate();
   } catch (const std::invalid_argument& e) {
     throw UsageError(e.what());
   }

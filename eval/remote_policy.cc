@@ -239,29 +239,38 @@ json describe_remote(const RemotePolicy& p) {
   return j;
 }
 
-struct RemoteController::Http {
-  explicit Http(const RemotePolicy& p, const PolicyUrl& u) : cli(u.origin()) {
-    const auto t = std::chrono::milliseconds(p.timeout_ms);
-    cli.set_connection_timeout(std::chrono::duration_cast<std::chrono::microseconds>(t));
-    cli.set_read_timeout(std::chrono::duration_cast<std::chrono::microseconds>(t));
-    cli.set_write_timeout(std::chrono::duration_cast<std::chrono::microseconds>(t));
+// One route of a policy server: a kept-alive client with the policy's timeouts and headers,
+// the request target (path and the URL's query) and the URL shown in messages (without it).
+struct RemoteConnection {
+  RemoteConnection(const RemotePolicy& p, const std::string& route)
+      : p(p), u(parse_policy_url(p.url)), cli(u.origin()) {
+    const auto t = std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::milliseconds(p.timeout_ms));
+    cli.set_connection_timeout(t);
+    cli.set_read_timeout(t);
+    cli.set_write_timeout(t);
     cli.set_follow_location(false);
     cli.set_keep_alive(true);
     // A request is sent in two writes (headers, body): without TCP_NODELAY, Nagle's algorithm
     // holds the body until the server's delayed ACK, about 40 ms on Linux, per decision.
     cli.set_tcp_nodelay(true);
     for (const auto& [k, v] : p.headers) headers.emplace(k, v);
+    target = u.path + route + (u.query.empty() ? "" : "?" + u.query);
+    shown = public_url(p.url);
+    while (!shown.empty() && shown.back() == '/') shown.pop_back();
+    shown += route;
   }
+  // One call (GET when body is empty, else POST of JSON) with the policy's retries and
+  // back-off; PolicyCallError after the last try.
+  std::string call(const std::string& body, RemoteStats& stats);
+
+  const RemotePolicy p;
+  PolicyUrl u;
   httplib::Client cli;
   httplib::Headers headers;
+  std::string target, shown;
 };
 
-namespace {
-
-// One call with the policy's timeout and retries. PolicyCallError after the last try.
-std::string post_with_retries(httplib::Client& cli, const httplib::Headers& headers, const std::string& target,
-                              const std::string& shown, const std::string& body, const RemotePolicy& p,
-                              RemoteStats& stats) {
+std::string RemoteConnection::call(const std::string& body, RemoteStats& stats) {
   std::string last;
   for (int attempt = 0; attempt <= p.retries; ++attempt) {
     if (attempt > 0) {
@@ -294,26 +303,14 @@ std::string post_with_retries(httplib::Client& cli, const httplib::Headers& head
   throw PolicyCallError(last);
 }
 
-}  // namespace
-
 RemoteInfo probe_remote(const RemotePolicy& p) {
   RemoteInfo info;
   if (p.image_size) info.image_size = p.image_size;
   if (p.protocol != RemoteProtocol::kSieve) return info;
-  const PolicyUrl u = parse_policy_url(p.url);
-  httplib::Client cli(u.origin());
-  const auto t = std::chrono::milliseconds(p.timeout_ms);
-  cli.set_connection_timeout(std::chrono::duration_cast<std::chrono::microseconds>(t));
-  cli.set_read_timeout(std::chrono::duration_cast<std::chrono::microseconds>(t));
-  cli.set_follow_location(false);
-  httplib::Headers headers;
-  for (const auto& [k, v] : p.headers) headers.emplace(k, v);
+  RemoteConnection model(p, "/v1/model");
+  const std::string& shown = model.shown;
   RemoteStats stats;
-  std::string shown = public_url(p.url);
-  while (!shown.empty() && shown.back() == '/') shown.pop_back();
-  shown += "/v1/model";
-  const std::string body =
-      post_with_retries(cli, headers, u.path + "/v1/model" + (u.query.empty() ? "" : "?" + u.query), shown, "", p, stats);
+  const std::string body = model.call("", stats);
   try {
     const json m = json::parse(body);
     const auto& a = m.at("architecture");
@@ -333,9 +330,7 @@ RemoteInfo probe_remote(const RemotePolicy& p) {
 
 RemoteController::RemoteController(const RemotePolicy& p, const RemoteInfo& info, RemoteStats& stats)
     : p_(p), info_(info), stats_(stats) {
-  const PolicyUrl u = parse_policy_url(p.url);
-  http_ = std::make_unique<Http>(p, u);
-  route_ = u.path + (p.protocol == RemoteProtocol::kSieve ? "/v1/act" : "/act") + (u.query.empty() ? "" : "?" + u.query);
+  conn_ = std::make_unique<RemoteConnection>(p_, p_.protocol == RemoteProtocol::kSieve ? "/v1/act" : "/act");
 }
 
 RemoteController::~RemoteController() = default;
@@ -406,7 +401,7 @@ std::vector<std::vector<float>> RemoteController::parse_answer(const std::string
     if (j.is_string()) j = json::parse(j.get<std::string>());  // double-encoded json-numpy
     return float_rows(j);
   } catch (const std::exception& e) {
-    throw PolicyCallError("the answer of " + public_url(p_.url) + " is not an action (" + e.what() +
+    throw PolicyCallError("the answer of " + conn_->shown + " is not an action (" + e.what() +
                           "): " + snippet(body));
   }
 }
@@ -414,10 +409,7 @@ std::vector<std::vector<float>> RemoteController::parse_answer(const std::string
 sim::Action RemoteController::act(sim::Env& env, const sim::Observation&) {
   if (queue_.empty()) {
     const sim::Observation& obs = env.observe_images();
-    std::string shown = public_url(p_.url);
-    while (!shown.empty() && shown.back() == '/') shown.pop_back();
-    shown += p_.protocol == RemoteProtocol::kSieve ? "/v1/act" : "/act";
-    const auto rows = parse_answer(post_with_retries(http_->cli, http_->headers, route_, shown, request_body(obs), p_, stats_));
+    const auto rows = parse_answer(conn_->call(request_body(obs), stats_));
     const size_t n = std::min(rows.size(), static_cast<size_t>(exec_steps_));
     for (size_t h = 0; h < n; ++h) {
       std::array<float, 4> a;
@@ -428,7 +420,7 @@ sim::Action RemoteController::act(sim::Env& env, const sim::Observation&) {
       }
       queue_.push_back(sim::Action{a[0], a[1], a[2], a[3]});
     }
-    if (queue_.empty()) throw PolicyCallError("the answer of " + shown + " holds no action");
+    if (queue_.empty()) throw PolicyCallError("the answer of " + conn_->shown + " holds no action");
     ++forwards_;
   }
   sim::Action a = queue_.front();

@@ -83,6 +83,9 @@ struct RemoteStats {
   std::atomic<long long> call_us{0};  // wall time inside successful calls
 };
 
+// One route of a policy server (remote_policy.cc).
+struct RemoteConnection;
+
 // What the remote said about itself (Sieve protocol: GET /v1/model), or defaults.
 struct RemoteInfo {
   int image_size = 64, chunk = 0, action_dim = 0;  // 0: unknown
@@ -107,14 +110,12 @@ class RemoteController : public sim::Controller {
  private:
   std::string request_body(const sim::Observation& obs) const;
   std::vector<std::vector<float>> parse_answer(const std::string& body);
-  std::string call(const std::string& body);
 
-  struct Http;
-  std::unique_ptr<Http> http_;
+  std::unique_ptr<RemoteConnection> conn_;  // POST /v1/act or /act
   RemotePolicy p_;
   RemoteInfo info_;
   RemoteStats& stats_;
-  std::string route_, instruction_, pref_label_;
+  std::string instruction_, pref_label_;
   double keep_ratio_ = 1.0;
   std::array<float, 2> pref_{0.5f, 0.5f};
   int exec_steps_ = 2;

@@ -70,14 +70,13 @@ const std::pair<const char*, const char*> kWordNetWords[] = {
 const std::vector<std::pair<std::string, std::string>>& words() {
   static const std::vector<std::pair<std::string, std::string>> w = [] {
     std::vector<std::pair<std::string, std::string>> out;
-    for (auto& [k, c] : kHandWords) out.emplace_back(k, c);
+    std::unordered_set<std::string> have;
+    for (auto& [k, c] : kHandWords)
+      if (have.insert(k).second) out.emplace_back(k, c);
     for (auto& [k, c] : kWordNetWords) {
       std::string key(k);
-      for (auto& ch : key)
-        if (ch == '-') ch = ' ';  // "slow-moving" is read as two words
-      bool have = false;
-      for (auto& e : out) have = have || e.first == key;
-      if (!have) out.emplace_back(key, c);
+      std::replace(key.begin(), key.end(), '-', ' ');  // "slow-moving" is read as two words
+      if (have.insert(key).second) out.emplace_back(key, c);
     }
     return out;
   }();
@@ -486,16 +485,7 @@ ParsedCommand PreferenceParser::parse(const std::string& text,
     size_t first = i, last = h;
     if (first > 0 && toks[i].lower == "not" && toks[first - 1].lower == "do" && !removed[first - 1]) --first;
     if (last + 1 < toks.size() && !removed[last + 1] && contains(kHarmObjects, toks[last + 1].lower)) ++last;
-    Match m;
-    m.word = "(" + toks[i].lower + " " + toks[h].lower + ")";
-    m.canonical = "carefully";
-    m.efficiency = kCarefully;
-    m.begin = toks[first].begin;
-    m.end = toks[last].end;
-    m.text = text.substr(m.begin, m.end - m.begin);
-    for (size_t k = first; k <= last; ++k) removed[k] = true;
-    spans.push_back({first, last});
-    r.matches.push_back(std::move(m));
+    add_match(first, last, "(" + toks[i].lower + " " + toks[h].lower + ")", "carefully", kCarefully);
     i = last;
   }
   std::sort(r.matches.begin(), r.matches.end(), [](const Match& a, const Match& b) { return a.begin < b.begin; });

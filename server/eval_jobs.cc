@@ -343,7 +343,10 @@ JobSpec job_spec_from_json(const std::string& name, const std::string& grid_json
   g.exec_steps = j.value("exec_steps", 2);
   s.videos = j.value("videos", 0);
   s.overlay = j.value("overlay", false);
-  if (j.contains("policy")) s.policy = policy_from_json(j["policy"]);
+  if (j.contains("policy")) {
+    s.policy = policy_from_json(j["policy"]);
+    s.policy_credentials = j["policy"].value("credentials", false);
+  }
   return s;
 }
 
@@ -527,7 +530,7 @@ void JobRunner::run_job(const JobRecord& job) {
       if (it != secrets_.end()) {
         spec.policy->url = it->second.first;
         spec.policy->headers = it->second.second;
-      } else if (json::parse(job.grid_json)["policy"].value("credentials", false)) {
+      } else if (spec.policy_credentials) {
         throw std::runtime_error("the remote policy's headers and URL query are kept in memory only, and the server "
                                  "restarted since this job was submitted: submit it again");
       }

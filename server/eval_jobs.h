@@ -33,6 +33,7 @@ struct JobSpec {
   // A remote policy (eval/remote_policy.h) instead of the server's own model. Its headers and
   // URL query (credentials) stay in this process's memory: the stored grid has neither.
   std::optional<eval::RemotePolicy> policy;
+  bool policy_credentials = false;  // read back from a stored grid: it had headers or a URL query
 };
 
 // Limits of one job's grid.
