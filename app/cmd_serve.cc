@@ -151,8 +151,15 @@ sieve::app::CommandRegistrar reg("serve", [](CLI::App& root) -> sieve::app::Comm
   s->add_option("--port", a->server.port, "port (0: any free port, printed on stdout)")->capture_default_str();
   s->add_option("--data-dir", a->server.data_dir,
                 "folder for the evaluation-job database and videos (created; without it jobs are kept in memory)");
+  s->add_option("--job-store", a->server.job_store,
+                "PostgreSQL connection string (postgresql://user:password@host/db) of a job store that several "
+                "replicas share; default: SQLite under --data-dir (docs/replicas.md)");
+  s->add_option("--job-lease-s", a->server.job_lease_s,
+                "seconds a replica holds a claimed work unit without renewing (a dead replica's units wait this long)")
+      ->capture_default_str()->check(CLI::Range(2.0, 3600.0));
+  s->add_option("--replica", a->server.replica, "this server's name in the job store (default host-pid-random)");
   s->add_option("--runs-dir", a->server.runs_dir, "training run folder shown by /v1/training (default: the checkpoint manifest's run_dir)");
-  s->add_option("--eval-workers", a->server.eval_workers, "workers running evaluation-job episodes (processes; threads for a job with videos)")->capture_default_str();
+  s->add_option("--eval-workers", a->server.eval_workers, "lanes running evaluation-job work units (a process each; threads for episodes with videos)")->capture_default_str();
   s->add_option("--eval-queue", a->server.eval_queue, "evaluation jobs waiting before 429")->capture_default_str()
       ->check(sieve::app::kNonNegativeInteger);
   s->add_option("--eval-nice", a->server.eval_nice, "niceness of the evaluation threads (0..19)")->capture_default_str();

@@ -209,10 +209,16 @@ EpisodeOutcome RemoteEpisodeRunner::run(const EpisodeJob& job, const std::string
 void run_in_worker_processes(const std::string& ckpt_path, const std::vector<EpisodeJob>& jobs, int workers,
                              const std::function<void(size_t, const EpisodeOutcome&)>& on_done,
                              const std::function<bool()>& should_stop) {
+  WorkerPool pool(workers);
+  run_in_worker_processes(pool, ckpt_path, jobs, on_done, should_stop);
+}
+
+void run_in_worker_processes(WorkerPool& pool, const std::string& ckpt_path, const std::vector<EpisodeJob>& jobs,
+                             const std::function<void(size_t, const EpisodeOutcome&)>& on_done,
+                             const std::function<bool()>& should_stop) {
   std::vector<PoolJob> pj;
   pj.reserve(jobs.size());
   for (const auto& j : jobs) pj.push_back({"episode", job_request(ckpt_path, j), describe(j)});
-  WorkerPool pool(workers);
   pool.run(pj, [&](size_t i, std::string& reply) {
     BinaryReader r(std::move(reply), kOutcomeMagic, 1, describe(jobs[i]) + "'s outcome");
     EpisodeOutcome o;

@@ -22,6 +22,10 @@
 #include "policy/tokenizer.h"
 #include "sim/env.h"
 
+namespace sieve {
+class WorkerPool;
+}
+
 namespace sieve::eval {
 
 class EpisodeRecorder;
@@ -106,6 +110,11 @@ const WorkerPolicy& worker_policy(const std::string& path);
 // std::runtime_error naming the episode); an exception inside a worker ends the run with
 // std::runtime_error carrying the message and the episode.
 void run_in_worker_processes(const std::string& ckpt_path, const std::vector<EpisodeJob>& jobs, int workers,
+                             const std::function<void(size_t, const EpisodeOutcome&)>& on_done,
+                             const std::function<bool()>& should_stop = {});
+// The same on a pool the caller keeps between calls: no process start, and no policy reload
+// while ckpt_path names the same file.
+void run_in_worker_processes(WorkerPool& pool, const std::string& ckpt_path, const std::vector<EpisodeJob>& jobs,
                              const std::function<void(size_t, const EpisodeOutcome&)>& on_done,
                              const std::function<bool()>& should_stop = {});
 

@@ -210,17 +210,8 @@ struct Todo {
   std::vector<EvalCell> cells;
 };
 
-Todo episodes_to_run(const EvalGrid& g, const std::vector<EvalEpisode>& done) {
-  Todo t;
-  t.cells = grid_cells(g);
-  std::vector<char> finished(t.cells.size() * g.episodes, 0);
-  for (const auto& e : done)
-    if (e.cell < t.cells.size() && e.episode >= 0 && e.episode < g.episodes)
-      finished[e.cell * g.episodes + e.episode] = 1;
-  // Under mpirun each rank runs the episodes dealt to it (index % ranks) and the ranks join
-  // their episodes at the end; summarize() orders them, so the report is a 1-process run's.
-  for (size_t i = 0; i < finished.size(); ++i)
-    if (!finished[i] && ranks::mine(i)) t.index.push_back(i);
+// The jobs of t.index's episodes.
+void fill_jobs(const EvalGrid& g, Todo& t) {
   for (size_t idx : t.index) {
     const auto& c = t.cells[idx / g.episodes];
     EpisodeJob j;
@@ -233,6 +224,32 @@ Todo episodes_to_run(const EvalGrid& g, const std::vector<EvalEpisode>& done) {
     j.seed = g.seed + static_cast<uint64_t>(idx % g.episodes);
     t.jobs.push_back(std::move(j));
   }
+}
+
+Todo episodes_to_run(const EvalGrid& g, const std::vector<EvalEpisode>& done) {
+  Todo t;
+  t.cells = grid_cells(g);
+  std::vector<char> finished(t.cells.size() * g.episodes, 0);
+  for (const auto& e : done)
+    if (e.cell < t.cells.size() && e.episode >= 0 && e.episode < g.episodes)
+      finished[e.cell * g.episodes + e.episode] = 1;
+  // Under mpirun each rank runs the episodes dealt to it (index % ranks) and the ranks join
+  // their episodes at the end; summarize() orders them, so the report is a 1-process run's.
+  for (size_t i = 0; i < finished.size(); ++i)
+    if (!finished[i] && ranks::mine(i)) t.index.push_back(i);
+  fill_jobs(g, t);
+  return t;
+}
+
+// The episodes `indices` of g, in that order.
+Todo episodes_listed(const EvalGrid& g, const std::vector<size_t>& indices) {
+  Todo t;
+  t.cells = grid_cells(g);
+  for (size_t i : indices)
+    if (i >= t.cells.size() * static_cast<size_t>(g.episodes))
+      throw std::invalid_argument("episode index " + std::to_string(i) + " is outside the grid");
+  t.index = indices;
+  fill_jobs(g, t);
   return t;
 }
 
@@ -328,6 +345,61 @@ EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, 
     return [runner, &t](size_t n, EpisodeRecorder* rec) { return runner->run(t.jobs[n], rec); };
   }, all, on_episode, should_stop, record, 0);
   return summarize(g, join_ranks(std::move(all), done.size()));
+}
+
+struct EpisodeExecutor::Impl {
+  const policy::Policy& policy;
+  const policy::Tokenizer& tok;
+  int workers;
+  std::unique_ptr<PolicyFile> file;  // made when worker processes first run
+  std::unique_ptr<WorkerPool> pool;
+};
+
+EpisodeExecutor::EpisodeExecutor(const policy::Policy& policy, const policy::Tokenizer& tok, int workers)
+    : impl_(new Impl{policy, tok, std::max(1, workers), nullptr, nullptr}) {}
+
+EpisodeExecutor::~EpisodeExecutor() = default;
+
+void EpisodeExecutor::run(const EvalGrid& g, const std::vector<size_t>& indices,
+                          const std::function<void(const EvalEpisode&)>& on_episode,
+                          const std::function<bool()>& should_stop, const RecorderFactory& record) {
+  g.validate();
+  Impl& m = *impl_;
+  if (g.exec_steps > m.policy.config().chunk)
+    throw std::invalid_argument("actions executed per chunk (exec) must be at most the chunk, " +
+                                std::to_string(m.policy.config().chunk));
+  const Todo t = episodes_listed(g, indices);
+  if (t.index.empty()) return;
+  const int nw = std::max(1, std::min<int>(m.workers, static_cast<int>(t.index.size())));
+  if (!record && worker_processes_enabled()) {
+    if (!m.file) m.file = std::make_unique<PolicyFile>(m.policy, m.tok);
+    if (!m.pool) m.pool = std::make_unique<WorkerPool>(m.workers);
+    run_in_worker_processes(*m.pool, m.file->path(), t.jobs, [&](size_t n, const EpisodeOutcome& o) {
+      if (on_episode) on_episode(episode_of(g, t, n, o));
+    }, should_stop);
+    return;
+  }
+  std::vector<EvalEpisode> all;
+  run_on_threads(nw, g, t, [&]() -> ThreadEpisode {
+    auto runner = std::make_shared<EpisodeRunner>(m.policy, m.tok);
+    return [runner, &t](size_t n, EpisodeRecorder* rec) { return runner->run(t.jobs[n], rec); };
+  }, all, on_episode, should_stop, record, 0);
+}
+
+std::vector<EvalEpisode> all_episodes_but(const EvalGrid& g, const std::vector<size_t>& indices) {
+  const size_t total = g.total_episodes();
+  std::vector<char> keep(total, 0);
+  for (size_t i : indices)
+    if (i < total) keep[i] = 1;
+  std::vector<EvalEpisode> out;
+  for (size_t i = 0; i < total; ++i)
+    if (!keep[i]) {
+      EvalEpisode e;
+      e.cell = i / static_cast<size_t>(g.episodes);
+      e.episode = static_cast<int>(i % static_cast<size_t>(g.episodes));
+      out.push_back(e);
+    }
+  return out;
 }
 
 EvalReport evaluate_remote(const RemotePolicy& p, const EvalGrid& g, const std::vector<EvalEpisode>& done,

@@ -123,6 +123,32 @@ EvalReport evaluate_remote(const RemotePolicy& p, const EvalGrid& g, const std::
                            const std::function<void(const EvalEpisode&)>& on_episode = {},
                            const std::function<bool()>& should_stop = {}, const RecorderFactory& record = {});
 
+// Runs chosen episodes of grids, call after call, on workers kept between calls: the server's
+// job runner runs each work unit it claims (a cell's next few episodes) through one executor,
+// so a unit costs neither a process start nor a policy reload. Episodes are those evaluate()
+// would run for the same indices, with the same outcomes. Not thread-safe; the policy and
+// tokenizer must outlive it.
+class EpisodeExecutor {
+ public:
+  EpisodeExecutor(const policy::Policy& policy, const policy::Tokenizer& tok, int workers);
+  ~EpisodeExecutor();
+  EpisodeExecutor(const EpisodeExecutor&) = delete;
+  EpisodeExecutor& operator=(const EpisodeExecutor&) = delete;
+  // Runs the episodes `indices` (cell * g.episodes + episode) of g, on_episode, should_stop and
+  // record as for evaluate(). Throws std::invalid_argument for an index outside the grid.
+  void run(const EvalGrid& g, const std::vector<size_t>& indices,
+           const std::function<void(const EvalEpisode&)>& on_episode,
+           const std::function<bool()>& should_stop = {}, const RecorderFactory& record = {});
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+// Every episode of g except `indices`, as finished-episode markers: evaluate_remote(p, g,
+// all_episodes_but(g, indices)) runs exactly those episodes.
+std::vector<EvalEpisode> all_episodes_but(const EvalGrid& g, const std::vector<size_t>& indices);
+
 // A training run's closing evaluation: evaluate() with a progress bar (unless quiet), the
 // report written atomically to json_path.
 EvalReport evaluate_to_json(const policy::Policy& policy, const policy::Tokenizer& tok, const EvalGrid& g,

@@ -194,15 +194,6 @@ eval::RemotePolicy policy_from_json(const json& d) {
 
 }  // namespace
 
-std::string iso_now() {
-  std::time_t t = std::time(nullptr);
-  std::tm tm{};
-  gmtime_r(&t, &tm);
-  char buf[32];
-  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
-  return buf;
-}
-
 JobSpec parse_job_request(const std::string& body) {
   json j;
   try {
@@ -406,13 +397,57 @@ std::string results_csv(const eval::EvalReport& r) {
 
 // ---- the runner ----
 
+namespace {
+
+std::string default_replica_name() {
+  char host[256] = {0};
+  if (gethostname(host, sizeof host - 1) != 0) std::snprintf(host, sizeof host, "host");
+  std::random_device rd;
+  char buf[320];
+  std::snprintf(buf, sizeof buf, "%s-%d-%04x", host, static_cast<int>(getpid()), rd() & 0xffffu);
+  return buf;
+}
+
+constexpr const char* kNoCredentials =
+    "the remote policy's headers and URL query are kept in the memory of the server that took the job, and that "
+    "server restarted or stopped since: submit it again";
+
+// The grid's cell count and episodes per cell (the units' layout).
+std::pair<int64_t, int64_t> grid_shape(const JobSpec& spec) {
+  return {static_cast<int64_t>(eval::grid_cells(spec.grid).size()), spec.grid.episodes};
+}
+
+}  // namespace
+
 JobRunner::JobRunner(std::shared_ptr<JobStore> store, RunnerOptions opt)
     : store_(std::move(store)), opt_(std::move(opt)) {
   if (opt_.workers < 1) throw std::invalid_argument("evaluation workers must be >= 1");
-  auto jobs = store_->list();  // newest first
-  for (auto it = jobs.rbegin(); it != jobs.rend(); ++it)
-    if (it->status == "queued" || it->status == "running") queue_.push_back(it->id);
-  thread_ = std::thread([this] { loop(); });
+  if (!(opt_.lease_s > 0) || !(opt_.heartbeat_s > 0) || opt_.heartbeat_s * 2 > opt_.lease_s)
+    throw std::invalid_argument("the job lease must be positive and at least twice the heartbeat");
+  if (opt_.replica.empty()) opt_.replica = default_replica_name();
+  store_->renew(opt_.replica, opt_.lease_s);  // known alive before it pins any job
+  if (!store_->shared()) {
+    // This process owns the file: what an earlier process held is free now, and jobs that
+    // only it could run (credentials in its memory) cannot run any more.
+    store_->release_all("");
+    store_->fail_orphans(opt_.replica, 0, kNoCredentials);
+  }
+  // Jobs stored by schema 2 have no units yet.
+  for (const auto& j : store_->list())
+    if (j.status == "queued" || j.status == "running") {
+      try {
+        auto [cells, per_cell] = grid_shape(job_spec_from_json(j.name, j.grid_json));
+        store_->add_units(j.id, cells, per_cell);
+      } catch (const std::exception& e) {
+        store_->set_status(j.id, "failed", "", iso_now(), std::string("unreadable grid: ") + e.what());
+      }
+    }
+  for (int k = 0; k < opt_.workers; ++k) lanes_.push_back(std::make_unique<Lane>());
+  for (auto& l : lanes_) {
+    Lane* lane = l.get();
+    lane->thread = std::thread([this, lane] { lane_loop(*lane); });
+  }
+  heartbeat_ = std::thread([this] { heartbeat_loop(); });
 }
 
 JobRunner::~JobRunner() { stop(); }
@@ -431,13 +466,17 @@ void JobRunner::stop() {
     stopping_ = true;
   }
   cv_.notify_all();
-  if (thread_.joinable()) thread_.join();
+  for (auto& l : lanes_)
+    if (l->thread.joinable()) l->thread.join();
+  if (heartbeat_.joinable()) heartbeat_.join();
+  try {
+    store_->release_all(opt_.replica);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "evaluation jobs: could not free this server's leases (they expire): %s\n", e.what());
+  }
 }
 
-size_t JobRunner::queued() const {
-  std::lock_guard<std::mutex> lk(mu_);
-  return queue_.size();
-}
+size_t JobRunner::queued() const { return store_->waiting(); }
 
 JobRecord JobRunner::submit(const JobSpec& spec) {
   JobRecord r;
@@ -447,19 +486,28 @@ JobRecord JobRunner::submit(const JobSpec& spec) {
   r.created = iso_now();
   r.grid_json = job_spec_to_json(spec).dump();
   r.total = static_cast<int64_t>(spec.grid.total_episodes());
+  std::tie(r.cells, r.per_cell) = grid_shape(spec);
+  const bool credentials = spec.policy && (!spec.policy->headers.empty() ||
+                                           !eval::parse_policy_url(spec.policy->url).query.empty());
+  if (credentials) r.pinned = opt_.replica;
   {
     std::lock_guard<std::mutex> lk(mu_);
     if (stopping_) throw api_error(503, "the server is shutting down", 1);
-    if (queue_.size() >= opt_.max_queued)
-      throw api_error(429, std::to_string(queue_.size()) + " evaluation jobs are waiting (the limit is " +
+    const size_t waiting = store_->waiting();
+    if (waiting >= opt_.max_queued)
+      throw api_error(429, std::to_string(waiting) + " evaluation jobs are waiting (the limit is " +
                                std::to_string(opt_.max_queued) + "); retry later",
                       30);
-    store_->create(r);
     if (spec.policy) secrets_[r.id] = {spec.policy->url, spec.policy->headers};
-    queue_.push_back(r.id);
+    store_->create(r);
   }
   cv_.notify_all();
   return r;
+}
+
+void JobRunner::stop_lanes_of(const std::string& job) {
+  for (auto& l : lanes_)
+    if (l->job == job) l->cancel = true;
 }
 
 std::optional<JobRecord> JobRunner::cancel(const std::string& id) {
@@ -467,135 +515,190 @@ std::optional<JobRecord> JobRunner::cancel(const std::string& id) {
   auto j = store_->get(id);
   if (!j) return std::nullopt;
   if (is_final(j->status)) return j;
-  auto it = std::find(queue_.begin(), queue_.end(), id);
-  if (it != queue_.end()) {
-    queue_.erase(it);
-    secrets_.erase(id);
-  }
-  if (running_ && running_->id == id) running_->cancel = true;
   store_->set_status(id, "cancelled", "", iso_now());
+  secrets_.erase(id);
+  stop_lanes_of(id);  // other replicas' lanes stop at their next heartbeat
   return store_->get(id);
 }
 
-void JobRunner::loop() {
-  // Lower this thread's priority (Linux: per thread); the episode threads evaluate() starts
-  // inherit it.
+void JobRunner::heartbeat_loop() {
   setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), opt_.nice);
-  for (;;) {
-    std::string id;
-    {
-      std::unique_lock<std::mutex> lk(mu_);
-      cv_.wait(lk, [&] { return stopping_ || (engine_ && !queue_.empty()); });
-      if (stopping_) return;
-      id = queue_.front();
-      queue_.pop_front();
-      running_ = std::make_shared<Running>();
-      running_->id = id;
+  auto last_orphans = std::chrono::steady_clock::now();
+  std::unique_lock<std::mutex> lk(mu_);
+  while (!stopping_) {
+    cv_.wait_for(lk, std::chrono::duration<double>(opt_.heartbeat_s), [&] { return stopping_.load(); });
+    if (stopping_) break;
+    lk.unlock();
+    std::vector<std::string> gone;
+    try {
+      gone = store_->renew(opt_.replica, opt_.lease_s);
+      // A replica that took a job with credentials and died: nobody else can run it.
+      if (store_->shared() && std::chrono::steady_clock::now() - last_orphans > std::chrono::duration<double>(opt_.lease_s)) {
+        store_->fail_orphans(opt_.replica, 3 * opt_.lease_s, kNoCredentials);
+        last_orphans = std::chrono::steady_clock::now();
+      }
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "evaluation jobs: cannot renew leases: %s\n", e.what());
     }
-    auto job = store_->get(id);
-    if (job && !is_final(job->status)) run_job(*job);
-    std::lock_guard<std::mutex> lk(mu_);
-    running_.reset();
-    secrets_.erase(id);  // finished, or left for a next process, which cannot have them
+    lk.lock();
+    for (const auto& j : gone) stop_lanes_of(j);
   }
 }
 
-void JobRunner::run_job(const JobRecord& job) {
-  std::shared_ptr<Running> run;
+void JobRunner::lane_loop(Lane& lane) {
+  // Lower this thread's priority (Linux: per thread); the episode threads it starts inherit it.
+  setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), opt_.nice);
   std::shared_ptr<Engine> engine;
   {
-    std::lock_guard<std::mutex> lk(mu_);
-    run = running_;
+    std::unique_lock<std::mutex> lk(mu_);
+    cv_.wait(lk, [&] { return stopping_ || engine_; });
+    if (stopping_) return;
     engine = engine_;
   }
-  const std::string& id = job.id;
-  auto finish = [&](const std::string& status, const std::string& error) {
-    std::lock_guard<std::mutex> lk(mu_);
-    if (run->cancel) return;  // cancel() already stored "cancelled"
-    if (stopping_ && status == "done") {
-      // Stopped between episodes by a shutdown: leave it for the next process, unless complete.
-      if (store_->get(id)->done < job.total) {
-        store_->set_status(id, "queued");
-        return;
+  eval::EpisodeExecutor exec(engine->model().policy, engine->model().tokenizer, 1);
+  // A shared store gets work from other replicas too, so it is polled; a store of its own
+  // gets work only through submit(), which wakes the lanes.
+  const auto idle = std::chrono::milliseconds(store_->shared() ? 300 : 2000);
+  while (!stopping_) {
+    std::optional<WorkUnit> u;
+    try {
+      u = store_->claim(opt_.replica, opt_.lease_s);
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "evaluation jobs: cannot claim work: %s\n", e.what());
+    }
+    if (!u) {
+      std::unique_lock<std::mutex> lk(mu_);
+      cv_.wait_for(lk, idle);
+      continue;
+    }
+    {
+      std::lock_guard<std::mutex> lk(mu_);
+      lane.job = u->job;
+      lane.cancel = false;
+    }
+    try {
+      run_unit(lane, *u, *engine, exec);
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "evaluation jobs: unit %lld of %s: %s\n", static_cast<long long>(u->unit), u->job.c_str(),
+                   e.what());
+      try {
+        store_->free_unit(*u, opt_.replica, false);
+      } catch (...) {
       }
     }
-    store_->set_status(id, status, "", status == "queued" ? "" : iso_now(), error);
+    std::lock_guard<std::mutex> lk(mu_);
+    lane.job.clear();
+    if (auto j = store_->get(u->job); j && is_final(j->status)) secrets_.erase(u->job);
+  }
+}
+
+void JobRunner::run_unit(Lane& lane, const WorkUnit& u, const Engine& engine, eval::EpisodeExecutor& exec) {
+  const std::string& id = u.job;
+  auto job = store_->get(id);
+  if (!job || is_final(job->status)) {
+    store_->free_unit(u, opt_.replica, false);
+    return;
+  }
+  auto fail = [&](const std::string& error) {
+    auto now = store_->get(id);
+    if (now && !is_final(now->status)) store_->set_status(id, "failed", "", iso_now(), error);
+    store_->free_unit(u, opt_.replica, false);
   };
+  JobSpec spec;
   try {
-    JobSpec spec = job_spec_from_json(job.name, job.grid_json);
-    spec.grid.workers = opt_.workers;
-    if (spec.policy) {
+    spec = job_spec_from_json(job->name, job->grid_json);
+  } catch (const std::exception& e) {
+    fail(std::string("unreadable grid: ") + e.what());
+    return;
+  }
+  spec.grid.workers = 1;
+  if (spec.policy) {
+    bool have = false;
+    {
       std::lock_guard<std::mutex> lk(mu_);
       auto it = secrets_.find(id);
       if (it != secrets_.end()) {
         spec.policy->url = it->second.first;
         spec.policy->headers = it->second.second;
-      } else if (spec.policy_credentials) {
-        throw std::runtime_error("the remote policy's headers and URL query are kept in memory only, and the server "
-                                 "restarted since this job was submitted: submit it again");
+        have = true;
       }
     }
-    std::vector<eval::EvalEpisode> done;
-    for (auto& r : store_->episodes(id)) done.push_back(r.episode);
-    run->done_before = static_cast<int64_t>(done.size());
-    run->start = std::chrono::steady_clock::now();
-    {
-      std::lock_guard<std::mutex> lk(mu_);
-      if (run->cancel) return;  // cancelled between leaving the queue and starting
-      store_->set_status(id, "running", job.started.empty() ? iso_now() : "");
+    if (!have && spec.policy_credentials) {
+      fail(kNoCredentials);
+      return;
     }
-
-    std::mutex vmu;
-    std::set<int64_t> videos;  // episodes whose video is written
-    const int per_cell = spec.grid.episodes;
-    const std::string dir = opt_.video_dir + "/" + id;
-    eval::RecorderFactory record;
-    if (spec.videos > 0 && !opt_.video_dir.empty()) {
-      make_dirs(dir);
-      // A process killed while encoding leaves its temporary file; the episode runs again.
-      std::error_code ec;
-      for (const auto& f : std::filesystem::directory_iterator(dir, ec))
-        if (f.path().filename().string().find(".tmp.") != std::string::npos) std::filesystem::remove(f.path(), ec);
-      const auto& cfg = engine->model().policy.config();
-      VideoOptions vo;
-      vo.size = opt_.video_size - opt_.video_size % cfg.patches_per_side();
-      // A remote policy's kept patches are on its own grid, which this server does not know.
-      vo.overlay = spec.overlay && !spec.policy;
-      vo.patch_side = cfg.patches_per_side();
-      record = [&, vo](size_t cell, int episode) -> std::unique_ptr<eval::EpisodeRecorder> {
-        if (episode >= spec.videos) return nullptr;
-        int64_t n = static_cast<int64_t>(cell) * per_cell + episode;
-        return std::make_unique<VideoRecorder>(dir + "/" + std::to_string(n) + ".webm", vo, [&, n] {
-          std::lock_guard<std::mutex> lk(vmu);
-          videos.insert(n);
-        });
-      };
-    }
-    auto last = std::chrono::steady_clock::now();
-    auto on_episode = [&](const eval::EvalEpisode& e) {
-      auto now = std::chrono::steady_clock::now();
-      EpisodeRecord r;
-      r.n = static_cast<int64_t>(e.cell) * per_cell + e.episode;
-      r.episode = e;
-      r.seconds = std::chrono::duration<double>(now - last).count();
-      last = now;
-      {
-        std::lock_guard<std::mutex> lk(vmu);
-        r.video = videos.count(r.n) > 0;
-      }
-      // Stored in its own transaction before it counts; a re-run episode is not stored twice.
-      if (store_->append_episode(id, r)) ++run->done_now;
-    };
-    auto should_stop = [&] { return run->cancel.load() || stopping_.load(); };
-    if (spec.policy)
-      eval::evaluate_remote(*spec.policy, spec.grid, done, on_episode, should_stop, record);
-    else
-      eval::evaluate(engine->model().policy, engine->model().tokenizer, spec.grid, done, on_episode, should_stop,
-                     record);
-    finish("done", "");
-  } catch (const std::exception& e) {
-    finish("failed", e.what());
   }
+  const int64_t per_cell = spec.grid.episodes;
+  const int64_t lo = u.cell * per_cell + u.first, hi = lo + u.count;
+  std::vector<size_t> todo;
+  {
+    const auto have = store_->stored(id, lo, hi);
+    std::set<int64_t> stored(have.begin(), have.end());
+    for (int64_t n = lo; n < hi; ++n)
+      if (!stored.count(n)) todo.push_back(static_cast<size_t>(n));
+  }
+  const std::string dir = opt_.video_dir + "/" + id;
+  std::mutex vmu;
+  std::set<int64_t> videos;  // episodes whose video is written
+  eval::RecorderFactory record;
+  bool records = false;
+  for (size_t n : todo)
+    if (static_cast<int64_t>(n) % per_cell < spec.videos) records = true;
+  if (records && !opt_.video_dir.empty()) {
+    make_dirs(dir);
+    // A process killed while encoding leaves its temporary file (<n>.webm.tmp.<pid>...); the
+    // episode runs again here. Only this unit's episodes: other lanes may be encoding theirs.
+    std::error_code ec;
+    for (const auto& f : std::filesystem::directory_iterator(dir, ec)) {
+      const std::string name = f.path().filename().string();
+      for (size_t n : todo)
+        if (name.rfind(std::to_string(n) + ".webm.tmp.", 0) == 0) std::filesystem::remove(f.path(), ec);
+    }
+    const auto& cfg = engine.model().policy.config();
+    VideoOptions vo;
+    vo.size = opt_.video_size - opt_.video_size % cfg.patches_per_side();
+    // A remote policy's kept patches are on its own grid, which this server does not know.
+    vo.overlay = spec.overlay && !spec.policy;
+    vo.patch_side = cfg.patches_per_side();
+    record = [&, vo](size_t cell, int episode) -> std::unique_ptr<eval::EpisodeRecorder> {
+      if (episode >= spec.videos) return nullptr;
+      int64_t n = static_cast<int64_t>(cell) * per_cell + episode;
+      return std::make_unique<VideoRecorder>(dir + "/" + std::to_string(n) + ".webm", vo, [&, n] {
+        std::lock_guard<std::mutex> lk(vmu);
+        videos.insert(n);
+      });
+    };
+  }
+  auto last = std::chrono::steady_clock::now();
+  auto on_episode = [&](const eval::EvalEpisode& e) {
+    auto now = std::chrono::steady_clock::now();
+    EpisodeRecord r;
+    r.n = static_cast<int64_t>(e.cell) * per_cell + e.episode;
+    r.episode = e;
+    r.seconds = std::chrono::duration<double>(now - last).count();
+    last = now;
+    {
+      std::lock_guard<std::mutex> lk(vmu);
+      r.video = videos.count(r.n) > 0;
+    }
+    // Stored in its own transaction before it counts; a re-run episode is not stored twice.
+    store_->append_episode(id, r);
+  };
+  auto should_stop = [&] { return lane.cancel.load() || stopping_.load(); };
+  try {
+    if (!todo.empty()) {
+      if (spec.policy)
+        eval::evaluate_remote(*spec.policy, spec.grid, eval::all_episodes_but(spec.grid, todo), on_episode,
+                              should_stop, record);
+      else
+        exec.run(spec.grid, todo, on_episode, should_stop, record);
+    }
+  } catch (const std::exception& e) {
+    fail(e.what());
+    return;
+  }
+  const bool finished = static_cast<int64_t>(store_->stored(id, lo, hi).size()) == u.count;
+  store_->free_unit(u, opt_.replica, finished);
 }
 
 json JobRunner::to_json(const JobRecord& j, bool with_results) {
@@ -604,12 +707,9 @@ json JobRunner::to_json(const JobRecord& j, bool with_results) {
   if (j.status == "done") {
     eta = 0.0;
   } else if (j.status == "running") {
-    std::lock_guard<std::mutex> lk(mu_);
-    if (running_ && running_->id == j.id && running_->done_now > 0) {
-      double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - running_->start).count();
-      double per = elapsed / static_cast<double>(running_->done_now.load());
-      eta = per * static_cast<double>(std::max<int64_t>(0, j.total - j.done));
-    }
+    // Every replica's episodes count: the job's recent rate, not this process's.
+    const double rate = store_->recent_rate(j.id);
+    if (rate > 0) eta = static_cast<double>(std::max<int64_t>(0, j.total - j.done)) / rate;
   }
   auto opt_str = [](const std::string& s) { return s.empty() ? json(nullptr) : json(s); };
   json out = {{"id", j.id},

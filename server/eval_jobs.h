@@ -7,7 +7,6 @@
 #pragma once
 #include <atomic>
 #include <condition_variable>
-#include <deque>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -58,28 +57,38 @@ nlohmann::json results_json(const eval::EvalReport& r);
 std::string results_csv(const eval::EvalReport& r);
 
 struct RunnerOptions {
-  int workers = 1;          // threads running the current job's episodes
+  int workers = 1;          // lanes: each claims work units and runs their episodes in its own process
   size_t max_queued = 16;   // jobs waiting to run before POST answers 429
   int nice = 10;            // niceness of the job threads (never starve /v1/act and health)
   std::string video_dir;    // videos go to <video_dir>/<job>/<n>.webm
   int video_size = 128;     // pixels per view in the videos
+  double lease_s = 30;      // a claimed unit's lease, renewed every heartbeat_s while it runs
+  double heartbeat_s = 1;   // renewals, and how soon a cancel made on another replica is seen
+  std::string replica;      // this process's name in the store ("": host-pid-random)
 };
 
+// The job runner: `workers` lanes, each a thread that claims the next work unit (a cell's
+// next few episodes; job_store.h) from the store, runs it through its own
+// eval::EpisodeExecutor (a worker process that keeps the policy loaded; threads when the unit
+// records videos), stores each episode as it finishes and frees the unit. A heartbeat thread
+// renews the leases and stops the lanes whose job was cancelled or failed, here or on another
+// replica. With a shared store (PostgreSQL) several server processes run one job's units at
+// once; with SQLite one server owns the file and frees every lease when it starts.
 class JobRunner {
  public:
   // Jobs the store holds as queued or running (an earlier process stopped or was killed)
-  // are queued again, oldest first; they run once a model is attached.
+  // run again, oldest first, once a model is attached.
   JobRunner(std::shared_ptr<JobStore> store, RunnerOptions opt);
   ~JobRunner();  // stop()
   JobRunner(const JobRunner&) = delete;
   JobRunner& operator=(const JobRunner&) = delete;
 
-  // Hands over the loaded model; the worker starts taking jobs.
+  // Hands over the loaded model; the lanes start claiming work.
   void attach(std::shared_ptr<Engine> engine);
   // Stores a new queued job and returns it. ApiError 429 when max_queued jobs wait.
   JobRecord submit(const JobSpec& spec);
-  // Cancels a queued or running job (a running one stops between episodes). Returns the job
-  // (its final status if it had already ended); nullopt for an unknown id.
+  // Cancels a queued or running job (running units stop between episodes, on every replica).
+  // Returns the job (its final status if it had already ended); nullopt for an unknown id.
   std::optional<JobRecord> cancel(const std::string& id);
   // The job object (results included when with_results); nullopt for an unknown id.
   std::optional<nlohmann::json> job_json(const std::string& id, bool with_results);
@@ -91,39 +100,37 @@ class JobRunner {
   std::optional<std::string> results_csv(const std::string& id);
   // Path of episode n's video, "" when the job or the video does not exist.
   std::string video_path(const std::string& id, int64_t n);
-  // Stops the worker: a running job stops between episodes and stays queued in the store,
-  // to be resumed by the next process. Idempotent.
+  // Stops the lanes: running units stop between episodes and are freed, their jobs left
+  // for this or another process to finish. Idempotent.
   void stop();
 
+  // Jobs with work that no replica holds (queued, or running with a free unit).
   size_t queued() const;
   JobStore& store() { return *store_; }
+  const std::string& replica() const { return opt_.replica; }
 
  private:
-  struct Running {
-    std::string id;
+  struct Lane {
+    std::thread thread;
+    std::string job;                 // the job of the unit it runs; "" when idle (under mu_)
     std::atomic<bool> cancel{false};
-    std::chrono::steady_clock::time_point start;
-    int64_t done_before = 0;            // episodes already stored when this run started
-    std::atomic<int64_t> done_now{0};   // episodes finished by this run
   };
-  void loop();
-  void run_job(const JobRecord& job);
-  // Remote policies' URLs with their queries and their headers, by job id (never stored).
-  std::map<std::string, std::pair<std::string, std::vector<std::pair<std::string, std::string>>>> secrets_;
+  void lane_loop(Lane& lane);
+  void heartbeat_loop();
+  void run_unit(Lane& lane, const WorkUnit& u, const Engine& engine, eval::EpisodeExecutor& exec);
+  void stop_lanes_of(const std::string& job);  // under mu_
   nlohmann::json to_json(const JobRecord& j, bool with_results);
 
   std::shared_ptr<JobStore> store_;
   RunnerOptions opt_;
   mutable std::mutex mu_;
   std::condition_variable cv_;
-  std::deque<std::string> queue_;
   std::shared_ptr<Engine> engine_;
-  std::shared_ptr<Running> running_;
+  // Remote policies' URLs with their queries and their headers, by job id (never stored).
+  std::map<std::string, std::pair<std::string, std::vector<std::pair<std::string, std::string>>>> secrets_;
+  std::vector<std::unique_ptr<Lane>> lanes_;
+  std::thread heartbeat_;
   std::atomic<bool> stopping_{false};  // written under mu_, polled between episodes
-  std::thread thread_;
 };
-
-// ISO-8601 UTC of now, e.g. "2026-12-13T17:05:55Z".
-std::string iso_now();
 
 }  // namespace sieve::server

@@ -1,9 +1,12 @@
 // The SQLite job store; see job_store.h. One connection, serialised by a mutex; every
-// change runs inside BEGIN IMMEDIATE .. COMMIT (rolled back on any error).
+// change runs inside BEGIN IMMEDIATE .. COMMIT (rolled back on any error). One server owns
+// the file, so its leases only matter within the process (the runner frees them all when it
+// starts).
 #include "server/job_store.h"
 
 #include <sqlite3.h>
 
+#include <ctime>
 #include <mutex>
 #include <stdexcept>
 
@@ -12,9 +15,10 @@
 namespace sieve::server {
 namespace {
 
-// Schema 2 (user_version holds kJobStoreSchemaVersion). Schema 1 lacked episodes.policy_error;
-// kMigrations[v] takes a database of schema v (0: new) to the current one.
-constexpr const char* kSchema = R"sql(
+// Schema 3 (user_version holds kJobStoreSchemaVersion). Schema 1 lacked episodes.policy_error,
+// schema 2 the work units, replicas, jobs.pinned and episodes.stored_at; kMigrations[v] takes
+// a database of schema v (0: new) to the next one.
+constexpr const char* kSchema2 = R"sql(
 CREATE TABLE IF NOT EXISTS jobs (
   seq       INTEGER PRIMARY KEY AUTOINCREMENT,
   id        TEXT NOT NULL UNIQUE,
@@ -45,10 +49,35 @@ CREATE TABLE IF NOT EXISTS episodes (
 );
 )sql";
 
+constexpr const char* kSchema3 = R"sql(
+ALTER TABLE jobs ADD COLUMN pinned TEXT NOT NULL DEFAULT '';
+ALTER TABLE episodes ADD COLUMN stored_at REAL NOT NULL DEFAULT 0;
+CREATE TABLE units (
+  job         TEXT NOT NULL REFERENCES jobs(id),
+  unit        INTEGER NOT NULL,
+  cell        INTEGER NOT NULL,
+  first       INTEGER NOT NULL,
+  count       INTEGER NOT NULL,
+  owner       TEXT,
+  lease_until REAL,
+  done        INTEGER NOT NULL DEFAULT 0,
+  PRIMARY KEY (job, unit)
+);
+CREATE TABLE replicas (
+  id   TEXT PRIMARY KEY,
+  seen REAL NOT NULL
+);
+)sql";
+
 constexpr const char* kMigrations[] = {
-    kSchema,                                                 // 0 -> 2 (a new database)
+    kSchema2,                                                // 0 -> 2 (a new database)
     "ALTER TABLE episodes ADD COLUMN policy_error TEXT;",    // 1 -> 2
+    kSchema3,                                                // 2 -> 3
 };
+constexpr int kMigrationTarget[] = {2, 2, 3};
+
+// Seconds since the epoch, as SQL (SQLite's clock, millisecond resolution).
+#define SQL_NOW "((julianday('now') - 2440587.5) * 86400.0)"
 
 class Stmt {
  public:
@@ -116,11 +145,12 @@ class SqliteJobStore : public JobStore {
       if (version > kJobStoreSchemaVersion)
         throw std::runtime_error("written by a newer Sieve (schema " + std::to_string(version) + ", this build reads " +
                                  std::to_string(kJobStoreSchemaVersion) + ")");
-      if (version < kJobStoreSchemaVersion) {
+      while (version < kJobStoreSchemaVersion) {
         exec("BEGIN IMMEDIATE");
         try {
           exec(kMigrations[version]);
-          exec("PRAGMA user_version=" + std::to_string(kJobStoreSchemaVersion));
+          version = kMigrationTarget[version];
+          exec("PRAGMA user_version=" + std::to_string(version));
           exec("COMMIT");
         } catch (...) {
           exec_noexcept("ROLLBACK");
@@ -137,11 +167,12 @@ class SqliteJobStore : public JobStore {
 
   void create(const JobRecord& j) override {
     transaction([&] {
-      Stmt s(db_, "INSERT INTO jobs (id, name, status, created, started, finished, error, grid, total) "
-                  "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)");
+      Stmt s(db_, "INSERT INTO jobs (id, name, status, created, started, finished, error, grid, total, pinned) "
+                  "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
       s.bind(1, j.id).bind(2, j.name).bind(3, j.status).bind(4, j.created).bind(5, j.started);
-      s.bind(6, j.finished).bind(7, j.error).bind(8, j.grid_json).bind(9, j.total);
+      s.bind(6, j.finished).bind(7, j.error).bind(8, j.grid_json).bind(9, j.total).bind(10, j.pinned);
       s.step();
+      insert_units(j.id, j.cells, j.per_cell);
     });
   }
 
@@ -181,7 +212,8 @@ class SqliteJobStore : public JobStore {
     bool added = false;
     transaction([&] {
       Stmt s(db_, "INSERT OR IGNORE INTO episodes (job, n, cell, episode, success, length, ret_eff, ret_safe, "
-                  "mean_kept, seconds, video, policy_error) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
+                  "mean_kept, seconds, video, policy_error, stored_at) "
+                  "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, " SQL_NOW ")");
       const auto& e = r.episode;
       s.bind(1, id).bind(2, r.n).bind(3, static_cast<int64_t>(e.cell)).bind(4, static_cast<int64_t>(e.episode));
       s.bind(5, static_cast<int64_t>(e.success)).bind(6, static_cast<int64_t>(e.length));
@@ -220,6 +252,15 @@ class SqliteJobStore : public JobStore {
     return out;
   }
 
+  std::vector<int64_t> stored(const std::string& id, int64_t lo, int64_t hi) override {
+    std::lock_guard<std::mutex> lk(mu_);
+    std::vector<int64_t> out;
+    Stmt s(db_, "SELECT n FROM episodes WHERE job = ? AND n >= ? AND n < ? ORDER BY n");
+    s.bind(1, id).bind(2, lo).bind(3, hi);
+    while (s.step()) out.push_back(s.integer(0));
+    return out;
+  }
+
   bool mark_video(const std::string& id, int64_t n) override {
     bool found = false;
     transaction([&] {
@@ -231,10 +272,134 @@ class SqliteJobStore : public JobStore {
     return found;
   }
 
+  std::optional<WorkUnit> claim(const std::string& replica, double lease_s) override {
+    std::optional<WorkUnit> out;
+    transaction([&] {
+      {
+        Stmt s(db_, "SELECT u.job, u.unit, u.cell, u.first, u.count FROM units u JOIN jobs j ON j.id = u.job "
+                    "WHERE u.done = 0 AND j.status IN ('queued', 'running') AND (j.pinned = '' OR j.pinned = ?) "
+                    "AND (u.owner IS NULL OR u.lease_until < " SQL_NOW ") ORDER BY j.seq, u.unit LIMIT 1");
+        s.bind(1, replica);
+        if (!s.step()) return;
+        out = WorkUnit{s.text(0), s.integer(1), s.integer(2), s.integer(3), s.integer(4)};
+      }
+      Stmt u(db_, "UPDATE units SET owner = ?, lease_until = " SQL_NOW " + ? WHERE job = ? AND unit = ?");
+      u.bind(1, replica).bind(2, lease_s).bind(3, out->job).bind(4, out->unit);
+      u.step();
+      Stmt j(db_, "UPDATE jobs SET status = 'running', started = CASE WHEN started = '' THEN ? ELSE started END "
+                  "WHERE id = ? AND status IN ('queued', 'running')");
+      j.bind(1, iso_now()).bind(2, out->job);
+      j.step();
+    });
+    return out;
+  }
+
+  std::vector<std::string> renew(const std::string& replica, double lease_s) override {
+    std::vector<std::string> gone;
+    transaction([&] {
+      Stmt r(db_, "INSERT INTO replicas (id, seen) VALUES (?, " SQL_NOW ") "
+                  "ON CONFLICT (id) DO UPDATE SET seen = excluded.seen");
+      r.bind(1, replica);
+      r.step();
+      Stmt u(db_, "UPDATE units SET lease_until = " SQL_NOW " + ? WHERE owner = ? AND done = 0");
+      u.bind(1, lease_s).bind(2, replica);
+      u.step();
+      Stmt g(db_, "SELECT DISTINCT u.job FROM units u JOIN jobs j ON j.id = u.job "
+                  "WHERE u.owner = ? AND u.done = 0 AND j.status NOT IN ('queued', 'running')");
+      g.bind(1, replica);
+      while (g.step()) gone.push_back(g.text(0));
+    });
+    return gone;
+  }
+
+  bool free_unit(const WorkUnit& w, const std::string& replica, bool finished) override {
+    bool held = false;
+    transaction([&] {
+      Stmt u(db_, "UPDATE units SET owner = NULL, lease_until = NULL, done = ? WHERE job = ? AND unit = ? "
+                  "AND owner = ? AND done = 0");
+      u.bind(1, static_cast<int64_t>(finished)).bind(2, w.job).bind(3, w.unit).bind(4, replica);
+      u.step();
+      held = sqlite3_changes(db_) > 0;
+      if (!held) return;
+      if (finished) {
+        Stmt j(db_, "UPDATE jobs SET status = 'done', finished = ? WHERE id = ? AND status IN ('queued', 'running') "
+                    "AND NOT EXISTS (SELECT 1 FROM units WHERE job = ? AND done = 0)");
+        j.bind(1, iso_now()).bind(2, w.job).bind(3, w.job);
+        j.step();
+      } else {
+        requeue(w.job);
+      }
+    });
+    return held;
+  }
+
+  void release_all(const std::string& replica) override {
+    transaction([&] {
+      std::vector<std::string> jobs;
+      {
+        Stmt s(db_, "SELECT DISTINCT job FROM units WHERE owner IS NOT NULL AND (? = '' OR owner = ?)");
+        s.bind(1, replica).bind(2, replica);
+        while (s.step()) jobs.push_back(s.text(0));
+      }
+      Stmt u(db_, "UPDATE units SET owner = NULL, lease_until = NULL WHERE owner IS NOT NULL AND (? = '' OR owner = ?)");
+      u.bind(1, replica).bind(2, replica);
+      u.step();
+      for (const auto& j : jobs) requeue(j);
+    });
+  }
+
+  void add_units(const std::string& id, int64_t cells, int64_t per_cell) override {
+    transaction([&] {
+      Stmt s(db_, "SELECT COUNT(*) FROM units WHERE job = ?");
+      s.bind(1, id);
+      if (s.step() && s.integer(0) > 0) return;
+      insert_units(id, cells, per_cell);
+    });
+  }
+
+  size_t waiting() override {
+    std::lock_guard<std::mutex> lk(mu_);
+    Stmt s(db_, "SELECT COUNT(*) FROM jobs j WHERE j.status IN ('queued', 'running') AND EXISTS (SELECT 1 FROM units u "
+                "WHERE u.job = j.id AND u.done = 0 AND (u.owner IS NULL OR u.lease_until < " SQL_NOW "))");
+    return s.step() ? static_cast<size_t>(s.integer(0)) : 0;
+  }
+
+  size_t fail_orphans(const std::string& replica, double stale_s, const std::string& error) override {
+    size_t n = 0;
+    transaction([&] {
+      Stmt s(db_, "UPDATE jobs SET status = 'failed', error = ?, finished = ? WHERE status IN ('queued', 'running') "
+                  "AND pinned <> '' AND pinned <> ? AND (? <= 0 OR NOT EXISTS (SELECT 1 FROM replicas r "
+                  "WHERE r.id = jobs.pinned AND r.seen > " SQL_NOW " - ?))");
+      s.bind(1, error).bind(2, iso_now()).bind(3, replica).bind(4, stale_s).bind(5, stale_s);
+      s.step();
+      n = static_cast<size_t>(sqlite3_changes(db_));
+    });
+    return n;
+  }
+
+  size_t leases_held() override {
+    std::lock_guard<std::mutex> lk(mu_);
+    Stmt s(db_, "SELECT COUNT(*) FROM units WHERE owner IS NOT NULL AND lease_until >= " SQL_NOW);
+    return s.step() ? static_cast<size_t>(s.integer(0)) : 0;
+  }
+
+  double recent_rate(const std::string& id) override {
+    std::lock_guard<std::mutex> lk(mu_);
+    Stmt s(db_, "SELECT COUNT(*), MIN(stored_at), MAX(stored_at) FROM (SELECT stored_at FROM episodes "
+                "WHERE job = ? AND stored_at > 0 ORDER BY stored_at DESC LIMIT 20)");
+    s.bind(1, id);
+    if (!s.step() || s.integer(0) < 2) return 0;
+    const double span = s.real(2) - s.real(1);
+    return span > 0 ? static_cast<double>(s.integer(0) - 1) / span : 0;
+  }
+
+  bool shared() const override { return false; }
+  std::string describe() const override { return "sqlite:" + path_; }
+
  private:
   static constexpr const char* kSelectJob =
       "SELECT j.id, j.name, j.status, j.created, j.started, j.finished, j.error, j.grid, j.total, "
-      "(SELECT COUNT(*) FROM episodes e WHERE e.job = j.id) FROM jobs j";
+      "(SELECT COUNT(*) FROM episodes e WHERE e.job = j.id), j.pinned FROM jobs j";
 
   static JobRecord row(const Stmt& s) {
     JobRecord j;
@@ -248,7 +413,24 @@ class SqliteJobStore : public JobStore {
     j.grid_json = s.text(7);
     j.total = s.integer(8);
     j.done = s.integer(9);
+    j.pinned = s.text(10);
     return j;
+  }
+
+  // Inside a transaction.
+  void insert_units(const std::string& id, int64_t cells, int64_t per_cell) {
+    for (const auto& u : lay_out_units(id, cells, per_cell)) {
+      Stmt s(db_, "INSERT OR IGNORE INTO units (job, unit, cell, first, count) VALUES (?, ?, ?, ?, ?)");
+      s.bind(1, id).bind(2, u.unit).bind(3, u.cell).bind(4, u.first).bind(5, u.count);
+      s.step();
+    }
+  }
+  // Inside a transaction: a running job that nobody holds a lease of is queued again.
+  void requeue(const std::string& job) {
+    Stmt s(db_, "UPDATE jobs SET status = 'queued' WHERE id = ? AND status = 'running' AND NOT EXISTS "
+                "(SELECT 1 FROM units WHERE job = ? AND owner IS NOT NULL AND lease_until >= " SQL_NOW ")");
+    s.bind(1, job).bind(2, job);
+    s.step();
   }
 
   void exec(const std::string& sql) {
@@ -279,23 +461,47 @@ class SqliteJobStore : public JobStore {
   std::mutex mu_;
 };
 
+bool is_postgres_url(const std::string& s) {
+  return s.rfind("postgresql://", 0) == 0 || s.rfind("postgres://", 0) == 0;
+}
+
 }  // namespace
+
+std::string iso_now() {
+  std::time_t t = std::time(nullptr);
+  std::tm tm{};
+  gmtime_r(&t, &tm);
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
+  return buf;
+}
+
+std::vector<WorkUnit> lay_out_units(const std::string& job, int64_t cells, int64_t per_cell) {
+  std::vector<WorkUnit> out;
+  for (int64_t c = 0; c < cells; ++c)
+    for (int64_t first = 0; first < per_cell; first += kUnitEpisodes)
+      out.push_back({job, static_cast<int64_t>(out.size()), c, first, std::min(kUnitEpisodes, per_cell - first)});
+  return out;
+}
 
 std::unique_ptr<JobStore> open_sqlite_store(const std::string& path) {
   return std::make_unique<SqliteJobStore>(path);
 }
 
-JobStorage open_job_storage(const std::string& data_dir) {
+JobStorage open_job_storage(const std::string& data_dir, const std::string& job_store) {
   JobStorage js;
+  if (!job_store.empty() && !is_postgres_url(job_store))
+    throw std::runtime_error("--job-store must be a postgresql:// connection string (SQLite is the default: omit it), "
+                             "got '" + redact_conninfo(job_store) + "'");
   if (!data_dir.empty()) {
     make_dirs(data_dir);
-    js.store = open_sqlite_store(data_dir + "/jobs.sqlite");
+    js.store = job_store.empty() ? open_sqlite_store(data_dir + "/jobs.sqlite") : open_postgres_store(job_store);
     js.video_dir = data_dir + "/videos";
     return js;
   }
+  js.store = job_store.empty() ? open_sqlite_store("") : open_postgres_store(job_store);
   js.video_dir = make_temp_dir("sieve-videos-");
   js.video_dir_temporary = !js.video_dir.empty();
-  js.store = open_sqlite_store("");
   return js;
 }
 

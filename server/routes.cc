@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
 #include <unordered_set>
 
 #include "common/files.h"
@@ -57,14 +58,19 @@ ApiError unknown_job(const std::string& id) {
 
 Routes::Routes(const ServerOptions& opt, Metrics& metrics, const std::atomic<bool>& draining)
     : opt_(opt), metrics_(metrics), draining_(draining) {
-  JobStorage storage = open_job_storage(opt_.data_dir);
+  JobStorage storage = open_job_storage(opt_.data_dir, opt_.job_store);
   if (storage.video_dir_temporary) temp_video_dir_ = storage.video_dir;
   RunnerOptions ro;
   ro.workers = opt_.eval_workers;
   ro.max_queued = opt_.eval_queue;
   ro.nice = opt_.eval_nice;
   ro.video_dir = storage.video_dir;
+  ro.lease_s = opt_.job_lease_s;
+  ro.heartbeat_s = std::min(1.0, opt_.job_lease_s / 4);
+  ro.replica = opt_.replica;
   jobs_ = std::make_unique<JobRunner>(storage.store, ro);
+  spdlog::info("evaluation jobs: {} ({}), replica {}, {} lane(s)", storage.store->describe(),
+               storage.store->shared() ? "shared" : "this server's own", jobs_->replica(), ro.workers);
   render_ = std::make_unique<RenderService>();
 }
 

@@ -45,8 +45,11 @@ struct ServerOptions {
   bool access_log = false;              // one JSON line per request on stderr (probes excluded)
   // Evaluation jobs (see eval_jobs.h).
   std::string data_dir;                 // jobs.sqlite and videos/; "" keeps jobs in memory
+  std::string job_store;                // postgresql://... shared by replicas; "" : SQLite (data_dir)
+  double job_lease_s = 30;              // a claimed work unit's lease (renewed each second)
+  std::string replica;                  // this server's name in a shared job store ("": host-pid-random)
   std::string runs_dir;                 // training run folder for /v1/training ("" = the manifest's)
-  int eval_workers = 1;                 // workers running the current job's episodes (processes; threads with videos)
+  int eval_workers = 1;                 // lanes running work units of jobs (a process each; threads with videos)
   size_t eval_queue = 16;               // queued jobs before POST /v1/evaluations answers 429
   int eval_nice = 10;                   // niceness of the evaluation threads
   // Hosts whose policies evaluation jobs may call ("host" or "host:port"); empty: none, so a
