@@ -1679,6 +1679,10 @@ components:
           description: Wall time of the episode.
         video:
           type: boolean
+        replica:
+          type: string
+          description: The server process that ran the episode (sieve serve --replica; several share a
+            PostgreSQL job store). Empty for episodes stored before job-store schema 3.
         policy_error:
           type: string
           nullable: true

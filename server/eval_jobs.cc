@@ -675,6 +675,7 @@ void JobRunner::run_unit(Lane& lane, const WorkUnit& u, const Engine& engine, ev
     EpisodeRecord r;
     r.n = static_cast<int64_t>(e.cell) * per_cell + e.episode;
     r.episode = e;
+    r.replica = opt_.replica;
     r.seconds = std::chrono::duration<double>(now - last).count();
     last = now;
     {
@@ -770,6 +771,7 @@ std::optional<json> JobRunner::episodes_json(const std::string& id) {
                     {"mean_kept_tokens", e.mean_kept},
                     {"seconds", r.seconds},
                     {"video", r.video},
+                    {"replica", r.replica},
                     {"policy_error", e.policy_error ? json(e.error) : json(nullptr)}});
   }
   return json{{"episodes", list}};

@@ -52,6 +52,7 @@ CREATE TABLE IF NOT EXISTS episodes (
 constexpr const char* kSchema3 = R"sql(
 ALTER TABLE jobs ADD COLUMN pinned TEXT NOT NULL DEFAULT '';
 ALTER TABLE episodes ADD COLUMN stored_at REAL NOT NULL DEFAULT 0;
+ALTER TABLE episodes ADD COLUMN replica TEXT NOT NULL DEFAULT '';
 CREATE TABLE units (
   job         TEXT NOT NULL REFERENCES jobs(id),
   unit        INTEGER NOT NULL,
@@ -212,14 +213,15 @@ class SqliteJobStore : public JobStore {
     bool added = false;
     transaction([&] {
       Stmt s(db_, "INSERT OR IGNORE INTO episodes (job, n, cell, episode, success, length, ret_eff, ret_safe, "
-                  "mean_kept, seconds, video, policy_error, stored_at) "
-                  "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, " SQL_NOW ")");
+                  "mean_kept, seconds, video, policy_error, replica, stored_at) "
+                  "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, " SQL_NOW ")");
       const auto& e = r.episode;
       s.bind(1, id).bind(2, r.n).bind(3, static_cast<int64_t>(e.cell)).bind(4, static_cast<int64_t>(e.episode));
       s.bind(5, static_cast<int64_t>(e.success)).bind(6, static_cast<int64_t>(e.length));
       s.bind(7, e.returns[0]).bind(8, e.returns[1]).bind(9, e.mean_kept).bind(10, r.seconds);
       s.bind(11, static_cast<int64_t>(r.video));
       if (e.policy_error) s.bind(12, e.error.empty() ? std::string("policy error") : e.error);
+      s.bind(13, r.replica);
       s.step();
       added = sqlite3_changes(db_) > 0;
     });
@@ -230,7 +232,7 @@ class SqliteJobStore : public JobStore {
     std::lock_guard<std::mutex> lk(mu_);
     std::vector<EpisodeRecord> out;
     Stmt s(db_, "SELECT n, cell, episode, success, length, ret_eff, ret_safe, mean_kept, seconds, video, "
-                "policy_error FROM episodes WHERE job = ? ORDER BY n");
+                "policy_error, replica FROM episodes WHERE job = ? ORDER BY n");
     s.bind(1, id);
     while (s.step()) {
       EpisodeRecord r;
@@ -247,6 +249,7 @@ class SqliteJobStore : public JobStore {
         r.episode.policy_error = true;
         r.episode.error = s.text(10);
       }
+      r.replica = s.text(11);
       out.push_back(r);
     }
     return out;

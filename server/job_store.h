@@ -42,6 +42,7 @@ struct EpisodeRecord {
   eval::EvalEpisode episode{};
   double seconds = 0;  // wall time of the episode
   bool video = false;
+  std::string replica;  // the server process that ran it ("" before schema 3)
 };
 
 // A job's work as claimed by one replica: episodes first .. first + count - 1 of one cell
@@ -149,7 +150,7 @@ JobStorage open_job_storage(const std::string& data_dir, const std::string& job_
 std::string iso_now();
 
 // The schema version this build writes (SQLite's user_version; PostgreSQL's sieve_schema).
-// 3 added work units, leases, replicas, pinned jobs and episodes.stored_at.
+// 3 added work units, leases, replicas, pinned jobs, episodes.stored_at and episodes.replica.
 constexpr int kJobStoreSchemaVersion = 3;
 
 }  // namespace sieve::server

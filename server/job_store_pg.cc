@@ -48,6 +48,7 @@ CREATE TABLE episodes (
   seconds   DOUBLE PRECISION NOT NULL,
   video     BOOLEAN NOT NULL DEFAULT FALSE,
   policy_error TEXT,
+  replica   TEXT NOT NULL DEFAULT '',
   stored_at DOUBLE PRECISION NOT NULL,
   PRIMARY KEY (job, n),
   UNIQUE (job, cell, episode)
@@ -188,11 +189,12 @@ class PgJobStore : public JobStore {
                                                    num(e.mean_kept),
                                                    num(rec.seconds),
                                                    rec.video ? "t" : "f",
-                                                   std::nullopt};
+                                                   std::nullopt,
+                                                   rec.replica};
       if (e.policy_error) p[11] = e.error.empty() ? std::string("policy error") : e.error;
       Result r = q_opt("INSERT INTO episodes (job, n, cell, episode, success, length, ret_eff, ret_safe, mean_kept, "
-                       "seconds, video, policy_error, stored_at) VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, "
-                       "$11, $12, " PG_NOW ") ON CONFLICT DO NOTHING",
+                       "seconds, video, policy_error, replica, stored_at) VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, "
+                       "$10, $11, $12, $13, " PG_NOW ") ON CONFLICT DO NOTHING",
                        p);
       added = r.affected() > 0;
     });
@@ -203,7 +205,7 @@ class PgJobStore : public JobStore {
     std::vector<EpisodeRecord> out;
     transaction([&] {
       Result r = q("SELECT n, cell, episode, success, length, ret_eff, ret_safe, mean_kept, seconds, video, "
-                   "policy_error FROM episodes WHERE job = $1 ORDER BY n",
+                   "policy_error, replica FROM episodes WHERE job = $1 ORDER BY n",
                    {id});
       for (int i = 0; i < r.rows(); ++i) {
         EpisodeRecord e;
@@ -220,6 +222,7 @@ class PgJobStore : public JobStore {
           e.episode.policy_error = true;
           e.episode.error = r.text(i, 10);
         }
+        e.replica = r.text(i, 11);
         out.push_back(e);
       }
     });
@@ -404,8 +407,10 @@ class PgJobStore : public JobStore {
   Result q_opt(const std::string& sql, const std::vector<std::optional<std::string>>& params) {
     std::vector<const char*> values;
     for (const auto& p : params) values.push_back(p ? p->c_str() : nullptr);
-    Result r(PQexecParams(conn_, sql.c_str(), static_cast<int>(values.size()), nullptr, values.data(), nullptr,
-                          nullptr, 0));
+    // Without parameters, the simple protocol: a migration is several statements.
+    Result r(values.empty() ? PQexec(conn_, sql.c_str())
+                            : PQexecParams(conn_, sql.c_str(), static_cast<int>(values.size()), nullptr,
+                                           values.data(), nullptr, nullptr, 0));
     const ExecStatusType st = PQresultStatus(r.get());
     if (st != PGRES_COMMAND_OK && st != PGRES_TUPLES_OK) {
       std::string msg = PQresultErrorMessage(r.get());
@@ -477,8 +482,9 @@ std::unique_ptr<JobStore> open_postgres_store(const std::string& conninfo) {
 }
 
 std::string redact_conninfo(const std::string& s) {
-  // URI: scheme://user:password@host..., and password=... in its query.
-  static const std::regex uri_pw(R"(^(postgres(?:ql)?://[^:/@?#]*):[^@/?#]*@)");
+  // URI: scheme://user:password@host... (any scheme: a mistyped one is shown in errors too),
+  // and password=... in its query or in key=value form.
+  static const std::regex uri_pw(R"(^([A-Za-z][A-Za-z0-9+.-]*://[^:/@?#]*):[^@/?#]*@)");
   static const std::regex kv_pw(R"((^|[\s?&])password\s*=\s*('(?:[^'\\]|\\.)*'|[^\s&]*))");
   std::string out = std::regex_replace(s, uri_pw, "$1:***@");
   return std::regex_replace(out, kv_pw, "$1password=***");

@@ -4,7 +4,8 @@ sieve_add_test(server_unit_test server_unit_test.cc routes_test.cc LIBS sieve_se
 sieve_add_test(server_http_test http_test.cc LIBS sieve_server sieve_policy)
 # Evaluation jobs: the SQLite job store, grid parsing, CSV, WebM videos, the runner.
 find_package(SQLite3 REQUIRED)
-sieve_add_test(server_jobs_test job_store_test.cc eval_jobs_test.cc LIBS sieve_server SQLite::SQLite3)
+sieve_add_test(server_jobs_test job_store_test.cc job_store_lease_test.cc eval_jobs_test.cc
+               LIBS sieve_server SQLite::SQLite3)
 
 # Contract: OpenAPI lint + every response validated against api/openapi.yaml (node + ajv).
 # Skips (77) when node or tests/server/contract/node_modules is missing: `npm ci` there.
@@ -39,6 +40,19 @@ if(PYTHON3_EXECUTABLE)
   add_test(NAME server_eval_resume
            COMMAND ${PYTHON3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/eval_resume_test.py $<TARGET_FILE:sieve>)
   set_tests_properties(server_eval_resume PROPERTIES TIMEOUT 300 ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}")
+endif()
+
+# The shared PostgreSQL job store: the lease checks of job_store_lease_test.cc against a
+# throw-away cluster (with_postgres.py), and two replicas behind one database with one of them
+# SIGKILLed mid-job (replicas_test.py).
+if(PYTHON3_EXECUTABLE)
+  add_test(NAME server_job_store_postgres
+           COMMAND ${PYTHON3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/with_postgres.py
+                   $<TARGET_FILE:server_jobs_test> --gtest_filter=Stores/Leases.*/postgres)
+  set_tests_properties(server_job_store_postgres PROPERTIES TIMEOUT 120)
+  add_test(NAME server_replicas
+           COMMAND ${PYTHON3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/replicas_test.py $<TARGET_FILE:sieve>)
+  set_tests_properties(server_replicas PROPERTIES TIMEOUT 400 ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}")
 endif()
 
 # libFuzzer target over request parsing and image decoding (clang only):

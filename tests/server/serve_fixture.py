@@ -9,12 +9,15 @@ import urllib.request
 
 
 def start_server(sieve, *args, stderr=None, timeout=60):
-    """Starts `sieve serve --port 0 ARGS...`; returns (process, base URL) once /v1/ready is 200."""
+    """Starts `sieve serve --port 0 ARGS...`; returns (process, base URL) once /v1/ready is 200.
+    process.startup holds the lines it printed on stdout until it listened."""
     proc = subprocess.Popen([sieve, "serve", "--port", "0", *args], stdout=subprocess.PIPE,
                             stderr=stderr or subprocess.DEVNULL, text=True)
     deadline = time.time() + timeout
+    proc.startup = []
     while time.time() < deadline:
         line = proc.stdout.readline()
+        proc.startup.append(line)
         m = re.search(r"listening on http://127\.0\.0\.1:(\d+)", line)
         if m:
             base = "http://127.0.0.1:" + m.group(1)
