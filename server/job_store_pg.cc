@@ -261,8 +261,10 @@ class PgJobStore : public JobStore {
                    {replica, num(lease_s)});
       if (!r.rows()) return;
       out = WorkUnit{r.text(0, 0), r.integer(0, 1), r.integer(0, 2), r.integer(0, 3), r.integer(0, 4)};
+      // Locks are taken units first, then the job, in every transaction (no deadlock); a job
+      // already running and stamped is not touched, so claims of one job do not queue on it.
       q("UPDATE jobs SET status = 'running', started = CASE WHEN started = '' THEN $1 ELSE started END "
-        "WHERE id = $2 AND status IN ('queued', 'running')",
+        "WHERE id = $2 AND (status = 'queued' OR (status = 'running' AND started = ''))",
         {iso_now(), out->job});
     });
     return out;
@@ -286,14 +288,15 @@ class PgJobStore : public JobStore {
   bool free_unit(const WorkUnit& w, const std::string& replica, bool finished) override {
     bool held = false;
     transaction([&] {
-      // The job's row lock orders replicas freeing units of one job: the last one to commit
-      // sees every other unit done, so exactly one marks the job done.
-      q("SELECT 1 FROM jobs WHERE id = $1 FOR UPDATE", {w.job});
       held = q("UPDATE units SET owner = NULL, lease_until = NULL, done = $1 WHERE job = $2 AND unit = $3 "
                "AND owner = $4 AND NOT done",
                {finished ? "t" : "f", w.job, std::to_string(w.unit), replica})
                  .affected() > 0;
       if (!held) return;
+      // Then the job's row lock (units first, then the job, as claim() takes them): it orders
+      // replicas freeing units of one job, and each statement after it reads what the ones
+      // before committed, so the last of them sees every unit done and marks the job done.
+      q("SELECT 1 FROM jobs WHERE id = $1 FOR UPDATE", {w.job});
       if (finished)
         q("UPDATE jobs SET status = 'done', finished = $1 WHERE id = $2 AND status IN ('queued', 'running') "
           "AND NOT EXISTS (SELECT 1 FROM units WHERE job = $2 AND NOT done)",

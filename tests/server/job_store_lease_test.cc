@@ -139,24 +139,25 @@ TEST_P(Leases, UnitsAreClaimedInOrderAndTheLastOneFinishesTheJob) {
 TEST_P(Leases, AnExpiredLeaseIsClaimedAgainAndARenewedOneIsNot) {
   const std::string id = add_job(1, 12);  // three units
   const std::string a = r("a"), b = r("b");
-  auto ua = store->claim(a, 0.4);
+  auto ua = store->claim(a, 0.5);
   ASSERT_TRUE(ua);
   EXPECT_EQ(ua->unit, 0);
   auto ub = store->claim(b, 30);
   ASSERT_TRUE(ub);
   EXPECT_EQ(ub->unit, 1) << "a's live lease is skipped";
-  std::this_thread::sleep_for(700ms);
+  std::this_thread::sleep_for(900ms);
   auto again = store->claim(b, 30);
   ASSERT_TRUE(again);
   EXPECT_EQ(again->unit, 0) << "a stopped renewing: its unit is b's now";
   EXPECT_FALSE(store->free_unit(*ua, a, true)) << "a lost the unit";
-  // A renewed lease outlives its first term.
-  auto uc = store->claim(a, 0.4);
+  // A renewed lease outlives its first term (renewed at a quarter of it, as the runner does;
+  // wide margins, for a loaded machine).
+  auto uc = store->claim(a, 1.2);
   ASSERT_TRUE(uc);
   EXPECT_EQ(uc->unit, 2);
-  for (int i = 0; i < 5; ++i) {
-    std::this_thread::sleep_for(200ms);
-    EXPECT_TRUE(store->renew(a, 0.4).empty());
+  for (int i = 0; i < 8; ++i) {
+    std::this_thread::sleep_for(300ms);
+    EXPECT_TRUE(store->renew(a, 1.2).empty());
   }
   EXPECT_FALSE(store->claim(b, 30)) << "every unit is held";
   EXPECT_TRUE(store->free_unit(*uc, a, false));
