@@ -3,6 +3,9 @@
 #   docker build -t sieve .
 #   docker run --rm -p 8080:8080 sieve                        # the shipped default model (models/default.ckpt)
 #   docker run --rm -p 8080:8080 sieve serve --init-random --host 0.0.0.0
+# The same image runs every role of a multi-replica deployment (scripts/docker_entrypoint.sh):
+# `replica` (sieve serve on a shared PostgreSQL job store), `postgres` (the database) and
+# `proxy` (HAProxy); deploy/compose.yaml puts two replicas behind the proxy (docs/replicas.md).
 # Inside a container the server must listen on 0.0.0.0 to be reachable from the host; it
 # stays on 127.0.0.1 by default everywhere else. Give it an API key file for anything public.
 FROM debian:12
@@ -24,7 +27,10 @@ RUN useradd --system --home /opt/sieve sieve && mkdir -p /var/lib/sieve && chown
 USER sieve
 ENV SIEVE_HOME=/opt/sieve
 EXPOSE 8080
+# The server roles answer /v1/health; the database and the proxy have their own checks
+# (deploy/compose.yaml), so this one passes for them.
 HEALTHCHECK --interval=10s --timeout=2s --start-period=60s \
-  CMD curl -sf http://127.0.0.1:8080/v1/health || exit 1
-ENTRYPOINT ["/opt/sieve/build/sieve"]
+  CMD [ "$(cat /proc/1/comm)" != sieve ] || curl -sf http://127.0.0.1:8080/v1/health || exit 1
+EXPOSE 5432
+ENTRYPOINT ["/opt/sieve/scripts/docker_entrypoint.sh"]
 CMD ["serve", "--host", "0.0.0.0", "--port", "8080", "--data-dir", "/var/lib/sieve"]

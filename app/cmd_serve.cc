@@ -153,7 +153,9 @@ sieve::app::CommandRegistrar reg("serve", [](CLI::App& root) -> sieve::app::Comm
                 "folder for the evaluation-job database and videos (created; without it jobs are kept in memory)");
   s->add_option("--job-store", a->server.job_store,
                 "PostgreSQL connection string (postgresql://user:password@host/db) of a job store that several "
-                "replicas share; default: SQLite under --data-dir (docs/replicas.md)");
+                "replicas share (or $SIEVE_JOB_STORE; keep the password out of the command line with "
+                "PGPASSWORD or ~/.pgpass); default: SQLite under --data-dir (docs/replicas.md)")
+      ->envname("SIEVE_JOB_STORE");
   s->add_option("--job-lease-s", a->server.job_lease_s,
                 "seconds a replica holds a claimed work unit without renewing (a dead replica's units wait this long)")
       ->capture_default_str()->check(CLI::Range(2.0, 3600.0));

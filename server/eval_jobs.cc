@@ -562,7 +562,9 @@ void JobRunner::lane_loop(Lane& lane) {
   while (!stopping_) {
     std::optional<WorkUnit> u;
     try {
+      const auto t0 = std::chrono::steady_clock::now();
       u = store_->claim(opt_.replica, opt_.lease_s);
+      if (u && opt_.on_claim) opt_.on_claim(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
     } catch (const std::exception& e) {
       std::fprintf(stderr, "evaluation jobs: cannot claim work: %s\n", e.what());
     }
@@ -683,7 +685,7 @@ void JobRunner::run_unit(Lane& lane, const WorkUnit& u, const Engine& engine, ev
       r.video = videos.count(r.n) > 0;
     }
     // Stored in its own transaction before it counts; a re-run episode is not stored twice.
-    store_->append_episode(id, r);
+    if (!store_->append_episode(id, r) && opt_.on_event) opt_.on_event("job_episodes_duplicate");
   };
   auto should_stop = [&] { return lane.cancel.load() || stopping_.load(); };
   try {
@@ -700,6 +702,7 @@ void JobRunner::run_unit(Lane& lane, const WorkUnit& u, const Engine& engine, ev
   }
   const bool finished = static_cast<int64_t>(store_->stored(id, lo, hi).size()) == u.count;
   store_->free_unit(u, opt_.replica, finished);
+  if (opt_.on_event) opt_.on_event(finished ? "job_units_finished" : "job_units_freed");
 }
 
 json JobRunner::to_json(const JobRecord& j, bool with_results) {

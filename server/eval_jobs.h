@@ -7,6 +7,7 @@
 #pragma once
 #include <atomic>
 #include <condition_variable>
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -65,6 +66,11 @@ struct RunnerOptions {
   double lease_s = 30;      // a claimed unit's lease, renewed every heartbeat_s while it runs
   double heartbeat_s = 1;   // renewals, and how soon a cancel made on another replica is seen
   std::string replica;      // this process's name in the store ("": host-pid-random)
+  // Observers (the server's /metrics): the seconds of each claim that got a unit, and the
+  // events job_units_finished, job_units_freed and job_episodes_duplicate (an episode some
+  // replica had stored already: it ran twice).
+  std::function<void(double)> on_claim;
+  std::function<void(const std::string&)> on_event;
 };
 
 // The job runner: `workers` lanes, each a thread that claims the next work unit (a cell's

@@ -42,10 +42,12 @@ void Histogram::render(std::string& out, const std::string& name, const std::str
 }
 
 Metrics::Metrics()
-    : batch_({1, 2, 4, 8, 16, 32, 64}), kept_({1, 8, 16, 32, 48, 64, 96, 128, 256}) {
+    : batch_({1, 2, 4, 8, 16, 32, 64}), kept_({1, 8, 16, 32, 48, 64, 96, 128, 256}), job_claim_(kLatencyBounds) {
   // The counters the server raises, at 0 from the start: a rate() over a counter that
   // appears only on its first event misses that event.
-  for (const char* name : {"queue_full", "inference_errors", "auth_failures"}) events_[name] = 0;
+  for (const char* name : {"queue_full", "inference_errors", "auth_failures", "job_units_finished", "job_units_freed",
+                           "job_episodes_duplicate"})
+    events_[name] = 0;
 }
 
 void Metrics::request(const std::string& route, const std::string& method, int status,
@@ -53,6 +55,11 @@ void Metrics::request(const std::string& route, const std::string& method, int s
   std::lock_guard<std::mutex> lk(mu_);
   ++requests_[route + "\t" + method + "\t" + std::to_string(status)];
   http_latency_.try_emplace(route, kLatencyBounds).first->second.observe(seconds);
+}
+
+void Metrics::job_claim(double seconds) {
+  std::lock_guard<std::mutex> lk(mu_);
+  job_claim_.observe(seconds);
 }
 
 void Metrics::stage(const std::string& s, double seconds) {
@@ -104,6 +111,9 @@ std::string Metrics::render() const {
   out += "# HELP sieve_kept_tokens Visual tokens kept per act request.\n";
   out += "# TYPE sieve_kept_tokens histogram\n";
   kept_.render(out, "sieve_kept_tokens", "");
+  out += "# HELP sieve_job_claim_seconds Time to claim one evaluation-job work unit from the job store.\n";
+  out += "# TYPE sieve_job_claim_seconds histogram\n";
+  job_claim_.render(out, "sieve_job_claim_seconds", "");
   for (auto& [name, n] : events_) {
     out += "# HELP sieve_" + name + "_total Count of " + name + " events.\n";
     out += "# TYPE sieve_" + name + "_total counter\n";

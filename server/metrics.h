@@ -35,6 +35,7 @@ class Metrics {
   void batch(int size);          // one model execution of `size` requests
   void kept_tokens(int k);       // visual tokens kept by one request
   void event(const std::string& name);  // a named counter (sieve_<name>_total), e.g. queue_full
+  void job_claim(double seconds);       // one work unit claimed from the job store
   // A gauge computed at scrape time.
   void gauge(const std::string& name, const std::string& help, std::function<double()> fn);
   std::string render() const;
@@ -44,7 +45,7 @@ class Metrics {
   std::map<std::string, uint64_t> requests_;  // key: route\tmethod\tstatus
   std::map<std::string, Histogram> http_latency_;  // by route
   std::map<std::string, Histogram> stages_;
-  Histogram batch_, kept_;
+  Histogram batch_, kept_, job_claim_;
   std::map<std::string, uint64_t> events_;
   struct Gauge {
     std::string name, help;

@@ -68,6 +68,8 @@ Routes::Routes(const ServerOptions& opt, Metrics& metrics, const std::atomic<boo
   ro.lease_s = opt_.job_lease_s;
   ro.heartbeat_s = std::min(1.0, opt_.job_lease_s / 4);
   ro.replica = opt_.replica;
+  ro.on_claim = [this](double s) { metrics_.job_claim(s); };
+  ro.on_event = [this](const std::string& e) { metrics_.event(e); };
   jobs_ = std::make_unique<JobRunner>(storage.store, ro);
   spdlog::info("evaluation jobs: {} ({}), replica {}, {} lane(s)", storage.store->describe(),
                storage.store->shared() ? "shared" : "this server's own", jobs_->replica(), ro.workers);

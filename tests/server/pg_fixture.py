@@ -82,7 +82,10 @@ class PgCluster:
             return ""
 
     def url(self, db="postgres", password=None):
-        return f"postgresql://sieve:{password or self.password}@127.0.0.1:{self.port}/{db}"
+        """The connection string; password="" leaves the password out (libpq then reads
+        PGPASSWORD or ~/.pgpass)."""
+        pw = self.password if password is None else password
+        return f"postgresql://sieve{':' + pw if pw else ''}@127.0.0.1:{self.port}/{db}"
 
     def sql(self, query, db="postgres"):
         r = subprocess.run([os.path.join(self.bin, "psql"), "-X", "-At", "-v", "ON_ERROR_STOP=1", "-h", "127.0.0.1",

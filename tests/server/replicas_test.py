@@ -11,14 +11,18 @@ lease 3 s). The test:
 3. runs job 1's grid on a single SQLite server and checks every episode equals the replicas';
 4. starts a replica C, submits job 3 to A, cancels it on C once both hold its units, and checks
    that every replica stops (no lease held, no episode stored after);
-5. checks that the password is in no log, that a wrong password and a database of a newer
+5. runs deploy/haproxy.cfg in front of A and C: a job submitted and followed through the proxy,
+   which keeps answering while C stops;
+6. checks that the password is in no log, that a wrong password and a database of a newer
    schema are refused with a message and a non-zero exit.
 
     python3 replicas_test.py path/to/sieve
 """
 import json
 import os
+import shutil
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -29,6 +33,7 @@ from pg_fixture import PgCluster  # noqa: E402
 from serve_fixture import call, start_server  # noqa: E402
 
 SIEVE = sys.argv[1]
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 GRID1 = {"name": "replicas 1", "tasks": ["button-press", "drawer-close"], "preferences": ["rapidly", "carefully"],
          "keep_ratios": [0.5], "episodes": 6, "seed": 5150}
 GRID2 = {"name": "replicas 2", "tasks": ["drawer-close"], "episodes": 5, "seed": 77}
@@ -41,6 +46,19 @@ def check(cond, msg):
     print(("ok  " if cond else "FAIL") + " " + msg, flush=True)
     if not cond:
         failures.append(msg)
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _status(base, path):
+    try:
+        return call(base, "GET", path)[0]
+    except OSError:
+        return None
 
 
 def get_json(base, path):
@@ -73,20 +91,27 @@ def main():
     startup = {}  # what each server printed on stdout until it listened
     procs = []
 
-    def replica(name, *extra, db_url):
+    def replica(name, *extra, pg):
+        # A gets the whole connection string through $SIEVE_JOB_STORE, the others the password
+        # through libpq's PGPASSWORD: neither puts it on the command line.
         logs[name] = open(os.path.join(tmp, name + ".log"), "w+")
-        proc, base = start_server(SIEVE, "--init-random", "--init-seed", "3", "--job-store", db_url,
+        if name == "A":
+            store, env = [], {**os.environ, "SIEVE_JOB_STORE": pg.url()}
+        else:
+            store, env = ["--job-store", pg.url(password="")], {**os.environ, "PGPASSWORD": pg.password}
+        proc, base = start_server(SIEVE, "--init-random", "--init-seed", "3", *store,
                                   "--job-lease-s", "3", "--replica", name, "--eval-workers", "1",
-                                  "--data-dir", os.path.join(tmp, name), *extra, stderr=logs[name])
+                                  "--data-dir", os.path.join(tmp, name), *extra, stderr=logs[name], env=env)
+        with open(f"/proc/{proc.pid}/cmdline", "rb") as f:
+            check(pg.password.encode() not in f.read(), f"{name}'s command line does not hold the password")
         procs.append(proc)
         startup[name] = "".join(proc.startup)
         return proc, base
 
     with PgCluster() as pg:
         try:
-            url = pg.url()
-            a, base_a = replica("A", db_url=url)
-            b, base_b = replica("B", db_url=url)
+            a, base_a = replica("A", pg=pg)
+            b, base_b = replica("B", pg=pg)
             j1 = submit(base_a, GRID1)
             j2 = submit(base_b, GRID2)
             total1 = 2 * 2 * 6
@@ -143,7 +168,7 @@ def main():
             single.wait()
 
             # 4. Cancel on one replica stops every replica.
-            c, base_c = replica("C", db_url=url)
+            c, base_c = replica("C", pg=pg)
             j3 = submit(base_a, GRID3)
             wait_for("A and C both holding units of job 3", lambda: pg.sql(
                 f"SELECT count(DISTINCT owner) FROM units WHERE job = '{j3}' AND owner IS NOT NULL") == "2")
@@ -158,19 +183,49 @@ def main():
                   f"({settled} then {after})")
             check(get_json(base_a, f"/v1/evaluations/{j3}")["status"] == "cancelled", "A reports job 3 cancelled")
             check(pg.sql("SELECT count(*) FROM units WHERE owner IS NOT NULL") == "0", "no lease held after the cancel")
+
+            # 5. deploy/haproxy.cfg in front of A and C: a job through the proxy, and a replica
+            # taken out on SIGTERM while the proxy keeps answering.
+            if shutil.which("haproxy"):
+                proxy_port = free_port()
+                env = {**os.environ, "PROXY_BIND": f"127.0.0.1:{proxy_port}",
+                       "REPLICA_1": base_a.split("//")[1], "REPLICA_2": base_c.split("//")[1]}
+                cfg = os.path.join(ROOT, "deploy", "haproxy.cfg")
+                ok = subprocess.run(["haproxy", "-c", "-f", cfg], env=env, capture_output=True, text=True)
+                check(ok.returncode == 0, f"deploy/haproxy.cfg is valid: {ok.stdout.strip()[-200:]}{ok.stderr[-300:]}")
+                hap = subprocess.Popen(["haproxy", "-db", "-f", cfg], env=env, stdout=subprocess.DEVNULL,
+                                       stderr=subprocess.DEVNULL)
+                procs.append(hap)
+                base_p = f"http://127.0.0.1:{proxy_port}"
+                wait_for("the proxy", lambda: _status(base_p, "/v1/ready") == 200, timeout=30)
+                j4 = submit(base_p, GRID2)
+                r4 = wait_for("job 4 through the proxy", lambda: done(base_p, j4))
+                check(r4["status"] == "done" and r4["progress"]["done"] == 5, f"job 4 through the proxy: {r4['status']}")
+                c.terminate()
+                c.wait(timeout=30)
+                codes = []
+                for _ in range(20):
+                    codes.append(_status(base_p, f"/v1/evaluations/{j4}"))
+                    time.sleep(0.1)
+                check(codes == [200] * 20, f"the proxy answered 20 GETs while C stopped: {codes}")
+                hap.terminate()
+                hap.wait(timeout=10)
+            else:
+                check(False, "haproxy is not installed (scripts/packages.txt names it)")
             for p in (a, c):
                 p.terminate()
                 p.wait(timeout=30)
 
-            # 5. The password is never logged; refusals are clear.
+            # 6. The password is never logged; refusals are clear.
             for name, f in logs.items():
                 f.flush()
                 f.seek(0)
                 text = f.read() + startup.get(name, "")
                 check(pg.password not in text, f"{name}'s log does not contain the password")
                 if name in ("A", "B", "C"):
-                    check("postgresql://sieve:***@127.0.0.1" in text and f"replica {name}" in text,
-                          f"{name}'s log names the store, redacted, and the replica")
+                    shown = "postgresql://sieve:***@127.0.0.1" if name == "A" else "postgresql://sieve@127.0.0.1"
+                    check(shown in text and f"replica {name}" in text,
+                          f"{name}'s log names the store ({shown}...) and the replica")
             bad = subprocess.run([SIEVE, "serve", "--init-random", "--port", "0", "--job-store",
                                   pg.url(password="wrong-pw-0451")], capture_output=True, text=True, timeout=60)
             check(bad.returncode != 0 and "cannot connect" in bad.stderr and "wrong-pw-0451" not in bad.stderr,

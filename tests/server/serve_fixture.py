@@ -8,11 +8,11 @@ import urllib.error
 import urllib.request
 
 
-def start_server(sieve, *args, stderr=None, timeout=60):
+def start_server(sieve, *args, stderr=None, timeout=60, env=None):
     """Starts `sieve serve --port 0 ARGS...`; returns (process, base URL) once /v1/ready is 200.
     process.startup holds the lines it printed on stdout until it listened."""
     proc = subprocess.Popen([sieve, "serve", "--port", "0", *args], stdout=subprocess.PIPE,
-                            stderr=stderr or subprocess.DEVNULL, text=True)
+                            stderr=stderr or subprocess.DEVNULL, text=True, env=env)
     deadline = time.time() + timeout
     proc.startup = []
     while time.time() < deadline:
