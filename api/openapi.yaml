@@ -1330,10 +1330,27 @@ components:
           minimum: 0
           description: Default 1000000 (held out from the demonstration seeds).
         videos:
-          type: integer
-          minimum: 0
-          maximum: 200
-          description: Episodes per cell to record as video (the first ones; default 0).
+          description: >-
+            Which episodes to record as video: a count per cell (the first ones; default 0),
+            "failures" (every episode that fails, policy errors included), or both as
+            {"first": N, "failures": true}. Recording failures renders every episode and keeps
+            the failed ones' files; an episode with a video costs more (200-step episodes took
+            4.3-5.4 s with one and 1.5-2.0 s without, in server/README.md's measurement).
+          oneOf:
+            - type: integer
+              minimum: 0
+              maximum: 200
+            - type: string
+              enum: [failures]
+            - type: object
+              additionalProperties: false
+              properties:
+                first:
+                  type: integer
+                  minimum: 0
+                  maximum: 200
+                failures:
+                  type: boolean
         overlay:
           type: boolean
           description: Outline the kept visual tokens on the videos (default false; not for a remote policy).
@@ -1465,6 +1482,10 @@ components:
           type: integer
         videos:
           type: integer
+          description: The first episodes of each cell recorded.
+        video_failures:
+          type: boolean
+          description: Every failed episode recorded too.
         overlay:
           type: boolean
         exec_steps:

@@ -103,6 +103,7 @@ int run(const ServeArgs& a) {
   }
   std::printf("sieve serve: listening on http://%s:%d\n", so.host.c_str(), server.port());
   std::fflush(stdout);
+  spdlog::info("evaluation jobs: {}", server.jobs_description());
   if (so.api_keys.empty()) spdlog::info("no API key required (pass --api-key-file to require one)");
   else spdlog::info("{} API key(s) loaded", so.api_keys.size());
   std::thread http([&] { server.run(); });

@@ -3,7 +3,7 @@
 // model card. Plain DOM, no build step; every server error is shown to the user.
 'use strict';
 (function () {
-  const { lineChart, paretoPlot } = window.SievePlots;
+  const { lineChart, paretoPlot, paretoCompare, extent } = window.SievePlots;
   const KEY_STORE = 'sieve.apiKey';
   const state = { tasks: null, model: null, modelError: null, timer: null, route: '', objectUrls: [] };
 
@@ -163,6 +163,20 @@
     document.title = `${title} · Sieve`;
   }
   function stopPolling() { if (state.timer) clearTimeout(state.timer); state.timer = null; }
+  // Wide tables scroll inside their own box; a box whose content is wider than it gets the
+  // class "overflows", which shows a cue (app.css). Checked after every change and resize.
+  function markOverflow() {
+    for (const b of document.querySelectorAll('.table-wrap, .episodes-wrap'))
+      b.classList.toggle('overflows', b.scrollWidth > b.clientWidth + 1);
+  }
+  let overflowQueued = false;
+  function queueOverflowCheck() {
+    if (overflowQueued) return;
+    overflowQueued = true;
+    requestAnimationFrame(() => { overflowQueued = false; markOverflow(); });
+  }
+  // A table in a box that scrolls sideways (with the cue) instead of widening the page.
+  function wide(table) { return h('div', { class: 'table-wrap' }, table); }
   // Re-runs fn every ms while the view of `token` is current and fn answers true.
   function poll(token, fn, ms, what) {
     if (token !== state.route) return;
@@ -280,7 +294,9 @@
           h('span', { class: 'hint', id: 'keep-hint' }, 'e.g. 0.25, 0.5, 1')),
         h('label', {}, 'episodes per cell', h('input', { type: 'number', id: 'f-episodes', value: '5', min: '1', max: '200' })),
         h('label', {}, 'seed', h('input', { type: 'number', id: 'f-seed', value: '1000000', min: '0' })),
-        h('label', {}, 'videos per cell', h('input', { type: 'number', id: 'f-videos', value: '0', min: '0' })),
+        h('label', {}, 'videos: first episodes of each cell', h('input', { type: 'number', id: 'f-videos', value: '0', min: '0' })),
+        h('div', { class: 'field' }, h('span', {}, 'videos of failures'),
+          h('label', { class: 'inline' }, h('input', { type: 'checkbox', id: 'f-video-failures' }), ' also record every failed episode')),
         h('label', {}, 'name (optional)', h('input', { type: 'text', id: 'f-name' })),
         h('div', { class: 'field' }, h('span', {}, 'video overlay'),
           h('label', { class: 'inline' }, h('input', { type: 'checkbox', id: 'f-overlay' }), ' outline the kept tokens'))),
@@ -320,7 +336,8 @@
       body.preferences = prefs;
       body.episodes = Number($('#f-episodes', form).value);
       body.seed = Number($('#f-seed', form).value);
-      body.videos = Number($('#f-videos', form).value);
+      const first = Number($('#f-videos', form).value);
+      body.videos = $('#f-video-failures', form).checked ? { first, failures: true } : first;
       body.overlay = $('#f-overlay', form).checked;
       const url = $('#f-policy-url', form).value.trim();
       if (url) {
@@ -374,14 +391,16 @@
     const tables = h('div');
     const front = h('div');
     const episodes = h('div', {}, h('p', { class: 'muted' }, 'Episodes appear when the job has finished episodes.'));
+    const compare = h('div', {}, h('p', { class: 'muted' }, 'Fronts appear when the job has finished episodes.'));
     setView(tok, 'Evaluation ' + id,
       h('p', {}, h('a', { href: '#/jobs' }, '← all evaluations')),
       h('section', { class: 'card' }, head),
       h('section', { class: 'card', 'aria-labelledby': 't1' }, h('h3', { id: 't1' }, 'Success rates'), tables),
       h('section', { class: 'card', 'aria-labelledby': 't3' }, h('h3', { id: 't3' }, 'Pareto front'), front),
+      h('section', { class: 'card', 'aria-labelledby': 't5' }, h('h3', { id: 't5' }, 'Compare fronts'), compare),
       h('section', { class: 'card', 'aria-labelledby': 't4' }, h('h3', { id: 't4' }, 'Episodes'), episodes));
     const path = `/v1/evaluations/${encodeURIComponent(id)}`;
-    let lastDone = -1, frontChoice = null, episodesShown = -1, lastHead = '';
+    let lastDone = -1, frontChoice = null, episodesShown = -1, lastHead = '', compareTask = null;
     const refresh = async () => {
       const job = await api.get(path);
       const live = job.status === 'queued' || job.status === 'running';
@@ -401,7 +420,16 @@
       // The episode list follows the progress: fetched again whenever more episodes finished.
       if (episodesShown !== done && (done > 0 || !live)) {
         episodesShown = done;
-        episodes.replaceChildren(await episodeList(path, job));
+        let eps = null;
+        try { eps = (await api.get(path + '/episodes')).episodes || []; } catch (e) {
+          showError(e, 'GET ' + path + '/episodes');
+          episodes.replaceChildren(h('p', { class: 'inline-error' }, 'Cannot load episodes: ' + e.message));
+        }
+        if (eps) {
+          episodes.replaceChildren(episodeList(path, job, eps));
+          const chooseTask = (t) => { compareTask = t; compare.replaceChildren(compareView(job, eps, t, chooseTask)); };
+          compare.replaceChildren(compareView(job, eps, compareTask, chooseTask));
+        }
       }
       return live;
     };
@@ -434,7 +462,7 @@
         h('dt', {}, 'perturbations'), h('dd', {}, (g.perturbations || []).join(', ')),
         h('dt', {}, 'keep ratios'), h('dd', {}, (g.keep_ratios || []).join(', ')),
         h('dt', {}, 'preferences'), h('dd', {}, prefs.join('; ')),
-        h('dt', {}, 'episodes per cell'), h('dd', {}, `${g.episodes ?? '—'} (seeds ${g.seed ?? '?'}…), videos ${g.videos ?? 0} per cell${g.overlay ? ' with overlay' : ''}`),
+        h('dt', {}, 'episodes per cell'), h('dd', {}, `${g.episodes ?? '—'} (seeds ${g.seed ?? '?'}…), videos of the first ${g.videos ?? 0} per cell${g.video_failures ? ' and of every failure' : ''}${g.overlay ? ', with the overlay' : ''}`),
         h('dt', {}, 'created / started / finished'), h('dd', {}, `${when(job.created)} / ${when(job.started)} / ${when(job.finished)}`)),
       job.results && job.results.policy_errors
         ? h('p', { class: 'inline-error', id: 'policy-errors' }, `${job.results.policy_errors} episode(s) ended with a policy error: the remote's call failed after its retries. They are not counted in the tables below; the episode list says why.`)
@@ -520,7 +548,7 @@
       h('tbody', {}, f.pts.map((p, i) => h('tr', {}, h('th', { scope: 'row' }, f.labels[i] ?? i + 1), h('td', { class: 'num' }, num(p[0])), h('td', { class: 'num' }, num(p[1]))))));
     return h('div', {},
       h('label', { class: 'field' }, 'front (task · perturbation · keep ratio)', sel),
-      h('div', { class: 'front-row' }, paretoPlot(f.pts, f.labels, { title: key(f) }), pointTable),
+      h('div', { class: 'front-row' }, paretoPlot(f.pts, f.labels, { title: key(f) }), wide(pointTable)),
       h('p', { class: 'front-meta', id: 'front-meta' },
         `Hypervolume ${num(f.hypervolume, 2)} with reference point ${ref} (efficiency, safety); `,
         `expected utility ${num(f.expected_utility, 3)}${eu}. Filled points are non-dominated; the dashed line is the front.`),
@@ -529,15 +557,67 @@
         : null);
   }
 
-  async function episodeList(path, job) {
-    const local = !(job && job.policy && job.policy.kind === 'remote');
-    let eps;
-    try { eps = (await api.get(path + '/episodes')).episodes || []; } catch (e) {
-      showError(e, 'GET ' + path + '/episodes');
-      return h('p', { class: 'inline-error' }, 'Cannot load episodes: ' + e.message);
+  // Every front of one task (each perturbation x keep ratio) on one plot, on axes fixed over
+  // the whole job, each point with ±1 standard error of its mean returns over its episodes.
+  function compareView(job, eps, choice, onChoose) {
+    const fronts = frontsOf(job.results).filter((f) => f.pts.length);
+    if (!fronts.length) return h('p', { class: 'muted' }, 'No front yet: it needs finished episodes.');
+    const tasks = uniq(fronts.map((f) => f.task));
+    const task = tasks.includes(choice) ? choice : tasks[0];
+    // Mean, standard error and n of each cell's returns, from its episodes (policy errors left out).
+    const stats = new Map();
+    for (const e of eps) {
+      if (e.policy_error) continue;
+      const pref = typeof e.preference === 'string' ? e.preference : (e.preference || {}).label;
+      const key = [e.task, e.perturbation, e.keep_ratio, pref].join('\u0001');
+      const s = stats.get(key) || { n: 0, r: [[], []] };
+      const r = pair(e.returns);
+      s.n += 1; s.r[0].push(r[0]); s.r[1].push(r[1]);
+      stats.set(key, s);
     }
+    const se = (xs) => {
+      if (xs.length < 2) return NaN;
+      const m = xs.reduce((a, b) => a + b, 0) / xs.length;
+      return Math.sqrt(xs.reduce((a, b) => a + (b - m) * (b - m), 0) / (xs.length - 1) / xs.length);
+    };
+    const shaped = fronts.map((f) => {
+      const cells = f.labels.map((l) => stats.get([f.task, f.perturbation, f.keep_ratio, l].join('\u0001')));
+      return {
+        task: f.task, name: `${f.perturbation} · ρ ${f.keep_ratio}`, points: f.pts, labels: f.labels,
+        spread: cells.map((c) => (c ? [se(c.r[0]), se(c.r[1])] : null)), n: cells.map((c) => (c ? c.n : 0)),
+      };
+    });
+    // Axes over every front of the job, error bars included: choosing another task keeps them.
+    const xs = [], ys = [];
+    for (const f of shaped) f.points.forEach((p, i) => {
+      const s = f.spread[i] || [0, 0];
+      for (const sign of [-1, 1]) { xs.push(p[0] + sign * (isFinite(s[0]) ? s[0] : 0)); ys.push(p[1] + sign * (isFinite(s[1]) ? s[1] : 0)); }
+    });
+    const domain = { x: extent(xs, 0.08), y: extent(ys, 0.08) };
+    const mine = shaped.filter((f) => f.task === task);
+    const sel = h('select', { id: 'compare-task', onchange: (ev) => onChoose(ev.target.value) },
+      tasks.map((t) => h('option', { value: t, selected: t === task }, t)));
+    const rows = mine.flatMap((f) => f.points.map((p, i) => h('tr', {},
+      h('th', { scope: 'row' }, f.name), h('td', {}, f.labels[i]),
+      h('td', { class: 'num' }, `${num(p[0])} ± ${isFinite((f.spread[i] || [])[0]) ? num(f.spread[i][0]) : '—'}`),
+      h('td', { class: 'num' }, `${num(p[1])} ± ${isFinite((f.spread[i] || [])[1]) ? num(f.spread[i][1]) : '—'}`),
+      h('td', { class: 'num' }, f.n[i]))));
+    return h('div', {},
+      h('p', { class: 'hint' }, 'Every perturbation and keep ratio of one task on one plot. The axes stay the same for every task of this job, so plots can be compared side by side. Bars show ±1 standard error of each mean over its episodes: with a few episodes per cell, points closer than their bars are not distinguishable.'),
+      h('label', { class: 'field' }, 'task', sel),
+      h('div', { class: 'front-row' }, paretoCompare(mine, { title: task, domain }),
+        wide(h('table', { id: 'compare-points' }, h('caption', {}, 'Mean returns ± standard error'),
+          h('thead', {}, h('tr', {}, ['front', 'preference', 'efficiency', 'safety', 'episodes'].map((t) => h('th', { scope: 'col' }, t)))),
+          h('tbody', {}, rows)))));
+  }
+
+  function episodeList(path, job, eps) {
+    const local = !(job && job.policy && job.policy.kind === 'remote');
     if (!eps.length) return h('p', { class: 'muted' }, 'No finished episodes.');
     const withVideo = eps.filter((e) => e.video).length;
+    // Several replicas sharing a job store ran this job: say which ran each episode.
+    const replicas = uniq(eps.map((e) => e.replica).filter(Boolean));
+    const byReplica = replicas.length > 1;
     const rows = eps.map((e) => {
       const videoCell = h('td', {});
       if (e.video) {
@@ -559,6 +639,7 @@
         h('td', { class: 'num' }, e.length), h('td', { class: 'num' }, num(r[0])), h('td', { class: 'num' }, num(r[1])),
         h('td', {}, h('a', { href: tryLink, class: 'try-link' }, 'first frame in try-it'),
           h('code', { class: 'cell-sub trace-cmd', title: 'replays this episode step by step' }, trace)),
+        byReplica ? h('td', { class: 'mono replica' }, e.replica || '—') : null,
         videoCell);
     });
     const csvRows = [['n', 'task', 'perturbation', 'keep_ratio', 'preference', 'episode', 'seed', 'outcome', 'steps', 'return_efficiency', 'return_safety', 'mean_kept_tokens', 'policy_error']]
@@ -567,11 +648,11 @@
     const csvText = csvRows.map((row) => row.map((v) => { const t = String(v ?? ''); return /[",\n]/.test(t) ? `"${t.replace(/"/g, '""')}"` : t; }).join(',')).join('\n') + '\n';
     const csvUrl = downloadUrl('episodes-csv', csvText, 'text/csv');
     return h('div', {},
-      h('p', { class: 'muted' }, `${eps.length} episodes, ${withVideo} with video. `,
+      h('p', { class: 'muted' }, `${eps.length} episodes, ${withVideo} with video${byReplica ? `, run by ${replicas.length} replicas` : ''}. `,
         h('a', { href: csvUrl, download: 'episodes.csv', id: 'episodes-csv' }, 'Download the episodes (CSV)')),
       h('div', { class: 'episodes-wrap' }, h('table', { id: 'episodes' },
-        h('thead', {}, h('tr', {}, ['#', 'task', 'perturbation', 'ρ', 'preference', 'episode', 'seed', 'outcome', 'steps', 'R_eff', 'R_safe', 'replay', 'video']
-          .map((t) => h('th', { scope: 'col' }, t)))),
+        h('thead', {}, h('tr', {}, ['#', 'task', 'perturbation', 'ρ', 'preference', 'episode', 'seed', 'outcome', 'steps', 'R_eff', 'R_safe', 'replay', byReplica ? 'replica' : null, 'video']
+          .filter(Boolean).map((t) => h('th', { scope: 'col' }, t)))),
         h('tbody', {}, rows))));
   }
 
@@ -681,10 +762,10 @@
     const p = a.preference, pr = a.pruning, t = a.timing_ms;
     return h('div', { class: 'cols' },
       h('section', { class: 'card', 'aria-labelledby': 'act-title' }, h('h3', { id: 'act-title' }, 'Action chunk'),
-        h('table', { id: 'action-chunk' },
+        wide(h('table', { id: 'action-chunk' },
           h('caption', {}, `${a.chunk} steps × ${a.action_dim} (each in [-1, 1])${a.deterministic ? ', mean action' : ''}. dx, dy, dz move the gripper up to 1 cm per step at ±1; grip +1 opens it, −1 closes it.`),
           h('thead', {}, h('tr', {}, h('th', { scope: 'col' }, 'step'), names.map((n) => h('th', { scope: 'col', class: 'num' }, n)))),
-          h('tbody', {}, a.actions.map((row, i) => h('tr', {}, h('th', { scope: 'row' }, i + 1), row.map((v) => h('td', { class: 'num' }, v.toFixed(3))))))),
+          h('tbody', {}, a.actions.map((row, i) => h('tr', {}, h('th', { scope: 'row' }, i + 1), row.map((v) => h('td', { class: 'num' }, v.toFixed(3)))))))),
         h('h3', {}, 'Parsed command'),
         h('dl', { class: 'kv', id: 'parsed' },
           h('dt', {}, 'input'), h('dd', {}, a.instruction.input),
@@ -702,11 +783,30 @@
           h('dt', {}, 'seed'), h('dd', {}, a.seed),
           a.warnings.length ? [h('dt', {}, 'warnings'), h('dd', {}, a.warnings.join('; '))] : null)),
       h('section', { class: 'card', 'aria-labelledby': 'ov-title' }, h('h3', { id: 'ov-title' }, 'Kept-token overlay'),
-        h('img', { class: 'overlay', id: 'overlay-img', src: url, alt: `Camera views with the ${pr.k} kept patches outlined and the dropped ones dimmed` }),
-        h('p', { class: 'hint' }, `X-Sieve-Kept: ${ov.headers.get('X-Sieve-Kept') || '?'}. Kept patches are outlined; dropped ones are dimmed.`)));
+        h('figure', { class: 'overlay-fig' },
+          h('div', { class: 'overlay-labels', 'aria-hidden': 'true' }, ...(state.model ? state.model.cameras.map((c) => c.name) : ['front', 'wrist']).map((c) => h('span', {}, c))),
+          h('img', { class: 'overlay', id: 'overlay-img', src: url, alt: `Camera views (${(state.model ? state.model.cameras.map((c) => c.name) : ['front', 'wrist']).join(' and ')}, side by side) with the ${pr.k} kept patches outlined and the dropped ones dimmed` })),
+        h('p', { class: 'hint', id: 'overlay-hint' }, `The policy looked at ${pr.k} of ${pr.total_tokens} patches (${Object.entries(pr.cameras).map(([c, v]) => `${v.kept_count} in the ${c} view`).join(', ')}): those are outlined; the ones it dropped are dimmed.`)));
   }
 
   // ===== Training =====
+  // How a metric is drawn: its y-axis label with units, success rates on [0, 1], learning
+  // rates on a log scale, and counters (integers that never decrease, such as dagger_round or
+  // an iteration number) as steps rather than slopes.
+  function curveStyle(k, series) {
+    const ys = series.map((p) => p.y);
+    const counter = ys.length > 1 && ys.every((y, i) => Number.isInteger(y) && (i === 0 || y >= ys[i - 1])) && new Set(ys).size < ys.length;
+    if (/success/.test(k)) return { ylabel: 'success rate (0 to 1)', yDomain: [0, 1] };
+    if (/(^|_)lr$|learning_rate/.test(k) && ys.every((y) => y > 0)) return { ylabel: 'learning rate (log scale)', logY: true };
+    if (k === 'approx_kl' || /(^|_)kl$/.test(k)) return { ylabel: 'KL (nats)' };
+    if (/return|reward|r_eff|r_safe/i.test(k)) return { ylabel: 'return per episode' };
+    if (/loss/.test(k)) return { ylabel: 'loss (per sample)' };
+    if (/entropy/.test(k)) return { ylabel: 'entropy (nats)' };
+    if (/(^|_)(s|sec|seconds)$/.test(k)) return { ylabel: 'seconds' };
+    if (/_ms$/.test(k)) return { ylabel: 'milliseconds' };
+    if (counter) return { ylabel: k.replace(/_/g, ' ') + ' (count)', step: true };
+    return { ylabel: k.replace(/_/g, ' ') };
+  }
   // The curves shown first, in this order; every other numeric key goes under "Other metrics".
   const PRIMARY = [[/^approx_kl$/], [/success/], [/return|reward|r_eff|r_safe/i], [/^loss$/]];
   async function viewTraining() {
@@ -727,8 +827,10 @@
     const rank = (k) => { const i = PRIMARY.findIndex(([re]) => re.test(k)); return i < 0 ? 99 : i; };
     const primary = keys.filter((k) => rank(k) < 99).sort((a, b) => rank(a) - rank(b));
     const rest = keys.filter((k) => rank(k) === 99);
-    const chart = (k) => lineChart(rows.filter((r) => typeof r[k] === 'number').map((r, i) => ({ x: typeof r.step === 'number' ? r.step : i, y: r[k] })),
-      { title: k === 'approx_kl' ? 'approximate KL (approx_kl)' : k, xlabel: 'step', width: 560, height: 220 });
+    const chart = (k) => {
+      const series = rows.filter((r) => typeof r[k] === 'number').map((r, i) => ({ x: typeof r.step === 'number' ? r.step : i, y: r[k] }));
+      return lineChart(series, { title: k === 'approx_kl' ? 'approximate KL (approx_kl)' : k, xlabel: 'training step', width: 560, height: 220, ...curveStyle(k, series) });
+    };
     setView(tok, 'Training',
       h('dl', { class: 'kv' }, h('dt', {}, 'run'), h('dd', { class: 'mono' }, tr.run), h('dt', {}, 'stage'), h('dd', {}, tr.stage || '—'),
         h('dt', {}, 'metric lines'), h('dd', {}, rows.length)),
@@ -776,10 +878,10 @@
           ev ? h('div', {},
             protocol ? h('p', { id: 'model-protocol' }, ...withCode(protocol)) : null,
             typeof ev.success_rate === 'number' ? h('p', {}, h('strong', {}, pct(ev.success_rate)), ` success (${ev.successes ?? '?'}/${ev.episodes ?? '?'} episodes)`) : null,
-            evCells.length ? h('table', { id: 'model-eval' }, h('thead', {}, h('tr', {}, ['task', 'ρ', 'success', '95% interval', 'n/N'].map((t) => h('th', { scope: 'col' }, t)))),
+            evCells.length ? wide(h('table', { id: 'model-eval' }, h('thead', {}, h('tr', {}, ['task', 'ρ', 'success', '95% interval', 'n/N'].map((t) => h('th', { scope: 'col' }, t)))),
               h('tbody', {}, evCells.map((c) => h('tr', {}, h('th', { scope: 'row' }, c.task), h('td', { class: 'num' }, c.keep_ratio ?? '—'),
                 h('td', { class: 'num' }, pct(c.success_rate)), h('td', { class: 'num' }, c.ci95 ? `[${pct(c.ci95[0])}, ${pct(c.ci95[1])}]` : '—'),
-                h('td', { class: 'num' }, `${c.successes}/${c.episodes}`))))) : null,
+                h('td', { class: 'num' }, `${c.successes}/${c.episodes}`)))))) : null,
             evCells.length ? null : h('pre', { class: 'mono' }, JSON.stringify(ev, null, 1)))
             : h('p', { class: 'muted' }, 'This checkpoint has no evaluation summary in its manifest.'),
           m.forward_ms_by_k && m.forward_ms_by_k.length > 1
@@ -822,6 +924,8 @@
 
   // Errors stay until dismissed or until the user moves to another view.
   window.addEventListener('hashchange', () => { clearErrors(); route(); main().focus({ preventScroll: true }); });
+  window.addEventListener('resize', queueOverflowCheck);
+  new MutationObserver(queueOverflowCheck).observe(main(), { childList: true, subtree: true });
   initKey();
   loadModel().finally(route);
 })();

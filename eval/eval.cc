@@ -407,7 +407,15 @@ EvalReport evaluate_remote(const RemotePolicy& p, const EvalGrid& g, const std::
                            const std::function<bool()>& should_stop, const RecorderFactory& record) {
   g.validate();
   p.validate();
-  const RemoteInfo info = probe_remote(p);
+  return evaluate_remote(p, probe_remote(p), g, done, on_episode, should_stop, record);
+}
+
+EvalReport evaluate_remote(const RemotePolicy& p, const RemoteInfo& info, const EvalGrid& g,
+                           const std::vector<EvalEpisode>& done,
+                           const std::function<void(const EvalEpisode&)>& on_episode,
+                           const std::function<bool()>& should_stop, const RecorderFactory& record) {
+  g.validate();
+  p.validate();
   if (info.chunk > 0 && g.exec_steps > info.chunk)
     throw std::invalid_argument("actions executed per chunk (exec) must be at most the remote's chunk, " +
                                 std::to_string(info.chunk));

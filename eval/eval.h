@@ -112,6 +112,7 @@ EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, 
                     const RecorderFactory& record = {});
 
 struct RemotePolicy;
+struct RemoteInfo;
 // evaluate() for a policy behind an HTTP server (eval/remote_policy.h): the episodes run on
 // g.workers threads (rendering in process workers), every decision a call to the remote. An
 // episode whose call fails after its retries is passed to on_episode with policy_error set
@@ -120,6 +121,12 @@ struct RemotePolicy;
 // finished until then have been passed to on_episode. The report's `policy` says which
 // remote was evaluated (no credentials) and counts its calls.
 EvalReport evaluate_remote(const RemotePolicy& p, const EvalGrid& g, const std::vector<EvalEpisode>& done = {},
+                           const std::function<void(const EvalEpisode&)>& on_episode = {},
+                           const std::function<bool()>& should_stop = {}, const RecorderFactory& record = {});
+// The same with what probe_remote(p) answered earlier (a job's later work units do not ask
+// the remote again, so a remote that died mid-job shows as policy errors of its episodes).
+EvalReport evaluate_remote(const RemotePolicy& p, const RemoteInfo& info, const EvalGrid& g,
+                           const std::vector<EvalEpisode>& done = {},
                            const std::function<void(const EvalEpisode&)>& on_episode = {},
                            const std::function<bool()>& should_stop = {}, const RecorderFactory& record = {});
 

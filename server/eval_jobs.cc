@@ -10,6 +10,7 @@
 #include <cstdio>
 #include <ctime>
 #include <filesystem>
+#include <limits>
 #include <random>
 #include <sstream>
 
@@ -75,12 +76,14 @@ bool is_final(const std::string& status) {
   return status == "done" || status == "cancelled" || status == "failed";
 }
 
-// Records the first `videos` episodes of each cell as WebM; a failure to encode costs the
-// video, never the episode.
+// Records an episode as WebM; a failure to encode costs the video, never the episode. With
+// `keep` set, the finished episode decides whether the file is kept (videos of failures: every
+// episode is recorded and a success's file is dropped unwritten).
 class VideoRecorder : public eval::EpisodeRecorder {
  public:
-  VideoRecorder(const std::string& path, VideoOptions opt, std::function<void()> on_written)
-      : video_(path, opt), size_(opt.size), path_(path), on_written_(std::move(on_written)) {}
+  VideoRecorder(const std::string& path, VideoOptions opt, std::function<void()> on_written,
+                std::function<bool(const eval::EvalEpisode&)> keep = {})
+      : video_(path, opt), size_(opt.size), path_(path), on_written_(std::move(on_written)), keep_(std::move(keep)) {}
   void step(sim::Env& env, const std::vector<int>& kept) override {
     if (failed_) return;
     try {
@@ -91,8 +94,9 @@ class VideoRecorder : public eval::EpisodeRecorder {
       fail(e.what());
     }
   }
-  void finish(const eval::EvalEpisode&) override {
+  void finish(const eval::EvalEpisode& e) override {
     if (failed_) return;
+    if (keep_ && !keep_(e)) return;  // the temporary file goes with video_
     try {
       video_.finish();
       on_written_();
@@ -110,6 +114,7 @@ class VideoRecorder : public eval::EpisodeRecorder {
   int size_;
   std::string path_;
   std::function<void()> on_written_;
+  std::function<bool(const eval::EvalEpisode&)> keep_;
   bool failed_ = false;
 };
 
@@ -280,10 +285,33 @@ JobSpec parse_job_request(const std::string& body) {
     g.seed = j["seed"].get<uint64_t>();
     if (g.seed > (1ull << 53)) invalid("'seed' must be at most 2^53");
   }
-  if (j.contains("videos")) {
-    int64_t v = need_integer(j["videos"], "videos");
-    if (v < 0 || v > kMaxEpisodesPerCell) invalid("'videos' must be 0.." + std::to_string(kMaxEpisodesPerCell));
-    s.videos = static_cast<int>(std::min<int64_t>(v, g.episodes));
+  // "videos": N (the first N episodes of each cell), "failures" (every failed episode), or
+  // {"first": N, "failures": true} (both).
+  if (j.contains("videos") && !j["videos"].is_null()) {
+    const json& v = j["videos"];
+    auto first = [&](const json& n, const char* field) {
+      int64_t x = need_integer(n, field);
+      if (x < 0 || x > kMaxEpisodesPerCell) invalid(std::string("'") + field + "' must be 0.." +
+                                                    std::to_string(kMaxEpisodesPerCell));
+      s.videos = static_cast<int>(std::min<int64_t>(x, g.episodes));
+    };
+    const char* shape = "'videos' must be a count of episodes per cell, \"failures\", or {\"first\": N, \"failures\": true}";
+    if (v.is_string()) {
+      if (v.get<std::string>() != "failures") invalid(shape);
+      s.video_failures = true;
+    } else if (v.is_object()) {
+      for (auto& [k, x] : v.items())
+        if (k != "first" && k != "failures") bad("unknown field 'videos." + k + "'");
+      if (v.contains("first")) first(v["first"], "videos.first");
+      if (v.contains("failures")) {
+        if (!v["failures"].is_boolean()) bad("'videos.failures' must be a boolean");
+        s.video_failures = v["failures"].get<bool>();
+      }
+    } else if (v.is_number()) {
+      first(v, "videos");
+    } else {
+      bad(shape);
+    }
   }
   if (j.contains("overlay")) {
     if (!j["overlay"].is_boolean()) bad("'overlay' must be a boolean");
@@ -308,7 +336,8 @@ json job_spec_to_json(const JobSpec& s) {
   for (const auto& p : g.preferences) prefs.push_back({{"label", p.label}, {"w", weights(p.w)}});
   json j = {{"tasks", g.tasks},     {"perturbations", perts}, {"keep_ratios", g.keep_ratios},
             {"preferences", prefs}, {"episodes", g.episodes}, {"seed", g.seed},
-            {"videos", s.videos},   {"overlay", s.overlay},   {"exec_steps", g.exec_steps}};
+            {"videos", s.videos},   {"video_failures", s.video_failures},
+            {"overlay", s.overlay}, {"exec_steps", g.exec_steps}};
   if (s.policy) j["policy"] = policy_to_json(*s.policy);
   return j;
 }
@@ -333,6 +362,7 @@ JobSpec job_spec_from_json(const std::string& name, const std::string& grid_json
   g.seed = j.at("seed").get<uint64_t>();
   g.exec_steps = j.value("exec_steps", 2);
   s.videos = j.value("videos", 0);
+  s.video_failures = j.value("video_failures", false);
   s.overlay = j.value("overlay", false);
   if (j.contains("policy")) {
     s.policy = policy_from_json(j["policy"]);
@@ -590,7 +620,11 @@ void JobRunner::lane_loop(Lane& lane) {
     }
     std::lock_guard<std::mutex> lk(mu_);
     lane.job.clear();
-    if (auto j = store_->get(u->job); j && is_final(j->status)) secrets_.erase(u->job);
+    if (auto j = store_->get(u->job); j && is_final(j->status)) {
+      secrets_.erase(u->job);
+      remote_info_.erase(u->job);
+      error_streak_.erase(u->job);
+    }
   }
 }
 
@@ -645,7 +679,7 @@ void JobRunner::run_unit(Lane& lane, const WorkUnit& u, const Engine& engine, ev
   eval::RecorderFactory record;
   bool records = false;
   for (size_t n : todo)
-    if (static_cast<int64_t>(n) % per_cell < spec.videos) records = true;
+    if (static_cast<int64_t>(n) % per_cell < spec.videos || spec.video_failures) records = true;
   if (records && !opt_.video_dir.empty()) {
     make_dirs(dir);
     // A process killed while encoding leaves its temporary file (<n>.webm.tmp.<pid>...); the
@@ -663,12 +697,15 @@ void JobRunner::run_unit(Lane& lane, const WorkUnit& u, const Engine& engine, ev
     vo.overlay = spec.overlay && !spec.policy;
     vo.patch_side = cfg.patches_per_side();
     record = [&, vo](size_t cell, int episode) -> std::unique_ptr<eval::EpisodeRecorder> {
-      if (episode >= spec.videos) return nullptr;
+      const bool first = episode < spec.videos;
+      if (!first && !spec.video_failures) return nullptr;
       int64_t n = static_cast<int64_t>(cell) * per_cell + episode;
+      std::function<bool(const eval::EvalEpisode&)> keep;
+      if (!first) keep = [](const eval::EvalEpisode& e) { return !e.success; };  // a policy error counts as a failure
       return std::make_unique<VideoRecorder>(dir + "/" + std::to_string(n) + ".webm", vo, [&, n] {
         std::lock_guard<std::mutex> lk(vmu);
         videos.insert(n);
-      });
+      }, keep);
     };
   }
   auto last = std::chrono::steady_clock::now();
@@ -687,17 +724,44 @@ void JobRunner::run_unit(Lane& lane, const WorkUnit& u, const Engine& engine, ev
     // Stored in its own transaction before it counts; a re-run episode is not stored twice.
     if (!store_->append_episode(id, r) && opt_.on_event) opt_.on_event("job_episodes_duplicate");
   };
-  auto should_stop = [&] { return lane.cancel.load() || stopping_.load(); };
+  std::string too_many;  // set when the job's policy errors in a row reach its limit
+  auto should_stop = [&] { return lane.cancel.load() || stopping_.load() || !too_many.empty(); };
   try {
-    if (!todo.empty()) {
-      if (spec.policy)
-        eval::evaluate_remote(*spec.policy, spec.grid, eval::all_episodes_but(spec.grid, todo), on_episode,
-                              should_stop, record);
-      else
-        exec.run(spec.grid, todo, on_episode, should_stop, record);
+    if (!todo.empty() && spec.policy) {
+      // The remote is asked for its model once per job (in this process); a remote that dies
+      // later shows as policy errors of the episodes, counted in a row across the job's units.
+      std::optional<eval::RemoteInfo> info;
+      {
+        std::lock_guard<std::mutex> lk(mu_);
+        if (auto it = remote_info_.find(id); it != remote_info_.end()) info = it->second;
+      }
+      if (!info) {
+        info = eval::probe_remote(*spec.policy);
+        std::lock_guard<std::mutex> lk(mu_);
+        remote_info_[id] = *info;
+      }
+      eval::RemotePolicy unit_policy = *spec.policy;
+      unit_policy.max_consecutive_errors = std::numeric_limits<int>::max();  // counted here, per job
+      const int limit = spec.policy->max_consecutive_errors;
+      auto on_remote_episode = [&](const eval::EvalEpisode& e) {
+        on_episode(e);
+        std::lock_guard<std::mutex> lk(mu_);
+        int& streak = error_streak_[id];
+        streak = e.policy_error ? streak + 1 : 0;
+        if (streak >= limit && too_many.empty())
+          too_many = "the policy failed " + std::to_string(streak) + " episodes in a row; the last error: " + e.error;
+      };
+      eval::evaluate_remote(unit_policy, *info, spec.grid, eval::all_episodes_but(spec.grid, todo), on_remote_episode,
+                            should_stop, record);
+    } else if (!todo.empty()) {
+      exec.run(spec.grid, todo, on_episode, should_stop, record);
     }
   } catch (const std::exception& e) {
     fail(e.what());
+    return;
+  }
+  if (!too_many.empty()) {
+    fail(too_many);
     return;
   }
   const bool finished = static_cast<int64_t>(store_->stored(id, lo, hi).size()) == u.count;

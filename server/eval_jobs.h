@@ -28,8 +28,9 @@ namespace sieve::server {
 struct JobSpec {
   std::string name;
   eval::EvalGrid grid;
-  int videos = 0;        // episodes per cell to record (the first ones)
-  bool overlay = false;  // kept-token overlay on the videos
+  int videos = 0;               // episodes per cell to record (the first ones)
+  bool video_failures = false;  // and every episode that fails (recorded, kept only if it failed)
+  bool overlay = false;         // kept-token overlay on the videos
   // A remote policy (eval/remote_policy.h) instead of the server's own model. Its headers and
   // URL query (credentials) stay in this process's memory: the stored grid has neither.
   std::optional<eval::RemotePolicy> policy;
@@ -46,7 +47,7 @@ constexpr size_t kMaxGridAxis = 32;  // entries per list (perturbations, keep ra
 // bad perturbation, keep ratio or preference, episodes out of range, too large).
 JobSpec parse_job_request(const std::string& body);
 // The normalised grid: {tasks, perturbations, keep_ratios, preferences [{label, w}], episodes,
-// seed, videos, overlay, exec_steps, policy?}; job_spec_from_json reads it back (resumed
+// seed, videos, video_failures, overlay, exec_steps, policy?}; job_spec_from_json reads it back (resumed
 // jobs). "policy" is eval::describe_remote's (no credentials) plus "credentials": whether the
 // submitted policy had headers or a URL query, which job_spec_from_json cannot restore.
 nlohmann::json job_spec_to_json(const JobSpec& s);
@@ -134,6 +135,10 @@ class JobRunner {
   std::shared_ptr<Engine> engine_;
   // Remote policies' URLs with their queries and their headers, by job id (never stored).
   std::map<std::string, std::pair<std::string, std::vector<std::pair<std::string, std::string>>>> secrets_;
+  // Remote jobs, by id: the remote's answer to the first probe, and the job's policy errors
+  // in a row (across its units, in this process).
+  std::map<std::string, eval::RemoteInfo> remote_info_;
+  std::map<std::string, int> error_streak_;
   std::vector<std::unique_ptr<Lane>> lanes_;
   std::thread heartbeat_;
   std::atomic<bool> stopping_{false};  // written under mu_, polled between episodes

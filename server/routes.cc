@@ -8,7 +8,6 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
-#include <spdlog/spdlog.h>
 #include <unordered_set>
 
 #include "common/files.h"
@@ -71,8 +70,8 @@ Routes::Routes(const ServerOptions& opt, Metrics& metrics, const std::atomic<boo
   ro.on_claim = [this](double s) { metrics_.job_claim(s); };
   ro.on_event = [this](const std::string& e) { metrics_.event(e); };
   jobs_ = std::make_unique<JobRunner>(storage.store, ro);
-  spdlog::info("evaluation jobs: {} ({}), replica {}, {} lane(s)", storage.store->describe(),
-               storage.store->shared() ? "shared" : "this server's own", jobs_->replica(), ro.workers);
+  jobs_description_ = storage.store->describe() + (storage.store->shared() ? " (shared)" : " (this server's own)") +
+                      ", replica " + jobs_->replica() + ", " + std::to_string(ro.workers) + " lane(s)";
   render_ = std::make_unique<RenderService>();
 }
 

@@ -39,6 +39,8 @@ class Routes {
   std::shared_ptr<Engine> engine() const;
   // Stops the evaluation jobs between episodes and the renderer.
   void stop();
+  // Where evaluation jobs live, in words, for the start-up log (no password).
+  const std::string& jobs_description() const { return jobs_description_; }
 
   using Handler = void (Routes::*)(const httplib::Request&, httplib::Response&);
   struct Route {
@@ -90,6 +92,7 @@ class Routes {
   std::shared_ptr<const lang::PreferenceParser> parser_;
   std::string temp_video_dir_;  // videos without a data dir (removed by the destructor)
   std::unique_ptr<JobRunner> jobs_;
+  std::string jobs_description_;
   std::unique_ptr<RenderService> render_;
 };
 

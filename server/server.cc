@@ -302,6 +302,8 @@ void Server::run() {
 
 void Server::attach(std::shared_ptr<Engine> engine) { routes_->attach(std::move(engine)); }
 
+const std::string& Server::jobs_description() const { return routes_->jobs_description(); }
+
 std::shared_ptr<Engine> Server::engine() const { return routes_ ? routes_->engine() : nullptr; }
 
 void Server::stop() {

@@ -87,6 +87,8 @@ class Server {
   void stop();
 
   Metrics& metrics() { return metrics_; }
+  // Where evaluation jobs live, in words (no password).
+  const std::string& jobs_description() const;
   std::shared_ptr<Engine> engine() const;
 
  private:

@@ -105,7 +105,7 @@ page.on('console', (m) => { if (m.type() === 'error' && !m.text().startsWith('Fa
 // Each screenshot also checks that the view fits the 1280-pixel width (no sideways scroll).
 const shot = async (name) => {
   const [sw, iw] = await page.evaluate(() => [document.documentElement.scrollWidth, window.innerWidth]);
-  check(sw <= iw, `the ${name} view fits 1280 px without sideways scrolling`, `${sw} > ${iw}`);
+  check(sw <= iw, `the ${name} view fits ${iw} px without sideways scrolling`, `${sw} > ${iw}`);
   const file = join(artifacts, `dashboard-${name}.png`);
   await page.screenshot({ path: file, fullPage: true });
   console.log('screenshot ' + file);
@@ -181,6 +181,17 @@ const box = await page.locator('svg.pareto').boundingBox();
 check(box && box.width > 200 && box.height > 150, 'the Pareto plot is drawn at a readable size', JSON.stringify(box));
 const meta = await page.locator('#front-meta').textContent();
 check(/Hypervolume \d/.test(meta) && /reference point \(/.test(meta) && /expected utility -?\d/.test(meta), 'hypervolume, reference and expected utility are stated', meta);
+await page.waitForSelector('svg.pareto-compare', { timeout: 10000 });
+const cmpPoints = await page.locator('svg.pareto-compare .compare-point').count();
+check(cmpPoints === PREFS.length, 'the comparison plot draws the task\'s front, one point per preference', cmpPoints);
+const bars = await page.locator('svg.pareto-compare .error-bar').count();
+check(bars === 2 * PREFS.length, 'each compared point has its error bars (±1 standard error, both axes)', bars);
+const cmpRows = await page.locator('#compare-points tbody tr').count();
+check(cmpRows === PREFS.length, 'the comparison table lists mean ± standard error per point', cmpRows);
+const axesBefore = await page.locator('svg.pareto-compare .axis text').allTextContents();
+await page.selectOption('#compare-task', TASKS[1]);
+const axesAfter = await page.locator('svg.pareto-compare .axis text').allTextContents();
+check(JSON.stringify(axesBefore) === JSON.stringify(axesAfter), 'the comparison keeps its axes when another task is chosen', `${axesBefore} vs ${axesAfter}`);
 
 // ---- 4. episodes and a video Chromium decodes ----
 await page.waitForSelector('#episodes tbody tr', { timeout: 15000 });
@@ -260,7 +271,8 @@ await shot('training-none');
 const lines = [];
 for (let s = 1; s <= 30; ++s)
   lines.push(JSON.stringify({ step: s, update: 'replay', approx_kl: 0.004 + 0.0002 * s, rollout_success: Math.min(1, 0.2 + 0.02 * s),
-                              loss: 0.3 - 0.005 * s, clip_fraction: 0.05, return_efficiency: 8 + 0.1 * s }));
+                              loss: 0.3 - 0.005 * s, clip_fraction: 0.05, return_efficiency: 8 + 0.1 * s,
+                              lr: 3e-4 * Math.pow(0.9, s), dagger_round: Math.floor(s / 10) }));
 writeFileSync(join(runDir, 'metrics.jsonl'), lines.join('\n') + '\n');
 await page.goto(base + '/#/model');
 await page.goto(base + '/#/training');
@@ -271,7 +283,21 @@ check(charts.length === 4 && /KL/.test(charts[0]) && /success/.test(charts[1]) &
 const dots = await page.locator('#training-charts svg').first().locator('circle').count();
 check(dots === 30, 'each curve has one point per metrics line', dots);
 const lastKl = await page.locator('#training-charts svg').first().getAttribute('aria-label');
-check(lastKl.includes('last 0.010 at step 30'), 'the KL curve ends at the last line\'s value', lastKl);
+check(lastKl.includes('last 0.010 at training step 30'), 'the KL curve ends at the last line\'s value', lastKl);
+const axisText = async (sel) => page.locator(sel).evaluate((s) => [...s.querySelectorAll('.axis text')].map((t) => t.textContent));
+const successAxis = await axisText('#training-charts svg:nth-of-type(2)');
+check(successAxis.includes('success rate (0 to 1)') && successAxis.includes('training step'), 'the success curve names its axes and units', successAxis.join('|'));
+const successTicks = (await page.locator('#training-charts svg:nth-of-type(2) .axis text[text-anchor=end]').allTextContents())
+  .map(Number).filter((v) => !Number.isNaN(v));  // the y axis's tick labels
+check(Math.min(...successTicks) >= 0 && Math.max(...successTicks) <= 1 && successTicks.includes(1), 'the success axis is clamped to [0, 1]', successTicks.join(','));
+await page.locator('details summary').click();
+const other = page.locator('details svg.line-chart');
+const otherTitles = await other.evaluateAll((ss) => ss.map((s) => s.querySelector('.title').textContent));
+const lrChart = other.nth(otherTitles.indexOf('lr')), roundChart = other.nth(otherTitles.indexOf('dagger_round'));
+const lrAxis = await lrChart.evaluate((s) => [...s.querySelectorAll('.axis text')].map((t) => t.textContent));
+check(lrAxis.includes('learning rate (log scale)') && lrAxis.some((t) => /e-/.test(t)), 'the learning rate is drawn on a log scale', lrAxis.join('|'));
+const roundPath = await roundChart.locator('path.series').getAttribute('d');
+check(/H[\d.]+V/.test(roundPath) && !roundPath.includes('L'), 'a counter (dagger_round) is drawn as steps', roundPath.slice(0, 80));
 await shot('training');
 await page.goto(base + '/#/model');
 await page.waitForSelector('#model-card');
@@ -292,10 +318,13 @@ const refused = await fetch(base + '/v1/evaluations', { method: 'POST', headers:
                                                        body: JSON.stringify({ tasks: ['drawer-open'], episodes: 0 }) }).then((r) => r.json());
 check(/POST \/v1\/evaluations — 4\d\d /.test(errText) && errText.includes(refused.error.message), 'a refused grid shows the server\'s error message', errText);
 await page.fill('#f-episodes', '50');
+await page.check('#f-video-failures');
 await page.click('#f-submit');
 await page.waitForURL(/#\/jobs\/e-/, { timeout: 10000 });
 const cancelId = decodeURIComponent(page.url().split('#/jobs/')[1]);
 check(cancelId !== jobId, 'a second job was created', cancelId);
+const failGrid = (await getJson(`/v1/evaluations/${cancelId}`)).body.grid;
+check(failGrid.video_failures === true && failGrid.videos === 0, 'the form asks for videos of every failure', JSON.stringify(failGrid));
 await page.click('#cancel-job', { timeout: 10000 });
 await page.waitForSelector('#job-status.cancelled, #job-status.done', { timeout: 20000 });
 const cancelled = (await getJson(`/v1/evaluations/${cancelId}`)).body;
@@ -337,6 +366,49 @@ await shot('remote-job');
 await page.goto(base + '/#/jobs');
 await page.waitForSelector(`tr[data-job="${remoteId}"] .job-policy`, { timeout: 5000 });
 check((await page.locator(`tr[data-job="${remoteId}"] .job-policy`).textContent()).includes(base), 'the job list shows the remote policy\'s URL');
+
+// ---- 9. a phone: every view fits 390 px; wide tables scroll in their own box, with a cue ----
+await page.setViewportSize({ width: 390, height: 844 });
+await page.goto(base + '/#/jobs');
+await page.waitForSelector(`tr[data-job="${jobId}"]`, { timeout: 5000 });
+await page.waitForTimeout(200);
+check(await page.locator('#job-list .table-wrap').evaluate((b) => b.classList.contains('overflows') && b.scrollWidth > b.clientWidth),
+      'on a phone the job list scrolls inside its box and says so');
+const seedBox = await page.locator('#f-seed').boundingBox();
+check(seedBox && seedBox.width >= 120, 'the form\'s inputs keep a usable width', JSON.stringify(seedBox));
+check(await page.locator(`tr[data-job="${jobId}"] td:last-child`).evaluate((td) => td.closest('.table-wrap') !== null),
+      'the job list\'s last columns (Cancel) are inside the scrolling box');
+await shot('phone-jobs');
+await page.goto(base + `/#/jobs/${jobId}`);
+await page.waitForSelector('svg.pareto-compare', { timeout: 10000 });
+await page.waitForTimeout(200);
+await shot('phone-job');
+await page.goto(base + '/#/try?' + new URLSearchParams({ task: 'drawer-open', seed: '3', perturbation: 'none' }).toString());
+await page.waitForSelector('#try-views img', { timeout: 10000 });
+await page.fill('#try-command', 'open the drawer very carefully');
+await page.click('#try-run');
+await page.waitForSelector('#overlay-img', { timeout: 10000 });
+const cards = await page.locator('main > .cols > section.card').evaluateAll((cs) => cs.map((c) => c.getBoundingClientRect().x));
+check(cards.length === 2 && cards[0] === cards[1], 'try-it stacks its two panels in one column on a phone', JSON.stringify(cards));
+const parsedWidth = await page.locator('#parsed dd').first().evaluate((d) => d.getBoundingClientRect().width);
+check(parsedWidth > 200, 'the parsed command\'s values are not squeezed into a sliver', parsedWidth);
+const viewLabels = await page.locator(".overlay-labels span").allTextContents();
+check(JSON.stringify(viewLabels) === JSON.stringify(model.cameras.map((c) => c.name)), "the overlay names its views (front, wrist)", viewLabels.join(","));
+check(/looked at \d+ of \d+ patches/.test(await page.locator('#overlay-hint').textContent()), 'the overlay hint speaks of patches, not headers');
+await shot('phone-try');
+await page.goto(base + '/#/training');
+await page.waitForSelector('#training-charts svg', { timeout: 5000 });
+const chartX = await page.locator('#training-charts svg').evaluateAll((ss) => ss.map((s) => Math.round(s.getBoundingClientRect().x)));
+check(new Set(chartX).size === 1, 'training curves are one a row on a phone', JSON.stringify(chartX));
+await shot('phone-training');
+await page.goto(base + '/#/model');
+await page.waitForSelector('#model-card');
+const cardWidth = await page.locator('#model-card').evaluate((d) => d.getBoundingClientRect().right);
+check(cardWidth <= 390, 'the model card fits the phone', cardWidth);
+const hashLines = await page.locator('#model-card dd.mono').first().evaluate((d) => Math.round(d.getBoundingClientRect().height / parseFloat(getComputedStyle(d).lineHeight || '20')));
+check(hashLines <= 3, 'the checkpoint hash wraps onto a few lines, not a character per line', hashLines);
+await shot('phone-model');
+await page.setViewportSize({ width: 1280, height: 800 });
 
 check(pageErrors.length === 0, 'no script errors in the page', pageErrors.join('\n'));
 // A browser asks for /favicon.ico (a 404 in every console) unless the page names its icon;

@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <thread>
 
+#include "common/paths.h"
 #include "server/api_error.h"
 #include "server/video.h"
 #include "sim/task.h"
@@ -294,6 +295,78 @@ TEST(JobRunner, RunsAJobWithAVideoAndResumesWithoutRepeats) {
   ASSERT_EQ(ej["episodes"].size(), 1u);
   EXPECT_EQ(ej["episodes"][0]["task"], "button-press");
   EXPECT_EQ(ej["episodes"][0]["video"], true);
+  r.stop();
+  engine->stop();
+  fs::remove_all(dir);
+}
+
+TEST(JobRequest, VideosOfFailures) {
+  auto first = [](const std::string& videos) {
+    return parse_job_request(R"({"tasks": ["button-press"], "episodes": 4, "videos": )" + videos + "}");
+  };
+  auto a = first(R"("failures")");
+  EXPECT_EQ(a.videos, 0);
+  EXPECT_TRUE(a.video_failures);
+  auto b = first(R"({"first": 9, "failures": true})");
+  EXPECT_EQ(b.videos, 4) << "capped at the episodes per cell";
+  EXPECT_TRUE(b.video_failures);
+  auto c = first("2");
+  EXPECT_EQ(c.videos, 2);
+  EXPECT_FALSE(c.video_failures);
+  auto back = job_spec_from_json("", job_spec_to_json(b).dump());
+  EXPECT_EQ(back.videos, 4);
+  EXPECT_TRUE(back.video_failures);
+  auto status = [&](const std::string& v) {
+    try {
+      first(v);
+    } catch (const ApiError& e) {
+      return e.status;
+    }
+    return 0;
+  };
+  EXPECT_EQ(status(R"("all")"), 422);
+  EXPECT_EQ(status(R"({"failures": "yes"})"), 400);
+  EXPECT_EQ(status(R"({"last": 2})"), 400);
+  EXPECT_EQ(status("true"), 400);
+  EXPECT_EQ(status("-1"), 422);
+}
+
+// With "failures", a video is kept exactly for the episodes that failed (and the first N).
+TEST(JobRunner, RecordsTheFailuresAndDropsTheSuccesses) {
+  const std::string dir = temp_dir();
+  auto store = std::shared_ptr<JobStore>(open_sqlite_store(""));
+  RunnerOptions ro;
+  ro.video_dir = dir + "/videos";
+  ro.video_size = 64;
+  auto engine = std::make_shared<Engine>(load_model(sieve_path("models/default.ckpt")), EngineOptions{});
+  engine->start();
+  JobRunner r(store, ro);
+  r.attach(engine);
+  // The shipped policy presses the button almost always and fails the hammer often.
+  auto spec = parse_job_request(R"({"tasks": ["button-press", "hammer"], "episodes": 6, "seed": 7000,
+                                    "videos": {"first": 1, "failures": true}})");
+  const std::string id = r.submit(spec).id;
+  for (int i = 0; i < 3000; ++i) {
+    auto j = r.job_json(id, false).value();
+    if (j["status"] == "done" || j["status"] == "failed") break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  EXPECT_EQ(r.job_json(id, false).value()["status"], "done");
+  auto eps = store->episodes(id);
+  ASSERT_EQ(eps.size(), 12u);
+  int successes = 0, failures = 0;
+  for (const auto& e : eps) {
+    const bool first = e.episode.episode == 0;
+    EXPECT_EQ(e.video, first || !e.episode.success) << "episode n=" << e.n << " success " << e.episode.success;
+    const std::string path = dir + "/videos/" + id + "/" + std::to_string(e.n) + ".webm";
+    EXPECT_EQ(fs::exists(path), e.video) << path;
+    if (e.video) EXPECT_EQ(count_webm_frames(path), e.episode.length) << path;
+    if (!first) (e.episode.success ? successes : failures)++;
+  }
+  EXPECT_GT(successes, 0) << "no success to drop a video of";
+  EXPECT_GT(failures, 0) << "no failure to keep a video of";
+  for (const auto& f : fs::directory_iterator(dir + "/videos/" + id))
+    EXPECT_EQ(f.path().filename().string().find(".tmp."), std::string::npos) << "a dropped video left " << f.path();
   r.stop();
   engine->stop();
   fs::remove_all(dir);
