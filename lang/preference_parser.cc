@@ -60,6 +60,15 @@ const std::vector<std::pair<const char*, const char*>> kHandWords = {
     {"watchfully", "carefully"}, {"attentive", "carefully"}, {"attentively", "carefully"},
     {"deliberate", "carefully"}, {"deliberately", "carefully"}, {"expeditious", "swiftly"},
     {"expeditiously", "swiftly"}, {"posthaste", "rapidly"},
+    // round 1's spent held-out half's misses (tests/lang/phrasings.tsv)
+    {"with little or no delay", "rapidly"}, {"right now", "rapidly"}, {"in a flash", "rapidly"},
+    {"in a jiffy", "rapidly"}, {"lickety split", "rapidly"}, {"without wasting time", "rapidly"},
+    {"make it snappy", "rapidly"}, {"breakneck", "rapidly"},
+    {"lazily", "carefully"}, {"vigilantly", "carefully"}, {"vigilant", "carefully"},
+    {"prudently", "carefully"}, {"prudent", "carefully"}, {"judiciously", "carefully"},
+    {"with kid gloves", "carefully"}, {"as if with kid gloves", "carefully"},
+    {"at a snail's pace", "carefully"}, {"at a crawl", "carefully"}, {"taking your time", "carefully"},
+    {"with a light touch", "carefully"}, {"taking care", "carefully"}, {"mind the", "carefully"},
 };
 
 // The WordNet lexicon (scripts/wordnet_lexicon.py; the lexicon_wordnet test checks it).
@@ -98,6 +107,9 @@ const std::map<std::string, double> kSofteners = {
     {"slightly", 0.5}, {"somewhat", 0.5}, {"fairly", 0.5}, {"bit", 0.5}, {"little", 0.5},
     {"kinda", 0.5},    {"rather", 0.3}};
 const std::vector<std::string> kNegations = {"not", "never", "don't", "dont", "no", "without"};
+// Words that may stand between a negation and the word it negates ("no need to hurry",
+// "don't be hasty", "never have to rush").
+const std::vector<std::string> kNegationBridges = {"need", "to", "be", "have", "got", "any", "the", "real"};
 // Nouns of an objective, read in the phrases "with (the utmost | great | extra) N", "N first",
 // "N matters", "N is key", "at (full | top | high) N": speed and haste towards efficiency, care,
 // caution, safety, accuracy and precision towards safety.
@@ -390,8 +402,16 @@ ParsedCommand PreferenceParser::parse(const std::string& text,
                     (w == "a" && first < toks.size() &&
                      (toks[first].lower == "bit" || toks[first].lower == "little") &&
                      first != i) ||
-                    // "without any rush", "no real hurry": a determiner between a negation and its word
-                    ((w == "any" || w == "the" || w == "real") && first >= 2 && contains(kNegations, toks[first - 2].lower));
+                    // "without any rush", "no need to hurry", "don't be hasty": bridge words between a
+                    // negation (at most three words back) and its word
+                    (contains(kNegationBridges, w) && [&] {
+                      for (size_t b = first - 1; b-- > 0 && first - 1 - b <= 3;) {
+                        if (removed[b]) return false;
+                        if (contains(kNegations, toks[b].lower)) return true;
+                        if (!contains(kNegationBridges, toks[b].lower)) return false;
+                      }
+                      return false;
+                    }());
       if (!is_mod) break;
       --first;
     }

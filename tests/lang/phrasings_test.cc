@@ -1,10 +1,15 @@
 // The preference parser on phrasings it was not written from (tests/lang/phrasings.tsv): the
 // direction each one asks for (towards efficiency, towards safety, balanced, both named, or
-// none), on the tuning half and on the held-out half that no rule was written against. The
-// split is a hash of the text, so adding a line never moves another. Prints both accuracies.
-// The goal for the held-out half is 95 %; measured 2026-12-18 it is 84.4 % (114/135), so the
-// test holds an 83 % floor against regressions until the parser reaches the goal. Tuning failures are
-// listed (they are what rules may be written against); held-out failures are counted only.
+// none), on the tuning set (round 1) and on the held-out set (round 2) that no rule was written
+// against. Prints both accuracies. Tuning misses are listed (rules may be written against
+// them); held-out misses are counted only.
+//
+// Measured 2026-12-18 (the goal for held-out phrasings is 95 %):
+//   round 1's held-out half, before its misses became rules: 114/135 = 84.4 %
+//   round 2, written after that, with the parser as round 1 had left it: 92/123 = 74.8 %
+//   round 2 after round 1's 21 misses became rules (idioms, four adverbs, negation across
+//   "need to" and "be"): 100/123 = 81.3 %
+// so the test holds an 80 % floor against regressions; the goal is not reached.
 #include <gtest/gtest.h>
 #include <zlib.h>
 
@@ -19,8 +24,11 @@
 namespace sieve::lang {
 namespace {
 
+constexpr double HELD_OUT_FLOOR = 0.80;  // round 2 measured 81.3 % (see above)
+
 struct Phrasing {
   std::string text, expect;
+  int round = 1;
 };
 
 std::vector<Phrasing> load() {
@@ -31,12 +39,18 @@ std::vector<Phrasing> load() {
     if (line.empty() || line[0] == '#') continue;
     const auto tab = line.find('\t');
     if (tab == std::string::npos) continue;
-    out.push_back({line.substr(0, tab), line.substr(tab + 1)});
+    Phrasing p{line.substr(0, tab), line.substr(tab + 1)};
+    if (const auto t2 = p.expect.find('\t'); t2 != std::string::npos) {
+      p.round = std::stoi(p.expect.substr(t2 + 1));
+      p.expect = p.expect.substr(0, t2);
+    }
+    out.push_back(p);
   }
   return out;
 }
 
-bool held_out(const std::string& text) {
+// Round 1's old held-out half (spent; reported for comparison with its measured 84.4 %).
+bool round1_held_out(const std::string& text) {
   return crc32(0, reinterpret_cast<const Bytef*>(text.data()), static_cast<uInt>(text.size())) % 2 == 1;
 }
 
@@ -57,23 +71,26 @@ bool direction_ok(const ParsedCommand& c, const std::string& expect) {
 
 TEST(Phrasings, HeldOutDirectionsHoldTheirMeasuredFloor) {
   const auto all = load();
-  ASSERT_GE(all.size(), 200u) << "tests/lang/phrasings.tsv";
+  ASSERT_GE(all.size(), 350u) << "tests/lang/phrasings.tsv";
   PreferenceParser parser;
-  int n[2] = {0, 0}, ok[2] = {0, 0};
+  // [0] round 1 (tuning), [1] round 1's spent held-out half, [2] round 2 (held out).
+  int n[3] = {0, 0, 0}, ok[3] = {0, 0, 0};
   for (const auto& p : all) {
-    const int h = held_out(p.text) ? 1 : 0;
     const auto c = parser.parse(p.text);
     const bool good = direction_ok(c, p.expect);
-    ++n[h];
-    ok[h] += good;
-    if (!good && !h)
+    const int k = p.round == 2 ? 2 : 0;
+    ++n[k];
+    ok[k] += good;
+    if (p.round == 1 && round1_held_out(p.text)) ++n[1], ok[1] += good;
+    if (!good && p.round == 1)
       std::printf("tuning miss: \"%s\" (%s) -> e %.3f, task \"%s\"\n", p.text.c_str(), p.expect.c_str(), c.weights[0],
                   c.instruction.c_str());
   }
-  std::printf("phrasings: tuning %d/%d = %.1f %%, held-out %d/%d = %.1f %%\n", ok[0], n[0], 100.0 * ok[0] / n[0], ok[1],
-              n[1], 100.0 * ok[1] / n[1]);
-  EXPECT_GE(n[1], 100);
-  EXPECT_GE(ok[1], 0.83 * n[1]) << "held-out direction accuracy fell below its measured 83 % (the goal is 95 %)";
+  std::printf("phrasings: round 1 (tuning) %d/%d = %.1f %% (its old held-out half %d/%d = %.1f %%), round 2 (held "
+              "out) %d/%d = %.1f %%\n",
+              ok[0], n[0], 100.0 * ok[0] / n[0], ok[1], n[1], 100.0 * ok[1] / n[1], ok[2], n[2], 100.0 * ok[2] / n[2]);
+  EXPECT_GE(n[2], 100);
+  EXPECT_GE(ok[2], HELD_OUT_FLOOR * n[2]) << "round-2 (held-out) direction accuracy fell below its measured floor";
   EXPECT_GE(ok[0], 0.95 * n[0]) << "tuning direction accuracy below 95 %";
 }
 
