@@ -26,6 +26,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -105,7 +106,14 @@ def main():
         with open(f"/proc/{proc.pid}/cmdline", "rb") as f:
             check(pg.password.encode() not in f.read(), f"{name}'s command line does not hold the password")
         procs.append(proc)
-        startup[name] = "".join(proc.startup)
+        # What it prints on stdout from now on (the start-up lines after "listening"), read
+        # on a thread so that the pipe never fills.
+        startup[name] = proc.startup
+
+        def drain(out=proc.stdout, lines=proc.startup):
+            for line in out:
+                lines.append(line)
+        threading.Thread(target=drain, daemon=True).start()
         return proc, base
 
     with PgCluster() as pg:
@@ -220,7 +228,7 @@ def main():
             for name, f in logs.items():
                 f.flush()
                 f.seek(0)
-                text = f.read() + startup.get(name, "")
+                text = f.read() + "".join(startup.get(name, []))
                 check(pg.password not in text, f"{name}'s log does not contain the password")
                 if name in ("A", "B", "C"):
                     shown = "postgresql://sieve:***@127.0.0.1" if name == "A" else "postgresql://sieve@127.0.0.1"
