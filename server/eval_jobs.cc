@@ -499,6 +499,7 @@ void JobRunner::stop() {
   for (auto& l : lanes_)
     if (l->thread.joinable()) l->thread.join();
   if (heartbeat_.joinable()) heartbeat_.join();
+  if (released_.exchange(true)) return;  // stop() runs again from the destructor
   try {
     store_->release_all(opt_.replica);
   } catch (const std::exception& e) {
@@ -554,6 +555,8 @@ std::optional<JobRecord> JobRunner::cancel(const std::string& id) {
 void JobRunner::heartbeat_loop() {
   setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), opt_.nice);
   auto last_orphans = std::chrono::steady_clock::now();
+  std::chrono::steady_clock::time_point last_error{};
+  int errors_since = 0;
   std::unique_lock<std::mutex> lk(mu_);
   while (!stopping_) {
     cv_.wait_for(lk, std::chrono::duration<double>(opt_.heartbeat_s), [&] { return stopping_.load(); });
@@ -567,8 +570,14 @@ void JobRunner::heartbeat_loop() {
         store_->fail_orphans(opt_.replica, 3 * opt_.lease_s, kNoCredentials);
         last_orphans = std::chrono::steady_clock::now();
       }
+      errors_since = 0;
     } catch (const std::exception& e) {
-      std::fprintf(stderr, "evaluation jobs: cannot renew leases: %s\n", e.what());
+      // Said once, then every minute while the store cannot be reached.
+      const auto now = std::chrono::steady_clock::now();
+      if (errors_since++ == 0 || now - last_error > std::chrono::minutes(1)) {
+        std::fprintf(stderr, "evaluation jobs: cannot renew leases (%d tries so far): %s\n", errors_since, e.what());
+        last_error = now;
+      }
     }
     lk.lock();
     for (const auto& j : gone) stop_lanes_of(j);
@@ -589,14 +598,25 @@ void JobRunner::lane_loop(Lane& lane) {
   // A shared store gets work from other replicas too, so it is polled; a store of its own
   // gets work only through submit(), which wakes the lanes.
   const auto idle = std::chrono::milliseconds(store_->shared() ? 300 : 2000);
+  // A store that cannot be reached is said once, then every minute while it lasts.
+  std::chrono::steady_clock::time_point last_error{};
+  int errors_since = 0;
   while (!stopping_) {
     std::optional<WorkUnit> u;
     try {
       const auto t0 = std::chrono::steady_clock::now();
       u = store_->claim(opt_.replica, opt_.lease_s);
       if (u && opt_.on_claim) opt_.on_claim(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+      if (errors_since > 0) {
+        std::fprintf(stderr, "evaluation jobs: the job store answers again\n");
+        errors_since = 0;
+      }
     } catch (const std::exception& e) {
-      std::fprintf(stderr, "evaluation jobs: cannot claim work: %s\n", e.what());
+      const auto now = std::chrono::steady_clock::now();
+      if (errors_since++ == 0 || now - last_error > std::chrono::minutes(1)) {
+        std::fprintf(stderr, "evaluation jobs: cannot claim work (%d tries so far): %s\n", errors_since, e.what());
+        last_error = now;
+      }
     }
     if (!u) {
       std::unique_lock<std::mutex> lk(mu_);

@@ -142,6 +142,7 @@ class JobRunner {
   std::vector<std::unique_ptr<Lane>> lanes_;
   std::thread heartbeat_;
   std::atomic<bool> stopping_{false};  // written under mu_, polled between episodes
+  std::atomic<bool> released_{false};  // stop() freed this replica's leases
 };
 
 }  // namespace sieve::server
