@@ -317,6 +317,31 @@ void run_on_threads(int nw, const EvalGrid& g, const Todo& t, const std::functio
   if (error) std::rethrow_exception(error);
 }
 
+// run_on_threads' episode functions for the local policy: an EpisodeRunner per thread.
+std::function<ThreadEpisode()> local_episodes(const policy::Policy& policy, const policy::Tokenizer& tok,
+                                              const Todo& t) {
+  return [&policy, &tok, &t]() -> ThreadEpisode {
+    auto runner = std::make_shared<EpisodeRunner>(policy, tok);
+    return [runner, &t](size_t n, EpisodeRecorder* rec) { return runner->run(t.jobs[n], rec); };
+  };
+}
+
+// The remote policy's episodes of t on nw threads (evaluate_remote, run_remote_episodes).
+void run_remote_todo(const RemotePolicy& p, const RemoteInfo& info, const EvalGrid& g, const Todo& t, int nw,
+                     RemoteStats& stats, std::vector<EvalEpisode>& all,
+                     const std::function<void(const EvalEpisode&)>& on_episode,
+                     const std::function<bool()>& should_stop, const RecorderFactory& record, int max_errors) {
+  if (info.chunk > 0 && g.exec_steps > info.chunk)
+    throw std::invalid_argument("actions executed per chunk (exec) must be at most the remote's chunk, " +
+                                std::to_string(info.chunk));
+  run_on_threads(nw, g, t, [&]() -> ThreadEpisode {
+    auto runner = std::make_shared<RemoteEpisodeRunner>(p, info, stats);
+    return [runner, &t, &g](size_t n, EpisodeRecorder* rec) {
+      return runner->run(t.jobs[n], t.cells[t.index[n] / g.episodes].preference.label, rec);
+    };
+  }, all, on_episode, should_stop, record, max_errors);
+}
+
 }  // namespace
 
 EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, const EvalGrid& g,
@@ -340,10 +365,7 @@ EvalReport evaluate(const policy::Policy& policy, const policy::Tokenizer& tok, 
     }, should_stop);
     return summarize(g, join_ranks(std::move(all), done.size()));
   }
-  run_on_threads(nw, g, t, [&]() -> ThreadEpisode {
-    auto runner = std::make_shared<EpisodeRunner>(policy, tok);
-    return [runner, &t](size_t n, EpisodeRecorder* rec) { return runner->run(t.jobs[n], rec); };
-  }, all, on_episode, should_stop, record, 0);
+  run_on_threads(nw, g, t, local_episodes(policy, tok, t), all, on_episode, should_stop, record, 0);
   return summarize(g, join_ranks(std::move(all), done.size()));
 }
 
@@ -380,26 +402,7 @@ void EpisodeExecutor::run(const EvalGrid& g, const std::vector<size_t>& indices,
     return;
   }
   std::vector<EvalEpisode> all;
-  run_on_threads(nw, g, t, [&]() -> ThreadEpisode {
-    auto runner = std::make_shared<EpisodeRunner>(m.policy, m.tok);
-    return [runner, &t](size_t n, EpisodeRecorder* rec) { return runner->run(t.jobs[n], rec); };
-  }, all, on_episode, should_stop, record, 0);
-}
-
-std::vector<EvalEpisode> all_episodes_but(const EvalGrid& g, const std::vector<size_t>& indices) {
-  const size_t total = g.total_episodes();
-  std::vector<char> keep(total, 0);
-  for (size_t i : indices)
-    if (i < total) keep[i] = 1;
-  std::vector<EvalEpisode> out;
-  for (size_t i = 0; i < total; ++i)
-    if (!keep[i]) {
-      EvalEpisode e;
-      e.cell = i / static_cast<size_t>(g.episodes);
-      e.episode = static_cast<int>(i % static_cast<size_t>(g.episodes));
-      out.push_back(e);
-    }
-  return out;
+  run_on_threads(nw, g, t, local_episodes(m.policy, m.tok, t), all, on_episode, should_stop, record, 0);
 }
 
 EvalReport evaluate_remote(const RemotePolicy& p, const EvalGrid& g, const std::vector<EvalEpisode>& done,
@@ -407,29 +410,13 @@ EvalReport evaluate_remote(const RemotePolicy& p, const EvalGrid& g, const std::
                            const std::function<bool()>& should_stop, const RecorderFactory& record) {
   g.validate();
   p.validate();
-  return evaluate_remote(p, probe_remote(p), g, done, on_episode, should_stop, record);
-}
-
-EvalReport evaluate_remote(const RemotePolicy& p, const RemoteInfo& info, const EvalGrid& g,
-                           const std::vector<EvalEpisode>& done,
-                           const std::function<void(const EvalEpisode&)>& on_episode,
-                           const std::function<bool()>& should_stop, const RecorderFactory& record) {
-  g.validate();
-  p.validate();
-  if (info.chunk > 0 && g.exec_steps > info.chunk)
-    throw std::invalid_argument("actions executed per chunk (exec) must be at most the remote's chunk, " +
-                                std::to_string(info.chunk));
+  const RemoteInfo info = probe_remote(p);
   const Todo t = episodes_to_run(g, done);
   std::vector<EvalEpisode> all = done;
   const int nw = std::max(1, std::min<int>(g.workers, static_cast<int>(t.index.size())));
   RemoteStats stats;
   const auto t0 = std::chrono::steady_clock::now();
-  run_on_threads(nw, g, t, [&]() -> ThreadEpisode {
-    auto runner = std::make_shared<RemoteEpisodeRunner>(p, info, stats);
-    return [runner, &t, &g](size_t n, EpisodeRecorder* rec) {
-      return runner->run(t.jobs[n], t.cells[t.index[n] / g.episodes].preference.label, rec);
-    };
-  }, all, on_episode, should_stop, record, p.max_consecutive_errors);
+  run_remote_todo(p, info, g, t, nw, stats, all, on_episode, should_stop, record, p.max_consecutive_errors);
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   EvalReport rep = summarize(g, join_ranks(std::move(all), done.size()));
   rep.policy = describe_remote(p);
@@ -442,6 +429,19 @@ EvalReport evaluate_remote(const RemotePolicy& p, const RemoteInfo& info, const 
                          {"mean_call_ms", stats.calls ? stats.call_us.load() / 1e3 / stats.calls.load() : 0.0},
                          {"workers", nw}};
   return rep;
+}
+
+void run_remote_episodes(const RemotePolicy& p, const RemoteInfo& info, const EvalGrid& g,
+                         const std::vector<size_t>& indices, const std::function<void(const EvalEpisode&)>& on_episode,
+                         const std::function<bool()>& should_stop, const RecorderFactory& record) {
+  g.validate();
+  p.validate();
+  const Todo t = episodes_listed(g, indices);
+  if (t.index.empty()) return;
+  const int nw = std::max(1, std::min<int>(g.workers, static_cast<int>(t.index.size())));
+  RemoteStats stats;
+  std::vector<EvalEpisode> all;
+  run_remote_todo(p, info, g, t, nw, stats, all, on_episode, should_stop, record, 0);
 }
 
 EvalReport evaluate_to_json(const policy::Policy& policy, const policy::Tokenizer& tok, const EvalGrid& g,

@@ -123,12 +123,13 @@ struct RemoteInfo;
 EvalReport evaluate_remote(const RemotePolicy& p, const EvalGrid& g, const std::vector<EvalEpisode>& done = {},
                            const std::function<void(const EvalEpisode&)>& on_episode = {},
                            const std::function<bool()>& should_stop = {}, const RecorderFactory& record = {});
-// The same with what probe_remote(p) answered earlier (a job's later work units do not ask
-// the remote again, so a remote that died mid-job shows as policy errors of its episodes).
-EvalReport evaluate_remote(const RemotePolicy& p, const RemoteInfo& info, const EvalGrid& g,
-                           const std::vector<EvalEpisode>& done = {},
-                           const std::function<void(const EvalEpisode&)>& on_episode = {},
-                           const std::function<bool()>& should_stop = {}, const RecorderFactory& record = {});
+// evaluate_remote's episodes `indices` (cell * g.episodes + episode) of g only, with what
+// probe_remote(p) answered earlier: a job's work units do not ask the remote again, so a remote
+// that died mid-job shows as policy errors of its episodes. Policy errors in a row are not
+// counted here (the caller counts them across its units).
+void run_remote_episodes(const RemotePolicy& p, const RemoteInfo& info, const EvalGrid& g,
+                         const std::vector<size_t>& indices, const std::function<void(const EvalEpisode&)>& on_episode,
+                         const std::function<bool()>& should_stop = {}, const RecorderFactory& record = {});
 
 // Runs chosen episodes of grids, call after call, on workers kept between calls: the server's
 // job runner runs each work unit it claims (a cell's next few episodes) through one executor,
@@ -151,10 +152,6 @@ class EpisodeExecutor {
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };
-
-// Every episode of g except `indices`, as finished-episode markers: evaluate_remote(p, g,
-// all_episodes_but(g, indices)) runs exactly those episodes.
-std::vector<EvalEpisode> all_episodes_but(const EvalGrid& g, const std::vector<size_t>& indices);
 
 // A training run's closing evaluation: evaluate() with a progress bar (unless quiet), the
 // report written atomically to json_path.

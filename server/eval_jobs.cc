@@ -10,9 +10,9 @@
 #include <cstdio>
 #include <ctime>
 #include <filesystem>
-#include <limits>
 #include <random>
 #include <sstream>
+#include <utility>
 
 #include "common/files.h"
 #include "eval/grid_spec.h"
@@ -176,9 +176,14 @@ eval::RemotePolicy parse_job_policy(const json& j) {
 
 // The stored form of a remote policy: as eval::describe_remote shows it (no header values, no
 // URL query), which policy_from_json reads back without the credentials.
+// Headers or a URL query: what is kept in memory only, never stored.
+bool has_credentials(const eval::RemotePolicy& p) {
+  return !p.headers.empty() || !eval::parse_policy_url(p.url).query.empty();
+}
+
 json policy_to_json(const eval::RemotePolicy& p) {
   json d = eval::describe_remote(p);
-  d["credentials"] = !p.headers.empty() || eval::parse_policy_url(p.url).query.size() > 0;
+  d["credentials"] = has_credentials(p);
   return d;
 }
 
@@ -442,6 +447,26 @@ constexpr const char* kNoCredentials =
     "the remote policy's headers and URL query are kept in the memory of the server that took the job, and that "
     "server restarted or stopped since: submit it again";
 
+// Errors of a job store that cannot be reached: the first is said, then one a minute while
+// they last. failed() says one; ok() ends the run of errors and says whether there was one.
+class StoreErrors {
+ public:
+  explicit StoreErrors(const char* doing) : doing_(doing) {}
+  void failed(const std::exception& e) {
+    const auto now = std::chrono::steady_clock::now();
+    if (count_++ == 0 || now - last_ > std::chrono::minutes(1)) {
+      std::fprintf(stderr, "evaluation jobs: cannot %s (%d tries so far): %s\n", doing_, count_, e.what());
+      last_ = now;
+    }
+  }
+  bool ok() { return std::exchange(count_, 0) > 0; }
+
+ private:
+  const char* doing_;
+  int count_ = 0;
+  std::chrono::steady_clock::time_point last_{};
+};
+
 // The grid's cell count and episodes per cell (the units' layout).
 std::pair<int64_t, int64_t> grid_shape(const JobSpec& spec) {
   return {static_cast<int64_t>(eval::grid_cells(spec.grid).size()), spec.grid.episodes};
@@ -518,9 +543,7 @@ JobRecord JobRunner::submit(const JobSpec& spec) {
   r.grid_json = job_spec_to_json(spec).dump();
   r.total = static_cast<int64_t>(spec.grid.total_episodes());
   std::tie(r.cells, r.per_cell) = grid_shape(spec);
-  const bool credentials = spec.policy && (!spec.policy->headers.empty() ||
-                                           !eval::parse_policy_url(spec.policy->url).query.empty());
-  if (credentials) r.pinned = opt_.replica;
+  if (spec.policy && has_credentials(*spec.policy)) r.pinned = opt_.replica;
   {
     std::lock_guard<std::mutex> lk(mu_);
     if (stopping_) throw api_error(503, "the server is shutting down", 1);
@@ -555,8 +578,7 @@ std::optional<JobRecord> JobRunner::cancel(const std::string& id) {
 void JobRunner::heartbeat_loop() {
   setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), opt_.nice);
   auto last_orphans = std::chrono::steady_clock::now();
-  std::chrono::steady_clock::time_point last_error{};
-  int errors_since = 0;
+  StoreErrors errors("renew leases");
   std::unique_lock<std::mutex> lk(mu_);
   while (!stopping_) {
     cv_.wait_for(lk, std::chrono::duration<double>(opt_.heartbeat_s), [&] { return stopping_.load(); });
@@ -570,14 +592,9 @@ void JobRunner::heartbeat_loop() {
         store_->fail_orphans(opt_.replica, 3 * opt_.lease_s, kNoCredentials);
         last_orphans = std::chrono::steady_clock::now();
       }
-      errors_since = 0;
+      errors.ok();
     } catch (const std::exception& e) {
-      // Said once, then every minute while the store cannot be reached.
-      const auto now = std::chrono::steady_clock::now();
-      if (errors_since++ == 0 || now - last_error > std::chrono::minutes(1)) {
-        std::fprintf(stderr, "evaluation jobs: cannot renew leases (%d tries so far): %s\n", errors_since, e.what());
-        last_error = now;
-      }
+      errors.failed(e);
     }
     lk.lock();
     for (const auto& j : gone) stop_lanes_of(j);
@@ -598,25 +615,16 @@ void JobRunner::lane_loop(Lane& lane) {
   // A shared store gets work from other replicas too, so it is polled; a store of its own
   // gets work only through submit(), which wakes the lanes.
   const auto idle = std::chrono::milliseconds(store_->shared() ? 300 : 2000);
-  // A store that cannot be reached is said once, then every minute while it lasts.
-  std::chrono::steady_clock::time_point last_error{};
-  int errors_since = 0;
+  StoreErrors errors("claim work");
   while (!stopping_) {
     std::optional<WorkUnit> u;
     try {
       const auto t0 = std::chrono::steady_clock::now();
       u = store_->claim(opt_.replica, opt_.lease_s);
       if (u && opt_.on_claim) opt_.on_claim(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
-      if (errors_since > 0) {
-        std::fprintf(stderr, "evaluation jobs: the job store answers again\n");
-        errors_since = 0;
-      }
+      if (errors.ok()) std::fprintf(stderr, "evaluation jobs: the job store answers again\n");
     } catch (const std::exception& e) {
-      const auto now = std::chrono::steady_clock::now();
-      if (errors_since++ == 0 || now - last_error > std::chrono::minutes(1)) {
-        std::fprintf(stderr, "evaluation jobs: cannot claim work (%d tries so far): %s\n", errors_since, e.what());
-        last_error = now;
-      }
+      errors.failed(e);
     }
     if (!u) {
       std::unique_lock<std::mutex> lk(mu_);
@@ -760,9 +768,7 @@ void JobRunner::run_unit(Lane& lane, const WorkUnit& u, const Engine& engine, ev
         std::lock_guard<std::mutex> lk(mu_);
         remote_info_[id] = *info;
       }
-      eval::RemotePolicy unit_policy = *spec.policy;
-      unit_policy.max_consecutive_errors = std::numeric_limits<int>::max();  // counted here, per job
-      const int limit = spec.policy->max_consecutive_errors;
+      const int limit = spec.policy->max_consecutive_errors;  // counted here, across the job's units
       auto on_remote_episode = [&](const eval::EvalEpisode& e) {
         on_episode(e);
         std::lock_guard<std::mutex> lk(mu_);
@@ -771,8 +777,7 @@ void JobRunner::run_unit(Lane& lane, const WorkUnit& u, const Engine& engine, ev
         if (streak >= limit && too_many.empty())
           too_many = "the policy failed " + std::to_string(streak) + " episodes in a row; the last error: " + e.error;
       };
-      eval::evaluate_remote(unit_policy, *info, spec.grid, eval::all_episodes_but(spec.grid, todo), on_remote_episode,
-                            should_stop, record);
+      eval::run_remote_episodes(*spec.policy, *info, spec.grid, todo, on_remote_episode, should_stop, record);
     } else if (!todo.empty()) {
       exec.run(spec.grid, todo, on_episode, should_stop, record);
     }

@@ -145,7 +145,7 @@ class PgJobStore : public JobStore {
 
   std::vector<JobRecord> list() override {
     std::vector<JobRecord> out;
-    transaction([&] {
+    read([&] {
       Result r = q(std::string(kSelectJob) + " ORDER BY j.seq DESC");
       for (int i = 0; i < r.rows(); ++i) out.push_back(row(r, i));
     });
@@ -154,7 +154,7 @@ class PgJobStore : public JobStore {
 
   std::optional<JobRecord> get(const std::string& id) override {
     std::optional<JobRecord> out;
-    transaction([&] {
+    read([&] {
       Result r = q(std::string(kSelectJob) + " WHERE j.id = $1", {id});
       if (r.rows()) out = row(r, 0);
     });
@@ -203,7 +203,7 @@ class PgJobStore : public JobStore {
 
   std::vector<EpisodeRecord> episodes(const std::string& id) override {
     std::vector<EpisodeRecord> out;
-    transaction([&] {
+    read([&] {
       Result r = q("SELECT n, cell, episode, success, length, ret_eff, ret_safe, mean_kept, seconds, video, "
                    "policy_error, replica FROM episodes WHERE job = $1 ORDER BY n",
                    {id});
@@ -231,7 +231,7 @@ class PgJobStore : public JobStore {
 
   std::vector<int64_t> stored(const std::string& id, int64_t lo, int64_t hi) override {
     std::vector<int64_t> out;
-    transaction([&] {
+    read([&] {
       Result r = q("SELECT n FROM episodes WHERE job = $1 AND n >= $2 AND n < $3 ORDER BY n",
                    {id, std::to_string(lo), std::to_string(hi)});
       for (int i = 0; i < r.rows(); ++i) out.push_back(r.integer(i, 0));
@@ -325,7 +325,7 @@ class PgJobStore : public JobStore {
 
   size_t waiting() override {
     size_t n = 0;
-    transaction([&] {
+    read([&] {
       n = static_cast<size_t>(q("SELECT COUNT(*) FROM jobs j WHERE j.status IN ('queued', 'running') AND EXISTS "
                                 "(SELECT 1 FROM units u WHERE u.job = j.id AND NOT u.done AND (u.owner IS NULL OR "
                                 "u.lease_until < " PG_NOW "))")
@@ -349,7 +349,7 @@ class PgJobStore : public JobStore {
 
   size_t leases_held() override {
     size_t n = 0;
-    transaction([&] {
+    read([&] {
       n = static_cast<size_t>(
           q("SELECT COUNT(*) FROM units WHERE owner IS NOT NULL AND lease_until >= " PG_NOW).integer(0, 0));
     });
@@ -358,7 +358,7 @@ class PgJobStore : public JobStore {
 
   double recent_rate(const std::string& id) override {
     double rate = 0;
-    transaction([&] {
+    read([&] {
       Result r = q("SELECT COUNT(*), MIN(stored_at), MAX(stored_at) FROM (SELECT stored_at FROM episodes "
                    "WHERE job = $1 ORDER BY stored_at DESC LIMIT 20) t",
                    {id});
@@ -443,21 +443,31 @@ class PgJobStore : public JobStore {
     }
   }
 
-  // A transaction; when the connection has dropped (the database restarted), it is made again
-  // and the transaction retried once.
+  // Runs body on the connection; when the connection has dropped (the database restarted),
+  // it is made again and body retried once.
   template <class F>
-  void transaction(F&& body) {
+  void on_connection(F&& body) {
     std::lock_guard<std::mutex> lk(mu_);
     if (PQstatus(conn_) != CONNECTION_OK) PQreset(conn_);
     try {
-      in_transaction(body);
+      body();
     } catch (const std::exception&) {
       if (PQstatus(conn_) == CONNECTION_OK) throw;
       PQreset(conn_);
       if (PQstatus(conn_) != CONNECTION_OK)
         throw std::runtime_error(shown_ + ": lost the job database: " + std::string(PQerrorMessage(conn_)));
-      in_transaction(body);
+      body();
     }
+  }
+  // A change: one transaction.
+  template <class F>
+  void transaction(F&& body) {
+    on_connection([&] { in_transaction(body); });
+  }
+  // A read: its one statement needs no transaction around it.
+  template <class F>
+  void read(F&& body) {
+    on_connection(body);
   }
 
   // Inside a transaction.
