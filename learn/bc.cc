@@ -27,7 +27,7 @@ namespace sieve::learn {
 
 BcConfig BcConfig::from_json(const nlohmann::json& j) {
   check_keys(j, {"stage", "demos", "init", "dagger", "model", "steps", "batch", "lr", "min_lr", "warmup", "weight_decay",
-                 "grad_clip", "keep_lo", "keep_hi", "noise_sigma", "shift_pixels", "ema_decay", "batch_parts", "log_every", "ckpt_every",
+                 "grad_clip", "keep_lo", "keep_hi", "noise_sigma", "shift_pixels", "ema_decay", "preference", "batch_parts", "log_every", "ckpt_every",
                  "eval_episodes", "eval_keep", "workers", "seed"},
              "bc config");
   BcConfig c;
@@ -56,6 +56,7 @@ BcConfig BcConfig::from_json(const nlohmann::json& j) {
     read_key(j, "noise_sigma", c.noise_sigma);
     read_key(j, "shift_pixels", c.shift_pixels);
     read_key(j, "ema_decay", c.ema_decay);
+    read_key(j, "preference", c.preference);
     read_key(j, "batch_parts", c.batch_parts);
     read_key(j, "log_every", c.log_every);
     read_key(j, "ckpt_every", c.ckpt_every);
@@ -75,6 +76,8 @@ BcConfig BcConfig::from_json(const nlohmann::json& j) {
     throw std::invalid_argument("bc config: need 0 < keep_lo <= keep_hi <= 1");
   if (c.shift_pixels < 0 || c.shift_pixels > 16) throw std::invalid_argument("bc config: shift_pixels must be in 0..16");
   if (!(c.ema_decay >= 0 && c.ema_decay < 1)) throw std::invalid_argument("bc config: ema_decay must lie in [0, 1)");
+  if (c.preference != "demo" && c.preference != "random")
+    throw std::invalid_argument("bc config: preference must be demo or random");
   if (c.batch_parts < 1 || c.batch_parts > c.batch)
     throw std::invalid_argument("bc config: batch_parts must lie in 1..batch (" + std::to_string(c.batch) + ")");
   if (!(c.lr > 0 && c.min_lr >= 0 && c.min_lr <= c.lr))
@@ -105,6 +108,7 @@ nlohmann::json BcConfig::to_json() const {
           {"workers", workers},    {"seed", seed}};
   if (shift_pixels > 0) j["shift_pixels"] = shift_pixels;  // absent when off: older run folders resume
   if (ema_decay > 0) j["ema_decay"] = ema_decay;
+  if (preference != "demo") j["preference"] = preference;
   if (batch_parts != 2) j["batch_parts"] = batch_parts;  // absent at the default: older run folders resume
   return j;
 }
@@ -327,7 +331,7 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
     std::vector<int> ids(cfg.batch);
     for (auto& i : ids) i = static_cast<int>(rng() % data.samples.size());
     BcBatch b = make_bc_batch(data, ids, tok, cfg.model, rng, cfg.keep_lo, cfg.keep_hi, cfg.noise_sigma,
-                                 cfg.shift_pixels);
+                                 cfg.shift_pixels, cfg.preference == "random");
     const double loss =
         ranks::size() == 1 ? bc_loss_and_grad(pol, b, act) : dealt_loss_and_grad(pol, b, cfg.batch_parts, part_act, part_grads, &gather_s);
     double gnorm = policy::clip_grad_norm(pol.params(), cfg.grad_clip);

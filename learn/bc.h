@@ -49,6 +49,11 @@ struct BcConfig {
   // step t of the run. final.ckpt then holds the average and final_raw.ckpt the last
   // iterate; the average resumes from last.ckpt with the rest. 0: off.
   double ema_decay = 0.0;
+  // Where each sample's preference input comes from. "demo": the demonstration's expert style
+  // (the shipped recipe). "random": w_eff ~ U(0, 1) per sample, independent of what the
+  // demonstration does, so the head learns to ignore it: MO-VLA's preference-blind stage I,
+  // the start of stage II's setting A.
+  std::string preference = "demo";
   // Each step's batch splits into this many parts (at most the batch), forward and backward
   // run on each alone and their gradients are summed in part order (Activations::
   // batch_parts). The bytes of a run depend on this number, not on the cores of the machine;

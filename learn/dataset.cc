@@ -98,7 +98,7 @@ void shift_image(const uint8_t* in, uint8_t* out, int S, int dx, int dy) {
 
 BcBatch make_bc_batch(const DemoSet& data, const std::vector<int>& ids, const policy::Tokenizer& tok,
                       const policy::PolicyConfig& cfg, sim::Rng& rng, double keep_lo,
-                      double keep_hi, double noise_sigma, int shift_pixels) {
+                      double keep_hi, double noise_sigma, int shift_pixels, bool random_preference) {
   if (cfg.image_size != data.image_size)
     throw std::invalid_argument("policy image size " + std::to_string(cfg.image_size) +
                                 " != demonstration image size " + std::to_string(data.image_size));
@@ -131,7 +131,11 @@ BcBatch make_bc_batch(const DemoSet& data, const std::vector<int>& ids, const po
     }
     b.tokens[i] = tok.encode(ep.instruction, cfg.max_instr_len);
     for (int k = 0; k < cfg.state_dim; ++k) b.state[i * cfg.state_dim + k] = ep.state[4 * t + k];
-    auto w = demo_preference(ep);
+    std::array<float, 2> w = demo_preference(ep);
+    if (random_preference) {
+      const float u = static_cast<float>(sim::uniform(rng, 0.0, 1.0));
+      w = {u, 1.0f - u};
+    }
     b.pref[i * cfg.pref_dim + 0] = w[0];
     b.pref[i * cfg.pref_dim + 1] = w[1];
     auto& pc = b.prune[i];

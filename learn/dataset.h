@@ -51,10 +51,12 @@ struct BcBatch {
 // keep ratios are drawn per sample from U(keep_lo, keep_hi) ("across the spectrum");
 // noise_sigma > 0 adds the pruner's recorded-seed perturbation; shift_pixels > 0 translates
 // each view by (dx, dy) drawn from [-shift, shift]^2 (edges replicated). Both draw from rng
-// only when on, so a batch without them is the same as before they existed.
+// only when on, so a batch without them is the same as before they existed. random_preference
+// gives each sample w_eff ~ U(0, 1) instead of its demonstration's style (drawn from rng too).
 BcBatch make_bc_batch(const DemoSet& data, const std::vector<int>& sample_ids,
                       const policy::Tokenizer& tok, const policy::PolicyConfig& cfg, sim::Rng& rng,
-                      double keep_lo, double keep_hi, double noise_sigma = 0.0, int shift_pixels = 0);
+                      double keep_lo, double keep_hi, double noise_sigma = 0.0, int shift_pixels = 0,
+                      bool random_preference = false);
 
 // Samples [b0, b1) of a batch, targets and masks with them: one part of a data-parallel step.
 BcBatch bc_rows(const BcBatch& b, int b0, int b1);

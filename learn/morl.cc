@@ -53,7 +53,9 @@ constexpr int K = sim::kNumObjectives;
 struct Replay {
   int zd = 0, ad = 0;
   long cap = 0, size = 0, head = 0;
-  std::vector<float> z, z2, a, r, w, done;
+  std::vector<float> z, z2, a, r, w, done, g;
+  // The range of the Monte-Carlo returns pushed so far, per objective (clip_targets).
+  std::array<float, K> g_lo{}, g_hi{};
   Replay(int zd_, int ad_, long cap_) : zd(zd_), ad(ad_), cap(cap_) {
     z.resize(cap * zd);
     z2.resize(cap * zd);
@@ -61,11 +63,13 @@ struct Replay {
     r.resize(cap * K);
     w.resize(cap * K);
     done.resize(cap);
+    g.resize(cap * K);
   }
   struct Item {
     std::vector<float> z, z2, a;
     std::array<float, K> r{}, w{};
     bool done = false;
+    std::array<float, K> g{};  // discounted return from this decision to the episode's end
   };
   void push(const Item& it) {
     long i = head;
@@ -75,6 +79,9 @@ struct Replay {
     for (int k = 0; k < K; ++k) {
       r[i * K + k] = it.r[k];
       w[i * K + k] = it.w[k];
+      g[i * K + k] = it.g[k];
+      g_lo[k] = size == 0 ? it.g[k] : std::min(g_lo[k], it.g[k]);
+      g_hi[k] = size == 0 ? it.g[k] : std::max(g_hi[k], it.g[k]);
     }
     done[i] = it.done ? 1.f : 0.f;
     head = (head + 1) % cap;
@@ -84,7 +91,7 @@ struct Replay {
 
 struct Batch {
   int B = 0;
-  std::vector<float> z, z2, a, r, w, done;
+  std::vector<float> z, z2, a, r, w, done, g;
 };
 
 Batch sample(const Replay& rb, int B, policy::Rng& rng) {
@@ -95,6 +102,7 @@ Batch sample(const Replay& rb, int B, policy::Rng& rng) {
   b.a.resize(B * rb.ad);
   b.r.resize(B * K);
   b.w.resize(B * K);
+  b.g.resize(B * K);
   b.done.resize(B);
   for (int i = 0; i < B; ++i) {
     long j = static_cast<long>(rng.next_u64() % static_cast<uint64_t>(rb.size));
@@ -104,6 +112,7 @@ Batch sample(const Replay& rb, int B, policy::Rng& rng) {
     for (int k = 0; k < K; ++k) {
       b.r[i * K + k] = rb.r[j * K + k];
       b.w[i * K + k] = rb.w[j * K + k];
+      b.g[i * K + k] = rb.g[j * K + k];
     }
     b.done[i] = rb.done[j];
   }
@@ -279,7 +288,8 @@ EpisodeOut read_collected(std::string reply, const std::string& name) {
 }  // namespace
 
 MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
-  check_keys(j, {"stage", "init", "tasks", "variant", "head", "fresh_head", "weights", "bc_reg", "warmup", "iterations",
+  check_keys(j, {"stage", "init", "tasks", "variant", "head", "fresh_head", "actor", "residual_hidden", "residual_scale",
+                 "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "weights", "bc_reg", "warmup", "iterations",
                  "episodes_per_iter",
                  "updates_per_iter", "batch", "gamma", "tau", "alpha", "lr_actor", "lr_critic", "warmup_updates",
                  "warmup_actor_every", "policy_delay", "bc_start", "bc_end", "keep_ratio", "init_log_std", "exec_steps", "buffer",
@@ -293,6 +303,8 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     GET(lr_actor); GET(lr_critic); GET(warmup_updates); GET(warmup_actor_every); GET(policy_delay);
     GET(bc_start); GET(bc_end); GET(keep_ratio); GET(init_log_std); GET(exec_steps); GET(buffer); GET(critic_hidden);
     GET(workers); GET(eval_episodes); GET(seed);
+    GET(actor); GET(residual_hidden); GET(residual_scale); GET(relabel); GET(mc_updates); GET(clip_targets);
+    GET(bootstrap_gate);
 #undef GET
   } catch (const nlohmann::json::exception& e) {
     throw std::invalid_argument(std::string("morl config: ") + e.what());
@@ -309,6 +321,13 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
   if (!(c.keep_ratio > 0 && c.keep_ratio <= 1)) throw std::invalid_argument("morl config: keep_ratio must lie in (0, 1]");
   if (c.buffer < c.batch || c.policy_delay < 1 || c.warmup_actor_every < 1)
     throw std::invalid_argument("morl config: buffer >= batch, policy_delay >= 1, warmup_actor_every >= 1");
+  if (c.actor != "head" && c.actor != "residual") throw std::invalid_argument("morl config: actor must be head or residual");
+  if (c.actor == "residual" && (c.fresh_head || c.head != "film"))
+    throw std::invalid_argument("morl config: a residual actor keeps the stage-I FiLM head (no fresh_head, no concat)");
+  if (c.residual_hidden < 1 || !(c.residual_scale > 0 && c.residual_scale <= 10))
+    throw std::invalid_argument("morl config: residual_hidden >= 1 and residual_scale in (0, 10]");
+  if (!(c.relabel >= 0 && c.relabel <= 1) || c.mc_updates < 0)
+    throw std::invalid_argument("morl config: relabel must lie in [0, 1] and mc_updates be >= 0");
   for (const auto& t : c.tasks) sim::resolve_tasks(t);
   return c;
 }
@@ -323,6 +342,15 @@ nlohmann::json MorlConfig::to_json() const {
           {"exec_steps", exec_steps}, {"buffer", buffer}, {"critic_hidden", critic_hidden}, {"workers", workers},
           {"eval_episodes", eval_episodes}, {"seed", seed}};
   if (fresh_head) j["fresh_head"] = true;  // only when set, so that older run folders still resume
+  if (actor != "head") {                   // likewise the remedies, each only away from its default
+    j["actor"] = actor;
+    j["residual_hidden"] = residual_hidden;
+    j["residual_scale"] = residual_scale;
+  }
+  if (relabel > 0) j["relabel"] = relabel;
+  if (mc_updates > 0) j["mc_updates"] = mc_updates;
+  if (clip_targets) j["clip_targets"] = true;
+  if (bootstrap_gate) j["bootstrap_gate"] = true;
   return j;
 }
 
@@ -343,6 +371,14 @@ policy::PolicyConfig head_config(const MorlConfig& cfg, const Policy& prior) {
   if (cfg.exec_steps < 1 || cfg.exec_steps > pc.chunk)
     throw std::invalid_argument("morl: exec_steps must be 1.." + std::to_string(pc.chunk));
   pc.head = cfg.head == "concat" ? policy::HeadKind::kConcat : policy::HeadKind::kFilm;
+  if (cfg.actor == "residual") {
+    if (prior.config().residual_hidden > 0 && prior.config().residual_hidden != cfg.residual_hidden)
+      throw std::invalid_argument("morl: the stage-I checkpoint's residual branch is " +
+                                  std::to_string(prior.config().residual_hidden) + " wide, the config's " +
+                                  std::to_string(cfg.residual_hidden));
+    pc.residual_hidden = cfg.residual_hidden;
+    pc.residual_scale = cfg.residual_scale;
+  }
   return pc;
 }
 
@@ -350,8 +386,20 @@ policy::PolicyConfig head_config(const MorlConfig& cfg, const Policy& prior) {
 // head's (log_std aside) when the head starts fresh (another kind, or fresh_head).
 Policy make_head_policy(const MorlConfig& cfg, const Policy& prior, const policy::PolicyConfig& pc) {
   Policy pol(pc, cfg.seed);
-  if (pc.head == prior.config().head && !cfg.fresh_head) {
+  if (pc == prior.config() && !cfg.fresh_head) {
     pol.params().copy_values_from(prior.params());
+    return pol;
+  }
+  if (cfg.actor == "residual") {  // every stage-I weight; the new branch keeps its zero-output start
+    auto& dst = pol.params();
+    const auto& src = prior.params();
+    for (size_t i = 0; i < dst.slices().size(); ++i) {
+      const auto& s = dst.slice(i);
+      const auto* o = src.find(s.name);
+      if (!o && s.name.rfind(Policy::kResidualPrefix, 0) == 0) continue;
+      if (!o || o->shape != s.shape) throw std::runtime_error("morl: stage-I checkpoint lacks " + s.name);
+      std::copy_n(src.data() + o->offset, s.size, dst.data() + s.offset);
+    }
     return pol;
   }
   auto& dst = pol.params();
@@ -422,6 +470,7 @@ class MorlTrainer {
   Collected collect(long it);
   UpdateStats update();
   void critic_step(const Batch& b, UpdateScratch& s, UpdateStats& st);
+  void next_value(const Policy& h, const Batch& b, UpdateScratch& s, std::vector<float>& v, std::vector<float>& logp);
   void actor_step(const Batch& b, UpdateScratch& s, UpdateStats& st);
   nlohmann::json evaluate();
 
@@ -435,6 +484,7 @@ class MorlTrainer {
   const policy::PolicyConfig pc_;
   Policy pol_;
   const int zd_, HA_, n_;  // feature width, whole chunk's action width, executed part's width
+  const char* const train_prefix_;  // the parameters the actor step moves: the head, or its residual branch
   VectorCritic q1_, q2_, t1_, t2_;
   policy::AdamW opt_, o1_, o2_;
   RunState state_;
@@ -467,6 +517,7 @@ MorlTrainer::MorlTrainer(const MorlConfig& cfg, const std::string& run_dir, bool
       zd_(pc_.z_dim()),
       HA_(pc_.act_dim()),
       n_(cfg.exec_steps * pc_.action_dim),
+      train_prefix_(cfg.actor == "residual" ? Policy::kResidualPrefix : Policy::kHeadPrefix),
       q1_(critic_config(cfg, pc_), mix_seed(cfg.seed, 1)),
       q2_(critic_config(cfg, pc_), mix_seed(cfg.seed, 2)),
       t1_(critic_config(cfg, pc_), 1),
@@ -601,6 +652,12 @@ Collected MorlTrainer::collect(long it) {
   for (auto& o : outs) {
     c.success += o.success;
     for (int k = 0; k < K; ++k) c.returns[k] += o.returns[k] / outs.size();
+    // Monte-Carlo vector returns, from the episode's end back (a horizon's end adds nothing)
+    std::array<float, K> g{};
+    for (size_t t = o.items.size(); t-- > 0;) {
+      for (int k = 0; k < K; ++k) g[k] = o.items[t].r[k] + static_cast<float>(cfg_.gamma) * g[k];
+      o.items[t].g = g;
+    }
     for (auto& item : o.items) rb_.push(item);
   }
   c.success /= outs.size();
@@ -632,23 +689,33 @@ UpdateStats MorlTrainer::update() {
   SingleThreadOmp one_thread;
   UpdateScratch s;
   s.uu.resize(n_);
+  const int n_relabel = static_cast<int>(std::lround(cfg_.relabel * cfg_.batch));
   for (int u = 0; u < cfg_.updates_per_iter; ++u, ++updates_) {
     Batch b = sample(rb_, cfg_.batch, urng_);
+    const bool mc_phase = updates_ < cfg_.mc_updates;  // Monte-Carlo returns hold at the episode's own w only
+    if (!mc_phase)
+      for (int i = 0; i < n_relabel; ++i) {
+        const float w_eff = static_cast<float>(urng_.uniform());
+        b.w[i * K + 0] = w_eff;
+        b.w[i * K + 1] = 1.0f - w_eff;
+      }
     critic_step(b, s, st);
+    if (mc_phase) continue;  // the actor waits for calibrated critics
     bool in_warmup = cfg_.warmup && updates_ < cfg_.warmup_updates;
     if (updates_ % (in_warmup ? cfg_.warmup_actor_every : cfg_.policy_delay) == 0) actor_step(b, s, st);
   }
   return st;
 }
 
-// One step of both critics towards y (B, K) = r + gamma (1 - done) (Q_t(z2, a2, w) - alpha
-// log pi(a2)), Q_t the target critic with the smaller scalarised value w . Q; then Polyak
-// averaging into the targets.
-void MorlTrainer::critic_step(const Batch& b, UpdateScratch& s, UpdateStats& st) {
+// The target critics' value (B, K) of head `h`'s next action at z2 for each sample's w: the
+// critic with the smaller scalarised value (MO-VLA Eq. 18); capql samples the action (its
+// log-probability into logp), gpi smooths tanh(mu) with clipped noise (TD3).
+void MorlTrainer::next_value(const Policy& h, const Batch& b, UpdateScratch& s, std::vector<float>& v,
+                             std::vector<float>& logp) {
   const int B = b.B, n = n_, HA = HA_;
   const float* log_std = pol_.params().data() + ls_;  // (HA)
-  pol_.head_forward(b.z2.data(), b.w.data(), B, s.hc);  // mu (B, HA)
-  std::vector<float> a2(static_cast<size_t>(B) * n), logp(B, 0.f);  // next actions (B, n), their log-probs (B)
+  h.head_forward(b.z2.data(), b.w.data(), B, s.hc);  // mu (B, HA)
+  std::vector<float> a2(static_cast<size_t>(B) * n);  // next actions (B, n)
   for (int i = 0; i < B; ++i) {
     const float* mu = s.hc.mu.data() + i * HA;
     if (cfg_.variant == "capql") {
@@ -664,12 +731,45 @@ void MorlTrainer::critic_step(const Batch& b, UpdateScratch& s, UpdateStats& st)
   t1_.forward(b.z2.data(), a2.data(), b.w.data(), B, s.ct1);
   t2_.forward(b.z2.data(), a2.data(), b.w.data(), B, s.ct2);
   auto pick = policy::min_scalarised(s.ct1.q.data(), s.ct2.q.data(), b.w.data(), B, K);
-  std::vector<float> y(static_cast<size_t>(B) * K);
   for (int i = 0; i < B; ++i) {
     const float* qt = (pick[i] ? s.ct2.q : s.ct1.q).data() + i * K;
-    for (int k = 0; k < K; ++k)
-      y[i * K + k] = b.r[i * K + k] +
-                     static_cast<float>(cfg_.gamma) * (1.f - b.done[i]) * (qt[k] - static_cast<float>(cfg_.alpha) * logp[i]);
+    for (int k = 0; k < K; ++k) v[i * K + k] = qt[k];
+  }
+}
+
+// One step of both critics towards y (B, K) = r + gamma (1 - done) (Q_t(z2, a2, w) - alpha
+// log pi(a2)), Q_t the target critic with the smaller scalarised value w . Q; then Polyak
+// averaging into the targets.
+void MorlTrainer::critic_step(const Batch& b, UpdateScratch& s, UpdateStats& st) {
+  const int B = b.B;
+  std::vector<float> y(static_cast<size_t>(B) * K);
+  if (updates_ < cfg_.mc_updates) {
+    y = b.g;  // calibration: the Monte-Carlo returns of the episodes, at their own preference
+  } else {
+    std::vector<float> v(y.size()), logp(B, 0.f);
+    next_value(pol_, b, s, v, logp);
+    if (cfg_.bootstrap_gate) {  // bootstrap from the better of stage I's and this head's next action for w
+      std::vector<float> vp(y.size()), lpp(B, 0.f);
+      next_value(prior_, b, s, vp, lpp);
+      for (int i = 0; i < B; ++i) {
+        float sv = 0, sp = 0;
+        for (int k = 0; k < K; ++k) {
+          sv += b.w[i * K + k] * (v[i * K + k] - static_cast<float>(cfg_.alpha) * logp[i]);
+          sp += b.w[i * K + k] * (vp[i * K + k] - static_cast<float>(cfg_.alpha) * lpp[i]);
+        }
+        if (sp > sv) {
+          for (int k = 0; k < K; ++k) v[i * K + k] = vp[i * K + k];
+          logp[i] = lpp[i];
+        }
+      }
+    }
+    for (int i = 0; i < B; ++i)
+      for (int k = 0; k < K; ++k) {
+        float yk = b.r[i * K + k] +
+                   static_cast<float>(cfg_.gamma) * (1.f - b.done[i]) * (v[i * K + k] - static_cast<float>(cfg_.alpha) * logp[i]);
+        if (cfg_.clip_targets) yk = std::clamp(yk, rb_.g_lo[k], rb_.g_hi[k]);
+        y[i * K + k] = yk;
+      }
   }
   q1_.forward(b.z.data(), b.a.data(), b.w.data(), B, s.c1);
   q2_.forward(b.z.data(), b.a.data(), b.w.data(), B, s.c2);
@@ -770,8 +870,8 @@ void MorlTrainer::actor_step(const Batch& b, UpdateScratch& s, UpdateStats& st) 
   pol_.head_backward(s.hc, dmu.data(), dmean.data(), nullptr);
   float* gls = pol_.params().grad() + ls_;
   for (int k = 0; k < HA; ++k) gls[k] += dls[k];
-  policy::clip_grad_norm(pol_.params(), 1.0, Policy::kHeadPrefix);
-  opt_.step(pol_.params(), cfg_.lr_actor, Policy::kHeadPrefix);
+  policy::clip_grad_norm(pol_.params(), 1.0, train_prefix_);
+  opt_.step(pol_.params(), cfg_.lr_actor, train_prefix_);
   // keep the exploration noise in a sane range (CAPQL clamps log_std to [-20, 2])
   float* lsv = pol_.params().data() + ls_;
   for (int k = 0; k < HA; ++k) lsv[k] = std::clamp(lsv[k], -5.f, 0.f);

@@ -28,6 +28,22 @@
 // same start. The critic and actor see the executed part of each chunk (exec_steps actions); the
 // rest of the chunk is held to the stage-I head by the BC term only.
 //
+// Remedies for a critic that is not yet worth following (docs/learning.md measures each):
+//   "actor": "residual" — the stage-I head stays frozen and a residual branch learns on top of
+//           it (policy.h: mu = mu_stage1 + residual_scale * tanh(r([z, e]))), zero at the start,
+//           so iteration 0 is stage I exactly and no update moves the pre-tanh mean by more
+//           than residual_scale (ResFiT). Only the branch's parameters train.
+//   "relabel": f — a fraction f of every batch gets a fresh w_eff ~ U(0, 1): every transition
+//           carries the vector reward, so it is a valid sample for every preference.
+//   "mc_updates": N — the first N critic updates regress both critics on the transitions'
+//           discounted Monte-Carlo vector returns (at the preference the episode ran with)
+//           instead of TD targets, so the critics are calibrated before the actor follows them.
+//   "clip_targets": true — TD targets are clipped, per objective, to the range of the
+//           Monte-Carlo returns in the buffer.
+//   "bootstrap_gate": true — the TD target bootstraps from whichever of the stage-I and the
+//           current head's next actions the target critics score higher for w (IBRL's choice,
+//           here at bootstrap only: the exported policy acts without critics).
+//
 // A run directory holds config.json, metrics.jsonl, last.ckpt (head, critics, targets and
 // optimiser moments; the replay buffer is not saved, so a resumed run refills it) and
 // final.ckpt, whose manifest holds the end-of-run evaluation over the five preference words.
@@ -44,6 +60,13 @@ struct MorlConfig {
   std::string variant = "capql";   // capql | gpi
   std::string head = "film";       // film | concat
   bool fresh_head = false;         // start the head from a fresh initialisation, not from stage I
+  std::string actor = "head";      // head | residual (see above)
+  int residual_hidden = 256;
+  double residual_scale = 0.2;
+  double relabel = 0.0;            // fraction of each batch relabelled with a fresh preference
+  long mc_updates = 0;             // first critic updates on Monte-Carlo returns
+  bool clip_targets = false;
+  bool bootstrap_gate = false;
   std::string weights = "auto";    // auto | uniform | linear_support | efficiency | safety
   bool bc_reg = true, warmup = true;
   long iterations = 40;            // collect, then update

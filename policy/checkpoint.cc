@@ -48,7 +48,7 @@ namespace {
 // The config as (key, value) pairs: readers accept any order and ignore unknown keys of a
 // newer minor layout, but every key they need must be present.
 std::vector<std::pair<std::string, double>> config_pairs(const PolicyConfig& c) {
-  return {{"image_size", c.image_size},       {"patch_size", c.patch_size},
+  std::vector<std::pair<std::string, double>> kv = {{"image_size", c.image_size},       {"patch_size", c.patch_size},
           {"num_views", c.num_views},         {"d_model", c.d_model},
           {"num_layers", c.num_layers},       {"num_heads", c.num_heads},
           {"mlp_ratio", c.mlp_ratio},         {"vocab_size", c.vocab_size},
@@ -59,6 +59,11 @@ std::vector<std::pair<std::string, double>> config_pairs(const PolicyConfig& c) 
           {"pref_embed", c.pref_embed},       {"head_hidden1", c.head_hidden1},
           {"head_hidden2", c.head_hidden2},   {"log_std_init", c.log_std_init},
           {"fastv_layer", c.fastv_layer}};
+  if (c.residual_hidden > 0) {  // only with the branch: other checkpoints keep their bytes
+    kv.emplace_back("residual_hidden", c.residual_hidden);
+    kv.emplace_back("residual_scale", c.residual_scale);
+  }
+  return kv;
 }
 
 PolicyConfig config_from_pairs(const std::vector<std::pair<std::string, double>>& kv,
@@ -91,6 +96,10 @@ PolicyConfig config_from_pairs(const std::vector<std::pair<std::string, double>>
   c.head_hidden2 = geti("head_hidden2");
   c.log_std_init = get("log_std_init");
   c.fastv_layer = geti("fastv_layer");
+  for (auto& [k, v] : kv) {  // absent from checkpoints written before the residual branch
+    if (k == "residual_hidden") c.residual_hidden = static_cast<int>(v);
+    if (k == "residual_scale") c.residual_scale = v;
+  }
   try {
     c.validate();
   } catch (const std::exception& e) {

@@ -34,6 +34,8 @@ void PolicyConfig::validate() const {
   need(prune_dim >= 1 && prune_tau > 0, "prune_dim >= 1 and prune_tau > 0");
   need(pref_embed >= 1 && head_hidden1 >= 1 && head_hidden2 >= 1, "head widths must be >= 1");
   need(head == HeadKind::kFilm || head == HeadKind::kConcat, "unknown head kind");
+  need(residual_hidden >= 0 && residual_scale > 0 && residual_scale <= 10,
+       "residual_hidden must be >= 0 and residual_scale in (0, 10]");
   need(fastv_layer >= 1 && fastv_layer <= std::max(1, num_layers),
        "fastv_layer must be in [1, num_layers]");
 }
@@ -47,7 +49,8 @@ bool PolicyConfig::operator==(const PolicyConfig& o) const {
          prune_dim == o.prune_dim && prune_tau == o.prune_tau && head == o.head &&
          pref_embed == o.pref_embed && head_hidden1 == o.head_hidden1 &&
          head_hidden2 == o.head_hidden2 && log_std_init == o.log_std_init &&
-         fastv_layer == o.fastv_layer;
+         fastv_layer == o.fastv_layer && residual_hidden == o.residual_hidden &&
+         (residual_hidden == 0 || residual_scale == o.residual_scale);
 }
 
 int PruneConfig::resolve_k(int n) const {
@@ -119,6 +122,10 @@ PolicyT<T>::PolicyT(const PolicyConfig& cfg, uint64_t seed) : cfg_(cfg) {
     film1_ = add_lin("head.film1", E, 2 * cfg_.head_hidden2);
   }
   log_std_ = p_.add("head.log_std", {cfg_.act_dim()}, false);
+  if (cfg_.residual_hidden > 0) {  // after every other slice: the rest initialise as without it
+    res0_ = add_lin("head.res0", cfg_.z_dim() + E, cfg_.residual_hidden);
+    res1_ = add_lin("head.res1", cfg_.residual_hidden, cfg_.act_dim());
+  }
   p_.finalize();
   init(seed);
 }
@@ -147,8 +154,8 @@ void PolicyT<T>::init(uint64_t seed) {
       fill_const(i, 0.0);
     } else if (n == "head.log_std") {
       fill_const(i, cfg_.log_std_init);
-    } else if (n.rfind("head.film", 0) == 0) {
-      fill_const(i, 0.0);  // FiLM generator zero: gamma = 1, beta = 0 exactly
+    } else if (n.rfind("head.film", 0) == 0 || n == "head.res1.w") {
+      fill_const(i, 0.0);  // FiLM generator zero: gamma = 1, beta = 0 exactly; residual zero
     } else if (n.rfind("head.", 0) == 0) {
       double fan_in = static_cast<double>(s.cols());
       fill_normal(i, (n == "head.out.w" ? 0.1 : 1.0) / std::sqrt(fan_in));
@@ -434,7 +441,8 @@ void PolicyT<T>::forward_serial(const PolicyBatch& bt, Activations<T>& a) const 
        (cfg_.head == HeadKind::kFilm ? cfg_.pref_embed * 2 * (cfg_.head_hidden1 + cfg_.head_hidden2)
                                      : cfg_.pref_embed * cfg_.head_hidden1) +
        cfg_.z_dim() * cfg_.head_hidden1 + cfg_.head_hidden1 * cfg_.head_hidden2 +
-       cfg_.head_hidden2 * cfg_.act_dim());
+       cfg_.head_hidden2 * cfg_.act_dim() +
+       cfg_.residual_hidden * (cfg_.z_dim() + cfg_.pref_embed + cfg_.act_dim()));
 }
 
 template <typename T>
@@ -671,6 +679,26 @@ void PolicyT<T>::head_forward(const T* z, const T* w, int B, HeadCache<T>& c) co
   c.mu.resize(static_cast<size_t>(B) * A);
   c.mean.resize(c.mu.size());
   linear_forward<T>(c.mu.data(), c.r1.data(), P(out_.w), P(out_.b), B, d2, A);
+  if (const int R = cfg_.residual_hidden; R > 0) {  // mu += scale * tanh(res1(relu(res0([z, e]))))
+    c.rin.resize(static_cast<size_t>(B) * (Z + E));
+    for (int b = 0; b < B; ++b) {
+      std::memcpy(c.rin.data() + static_cast<size_t>(b) * (Z + E), c.z.data() + static_cast<size_t>(b) * Z,
+                  sizeof(T) * Z);
+      std::memcpy(c.rin.data() + static_cast<size_t>(b) * (Z + E) + Z, c.e.data() + static_cast<size_t>(b) * E,
+                  sizeof(T) * E);
+    }
+    c.rh_pre.resize(static_cast<size_t>(B) * R);
+    c.rh.resize(c.rh_pre.size());
+    c.ro.resize(c.mu.size());
+    linear_forward<T>(c.rh_pre.data(), c.rin.data(), P(res0_.w), P(res0_.b), B, Z + E, R);
+    relu_forward<T>(c.rh.data(), c.rh_pre.data(), c.rh.size());
+    linear_forward<T>(c.ro.data(), c.rh.data(), P(res1_.w), P(res1_.b), B, R, A);
+    const T s = static_cast<T>(cfg_.residual_scale);
+    for (size_t i = 0; i < c.mu.size(); ++i) {
+      c.ro[i] = std::tanh(c.ro[i]);
+      c.mu[i] += s * c.ro[i];
+    }
+  }
   for (size_t i = 0; i < c.mu.size(); ++i) c.mean[i] = std::tanh(c.mu[i]);
 }
 
@@ -696,6 +724,22 @@ void PolicyT<T>::head_backward_impl(const HeadCache<T>& c, const T* d_mu, const 
                      B, d2, A);
   relu_backward<T>(dt1.data(), dr1.data(), c.t1.data(), dt1.size());
   std::vector<T> de(static_cast<size_t>(B) * E, T(0));
+  if (const int R = cfg_.residual_hidden; R > 0) {  // the residual branch: d ro = dmu * scale * (1 - ro^2)
+    const T s = static_cast<T>(cfg_.residual_scale);
+    std::vector<T> dro(dmu.size()), drh(static_cast<size_t>(B) * R, T(0)), drh_pre(drh.size(), T(0));
+    for (size_t i = 0; i < dmu.size(); ++i) dro[i] = dmu[i] * s * (T(1) - c.ro[i] * c.ro[i]);
+    linear_backward<T>(drh.data(), G(gb, res1_.w), G(gb, res1_.b), dro.data(), c.rh.data(), P(res1_.w), B, R, A);
+    relu_backward<T>(drh_pre.data(), drh.data(), c.rh_pre.data(), drh.size());
+    std::vector<T> drin(static_cast<size_t>(B) * (Z + E), T(0));
+    linear_backward<T>(drin.data(), G(gb, res0_.w), G(gb, res0_.b), drh_pre.data(), c.rin.data(), P(res0_.w), B,
+                       Z + E, R);
+    for (int b = 0; b < B; ++b) {
+      const T* src = drin.data() + static_cast<size_t>(b) * (Z + E);
+      if (dz)
+        for (int j = 0; j < Z; ++j) dz[static_cast<size_t>(b) * Z + j] += src[j];
+      for (int j = 0; j < E; ++j) de[static_cast<size_t>(b) * E + j] += src[Z + j];
+    }
+  }
   // FiLM backward: dh = dt * (1 + dgamma); d dgamma = dt * h; d beta = dt
   auto film_back = [&](const std::vector<T>& f, const Lin& fl, const std::vector<T>& h,
                        const std::vector<T>& dt, std::vector<T>& dh, int d) {

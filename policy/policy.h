@@ -9,6 +9,9 @@
 //   MO-VLA head: preference encoder (2-layer MLP to pref_embed) -> FiLM (identity at init)
 //     around a head_hidden1 -> head_hidden2 MLP; mu (B, H*A); mean = tanh(mu); a learned
 //     state-independent log_std (H*A) for the squashed Gaussian.
+//   Optional residual branch (residual_hidden > 0; stage II's residual policy, ResFiT):
+//     mu = mu_head + residual_scale * tanh(res1(relu(res0([z, e])))), e the preference
+//     embedding; res1 starts at zero, so a residual policy starts as its stage-I head exactly.
 //
 // Forward is const and writes everything backward needs into a caller-owned Activations,
 // so one PolicyT may serve many threads, each with its own Activations. backward() and
@@ -52,6 +55,8 @@ struct PolicyConfig {
   int head_hidden1 = 512;  // MO-VLA: 512 -> 256
   int head_hidden2 = 256;
   double log_std_init = -1.0;
+  int residual_hidden = 0;      // > 0: the residual branch's width (0: none, the shipped model)
+  double residual_scale = 0.2;  // bound on the residual's shift of the pre-tanh mean
   int fastv_layer =
       1;  // FastV ranking: attention of layer fastv_layer-1 prunes the input of fastv_layer
 
@@ -97,6 +102,7 @@ template <typename T>
 struct HeadCache {
   int B = 0;
   std::vector<T> z, w, e1p, e1, e, f0, f1, in0, h0, t0, r0, h1, t1, r1, mu, mean;
+  std::vector<T> rin, rh_pre, rh, ro;  // residual branch: [z, e], res0 out, relu, tanh(res1 out)
 };
 
 template <typename T>
@@ -199,6 +205,8 @@ class PolicyT {
 
   // Parameter names of the action head start with this prefix (for head-only updates).
   static constexpr const char* kHeadPrefix = "head.";
+  // Parameter names of the residual branch start with this prefix (stage II trains them alone).
+  static constexpr const char* kResidualPrefix = "head.res";
 
  private:
   struct Lin {
@@ -240,7 +248,7 @@ class PolicyT {
   size_t wq_ = 0, wk_ = 0, wg_ = 0, bg_ = 0;
   std::vector<Block> blocks_;
   LN lnf_;
-  Lin pe1_, pe2_, fc0_, fc1_, out_, film0_, film1_;
+  Lin pe1_, pe2_, fc0_, fc1_, out_, film0_, film1_, res0_, res1_;
   size_t log_std_ = 0;
 };
 

@@ -224,6 +224,67 @@ TEST(Morl, TrainsTheHeadOnlyAndResumes) {
   EXPECT_FALSE(cfg.to_json().contains("fresh_head"));
 }
 
+// The residual actor: the stage-I head stays as it was, a zero-started branch learns on top of it,
+// and the exported checkpoint carries the branch (eval and serve load it like any policy).
+// Every remedy of the config runs: relabelling, Monte-Carlo calibration, clipped targets, the gate.
+TEST(Morl, ResidualActorTrainsItsBranchOnlyWithEveryRemedy) {
+  auto init = tiny_checkpoint("morl_res_init");
+  auto prior = policy::load_checkpoint(init).make_policy();
+  MorlConfig cfg = tiny_morl(init);
+  cfg.actor = "residual";
+  cfg.residual_hidden = 8;
+  cfg.residual_scale = 0.3;
+  cfg.relabel = 0.5;
+  cfg.mc_updates = 25;  // the first iteration and a bit: the actor waits for them
+  cfg.clip_targets = true;
+  cfg.bootstrap_gate = true;
+  cfg.warmup = false;
+  cfg.lr_actor = 1e-2;
+  const auto round = MorlConfig::from_json(cfg.to_json());
+  EXPECT_EQ(round.actor, "residual");
+  EXPECT_EQ(round.residual_hidden, 8);
+  EXPECT_EQ(round.mc_updates, 25);
+  EXPECT_TRUE(round.clip_targets && round.bootstrap_gate);
+  EXPECT_DOUBLE_EQ(round.relabel, 0.5);
+  EXPECT_FALSE(tiny_morl(init).to_json().contains("actor"));  // defaults stay out: older runs resume
+  std::string run = fresh_dir("morl_residual");
+  auto pol = policy::load_checkpoint(train_morl(cfg, run, true)).make_policy();
+  ASSERT_EQ(pol.config().residual_hidden, 8);
+  EXPECT_DOUBLE_EQ(pol.config().residual_scale, 0.3);
+  double branch = 0;
+  for (const auto& sl : pol.params().slices()) {
+    if (sl.name.rfind(policy::Policy::kResidualPrefix, 0) == 0) {
+      if (sl.name == "head.res1.w")
+        for (size_t k = 0; k < sl.size; ++k) branch = std::max(branch, double(std::fabs(pol.params().data()[sl.offset + k])));
+      continue;
+    }
+    if (sl.name == "head.log_std") continue;
+    const auto* o = prior.params().find(sl.name);
+    ASSERT_NE(o, nullptr) << sl.name;
+    for (size_t k = 0; k < sl.size; ++k)
+      ASSERT_EQ(pol.params().data()[sl.offset + k], prior.params().data()[o->offset + k]) << sl.name;
+  }
+  EXPECT_GT(branch, 0.0);  // the branch left its zero start
+  std::istringstream in(read_file(run + "/metrics.jsonl"));
+  int lines = 0;
+  for (std::string line; std::getline(in, line); ++lines) {
+    auto j = nlohmann::json::parse(line);
+    EXPECT_TRUE(std::isfinite(j.at("critic_loss").get<double>()));
+    if (lines == 0) EXPECT_EQ(j.at("actor_loss").get<double>(), 0.0);  // calibration: no actor step yet
+  }
+  EXPECT_EQ(lines, 3);
+
+  MorlConfig bad = cfg;
+  bad.fresh_head = true;
+  EXPECT_THROW(MorlConfig::from_json(bad.to_json()), std::invalid_argument);
+  nlohmann::json j = cfg.to_json();
+  j["actor"] = "gated";
+  EXPECT_THROW(MorlConfig::from_json(j), std::invalid_argument);
+  j = cfg.to_json();
+  j["relabel"] = 1.5;
+  EXPECT_THROW(MorlConfig::from_json(j), std::invalid_argument);
+}
+
 // The gpi variant trains on the weights of the linear-support outer loop: the extrema first,
 // then the CCS's support and corners; the CCS is saved with last.ckpt and restored on resume.
 TEST(Morl, GpiDrawsPreferencesFromLinearSupportAndResumesIt) {

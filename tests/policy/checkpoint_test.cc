@@ -96,6 +96,25 @@ void expect_load_error(const std::string& path, const std::string& needle) {
   }
 }
 
+// A policy with stage II's residual branch keeps it through a checkpoint; one without it
+// writes no residual keys, so its bytes are as before the branch existed.
+TEST(Checkpoint, KeepsTheResidualBranch) {
+  PolicyConfig c = small();
+  c.residual_hidden = 6;
+  c.residual_scale = 0.15;
+  Policy p(c, 5);
+  Tokenizer tok = Tokenizer::build({"open the drawer"});
+  save_checkpoint(tmp_path("res.ckpt"), p, tok, "{}");
+  Checkpoint ck = load_checkpoint(tmp_path("res.ckpt"));
+  EXPECT_EQ(ck.config.residual_hidden, 6);
+  EXPECT_DOUBLE_EQ(ck.config.residual_scale, 0.15);
+  EXPECT_EQ(ck.make_policy().params().values(), p.params().values());
+  Policy plain(small(), 5);
+  save_checkpoint(tmp_path("plain.ckpt"), plain, tok, "{}");
+  EXPECT_EQ(read_file(tmp_path("plain.ckpt")).find("residual"), std::string::npos);
+  EXPECT_EQ(load_checkpoint(tmp_path("plain.ckpt")).config.residual_hidden, 0);
+}
+
 TEST(Checkpoint, TruncatedCorruptedAndForeignFilesGiveClearErrors) {
   std::string path = tmp_path("bad.ckpt");
   std::string bytes = saved_bytes(path);

@@ -70,8 +70,9 @@ struct Probe {
   }
 };
 
-void check_model_fd(HeadKind head, std::vector<PruneConfig> prune) {
+void check_model_fd(HeadKind head, std::vector<PruneConfig> prune, int residual = 0) {
   PolicyConfig c = tiny_config(head);
+  c.residual_hidden = residual;
   PolicyT<double> pol(c, 3);
   randomise(pol, 4);
   PolicyBatch batch = make_batch(c, 3, 5);
@@ -152,6 +153,10 @@ TEST(PolicyGrad, FilmModelMatchesFiniteDifferencesWhenPruningWithNoise) {
 }
 TEST(PolicyGrad, ConcatModelMatchesFiniteDifferencesWhenPruning) {
   check_model_fd(HeadKind::kConcat, {pc(0.5, true, 13)});
+}
+
+TEST(PolicyGrad, ResidualHeadMatchesFiniteDifferencesWhenPruning) {
+  check_model_fd(HeadKind::kFilm, {pc(0.5, true, 14)}, 5);
 }
 
 TEST(PolicyPrune, BudgetAndReplay) {
@@ -262,6 +267,44 @@ TEST(PolicyHead, FilmStartsAsTheIdentitySoThePreferenceHasNoEffect) {
   // The concatenation variant has no FiLM generator.
   Policy cat(tiny_config(HeadKind::kConcat), 1);
   EXPECT_EQ(cat.params().find("head.film0.w"), nullptr);
+}
+
+// Stage II's residual branch starts at zero output: a residual policy holding a stage-I
+// policy's weights acts exactly as it does, and once the branch moves it shifts mu by at most
+// residual_scale. Its config survives a checkpoint.
+TEST(PolicyHead, ResidualBranchStartsAsTheStageIHeadAndStaysBounded) {
+  PolicyConfig c = tiny_config(HeadKind::kFilm);
+  Policy base(c, 1);
+  randomise(base, 9, 0.1);
+  PolicyConfig rc = c;
+  rc.residual_hidden = 7;
+  rc.residual_scale = 0.25;
+  Policy res(rc, 2);
+  for (const auto& s : base.params().slices()) {
+    const ParamSlice* d = res.params().find(s.name);
+    ASSERT_NE(d, nullptr) << s.name;
+    std::copy_n(base.params().data() + s.offset, s.size, res.params().data() + d->offset);
+  }
+  ASSERT_NE(res.params().find("head.res0.w"), nullptr);
+  EXPECT_EQ(base.params().find("head.res0.w"), nullptr);
+  PolicyBatch b = make_batch(c, 3, 4);
+  Activations<float> a1, a2;
+  auto o1 = base.forward(b, a1);
+  auto o2 = res.forward(b, a2);
+  EXPECT_EQ(o1.mu, o2.mu);  // exactly: tanh(0) = 0
+  EXPECT_EQ(o1.mean, o2.mean);
+  const ParamSlice* w1 = res.params().find("head.res1.w");
+  for (size_t i = 0; i < w1->size; ++i) res.params().data()[w1->offset + i] = 50.0f * ((i % 3) - 1.0f);
+  auto o3 = res.forward(b, a2);
+  double moved = 0;
+  for (size_t i = 0; i < o3.mu.size(); ++i) {
+    EXPECT_LE(std::fabs(o3.mu[i] - o1.mu[i]), 0.25 + 1e-6);
+    moved = std::max(moved, static_cast<double>(std::fabs(o3.mu[i] - o1.mu[i])));
+  }
+  EXPECT_GT(moved, 0.1);
+  PolicyConfig bad = rc;
+  bad.residual_scale = 0;
+  EXPECT_THROW(bad.validate(), std::invalid_argument);
 }
 
 TEST(PolicyHead, HeadOnlyPathMatchesFullForwardAndBackward) {

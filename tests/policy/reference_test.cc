@@ -1,6 +1,6 @@
 // The whole model against the PyTorch reference (tests/policy/reference/policy_ref.py, which
 // wrote golden.bin beside itself): same weights and inputs, pruning at keep < 1 with fixed
-// noise seeds, FiLM and concatenation heads. Outputs, kept sets, the loss, every parameter
+// noise seeds, FiLM and concatenation heads, and the FiLM head with stage II's residual branch. Outputs, kept sets, the loss, every parameter
 // gradient and a 10-step AdamW + clipping trajectory must agree: in double to ~1e-9
 // (only summation order differs), and the float build to float tolerances.
 #include <gtest/gtest.h>
@@ -75,6 +75,10 @@ PolicyConfig config_of(const std::string& pre) {
   c.head_hidden2 = i("head_hidden2");
   c.log_std_init = S(pre + "cfg.log_std_init");
   c.fastv_layer = i("fastv_layer");
+  if (golden().count(pre + "cfg.residual_hidden")) {
+    c.residual_hidden = i("residual_hidden");
+    c.residual_scale = S(pre + "cfg.residual_scale");
+  }
   return c;
 }
 
@@ -247,6 +251,10 @@ TEST(Reference, FilmModelMatchesPyTorchInDouble) {
 }
 TEST(Reference, ConcatModelMatchesPyTorchInDouble) {
   check_case<double>("concat/", 1e-9, 1e-11, 1e-8);
+}
+TEST(Reference, ResidualHeadModelMatchesPyTorchInDouble) {
+  ASSERT_GT(config_of("residual/").residual_hidden, 0);
+  check_case<double>("residual/", 1e-9, 1e-11, 1e-8);
 }
 TEST(Reference, FloatBuildMatchesPyTorchToFloatPrecision) {
   check_case<float>("film/", 2e-4, 2e-5, 2e-3);

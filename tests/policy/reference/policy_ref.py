@@ -2,7 +2,8 @@
 """PyTorch reference of the Sieve policy (policy/policy.h), written independently of the C++.
 
 Run with Debian's interpreter, which sees python3-torch:  /usr/bin/python3 policy_ref.py
-It builds two tiny models (FiLM head and concatenation head) with random weights, runs a
+It builds three tiny models (FiLM head, concatenation head, FiLM head with the residual
+branch of stage II) with random weights, runs a
 batch that prunes at keep < 1 with recorded noise seeds, and writes golden.bin: weights,
 inputs, outputs (mean, mu, z, kept indices, scores), the loss, every parameter gradient,
 and a 10-step AdamW (+ grad clipping) loss trajectory, all in float64. The C++ test
@@ -86,6 +87,10 @@ def param_specs(c):
         lin("head.film0", E, 2 * c["head_hidden1"])
         lin("head.film1", E, 2 * c["head_hidden2"])
     s.append(("head.log_std", (A,), False))
+    R = c.get("residual_hidden", 0)
+    if R > 0:  # the residual branch, declared after every other parameter
+        lin("head.res0", Z + E, R)
+        lin("head.res1", R, A)
     return s
 
 
@@ -145,7 +150,11 @@ def head(z, w, P, c):
     else:
         r0 = torch.relu(linear(torch.cat([z, e], dim=1), P, "head.fc0"))
         r1 = torch.relu(linear(r0, P, "head.fc1"))
-    return linear(r1, P, "head.out")
+    mu = linear(r1, P, "head.out")
+    if c.get("residual_hidden", 0) > 0:  # mu + scale * tanh(res1(relu(res0([z, e]))))
+        r = linear(torch.relu(linear(torch.cat([z, e], dim=1), P, "head.res0")), P, "head.res1")
+        mu = mu + c["residual_scale"] * torch.tanh(r)
+    return mu
 
 
 def forward(P, c, batch):
@@ -317,6 +326,7 @@ def main():
     out["traj.clip"] = torch.tensor([TRAJ["clip"]])
     run_case("film/", dict(TINY, head=0), 11, out)
     run_case("concat/", dict(TINY, head=1), 12, out)
+    run_case("residual/", dict(TINY, head=0, residual_hidden=10, residual_scale=0.3), 13, out)
     path = sys.argv[1] if len(sys.argv) > 1 else os.path.join(os.path.dirname(os.path.abspath(__file__)), "golden.bin")
     write_golden(path, out)
     print("wrote %s (%d tensors, %d bytes), torch %s" % (path, len(out), os.path.getsize(path), torch.__version__))
