@@ -289,7 +289,7 @@ EpisodeOut read_collected(std::string reply, const std::string& name) {
 
 MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
   check_keys(j, {"stage", "init", "tasks", "variant", "head", "fresh_head", "actor", "residual_hidden", "residual_scale",
-                 "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "weights", "bc_reg", "warmup", "iterations",
+                 "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "weights", "bc_reg", "warmup", "iterations",
                  "episodes_per_iter",
                  "updates_per_iter", "batch", "gamma", "tau", "alpha", "lr_actor", "lr_critic", "warmup_updates",
                  "warmup_actor_every", "policy_delay", "bc_start", "bc_end", "keep_ratio", "init_log_std", "exec_steps", "buffer",
@@ -304,7 +304,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     GET(bc_start); GET(bc_end); GET(keep_ratio); GET(init_log_std); GET(exec_steps); GET(buffer); GET(critic_hidden);
     GET(workers); GET(eval_episodes); GET(seed);
     GET(actor); GET(residual_hidden); GET(residual_scale); GET(relabel); GET(mc_updates); GET(clip_targets);
-    GET(bootstrap_gate);
+    GET(bootstrap_gate); GET(actor_loss); GET(awr_beta); GET(awr_clip);
 #undef GET
   } catch (const nlohmann::json::exception& e) {
     throw std::invalid_argument(std::string("morl config: ") + e.what());
@@ -326,6 +326,8 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     throw std::invalid_argument("morl config: a residual actor keeps the stage-I FiLM head (no fresh_head, no concat)");
   if (c.residual_hidden < 1 || !(c.residual_scale > 0 && c.residual_scale <= 10))
     throw std::invalid_argument("morl config: residual_hidden >= 1 and residual_scale in (0, 10]");
+  if (c.actor_loss != "q" && c.actor_loss != "awr") throw std::invalid_argument("morl config: actor_loss must be q or awr");
+  if (!(c.awr_beta > 0) || !(c.awr_clip >= 1)) throw std::invalid_argument("morl config: awr_beta > 0 and awr_clip >= 1");
   if (!(c.relabel >= 0 && c.relabel <= 1) || c.mc_updates < 0)
     throw std::invalid_argument("morl config: relabel must lie in [0, 1] and mc_updates be >= 0");
   for (const auto& t : c.tasks) sim::resolve_tasks(t);
@@ -351,6 +353,11 @@ nlohmann::json MorlConfig::to_json() const {
   if (mc_updates > 0) j["mc_updates"] = mc_updates;
   if (clip_targets) j["clip_targets"] = true;
   if (bootstrap_gate) j["bootstrap_gate"] = true;
+  if (actor_loss != "q") {
+    j["actor_loss"] = actor_loss;
+    j["awr_beta"] = awr_beta;
+    j["awr_clip"] = awr_clip;
+  }
   return j;
 }
 
@@ -472,6 +479,7 @@ class MorlTrainer {
   void critic_step(const Batch& b, UpdateScratch& s, UpdateStats& st);
   void next_value(const Policy& h, const Batch& b, UpdateScratch& s, std::vector<float>& v, std::vector<float>& logp);
   void actor_step(const Batch& b, UpdateScratch& s, UpdateStats& st);
+  void awr_step(const Batch& b, UpdateScratch& s, UpdateStats& st, double beta);
   nlohmann::json evaluate();
 
   const MorlConfig cfg_;
@@ -795,6 +803,66 @@ void MorlTrainer::critic_step(const Batch& b, UpdateScratch& s, UpdateStats& st)
   q2_.params().polyak_into(t2_.params(), static_cast<float>(cfg_.tau));
 }
 
+// One advantage-weighted step of the head (actor_loss "awr"): the executed actions a of the
+// batch, weights exp(awr_beta * A / std(A)) clipped at awr_clip and divided by their mean, with
+// A = w . Q(z, a) - w . Q(z, tanh(mu(z, w))) from the mean of the twin critics; loss
+// sum_i wt_i |mean_i - a_i|^2 / (B n) over the executed part, plus the BC term. s.hc holds the
+// head's forward at (z, w).
+void MorlTrainer::awr_step(const Batch& b, UpdateScratch& s, UpdateStats& st, double beta) {
+  const int B = b.B, n = n_, HA = HA_;
+  std::vector<float> api(static_cast<size_t>(B) * n);
+  for (int i = 0; i < B; ++i)
+    for (int k = 0; k < n; ++k) api[i * n + k] = s.hc.mean[i * HA + k];
+  auto scalar = [&](const policy::CriticCache<float>& c1, const policy::CriticCache<float>& c2, int i) {
+    double v = 0;
+    for (int k = 0; k < K; ++k) v += b.w[i * K + k] * 0.5 * (c1.q[i * K + k] + c2.q[i * K + k]);
+    return v;
+  };
+  q1_.forward(b.z.data(), b.a.data(), b.w.data(), B, s.c1);
+  q2_.forward(b.z.data(), b.a.data(), b.w.data(), B, s.c2);
+  std::vector<double> adv(B);
+  for (int i = 0; i < B; ++i) adv[i] = scalar(s.c1, s.c2, i);
+  q1_.forward(b.z.data(), api.data(), b.w.data(), B, s.c1);
+  q2_.forward(b.z.data(), api.data(), b.w.data(), B, s.c2);
+  double mean_a = 0, var_a = 0;
+  for (int i = 0; i < B; ++i) {
+    adv[i] -= scalar(s.c1, s.c2, i);
+    mean_a += adv[i] / B;
+  }
+  for (int i = 0; i < B; ++i) var_a += (adv[i] - mean_a) * (adv[i] - mean_a) / B;
+  const double sd = std::sqrt(var_a) + 1e-6;
+  std::vector<double> wt(B);
+  double wsum = 0;
+  for (int i = 0; i < B; ++i) {
+    wt[i] = std::min(std::exp(cfg_.awr_beta * adv[i] / sd), cfg_.awr_clip);
+    wsum += wt[i] / B;
+  }
+  std::vector<float> dmean(static_cast<size_t>(B) * HA, 0.f);
+  double lp = 0;
+  for (int i = 0; i < B; ++i)
+    for (int k = 0; k < n; ++k) {
+      const double d = s.hc.mean[i * HA + k] - b.a[i * n + k], g = wt[i] / wsum / (B * n);
+      lp += g * d * d;
+      dmean[i * HA + k] = static_cast<float>(2 * g * d);
+    }
+  double bl = 0;
+  if (beta > 0) {
+    prior_.head_forward(b.z.data(), b.w.data(), B, s.hp);
+    for (size_t i = 0; i < dmean.size(); ++i) {
+      double d = s.hc.mean[i] - s.hp.mean[i];
+      bl += d * d / dmean.size();
+      dmean[i] += static_cast<float>(2 * beta * d / dmean.size());
+    }
+  }
+  st.actor_loss += lp;
+  st.bc_loss += bl;
+  ++st.actor_updates;
+  pol_.zero_grad();
+  pol_.head_backward(s.hc, nullptr, dmean.data(), nullptr);
+  policy::clip_grad_norm(pol_.params(), 1.0, train_prefix_);
+  opt_.step(pol_.params(), cfg_.lr_actor, train_prefix_);
+}
+
 // One step of the head: reparameterised actions at = tanh(mu + exp(log_std) eps) (B, n),
 // loss -w . Q(z, at, w) / mean |w . Q| (+ alpha log pi for capql) + beta |mean - prior mean|^2
 // with beta annealed from bc_start to bc_end; log_std is then clamped to [-5, 0].
@@ -804,6 +872,10 @@ void MorlTrainer::actor_step(const Batch& b, UpdateScratch& s, UpdateStats& st) 
   double prog = total_updates_ > 0 ? std::min(1.0, double(updates_) / total_updates_) : 1.0;
   double beta = cfg_.bc_reg ? cfg_.bc_start + (cfg_.bc_end - cfg_.bc_start) * prog : 0.0;
   pol_.head_forward(b.z.data(), b.w.data(), B, s.hc);  // mu, mean (B, HA)
+  if (cfg_.actor_loss == "awr") {
+    awr_step(b, s, st, beta);
+    return;
+  }
   std::vector<float> eps(static_cast<size_t>(B) * n), at(static_cast<size_t>(B) * n);
   for (int i = 0; i < B; ++i)
     for (int k = 0; k < n; ++k) {

@@ -40,6 +40,11 @@
 //           instead of TD targets, so the critics are calibrated before the actor follows them.
 //   "clip_targets": true — TD targets are clipped, per objective, to the range of the
 //           Monte-Carlo returns in the buffer.
+//   "actor_loss": "awr" — instead of following the critic's action gradient, the head regresses
+//           onto the buffer's executed actions weighted by exp(awr_beta * A / std(A)) (clipped
+//           at awr_clip; A = w . Q(z, a) - w . Q(z, pi(z, w)), the batch's advantages): it can
+//           only move towards actions that were tried, so critic errors off the data cannot
+//           pull it (AWR / AWAC, the floor of the reference's list).
 //   "bootstrap_gate": true — the TD target bootstraps from whichever of the stage-I and the
 //           current head's next actions the target critics score higher for w (IBRL's choice,
 //           here at bootstrap only: the exported policy acts without critics).
@@ -67,6 +72,8 @@ struct MorlConfig {
   long mc_updates = 0;             // first critic updates on Monte-Carlo returns
   bool clip_targets = false;
   bool bootstrap_gate = false;
+  std::string actor_loss = "q";    // q | awr
+  double awr_beta = 1.0, awr_clip = 20.0;
   std::string weights = "auto";    // auto | uniform | linear_support | efficiency | safety
   bool bc_reg = true, warmup = true;
   long iterations = 40;            // collect, then update

@@ -274,6 +274,19 @@ TEST(Morl, ResidualActorTrainsItsBranchOnlyWithEveryRemedy) {
   }
   EXPECT_EQ(lines, 3);
 
+  // The advantage-weighted actor moves the branch too, and leaves the stage-I head alone.
+  MorlConfig awr = cfg;
+  awr.actor_loss = "awr";
+  awr.iterations = 2;
+  EXPECT_EQ(MorlConfig::from_json(awr.to_json()).actor_loss, "awr");
+  auto ap = policy::load_checkpoint(train_morl(awr, fresh_dir("morl_awr"), true)).make_policy();
+  EXPECT_EQ(max_diff(ap, prior, false), 0.0);
+  const auto* w1 = ap.params().find("head.res1.w");
+  ASSERT_NE(w1, nullptr);
+  double awr_branch = 0;
+  for (size_t k = 0; k < w1->size; ++k) awr_branch = std::max(awr_branch, double(std::fabs(ap.params().data()[w1->offset + k])));
+  EXPECT_GT(awr_branch, 0.0);
+
   MorlConfig bad = cfg;
   bad.fresh_head = true;
   EXPECT_THROW(MorlConfig::from_json(bad.to_json()), std::invalid_argument);
