@@ -69,6 +69,13 @@ const std::vector<std::pair<const char*, const char*>> kHandWords = {
     {"with kid gloves", "carefully"}, {"as if with kid gloves", "carefully"},
     {"at a snail's pace", "carefully"}, {"at a crawl", "carefully"}, {"taking your time", "carefully"},
     {"with a light touch", "carefully"}, {"taking care", "carefully"}, {"mind the", "carefully"},
+    // round 2's misses, once round 3 was written and round 2 became tuning data
+    {"in the blink of an eye", "rapidly"}, {"get a move on", "rapidly"}, {"short on time", "rapidly"},
+    {"no waiting", "rapidly"}, {"no time intervening", "rapidly"}, {"urgent", "rapidly"},
+    {"race", "rapidly"}, {"racing", "rapidly"},
+    {"little by little", "carefully"}, {"inch by inch", "carefully"}, {"with a steady hand", "carefully"},
+    {"thoughtfully", "carefully"}, {"thoughtful", "carefully"}, {"delicate", "carefully"},
+    {"methodical", "precisely"},
 };
 
 // The WordNet lexicon (scripts/wordnet_lexicon.py; the lexicon_wordnet test checks it).
@@ -109,16 +116,20 @@ const std::map<std::string, double> kSofteners = {
 const std::vector<std::string> kNegations = {"not", "never", "don't", "dont", "no", "without"};
 // Words that may stand between a negation and the word it negates ("no need to hurry",
 // "don't be hasty", "never have to rush").
-const std::vector<std::string> kNegationBridges = {"need", "to", "be", "have", "got", "any", "the", "real"};
+// "don't go too fast", "do not move it quickly": a verb of motion (and its object) may stand there too.
+const std::vector<std::string> kNegationBridges = {"need", "to", "be", "have", "got", "any", "the", "real",
+                                                   "go", "move", "do", "it", "act", "work", "a"};
 // Nouns of an objective, read in the phrases "with (the utmost | great | extra) N", "N first",
 // "N matters", "N is key", "at (full | top | high) N": speed and haste towards efficiency, care,
 // caution, safety, accuracy and precision towards safety.
 const std::map<std::string, std::string> kObjectiveNouns = {
     {"speed", "rapidly"}, {"haste", "rapidly"}, {"urgency", "rapidly"}, {"care", "carefully"},
     {"caution", "carefully"}, {"safety", "carefully"}, {"gentleness", "carefully"},
-    {"accuracy", "precisely"}, {"precision", "precisely"}, {"exactness", "precisely"}};
+    {"accuracy", "precisely"}, {"precision", "precisely"}, {"exactness", "precisely"},
+    {"restraint", "carefully"}, {"leisure", "carefully"}, {"delay", "carefully"}, {"hesitation", "carefully"}};
 const std::vector<std::string> kNounDegree = {"the", "utmost", "great", "extra", "some", "more", "full",
-                                              "top", "high", "all", "maximum", "every"};
+                                              "top", "high", "all", "maximum", "every", "your", "a",
+                                              "moment's", "second's", "any"};
 // "at a moderate pace": paces that ask for neither objective.
 const std::vector<std::string> kEvenPaces = {"moderate", "medium", "even", "average", "steady", "normal",
                                              "regular", "usual"};

@@ -44,7 +44,7 @@ REVIEWED_OUT = {
     "fast", "quick", "rapid", "swift",  # the hand table has these
     "hot", "flying", "high-speed", "high-velocity", "fast-paced", "meteoric", "smart", "express", "instantaneous",
     "immediate", "instant", "winged", "windy", "blistering", "double-quick", "expeditious",
-    "straightaway", "straight off", "jiffy", "quick-witted", "ready", "alert", "agile", "nimble", "spry", "lissome",
+    "jiffy", "quick-witted", "ready", "alert", "agile", "nimble", "spry", "lissome",
     "lithe", "supple", "light", "light-footed", "lightsome", "tripping", "prompt", "fleet", "speedy", "rushing",
     "blue", "brisk", "bright", "warm", "sharp", "cold", "close",
     # read from the depth-3 list and refused: senses of exactness, size, truth or shape, not of speed or care
@@ -64,7 +64,7 @@ REVIEWED_OUT = {
 
 def records(kind, pos):
     """The lines of WordNet's KIND.adj or KIND.adv (kind "data" or "index"), licence header skipped."""
-    with open(os.path.join(WN, kind + "." + {"a": "adj", "r": "adv"}[pos]), encoding="latin-1") as f:
+    with open(os.path.join(WN, kind + "." + {"a": "adj", "r": "adv", "v": "verb", "n": "noun"}[pos]), encoding="latin-1") as f:
         for line in f:
             if not line.startswith("  "):
                 yield line
@@ -92,6 +92,17 @@ def clean(lemma):
     return lemma.replace("_", " ").lower()
 
 
+def load_verbs():
+    """{offset: (lemmas, [], gloss)} of data.verb (the gloss pass reads verbs' definitions only)."""
+    out = {}
+    for line in records("data", "v"):
+        head, _, gloss = line.partition(" | ")
+        t = head.split()
+        n = int(t[3], 16)
+        out[t[0]] = ([clean(t[4 + 2 * i]) for i in range(n)], [], gloss.strip())
+    return out
+
+
 def index(pos):
     """{lemma: [synset offsets in sense order]} of index.<pos>."""
     out = {}
@@ -114,6 +125,61 @@ def ly_forms(adj):
     if adj.endswith("ic"):
         out.append(adj + "ally")
     return out
+
+
+# Gloss words that carry a direction, for the gloss pass below (beside every word the relation
+# pass found): "forthwith" is glossed "without delay or hesitation", "dawdle" "take one's time;
+# proceed slowly".
+GLOSS_ANCHORS = {
+    "fast": "rapidly", "quickly": "rapidly", "quick": "rapidly", "rapid": "rapidly", "rapidly": "rapidly",
+    "speed": "rapidly", "speedily": "rapidly", "haste": "rapidly", "hastily": "rapidly", "hurry": "rapidly",
+    "hurriedly": "rapidly", "swift": "swiftly", "swiftly": "swiftly", "promptly": "swiftly", "prompt": "swiftly",
+    "slowly": "carefully", "slow": "carefully", "leisurely": "carefully", "unhurried": "carefully",
+    "careful": "carefully", "carefully": "carefully", "caution": "carefully",
+    "cautious": "carefully", "cautiously": "carefully", "gently": "carefully", "gentle": "carefully",
+    "gradually": "carefully", "delay": "carefully", "hesitation": "carefully", "precise": "precisely",
+    "precisely": "precisely", "accurately": "precisely", "exactly": "precisely", "meticulous": "precisely",
+}
+GLOSS_MOTION = {"move", "moving", "proceed", "go", "advance", "act", "travel", "run", "walk", "work", "do"}
+GLOSS_NEGATORS = {"without", "no", "not", "lacking", "lack", "never", "least"}
+# An adjective's definition must say how something is done or moves, or start with the anchor.
+GLOSS_MANNER = {"moving", "done", "performed", "acting", "marked", "characterized", "showing", "manner", "way",
+                "pace", "tempo", "speed"}
+# Dispositions, not paces ("quick to take offense", "slow to learn", "free of worry and care").
+GLOSS_NOT_PACE = [("quick", "to"), ("slow", "to"), ("free", "of"), ("quickly", "aroused")]
+# Words of task instructions and everyday verbs with many senses: never read from a gloss.
+GLOSS_STOP = {"run", "running", "go", "move", "get", "take", "make", "put", "turn", "press", "open", "close",
+              "push", "pull", "drive", "place", "lift", "hold", "set", "leave", "keep", "work", "act", "do",
+              "come", "stay", "stop", "start", "plate", "block", "button", "door", "drawer", "window", "nail"}
+
+
+def gloss_words(gloss):
+    """The words of a gloss's definitions: the text before its first quoted example."""
+    text = gloss.split('"')[0].replace(";", " ; ").replace(",", " ").replace("(", " ").replace(")", " ")
+    return [w.strip(".'").lower() for w in text.split() if w.strip(".'")]
+
+
+def gloss_direction(words, known):
+    """The efficiency a gloss's words point to (a negator earlier in the same definition mirrors
+    it), or None when they point both ways or nowhere."""
+    es = []
+    negated = False
+    for w in words:
+        if w == ";":
+            negated = False
+        elif w in GLOSS_NEGATORS:
+            negated = True
+        elif w in known:
+            es.append(mirror(known[w]) if negated else known[w])
+    if not es or (min(es) < 0.5 < max(es)) or any(e == 0.5 for e in es):
+        return None
+    return sum(es) / len(es)
+
+
+def ing_forms(verb):
+    if " " in verb or "-" in verb:
+        return []
+    return [verb[:-1] + "ing"] if verb.endswith("e") and not verb.endswith("ee") else [verb + "ing"]
 
 
 def mirror(e):
@@ -173,6 +239,44 @@ def build():
         for adv in ly_forms(w):
             if adv in idx["r"] and adv not in best:
                 best[adv] = (depth + 1, e, f"-ly adverb of {w} ({why})")
+    # The gloss pass: an adverb, adjective or verb that no relation reaches is read through the
+    # definition of its first sense, whose words must include GLOSS_ANCHORS of one direction (a
+    # negator up to two words back mirrors one). The definition must be short (at most 8 words)
+    # and say a pace, not a disposition; a verb's must name a motion and an adjective's a manner;
+    # and the lemma may have at most 4 senses over all parts of speech, so that common words
+    # ("heavy", "course", "due") keep their everyday meaning.
+    data["v"] = load_verbs()
+    idx["v"] = index("v")
+    idx["n"] = index("n")
+    known = {w: CANON[c] for w, c in GLOSS_ANCHORS.items()}
+    senses_of = {}  # every part of speech's senses of a lemma, nouns included
+    for pos in ("n", "v", "a", "r"):
+        for lemma, offs in (idx[pos] if pos in idx else index(pos)).items():
+            senses_of[lemma] = senses_of.get(lemma, 0) + len(offs)
+    for pos in ("r", "a", "v"):
+        for lemma, senses in idx[pos].items():
+            w = clean(lemma)
+            if (w in best and best[w][1] is not None) or w in known or w in REVIEWED_OUT or w in GLOSS_STOP or senses_of[lemma] > 4:
+                continue
+            gloss = data[pos][senses[0]][2]
+            words = gloss_words(gloss)
+            pairs = list(zip(words, words[1:]))
+            if len([x for x in words if x != ";"]) > 8 or any(p in pairs for p in GLOSS_NOT_PACE):
+                continue
+            if pos == "v" and not any(m in words for m in GLOSS_MOTION):
+                continue
+            if pos == "a" and not (words[0] in known or any(m in words for m in GLOSS_MANNER)):
+                continue
+            use = known if pos == "r" else {k: v for k, v in known.items() if k != "gradually"}
+            e = gloss_direction(words, use)
+            if e is None:
+                continue
+            why = f"gloss of {w} ({pos}): {gloss.split(chr(34))[0].strip(' ;')}"
+            best[w] = (9, e, why)
+            if pos == "v":
+                for f in ing_forms(w):
+                    if f not in best and f not in known and f not in GLOSS_STOP:
+                        best[f] = (9, e, f"-ing form of {w}, {why}")
     rows = []
     for w, (depth, e, why) in sorted(best.items()):
         if e is None or w in REVIEWED_OUT or w in CANON or not all(c.isalpha() or c in " -'" for c in w):

@@ -1,15 +1,19 @@
 // The preference parser on phrasings it was not written from (tests/lang/phrasings.tsv): the
 // direction each one asks for (towards efficiency, towards safety, balanced, both named, or
-// none), on the tuning set (round 1) and on the held-out set (round 2) that no rule was written
-// against. Prints both accuracies. Tuning misses are listed (rules may be written against
-// them); held-out misses are counted only.
+// none), on the tuning rounds and on the newest round, held out: no rule was written against it.
+// Prints every round's accuracy. Tuning misses are listed (rules may be written against them);
+// held-out misses are counted only.
 //
 // Measured 2026-12-18 (the goal for held-out phrasings is 95 %):
 //   round 1's held-out half, before its misses became rules: 114/135 = 84.4 %
 //   round 2, written after that, with the parser as round 1 had left it: 92/123 = 74.8 %
 //   round 2 after round 1's 21 misses became rules (idioms, four adverbs, negation across
 //   "need to" and "be"): 100/123 = 81.3 %
-// so the test holds an 80 % floor against regressions; the goal is not reached.
+//   round 3 (173 lines, written by someone who had not read the parser), with the parser as
+//   round 2 had left it: 112/173 = 64.7 %
+//   round 3 after the WordNet gloss pass (scripts/wordnet_lexicon.py: adverbs, adjectives and
+//   verbs read through their definitions) and round 2's misses as rules: 120/173 = 69.4 %
+// so the test holds a 67 % floor on round 3 against regressions; the goal is not reached.
 #include <gtest/gtest.h>
 #include <zlib.h>
 
@@ -24,7 +28,7 @@
 namespace sieve::lang {
 namespace {
 
-constexpr double HELD_OUT_FLOOR = 0.80;  // round 2 measured 81.3 % (see above)
+constexpr double HELD_OUT_FLOOR = 0.67;  // round 3 measured 69.4 % (see above)
 
 struct Phrasing {
   std::string text, expect;
@@ -71,27 +75,34 @@ bool direction_ok(const ParsedCommand& c, const std::string& expect) {
 
 TEST(Phrasings, HeldOutDirectionsHoldTheirMeasuredFloor) {
   const auto all = load();
-  ASSERT_GE(all.size(), 350u) << "tests/lang/phrasings.tsv";
+  ASSERT_GE(all.size(), 500u) << "tests/lang/phrasings.tsv";
   PreferenceParser parser;
-  // [0] round 1 (tuning), [1] round 1's spent held-out half, [2] round 2 (held out).
-  int n[3] = {0, 0, 0}, ok[3] = {0, 0, 0};
+  // Per round: [r] accuracy; round 1's spent held-out half apart. The newest round is held out.
+  int held_out = 1;
+  for (const auto& p : all) held_out = std::max(held_out, p.round);
+  std::vector<int> n(held_out + 1, 0), ok(held_out + 1, 0);
+  int n_half = 0, ok_half = 0;
   for (const auto& p : all) {
     const auto c = parser.parse(p.text);
     const bool good = direction_ok(c, p.expect);
-    const int k = p.round == 2 ? 2 : 0;
-    ++n[k];
-    ok[k] += good;
-    if (p.round == 1 && round1_held_out(p.text)) ++n[1], ok[1] += good;
-    if (!good && p.round == 1)
-      std::printf("tuning miss: \"%s\" (%s) -> e %.3f, task \"%s\"\n", p.text.c_str(), p.expect.c_str(), c.weights[0],
-                  c.instruction.c_str());
+    ++n[p.round];
+    ok[p.round] += good;
+    if (p.round == 1 && round1_held_out(p.text)) ++n_half, ok_half += good;
+    if (!good && p.round < held_out)
+      std::printf("tuning miss (round %d): \"%s\" (%s) -> e %.3f, task \"%s\"\n", p.round, p.text.c_str(),
+                  p.expect.c_str(), c.weights[0], c.instruction.c_str());
   }
-  std::printf("phrasings: round 1 (tuning) %d/%d = %.1f %% (its old held-out half %d/%d = %.1f %%), round 2 (held "
-              "out) %d/%d = %.1f %%\n",
-              ok[0], n[0], 100.0 * ok[0] / n[0], ok[1], n[1], 100.0 * ok[1] / n[1], ok[2], n[2], 100.0 * ok[2] / n[2]);
-  EXPECT_GE(n[2], 100);
-  EXPECT_GE(ok[2], HELD_OUT_FLOOR * n[2]) << "round-2 (held-out) direction accuracy fell below its measured floor";
-  EXPECT_GE(ok[0], 0.95 * n[0]) << "tuning direction accuracy below 95 %";
+  int n_tune = 0, ok_tune = 0;
+  for (int r = 1; r < held_out; ++r) n_tune += n[r], ok_tune += ok[r];
+  std::printf("phrasings: tuning (rounds 1..%d) %d/%d = %.1f %% (round 1's old held-out half %d/%d = %.1f %%)\n",
+              held_out - 1, ok_tune, n_tune, 100.0 * ok_tune / n_tune, ok_half, n_half, 100.0 * ok_half / n_half);
+  for (int r = 1; r <= held_out; ++r)
+    std::printf("phrasings: round %d%s %d/%d = %.1f %%\n", r, r == held_out ? " (held out)" : "", ok[r], n[r],
+                100.0 * ok[r] / n[r]);
+  EXPECT_GE(n[held_out], 100);
+  EXPECT_GE(ok[held_out], HELD_OUT_FLOOR * n[held_out])
+      << "held-out (round " << held_out << ") direction accuracy fell below its measured floor";
+  EXPECT_GE(ok_tune, 0.95 * n_tune) << "tuning direction accuracy below 95 %";
 }
 
 TEST(Phrasings, TheFiveWordsKeepTheirWeights) {
