@@ -4,20 +4,49 @@
 // beside one preference-conditioned policy's front (MO-VLA Fig. 3).
 #include <nlohmann/json.hpp>
 
+#include <array>
 #include <cstdio>
 #include <filesystem>
+#include <map>
 
 #include "app/cli.h"
 #include "common/files.h"
 #include "eval/eval.h"
+#include "learn/plot.h"
 
 namespace sieve::app {
 namespace {
 
 struct FrontArgs {
   std::vector<std::string> reports;
-  std::string json_out, md_out;
+  std::string json_out, md_out, returns_png;
 };
+
+// MO-VLA's returns per preference: for each report, the mean efficiency and safety return over its
+// cells at each preference, against the preference's efficiency weight (0.1 "precisely" .. 0.9
+// "rapidly").
+void write_returns_png(const std::vector<std::pair<std::string, nlohmann::json>>& reports, const std::string& path) {
+  std::vector<learn::Series> series;
+  for (const auto& [name, rep] : reports) {
+    std::map<double, std::array<double, 3>> by_w;  // w_eff -> sum R_eff, sum R_safe, cells
+    for (const auto& c : rep.value("cells", nlohmann::json::array())) {
+      if (!c.contains("returns") || !c.contains("preference") || c.value("episodes", 0) == 0) continue;
+      auto& acc = by_w[c["preference"]["weights"][0].get<double>()];
+      acc[0] += c["returns"]["efficiency"].get<double>();
+      acc[1] += c["returns"]["safety"].get<double>();
+      acc[2] += 1;
+    }
+    learn::Series eff{name + " efficiency", {}, {}}, safe{name + " safety", {}, {}};
+    for (const auto& [w, acc] : by_w) {
+      eff.x.push_back(w), eff.y.push_back(acc[0] / acc[2]);
+      safe.x.push_back(w), safe.y.push_back(acc[1] / acc[2]);
+    }
+    series.push_back(eff);
+    series.push_back(safe);
+  }
+  learn::write_lines_png(series, "mean return per preference", "mean return", path,
+                         "efficiency weight of the preference (0.1 precisely .. 0.9 rapidly)", true);
+}
 
 // runs/X/eval.json is named X; anything else by its file name without the extension.
 std::string report_name(const std::string& path) {
@@ -59,6 +88,10 @@ int run_front(const FrontArgs& a) {
     for (const auto& [name, rep] : reports) names += (names.empty() ? "" : ", ") + name;
     write_file_atomic(a.md_out, "Joined front of " + names + ".\n\n" + md);
   }
+  if (!a.returns_png.empty()) {
+    write_returns_png(reports, a.returns_png);
+    std::printf("wrote %s\n", a.returns_png.c_str());
+  }
   if (!a.json_out.empty()) {
     auto j = joined.to_json();
     j.erase("cells");
@@ -78,6 +111,8 @@ CommandRegistrar front_reg("front", [](CLI::App& root) -> CommandFn {
   auto* s = root.add_subcommand("front", "join the cells of several evaluation reports into one Pareto front per task");
   s->add_option("reports", a->reports, "evaluation JSON files (sieve eval --json, or a run's eval.json)")->required();
   s->add_option("--json", a->json_out, "write the joined fronts here");
+  s->add_option("--returns-png", a->returns_png,
+                "also plot each report's mean efficiency and safety return per preference (MO-VLA's figure)");
   s->add_option("--markdown", a->md_out, "write the table here");
   return [a] { return run_front(*a); };
 });

@@ -83,7 +83,7 @@ void write_fronts_png(const eval::EvalReport& r, const std::string& path) {
 }
 
 void write_lines_png(const std::vector<Series>& series, const std::string& title, const std::string& ylabel,
-                     const std::string& path) {
+                     const std::string& path, const std::string& xlabel, bool markers) {
   cv::Mat img(360, 560, CV_8UC3, cv::Scalar(255, 255, 255));
   Axes a{{70, 50, 460, 250}, 1e9, -1e9, 1e9, -1e9};
   for (const auto& s : series)
@@ -99,11 +99,13 @@ void write_lines_png(const std::vector<Series>& series, const std::string& title
   if (a.x0 >= a.x1) a.x1 = a.x0 + 1;
   if (a.y0 >= a.y1) a.y1 = a.y0 + 1e-3;
   a.y0 = std::min(a.y0, 0.0);
-  draw_axes(img, a, "iteration", ylabel, title);
+  draw_axes(img, a, xlabel, ylabel, title);
   for (size_t k = 0; k < series.size(); ++k) {
     const auto& s = series[k];
     for (size_t i = 1; i < s.x.size(); ++i)
       cv::line(img, a.map(s.x[i - 1], s.y[i - 1]), a.map(s.x[i], s.y[i]), kColours[k % 6], 2, cv::LINE_AA);
+    if (markers)
+      for (size_t i = 0; i < s.x.size(); ++i) cv::circle(img, a.map(s.x[i], s.y[i]), 4, kColours[k % 6], -1, cv::LINE_AA);
     cv::putText(img, s.name, {a.r.x + 10, a.r.y + 16 + 16 * static_cast<int>(k)}, cv::FONT_HERSHEY_SIMPLEX, 0.45,
                 kColours[k % 6], 1, cv::LINE_AA);
   }

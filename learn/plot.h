@@ -16,7 +16,8 @@ struct Series {
   std::string name;
   std::vector<double> x, y;
 };
+// markers: a dot at every point too (series of a few points, such as returns per preference).
 void write_lines_png(const std::vector<Series>& series, const std::string& title, const std::string& ylabel,
-                     const std::string& path);
+                     const std::string& path, const std::string& xlabel = "iteration", bool markers = false);
 
 }  // namespace sieve::learn

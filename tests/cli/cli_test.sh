@@ -142,6 +142,11 @@ SIEVE_EPISODE_PROCESSES=0 "$sieve" eval --model "$shipped" --suite drawer-close,
 if [ -s "$tmp/w1.json" ] && cmp -s "$tmp/w1.json" "$tmp/w2.json" && cmp -s "$tmp/w1.json" "$tmp/w3.json" &&
    cmp -s "$tmp/w1.json" "$tmp/w2t.json"; then pass=$((pass+1))
 else echo "FAIL: eval JSON differs between 1, 2, 3 worker processes and 2 threads"; fails=$((fails+1)); fi
+# front --returns-png: each report's mean returns per preference, as a PNG beside the joined front
+if "$sieve" front "$tmp/w1.json" "$tmp/w2.json" --returns-png "$tmp/returns.png" >"$tmp/log" 2>&1 &&
+   [ "$(head -c 8 "$tmp/returns.png" | od -An -tx1 | tr -d ' \n')" = "89504e470d0a1a0a" ] && grep -q "mean" "$tmp/log"; then
+  pass=$((pass+1))
+else echo "FAIL: front --returns-png: $(cat "$tmp/log")"; fails=$((fails+1)); fi
 # trace --frames: what the policy saw every N steps (both views at 64 px, enlarged 4x, 4 px
 # apart); writing them leaves the episode exactly as it was
 expect_fail "--frames needs --model" trace --task drawer-close --frames "$tmp/fr"
