@@ -19,7 +19,7 @@ void check_keys(const nlohmann::json& j, const std::vector<std::string>& allowed
   X(prune_tau) X(pref_embed) X(head_hidden1) X(head_hidden2) X(log_std_init) X(fastv_layer)
 
 policy::PolicyConfig policy_config_from_json(const nlohmann::json& j) {
-  std::vector<std::string> keys = {"head", "residual_hidden", "residual_scale"};
+  std::vector<std::string> keys = {"head", "residual_hidden", "residual_scale", "residual_gain"};
 #define X(f) keys.push_back(#f);
   SIEVE_POLICY_FIELDS(X)
 #undef X
@@ -31,6 +31,7 @@ policy::PolicyConfig policy_config_from_json(const nlohmann::json& j) {
 #undef X
     read_key(j, "residual_hidden", c.residual_hidden);
     read_key(j, "residual_scale", c.residual_scale);
+    read_key(j, "residual_gain", c.residual_gain);
     std::string head = j.value("head", std::string("film"));
     if (head == "film") c.head = policy::HeadKind::kFilm;
     else if (head == "concat") c.head = policy::HeadKind::kConcat;
@@ -51,6 +52,7 @@ nlohmann::json policy_config_to_json(const policy::PolicyConfig& c) {
   if (c.residual_hidden > 0) {  // absent without the branch: older run folders resume
     j["residual_hidden"] = c.residual_hidden;
     j["residual_scale"] = c.residual_scale;
+    if (c.residual_gain) j["residual_gain"] = true;
   }
   return j;
 }

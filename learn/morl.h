@@ -32,7 +32,9 @@
 //   "actor": "residual" — the stage-I head stays frozen and a residual branch learns on top of
 //           it (policy.h: mu = mu_stage1 + residual_scale * tanh(r([z, e]))), zero at the start,
 //           so iteration 0 is stage I exactly and no update moves the pre-tanh mean by more
-//           than residual_scale (ResFiT). Only the branch's parameters train.
+//           than residual_scale (ResFiT). Only the branch's parameters train. "residual_gain":
+//           the branch scales mu by 1 + residual_scale * tanh(r(e)), a gain that depends on the
+//           preference alone, so every state's update moves one speed knob per preference.
 //   "relabel": f — a fraction f of every batch gets a fresh w_eff ~ U(0, 1): every transition
 //           carries the vector reward, so it is a valid sample for every preference.
 //   "mc_updates": N — the first N critic updates regress both critics on the transitions'
@@ -68,6 +70,7 @@ struct MorlConfig {
   std::string actor = "head";      // head | residual (see above)
   int residual_hidden = 256;
   double residual_scale = 0.2;
+  bool residual_gain = false;      // the branch as a preference-only gain on mu (policy.h)
   double relabel = 0.0;            // fraction of each batch relabelled with a fresh preference
   long mc_updates = 0;             // first critic updates on Monte-Carlo returns
   bool clip_targets = false;

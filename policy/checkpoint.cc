@@ -62,6 +62,7 @@ std::vector<std::pair<std::string, double>> config_pairs(const PolicyConfig& c) 
   if (c.residual_hidden > 0) {  // only with the branch: other checkpoints keep their bytes
     kv.emplace_back("residual_hidden", c.residual_hidden);
     kv.emplace_back("residual_scale", c.residual_scale);
+    if (c.residual_gain) kv.emplace_back("residual_gain", 1);
   }
   return kv;
 }
@@ -99,6 +100,7 @@ PolicyConfig config_from_pairs(const std::vector<std::pair<std::string, double>>
   for (auto& [k, v] : kv) {  // absent from checkpoints written before the residual branch
     if (k == "residual_hidden") c.residual_hidden = static_cast<int>(v);
     if (k == "residual_scale") c.residual_scale = v;
+    if (k == "residual_gain") c.residual_gain = v != 0;
   }
   try {
     c.validate();

@@ -50,7 +50,7 @@ bool PolicyConfig::operator==(const PolicyConfig& o) const {
          pref_embed == o.pref_embed && head_hidden1 == o.head_hidden1 &&
          head_hidden2 == o.head_hidden2 && log_std_init == o.log_std_init &&
          fastv_layer == o.fastv_layer && residual_hidden == o.residual_hidden &&
-         (residual_hidden == 0 || residual_scale == o.residual_scale);
+         (residual_hidden == 0 || (residual_scale == o.residual_scale && residual_gain == o.residual_gain));
 }
 
 int PruneConfig::resolve_k(int n) const {
@@ -123,7 +123,7 @@ PolicyT<T>::PolicyT(const PolicyConfig& cfg, uint64_t seed) : cfg_(cfg) {
   }
   log_std_ = p_.add("head.log_std", {cfg_.act_dim()}, false);
   if (cfg_.residual_hidden > 0) {  // after every other slice: the rest initialise as without it
-    res0_ = add_lin("head.res0", cfg_.z_dim() + E, cfg_.residual_hidden);
+    res0_ = add_lin("head.res0", (cfg_.residual_gain ? 0 : cfg_.z_dim()) + E, cfg_.residual_hidden);
     res1_ = add_lin("head.res1", cfg_.residual_hidden, cfg_.act_dim());
   }
   p_.finalize();
@@ -442,7 +442,7 @@ void PolicyT<T>::forward_serial(const PolicyBatch& bt, Activations<T>& a) const 
                                      : cfg_.pref_embed * cfg_.head_hidden1) +
        cfg_.z_dim() * cfg_.head_hidden1 + cfg_.head_hidden1 * cfg_.head_hidden2 +
        cfg_.head_hidden2 * cfg_.act_dim() +
-       cfg_.residual_hidden * (cfg_.z_dim() + cfg_.pref_embed + cfg_.act_dim()));
+       cfg_.residual_hidden * ((cfg_.residual_gain ? 0 : cfg_.z_dim()) + cfg_.pref_embed + cfg_.act_dim()));
 }
 
 template <typename T>
@@ -680,23 +680,24 @@ void PolicyT<T>::head_forward(const T* z, const T* w, int B, HeadCache<T>& c) co
   c.mean.resize(c.mu.size());
   linear_forward<T>(c.mu.data(), c.r1.data(), P(out_.w), P(out_.b), B, d2, A);
   if (const int R = cfg_.residual_hidden; R > 0) {  // mu += scale * tanh(res1(relu(res0([z, e]))))
-    c.rin.resize(static_cast<size_t>(B) * (Z + E));
+    const int I = (cfg_.residual_gain ? 0 : Z) + E;  // the branch's input: [z, e], or e for a gain
+    c.rin.resize(static_cast<size_t>(B) * I);
     for (int b = 0; b < B; ++b) {
-      std::memcpy(c.rin.data() + static_cast<size_t>(b) * (Z + E), c.z.data() + static_cast<size_t>(b) * Z,
-                  sizeof(T) * Z);
-      std::memcpy(c.rin.data() + static_cast<size_t>(b) * (Z + E) + Z, c.e.data() + static_cast<size_t>(b) * E,
-                  sizeof(T) * E);
+      T* dst = c.rin.data() + static_cast<size_t>(b) * I;
+      if (!cfg_.residual_gain) std::memcpy(dst, c.z.data() + static_cast<size_t>(b) * Z, sizeof(T) * Z);
+      std::memcpy(dst + (I - E), c.e.data() + static_cast<size_t>(b) * E, sizeof(T) * E);
     }
     c.rh_pre.resize(static_cast<size_t>(B) * R);
     c.rh.resize(c.rh_pre.size());
     c.ro.resize(c.mu.size());
-    linear_forward<T>(c.rh_pre.data(), c.rin.data(), P(res0_.w), P(res0_.b), B, Z + E, R);
+    linear_forward<T>(c.rh_pre.data(), c.rin.data(), P(res0_.w), P(res0_.b), B, I, R);
     relu_forward<T>(c.rh.data(), c.rh_pre.data(), c.rh.size());
     linear_forward<T>(c.ro.data(), c.rh.data(), P(res1_.w), P(res1_.b), B, R, A);
     const T s = static_cast<T>(cfg_.residual_scale);
+    c.mub = c.mu;
     for (size_t i = 0; i < c.mu.size(); ++i) {
       c.ro[i] = std::tanh(c.ro[i]);
-      c.mu[i] += s * c.ro[i];
+      c.mu[i] = cfg_.residual_gain ? c.mub[i] * (T(1) + s * c.ro[i]) : c.mub[i] + s * c.ro[i];
     }
   }
   for (size_t i = 0; i < c.mu.size(); ++i) c.mean[i] = std::tanh(c.mu[i]);
@@ -719,27 +720,31 @@ void PolicyT<T>::head_backward_impl(const HeadCache<T>& c, const T* d_mu, const 
     if (d_mu) dmu[i] += d_mu[i];
     if (d_mean) dmu[i] += d_mean[i] * (T(1) - c.mean[i] * c.mean[i]);
   }
+  std::vector<T> de(static_cast<size_t>(B) * E, T(0));
+  if (const int R = cfg_.residual_hidden; R > 0) {  // the residual branch first: it sets what the head's mu gets
+    const T s = static_cast<T>(cfg_.residual_scale);
+    const int I = (cfg_.residual_gain ? 0 : Z) + E;
+    std::vector<T> dro(dmu.size()), drh(static_cast<size_t>(B) * R, T(0)), drh_pre(drh.size(), T(0));
+    for (size_t i = 0; i < dmu.size(); ++i) {  // d ro = dmu * scale * (1 - ro^2) (times mu_head for a gain)
+      dro[i] = dmu[i] * s * (T(1) - c.ro[i] * c.ro[i]) * (cfg_.residual_gain ? c.mub[i] : T(1));
+      if (cfg_.residual_gain) dmu[i] *= T(1) + s * c.ro[i];  // what reaches the head's own mu
+    }
+    linear_backward<T>(drh.data(), G(gb, res1_.w), G(gb, res1_.b), dro.data(), c.rh.data(), P(res1_.w), B, R, A);
+    relu_backward<T>(drh_pre.data(), drh.data(), c.rh_pre.data(), drh.size());
+    std::vector<T> drin(static_cast<size_t>(B) * I, T(0));
+    linear_backward<T>(drin.data(), G(gb, res0_.w), G(gb, res0_.b), drh_pre.data(), c.rin.data(), P(res0_.w), B, I,
+                       R);
+    for (int b = 0; b < B; ++b) {
+      const T* src = drin.data() + static_cast<size_t>(b) * I;
+      if (dz && !cfg_.residual_gain)
+        for (int j = 0; j < Z; ++j) dz[static_cast<size_t>(b) * Z + j] += src[j];
+      for (int j = 0; j < E; ++j) de[static_cast<size_t>(b) * E + j] += src[I - E + j];
+    }
+  }
   std::vector<T> dr1(static_cast<size_t>(B) * d2, T(0)), dt1(dr1.size(), T(0));
   linear_backward<T>(dr1.data(), G(gb, out_.w), G(gb, out_.b), dmu.data(), c.r1.data(), P(out_.w),
                      B, d2, A);
   relu_backward<T>(dt1.data(), dr1.data(), c.t1.data(), dt1.size());
-  std::vector<T> de(static_cast<size_t>(B) * E, T(0));
-  if (const int R = cfg_.residual_hidden; R > 0) {  // the residual branch: d ro = dmu * scale * (1 - ro^2)
-    const T s = static_cast<T>(cfg_.residual_scale);
-    std::vector<T> dro(dmu.size()), drh(static_cast<size_t>(B) * R, T(0)), drh_pre(drh.size(), T(0));
-    for (size_t i = 0; i < dmu.size(); ++i) dro[i] = dmu[i] * s * (T(1) - c.ro[i] * c.ro[i]);
-    linear_backward<T>(drh.data(), G(gb, res1_.w), G(gb, res1_.b), dro.data(), c.rh.data(), P(res1_.w), B, R, A);
-    relu_backward<T>(drh_pre.data(), drh.data(), c.rh_pre.data(), drh.size());
-    std::vector<T> drin(static_cast<size_t>(B) * (Z + E), T(0));
-    linear_backward<T>(drin.data(), G(gb, res0_.w), G(gb, res0_.b), drh_pre.data(), c.rin.data(), P(res0_.w), B,
-                       Z + E, R);
-    for (int b = 0; b < B; ++b) {
-      const T* src = drin.data() + static_cast<size_t>(b) * (Z + E);
-      if (dz)
-        for (int j = 0; j < Z; ++j) dz[static_cast<size_t>(b) * Z + j] += src[j];
-      for (int j = 0; j < E; ++j) de[static_cast<size_t>(b) * E + j] += src[Z + j];
-    }
-  }
   // FiLM backward: dh = dt * (1 + dgamma); d dgamma = dt * h; d beta = dt
   auto film_back = [&](const std::vector<T>& f, const Lin& fl, const std::vector<T>& h,
                        const std::vector<T>& dt, std::vector<T>& dh, int d) {

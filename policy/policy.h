@@ -12,6 +12,8 @@
 //   Optional residual branch (residual_hidden > 0; stage II's residual policy, ResFiT):
 //     mu = mu_head + residual_scale * tanh(res1(relu(res0([z, e])))), e the preference
 //     embedding; res1 starts at zero, so a residual policy starts as its stage-I head exactly.
+//     residual_gain: mu = mu_head * (1 + residual_scale * tanh(res1(relu(res0(e))))) instead, a
+//     gain per action dimension that depends on the preference alone (a speed knob, not a path).
 //
 // Forward is const and writes everything backward needs into a caller-owned Activations,
 // so one PolicyT may serve many threads, each with its own Activations. backward() and
@@ -57,6 +59,7 @@ struct PolicyConfig {
   double log_std_init = -1.0;
   int residual_hidden = 0;      // > 0: the residual branch's width (0: none, the shipped model)
   double residual_scale = 0.2;  // bound on the residual's shift of the pre-tanh mean
+  bool residual_gain = false;   // the branch scales mu by a preference-only gain instead
   int fastv_layer =
       1;  // FastV ranking: attention of layer fastv_layer-1 prunes the input of fastv_layer
 
@@ -102,7 +105,7 @@ template <typename T>
 struct HeadCache {
   int B = 0;
   std::vector<T> z, w, e1p, e1, e, f0, f1, in0, h0, t0, r0, h1, t1, r1, mu, mean;
-  std::vector<T> rin, rh_pre, rh, ro;  // residual branch: [z, e], res0 out, relu, tanh(res1 out)
+  std::vector<T> rin, rh_pre, rh, ro, mub;  // residual branch: [z, e] (or e), res0 out, relu, tanh(res1 out), head's mu
 };
 
 template <typename T>

@@ -70,9 +70,10 @@ struct Probe {
   }
 };
 
-void check_model_fd(HeadKind head, std::vector<PruneConfig> prune, int residual = 0) {
+void check_model_fd(HeadKind head, std::vector<PruneConfig> prune, int residual = 0, bool gain = false) {
   PolicyConfig c = tiny_config(head);
   c.residual_hidden = residual;
+  c.residual_gain = gain;
   PolicyT<double> pol(c, 3);
   randomise(pol, 4);
   PolicyBatch batch = make_batch(c, 3, 5);
@@ -157,6 +158,9 @@ TEST(PolicyGrad, ConcatModelMatchesFiniteDifferencesWhenPruning) {
 
 TEST(PolicyGrad, ResidualHeadMatchesFiniteDifferencesWhenPruning) {
   check_model_fd(HeadKind::kFilm, {pc(0.5, true, 14)}, 5);
+}
+TEST(PolicyGrad, ResidualGainMatchesFiniteDifferences) {
+  check_model_fd(HeadKind::kFilm, {pc(1.0)}, 4, true);
 }
 
 TEST(PolicyPrune, BudgetAndReplay) {

@@ -78,6 +78,7 @@ PolicyConfig config_of(const std::string& pre) {
   if (golden().count(pre + "cfg.residual_hidden")) {
     c.residual_hidden = i("residual_hidden");
     c.residual_scale = S(pre + "cfg.residual_scale");
+    if (golden().count(pre + "cfg.residual_gain")) c.residual_gain = S(pre + "cfg.residual_gain") != 0;
   }
   return c;
 }
@@ -255,6 +256,10 @@ TEST(Reference, ConcatModelMatchesPyTorchInDouble) {
 TEST(Reference, ResidualHeadModelMatchesPyTorchInDouble) {
   ASSERT_GT(config_of("residual/").residual_hidden, 0);
   check_case<double>("residual/", 1e-9, 1e-11, 1e-8);
+}
+TEST(Reference, ResidualGainModelMatchesPyTorchInDouble) {
+  ASSERT_TRUE(config_of("gain/").residual_gain);
+  check_case<double>("gain/", 1e-9, 1e-11, 1e-8);
 }
 TEST(Reference, FloatBuildMatchesPyTorchToFloatPrecision) {
   check_case<float>("film/", 2e-4, 2e-5, 2e-3);

@@ -89,7 +89,7 @@ def param_specs(c):
     s.append(("head.log_std", (A,), False))
     R = c.get("residual_hidden", 0)
     if R > 0:  # the residual branch, declared after every other parameter
-        lin("head.res0", Z + E, R)
+        lin("head.res0", (0 if c.get("residual_gain", 0) else Z) + E, R)
         lin("head.res1", R, A)
     return s
 
@@ -152,8 +152,9 @@ def head(z, w, P, c):
         r1 = torch.relu(linear(r0, P, "head.fc1"))
     mu = linear(r1, P, "head.out")
     if c.get("residual_hidden", 0) > 0:  # mu + scale * tanh(res1(relu(res0([z, e]))))
-        r = linear(torch.relu(linear(torch.cat([z, e], dim=1), P, "head.res0")), P, "head.res1")
-        mu = mu + c["residual_scale"] * torch.tanh(r)
+        rin = e if c.get("residual_gain", 0) else torch.cat([z, e], dim=1)
+        r = torch.tanh(linear(torch.relu(linear(rin, P, "head.res0")), P, "head.res1"))
+        mu = mu * (1 + c["residual_scale"] * r) if c.get("residual_gain", 0) else mu + c["residual_scale"] * r
     return mu
 
 
@@ -327,6 +328,7 @@ def main():
     run_case("film/", dict(TINY, head=0), 11, out)
     run_case("concat/", dict(TINY, head=1), 12, out)
     run_case("residual/", dict(TINY, head=0, residual_hidden=10, residual_scale=0.3), 13, out)
+    run_case("gain/", dict(TINY, head=0, residual_hidden=7, residual_scale=0.4, residual_gain=1), 14, out)
     path = sys.argv[1] if len(sys.argv) > 1 else os.path.join(os.path.dirname(os.path.abspath(__file__)), "golden.bin")
     write_golden(path, out)
     print("wrote %s (%d tensors, %d bytes), torch %s" % (path, len(out), os.path.getsize(path), torch.__version__))
