@@ -11,6 +11,7 @@
 #include "learn/bc.h"
 #include "learn/dagger.h"
 #include "learn/dataset.h"
+#include "learn/grpo.h"
 #include "learn/linear_support.h"
 #include "learn/morl.h"
 #include "policy/checkpoint.h"
@@ -354,6 +355,27 @@ TEST(Morl, SingleObjectiveBaselinesTrainAndEvaluateAtOneWeight) {
       EXPECT_DOUBLE_EQ(w[1].get<double>(), 1.0 - w_eff) << mode;
     }
   }
+}
+
+// Every committed config reads: the shipped ones and the measured stage-II and setting-A ones.
+TEST(Configs, EveryCommittedConfigReads) {
+  int n = 0;
+  for (const auto& f : std::filesystem::directory_iterator(std::string(SIEVE_SOURCE_DIR) + "/configs")) {
+    if (f.path().extension() != ".json") continue;
+    const auto j = nlohmann::json::parse(read_file(f.path().string()));
+    const std::string stage = j.value("stage", "");
+    if (stage == "bc") EXPECT_NO_THROW(BcConfig::from_json(j)) << f.path();
+    else if (stage == "grpo") EXPECT_NO_THROW(GrpoConfig::from_json(j)) << f.path();
+    else if (stage == "morl") EXPECT_NO_THROW(MorlConfig::from_json(j)) << f.path();
+    else ADD_FAILURE() << f.path() << ": no stage";
+    ++n;
+  }
+  EXPECT_GE(n, 9);
+  const auto gain = MorlConfig::from_json(nlohmann::json::parse(read_file(std::string(SIEVE_SOURCE_DIR) + "/configs/morl_gain.json")));
+  EXPECT_TRUE(gain.residual_gain);
+  EXPECT_EQ(gain.actor, "residual");
+  EXPECT_EQ(BcConfig::from_json(nlohmann::json::parse(read_file(std::string(SIEVE_SOURCE_DIR) + "/configs/bc_blind.json"))).preference,
+            "random");
 }
 
 TEST(Morl, ConfigErrors) {
