@@ -92,6 +92,7 @@ struct Replay {
 struct Batch {
   int B = 0;
   std::vector<float> z, z2, a, r, w, done, g;
+  std::vector<float> w_data;  // the preference each transition's episode ran with (w may be relabelled)
 };
 
 Batch sample(const Replay& rb, int B, policy::Rng& rng) {
@@ -703,6 +704,7 @@ UpdateStats MorlTrainer::update() {
   for (int u = 0; u < cfg_.updates_per_iter; ++u, ++updates_) {
     Batch b = sample(rb_, cfg_.batch, urng_);
     const bool mc_phase = updates_ < cfg_.mc_updates;  // Monte-Carlo returns hold at the episode's own w only
+    b.w_data = b.w;
     if (!mc_phase)
       for (int i = 0; i < n_relabel; ++i) {
         const float w_eff = static_cast<float>(urng_.uniform());
@@ -808,10 +810,14 @@ void MorlTrainer::critic_step(const Batch& b, UpdateScratch& s, UpdateStats& st)
 // One advantage-weighted step of the head (actor_loss "awr"): the executed actions a of the
 // batch, weights exp(awr_beta * A / std(A)) clipped at awr_clip and divided by their mean, with
 // A = w . Q(z, a) - w . Q(z, tanh(mu(z, w))) from the mean of the twin critics; loss
-// sum_i wt_i |mean_i - a_i|^2 / (B n) over the executed part, plus the BC term. s.hc holds the
-// head's forward at (z, w).
-void MorlTrainer::awr_step(const Batch& b, UpdateScratch& s, UpdateStats& st, double beta) {
+// sum_i wt_i |mean_i - a_i|^2 / (B n) over the executed part, plus the BC term. w is the
+// preference the action was taken with, never a relabelled one: regressing onto an action taken
+// for another preference would teach the head that preference's behaviour.
+void MorlTrainer::awr_step(const Batch& bb, UpdateScratch& s, UpdateStats& st, double beta) {
+  Batch b = bb;
+  if (!b.w_data.empty()) b.w = b.w_data;
   const int B = b.B, n = n_, HA = HA_;
+  pol_.head_forward(b.z.data(), b.w.data(), B, s.hc);  // mu, mean (B, HA)
   std::vector<float> api(static_cast<size_t>(B) * n);
   for (int i = 0; i < B; ++i)
     for (int k = 0; k < n; ++k) api[i * n + k] = s.hc.mean[i * HA + k];
@@ -873,11 +879,11 @@ void MorlTrainer::actor_step(const Batch& b, UpdateScratch& s, UpdateStats& st) 
   const float* log_std = pol_.params().data() + ls_;  // (HA)
   double prog = total_updates_ > 0 ? std::min(1.0, double(updates_) / total_updates_) : 1.0;
   double beta = cfg_.bc_reg ? cfg_.bc_start + (cfg_.bc_end - cfg_.bc_start) * prog : 0.0;
-  pol_.head_forward(b.z.data(), b.w.data(), B, s.hc);  // mu, mean (B, HA)
   if (cfg_.actor_loss == "awr") {
     awr_step(b, s, st, beta);
     return;
   }
+  pol_.head_forward(b.z.data(), b.w.data(), B, s.hc);  // mu, mean (B, HA)
   std::vector<float> eps(static_cast<size_t>(B) * n), at(static_cast<size_t>(B) * n);
   for (int i = 0; i < B; ++i)
     for (int k = 0; k < n; ++k) {

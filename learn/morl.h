@@ -36,7 +36,9 @@
 //           the branch scales mu by 1 + residual_scale * tanh(r(e)), a gain that depends on the
 //           preference alone, so every state's update moves one speed knob per preference.
 //   "relabel": f — a fraction f of every batch gets a fresh w_eff ~ U(0, 1): every transition
-//           carries the vector reward, so it is a valid sample for every preference.
+//           carries the vector reward, so it is a valid sample for every preference (for the
+//           critics and the gradient-following actor; the advantage-weighted actor imitates
+//           each action at the preference it was taken with).
 //   "mc_updates": N — the first N critic updates regress both critics on the transitions'
 //           discounted Monte-Carlo vector returns (at the preference the episode ran with)
 //           instead of TD targets, so the critics are calibrated before the actor follows them.
