@@ -44,8 +44,8 @@ void write_returns_png(const std::vector<std::pair<std::string, nlohmann::json>>
     series.push_back(eff);
     series.push_back(safe);
   }
-  learn::write_lines_png(series, "mean return per preference", "mean return", path,
-                         "efficiency weight of the preference (0.1 precisely .. 0.9 rapidly)", true);
+  learn::write_lines_png(series, "mean return per preference (0.1 precisely .. 0.9 rapidly)", "mean return", path,
+                         "efficiency weight", true);
 }
 
 // runs/X/eval.json is named X; anything else by its file name without the extension.
