@@ -483,6 +483,7 @@ class MorlTrainer {
   void next_value(const Policy& h, const Batch& b, UpdateScratch& s, std::vector<float>& v, std::vector<float>& logp);
   void actor_step(const Batch& b, UpdateScratch& s, UpdateStats& st);
   void awr_step(const Batch& b, UpdateScratch& s, UpdateStats& st, double beta);
+  double bc_term(const Batch& b, UpdateScratch& s, double beta, std::vector<float>& dmean) const;
   nlohmann::json evaluate();
 
   const MorlConfig cfg_;
@@ -807,6 +808,20 @@ void MorlTrainer::critic_step(const Batch& b, UpdateScratch& s, UpdateStats& st)
   q2_.params().polyak_into(t2_.params(), static_cast<float>(cfg_.tau));
 }
 
+// The BC term beta |mean - prior mean|^2 (mean over the batch's whole chunks), with s.hc the
+// head's forward at (b.z, b.w): adds its gradient to dmean (B, HA) and returns its value.
+double MorlTrainer::bc_term(const Batch& b, UpdateScratch& s, double beta, std::vector<float>& dmean) const {
+  if (!(beta > 0)) return 0;
+  prior_.head_forward(b.z.data(), b.w.data(), b.B, s.hp);
+  double bl = 0;
+  for (size_t i = 0; i < dmean.size(); ++i) {
+    double d = s.hc.mean[i] - s.hp.mean[i];
+    bl += d * d / dmean.size();
+    dmean[i] += static_cast<float>(2 * beta * d / dmean.size());
+  }
+  return bl;
+}
+
 // One advantage-weighted step of the head (actor_loss "awr"): the executed actions a of the
 // batch, weights exp(awr_beta * A / std(A)) clipped at awr_clip and divided by their mean, with
 // A = w . Q(z, a) - w . Q(z, tanh(mu(z, w))) from the mean of the twin critics; loss
@@ -853,15 +868,7 @@ void MorlTrainer::awr_step(const Batch& bb, UpdateScratch& s, UpdateStats& st, d
       lp += g * d * d;
       dmean[i * HA + k] = static_cast<float>(2 * g * d);
     }
-  double bl = 0;
-  if (beta > 0) {
-    prior_.head_forward(b.z.data(), b.w.data(), B, s.hp);
-    for (size_t i = 0; i < dmean.size(); ++i) {
-      double d = s.hc.mean[i] - s.hp.mean[i];
-      bl += d * d / dmean.size();
-      dmean[i] += static_cast<float>(2 * beta * d / dmean.size());
-    }
-  }
+  const double bl = bc_term(b, s, beta, dmean);
   st.actor_loss += lp;
   st.bc_loss += bl;
   ++st.actor_updates;
@@ -934,15 +941,7 @@ void MorlTrainer::actor_step(const Batch& b, UpdateScratch& s, UpdateStats& st) 
                                                         dmu.data() + i * HA, dls.data());
     }
   }
-  double bl = 0;
-  if (beta > 0) {
-    prior_.head_forward(b.z.data(), b.w.data(), B, s.hp);
-    for (size_t i = 0; i < dmean.size(); ++i) {
-      double d = s.hc.mean[i] - s.hp.mean[i];
-      bl += d * d / dmean.size();
-      dmean[i] = static_cast<float>(2 * beta * d / dmean.size());
-    }
-  }
+  const double bl = bc_term(b, s, beta, dmean);  // dmean is zero before it
   st.actor_loss += lp;
   st.bc_loss += bl;
   ++st.actor_updates;
