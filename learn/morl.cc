@@ -92,7 +92,7 @@ struct Replay {
 struct Batch {
   int B = 0;
   std::vector<float> z, z2, a, r, w, done, g;
-  std::vector<float> w_data;  // the preference each transition's episode ran with (w may be relabelled)
+  std::vector<float> w_data;  // when w is relabelled: the preference each transition's episode ran with
 };
 
 Batch sample(const Replay& rb, int B, policy::Rng& rng) {
@@ -483,7 +483,7 @@ class MorlTrainer {
   void next_value(const Policy& h, const Batch& b, UpdateScratch& s, std::vector<float>& v, std::vector<float>& logp);
   void actor_step(const Batch& b, UpdateScratch& s, UpdateStats& st);
   void awr_step(const Batch& b, UpdateScratch& s, UpdateStats& st, double beta);
-  double bc_term(const Batch& b, UpdateScratch& s, double beta, std::vector<float>& dmean) const;
+  double bc_term(const Batch& b, const float* w, UpdateScratch& s, double beta, std::vector<float>& dmean) const;
   nlohmann::json evaluate();
 
   const MorlConfig cfg_;
@@ -705,7 +705,7 @@ UpdateStats MorlTrainer::update() {
   for (int u = 0; u < cfg_.updates_per_iter; ++u, ++updates_) {
     Batch b = sample(rb_, cfg_.batch, urng_);
     const bool mc_phase = updates_ < cfg_.mc_updates;  // Monte-Carlo returns hold at the episode's own w only
-    b.w_data = b.w;
+    if (!mc_phase && n_relabel > 0) b.w_data = b.w;
     if (!mc_phase)
       for (int i = 0; i < n_relabel; ++i) {
         const float w_eff = static_cast<float>(urng_.uniform());
@@ -809,10 +809,11 @@ void MorlTrainer::critic_step(const Batch& b, UpdateScratch& s, UpdateStats& st)
 }
 
 // The BC term beta |mean - prior mean|^2 (mean over the batch's whole chunks), with s.hc the
-// head's forward at (b.z, b.w): adds its gradient to dmean (B, HA) and returns its value.
-double MorlTrainer::bc_term(const Batch& b, UpdateScratch& s, double beta, std::vector<float>& dmean) const {
+// head's forward at (b.z, w): adds its gradient to dmean (B, HA) and returns its value.
+double MorlTrainer::bc_term(const Batch& b, const float* w, UpdateScratch& s, double beta,
+                            std::vector<float>& dmean) const {
   if (!(beta > 0)) return 0;
-  prior_.head_forward(b.z.data(), b.w.data(), b.B, s.hp);
+  prior_.head_forward(b.z.data(), w, b.B, s.hp);
   double bl = 0;
   for (size_t i = 0; i < dmean.size(); ++i) {
     double d = s.hc.mean[i] - s.hp.mean[i];
@@ -828,25 +829,24 @@ double MorlTrainer::bc_term(const Batch& b, UpdateScratch& s, double beta, std::
 // sum_i wt_i |mean_i - a_i|^2 / (B n) over the executed part, plus the BC term. w is the
 // preference the action was taken with, never a relabelled one: regressing onto an action taken
 // for another preference would teach the head that preference's behaviour.
-void MorlTrainer::awr_step(const Batch& bb, UpdateScratch& s, UpdateStats& st, double beta) {
-  Batch b = bb;
-  if (!b.w_data.empty()) b.w = b.w_data;
+void MorlTrainer::awr_step(const Batch& b, UpdateScratch& s, UpdateStats& st, double beta) {
+  const float* w = b.w_data.empty() ? b.w.data() : b.w_data.data();  // (B, K)
   const int B = b.B, n = n_, HA = HA_;
-  pol_.head_forward(b.z.data(), b.w.data(), B, s.hc);  // mu, mean (B, HA)
+  pol_.head_forward(b.z.data(), w, B, s.hc);  // mu, mean (B, HA)
   std::vector<float> api(static_cast<size_t>(B) * n);
   for (int i = 0; i < B; ++i)
     for (int k = 0; k < n; ++k) api[i * n + k] = s.hc.mean[i * HA + k];
   auto scalar = [&](const policy::CriticCache<float>& c1, const policy::CriticCache<float>& c2, int i) {
     double v = 0;
-    for (int k = 0; k < K; ++k) v += b.w[i * K + k] * 0.5 * (c1.q[i * K + k] + c2.q[i * K + k]);
+    for (int k = 0; k < K; ++k) v += w[i * K + k] * 0.5 * (c1.q[i * K + k] + c2.q[i * K + k]);
     return v;
   };
-  q1_.forward(b.z.data(), b.a.data(), b.w.data(), B, s.c1);
-  q2_.forward(b.z.data(), b.a.data(), b.w.data(), B, s.c2);
+  q1_.forward(b.z.data(), b.a.data(), w, B, s.c1);
+  q2_.forward(b.z.data(), b.a.data(), w, B, s.c2);
   std::vector<double> adv(B);
   for (int i = 0; i < B; ++i) adv[i] = scalar(s.c1, s.c2, i);
-  q1_.forward(b.z.data(), api.data(), b.w.data(), B, s.c1);
-  q2_.forward(b.z.data(), api.data(), b.w.data(), B, s.c2);
+  q1_.forward(b.z.data(), api.data(), w, B, s.c1);
+  q2_.forward(b.z.data(), api.data(), w, B, s.c2);
   double mean_a = 0, var_a = 0;
   for (int i = 0; i < B; ++i) {
     adv[i] -= scalar(s.c1, s.c2, i);
@@ -868,7 +868,7 @@ void MorlTrainer::awr_step(const Batch& bb, UpdateScratch& s, UpdateStats& st, d
       lp += g * d * d;
       dmean[i * HA + k] = static_cast<float>(2 * g * d);
     }
-  const double bl = bc_term(b, s, beta, dmean);
+  const double bl = bc_term(b, w, s, beta, dmean);
   st.actor_loss += lp;
   st.bc_loss += bl;
   ++st.actor_updates;
@@ -941,7 +941,7 @@ void MorlTrainer::actor_step(const Batch& b, UpdateScratch& s, UpdateStats& st) 
                                                         dmu.data() + i * HA, dls.data());
     }
   }
-  const double bl = bc_term(b, s, beta, dmean);  // dmean is zero before it
+  const double bl = bc_term(b, b.w.data(), s, beta, dmean);  // dmean is zero before it
   st.actor_loss += lp;
   st.bc_loss += bl;
   ++st.actor_updates;

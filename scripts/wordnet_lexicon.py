@@ -92,17 +92,6 @@ def clean(lemma):
     return lemma.replace("_", " ").lower()
 
 
-def load_verbs():
-    """{offset: (lemmas, [], gloss)} of data.verb (the gloss pass reads verbs' definitions only)."""
-    out = {}
-    for line in records("data", "v"):
-        head, _, gloss = line.partition(" | ")
-        t = head.split()
-        n = int(t[3], 16)
-        out[t[0]] = ([clean(t[4 + 2 * i]) for i in range(n)], [], gloss.strip())
-    return out
-
-
 def index(pos):
     """{lemma: [synset offsets in sense order]} of index.<pos>."""
     out = {}
@@ -245,13 +234,13 @@ def build():
     # and say a pace, not a disposition; a verb's must name a motion and an adjective's a manner;
     # and the lemma may have at most 4 senses over all parts of speech, so that common words
     # ("heavy", "course", "due") keep their everyday meaning.
-    data["v"] = load_verbs()
+    data["v"] = load("v")
     idx["v"] = index("v")
     idx["n"] = index("n")
     known = {w: CANON[c] for w, c in GLOSS_ANCHORS.items()}
     senses_of = {}  # every part of speech's senses of a lemma, nouns included
     for pos in ("n", "v", "a", "r"):
-        for lemma, offs in (idx[pos] if pos in idx else index(pos)).items():
+        for lemma, offs in idx[pos].items():
             senses_of[lemma] = senses_of.get(lemma, 0) + len(offs)
     for pos in ("r", "a", "v"):
         for lemma, senses in idx[pos].items():
