@@ -52,6 +52,7 @@ struct DemosArgs {
   int episodes = 50, workers = 2, size = 64;
   uint64_t seed = 0;
   double noise = 0, noise_rho = 0.7;
+  int detour = 0;
   bool randomize = false, styles = false;
 };
 
@@ -108,6 +109,7 @@ int run_demos(const DemosArgs& a) {
   if (smooth.first < 0 || smooth.second >= 0.96) throw UsageError("--smoothness must lie in [0, 0.95]");
   if (!(a.noise >= 0 && a.noise <= 1)) throw UsageError("--noise must lie in [0, 1]");
   if (!(a.noise_rho >= 0 && a.noise_rho < 1)) throw UsageError("--noise-rho must lie in [0, 1)");
+  if (a.detour < 0 || a.detour > 1000) throw UsageError("--detour must be 0..1000 steps");
   make_dirs(a.out);
 
   std::vector<sim::EpisodeSpec> specs;
@@ -120,6 +122,10 @@ int run_demos(const DemosArgs& a) {
       s.train_randomize = a.randomize;
       s.exec_noise = a.noise;
       s.exec_noise_rho = a.noise_rho;
+      if (a.detour > 0) {  // its own stream, so the styles below are those of the same seeds without it
+        sim::Rng d(s.seed * 104729 + 31);
+        s.detour_steps = static_cast<int>(d() % static_cast<uint64_t>(a.detour + 1));
+      }
       sim::Rng knob(s.seed * 7919 + 17);
       if (a.styles) {
         s.expert = sim::expert_style(sim::uniform(knob, 0.0, 1.0));
@@ -210,6 +216,7 @@ int run_demos(const DemosArgs& a) {
     summary["styles"] = {{"speed", a.speed}, {"smoothness", a.smooth}};
   summary["exec_noise"] = a.noise;
   summary["exec_noise_rho"] = a.noise_rho;
+  summary["detour"] = a.detour;
   for (const auto& t : tasks) {
     auto c = counts[t];
     summary["tasks"][t] = {{"episodes", c.first}, {"successes", c.second}, {"file", t + ".demo"}};
@@ -312,6 +319,11 @@ CommandRegistrar demos_reg("demos", [](CLI::App& root) -> CommandFn {
                  "expert's clean actions), so demonstrations show recoveries; 0 = none")
       ->capture_default_str();
   s->add_option("--noise-rho", a->noise_rho, "per-step correlation of that noise, [0, 1)")->capture_default_str();
+  s->add_option("--detour", a->detour,
+                "each episode first executes the expert's motion mirrored left-right for n steps, n drawn "
+                "in [0, N] per seed, so the arm heads for the mirror image of its target (the other button "
+                "or block in the goal scene) and the clean labels turn it back; 0 = none")
+      ->capture_default_str();
   s->add_flag("--randomize", a->randomize, "apply training randomisation (materials, light, camera jitter, paraphrases)");
   return [a] { return run_demos(*a); };
 });

@@ -27,7 +27,7 @@ namespace sieve::learn {
 
 BcConfig BcConfig::from_json(const nlohmann::json& j) {
   check_keys(j, {"stage", "demos", "init", "dagger", "model", "steps", "batch", "lr", "min_lr", "warmup", "weight_decay",
-                 "grad_clip", "keep_lo", "keep_hi", "noise_sigma", "shift_pixels", "ema_decay", "preference", "batch_parts", "log_every", "ckpt_every",
+                 "grad_clip", "keep_lo", "keep_hi", "noise_sigma", "shift_pixels", "ema_decay", "preference", "aux_goal", "batch_parts", "log_every", "ckpt_every",
                  "eval_episodes", "eval_keep", "workers", "seed"},
              "bc config");
   BcConfig c;
@@ -57,6 +57,7 @@ BcConfig BcConfig::from_json(const nlohmann::json& j) {
     read_key(j, "shift_pixels", c.shift_pixels);
     read_key(j, "ema_decay", c.ema_decay);
     read_key(j, "preference", c.preference);
+    read_key(j, "aux_goal", c.aux_goal);
     read_key(j, "batch_parts", c.batch_parts);
     read_key(j, "log_every", c.log_every);
     read_key(j, "ckpt_every", c.ckpt_every);
@@ -76,6 +77,7 @@ BcConfig BcConfig::from_json(const nlohmann::json& j) {
     throw std::invalid_argument("bc config: need 0 < keep_lo <= keep_hi <= 1");
   if (c.shift_pixels < 0 || c.shift_pixels > 16) throw std::invalid_argument("bc config: shift_pixels must be in 0..16");
   if (!(c.ema_decay >= 0 && c.ema_decay < 1)) throw std::invalid_argument("bc config: ema_decay must lie in [0, 1)");
+  if (!(c.aux_goal >= 0 && c.aux_goal <= 100)) throw std::invalid_argument("bc config: aux_goal must lie in [0, 100]");
   if (c.preference != "demo" && c.preference != "random")
     throw std::invalid_argument("bc config: preference must be demo or random");
   if (c.batch_parts < 1 || c.batch_parts > c.batch)
@@ -109,6 +111,7 @@ nlohmann::json BcConfig::to_json() const {
   if (shift_pixels > 0) j["shift_pixels"] = shift_pixels;  // absent when off: older run folders resume
   if (ema_decay > 0) j["ema_decay"] = ema_decay;
   if (preference != "demo") j["preference"] = preference;
+  if (aux_goal > 0) j["aux_goal"] = aux_goal;
   if (batch_parts != 2) j["batch_parts"] = batch_parts;  // absent at the default: older run folders resume
   return j;
 }
@@ -123,6 +126,18 @@ std::unique_ptr<policy::Policy> start_policy(BcConfig& cfg, const DemoSet& data,
     auto ck = policy::load_checkpoint(cfg.init);
     pol_ptr = std::make_unique<policy::Policy>(ck.make_policy());
     tok = ck.tokenizer;
+    if (cfg.aux_goal > 0 && !pol_ptr->config().goal_head) {  // every weight kept; the goal head starts fresh
+      policy::PolicyConfig pc = pol_ptr->config();
+      pc.goal_head = true;
+      auto with = std::make_unique<policy::Policy>(pc, cfg.seed);
+      auto& dst = with->params();
+      const auto& src = pol_ptr->params();
+      for (size_t i = 0; i < dst.slices().size(); ++i) {
+        const auto& s = dst.slice(i);
+        if (const auto* o = src.find(s.name)) std::copy_n(src.data() + o->offset, s.size, dst.data() + s.offset);
+      }
+      pol_ptr = std::move(with);
+    }
     cfg.model = pol_ptr->config();
     if (cfg.model.image_size != data.image_size)
       throw std::runtime_error("bc: '" + cfg.init + "' takes images of " + std::to_string(cfg.model.image_size) +
@@ -130,17 +145,28 @@ std::unique_ptr<policy::Policy> start_policy(BcConfig& cfg, const DemoSet& data,
   } else {
     cfg.model.image_size = data.image_size;
     cfg.model.vocab_size = std::max(cfg.model.vocab_size, tok.size());
+    if (cfg.aux_goal > 0) cfg.model.goal_head = true;
     cfg.model.validate();
     pol_ptr = std::make_unique<policy::Policy>(cfg.model, cfg.seed);
   }
   return pol_ptr;
 }
 
-// One batch's masked MSE on the action chunk; leaves its gradient in pol (zeroed first).
+// The auxiliary goal loss (BcConfig::aux_goal): its weight, where this part's unweighted loss
+// is added (may be null), and the successful-episode count it divides by (0: the batch's own).
+struct GoalTerm {
+  double weight = 0;
+  double* loss = nullptr;
+  double gsum = 0;
+};
+
+// One batch's masked MSE on the action chunk (plus the goal term's gradient when it has a
+// weight); leaves its gradient in pol (zeroed first).
 //   out.mean, b.target, b.mask: (B, H * action_dim); the loss is over the valid steps only.
 // msum > 0 is the valid-step count the loss divides by (a rank's rows of a larger batch
 // divide by the whole batch's); 0 counts b's own.
-double bc_loss_and_grad(policy::Policy& pol, const BcBatch& b, policy::Activations<float>& act, double msum = 0) {
+double bc_loss_and_grad(policy::Policy& pol, const BcBatch& b, policy::Activations<float>& act, double msum = 0,
+                        GoalTerm goal = {}) {
   pol.zero_grad();
   if (b.batch.batch == 0) return 0;  // a rank with no rows of this step's batch
   auto out = pol.forward(b.batch, act);
@@ -156,6 +182,20 @@ double bc_loss_and_grad(policy::Policy& pol, const BcBatch& b, policy::Activatio
     g.d_mean[i] = static_cast<float>(2 * d / msum);
   }
   loss /= msum;
+  if (goal.weight > 0) {  // decimetres: the goal scene's targets lie 1-4 dm apart
+    double gsum = goal.gsum;
+    if (gsum <= 0)
+      for (float m : b.goal_mask) gsum += m;
+    const double n = 3 * std::max(1.0, gsum);
+    double gl = 0;
+    g.d_goal.resize(out.goal.size());
+    for (size_t i = 0; i < out.goal.size(); ++i) {
+      const double d = 10.0 * (out.goal[i] - b.goal[i]) * b.goal_mask[i / 3];
+      gl += d * d / n;
+      g.d_goal[i] = static_cast<float>(goal.weight * 2 * d * 10.0 / n);
+    }
+    if (goal.loss) *goal.loss += gl;
+  }
   pol.backward(act, g);
   return loss;
 }
@@ -165,15 +205,16 @@ double bc_loss_and_grad(policy::Policy& pol, const BcBatch& b, policy::Activatio
 // Activations::batch_parts = parts. Returns this rank's parts' share of the loss; adds the
 // time spent in the gather to *gather_seconds.
 double dealt_loss_and_grad(policy::Policy& pol, const BcBatch& b, int parts, policy::Activations<float>& act,
-                           std::vector<float>& buf, double* gather_seconds) {
+                           std::vector<float>& buf, double* gather_seconds, GoalTerm goal) {
   double msum = 0, loss = 0;
   for (float m : b.mask) msum += m;
+  for (float m : b.goal_mask) goal.gsum += m;
   const auto ranges = batch_part_ranges(b.batch.batch, parts);
   act.batch_parts = 1;
   buf.clear();
   for (size_t t = 0; t < ranges.size(); ++t) {
     if (!ranks::mine(t)) continue;
-    loss += bc_loss_and_grad(pol, bc_rows(b, ranges[t].first, ranges[t].second), act, msum);
+    loss += bc_loss_and_grad(pol, bc_rows(b, ranges[t].first, ranges[t].second), act, msum, goal);
     buf.insert(buf.end(), pol.params().grad(), pol.params().grad() + pol.params().size());
   }
   sum_part_grads(pol, static_cast<int>(ranges.size()), buf, gather_seconds);
@@ -321,7 +362,7 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
   policy::Activations<float> part_act;
   std::vector<float> part_grads;
   auto t_last = std::chrono::steady_clock::now();
-  double loss_acc = 0, gather_s = 0;
+  double loss_acc = 0, goal_acc = 0, gather_s = 0;
   int loss_n = 0;
   for (long step = start; step < total; ++step) {
     for (int r = 0; r < cfg.dagger.rounds; ++r)
@@ -332,8 +373,10 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
     for (auto& i : ids) i = static_cast<int>(rng() % data.samples.size());
     BcBatch b = make_bc_batch(data, ids, tok, cfg.model, rng, cfg.keep_lo, cfg.keep_hi, cfg.noise_sigma,
                                  cfg.shift_pixels, cfg.preference == "random");
-    const double loss =
-        ranks::size() == 1 ? bc_loss_and_grad(pol, b, act) : dealt_loss_and_grad(pol, b, cfg.batch_parts, part_act, part_grads, &gather_s);
+    const GoalTerm goal{cfg.aux_goal, &goal_acc};
+    const double loss = ranks::size() == 1
+                            ? bc_loss_and_grad(pol, b, act, 0, goal)
+                            : dealt_loss_and_grad(pol, b, cfg.batch_parts, part_act, part_grads, &gather_s, goal);
     double gnorm = policy::clip_grad_norm(pol.params(), cfg.grad_clip);
     double rate = lr.at(step);
     opt.step(pol.params(), rate);
@@ -349,20 +392,24 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
       auto now = std::chrono::steady_clock::now();
       double sec = std::chrono::duration<double>(now - t_last).count();
       t_last = now;
-      if (ranks::size() > 1) {  // each rank summed its parts' share of the loss
-        double sum = 0;
-        for (const auto& part : ranks::all_gather(std::string(reinterpret_cast<const char*>(&loss_acc), sizeof loss_acc))) {
-          double l = 0;
-          std::memcpy(&l, part.data(), std::min(part.size(), sizeof l));
-          sum += l;
+      if (ranks::size() > 1) {  // each rank summed its parts' share of the losses
+        const double mine[2] = {loss_acc, goal_acc};
+        double sum[2] = {0, 0};
+        for (const auto& part : ranks::all_gather(std::string(reinterpret_cast<const char*>(mine), sizeof mine))) {
+          double l[2] = {0, 0};
+          std::memcpy(l, part.data(), std::min(part.size(), sizeof l));
+          sum[0] += l[0];
+          sum[1] += l[1];
         }
-        loss_acc = sum;
+        loss_acc = sum[0];
+        goal_acc = sum[1];
       }
       nlohmann::json row = {{"step", step + 1},
                             {"loss", loss_acc / loss_n},
                             {"lr", rate},
                             {"grad_norm", gnorm},
                             {"samples_per_s", loss_n * cfg.batch / std::max(1e-9, sec)}};
+      if (cfg.aux_goal > 0) row["goal_loss"] = goal_acc / loss_n;  // dm^2, before the weight
       if (ranks::size() > 1) {  // rank 0's wait in the gradients' all-gather, per step
         row["gather_ms_per_step"] = 1000 * gather_s / loss_n;
         row["ranks"] = ranks::size();
@@ -370,6 +417,7 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
       state.log(row);
       gather_s = 0;
       loss_acc = 0;
+      goal_acc = 0;
       loss_n = 0;
     }
     if ((step + 1) % cfg.ckpt_every == 0 && step + 1 < total) save_state(step + 1);

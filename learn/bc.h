@@ -54,6 +54,13 @@ struct BcConfig {
   // demonstration does, so the head learns to ignore it: MO-VLA's preference-blind stage I,
   // the start of stage II's setting A.
   std::string preference = "demo";
+  // Weight of the auxiliary goal loss (> 0 gives the policy a goal head, PolicyConfig::
+  // goal_head, kept by a checkpoint without one): the head regresses from z where each
+  // sample's demonstration ends, in decimetres, mean squared over xyz and the batch's
+  // successful episodes. Every step of every demonstration then asks the backbone where the
+  // instruction points, also where the action labels alone do not (the goal scene's two
+  // buttons: the same pixels, the same first moves, only the words differ). 0: off.
+  double aux_goal = 0.0;
   // Each step's batch splits into this many parts (at most the batch), forward and backward
   // run on each alone and their gradients are summed in part order (Activations::
   // batch_parts). The bytes of a run depend on this number, not on the cores of the machine;

@@ -46,6 +46,10 @@ struct BcBatch {
   policy::PolicyBatch batch;
   std::vector<float> target;  // (B, H*A)
   std::vector<float> mask;    // (B, H*A) 1 or 0
+  // The goal head's target: where the sample's episode ends (its last recorded xyz), and 1
+  // for a successful episode (an end point that is a goal), else 0.
+  std::vector<float> goal;       // (B, 3)
+  std::vector<float> goal_mask;  // (B)
 };
 
 // keep ratios are drawn per sample from U(keep_lo, keep_hi) ("across the spectrum");

@@ -50,7 +50,8 @@ bool PolicyConfig::operator==(const PolicyConfig& o) const {
          pref_embed == o.pref_embed && head_hidden1 == o.head_hidden1 &&
          head_hidden2 == o.head_hidden2 && log_std_init == o.log_std_init &&
          fastv_layer == o.fastv_layer && residual_hidden == o.residual_hidden &&
-         (residual_hidden == 0 || (residual_scale == o.residual_scale && residual_gain == o.residual_gain));
+         (residual_hidden == 0 || (residual_scale == o.residual_scale && residual_gain == o.residual_gain)) &&
+         goal_head == o.goal_head;
 }
 
 int PruneConfig::resolve_k(int n) const {
@@ -126,6 +127,7 @@ PolicyT<T>::PolicyT(const PolicyConfig& cfg, uint64_t seed) : cfg_(cfg) {
     res0_ = add_lin("head.res0", (cfg_.residual_gain ? 0 : cfg_.z_dim()) + E, cfg_.residual_hidden);
     res1_ = add_lin("head.res1", cfg_.residual_hidden, cfg_.act_dim());
   }
+  if (cfg_.goal_head) goal_ = add_lin("head.goal", cfg_.z_dim(), PolicyConfig::kGoalDim);  // last: the rest as without it
   p_.finalize();
   init(seed);
 }
@@ -553,6 +555,10 @@ PolicyOutput<T> PolicyT<T>::forward(const PolicyBatch& bt, Activations<T>& a) co
       out.scores.emplace_back(pa.scores.begin() + static_cast<size_t>(b) * N,
                               pa.scores.begin() + static_cast<size_t>(b + 1) * N);
   }
+  if (cfg_.goal_head) {
+    out.goal.resize(static_cast<size_t>(B) * PolicyConfig::kGoalDim);
+    linear_forward<T>(out.goal.data(), out.z.data(), P(goal_.w), P(goal_.b), B, cfg_.z_dim(), PolicyConfig::kGoalDim);
+  }
   return out;
 }
 
@@ -569,6 +575,19 @@ void PolicyT<T>::backward(const Activations<T>& a, const OutputGrad<T>& g, bool 
   check(g.d_mu, static_cast<size_t>(B) * A, "d_mu");
   check(g.d_log_std, static_cast<size_t>(A), "d_log_std");
   check(g.d_z, static_cast<size_t>(B) * Z, "d_z");
+  check(g.d_goal, static_cast<size_t>(B) * PolicyConfig::kGoalDim, "d_goal");
+  if (!g.d_goal.empty()) {  // the goal head first: it adds to what z receives
+    if (!cfg_.goal_head) throw std::invalid_argument("OutputGrad: d_goal for a policy without a goal head");
+    std::vector<T> z;
+    for (const auto& pa : a.parts) z.insert(z.end(), pa.head.z.begin(), pa.head.z.end());
+    OutputGrad<T> g2 = g;
+    g2.d_goal.clear();
+    if (g2.d_z.empty()) g2.d_z.assign(static_cast<size_t>(B) * Z, T(0));
+    linear_backward<T>(g2.d_z.data(), G(p_.grad(), goal_.w), G(p_.grad(), goal_.b), g.d_goal.data(), z.data(),
+                       P(goal_.w), B, Z, PolicyConfig::kGoalDim);
+    backward(a, g2, straight_through);
+    return;
+  }
   if (!g.d_log_std.empty())
     for (int i = 0; i < A; ++i) p_.gptr(log_std_)[i] += g.d_log_std[i];
   const int nt = static_cast<int>(a.parts.size());

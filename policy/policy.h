@@ -14,6 +14,9 @@
 //     embedding; res1 starts at zero, so a residual policy starts as its stage-I head exactly.
 //     residual_gain: mu = mu_head * (1 + residual_scale * tanh(res1(relu(res0(e))))) instead, a
 //     gain per action dimension that depends on the preference alone (a speed knob, not a path).
+//   Optional goal head (goal_head; BC's aux_goal): goal = head.goal(z), the point (xyz) where the
+//     demonstration ends, regressed as an auxiliary target: it asks z where the instruction
+//     points on every step, not only where the action labels differ. Acting never reads it.
 //
 // Forward is const and writes everything backward needs into a caller-owned Activations,
 // so one PolicyT may serve many threads, each with its own Activations. backward() and
@@ -60,6 +63,7 @@ struct PolicyConfig {
   int residual_hidden = 0;      // > 0: the residual branch's width (0: none, the shipped model)
   double residual_scale = 0.2;  // bound on the residual's shift of the pre-tanh mean
   bool residual_gain = false;   // the branch scales mu by a preference-only gain instead
+  bool goal_head = false;       // the auxiliary goal head (a training signal; acting ignores it)
   int fastv_layer =
       1;  // FastV ranking: attention of layer fastv_layer-1 prunes the input of fastv_layer
 
@@ -69,6 +73,7 @@ struct PolicyConfig {
   int patch_dim() const { return patch_size * patch_size * 3; }
   int z_dim() const { return chunk * d_model; }
   int act_dim() const { return chunk * action_dim; }  // flattened action chunk
+  static constexpr int kGoalDim = 3;                   // the goal head's output: xyz
   // Throws std::invalid_argument naming the first inconsistent field.
   void validate() const;
   bool operator==(const PolicyConfig& o) const;
@@ -165,6 +170,7 @@ struct PolicyOutput {
   std::vector<T> mu;                   // (B, H*A) pre-tanh mean of the squashed Gaussian
   std::vector<T> log_std;              // (H*A) shared by every sample
   std::vector<T> z;                    // (B, H*d) backbone features (critic / stage-II input)
+  std::vector<T> goal;                 // (B, 3) the goal head's output (empty without one)
   std::vector<std::vector<int>> kept;  // (B) kept visual token indices, ascending
   std::vector<std::vector<T>> scores;  // (B, N) relevance scores before noise
 };
@@ -176,6 +182,7 @@ struct OutputGrad {
   std::vector<T> d_mu;       // (B, H*A) w.r.t. mu directly (e.g. Gaussian log-prob)
   std::vector<T> d_log_std;  // (H*A)
   std::vector<T> d_z;        // (B, H*d) w.r.t. the backbone features
+  std::vector<T> d_goal;     // (B, 3) w.r.t. the goal head's output (a policy with one)
 };
 
 template <typename T>
@@ -251,7 +258,7 @@ class PolicyT {
   size_t wq_ = 0, wk_ = 0, wg_ = 0, bg_ = 0;
   std::vector<Block> blocks_;
   LN lnf_;
-  Lin pe1_, pe2_, fc0_, fc1_, out_, film0_, film1_, res0_, res1_;
+  Lin pe1_, pe2_, fc0_, fc1_, out_, film0_, film1_, res0_, res1_, goal_;
   size_t log_std_ = 0;
 };
 

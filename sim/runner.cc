@@ -23,6 +23,7 @@ namespace {
 void check_exec_noise(const EpisodeSpec& s) {
   if (!(s.exec_noise >= 0 && s.exec_noise_rho >= 0 && s.exec_noise_rho < 1))
     throw std::invalid_argument("exec_noise must be >= 0 and exec_noise_rho in [0, 1)");
+  if (s.detour_steps < 0) throw std::invalid_argument("detour_steps must be >= 0");
 }
 
 // EpisodeSpec::exec_noise: the AR(1) process added to the executed xyz motion.
@@ -79,7 +80,9 @@ EpisodeResult run_episode(Env& env, Controller& ctl, const EpisodeSpec& spec, bo
   while (!env.done()) {
     if (record) obs = &env.observe_images();  // every frame is kept, so none is left lazy
     Action a = ctl.act(env, *obs);
-    Action executed = noise.apply(a);
+    Action detoured = a;
+    if (env.steps() < spec.detour_steps) detoured[0] = -detoured[0];
+    Action executed = noise.apply(detoured);
     if (record) {
       tr.front.insert(tr.front.end(), obs->front.begin(), obs->front.end());
       tr.wrist.insert(tr.wrist.end(), obs->wrist.begin(), obs->wrist.end());
@@ -175,6 +178,7 @@ std::string expert_request(const EpisodeSpec& s, const RunOptions& opt) {
   w.put<double>(s.expert.smoothness);
   w.put<double>(s.exec_noise);
   w.put<double>(s.exec_noise_rho);
+  w.put<int32_t>(s.detour_steps);
   w.put<int32_t>(opt.image_size);
   w.put<uint8_t>(opt.render ? 1 : 0);
   w.put<uint8_t>(opt.lazy_images ? 1 : 0);
@@ -196,6 +200,7 @@ std::string serve_expert_episode(const std::string& request) {
   s.expert.smoothness = r.get<double>();
   s.exec_noise = r.get<double>();
   s.exec_noise_rho = r.get<double>();
+  s.detour_steps = r.get<int32_t>();
   EnvConfig cfg;
   cfg.image_size = r.get<int32_t>();
   cfg.render = r.get<uint8_t>() != 0;

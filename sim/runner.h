@@ -28,6 +28,11 @@ struct EpisodeSpec {
   // path, which a cloned policy will visit. 0 (the default) executes a unchanged.
   double exec_noise = 0.0;
   double exec_noise_rho = 0.7;
+  // A detour (also recorded with clean labels): for the first `detour_steps` steps the executed
+  // motion is the expert's mirrored left-right (x negated, before any noise), so the arm heads
+  // for the mirror image of its target (in the goal scene: the other button or block) and the
+  // labels show the expert turning back. 0 (the default): none.
+  int detour_steps = 0;
 };
 
 struct EpisodeResult {

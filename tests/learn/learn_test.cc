@@ -215,6 +215,71 @@ TEST(Bc, WeightAverageLeavesTheIterateAndResumes) {
   EXPECT_THROW(BcConfig::from_json({{"ema_decay", -0.1}}), std::invalid_argument);
 }
 
+// The auxiliary goal loss: batches carry each sample's episode end point; a run with aux_goal
+// gives its policy a goal head (also one that starts from a checkpoint without it, whose
+// weights it keeps), logs a falling goal loss, and leaves the action path's weights where a
+// run without it would not; without aux_goal nothing of it appears.
+TEST(Bc, GoalHeadLearnsWhereTheDemonstrationEnds) {
+  auto dir = record_demos("bc_goal");
+  auto data = DemoSet::load_dir(dir);
+  sim::Rng rng(3);
+  const int last = data.episodes[0].length() - 1;
+  BcBatch b = make_bc_batch(data, {0, last}, task_tokenizer(), tiny_policy_config(), rng, 0.25, 1.0);
+  ASSERT_EQ(b.goal.size(), 6u);
+  for (int k = 0; k < 3; ++k) {
+    EXPECT_EQ(b.goal[k], data.episodes[0].state[4 * last + k]);  // every step's target: the end point
+    EXPECT_EQ(b.goal[3 + k], b.goal[k]);
+  }
+  EXPECT_EQ(b.goal_mask[0], data.episodes[0].success ? 1.f : 0.f);
+
+  BcConfig cfg = tiny_bc_config(dir, 60, 30);
+  cfg.eval_episodes = 0;
+  cfg.log_every = 10;
+  cfg.lr = 3e-3;
+  cfg.aux_goal = 1.0;
+  const std::string run = ::testing::TempDir() + "/bc_goal_run";
+  std::filesystem::remove_all(run);
+  auto ck = policy::load_checkpoint(train_bc(cfg, run, true));
+  EXPECT_TRUE(ck.config.goal_head);
+  EXPECT_EQ(nlohmann::json::parse(read_file(run + "/config.json")).at("aux_goal").get<double>(), 1.0);
+  std::vector<double> goal_losses;
+  std::istringstream in(read_file(run + "/metrics.jsonl"));
+  for (std::string line; std::getline(in, line);)
+    goal_losses.push_back(nlohmann::json::parse(line).at("goal_loss").get<double>());
+  ASSERT_EQ(goal_losses.size(), 6u);
+  EXPECT_LT(goal_losses.back(), 0.5 * goal_losses.front());
+
+  // From a checkpoint without a goal head: its weights carried over, the head added.
+  BcConfig plain = cfg;
+  plain.aux_goal = 0;
+  const std::string plain_run = ::testing::TempDir() + "/bc_goal_plain";
+  std::filesystem::remove_all(plain_run);
+  const std::string plain_ckpt = train_bc(plain, plain_run, true);
+  auto plain_pol = policy::load_checkpoint(plain_ckpt).make_policy();
+  EXPECT_FALSE(plain_pol.config().goal_head);
+  std::istringstream plain_rows(read_file(plain_run + "/metrics.jsonl"));
+  std::string first_row;
+  std::getline(plain_rows, first_row);
+  EXPECT_FALSE(nlohmann::json::parse(first_row).contains("goal_loss"));
+  BcConfig from = cfg;
+  from.init = plain_ckpt;
+  from.steps = 1;
+  from.lr = 1e-12;
+  from.min_lr = 0;
+  from.warmup = 0;
+  const std::string from_run = ::testing::TempDir() + "/bc_goal_from";
+  std::filesystem::remove_all(from_run);
+  auto grown = policy::load_checkpoint(train_bc(from, from_run, true)).make_policy();
+  ASSERT_TRUE(grown.config().goal_head);
+  for (const auto& s : plain_pol.params().slices()) {
+    const auto* o = grown.params().find(s.name);
+    ASSERT_NE(o, nullptr) << s.name;
+    for (size_t i = 0; i < s.size; ++i)
+      ASSERT_NEAR(grown.params().data()[o->offset + i], plain_pol.params().data()[s.offset + i], 1e-6) << s.name;
+  }
+  EXPECT_THROW(BcConfig::from_json({{"aux_goal", -1.0}}), std::invalid_argument);
+}
+
 TEST(Bc, ConfigErrorsAreCaughtBeforeTraining) {
   // each of these used to train and then divide by zero, diverge or fail at the end
   for (const char* bad : {R"({"log_every": 0})", R"({"ckpt_every": 0})", R"({"lr": -1})", R"({"lr": 0})",

@@ -115,6 +115,23 @@ TEST(Checkpoint, KeepsTheResidualBranch) {
   EXPECT_EQ(load_checkpoint(tmp_path("plain.ckpt")).config.residual_hidden, 0);
 }
 
+// Likewise the goal head (BC's aux_goal): kept when present, no key when absent.
+TEST(Checkpoint, KeepsTheGoalHead) {
+  PolicyConfig c = small();
+  c.goal_head = true;
+  Policy p(c, 5);
+  Tokenizer tok = Tokenizer::build({"open the drawer"});
+  save_checkpoint(tmp_path("goal.ckpt"), p, tok, "{}");
+  Checkpoint ck = load_checkpoint(tmp_path("goal.ckpt"));
+  EXPECT_TRUE(ck.config.goal_head);
+  EXPECT_NE(ck.make_policy().params().find("head.goal.w"), nullptr);
+  EXPECT_EQ(ck.make_policy().params().values(), p.params().values());
+  Policy plain(small(), 5);
+  save_checkpoint(tmp_path("plain_goal.ckpt"), plain, tok, "{}");
+  EXPECT_EQ(read_file(tmp_path("plain_goal.ckpt")).find("goal_head"), std::string::npos);
+  EXPECT_FALSE(load_checkpoint(tmp_path("plain_goal.ckpt")).config.goal_head);
+}
+
 TEST(Checkpoint, TruncatedCorruptedAndForeignFilesGiveClearErrors) {
   std::string path = tmp_path("bad.ckpt");
   std::string bytes = saved_bytes(path);

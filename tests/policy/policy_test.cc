@@ -63,17 +63,19 @@ void randomise(PolicyT<T>& p, uint64_t seed, double scale = 0.5) {
 }
 
 struct Probe {
-  std::vector<double> r_mean, r_mu, r_ls, r_z;
+  std::vector<double> r_mean, r_mu, r_ls, r_z, r_goal;
   double loss(const PolicyOutput<double>& o) const {
     return test::dot(o.mean, r_mean) + test::dot(o.mu, r_mu) + test::dot(o.log_std, r_ls) +
-           test::dot(o.z, r_z);
+           test::dot(o.z, r_z) + (r_goal.empty() ? 0.0 : test::dot(o.goal, r_goal));
   }
 };
 
-void check_model_fd(HeadKind head, std::vector<PruneConfig> prune, int residual = 0, bool gain = false) {
+void check_model_fd(HeadKind head, std::vector<PruneConfig> prune, int residual = 0, bool gain = false,
+                    bool goal = false) {
   PolicyConfig c = tiny_config(head);
   c.residual_hidden = residual;
   c.residual_gain = gain;
+  c.goal_head = goal;
   PolicyT<double> pol(c, 3);
   randomise(pol, 4);
   PolicyBatch batch = make_batch(c, 3, 5);
@@ -82,8 +84,9 @@ void check_model_fd(HeadKind head, std::vector<PruneConfig> prune, int residual 
   auto out = pol.forward(batch, act);
   Rng rng(6);
   Probe pr{test::randn(out.mean.size(), rng), test::randn(out.mu.size(), rng),
-           test::randn(out.log_std.size(), rng), test::randn(out.z.size(), rng)};
-  OutputGrad<double> g{pr.r_mean, pr.r_mu, pr.r_ls, pr.r_z};
+           test::randn(out.log_std.size(), rng), test::randn(out.z.size(), rng), test::randn(out.goal.size(), rng)};
+  EXPECT_EQ(out.goal.size(), goal ? 3u * 3 : 0u);
+  OutputGrad<double> g{pr.r_mean, pr.r_mu, pr.r_ls, pr.r_z, pr.r_goal};
   pol.zero_grad();
   pol.backward(act, g, /*straight_through=*/false);
   auto kept0 = out.kept;
@@ -159,6 +162,11 @@ TEST(PolicyGrad, ConcatModelMatchesFiniteDifferencesWhenPruning) {
 TEST(PolicyGrad, ResidualHeadMatchesFiniteDifferencesWhenPruning) {
   check_model_fd(HeadKind::kFilm, {pc(0.5, true, 14)}, 5);
 }
+// The goal head (BC's aux_goal): its weights and what it sends back into z and the backbone.
+TEST(PolicyGrad, GoalHeadMatchesFiniteDifferencesWhenPruning) {
+  check_model_fd(HeadKind::kFilm, {pc(0.5, true, 15)}, 0, false, true);
+}
+
 TEST(PolicyGrad, ResidualGainMatchesFiniteDifferences) {
   check_model_fd(HeadKind::kFilm, {pc(1.0)}, 4, true);
 }
