@@ -52,7 +52,7 @@ struct DemosArgs {
   int episodes = 50, workers = 2, size = 64;
   uint64_t seed = 0;
   double noise = 0, noise_rho = 0.7;
-  int detour = 0;
+  int detour = 0, record_steps = 0;
   bool randomize = false, styles = false;
 };
 
@@ -110,6 +110,7 @@ int run_demos(const DemosArgs& a) {
   if (!(a.noise >= 0 && a.noise <= 1)) throw UsageError("--noise must lie in [0, 1]");
   if (!(a.noise_rho >= 0 && a.noise_rho < 1)) throw UsageError("--noise-rho must lie in [0, 1)");
   if (a.detour < 0 || a.detour > 1000) throw UsageError("--detour must be 0..1000 steps");
+  if (a.record_steps < 0) throw UsageError("--record-steps must be >= 0");
   make_dirs(a.out);
 
   std::vector<sim::EpisodeSpec> specs;
@@ -122,6 +123,7 @@ int run_demos(const DemosArgs& a) {
       s.train_randomize = a.randomize;
       s.exec_noise = a.noise;
       s.exec_noise_rho = a.noise_rho;
+      s.record_steps = a.record_steps;
       if (a.detour > 0) {  // its own stream, so the styles below are those of the same seeds without it
         sim::Rng d(s.seed * 104729 + 31);
         s.detour_steps = static_cast<int>(d() % static_cast<uint64_t>(a.detour + 1));
@@ -217,6 +219,7 @@ int run_demos(const DemosArgs& a) {
   summary["exec_noise"] = a.noise;
   summary["exec_noise_rho"] = a.noise_rho;
   summary["detour"] = a.detour;
+  summary["record_steps"] = a.record_steps;
   for (const auto& t : tasks) {
     auto c = counts[t];
     summary["tasks"][t] = {{"episodes", c.first}, {"successes", c.second}, {"file", t + ".demo"}};
@@ -323,6 +326,10 @@ CommandRegistrar demos_reg("demos", [](CLI::App& root) -> CommandFn {
                 "each episode first executes the expert's motion mirrored left-right for n steps, n drawn "
                 "in [0, N] per seed, so the arm heads for the mirror image of its target (the other button "
                 "or block in the goal scene) and the clean labels turn it back; 0 = none")
+      ->capture_default_str();
+  s->add_option("--record-steps", a->record_steps,
+                "keep only each episode's first N steps (it still runs to its end, and its success is the "
+                "whole episode's): many short openings of many layouts; 0 = every step")
       ->capture_default_str();
   s->add_flag("--randomize", a->randomize, "apply training randomisation (materials, light, camera jitter, paraphrases)");
   return [a] { return run_demos(*a); };

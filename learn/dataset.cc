@@ -134,7 +134,8 @@ BcBatch make_bc_batch(const DemoSet& data, const std::vector<int>& ids, const po
     b.tokens[i] = tok.encode(ep.instruction, cfg.max_instr_len);
     for (int k = 0; k < cfg.state_dim; ++k) b.state[i * cfg.state_dim + k] = ep.state[4 * t + k];
     for (int k = 0; k < 3; ++k) out.goal[3 * i + k] = ep.state[4 * (ep.length() - 1) + k];
-    out.goal_mask[i] = ep.success ? 1.f : 0.f;
+    // a goal only where the trace reaches the success (not a failure, nor an opening alone)
+    out.goal_mask[i] = ep.success && !ep.step_success.empty() && ep.step_success.back() ? 1.f : 0.f;
     std::array<float, 2> w = demo_preference(ep);
     if (random_preference) {
       const float u = static_cast<float>(sim::uniform(rng, 0.0, 1.0));

@@ -47,7 +47,7 @@ struct BcBatch {
   std::vector<float> target;  // (B, H*A)
   std::vector<float> mask;    // (B, H*A) 1 or 0
   // The goal head's target: where the sample's episode ends (its last recorded xyz), and 1
-  // for a successful episode (an end point that is a goal), else 0.
+  // where that end is the success (not a failed episode, nor a recorded opening), else 0.
   std::vector<float> goal;       // (B, 3)
   std::vector<float> goal_mask;  // (B)
 };

@@ -24,6 +24,7 @@ void check_exec_noise(const EpisodeSpec& s) {
   if (!(s.exec_noise >= 0 && s.exec_noise_rho >= 0 && s.exec_noise_rho < 1))
     throw std::invalid_argument("exec_noise must be >= 0 and exec_noise_rho in [0, 1)");
   if (s.detour_steps < 0) throw std::invalid_argument("detour_steps must be >= 0");
+  if (s.record_steps < 0) throw std::invalid_argument("record_steps must be >= 0");
 }
 
 // EpisodeSpec::exec_noise: the AR(1) process added to the executed xyz motion.
@@ -60,14 +61,14 @@ std::string env_key(const EpisodeSpec& s) {
 
 }  // namespace
 
-EpisodeResult run_episode(Env& env, Controller& ctl, const EpisodeSpec& spec, bool record) {
+EpisodeResult run_episode(Env& env, Controller& ctl, const EpisodeSpec& spec, bool record_all) {
   EpisodeResult res;
   res.spec = spec;
   const Observation* obs = &env.reset(spec.seed, spec.instruction);
   res.instruction = env.instruction();
   ctl.begin(env, spec);
   DemoEpisode& tr = res.trace;
-  if (record) {
+  if (record_all) {
     tr.task = spec.task;
     tr.instruction = res.instruction;
     tr.perturbation = spec.perturb.to_string();
@@ -78,6 +79,7 @@ EpisodeResult run_episode(Env& env, Controller& ctl, const EpisodeSpec& spec, bo
   }
   MotionNoise noise(spec);
   while (!env.done()) {
+    const bool record = record_all && (spec.record_steps == 0 || env.steps() < spec.record_steps);
     if (record) obs = &env.observe_images();  // every frame is kept, so none is left lazy
     Action a = ctl.act(env, *obs);
     Action detoured = a;
@@ -179,6 +181,7 @@ std::string expert_request(const EpisodeSpec& s, const RunOptions& opt) {
   w.put<double>(s.exec_noise);
   w.put<double>(s.exec_noise_rho);
   w.put<int32_t>(s.detour_steps);
+  w.put<int32_t>(s.record_steps);
   w.put<int32_t>(opt.image_size);
   w.put<uint8_t>(opt.render ? 1 : 0);
   w.put<uint8_t>(opt.lazy_images ? 1 : 0);
@@ -201,6 +204,7 @@ std::string serve_expert_episode(const std::string& request) {
   s.exec_noise = r.get<double>();
   s.exec_noise_rho = r.get<double>();
   s.detour_steps = r.get<int32_t>();
+  s.record_steps = r.get<int32_t>();
   EnvConfig cfg;
   cfg.image_size = r.get<int32_t>();
   cfg.render = r.get<uint8_t>() != 0;

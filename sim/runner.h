@@ -33,6 +33,10 @@ struct EpisodeSpec {
   // for the mirror image of its target (in the goal scene: the other button or block) and the
   // labels show the expert turning back. 0 (the default): none.
   int detour_steps = 0;
+  // A recorded episode keeps only its first `record_steps` steps (0: all): the episode runs to
+  // its end and its success is the whole episode's, but the trace is its opening. Many short
+  // openings show many layouts where the first moves decide (which button the words name).
+  int record_steps = 0;
 };
 
 struct EpisodeResult {

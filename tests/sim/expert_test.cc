@@ -188,6 +188,42 @@ TEST(Runner, ExecutionNoiseMovesTheHandButRecordsTheCleanAction) {
   EXPECT_THROW(run_episodes(bad, make, opt), std::invalid_argument);
 }
 
+// A detour mirrors the executed x motion for its first steps (labels clean), and an episode
+// recorded by its opening keeps only those steps while it runs, and succeeds, to its end.
+TEST(Runner, DetoursMirrorTheMotionAndOpeningsKeepTheFirstSteps) {
+  RunOptions opt;
+  opt.render = false;
+  opt.record = true;
+  auto plain = specs({"goal-press-blue"}, 1, 11);
+  auto detour = plain;
+  detour[0].detour_steps = 15;
+  auto make = [] { return std::make_unique<ConstantController>(); };
+  const auto tp = run_episodes(plain, make, opt)[0].trace, td = run_episodes(detour, make, opt)[0].trace;
+  ASSERT_GT(tp.length(), 20);
+  for (int t = 0; t < td.length(); ++t) ASSERT_EQ(td.action[4 * t], 0.2f) << "step " << t;  // the clean label
+  const double x0 = tp.state[0];
+  EXPECT_LT(td.state[4 * 15] - x0, -0.01);  // 15 mirrored steps: the hand went the other way
+  EXPECT_GT(tp.state[4 * 15] - x0, 0.01);
+  EXPECT_EQ(td.state[1], tp.state[1]);
+  // An opening: the expert's episode runs to its success, its trace is the first 12 steps.
+  auto open = specs({"goal-press-blue"}, 1, 11);
+  auto whole = run_episodes(open, experts(), opt)[0];
+  open[0].record_steps = 12;
+  auto head = run_episodes(open, experts(), opt)[0];
+  ASSERT_TRUE(whole.success);
+  EXPECT_TRUE(head.success);
+  EXPECT_EQ(head.length, whole.length);
+  ASSERT_EQ(head.trace.length(), 12);
+  EXPECT_TRUE(std::equal(head.trace.state.begin(), head.trace.state.end(), whole.trace.state.begin()));
+  EXPECT_TRUE(std::equal(head.trace.action.begin(), head.trace.action.end(), whole.trace.action.begin()));
+  auto bad = open;
+  bad[0].record_steps = -1;
+  EXPECT_THROW(run_episodes(bad, experts(), opt), std::invalid_argument);
+  bad = detour;
+  bad[0].detour_steps = -2;
+  EXPECT_THROW(run_episodes(bad, make, opt), std::invalid_argument);
+}
+
 TEST(Experts, MostlyRecoverFromExecutionNoise) {
   // The experts correct from where the noise left the hand: at the demonstration setting
   // (std 0.3, correlation 0.7) most episodes still succeed.
