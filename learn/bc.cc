@@ -130,12 +130,9 @@ std::unique_ptr<policy::Policy> start_policy(BcConfig& cfg, const DemoSet& data,
       policy::PolicyConfig pc = pol_ptr->config();
       pc.goal_head = true;
       auto with = std::make_unique<policy::Policy>(pc, cfg.seed);
-      auto& dst = with->params();
-      const auto& src = pol_ptr->params();
-      for (size_t i = 0; i < dst.slices().size(); ++i) {
-        const auto& s = dst.slice(i);
-        if (const auto* o = src.find(s.name)) std::copy_n(src.data() + o->offset, s.size, dst.data() + s.offset);
-      }
+      with->params().copy_named_from(
+          pol_ptr->params(), [](const std::string&) { return false; },
+          [](const std::string& n) { return n.rfind(policy::Policy::kGoalPrefix, 0) == 0; }, "bc: " + cfg.init);
       pol_ptr = std::move(with);
     }
     cfg.model = pol_ptr->config();
@@ -182,17 +179,19 @@ double bc_loss_and_grad(policy::Policy& pol, const BcBatch& b, policy::Activatio
     g.d_mean[i] = static_cast<float>(2 * d / msum);
   }
   loss /= msum;
-  if (goal.weight > 0) {  // decimetres: the goal scene's targets lie 1-4 dm apart
+  if (goal.weight > 0) {
+    constexpr int G = policy::PolicyConfig::kGoalDim;
+    constexpr double kPerMetre = 10.0;  // decimetres: the goal scene's targets lie 1-4 dm apart
     double gsum = goal.gsum;
     if (gsum <= 0)
       for (float m : b.goal_mask) gsum += m;
-    const double n = 3 * std::max(1.0, gsum);
+    const double n = G * std::max(1.0, gsum);
     double gl = 0;
     g.d_goal.resize(out.goal.size());
     for (size_t i = 0; i < out.goal.size(); ++i) {
-      const double d = 10.0 * (out.goal[i] - b.goal[i]) * b.goal_mask[i / 3];
+      const double d = kPerMetre * (out.goal[i] - b.goal[i]) * b.goal_mask[i / G];
       gl += d * d / n;
-      g.d_goal[i] = static_cast<float>(goal.weight * 2 * d * 10.0 / n);
+      g.d_goal[i] = static_cast<float>(goal.weight * 2 * d * kPerMetre / n);
     }
     if (goal.loss) *goal.loss += gl;
   }

@@ -114,7 +114,8 @@ BcBatch make_bc_batch(const DemoSet& data, const std::vector<int>& ids, const po
   b.prune.resize(B);
   out.target.assign(static_cast<size_t>(B) * H * A, 0.f);
   out.mask.assign(static_cast<size_t>(B) * H * A, 0.f);
-  out.goal.assign(static_cast<size_t>(B) * 3, 0.f);
+  constexpr int G = policy::PolicyConfig::kGoalDim;
+  out.goal.assign(static_cast<size_t>(B) * G, 0.f);
   out.goal_mask.assign(B, 0.f);
   for (int i = 0; i < B; ++i) {
     const auto& ref = data.samples.at(ids[i]);
@@ -133,7 +134,7 @@ BcBatch make_bc_batch(const DemoSet& data, const std::vector<int>& ids, const po
     }
     b.tokens[i] = tok.encode(ep.instruction, cfg.max_instr_len);
     for (int k = 0; k < cfg.state_dim; ++k) b.state[i * cfg.state_dim + k] = ep.state[4 * t + k];
-    for (int k = 0; k < 3; ++k) out.goal[3 * i + k] = ep.state[4 * (ep.length() - 1) + k];
+    for (int k = 0; k < G; ++k) out.goal[G * i + k] = ep.state[4 * (ep.length() - 1) + k];
     // a goal only where the trace reaches the success (not a failure, nor an opening alone)
     out.goal_mask[i] = ep.success && !ep.step_success.empty() && ep.step_success.back() ? 1.f : 0.f;
     std::array<float, 2> w = demo_preference(ep);
@@ -166,7 +167,8 @@ BcBatch bc_rows(const BcBatch& b, int b0, int b1) {
   out.batch = policy::slice_batch(b.batch, b0, b1);
   out.target.assign(b.target.begin() + b0 * width, b.target.begin() + b1 * width);
   out.mask.assign(b.mask.begin() + b0 * width, b.mask.begin() + b1 * width);
-  out.goal.assign(b.goal.begin() + 3 * b0, b.goal.begin() + 3 * b1);
+  constexpr int G = policy::PolicyConfig::kGoalDim;
+  out.goal.assign(b.goal.begin() + G * b0, b.goal.begin() + G * b1);
   out.goal_mask.assign(b.goal_mask.begin() + b0, b.goal_mask.begin() + b1);
   return out;
 }

@@ -400,27 +400,16 @@ Policy make_head_policy(const MorlConfig& cfg, const Policy& prior, const policy
     pol.params().copy_values_from(prior.params());
     return pol;
   }
+  const auto none = [](const std::string&) { return false; };
   if (cfg.actor == "residual") {  // every stage-I weight; the new branch keeps its zero-output start
-    auto& dst = pol.params();
-    const auto& src = prior.params();
-    for (size_t i = 0; i < dst.slices().size(); ++i) {
-      const auto& s = dst.slice(i);
-      const auto* o = src.find(s.name);
-      if (!o && s.name.rfind(Policy::kResidualPrefix, 0) == 0) continue;
-      if (!o || o->shape != s.shape) throw std::runtime_error("morl: stage-I checkpoint lacks " + s.name);
-      std::copy_n(src.data() + o->offset, s.size, dst.data() + s.offset);
-    }
+    pol.params().copy_named_from(
+        prior.params(), none, [](const std::string& n) { return n.rfind(Policy::kResidualPrefix, 0) == 0; },
+        "morl: stage-I checkpoint");
     return pol;
   }
-  auto& dst = pol.params();
-  const auto& src = prior.params();
-  for (size_t i = 0; i < dst.slices().size(); ++i) {
-    const auto& s = dst.slice(i);
-    if (s.name.rfind(Policy::kHeadPrefix, 0) == 0 && s.name != "head.log_std") continue;
-    const auto* o = src.find(s.name);
-    if (!o || o->shape != s.shape) throw std::runtime_error("morl: stage-I checkpoint lacks " + s.name);
-    std::copy_n(src.data() + o->offset, s.size, dst.data() + s.offset);
-  }
+  pol.params().copy_named_from(
+      prior.params(), [](const std::string& n) { return n.rfind(Policy::kHeadPrefix, 0) == 0 && n != "head.log_std"; },
+      none, "morl: stage-I checkpoint");
   return pol;
 }
 

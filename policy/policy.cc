@@ -127,7 +127,7 @@ PolicyT<T>::PolicyT(const PolicyConfig& cfg, uint64_t seed) : cfg_(cfg) {
     res0_ = add_lin("head.res0", (cfg_.residual_gain ? 0 : cfg_.z_dim()) + E, cfg_.residual_hidden);
     res1_ = add_lin("head.res1", cfg_.residual_hidden, cfg_.act_dim());
   }
-  if (cfg_.goal_head) goal_ = add_lin("head.goal", cfg_.z_dim(), PolicyConfig::kGoalDim);  // last: the rest as without it
+  if (cfg_.goal_head) goal_ = add_lin(kGoalPrefix, cfg_.z_dim(), PolicyConfig::kGoalDim);  // last: the rest as without it
   p_.finalize();
   init(seed);
 }

@@ -217,6 +217,8 @@ class PolicyT {
   static constexpr const char* kHeadPrefix = "head.";
   // Parameter names of the residual branch start with this prefix (stage II trains them alone).
   static constexpr const char* kResidualPrefix = "head.res";
+  // Parameter names of the goal head (BC's aux_goal) start with this prefix.
+  static constexpr const char* kGoalPrefix = "head.goal";
 
  private:
   struct Lin {

@@ -5,6 +5,7 @@
 // (finite-difference and PyTorch-reference tests).
 #pragma once
 #include <Eigen/Core>
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <stdexcept>
@@ -93,6 +94,20 @@ class ParamBuffer {
         throw std::invalid_argument("ParamBuffer layouts differ at " + a.name);
     }
     for (size_t i = 0; i < total_; ++i) data_[i] = static_cast<T>(o.data()[i]);
+  }
+  // Copies each slice's values from the slice of the same name in `o` (a model grown or
+  // re-headed from a checkpoint), except the slices skip(name) leaves as they are. A slice `o`
+  // lacks stays as it is where may_lack(name), and otherwise, like one of another shape,
+  // throws std::runtime_error("<what> lacks <name>").
+  template <typename Skip, typename MayLack>
+  void copy_named_from(const ParamBuffer& o, Skip skip, MayLack may_lack, const std::string& what) {
+    for (const auto& s : slices_) {
+      if (skip(s.name)) continue;
+      const ParamSlice* src = o.find(s.name);
+      if (!src && may_lack(s.name)) continue;
+      if (!src || src->shape != s.shape) throw std::runtime_error(what + " lacks " + s.name);
+      std::copy_n(o.data() + src->offset, s.size, data_.data() + s.offset);
+    }
   }
   // target = (1 - tau) * target + tau * this (Polyak averaging for target critics).
   void polyak_into(ParamBuffer& target, T tau) const {
