@@ -27,7 +27,7 @@ namespace sieve::learn {
 
 BcConfig BcConfig::from_json(const nlohmann::json& j) {
   check_keys(j, {"stage", "demos", "init", "dagger", "model", "steps", "batch", "lr", "min_lr", "warmup", "weight_decay",
-                 "grad_clip", "keep_lo", "keep_hi", "noise_sigma", "shift_pixels", "ema_decay", "preference", "aux_goal", "batch_parts", "log_every", "ckpt_every",
+                 "grad_clip", "keep_lo", "keep_hi", "noise_sigma", "shift_pixels", "ema_decay", "preference", "aux_goal", "state_dropout", "batch_parts", "log_every", "ckpt_every",
                  "eval_episodes", "eval_keep", "workers", "seed"},
              "bc config");
   BcConfig c;
@@ -58,6 +58,7 @@ BcConfig BcConfig::from_json(const nlohmann::json& j) {
     read_key(j, "ema_decay", c.ema_decay);
     read_key(j, "preference", c.preference);
     read_key(j, "aux_goal", c.aux_goal);
+    read_key(j, "state_dropout", c.state_dropout);
     read_key(j, "batch_parts", c.batch_parts);
     read_key(j, "log_every", c.log_every);
     read_key(j, "ckpt_every", c.ckpt_every);
@@ -78,6 +79,8 @@ BcConfig BcConfig::from_json(const nlohmann::json& j) {
   if (c.shift_pixels < 0 || c.shift_pixels > 16) throw std::invalid_argument("bc config: shift_pixels must be in 0..16");
   if (!(c.ema_decay >= 0 && c.ema_decay < 1)) throw std::invalid_argument("bc config: ema_decay must lie in [0, 1)");
   if (!(c.aux_goal >= 0 && c.aux_goal <= 100)) throw std::invalid_argument("bc config: aux_goal must lie in [0, 100]");
+  if (!(c.state_dropout >= 0 && c.state_dropout <= 1))
+    throw std::invalid_argument("bc config: state_dropout must lie in [0, 1]");
   if (c.preference != "demo" && c.preference != "random")
     throw std::invalid_argument("bc config: preference must be demo or random");
   if (c.batch_parts < 1 || c.batch_parts > c.batch)
@@ -112,6 +115,7 @@ nlohmann::json BcConfig::to_json() const {
   if (ema_decay > 0) j["ema_decay"] = ema_decay;
   if (preference != "demo") j["preference"] = preference;
   if (aux_goal > 0) j["aux_goal"] = aux_goal;
+  if (state_dropout > 0) j["state_dropout"] = state_dropout;
   if (batch_parts != 2) j["batch_parts"] = batch_parts;  // absent at the default: older run folders resume
   return j;
 }
@@ -371,7 +375,7 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
     std::vector<int> ids(cfg.batch);
     for (auto& i : ids) i = static_cast<int>(rng() % data.samples.size());
     BcBatch b = make_bc_batch(data, ids, tok, cfg.model, rng, cfg.keep_lo, cfg.keep_hi, cfg.noise_sigma,
-                                 cfg.shift_pixels, cfg.preference == "random");
+                                 cfg.shift_pixels, cfg.preference == "random", cfg.state_dropout);
     const GoalTerm goal{cfg.aux_goal, &goal_acc};
     const double loss = ranks::size() == 1
                             ? bc_loss_and_grad(pol, b, act, 0, goal)

@@ -61,6 +61,12 @@ struct BcConfig {
   // instruction points, also where the action labels alone do not (the goal scene's two
   // buttons: the same pixels, the same first moves, only the words differ). 0: off.
   double aux_goal = 0.0;
+  // Probability that a sample's proprioceptive state (hand xyz, gripper) is zeroed. The state
+  // is a shortcut BC falls into ("copycat" or causal confusion, de Haan et al. 2019): once the
+  // hand has moved, its x says which way to keep going, so the first steps, where only the
+  // pixels and the words say it, are the few samples that the loss can average away. Dropping
+  // the state makes every sample ask the views. 0: off.
+  double state_dropout = 0.0;
   // Each step's batch splits into this many parts (at most the batch), forward and backward
   // run on each alone and their gradients are summed in part order (Activations::
   // batch_parts). The bytes of a run depend on this number, not on the cores of the machine;

@@ -106,6 +106,37 @@ TEST(Dataset, ShiftAugmentationTranslatesEachViewAndIsOffByDefault) {
   EXPECT_GT(moved, 0);
 }
 
+TEST(Dataset, StateDropoutZeroesWholeStatesAndIsOffByDefault) {
+  auto dir = record_demos("ds_state_dropout");
+  auto data = DemoSet::load_dir(dir);
+  auto tok = task_tokenizer();
+  auto cfg = tiny_policy_config();
+  std::vector<int> ids(40);
+  for (int i = 0; i < 40; ++i) ids[i] = (7 * i) % static_cast<int>(data.samples.size());
+  sim::Rng r0(9), r1(9), r2(9);
+  BcBatch plain = make_bc_batch(data, ids, tok, cfg, r0, 0.25, 1.0);
+  BcBatch off = make_bc_batch(data, ids, tok, cfg, r1, 0.25, 1.0, 0.0, 0, false, 0.0);
+  EXPECT_EQ(plain.batch.state, off.batch.state);
+  EXPECT_EQ(plain.batch.prune[5].seed, off.batch.prune[5].seed);  // 0 draws nothing
+  BcBatch dropped = make_bc_batch(data, ids, tok, cfg, r2, 0.25, 1.0, 0.0, 0, false, 0.5);
+  EXPECT_EQ(dropped.target, plain.target);  // labels and views untouched
+  EXPECT_EQ(dropped.batch.images_u8, plain.batch.images_u8);
+  const int sd = cfg.state_dim;
+  int zeroed = 0;
+  for (size_t i = 0; i < ids.size(); ++i) {
+    const float* got = dropped.batch.state.data() + i * sd;
+    const float* orig = plain.batch.state.data() + i * sd;
+    const bool all_zero = std::all_of(got, got + sd, [](float v) { return v == 0.f; });
+    if (all_zero) {
+      ++zeroed;
+    } else {
+      EXPECT_TRUE(std::equal(got, got + sd, orig)) << "sample " << i << " is neither dropped nor kept";
+    }
+  }
+  EXPECT_GT(zeroed, 8);  // about 20 of 40
+  EXPECT_LT(zeroed, 32);
+}
+
 // A short BC run on the tiny model over `demos`.
 BcConfig tiny_bc_config(const std::string& demos, long steps, int ckpt_every) {
   BcConfig cfg;
@@ -287,7 +318,8 @@ TEST(Bc, ConfigErrorsAreCaughtBeforeTraining) {
                           R"({"workers": 0})", R"({"eval_episodes": -1})", R"({"grad_clip": 0})",
                           // integers that a plain conversion would wrap or truncate
                           R"({"steps": 1e20})", R"({"steps": 2.5})", R"({"seed": -1})", R"({"batch": 3000000000})",
-                          R"({"lr": "fast"})", R"({"model": {"d_model": 1.5}})"})
+                          R"({"lr": "fast"})", R"({"model": {"d_model": 1.5}})", R"({"state_dropout": 1.5})",
+                          R"({"state_dropout": -0.1})"})
     EXPECT_THROW(BcConfig::from_json(nlohmann::json::parse(bad)), std::invalid_argument) << bad;
   EXPECT_NO_THROW(BcConfig::from_json(nlohmann::json::parse(R"({"lr": 1e-3, "min_lr": 1e-3, "warmup": 0})")));
   EXPECT_EQ(BcConfig::from_json(nlohmann::json::parse(R"({"seed": 18446744073709551615})")).seed, UINT64_MAX);
