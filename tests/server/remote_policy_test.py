@@ -158,8 +158,11 @@ def main():
         # 0. The shipped model's training log comes with the checkout (models/default_run).
         status, body = call(base, "GET", "/v1/training")
         tr = json.loads(body) if status == 200 else {}
-        check(status == 200 and len(tr.get("metrics", [])) >= 10 and tr.get("stage") == "grpo",
-              f"/v1/training answers for models/default.ckpt on a checkout ({status}, {len(tr.get('metrics', []))} rows)")
+        with open(MODEL[:-len(".ckpt")] + ".json") as f:
+            shipped_stage = json.load(f)["stage"]  # the stage the manifest says made the policy
+        check(status == 200 and len(tr.get("metrics", [])) >= 10 and tr.get("stage") == shipped_stage,
+              f"/v1/training answers for models/default.ckpt on a checkout ({status}, {len(tr.get('metrics', []))} rows, "
+              f"stage {tr.get('stage')} against the manifest's {shipped_stage})")
 
         # 1. Remote equals local, both protocols.
         local = run_eval(["--model", MODEL], os.path.join(tmp, "local.json"))
@@ -305,9 +308,14 @@ def main():
                 p = run_eval(["--policy-url", url, "--protocol", "openvla", "--openvla-oft"], os.path.join(tmp, "peer.json"))
                 check(p.returncode == 0, "the Python reference remote is evaluated: " + p.stderr[-200:])
                 if p.returncode == 0 and os.path.exists(os.path.join(tmp, "local.json")):
-                    strip = lambda cs: [c[:5] for c in cs]  # the twin rounds differently: successes and lengths
-                    check(strip(cells(os.path.join(tmp, "peer.json"))) == strip(cells(os.path.join(tmp, "local.json"))),
-                          "the PyTorch twin behind FastAPI gives the local run's successes and lengths")
+                    # The twin is another float implementation (PyTorch's kernels round otherwise), so an
+                    # action a rounding away from a threshold can end an episode a step sooner or later:
+                    # the same cells and successes, and each cell's mean length within one step.
+                    peer_cells, local_cells = cells(os.path.join(tmp, "peer.json")), cells(os.path.join(tmp, "local.json"))
+                    same = len(peer_cells) == len(local_cells) and all(
+                        a[:4] == b[:4] and abs(a[4] - b[4]) <= 1.0 for a, b in zip(peer_cells, local_cells))
+                    check(same, "the PyTorch twin behind FastAPI gives the local run's successes, and its lengths "
+                                "within a step: " + str([(a[:5], b[4]) for a, b in zip(peer_cells, local_cells)]))
             finally:
                 peer.terminate()
                 peer.wait(timeout=30)
