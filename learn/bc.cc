@@ -367,6 +367,8 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
   auto t_last = std::chrono::steady_clock::now();
   double loss_acc = 0, goal_acc = 0, gather_s = 0;
   int loss_n = 0;
+  const BatchDraws draws{cfg.keep_lo,      cfg.keep_hi, cfg.noise_sigma, cfg.shift_pixels, cfg.preference == "random",
+                         cfg.state_dropout};
   for (long step = start; step < total; ++step) {
     for (int r = 0; r < cfg.dagger.rounds; ++r)
       if (step == round_start(r)) ensure_round(r);
@@ -374,8 +376,7 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
     sim::Rng rng(cfg.seed * 1000003ull + static_cast<uint64_t>(step));
     std::vector<int> ids(cfg.batch);
     for (auto& i : ids) i = static_cast<int>(rng() % data.samples.size());
-    BcBatch b = make_bc_batch(data, ids, tok, cfg.model, rng, cfg.keep_lo, cfg.keep_hi, cfg.noise_sigma,
-                                 cfg.shift_pixels, cfg.preference == "random", cfg.state_dropout);
+    BcBatch b = make_bc_batch(data, ids, tok, cfg.model, rng, draws);
     const GoalTerm goal{cfg.aux_goal, &goal_acc};
     const double loss = ranks::size() == 1
                             ? bc_loss_and_grad(pol, b, act, 0, goal)

@@ -97,9 +97,8 @@ void shift_image(const uint8_t* in, uint8_t* out, int S, int dx, int dy) {
 }
 
 BcBatch make_bc_batch(const DemoSet& data, const std::vector<int>& ids, const policy::Tokenizer& tok,
-                      const policy::PolicyConfig& cfg, sim::Rng& rng, double keep_lo,
-                      double keep_hi, double noise_sigma, int shift_pixels, bool random_preference,
-                      double state_dropout) {
+                      const policy::PolicyConfig& cfg, sim::Rng& rng, const BatchDraws& draws) {
+  const int shift_pixels = draws.shift_pixels;
   if (cfg.image_size != data.image_size)
     throw std::invalid_argument("policy image size " + std::to_string(cfg.image_size) +
                                 " != demonstration image size " + std::to_string(data.image_size));
@@ -134,22 +133,22 @@ BcBatch make_bc_batch(const DemoSet& data, const std::vector<int>& ids, const po
       }
     }
     b.tokens[i] = tok.encode(ep.instruction, cfg.max_instr_len);
-    const bool drop_state = state_dropout > 0 && sim::uniform(rng, 0.0, 1.0) < state_dropout;
+    const bool drop_state = draws.state_dropout > 0 && sim::uniform(rng, 0.0, 1.0) < draws.state_dropout;
     for (int k = 0; k < cfg.state_dim; ++k) b.state[i * cfg.state_dim + k] = drop_state ? 0.f : ep.state[4 * t + k];
     for (int k = 0; k < G; ++k) out.goal[G * i + k] = ep.state[4 * (ep.length() - 1) + k];
     // a goal only where the trace reaches the success (not a failure, nor an opening alone)
     out.goal_mask[i] = ep.success && !ep.step_success.empty() && ep.step_success.back() ? 1.f : 0.f;
     std::array<float, 2> w = demo_preference(ep);
-    if (random_preference) {
+    if (draws.random_preference) {
       const float u = static_cast<float>(sim::uniform(rng, 0.0, 1.0));
       w = {u, 1.0f - u};
     }
     b.pref[i * cfg.pref_dim + 0] = w[0];
     b.pref[i * cfg.pref_dim + 1] = w[1];
     auto& pc = b.prune[i];
-    pc.keep_ratio = sim::uniform(rng, keep_lo, keep_hi);
-    pc.noise = noise_sigma > 0;
-    pc.sigma = noise_sigma;
+    pc.keep_ratio = sim::uniform(rng, draws.keep_lo, draws.keep_hi);
+    pc.noise = draws.noise_sigma > 0;
+    pc.sigma = draws.noise_sigma;
     pc.seed = rng();
     for (int h = 0; h < H; ++h) {
       if (t + h >= ep.length()) break;

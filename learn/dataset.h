@@ -52,17 +52,23 @@ struct BcBatch {
   std::vector<float> goal_mask;  // (B)
 };
 
-// keep ratios are drawn per sample from U(keep_lo, keep_hi) ("across the spectrum");
-// noise_sigma > 0 adds the pruner's recorded-seed perturbation; shift_pixels > 0 translates
-// each view by (dx, dy) drawn from [-shift, shift]^2 (edges replicated). Both draw from rng
-// only when on, so a batch without them is the same as before they existed. random_preference
-// gives each sample w_eff ~ U(0, 1) instead of its demonstration's style (drawn from rng too).
-// state_dropout > 0 zeroes a sample's state with that probability (one draw per sample, only
-// when on).
+// What make_bc_batch draws per sample (BcConfig's fields of the same names). Keep ratios come
+// from U(keep_lo, keep_hi) ("across the spectrum"); noise_sigma > 0 adds the pruner's
+// recorded-seed perturbation; shift_pixels > 0 translates each view by (dx, dy) drawn from
+// [-shift, shift]^2 (edges replicated); state_dropout > 0 zeroes a sample's state with that
+// probability. These draw from rng only when on, so a batch without them is the same as before
+// they existed. random_preference gives each sample w_eff ~ U(0, 1) instead of its
+// demonstration's style (drawn from rng too).
+struct BatchDraws {
+  double keep_lo = 0.25, keep_hi = 1.0;
+  double noise_sigma = 0.0;
+  int shift_pixels = 0;
+  bool random_preference = false;
+  double state_dropout = 0.0;
+};
 BcBatch make_bc_batch(const DemoSet& data, const std::vector<int>& sample_ids,
                       const policy::Tokenizer& tok, const policy::PolicyConfig& cfg, sim::Rng& rng,
-                      double keep_lo, double keep_hi, double noise_sigma = 0.0, int shift_pixels = 0,
-                      bool random_preference = false, double state_dropout = 0.0);
+                      const BatchDraws& draws = {});
 
 // Samples [b0, b1) of a batch, targets and masks with them: one part of a data-parallel step.
 BcBatch bc_rows(const BcBatch& b, int b0, int b1);

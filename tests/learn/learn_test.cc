@@ -29,7 +29,7 @@ TEST(Dataset, BatchShapesTargetsAndPreferences) {
   auto cfg = tiny_policy_config();
   sim::Rng rng(1);
   int last = data.episodes[0].length() - 1;  // final step of episode 0: only one valid action
-  BcBatch b = make_bc_batch(data, {0, last}, tok, cfg, rng, 0.25, 1.0);
+  BcBatch b = make_bc_batch(data, {0, last}, tok, cfg, rng);
   EXPECT_EQ(b.batch.batch, 2);
   EXPECT_EQ(b.batch.images_u8.size(), 2u * 2 * 16 * 16 * 3);
   EXPECT_EQ(b.target.size(), 2u * cfg.chunk * cfg.action_dim);
@@ -79,12 +79,16 @@ TEST(Dataset, ShiftAugmentationTranslatesEachViewAndIsOffByDefault) {
   const size_t px = static_cast<size_t>(P) * P * 3;
   std::vector<int> ids{3, 7, 11};
   sim::Rng r0(5), r1(5);
-  BcBatch plain = make_bc_batch(data, ids, tok, cfg, r0, 0.25, 1.0);
-  BcBatch off = make_bc_batch(data, ids, tok, cfg, r1, 0.25, 1.0, 0.0, 0);
+  BcBatch plain = make_bc_batch(data, ids, tok, cfg, r0);
+  BatchDraws no_shift;
+  no_shift.shift_pixels = 0;
+  BcBatch off = make_bc_batch(data, ids, tok, cfg, r1, no_shift);
   EXPECT_EQ(plain.batch.images_u8, off.batch.images_u8);  // 0 draws nothing: same batch
   EXPECT_EQ(plain.batch.prune[2].keep_ratio, off.batch.prune[2].keep_ratio);
   sim::Rng r2(5);
-  BcBatch shifted = make_bc_batch(data, ids, tok, cfg, r2, 0.25, 1.0, 0.0, 3);
+  BatchDraws shift3;
+  shift3.shift_pixels = 3;
+  BcBatch shifted = make_bc_batch(data, ids, tok, cfg, r2, shift3);
   EXPECT_EQ(shifted.target, plain.target);  // labels untouched
   // Every view equals its original translated by some (dx, dy) in [-3, 3]^2, and not every
   // view is left in place.
@@ -114,11 +118,15 @@ TEST(Dataset, StateDropoutZeroesWholeStatesAndIsOffByDefault) {
   std::vector<int> ids(40);
   for (int i = 0; i < 40; ++i) ids[i] = (7 * i) % static_cast<int>(data.samples.size());
   sim::Rng r0(9), r1(9), r2(9);
-  BcBatch plain = make_bc_batch(data, ids, tok, cfg, r0, 0.25, 1.0);
-  BcBatch off = make_bc_batch(data, ids, tok, cfg, r1, 0.25, 1.0, 0.0, 0, false, 0.0);
+  BcBatch plain = make_bc_batch(data, ids, tok, cfg, r0);
+  BatchDraws no_drop;
+  no_drop.state_dropout = 0.0;
+  BcBatch off = make_bc_batch(data, ids, tok, cfg, r1, no_drop);
   EXPECT_EQ(plain.batch.state, off.batch.state);
   EXPECT_EQ(plain.batch.prune[5].seed, off.batch.prune[5].seed);  // 0 draws nothing
-  BcBatch dropped = make_bc_batch(data, ids, tok, cfg, r2, 0.25, 1.0, 0.0, 0, false, 0.5);
+  BatchDraws half;
+  half.state_dropout = 0.5;
+  BcBatch dropped = make_bc_batch(data, ids, tok, cfg, r2, half);
   EXPECT_EQ(dropped.target, plain.target);  // labels and views untouched
   EXPECT_EQ(dropped.batch.images_u8, plain.batch.images_u8);
   const int sd = cfg.state_dim;
@@ -255,7 +263,7 @@ TEST(Bc, GoalHeadLearnsWhereTheDemonstrationEnds) {
   auto data = DemoSet::load_dir(dir);
   sim::Rng rng(3);
   const int last = data.episodes[0].length() - 1;
-  BcBatch b = make_bc_batch(data, {0, last}, task_tokenizer(), tiny_policy_config(), rng, 0.25, 1.0);
+  BcBatch b = make_bc_batch(data, {0, last}, task_tokenizer(), tiny_policy_config(), rng);
   ASSERT_EQ(b.goal.size(), 6u);
   for (int k = 0; k < 3; ++k) {
     EXPECT_EQ(b.goal[k], data.episodes[0].state[4 * last + k]);  // every step's target: the end point
