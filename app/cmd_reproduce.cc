@@ -28,6 +28,7 @@
 #include "common/files.h"
 #include "common/paths.h"
 #include "eval/eval.h"
+#include "learn/config.h"
 #include "learn/report.h"
 
 namespace sieve::app {
@@ -220,7 +221,7 @@ class Pipeline {
   // A config file derived from a default one with overrides, written into configs/.
   std::string config(const std::string& name, const std::string& base, const nlohmann::json& over) {
     if (dry_) return dir_ + "/configs/" + name + ".json";
-    nlohmann::json j = nlohmann::json::parse(read_file(sieve_path(base)));
+    nlohmann::json j = learn::read_config_file(sieve_path(base));  // its "base" chain resolved
     for (auto it = over.begin(); it != over.end(); ++it) j[it.key()] = it.value();
     std::string path = dir_ + "/configs/" + name + ".json";
     write_file_atomic(path, j.dump(2) + "\n");
@@ -288,21 +289,24 @@ class Reproduction {
   // A config's seed (initialisation, batches, rollouts) in this draw, into its overrides.
   nlohmann::json seeded(const std::string& base_config, nlohmann::json over) const {
     if (a_.seed == 0) return over;
-    const auto j = nlohmann::json::parse(read_file(sieve_path(base_config)));
+    const auto j = learn::read_config_file(sieve_path(base_config));
     over["seed"] = j.value("seed", uint64_t{1}) + 1000 * a_.seed;
     return over;
   }
   std::string validate(const std::string& name, const std::string& model);
   std::string targeted(const std::string& round, const std::string& report, const std::string& clean_seed,
                        const std::string& noisy_seed);
-  void eval(const std::string& name, const std::string& model, std::vector<std::string> extra);
+  void eval(const std::string& name, const std::string& model, std::vector<std::string> extra, long episodes = 50);
   void demonstrations();
   void stage1();
   void grpo_gate();
   void rl_comparisons();
   void stage1_ablations();
   void stage2();
+  void mo_vla_settings();
   void grids_and_plots();
+  // A stage-II config's overrides at toy size for --quick (two tasks, a few updates).
+  nlohmann::json quick_morl(nlohmann::json over) const;
 
   Pipeline& p_;
   const ReproduceArgs& a_;
@@ -336,8 +340,8 @@ std::string Reproduction::targeted(const std::string& round, const std::string& 
 }
 
 // An evaluation grid (seeds 1000000.., held out from every training seed) into tables/<name>.json.
-void Reproduction::eval(const std::string& name, const std::string& model, std::vector<std::string> extra) {
-  std::vector<std::string> args{"eval", "--model", model, "--suite", suite_, "--episodes", sz(1, 50), "--workers", W_,
+void Reproduction::eval(const std::string& name, const std::string& model, std::vector<std::string> extra, long episodes) {
+  std::vector<std::string> args{"eval", "--model", model, "--suite", suite_, "--episodes", sz(1, episodes), "--workers", W_,
                                 "--json", T_ + name + ".json"};
   args.insert(args.end(), extra.begin(), extra.end());
   p_.step("eval_" + name, args);
@@ -416,6 +420,7 @@ void Reproduction::evidence() {
   rl_comparisons();
   stage1_ablations();
   stage2();
+  mo_vla_settings();
   grids_and_plots();
 }
 
@@ -479,10 +484,16 @@ void Reproduction::stage1_ablations() {
 // 4. Multi-objective stage II on the stage-I backbone: FiLM, concat, no BC, no warm-up.
 // configs/morl_default.json holds the settings docs/learning.md measured (GPI-LS, BC weight
 // 10); each run's own end-of-run evaluation is left to the 50-episode grids below.
+nlohmann::json Reproduction::quick_morl(nlohmann::json over) const {
+  over["eval_episodes"] = q_ ? 1 : 0;
+  if (q_)
+    over.update({{"iterations", 2}, {"episodes_per_iter", 4}, {"updates_per_iter", 20}, {"batch", 32},
+                 {"warmup_updates", 20}, {"tasks", {"drawer-close", "button-press"}}});
+  return over;
+}
+
 void Reproduction::stage2() {
-  nlohmann::json mo = {{"init", stage1_}, {"workers", a_.workers}, {"eval_episodes", q_ ? 1 : 0}};
-  if (q_) mo.update({{"iterations", 2}, {"episodes_per_iter", 4}, {"updates_per_iter", 20}, {"batch", 32},
-                     {"warmup_updates", 20}, {"tasks", {"drawer-close", "button-press"}}});
+  nlohmann::json mo = quick_morl({{"init", stage1_}, {"workers", a_.workers}});
   auto morl = p_.config("morl", "configs/morl_default.json", mo);
   p_.step("morl_film", {"train", "morl", "--config", morl, "--out", R_ + "/runs/morl_film", "--quiet"});
   p_.step("morl_concat", {"train", "morl", "--config", morl, "--head", "concat", "--out", R_ + "/runs/morl_concat", "--quiet"});
@@ -493,6 +504,30 @@ void Reproduction::stage2() {
   p_.step("morl_no_warmup", {"train", "morl", "--config", morl, "--no-warmup", "--out", R_ + "/runs/morl_no_warmup", "--quiet"});
   for (std::string w : {"efficiency", "safety"})  // the single-objective baselines
     p_.step("morl_" + w, {"train", "morl", "--config", morl, "--weights", w, "--out", R_ + "/runs/morl_" + w, "--quiet"});
+}
+
+// 4b. MO-VLA's two settings, as docs/learning.md measures them. A, the paper's: stage I is BC
+// on demonstrations of one style (the balanced expert) with the preference input drawn at
+// random, so it cannot know what a word asks; stage II (the preference-only gain on its frozen
+// head, γ 0.995) from it, with the single-objective baselines trained the same way. B: the
+// same learner on top of the shipped policy, the run that docs/learning.md's table ends with.
+void Reproduction::mo_vla_settings() {
+  const std::string balanced = R_ + "/data/balanced";
+  p_.step("demos_balanced", {"demos", "--suite", "all", "--episodes", sz(2, 100), "--seed", demo_seed(500000), "--speed",
+                             "0.675", "--smoothness", "0.3", "--randomize", "--workers", W_, "--out", balanced});
+  nlohmann::json bo = {{"demos", balanced}, {"eval_episodes", 0}, {"workers", a_.workers}};
+  if (q_) bo["steps"] = 60;
+  auto blind = p_.config("bc_blind", "configs/bc_blind.json", seeded("configs/bc_blind.json", bo));
+  p_.step("bc_blind", {"train", "bc", "--config", blind, "--out", R_ + "/runs/bc_blind", "--quiet"});
+  auto ma = p_.config("morl_a", "configs/morl_gain_blind.json",
+                      seeded("configs/morl_gain_blind.json",
+                             quick_morl({{"init", R_ + "/runs/bc_blind/final.ckpt"}, {"workers", a_.workers}})));
+  p_.step("morl_a", {"train", "morl", "--config", ma, "--out", R_ + "/runs/morl_a", "--quiet"});
+  for (std::string w : {"efficiency", "safety"})
+    p_.step("morl_a_" + w, {"train", "morl", "--config", ma, "--weights", w, "--out", R_ + "/runs/morl_a_" + w, "--quiet"});
+  auto mb = p_.config("morl_b", "configs/morl_gain_on_shipped.json",
+                      seeded("configs/morl_gain_on_shipped.json", quick_morl({{"init", shipped_}, {"workers", a_.workers}})));
+  p_.step("morl_b", {"train", "morl", "--config", mb, "--out", R_ + "/runs/morl_b", "--quiet"});
 }
 
 // 5. The remaining evaluation grids and the single-objective baselines' joined front;
@@ -520,6 +555,19 @@ void Reproduction::grids_and_plots() {
   eval("single_safety", R + "/runs/morl_safety/final.ckpt", {"--keep", "0.5", "--preference", "0,1"});
   p_.step("front_single_objective", {"front", T_ + "single_efficiency.json", T_ + "single_safety.json", "--json",
                                      T_ + "front_single_objective.json", "--markdown", T_ + "front_single_objective.md"});
+  // MO-VLA's settings: A at 10 episodes per task and word (140 per word), B at the shipped
+  // policy's 50, beside preference_shipped above; the returns per word of all four as one figure.
+  const std::vector<std::string> wk = {"--keep", "0.5", "--preference", words_};
+  eval("preference_a_stage1", R + "/runs/bc_blind/final.ckpt", wk, 10);
+  eval("preference_a_morl", R + "/runs/morl_a/final.ckpt", wk, 10);
+  eval("single_a_efficiency", R + "/runs/morl_a_efficiency/final.ckpt", {"--keep", "0.5", "--preference", "1,0"}, 10);
+  eval("single_a_safety", R + "/runs/morl_a_safety/final.ckpt", {"--keep", "0.5", "--preference", "0,1"}, 10);
+  p_.step("front_a_single_objective", {"front", T_ + "single_a_efficiency.json", T_ + "single_a_safety.json", "--json",
+                                       T_ + "front_a_single_objective.json", "--markdown", T_ + "front_a_single_objective.md"});
+  eval("preference_b_morl", R + "/runs/morl_b/final.ckpt", wk);
+  p_.step("plot_mo_vla_returns", {"front", T_ + "preference_a_stage1.json", T_ + "preference_a_morl.json",
+                                  T_ + "preference_shipped.json", T_ + "preference_b_morl.json", "--returns-png",
+                                  R + "/plots/mo_vla_returns.png"});
   p_.step("plot_morl", {"plot", "--metric", "rollout_success", "--title", "stage II rollout success", "--out",
                         R + "/plots/morl_success.png", R + "/runs/morl_film", R + "/runs/morl_concat", R + "/runs/morl_capql",
                         R + "/runs/morl_no_bc", R + "/runs/morl_no_warmup"});

@@ -10,6 +10,7 @@
 #include "common/files.h"
 #include "common/ranks.h"
 #include "learn/bc.h"
+#include "learn/config.h"
 #include "learn/grpo.h"
 #include "learn/morl.h"
 
@@ -34,8 +35,14 @@ const CLI::Validator kKeepRatio(
     },
     "in (0, 1]");
 
+// The --config file with its "base" chain resolved (learn/config.h); its errors are usage errors.
 nlohmann::json load_config(const std::string& path) {
-  return path.empty() ? nlohmann::json::object() : load_json_file(path, "config");
+  if (path.empty()) return nlohmann::json::object();
+  try {
+    return learn::read_config_file(path);
+  } catch (const std::exception& e) {
+    throw UsageError(e.what());
+  }
 }
 
 // A learner's config from JSON; its std::invalid_argument becomes a usage error (exit 2).

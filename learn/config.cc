@@ -2,9 +2,35 @@
 #include "learn/config.h"
 
 #include <algorithm>
+#include <filesystem>
 #include <stdexcept>
 
+#include "common/files.h"
+
 namespace sieve::learn {
+
+namespace {
+nlohmann::json read_config_chain(const std::string& path, int depth) {
+  if (depth > 8) throw std::invalid_argument("config '" + path + "': more than 8 bases in a chain (a cycle?)");
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(read_file(path));
+  } catch (const nlohmann::json::exception& e) {
+    throw std::invalid_argument("config '" + path + "' is not valid JSON: " + e.what());
+  }
+  if (!j.is_object() || !j.contains("base")) return j;
+  if (!j["base"].is_string()) throw std::invalid_argument("config '" + path + "': \"base\" must be a file name");
+  std::filesystem::path base(j["base"].get<std::string>());
+  if (base.is_relative()) base = std::filesystem::path(path).parent_path() / base;
+  nlohmann::json merged = read_config_chain(base.string(), depth + 1);
+  if (!merged.is_object()) throw std::invalid_argument("config '" + base.string() + "' must be a JSON object");
+  for (auto it = j.begin(); it != j.end(); ++it)
+    if (it.key() != "base") merged[it.key()] = it.value();
+  return merged;
+}
+}  // namespace
+
+nlohmann::json read_config_file(const std::string& path) { return read_config_chain(path, 0); }
 
 void check_keys(const nlohmann::json& j, const std::vector<std::string>& allowed, const char* what) {
   if (!j.is_object()) throw std::invalid_argument(std::string(what) + " must be a JSON object");

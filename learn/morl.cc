@@ -294,7 +294,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
                  "episodes_per_iter",
                  "updates_per_iter", "batch", "gamma", "tau", "alpha", "lr_actor", "lr_critic", "warmup_updates",
                  "warmup_actor_every", "policy_delay", "bc_start", "bc_end", "keep_ratio", "init_log_std", "exec_steps", "buffer",
-                 "critic_hidden", "workers", "eval_episodes", "seed"},
+                 "critic_hidden", "critics", "workers", "eval_episodes", "seed"},
              "morl config");
   MorlConfig c;
   try {
@@ -302,7 +302,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     GET(init); GET(tasks); GET(variant); GET(head); GET(fresh_head); GET(weights); GET(bc_reg); GET(warmup); GET(iterations);
     GET(episodes_per_iter); GET(updates_per_iter); GET(batch); GET(gamma); GET(tau); GET(alpha);
     GET(lr_actor); GET(lr_critic); GET(warmup_updates); GET(warmup_actor_every); GET(policy_delay);
-    GET(bc_start); GET(bc_end); GET(keep_ratio); GET(init_log_std); GET(exec_steps); GET(buffer); GET(critic_hidden);
+    GET(bc_start); GET(bc_end); GET(keep_ratio); GET(init_log_std); GET(exec_steps); GET(buffer); GET(critic_hidden); GET(critics);
     GET(workers); GET(eval_episodes); GET(seed);
     GET(actor); GET(residual_hidden); GET(residual_scale); GET(residual_gain); GET(relabel); GET(mc_updates); GET(clip_targets);
     GET(bootstrap_gate); GET(actor_loss); GET(awr_beta); GET(awr_clip);
@@ -329,6 +329,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     throw std::invalid_argument("morl config: residual_hidden >= 1 and residual_scale in (0, 10]");
   if (c.actor_loss != "q" && c.actor_loss != "awr") throw std::invalid_argument("morl config: actor_loss must be q or awr");
   if (!(c.awr_beta > 0) || !(c.awr_clip >= 1)) throw std::invalid_argument("morl config: awr_beta > 0 and awr_clip >= 1");
+  if (c.critics < 2 || c.critics > 16) throw std::invalid_argument("morl config: critics must lie in [2, 16]");
   if (!(c.relabel >= 0 && c.relabel <= 1) || c.mc_updates < 0)
     throw std::invalid_argument("morl config: relabel must lie in [0, 1] and mc_updates be >= 0");
   for (const auto& t : c.tasks) sim::resolve_tasks(t);
@@ -351,6 +352,7 @@ nlohmann::json MorlConfig::to_json() const {
     j["residual_scale"] = residual_scale;
     if (residual_gain) j["residual_gain"] = true;
   }
+  if (critics != 2) j["critics"] = critics;
   if (relabel > 0) j["relabel"] = relabel;
   if (mc_updates > 0) j["mc_updates"] = mc_updates;
   if (clip_targets) j["clip_targets"] = true;
@@ -413,7 +415,7 @@ Policy make_head_policy(const MorlConfig& cfg, const Policy& prior, const policy
   return pol;
 }
 
-// The twin critics' shape: backbone features z (z_dim), the executed actions (exec_steps *
+// The critics' shape: backbone features z (z_dim), the executed actions (exec_steps *
 // action_dim) and the preference (K) in, one value per objective (K) out.
 policy::CriticConfig critic_config(const MorlConfig& cfg, const policy::PolicyConfig& pc) {
   policy::CriticConfig cc;
@@ -424,7 +426,7 @@ policy::CriticConfig critic_config(const MorlConfig& cfg, const policy::PolicyCo
   return cc;
 }
 
-// AdamW without weight decay, for the head and both critics.
+// AdamW without weight decay, for the head and every critic.
 policy::AdamWConfig no_weight_decay() {
   policy::AdamWConfig ac;
   ac.weight_decay = 0.0;
@@ -449,12 +451,12 @@ struct UpdateStats {
 // prior head, critic caches (B, K), and one sample's pre-tanh action (n).
 struct UpdateScratch {
   policy::HeadCache<float> hc, hp;
-  policy::CriticCache<float> c1, c2, ct1, ct2;
+  std::vector<policy::CriticCache<float>> c, ct;  // one per critic, per target critic
   std::vector<float> uu;
 };
 
-// One stage-II run: the frozen stage-I policy, the head that learns, twin critics with their
-// targets, the three optimisers, the replay buffer and the preference schedule.
+// One stage-II run: the frozen stage-I policy, the head that learns, the critics (two, or an
+// ensemble) with their targets and optimisers, the replay buffer and the preference schedule.
 class MorlTrainer {
  public:
   // Loads the stage-I policy, builds head, critics and optimisers, and resumes from last.ckpt.
@@ -486,8 +488,9 @@ class MorlTrainer {
   Policy pol_;
   const int zd_, HA_, n_;  // feature width, whole chunk's action width, executed part's width
   const char* const train_prefix_;  // the parameters the actor step moves: the head, or its residual branch
-  VectorCritic q1_, q2_, t1_, t2_;
-  policy::AdamW opt_, o1_, o2_;
+  std::vector<VectorCritic> q_, t_;  // critics and their targets (cfg.critics of each)
+  policy::AdamW opt_;
+  std::vector<policy::AdamW> oq_;  // one per critic
   RunState state_;
   long start_ = 0, updates_ = 0;
   // Preferences: the GPI-LS outer loop, or uniform.
@@ -519,20 +522,19 @@ MorlTrainer::MorlTrainer(const MorlConfig& cfg, const std::string& run_dir, bool
       HA_(pc_.act_dim()),
       n_(cfg.exec_steps * pc_.action_dim),
       train_prefix_(cfg.actor == "residual" ? Policy::kResidualPrefix : Policy::kHeadPrefix),
-      q1_(critic_config(cfg, pc_), mix_seed(cfg.seed, 1)),
-      q2_(critic_config(cfg, pc_), mix_seed(cfg.seed, 2)),
-      t1_(critic_config(cfg, pc_), 1),
-      t2_(critic_config(cfg, pc_), 1),
       opt_(pol_.params(), no_weight_decay()),
-      o1_(q1_.params(), no_weight_decay()),
-      o2_(q2_.params(), no_weight_decay()),
       state_(run_dir, cfg.to_json()),
       use_ls_(cfg.weights == "linear_support" || (cfg.weights == "auto" && cfg.variant == "gpi")),
       single_w_(cfg.weights == "efficiency" ? 1.0 : cfg.weights == "safety" ? 0.0 : -1.0),
       ls_path_(run_dir + "/linear_support.json"),
       rb_(zd_, n_, cfg.buffer) {
-  t1_.params().copy_values_from(q1_.params());
-  t2_.params().copy_values_from(q2_.params());
+  // critic i starts from its own seed (the twins' seeds 1 and 2 as before); its target is a copy
+  for (int i = 0; i < cfg.critics; ++i) {
+    q_.emplace_back(critic_config(cfg, pc_), mix_seed(cfg.seed, i < 2 ? 1 + i : 1000000 + i));
+    t_.emplace_back(critic_config(cfg, pc_), 1);
+    t_.back().params().copy_values_from(q_.back().params());
+    oq_.emplace_back(q_.back().params(), no_weight_decay());
+  }
   resume();
   ls_ = pol_.params().find("head.log_std")->offset;
   if (start_ == 0)
@@ -554,13 +556,13 @@ void MorlTrainer::resume() {
         if (g.name == name) return g;
       throw std::runtime_error(what + " lacks " + name);
     };
-    policy::from_group(group("q1"), q1_.params(), "q1");
-    policy::from_group(group("q2"), q2_.params(), "q2");
-    policy::from_group(group("t1"), t1_.params(), "t1");
-    policy::from_group(group("t2"), t2_.params(), "t2");
     const auto& st = group("morl_state");
-    restore_adamw(st, "q1.", o1_, what);
-    restore_adamw(st, "q2.", o2_, what);
+    for (size_t i = 0; i < q_.size(); ++i) {
+      const std::string q = "q" + std::to_string(i + 1), t = "t" + std::to_string(i + 1);
+      policy::from_group(group(q), q_[i].params(), q);
+      policy::from_group(group(t), t_[i].params(), t);
+      restore_adamw(st, q + ".", oq_[i], what);
+    }
     updates_ = static_cast<long>(find_tensor(st, "updates", what).data.at(0));
     spdlog::info("morl: resuming at iteration {} ({} updates; the replay buffer refills)", start_, updates_);
   }
@@ -575,16 +577,20 @@ void MorlTrainer::resume() {
   }
 }
 
-// Saves last.ckpt after iteration `it`: groups q1, q2, t1, t2, then morl_state (the critics'
-// optimisers as q1.m, q1.v, q1.steps, q2.m, q2.v, q2.steps, then updates), and the CCS.
+// Saves last.ckpt after iteration `it`: groups q1..qN, t1..tN, then morl_state (the critics'
+// optimisers as q1.m, q1.v, q1.steps, q2.m, ..., then updates), and the CCS.
 void MorlTrainer::save(long it) {
   policy::TensorGroup st{"morl_state", {}};
-  append_adamw("q1.", o1_, st.tensors);
-  append_adamw("q2.", o2_, st.tensors);
+  std::vector<policy::TensorGroup> groups;
+  for (size_t i = 0; i < q_.size(); ++i) {
+    const std::string q = "q" + std::to_string(i + 1);
+    append_adamw(q + ".", oq_[i], st.tensors);
+    groups.push_back(policy::to_group(q, q_[i].params()));
+  }
+  for (size_t i = 0; i < t_.size(); ++i) groups.push_back(policy::to_group("t" + std::to_string(i + 1), t_[i].params()));
   st.tensors.push_back({"updates", {1}, {static_cast<float>(updates_)}});
-  state_.save(pol_, opt_, tok_, it,
-              {policy::to_group("q1", q1_.params()), policy::to_group("q2", q2_.params()),
-               policy::to_group("t1", t1_.params()), policy::to_group("t2", t2_.params()), st});
+  groups.push_back(std::move(st));
+  state_.save(pol_, opt_, tok_, it, groups);
   if (use_ls_ && ranks::root()) {
     auto j = lsup_.to_json();
     j["iteration"] = it;
@@ -690,6 +696,8 @@ UpdateStats MorlTrainer::update() {
   SingleThreadOmp one_thread;
   UpdateScratch s;
   s.uu.resize(n_);
+  s.c.resize(q_.size());
+  s.ct.resize(t_.size());
   const int n_relabel = static_cast<int>(std::lround(cfg_.relabel * cfg_.batch));
   for (int u = 0; u < cfg_.updates_per_iter; ++u, ++updates_) {
     Batch b = sample(rb_, cfg_.batch, urng_);
@@ -710,8 +718,9 @@ UpdateStats MorlTrainer::update() {
 }
 
 // The target critics' value (B, K) of head `h`'s next action at z2 for each sample's w: the
-// critic with the smaller scalarised value (MO-VLA Eq. 18); capql samples the action (its
-// log-probability into logp), gpi smooths tanh(mu) with clipped noise (TD3).
+// critic with the smaller scalarised value (MO-VLA Eq. 18) of two, the twins or, in an ensemble,
+// two drawn afresh for each update (REDQ's in-target minimisation); capql samples the action
+// (its log-probability into logp), gpi smooths tanh(mu) with clipped noise (TD3).
 void MorlTrainer::next_value(const Policy& h, const Batch& b, UpdateScratch& s, std::vector<float>& v,
                              std::vector<float>& logp) {
   const int B = b.B, n = n_, HA = HA_;
@@ -730,16 +739,21 @@ void MorlTrainer::next_value(const Policy& h, const Batch& b, UpdateScratch& s, 
       }
     }
   }
-  t1_.forward(b.z2.data(), a2.data(), b.w.data(), B, s.ct1);
-  t2_.forward(b.z2.data(), a2.data(), b.w.data(), B, s.ct2);
-  auto pick = policy::min_scalarised(s.ct1.q.data(), s.ct2.q.data(), b.w.data(), B, K);
+  size_t j1 = 0, j2 = 1;
+  if (t_.size() > 2) {
+    j1 = urng_.next_u64() % t_.size();
+    j2 = (j1 + 1 + urng_.next_u64() % (t_.size() - 1)) % t_.size();
+  }
+  t_[j1].forward(b.z2.data(), a2.data(), b.w.data(), B, s.ct[j1]);
+  t_[j2].forward(b.z2.data(), a2.data(), b.w.data(), B, s.ct[j2]);
+  auto pick = policy::min_scalarised(s.ct[j1].q.data(), s.ct[j2].q.data(), b.w.data(), B, K);
   for (int i = 0; i < B; ++i) {
-    const float* qt = (pick[i] ? s.ct2.q : s.ct1.q).data() + i * K;
+    const float* qt = s.ct[pick[i] ? j2 : j1].q.data() + i * K;
     for (int k = 0; k < K; ++k) v[i * K + k] = qt[k];
   }
 }
 
-// One step of both critics towards y (B, K) = r + gamma (1 - done) (Q_t(z2, a2, w) - alpha
+// One step of every critic towards y (B, K) = r + gamma (1 - done) (Q_t(z2, a2, w) - alpha
 // log pi(a2)), Q_t the target critic with the smaller scalarised value w . Q; then Polyak
 // averaging into the targets.
 void MorlTrainer::critic_step(const Batch& b, UpdateScratch& s, UpdateStats& st) {
@@ -773,28 +787,26 @@ void MorlTrainer::critic_step(const Batch& b, UpdateScratch& s, UpdateStats& st)
         y[i * K + k] = yk;
       }
   }
-  q1_.forward(b.z.data(), b.a.data(), b.w.data(), B, s.c1);
-  q2_.forward(b.z.data(), b.a.data(), b.w.data(), B, s.c2);
-  std::vector<float> d1(y.size()), d2(y.size());  // dL/dQ (B, K) of each critic
+  // the loss is the sum over critics of each one's mean half squared error (B, K)
+  const double N = static_cast<double>(q_.size());
+  std::vector<float> d(y.size());  // dL/dQ (B, K) of one critic
   double l = 0;
-  for (size_t i = 0; i < y.size(); ++i) {
-    d1[i] = (s.c1.q[i] - y[i]) / (B * K);
-    d2[i] = (s.c2.q[i] - y[i]) / (B * K);
-    l += 0.5 * ((s.c1.q[i] - y[i]) * (s.c1.q[i] - y[i]) + (s.c2.q[i] - y[i]) * (s.c2.q[i] - y[i])) / (B * K);
-    st.q_mean += (s.c1.q[i] + s.c2.q[i]) / (2.0 * y.size());
+  for (size_t c = 0; c < q_.size(); ++c) {
+    q_[c].forward(b.z.data(), b.a.data(), b.w.data(), B, s.c[c]);
+    for (size_t i = 0; i < y.size(); ++i) {
+      const float e = s.c[c].q[i] - y[i];
+      d[i] = e / (B * K);
+      l += 0.5 * e * e / (B * K);
+      st.q_mean += s.c[c].q[i] / (N * y.size());
+    }
+    q_[c].zero_grad();
+    q_[c].backward(s.c[c], d.data(), nullptr);
+    policy::clip_grad_norm(q_[c].params(), 10.0);
+    oq_[c].step(q_[c].params(), cfg_.lr_critic);
+    q_[c].params().polyak_into(t_[c].params(), static_cast<float>(cfg_.tau));
   }
-  st.critic_loss += l;
+  st.critic_loss += l * 2.0 / N;  // reported per pair of critics, as the twins always were
   ++st.critic_updates;
-  q1_.zero_grad();
-  q2_.zero_grad();
-  q1_.backward(s.c1, d1.data(), nullptr);
-  q2_.backward(s.c2, d2.data(), nullptr);
-  policy::clip_grad_norm(q1_.params(), 10.0);
-  policy::clip_grad_norm(q2_.params(), 10.0);
-  o1_.step(q1_.params(), cfg_.lr_critic);
-  o2_.step(q2_.params(), cfg_.lr_critic);
-  q1_.params().polyak_into(t1_.params(), static_cast<float>(cfg_.tau));
-  q2_.params().polyak_into(t2_.params(), static_cast<float>(cfg_.tau));
 }
 
 // The BC term beta |mean - prior mean|^2 (mean over the batch's whole chunks), with s.hc the
@@ -814,7 +826,7 @@ double MorlTrainer::bc_term(const Batch& b, const float* w, UpdateScratch& s, do
 
 // One advantage-weighted step of the head (actor_loss "awr"): the executed actions a of the
 // batch, weights exp(awr_beta * A / std(A)) clipped at awr_clip and divided by their mean, with
-// A = w . Q(z, a) - w . Q(z, tanh(mu(z, w))) from the mean of the twin critics; loss
+// A = w . Q(z, a) - w . Q(z, tanh(mu(z, w))) from the mean of the critics; loss
 // sum_i wt_i |mean_i - a_i|^2 / (B n) over the executed part, plus the BC term. w is the
 // preference the action was taken with, never a relabelled one: regressing onto an action taken
 // for another preference would teach the head that preference's behaviour.
@@ -825,20 +837,21 @@ void MorlTrainer::awr_step(const Batch& b, UpdateScratch& s, UpdateStats& st, do
   std::vector<float> api(static_cast<size_t>(B) * n);
   for (int i = 0; i < B; ++i)
     for (int k = 0; k < n; ++k) api[i * n + k] = s.hc.mean[i * HA + k];
-  auto scalar = [&](const policy::CriticCache<float>& c1, const policy::CriticCache<float>& c2, int i) {
-    double v = 0;
-    for (int k = 0; k < K; ++k) v += w[i * K + k] * 0.5 * (c1.q[i * K + k] + c2.q[i * K + k]);
-    return v;
+  // w . (mean over the critics of Q(z, a_i)) for actions a (B, n)
+  auto scalar = [&](const float* a, std::vector<double>& out) {
+    out.assign(B, 0.0);
+    for (size_t c = 0; c < q_.size(); ++c) {
+      q_[c].forward(b.z.data(), a, w, B, s.c[c]);
+      for (int i = 0; i < B; ++i)
+        for (int k = 0; k < K; ++k) out[i] += w[i * K + k] * s.c[c].q[i * K + k] / q_.size();
+    }
   };
-  q1_.forward(b.z.data(), b.a.data(), w, B, s.c1);
-  q2_.forward(b.z.data(), b.a.data(), w, B, s.c2);
-  std::vector<double> adv(B);
-  for (int i = 0; i < B; ++i) adv[i] = scalar(s.c1, s.c2, i);
-  q1_.forward(b.z.data(), api.data(), w, B, s.c1);
-  q2_.forward(b.z.data(), api.data(), w, B, s.c2);
+  std::vector<double> adv, vpi;
+  scalar(b.a.data(), adv);
+  scalar(api.data(), vpi);
   double mean_a = 0, var_a = 0;
   for (int i = 0; i < B; ++i) {
-    adv[i] -= scalar(s.c1, s.c2, i);
+    adv[i] -= vpi[i];
     mean_a += adv[i] / B;
   }
   for (int i = 0; i < B; ++i) var_a += (adv[i] - mean_a) * (adv[i] - mean_a) / B;
@@ -887,32 +900,45 @@ void MorlTrainer::actor_step(const Batch& b, UpdateScratch& s, UpdateStats& st) 
       eps[i * n + k] = e;
       at[i * n + k] = std::tanh(s.hc.mu[i * HA + k] + std::exp(log_std[k]) * e);
     }
-  q1_.forward(b.z.data(), at.data(), b.w.data(), B, s.c1);
-  q2_.forward(b.z.data(), at.data(), b.w.data(), B, s.c2);
-  auto pk = policy::min_scalarised(s.c1.q.data(), s.c2.q.data(), b.w.data(), B, K);
+  const size_t N = q_.size();
+  for (size_t c = 0; c < N; ++c) q_[c].forward(b.z.data(), at.data(), b.w.data(), B, s.c[c]);
+  // capql follows, per sample, the critic with the smallest scalarised value; gpi their mean
+  std::vector<size_t> pk(B, 0);
+  for (int i = 0; i < B; ++i) {
+    double lo = 0;
+    for (size_t c = 0; c < N; ++c) {
+      double v = 0;
+      for (int k = 0; k < K; ++k) v += b.w[i * K + k] * s.c[c].q[i * K + k];
+      if (c == 0 || v < lo) lo = v, pk[i] = c;
+    }
+  }
   // Q term normalised by mean |w . Q| (detached, at least 1), as TD3+BC, so that the BC weight
   // means the same at any return scale.
   double qs = 0;
   for (int i = 0; i < B; ++i)
-    for (int k = 0; k < K; ++k) qs += std::fabs(b.w[i * K + k] * 0.5 * (s.c1.q[i * K + k] + s.c2.q[i * K + k])) / B;
+    for (int k = 0; k < K; ++k) {
+      double q = 0;
+      for (size_t c = 0; c < N; ++c) q += s.c[c].q[i * K + k] / N;
+      qs += std::fabs(b.w[i * K + k] * q) / B;
+    }
   qs = std::max(qs, 1.0);
-  std::vector<float> dq1(static_cast<size_t>(B) * K, 0.f), dq2(dq1.size(), 0.f);  // dL/dQ (B, K)
+  std::vector<std::vector<float>> dq(N, std::vector<float>(static_cast<size_t>(B) * K, 0.f));  // dL/dQ (B, K) per critic
   double lp = 0;
   for (int i = 0; i < B; ++i)
     for (int k = 0; k < K; ++k) {
       float g = -b.w[i * K + k] / static_cast<float>(B * qs);
       if (cfg_.variant == "gpi") {
-        dq1[i * K + k] = 0.5f * g;
-        dq2[i * K + k] = 0.5f * g;
-        lp -= b.w[i * K + k] * 0.5 * (s.c1.q[i * K + k] + s.c2.q[i * K + k]) / (B * qs);
+        for (size_t c = 0; c < N; ++c) {
+          dq[c][i * K + k] = g / N;
+          lp -= b.w[i * K + k] * s.c[c].q[i * K + k] / (N * B * qs);
+        }
       } else {
-        (pk[i] ? dq2 : dq1)[i * K + k] = g;
-        lp -= b.w[i * K + k] * (pk[i] ? s.c2.q : s.c1.q)[i * K + k] / (B * qs);
+        dq[pk[i]][i * K + k] = g;
+        lp -= b.w[i * K + k] * s.c[pk[i]].q[i * K + k] / (B * qs);
       }
     }
   std::vector<float> da(static_cast<size_t>(B) * n, 0.f);  // dL/dat (B, n)
-  q1_.backward(s.c1, dq1.data(), da.data());
-  q2_.backward(s.c2, dq2.data(), da.data());  // critic grads are zeroed before their next step
+  for (size_t c = 0; c < N; ++c) q_[c].backward(s.c[c], dq[c].data(), da.data());  // critic grads are zeroed before their next step
   std::vector<float> dmu(static_cast<size_t>(B) * HA, 0.f), dmean(static_cast<size_t>(B) * HA, 0.f),
       dls(HA, 0.f);  // dL/dmu, dL/dmean (B, HA), dL/dlog_std (HA)
   for (int i = 0; i < B; ++i)

@@ -49,6 +49,10 @@
 //           at awr_clip; A = w . Q(z, a) - w . Q(z, pi(z, w)), the batch's advantages): it can
 //           only move towards actions that were tried, so critic errors off the data cannot
 //           pull it (AWR / AWAC, the floor of the reference's list).
+//   "critics": N — an ensemble of N critics instead of the twins: each TD target takes the
+//           smaller scalarised value of two target critics drawn afresh per update (REDQ), and
+//           the advantage-weighted actor's advantages (and gpi's gradient) use the mean of all
+//           N, whose error shrinks with N where the twins' mean of two is noisy.
 //   "bootstrap_gate": true — the TD target bootstraps from whichever of the stage-I and the
 //           current head's next actions the target critics score higher for w (IBRL's choice,
 //           here at bootstrap only: the exported policy acts without critics).
@@ -96,6 +100,7 @@ struct MorlConfig {
   int exec_steps = 2;
   long buffer = 200000;
   int critic_hidden = 256;
+  int critics = 2;                 // twin critics, or an ensemble (see above)
   int workers = 2;
   int eval_episodes = 5;           // per task and preference word at the end; 0: skip
   uint64_t seed = 7;

@@ -425,7 +425,11 @@ std::string preference_tables(const std::string& dir) {
                             {"preference_stage1", "stage I (polished BC), not shipped"},
                             {"preference_grpo", "pruning-aware GRPO, not shipped"},
                             {"preference_shipped", "shipped (the validation gate's choice)"},
-                            {"front_single_objective", "single-objective baselines, fronts joined"}});
+                            {"front_single_objective", "single-objective baselines, fronts joined"},
+                            {"preference_a_stage1", "setting A: stage I, preference-blind BC on one style"},
+                            {"preference_a_morl", "setting A: stage II from it (preference-only gain)"},
+                            {"front_a_single_objective", "setting A: single-objective baselines, fronts joined"},
+                            {"preference_b_morl", "setting B: stage II from the shipped policy"}});
   std::string md = rows.size() >= 2 ? preference_comparison(rows) : "";
   // the words table for the first of these that exists, with or without the comparison
   for (const char* name : {"preference_shipped", "preference_film"}) {
@@ -434,6 +438,14 @@ std::string preference_tables(const std::string& dir) {
     md += (md.empty() ? std::string("### Steering by words (MO-VLA Fig. 2)\n") : std::string()) + "\n" +
           words_table(it->first.label, it->second);
     break;
+  }
+  // and MO-VLA's settings, each policy's words: does stage II make the policy steer (A), and
+  // what does it change on top of the shipped one (B)
+  for (const char* name : {"preference_a_stage1", "preference_a_morl", "preference_b_morl"}) {
+    auto it = std::find_if(rows.begin(), rows.end(), [&](auto& p) { return p.first.name == name; });
+    if (it != rows.end())
+      md += (md.empty() ? std::string("### Steering by words (MO-VLA Fig. 2)\n") : std::string()) + "\n" +
+            words_table(it->first.label, it->second);
   }
   return md;
 }

@@ -24,7 +24,8 @@ markers=$(ls "$r"/steps/*.done | wc -l)
 grep -q '^wrote .*/report.md' "$tmp/first.log" || fail "no report written: $(tail -3 "$tmp/first.log")"
 
 for heading in "Stage I, step by step" "PARL-VLA Table 1" "PARL-VLA Table 3" "PARL-VLA Fig. 3" "MO-VLA Table 1" \
-               "choice), per word" "Step times"; do
+               "choice), per word" "setting A: stage II from it" "setting B: stage II from the shipped policy, per word" \
+               "Step times"; do
   grep -qF "$heading" "$r/report.md" || fail "report.md lacks '$heading'"
 done
 # the comparisons come before the evaluations one by one
@@ -49,7 +50,7 @@ for p in sorted(pathlib.Path(sys.argv[1]).glob("*.json")):
     if not (j.get("cells") or j.get("fronts")): bad.append(p.name)
 if bad: sys.exit("FAIL: reports without cells or fronts: %s" % bad)
 PY
-for p in grpo_kl grpo_success morl_success; do
+for p in grpo_kl grpo_success morl_success mo_vla_returns; do
   [ "$(head -c 8 "$r/plots/$p.png" | od -An -tx1 | tr -d ' \n')" = "89504e470d0a1a0a" ] || fail "plots/$p.png is not a PNG"
 done
 

@@ -9,6 +9,7 @@
 #include "common/files.h"
 #include "common/worker_pool.h"
 #include "learn/bc.h"
+#include "learn/config.h"
 #include "learn/dagger.h"
 #include "learn/dataset.h"
 #include "learn/grpo.h"
@@ -299,6 +300,52 @@ TEST(Morl, ResidualActorTrainsItsBranchOnlyWithEveryRemedy) {
   EXPECT_THROW(MorlConfig::from_json(j), std::invalid_argument);
 }
 
+// An ensemble of critics: every critic and its target is saved and restored, each starts from
+// its own seed, every one learns, the actor moves, and a run folder of four does not resume as two.
+TEST(Morl, CriticEnsembleSavesEveryCriticAndResumes) {
+  auto init = tiny_checkpoint("morl_ens_init");
+  MorlConfig cfg = tiny_morl(init);
+  cfg.variant = "gpi";
+  cfg.critics = 4;
+  cfg.actor = "residual";
+  cfg.residual_gain = true;
+  cfg.residual_hidden = 8;
+  cfg.actor_loss = "awr";
+  cfg.warmup = false;
+  cfg.lr_actor = 1e-2;
+  EXPECT_EQ(MorlConfig::from_json(cfg.to_json()).critics, 4);
+  EXPECT_FALSE(tiny_morl(init).to_json().contains("critics"));  // the twins' run folders resume as they were
+  const std::string run = fresh_dir("morl_ens");
+  EXPECT_THROW(train_morl(cfg, run, true, 1), TrainingStopped);
+  const auto first = policy::load_checkpoint(run + "/last.ckpt");
+  for (const char* g : {"q1", "q2", "q3", "q4", "t1", "t2", "t3", "t4"}) ASSERT_NE(first.group(g), nullptr) << g;
+  EXPECT_EQ(first.group("q5"), nullptr);
+  EXPECT_NE(first.group("q3")->tensors[0].data, first.group("q4")->tensors[0].data);  // own starts
+  MorlConfig twins = cfg;
+  twins.critics = 2;
+  EXPECT_THROW(train_morl(twins, run, true), std::runtime_error);
+  train_morl(cfg, run, true);  // resumes at iteration 1 and runs to the end
+  const auto last = policy::load_checkpoint(run + "/last.ckpt");
+  for (const char* g : {"q1", "q2", "q3", "q4", "t1", "t2", "t3", "t4"}) {
+    ASSERT_NE(last.group(g), nullptr) << g;
+    EXPECT_NE(last.group(g)->tensors[0].data, first.group(g)->tensors[0].data) << g;  // it learned after the resume
+  }
+  const auto pol = last.make_policy();
+  const auto* w1 = pol.params().find("head.res1.w");
+  ASSERT_NE(w1, nullptr);
+  double branch = 0;
+  for (size_t k = 0; k < w1->size; ++k) branch = std::max(branch, double(std::fabs(pol.params().data()[w1->offset + k])));
+  EXPECT_GT(branch, 0.0);  // the gain left its zero start
+  std::istringstream in(read_file(run + "/metrics.jsonl"));
+  int lines = 0;
+  for (std::string line; std::getline(in, line); ++lines)
+    EXPECT_TRUE(std::isfinite(nlohmann::json::parse(line).at("critic_loss").get<double>()));
+  EXPECT_EQ(lines, 3);
+  nlohmann::json j = cfg.to_json();
+  j["critics"] = 1;
+  EXPECT_THROW(MorlConfig::from_json(j), std::invalid_argument);
+}
+
 // The gpi variant trains on the weights of the linear-support outer loop: the extrema first,
 // then the CCS's support and corners; the CCS is saved with last.ckpt and restored on resume.
 TEST(Morl, GpiDrawsPreferencesFromLinearSupportAndResumesIt) {
@@ -362,7 +409,7 @@ TEST(Configs, EveryCommittedConfigReads) {
   int n = 0;
   for (const auto& f : std::filesystem::directory_iterator(std::string(SIEVE_SOURCE_DIR) + "/configs")) {
     if (f.path().extension() != ".json") continue;
-    const auto j = nlohmann::json::parse(read_file(f.path().string()));
+    const auto j = read_config_file(f.path().string());
     const std::string stage = j.value("stage", "");
     if (stage == "bc") EXPECT_NO_THROW(BcConfig::from_json(j)) << f.path();
     else if (stage == "grpo") EXPECT_NO_THROW(GrpoConfig::from_json(j)) << f.path();
@@ -376,6 +423,32 @@ TEST(Configs, EveryCommittedConfigReads) {
   EXPECT_EQ(gain.actor, "residual");
   EXPECT_EQ(BcConfig::from_json(nlohmann::json::parse(read_file(std::string(SIEVE_SOURCE_DIR) + "/configs/bc_blind.json"))).preference,
             "random");
+}
+
+// A config names a base and states only what it changes; bases chain, relative to each file.
+TEST(Configs, BaseChainsResolveRelativeToEachFile) {
+  const std::string src = std::string(SIEVE_SOURCE_DIR) + "/configs/";
+  const auto ens = MorlConfig::from_json(read_config_file(src + "morl_gain_ensemble.json"));
+  EXPECT_EQ(ens.critics, 5);               // its own key
+  EXPECT_DOUBLE_EQ(ens.gamma, 0.995);      // from morl_gain_on_shipped.json
+  EXPECT_EQ(ens.iterations, 160);
+  EXPECT_TRUE(ens.residual_gain);          // from morl_gain.json, two bases up
+  EXPECT_EQ(ens.init, "models/default.ckpt");
+  const std::string d = fresh_dir("config_bases");
+  std::filesystem::create_directories(d + "/sub");
+  write_file_atomic(d + "/sub/a.json", R"({"stage": "morl", "gamma": 0.9, "seed": 3})");
+  write_file_atomic(d + "/b.json", R"({"base": "sub/a.json", "seed": 4})");
+  const auto b = read_config_file(d + "/b.json");
+  EXPECT_EQ(b.at("seed").get<int>(), 4);
+  EXPECT_DOUBLE_EQ(b.at("gamma").get<double>(), 0.9);
+  EXPECT_FALSE(b.contains("base"));
+  write_file_atomic(d + "/loop.json", R"({"base": "loop.json"})");
+  write_file_atomic(d + "/num.json", R"({"base": 7})");
+  write_file_atomic(d + "/bad.json", R"({"base": "sub/a.json",)");
+  for (const char* f : {"loop.json", "num.json", "bad.json"})
+    EXPECT_THROW(read_config_file(d + "/" + f), std::invalid_argument) << f;
+  write_file_atomic(d + "/gone.json", R"({"base": "no-such.json"})");
+  EXPECT_THROW(read_config_file(d + "/gone.json"), std::runtime_error);
 }
 
 TEST(Morl, ConfigErrors) {
