@@ -481,9 +481,6 @@ void Reproduction::stage1_ablations() {
   }
 }
 
-// 4. Multi-objective stage II on the stage-I backbone: FiLM, concat, no BC, no warm-up.
-// configs/morl_default.json holds the settings docs/learning.md measured (GPI-LS, BC weight
-// 10); each run's own end-of-run evaluation is left to the 50-episode grids below.
 nlohmann::json Reproduction::quick_morl(nlohmann::json over) const {
   over["eval_episodes"] = q_ ? 1 : 0;
   if (q_)
@@ -492,6 +489,9 @@ nlohmann::json Reproduction::quick_morl(nlohmann::json over) const {
   return over;
 }
 
+// 4. Multi-objective stage II on the stage-I backbone: FiLM, concat, no BC, no warm-up.
+// configs/morl_default.json holds the settings docs/learning.md measured (GPI-LS, BC weight
+// 10); each run's own end-of-run evaluation is left to the 50-episode grids below.
 void Reproduction::stage2() {
   nlohmann::json mo = quick_morl({{"init", stage1_}, {"workers", a_.workers}});
   auto morl = p_.config("morl", "configs/morl_default.json", mo);

@@ -426,6 +426,9 @@ policy::CriticConfig critic_config(const MorlConfig& cfg, const policy::PolicyCo
   return cc;
 }
 
+// Checkpoint group of critic i ('q') or of its target ('t'): q1, q2, ..., t1, t2, ...
+std::string critic_name(char kind, size_t i) { return kind + std::to_string(i + 1); }
+
 // AdamW without weight decay, for the head and every critic.
 policy::AdamWConfig no_weight_decay() {
   policy::AdamWConfig ac;
@@ -558,7 +561,7 @@ void MorlTrainer::resume() {
     };
     const auto& st = group("morl_state");
     for (size_t i = 0; i < q_.size(); ++i) {
-      const std::string q = "q" + std::to_string(i + 1), t = "t" + std::to_string(i + 1);
+      const std::string q = critic_name('q', i), t = critic_name('t', i);
       policy::from_group(group(q), q_[i].params(), q);
       policy::from_group(group(t), t_[i].params(), t);
       restore_adamw(st, q + ".", oq_[i], what);
@@ -583,11 +586,11 @@ void MorlTrainer::save(long it) {
   policy::TensorGroup st{"morl_state", {}};
   std::vector<policy::TensorGroup> groups;
   for (size_t i = 0; i < q_.size(); ++i) {
-    const std::string q = "q" + std::to_string(i + 1);
+    const std::string q = critic_name('q', i);
     append_adamw(q + ".", oq_[i], st.tensors);
     groups.push_back(policy::to_group(q, q_[i].params()));
   }
-  for (size_t i = 0; i < t_.size(); ++i) groups.push_back(policy::to_group("t" + std::to_string(i + 1), t_[i].params()));
+  for (size_t i = 0; i < t_.size(); ++i) groups.push_back(policy::to_group(critic_name('t', i), t_[i].params()));
   st.tensors.push_back({"updates", {1}, {static_cast<float>(updates_)}});
   groups.push_back(std::move(st));
   state_.save(pol_, opt_, tok_, it, groups);

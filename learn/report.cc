@@ -431,22 +431,19 @@ std::string preference_tables(const std::string& dir) {
                             {"front_a_single_objective", "setting A: single-objective baselines, fronts joined"},
                             {"preference_b_morl", "setting B: stage II from the shipped policy"}});
   std::string md = rows.size() >= 2 ? preference_comparison(rows) : "";
-  // the words table for the first of these that exists, with or without the comparison
-  for (const char* name : {"preference_shipped", "preference_film"}) {
+  // appends row `name`'s words table (under a heading when there is no comparison); false if absent
+  auto words = [&](const char* name) {
     auto it = std::find_if(rows.begin(), rows.end(), [&](auto& p) { return p.first.name == name; });
-    if (it == rows.end()) continue;
+    if (it == rows.end()) return false;
     md += (md.empty() ? std::string("### Steering by words (MO-VLA Fig. 2)\n") : std::string()) + "\n" +
           words_table(it->first.label, it->second);
-    break;
-  }
+    return true;
+  };
+  // the words table for the first of these that exists, with or without the comparison
+  if (!words("preference_shipped")) words("preference_film");
   // and MO-VLA's settings, each policy's words: does stage II make the policy steer (A), and
   // what does it change on top of the shipped one (B)
-  for (const char* name : {"preference_a_stage1", "preference_a_morl", "preference_b_morl"}) {
-    auto it = std::find_if(rows.begin(), rows.end(), [&](auto& p) { return p.first.name == name; });
-    if (it != rows.end())
-      md += (md.empty() ? std::string("### Steering by words (MO-VLA Fig. 2)\n") : std::string()) + "\n" +
-            words_table(it->first.label, it->second);
-  }
+  for (const char* name : {"preference_a_stage1", "preference_a_morl", "preference_b_morl"}) words(name);
   return md;
 }
 
