@@ -124,6 +124,7 @@ struct EpisodeJob {
   std::string task;
   uint64_t seed;
   float w_eff;
+  std::vector<float> gain_shift;  // es: the shift of the gain's pre-tanh output per action axis (empty: none)
 };
 
 struct EpisodeOut {
@@ -205,19 +206,35 @@ sim::Env& training_env(std::map<std::string, std::unique_ptr<sim::Env>>& envs, c
   return *env;
 }
 
-// One collection episode, as the calling thread or a worker process runs it.
+// pol with its gain branch's pre-tanh output shifted by shift[a] on action axis a of every
+// chunk step: the last layer's bias moves, which shifts that output for every preference alike.
+Policy shifted_gain(const Policy& pol, const std::vector<float>& shift) {
+  const auto& pc = pol.config();
+  if (!pc.residual_gain || static_cast<int>(shift.size()) != pc.action_dim)
+    throw std::invalid_argument("morl: a gain shift needs a preference-only gain and one value per action axis");
+  Policy p = pol;
+  const policy::ParamSlice* b = p.params().find("head.res1.b");
+  if (!b) throw std::logic_error("morl: the gain branch has no head.res1.b");
+  for (int k = 0; k < pc.act_dim(); ++k) p.params().data()[b->offset + k] += shift[k % pc.action_dim];
+  return p;
+}
+
+// One collection episode, as the calling thread or a worker process runs it. Its action noise
+// depends on the seed alone, so the two episodes of an antithetic pair share it.
 EpisodeOut collect_episode(const Policy& pol, const policy::Tokenizer& tok, sim::Env& env, const EpisodeJob& job,
                            const MorlConfig& cfg, policy::Activations<float>& act) {
   policy::Rng rng(mix_seed(job.seed, 17));
+  if (!job.gain_shift.empty()) return run_episode(shifted_gain(pol, job.gain_shift), tok, env, job, cfg, act, rng);
   return run_episode(pol, tok, env, job, cfg, act, rng);
 }
 
 std::string collect_request(const std::string& policy_path, const EpisodeJob& job, const MorlConfig& cfg) {
-  BinaryWriter w(kMorlJobMagic, 1);
+  BinaryWriter w(kMorlJobMagic, 2);
   w.put_string(policy_path);
   w.put_string(job.task);
   w.put<uint64_t>(job.seed);
   w.put<float>(job.w_eff);
+  w.put_vector(job.gain_shift);
   w.put<double>(cfg.keep_ratio);
   w.put<int32_t>(cfg.exec_steps);
   return w.finish();
@@ -243,12 +260,13 @@ std::string serve_collect(const std::string& request) {
   static SingleThreadOmp one_thread;
   static std::map<std::string, std::unique_ptr<sim::Env>> envs;
   static policy::Activations<float> act;
-  BinaryReader r(request, kMorlJobMagic, 1, "a collection job");
+  BinaryReader r(request, kMorlJobMagic, 2, "a collection job");
   const eval::WorkerPolicy& wp = eval::worker_policy(r.get_string());
   EpisodeJob job;
   job.task = r.get_string();
   job.seed = r.get<uint64_t>();
   job.w_eff = r.get<float>();
+  job.gain_shift = r.get_vector<float>();
   MorlConfig cfg;
   cfg.keep_ratio = r.get<double>();
   cfg.exec_steps = r.get<int32_t>();
@@ -290,7 +308,7 @@ EpisodeOut read_collected(std::string reply, const std::string& name) {
 
 MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
   check_keys(j, {"stage", "init", "tasks", "variant", "head", "fresh_head", "actor", "residual_hidden", "residual_scale", "residual_gain",
-                 "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "weights", "bc_reg", "warmup", "iterations",
+                 "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "weights", "bc_reg", "warmup", "iterations",
                  "episodes_per_iter",
                  "updates_per_iter", "batch", "gamma", "tau", "alpha", "lr_actor", "lr_critic", "warmup_updates",
                  "warmup_actor_every", "policy_delay", "bc_start", "bc_end", "keep_ratio", "init_log_std", "exec_steps", "buffer",
@@ -305,7 +323,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     GET(bc_start); GET(bc_end); GET(keep_ratio); GET(init_log_std); GET(exec_steps); GET(buffer); GET(critic_hidden); GET(critics);
     GET(workers); GET(eval_episodes); GET(seed);
     GET(actor); GET(residual_hidden); GET(residual_scale); GET(residual_gain); GET(relabel); GET(mc_updates); GET(clip_targets);
-    GET(bootstrap_gate); GET(actor_loss); GET(awr_beta); GET(awr_clip);
+    GET(bootstrap_gate); GET(actor_loss); GET(awr_beta); GET(awr_clip); GET(es_sigma);
 #undef GET
   } catch (const nlohmann::json::exception& e) {
     throw std::invalid_argument(std::string("morl config: ") + e.what());
@@ -327,7 +345,11 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     throw std::invalid_argument("morl config: a residual actor keeps the stage-I FiLM head (no fresh_head, no concat)");
   if (c.residual_hidden < 1 || !(c.residual_scale > 0 && c.residual_scale <= 10))
     throw std::invalid_argument("morl config: residual_hidden >= 1 and residual_scale in (0, 10]");
-  if (c.actor_loss != "q" && c.actor_loss != "awr") throw std::invalid_argument("morl config: actor_loss must be q or awr");
+  if (c.actor_loss != "q" && c.actor_loss != "awr" && c.actor_loss != "es")
+    throw std::invalid_argument("morl config: actor_loss must be q, awr or es");
+  if (c.actor_loss == "es" && (c.actor != "residual" || !c.residual_gain || c.episodes_per_iter % 2 != 0 || !(c.es_sigma > 0)))
+    throw std::invalid_argument(
+        "morl config: actor_loss es needs actor residual with residual_gain, an even episodes_per_iter and es_sigma > 0");
   if (!(c.awr_beta > 0) || !(c.awr_clip >= 1)) throw std::invalid_argument("morl config: awr_beta > 0 and awr_clip >= 1");
   if (c.critics < 2 || c.critics > 16) throw std::invalid_argument("morl config: critics must lie in [2, 16]");
   if (!(c.relabel >= 0 && c.relabel <= 1) || c.mc_updates < 0)
@@ -362,6 +384,7 @@ nlohmann::json MorlConfig::to_json() const {
     j["awr_beta"] = awr_beta;
     j["awr_clip"] = awr_clip;
   }
+  if (actor_loss == "es") j["es_sigma"] = es_sigma;
   return j;
 }
 
@@ -442,6 +465,7 @@ struct Collected {
   double success = 0;
   std::array<double, K> returns{};
   size_t train_weights = 0;
+  double es_spread = 0;  // es: the root mean square of the pairs' scalarised return differences
 };
 
 // Running sums of one iteration's losses, for its metrics row.
@@ -477,10 +501,13 @@ class MorlTrainer {
   void next_value(const Policy& h, const Batch& b, UpdateScratch& s, std::vector<float>& v, std::vector<float>& logp);
   void actor_step(const Batch& b, UpdateScratch& s, UpdateStats& st);
   void awr_step(const Batch& b, UpdateScratch& s, UpdateStats& st, double beta);
+  double es_step(const std::vector<EpisodeJob>& jobs, const std::vector<EpisodeOut>& outs);
+  nlohmann::json gains() const;
   double bc_term(const Batch& b, const float* w, UpdateScratch& s, double beta, std::vector<float>& dmean) const;
   nlohmann::json evaluate();
 
   const MorlConfig cfg_;
+  const bool es_;  // actor_loss "es": antithetic episode pairs move the gain, no critic trains
   const std::string run_dir_;
   const bool quiet_;
   const std::vector<std::string> tasks_;
@@ -513,6 +540,7 @@ class MorlTrainer {
 
 MorlTrainer::MorlTrainer(const MorlConfig& cfg, const std::string& run_dir, bool quiet)
     : cfg_(cfg),
+      es_(cfg.actor_loss == "es"),
       run_dir_(run_dir),
       quiet_(quiet),
       tasks_(resolve_run_tasks(cfg)),
@@ -527,7 +555,7 @@ MorlTrainer::MorlTrainer(const MorlConfig& cfg, const std::string& run_dir, bool
       train_prefix_(cfg.actor == "residual" ? Policy::kResidualPrefix : Policy::kHeadPrefix),
       opt_(pol_.params(), no_weight_decay()),
       state_(run_dir, cfg.to_json()),
-      use_ls_(cfg.weights == "linear_support" || (cfg.weights == "auto" && cfg.variant == "gpi")),
+      use_ls_(!es_ && (cfg.weights == "linear_support" || (cfg.weights == "auto" && cfg.variant == "gpi"))),
       single_w_(cfg.weights == "efficiency" ? 1.0 : cfg.weights == "safety" ? 0.0 : -1.0),
       ls_path_(run_dir + "/linear_support.json"),
       rb_(zd_, n_, cfg.buffer) {
@@ -613,13 +641,29 @@ std::vector<EpisodeJob> MorlTrainer::make_jobs(long it, std::vector<Vec2>& suppo
     for (size_t i = deal.size(); i > 1; --i) std::swap(deal[i - 1], deal[sh.next_u64() % i]);
   }
   std::vector<EpisodeJob> jobs;
+  if (es_) {  // antithetic pairs: one task, seed and preference, the gain shifted by +eps and -eps
+    const int P = cfg_.episodes_per_iter / 2, A = pc_.action_dim;
+    for (int p = 0; p < P; ++p) {
+      const uint64_t s = mix_seed(cfg_.seed, it * 1000 + p);
+      policy::Rng r(s);
+      float w_eff = static_cast<float>((p + r.uniform()) / P);  // stratified over [0, 1]
+      if (single_w_ >= 0) w_eff = static_cast<float>(single_w_);
+      std::vector<float> eps(A);
+      for (auto& e : eps) e = static_cast<float>(cfg_.es_sigma * r.normal());
+      const std::string& task = tasks_[(it * P + p) % tasks_.size()];
+      jobs.push_back({task, s % 1000000, w_eff, eps});
+      for (auto& e : eps) e = -e;
+      jobs.push_back({task, s % 1000000, w_eff, eps});
+    }
+    return jobs;
+  }
   for (int e = 0; e < cfg_.episodes_per_iter; ++e) {
     uint64_t s = mix_seed(cfg_.seed, it * 1000 + e);
     policy::Rng r(s);
     float w_eff = static_cast<float>(r.uniform());
     if (use_ls_) w_eff = static_cast<float>(support_set[deal[e]][0]);
     if (single_w_ >= 0) w_eff = static_cast<float>(single_w_);
-    jobs.push_back({tasks_[(it * cfg_.episodes_per_iter + e) % tasks_.size()], s % 1000000, w_eff});
+    jobs.push_back({tasks_[(it * cfg_.episodes_per_iter + e) % tasks_.size()], s % 1000000, w_eff, {}});
   }
   return jobs;
 }
@@ -668,9 +712,11 @@ Collected MorlTrainer::collect(long it) {
       for (int k = 0; k < K; ++k) g[k] = o.items[t].r[k] + static_cast<float>(cfg_.gamma) * g[k];
       o.items[t].g = g;
     }
-    for (auto& item : o.items) rb_.push(item);
+    if (!es_)
+      for (auto& item : o.items) rb_.push(item);
   }
   c.success /= outs.size();
+  if (es_) c.es_spread = es_step(jobs, outs);
   if (use_ls_) {  // each weight's mean return over this iteration's episodes joins the CCS
     for (size_t m = 0; m < support_set.size(); ++m) {
       const Vec2& w = support_set[m];
@@ -693,7 +739,7 @@ Collected MorlTrainer::collect(long it) {
 // rarely during the critic warm-up, then every policy_delay critic updates.
 UpdateStats MorlTrainer::update() {
   UpdateStats st;
-  if (rb_.size < cfg_.batch) return st;
+  if (es_ || rb_.size < cfg_.batch) return st;
   // The update GEMMs are small (batch 128, width 256): one thread each is faster than an
   // OpenMP team, which stalls at every barrier when the other core is busy.
   SingleThreadOmp one_thread;
@@ -974,6 +1020,55 @@ void MorlTrainer::actor_step(const Batch& b, UpdateScratch& s, UpdateStats& st) 
   for (int k = 0; k < HA; ++k) lsv[k] = std::clamp(lsv[k], -5.f, 0.f);
 }
 
+// One Adam step of the gain branch from the iteration's antithetic pairs (actor_loss "es").
+// Pair p ran at w_p with shifts +eps_p and -eps_p; d_p = w_p . (R+ - R-) / rms(d) estimates,
+// up to a positive factor, the directional derivative of w_p . R along eps_p, so d_p eps_p
+// estimates the gradient of w_p . R with respect to the gain's pre-tanh output at w_p (the same
+// on every chunk step). The loss -sum_p d_p <pre(w_p), eps_p> / (P sigma) goes down that
+// estimate at each pair's own preference. Returns rms(d) (0, and no step, when every pair
+// scored alike).
+double MorlTrainer::es_step(const std::vector<EpisodeJob>& jobs, const std::vector<EpisodeOut>& outs) {
+  const int P = static_cast<int>(jobs.size() / 2), A = pc_.action_dim, HA = HA_;
+  std::vector<double> d(P);
+  std::vector<float> w(static_cast<size_t>(P) * K);
+  double ms = 0;
+  for (int p = 0; p < P; ++p) {
+    w[p * K + 0] = jobs[2 * p].w_eff;
+    w[p * K + 1] = 1.0f - jobs[2 * p].w_eff;
+    for (int k = 0; k < K; ++k) d[p] += w[p * K + k] * (outs[2 * p].returns[k] - outs[2 * p + 1].returns[k]);
+    ms += d[p] * d[p] / P;
+  }
+  const double rms = std::sqrt(ms);
+  if (!(rms > 1e-9)) return 0;
+  policy::HeadCache<float> hc;
+  const std::vector<float> z(static_cast<size_t>(P) * zd_, 0.f);  // the gain reads the preference alone
+  pol_.head_forward(z.data(), w.data(), P, hc);
+  std::vector<float> dpre(static_cast<size_t>(P) * HA);
+  for (int p = 0; p < P; ++p)
+    for (int k = 0; k < HA; ++k)
+      dpre[p * HA + k] = static_cast<float>(-d[p] / rms * jobs[2 * p].gain_shift[k % A] / (cfg_.es_sigma * P));
+  pol_.zero_grad();
+  pol_.head_backward(hc, nullptr, nullptr, nullptr, dpre.data());
+  opt_.step(pol_.params(), cfg_.lr_actor, train_prefix_);
+  return rms;
+}
+
+// The gain per action axis (first chunk step) at w_eff = 0, 0.5 and 1, for the metrics.
+nlohmann::json MorlTrainer::gains() const {
+  if (!pc_.residual_gain) return nullptr;
+  const std::vector<float> w = {0.f, 1.f, 0.5f, 0.5f, 1.f, 0.f};
+  const std::vector<float> z(3 * static_cast<size_t>(zd_), 0.f);
+  policy::HeadCache<float> hc;
+  pol_.head_forward(z.data(), w.data(), 3, hc);
+  nlohmann::json j = nlohmann::json::array();
+  for (int i = 0; i < 3; ++i) {
+    std::vector<double> g;
+    for (int a = 0; a < pc_.action_dim; ++a) g.push_back(1.0 + pc_.residual_scale * hc.ro[i * HA_ + a]);
+    j.push_back(g);
+  }
+  return j;
+}
+
 // The end-of-run evaluation (eval.json, eval.md) over the five preference words, or at the
 // trained weight alone for a single-objective baseline; its summary for final.ckpt's manifest.
 nlohmann::json MorlTrainer::evaluate() {
@@ -1021,7 +1116,9 @@ std::string MorlTrainer::train(long stop_at) {
                 {"collect_s", std::chrono::duration<double>(t1c - t0).count()},
                 {"update_s", std::chrono::duration<double>(t2c - t1c).count()},
                 {"train_weights", c.train_weights},
-                {"ccs_size", lsup_.ccs().size()}});
+                {"ccs_size", lsup_.ccs().size()},
+                {"es_spread", c.es_spread},
+                {"gain_w0_half_w1", gains()}});
     bar.tick(1, "success " + std::to_string(static_cast<int>(100 * c.success)) + "%");
     if (it + 1 < cfg_.iterations && ((it + 1) % 5 == 0 || (stop_at > 0 && it + 1 == stop_at))) save(it + 1);
     if (stop_at > 0 && it + 1 == stop_at && it + 1 < cfg_.iterations) {

@@ -53,6 +53,17 @@
 //           smaller scalarised value of two target critics drawn afresh per update (REDQ), and
 //           the advantage-weighted actor's advantages (and gpi's gradient) use the mean of all
 //           N, whose error shrinks with N where the twins' mean of two is noisy.
+//   "actor_loss": "es" — with the preference-only gain, an episodic search instead of critics:
+//           the episodes come in antithetic pairs, one task, seed and preference each, run with
+//           the gain's pre-tanh output shifted by +eps and by -eps (eps ~ N(0, es_sigma^2) per
+//           action axis, shared by the chunk's steps). The same seed gives both the same scene
+//           and the same action noise, so the scalarised return difference w . (R+ - R-)
+//           measures what the shift did for that w. Each iteration moves the branch one Adam
+//           step along the pairs' estimate of d(w . R)/d(gain), each pair at its own w
+//           (antithetic evolution strategies on the gain's output, backpropagated into the
+//           branch). Monte-Carlo returns of whole episodes, so no critic error enters; the
+//           critics do not train (updates_per_iter is ignored) and the replay buffer stays empty.
+//           The pairs' preferences are stratified over [0, 1] in each iteration.
 //   "bootstrap_gate": true — the TD target bootstraps from whichever of the stage-I and the
 //           current head's next actions the target critics score higher for w (IBRL's choice,
 //           here at bootstrap only: the exported policy acts without critics).
@@ -81,8 +92,9 @@ struct MorlConfig {
   long mc_updates = 0;             // first critic updates on Monte-Carlo returns
   bool clip_targets = false;
   bool bootstrap_gate = false;
-  std::string actor_loss = "q";    // q | awr
+  std::string actor_loss = "q";    // q | awr | es
   double awr_beta = 1.0, awr_clip = 20.0;
+  double es_sigma = 0.25;          // es: the pre-tanh gain shift's standard deviation
   std::string weights = "auto";    // auto | uniform | linear_support | efficiency | safety
   bool bc_reg = true, warmup = true;
   long iterations = 40;            // collect, then update

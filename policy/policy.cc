@@ -723,13 +723,14 @@ void PolicyT<T>::head_forward(const T* z, const T* w, int B, HeadCache<T>& c) co
 }
 
 template <typename T>
-void PolicyT<T>::head_backward(const HeadCache<T>& c, const T* d_mu, const T* d_mean, T* dz) {
-  head_backward_impl(c, d_mu, d_mean, dz, p_.grad());
+void PolicyT<T>::head_backward(const HeadCache<T>& c, const T* d_mu, const T* d_mean, T* dz, const T* d_res_pre) {
+  if (d_res_pre && cfg_.residual_hidden == 0) throw std::invalid_argument("head_backward: d_res_pre without a residual branch");
+  head_backward_impl(c, d_mu, d_mean, dz, p_.grad(), d_res_pre);
 }
 
 template <typename T>
 void PolicyT<T>::head_backward_impl(const HeadCache<T>& c, const T* d_mu, const T* d_mean, T* dz,
-                                    T* gb) const {
+                                    T* gb, const T* d_res_pre) const {
   const int B = c.B, E = cfg_.pref_embed, d1 = cfg_.head_hidden1, d2 = cfg_.head_hidden2;
   const int Z = cfg_.z_dim(), A = cfg_.act_dim(), K = cfg_.pref_dim;
   const bool film = cfg_.head == HeadKind::kFilm;
@@ -747,6 +748,7 @@ void PolicyT<T>::head_backward_impl(const HeadCache<T>& c, const T* d_mu, const 
     for (size_t i = 0; i < dmu.size(); ++i) {  // d ro = dmu * scale * (1 - ro^2) (times mu_head for a gain)
       dro[i] = dmu[i] * s * (T(1) - c.ro[i] * c.ro[i]) * (cfg_.residual_gain ? c.mub[i] : T(1));
       if (cfg_.residual_gain) dmu[i] *= T(1) + s * c.ro[i];  // what reaches the head's own mu
+      if (d_res_pre) dro[i] += d_res_pre[i];
     }
     linear_backward<T>(drh.data(), G(gb, res1_.w), G(gb, res1_.b), dro.data(), c.rh.data(), P(res1_.w), B, R, A);
     relu_backward<T>(drh_pre.data(), drh.data(), c.rh_pre.data(), drh.size());

@@ -210,8 +210,10 @@ class PolicyT {
   //   z (B, H*d), w (B, pref_dim) -> mu (B, H*A) and mean = tanh(mu), in `cache`.
   void head_forward(const T* z, const T* w, int B, HeadCache<T>& cache) const;
   // d_mu (B, H*A) (may be null) and d_mean (may be null) -> head parameter grads (+=),
-  // and dz (B, H*d, +=) if non-null.
-  void head_backward(const HeadCache<T>& cache, const T* d_mu, const T* d_mean, T* dz);
+  // and dz (B, H*d, +=) if non-null. d_res_pre (B, H*A; may be null) is a gradient with
+  // respect to the residual branch's pre-tanh output, res1(...), added to what d_mu sends
+  // there (stage II's episodic gain search estimates it directly).
+  void head_backward(const HeadCache<T>& cache, const T* d_mu, const T* d_mean, T* dz, const T* d_res_pre = nullptr);
 
   // Parameter names of the action head start with this prefix (for head-only updates).
   static constexpr const char* kHeadPrefix = "head.";
@@ -240,7 +242,7 @@ class PolicyT {
   void backward_serial(const Activations<T>& a, const OutputGrad<T>& g, bool straight_through,
                        T* grad_base) const;
   void head_backward_impl(const HeadCache<T>& c, const T* d_mu, const T* d_mean, T* dz,
-                          T* grad_base) const;
+                          T* grad_base, const T* d_res_pre = nullptr) const;
   void embed(const PolicyBatch& b, Activations<T>& a) const;
   void select_and_assemble(const PolicyBatch& b, Activations<T>& a,
                            const std::vector<PruneConfig>& pc) const;

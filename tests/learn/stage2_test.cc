@@ -346,6 +346,70 @@ TEST(Morl, CriticEnsembleSavesEveryCriticAndResumes) {
   EXPECT_THROW(MorlConfig::from_json(j), std::invalid_argument);
 }
 
+// The episodic gain search: no critic trains and the replay buffer stays empty, only the gain
+// branch moves (the same shift for every chunk step), each iteration logs the spread of its
+// pairs' return differences and the gain, and a stopped run resumes to the same end.
+TEST(Morl, EpisodicGainSearchMovesTheGainOnlyAndResumes) {
+  auto init = tiny_checkpoint("morl_es_init");
+  auto prior = policy::load_checkpoint(init).make_policy();
+  MorlConfig cfg = tiny_morl(init);
+  cfg.actor = "residual";
+  cfg.residual_gain = true;
+  cfg.residual_hidden = 8;
+  cfg.actor_loss = "es";
+  cfg.es_sigma = 0.5;
+  cfg.episodes_per_iter = 4;
+  cfg.lr_actor = 0.05;
+  EXPECT_DOUBLE_EQ(MorlConfig::from_json(cfg.to_json()).es_sigma, 0.5);
+  const std::string run = fresh_dir("morl_es");
+  EXPECT_THROW(train_morl(cfg, run, true, 2), TrainingStopped);
+  const auto stopped = policy::load_checkpoint(run + "/last.ckpt");
+  const auto pol = policy::load_checkpoint(train_morl(cfg, run, true)).make_policy();
+  const std::string whole = fresh_dir("morl_es_whole");
+  const auto straight = policy::load_checkpoint(train_morl(cfg, whole, true)).make_policy();
+  EXPECT_EQ(max_diff(pol, straight, true), 0.0);  // the resumed run ends where the straight one does
+  EXPECT_EQ(max_diff(pol, prior, false), 0.0);
+  const int A = pol.config().action_dim, HA = pol.config().act_dim();
+  double moved = 0;
+  for (const auto& sl : pol.params().slices()) {
+    const auto* o = prior.params().find(sl.name);
+    if (sl.name.rfind(policy::Policy::kResidualPrefix, 0) == 0) {
+      if (sl.name == "head.res1.b") {
+        for (int k = 0; k < HA; ++k) {
+          moved = std::max(moved, double(std::fabs(pol.params().data()[sl.offset + k])));
+          EXPECT_EQ(pol.params().data()[sl.offset + k], pol.params().data()[sl.offset + k % A]);  // one gain per axis
+        }
+      }
+      continue;
+    }
+    if (sl.name == "head.log_std") continue;
+    ASSERT_NE(o, nullptr) << sl.name;
+    for (size_t k = 0; k < sl.size; ++k)
+      ASSERT_EQ(pol.params().data()[sl.offset + k], prior.params().data()[o->offset + k]) << sl.name;
+  }
+  EXPECT_GT(moved, 0.0);
+  const auto* q1 = policy::load_checkpoint(run + "/last.ckpt").group("q1");
+  ASSERT_NE(q1, nullptr);
+  EXPECT_EQ(q1->tensors[0].data, stopped.group("q1")->tensors[0].data);  // the critics did not train
+  std::istringstream in(read_file(run + "/metrics.jsonl"));
+  int lines = 0;
+  for (std::string line; std::getline(in, line); ++lines) {
+    auto j = nlohmann::json::parse(line);
+    EXPECT_EQ(j.at("buffer").get<long>(), 0);
+    EXPECT_EQ(j.at("updates").get<long>(), 0);
+    EXPECT_GT(j.at("es_spread").get<double>(), 0.0);
+    ASSERT_EQ(j.at("gain_w0_half_w1").size(), 3u);
+    EXPECT_EQ(j.at("gain_w0_half_w1")[0].size(), static_cast<size_t>(A));
+  }
+  EXPECT_EQ(lines, 3);
+  for (auto [key, value] : std::vector<std::pair<std::string, nlohmann::json>>{
+           {"episodes_per_iter", 3}, {"residual_gain", false}, {"es_sigma", 0.0}, {"actor", "head"}}) {
+    nlohmann::json bad = cfg.to_json();
+    bad[key] = value;
+    EXPECT_THROW(MorlConfig::from_json(bad), std::invalid_argument) << key;
+  }
+}
+
 // The gpi variant trains on the weights of the linear-support outer loop: the extrema first,
 // then the CCS's support and corners; the CCS is saved with last.ckpt and restored on resume.
 TEST(Morl, GpiDrawsPreferencesFromLinearSupportAndResumesIt) {

@@ -352,6 +352,43 @@ TEST(PolicyHead, HeadOnlyPathMatchesFullForwardAndBackward) {
   }
 }
 
+// A gradient with respect to the residual branch's pre-tanh output (d_res_pre) reaches the
+// parameters as the same gradient sent through mu would: for the additive residual,
+// mu = mu_head + s tanh(pre), so d_mu = G / (s (1 - tanh^2)) and d_res_pre = G must agree.
+TEST(PolicyHead, ResidualPreTanhGradientEqualsTheSameGradientThroughMu) {
+  PolicyConfig c = tiny_config();
+  c.residual_hidden = 5;
+  c.residual_scale = 0.4;
+  PolicyT<double> pol(c, 1);
+  randomise(pol, 2);  // the branch's last layer away from zero
+  PolicyBatch b = make_batch(c, 3, 5);
+  Activations<double> act;
+  auto o = pol.forward(b, act);
+  HeadCache<double> hc;
+  std::vector<double> w(b.pref.begin(), b.pref.end());
+  pol.head_forward(o.z.data(), w.data(), 3, hc);
+  Rng rng(6);
+  auto G = test::randn(hc.mu.size(), rng);
+  std::vector<double> dmu(G.size());
+  for (size_t i = 0; i < G.size(); ++i) dmu[i] = G[i] / (c.residual_scale * (1 - hc.ro[i] * hc.ro[i]));
+  pol.zero_grad();
+  pol.head_backward(hc, dmu.data(), nullptr, nullptr);
+  std::vector<double> via_mu(pol.params().grad(), pol.params().grad() + pol.params().size());
+  pol.zero_grad();
+  pol.head_backward(hc, nullptr, nullptr, nullptr, G.data());
+  int branch = 0;
+  for (const auto& s : pol.params().slices()) {
+    if (s.name.rfind(Policy::kResidualPrefix, 0) != 0) continue;
+    ++branch;
+    for (size_t i = 0; i < s.size; ++i) ASSERT_NEAR(pol.params().grad()[s.offset + i], via_mu[s.offset + i], 1e-9) << s.name;
+  }
+  EXPECT_EQ(branch, 4);  // res0.w, res0.b, res1.w, res1.b
+  PolicyT<double> plain(tiny_config(), 1);
+  HeadCache<double> pc;
+  plain.head_forward(o.z.data(), w.data(), 3, pc);
+  EXPECT_THROW(plain.head_backward(pc, nullptr, nullptr, nullptr, G.data()), std::invalid_argument);
+}
+
 TEST(PolicyFastV, FullKeepEqualsLearnedFullKeepAndPrunesByAttention) {
   PolicyConfig c = tiny_config();
   c.num_layers = 3;
