@@ -308,7 +308,7 @@ EpisodeOut read_collected(std::string reply, const std::string& name) {
 
 MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
   check_keys(j, {"stage", "init", "tasks", "variant", "head", "fresh_head", "actor", "residual_hidden", "residual_scale", "residual_gain",
-                 "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "weights", "bc_reg", "warmup", "iterations",
+                 "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "es_success", "weights", "bc_reg", "warmup", "iterations",
                  "episodes_per_iter",
                  "updates_per_iter", "batch", "gamma", "tau", "alpha", "lr_actor", "lr_critic", "warmup_updates",
                  "warmup_actor_every", "policy_delay", "bc_start", "bc_end", "keep_ratio", "init_log_std", "exec_steps", "buffer",
@@ -323,7 +323,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     GET(bc_start); GET(bc_end); GET(keep_ratio); GET(init_log_std); GET(exec_steps); GET(buffer); GET(critic_hidden); GET(critics);
     GET(workers); GET(eval_episodes); GET(seed);
     GET(actor); GET(residual_hidden); GET(residual_scale); GET(residual_gain); GET(relabel); GET(mc_updates); GET(clip_targets);
-    GET(bootstrap_gate); GET(actor_loss); GET(awr_beta); GET(awr_clip); GET(es_sigma);
+    GET(bootstrap_gate); GET(actor_loss); GET(awr_beta); GET(awr_clip); GET(es_sigma); GET(es_success);
 #undef GET
   } catch (const nlohmann::json::exception& e) {
     throw std::invalid_argument(std::string("morl config: ") + e.what());
@@ -347,9 +347,10 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     throw std::invalid_argument("morl config: residual_hidden >= 1 and residual_scale in (0, 10]");
   if (c.actor_loss != "q" && c.actor_loss != "awr" && c.actor_loss != "es")
     throw std::invalid_argument("morl config: actor_loss must be q, awr or es");
-  if (c.actor_loss == "es" && (c.actor != "residual" || !c.residual_gain || c.episodes_per_iter % 2 != 0 || !(c.es_sigma > 0)))
+  if (c.actor_loss == "es" && (c.actor != "residual" || !c.residual_gain || c.episodes_per_iter % 2 != 0 || !(c.es_sigma > 0) ||
+                                !(c.es_success >= 0)))
     throw std::invalid_argument(
-        "morl config: actor_loss es needs actor residual with residual_gain, an even episodes_per_iter and es_sigma > 0");
+        "morl config: actor_loss es needs actor residual with residual_gain, an even episodes_per_iter, es_sigma > 0 and es_success >= 0");
   if (!(c.awr_beta > 0) || !(c.awr_clip >= 1)) throw std::invalid_argument("morl config: awr_beta > 0 and awr_clip >= 1");
   if (c.critics < 2 || c.critics > 16) throw std::invalid_argument("morl config: critics must lie in [2, 16]");
   if (!(c.relabel >= 0 && c.relabel <= 1) || c.mc_updates < 0)
@@ -384,7 +385,10 @@ nlohmann::json MorlConfig::to_json() const {
     j["awr_beta"] = awr_beta;
     j["awr_clip"] = awr_clip;
   }
-  if (actor_loss == "es") j["es_sigma"] = es_sigma;
+  if (actor_loss == "es") {
+    j["es_sigma"] = es_sigma;
+    if (es_success > 0) j["es_success"] = es_success;
+  }
   return j;
 }
 
@@ -1021,12 +1025,12 @@ void MorlTrainer::actor_step(const Batch& b, UpdateScratch& s, UpdateStats& st) 
 }
 
 // One Adam step of the gain branch from the iteration's antithetic pairs (actor_loss "es").
-// Pair p ran at w_p with shifts +eps_p and -eps_p; d_p = w_p . (R+ - R-) / rms(d) estimates,
-// up to a positive factor, the directional derivative of w_p . R along eps_p, so d_p eps_p
-// estimates the gradient of w_p . R with respect to the gain's pre-tanh output at w_p (the same
-// on every chunk step). The loss -sum_p d_p <pre(w_p), eps_p> / (P sigma) goes down that
-// estimate at each pair's own preference. Returns rms(d) (0, and no step, when every pair
-// scored alike).
+// Pair p ran at w_p with shifts +eps_p and -eps_p. With J_p = w_p . R + es_success * S (S an
+// episode's success, 0 or 1), d_p = (J_p+ - J_p-) / rms(d) estimates, up to a positive factor,
+// the directional derivative of J along eps_p, so d_p eps_p estimates J's gradient with respect
+// to the gain's pre-tanh output at w_p (the same on every chunk step). The loss
+// -sum_p d_p <pre(w_p), eps_p> / (P sigma) goes down that estimate at each pair's own
+// preference. Returns rms(d) (0, and no step, when every pair scored alike).
 double MorlTrainer::es_step(const std::vector<EpisodeJob>& jobs, const std::vector<EpisodeOut>& outs) {
   const int P = static_cast<int>(jobs.size() / 2), A = pc_.action_dim, HA = HA_;
   std::vector<double> d(P);
@@ -1036,6 +1040,7 @@ double MorlTrainer::es_step(const std::vector<EpisodeJob>& jobs, const std::vect
     w[p * K + 0] = jobs[2 * p].w_eff;
     w[p * K + 1] = 1.0f - jobs[2 * p].w_eff;
     for (int k = 0; k < K; ++k) d[p] += w[p * K + k] * (outs[2 * p].returns[k] - outs[2 * p + 1].returns[k]);
+    d[p] += cfg_.es_success * (double(outs[2 * p].success) - double(outs[2 * p + 1].success));
     ms += d[p] * d[p] / P;
   }
   const double rms = std::sqrt(ms);

@@ -64,6 +64,10 @@
 //           branch). Monte-Carlo returns of whole episodes, so no critic error enters; the
 //           critics do not train (updates_per_iter is ignored) and the replay buffer stays empty.
 //           The pairs' preferences are stratified over [0, 1] in each iteration.
+//           "es_success": c adds c * (success+ - success-) to each difference: success as a
+//           constraint with a fixed multiplier, whatever w. Without it the careful end may
+//           trade successes for gentleness, since the success bonus is part of the efficiency
+//           return alone and w weights it by w_eff.
 //   "bootstrap_gate": true — the TD target bootstraps from whichever of the stage-I and the
 //           current head's next actions the target critics score higher for w (IBRL's choice,
 //           here at bootstrap only: the exported policy acts without critics).
@@ -95,6 +99,7 @@ struct MorlConfig {
   std::string actor_loss = "q";    // q | awr | es
   double awr_beta = 1.0, awr_clip = 20.0;
   double es_sigma = 0.25;          // es: the pre-tanh gain shift's standard deviation
+  double es_success = 0.0;         // es: the weight of a success in each pair's difference (see above)
   std::string weights = "auto";    // auto | uniform | linear_support | efficiency | safety
   bool bc_reg = true, warmup = true;
   long iterations = 40;            // collect, then update

@@ -358,9 +358,11 @@ TEST(Morl, EpisodicGainSearchMovesTheGainOnlyAndResumes) {
   cfg.residual_hidden = 8;
   cfg.actor_loss = "es";
   cfg.es_sigma = 0.5;
+  cfg.es_success = 10.0;
   cfg.episodes_per_iter = 4;
   cfg.lr_actor = 0.05;
   EXPECT_DOUBLE_EQ(MorlConfig::from_json(cfg.to_json()).es_sigma, 0.5);
+  EXPECT_DOUBLE_EQ(MorlConfig::from_json(cfg.to_json()).es_success, 10.0);
   const std::string run = fresh_dir("morl_es");
   EXPECT_THROW(train_morl(cfg, run, true, 2), TrainingStopped);
   const auto stopped = policy::load_checkpoint(run + "/last.ckpt");
@@ -388,7 +390,8 @@ TEST(Morl, EpisodicGainSearchMovesTheGainOnlyAndResumes) {
       ASSERT_EQ(pol.params().data()[sl.offset + k], prior.params().data()[o->offset + k]) << sl.name;
   }
   EXPECT_GT(moved, 0.0);
-  const auto* q1 = policy::load_checkpoint(run + "/last.ckpt").group("q1");
+  const auto last = policy::load_checkpoint(run + "/last.ckpt");
+  const auto* q1 = last.group("q1");
   ASSERT_NE(q1, nullptr);
   EXPECT_EQ(q1->tensors[0].data, stopped.group("q1")->tensors[0].data);  // the critics did not train
   std::istringstream in(read_file(run + "/metrics.jsonl"));
@@ -403,7 +406,7 @@ TEST(Morl, EpisodicGainSearchMovesTheGainOnlyAndResumes) {
   }
   EXPECT_EQ(lines, 3);
   for (auto [key, value] : std::vector<std::pair<std::string, nlohmann::json>>{
-           {"episodes_per_iter", 3}, {"residual_gain", false}, {"es_sigma", 0.0}, {"actor", "head"}}) {
+           {"episodes_per_iter", 3}, {"residual_gain", false}, {"es_sigma", 0.0}, {"es_success", -1.0}, {"actor", "head"}}) {
     nlohmann::json bad = cfg.to_json();
     bad[key] = value;
     EXPECT_THROW(MorlConfig::from_json(bad), std::invalid_argument) << key;
