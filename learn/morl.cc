@@ -308,7 +308,7 @@ EpisodeOut read_collected(std::string reply, const std::string& name) {
 
 MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
   check_keys(j, {"stage", "init", "tasks", "variant", "head", "fresh_head", "actor", "residual_hidden", "residual_scale", "residual_gain",
-                 "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "es_success", "weights", "bc_reg", "warmup", "iterations",
+                 "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "es_success", "es_axes", "weights", "bc_reg", "warmup", "iterations",
                  "episodes_per_iter",
                  "updates_per_iter", "batch", "gamma", "tau", "alpha", "lr_actor", "lr_critic", "warmup_updates",
                  "warmup_actor_every", "policy_delay", "bc_start", "bc_end", "keep_ratio", "init_log_std", "exec_steps", "buffer",
@@ -323,7 +323,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     GET(bc_start); GET(bc_end); GET(keep_ratio); GET(init_log_std); GET(exec_steps); GET(buffer); GET(critic_hidden); GET(critics);
     GET(workers); GET(eval_episodes); GET(seed);
     GET(actor); GET(residual_hidden); GET(residual_scale); GET(residual_gain); GET(relabel); GET(mc_updates); GET(clip_targets);
-    GET(bootstrap_gate); GET(actor_loss); GET(awr_beta); GET(awr_clip); GET(es_sigma); GET(es_success);
+    GET(bootstrap_gate); GET(actor_loss); GET(awr_beta); GET(awr_clip); GET(es_sigma); GET(es_success); GET(es_axes);
 #undef GET
   } catch (const nlohmann::json::exception& e) {
     throw std::invalid_argument(std::string("morl config: ") + e.what());
@@ -348,9 +348,9 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
   if (c.actor_loss != "q" && c.actor_loss != "awr" && c.actor_loss != "es")
     throw std::invalid_argument("morl config: actor_loss must be q, awr or es");
   if (c.actor_loss == "es" && (c.actor != "residual" || !c.residual_gain || c.episodes_per_iter % 2 != 0 || !(c.es_sigma > 0) ||
-                                !(c.es_success >= 0)))
+                                !(c.es_success >= 0) || c.es_axes < 1))
     throw std::invalid_argument(
-        "morl config: actor_loss es needs actor residual with residual_gain, an even episodes_per_iter, es_sigma > 0 and es_success >= 0");
+        "morl config: actor_loss es needs actor residual with residual_gain, an even episodes_per_iter, es_sigma > 0, es_success >= 0 and es_axes >= 1");
   if (!(c.awr_beta > 0) || !(c.awr_clip >= 1)) throw std::invalid_argument("morl config: awr_beta > 0 and awr_clip >= 1");
   if (c.critics < 2 || c.critics > 16) throw std::invalid_argument("morl config: critics must lie in [2, 16]");
   if (!(c.relabel >= 0 && c.relabel <= 1) || c.mc_updates < 0)
@@ -388,6 +388,7 @@ nlohmann::json MorlConfig::to_json() const {
   if (actor_loss == "es") {
     j["es_sigma"] = es_sigma;
     if (es_success > 0) j["es_success"] = es_success;
+    if (es_axes != 4) j["es_axes"] = es_axes;
   }
   return j;
 }
@@ -652,8 +653,8 @@ std::vector<EpisodeJob> MorlTrainer::make_jobs(long it, std::vector<Vec2>& suppo
       policy::Rng r(s);
       float w_eff = static_cast<float>((p + r.uniform()) / P);  // stratified over [0, 1]
       if (single_w_ >= 0) w_eff = static_cast<float>(single_w_);
-      std::vector<float> eps(A);
-      for (auto& e : eps) e = static_cast<float>(cfg_.es_sigma * r.normal());
+      std::vector<float> eps(A, 0.f);
+      for (int a = 0; a < std::min(A, cfg_.es_axes); ++a) eps[a] = static_cast<float>(cfg_.es_sigma * r.normal());
       const std::string& task = tasks_[(it * P + p) % tasks_.size()];
       jobs.push_back({task, s % 1000000, w_eff, eps});
       for (auto& e : eps) e = -e;

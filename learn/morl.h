@@ -67,7 +67,9 @@
 //           "es_success": c adds c * (success+ - success-) to each difference: success as a
 //           constraint with a fixed multiplier, whatever w. Without it the careful end may
 //           trade successes for gentleness, since the success bonus is part of the efficiency
-//           return alone and w weights it by w_eff.
+//           return alone and w weights it by w_eff. "es_axes": n shifts the first n action axes
+//           only (3: the hand's motion; the gripper's command keeps gain 1, as no shift of it
+//           is ever tried, so its part of the branch never moves).
 //   "bootstrap_gate": true — the TD target bootstraps from whichever of the stage-I and the
 //           current head's next actions the target critics score higher for w (IBRL's choice,
 //           here at bootstrap only: the exported policy acts without critics).
@@ -100,6 +102,7 @@ struct MorlConfig {
   double awr_beta = 1.0, awr_clip = 20.0;
   double es_sigma = 0.25;          // es: the pre-tanh gain shift's standard deviation
   double es_success = 0.0;         // es: the weight of a success in each pair's difference (see above)
+  int es_axes = 4;                 // es: how many leading action axes are shifted (see above)
   std::string weights = "auto";    // auto | uniform | linear_support | efficiency | safety
   bool bc_reg = true, warmup = true;
   long iterations = 40;            // collect, then update

@@ -359,6 +359,7 @@ TEST(Morl, EpisodicGainSearchMovesTheGainOnlyAndResumes) {
   cfg.actor_loss = "es";
   cfg.es_sigma = 0.5;
   cfg.es_success = 10.0;
+  cfg.es_axes = 3;  // the gripper's gain stays 1
   cfg.episodes_per_iter = 4;
   cfg.lr_actor = 0.05;
   EXPECT_DOUBLE_EQ(MorlConfig::from_json(cfg.to_json()).es_sigma, 0.5);
@@ -380,6 +381,7 @@ TEST(Morl, EpisodicGainSearchMovesTheGainOnlyAndResumes) {
         for (int k = 0; k < HA; ++k) {
           moved = std::max(moved, double(std::fabs(pol.params().data()[sl.offset + k])));
           EXPECT_EQ(pol.params().data()[sl.offset + k], pol.params().data()[sl.offset + k % A]);  // one gain per axis
+          if (k % A == 3) EXPECT_EQ(pol.params().data()[sl.offset + k], 0.f);  // the gripper's, never shifted
         }
       }
       continue;
@@ -406,7 +408,7 @@ TEST(Morl, EpisodicGainSearchMovesTheGainOnlyAndResumes) {
   }
   EXPECT_EQ(lines, 3);
   for (auto [key, value] : std::vector<std::pair<std::string, nlohmann::json>>{
-           {"episodes_per_iter", 3}, {"residual_gain", false}, {"es_sigma", 0.0}, {"es_success", -1.0}, {"actor", "head"}}) {
+           {"episodes_per_iter", 3}, {"residual_gain", false}, {"es_sigma", 0.0}, {"es_success", -1.0}, {"es_axes", 0}, {"actor", "head"}}) {
     nlohmann::json bad = cfg.to_json();
     bad[key] = value;
     EXPECT_THROW(MorlConfig::from_json(bad), std::invalid_argument) << key;
