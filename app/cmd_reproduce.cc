@@ -509,8 +509,8 @@ void Reproduction::stage2() {
 // 4b. MO-VLA's two settings, as docs/learning.md measures them. A, the paper's: stage I is BC
 // on demonstrations of one style (the balanced expert) with the preference input drawn at
 // random, so it cannot know what a word asks; stage II (the preference-only gain on its frozen
-// head, γ 0.995) from it, with the single-objective baselines trained the same way. B: the
-// same learner on top of the shipped policy, the run that docs/learning.md's table ends with.
+// head, trained by the episodic gain search) from it, with the single-objective baselines
+// trained the same way. B: the same learner on top of the shipped policy.
 void Reproduction::mo_vla_settings() {
   const std::string balanced = R_ + "/data/balanced";
   p_.step("demos_balanced", {"demos", "--suite", "all", "--episodes", sz(2, 100), "--seed", demo_seed(500000), "--speed",
@@ -519,14 +519,14 @@ void Reproduction::mo_vla_settings() {
   if (q_) bo["steps"] = 60;
   auto blind = p_.config("bc_blind", "configs/bc_blind.json", seeded("configs/bc_blind.json", bo));
   p_.step("bc_blind", {"train", "bc", "--config", blind, "--out", R_ + "/runs/bc_blind", "--quiet"});
-  auto ma = p_.config("morl_a", "configs/morl_gain_blind.json",
-                      seeded("configs/morl_gain_blind.json",
+  auto ma = p_.config("morl_a", "configs/morl_es_blind.json",
+                      seeded("configs/morl_es_blind.json",
                              quick_morl({{"init", R_ + "/runs/bc_blind/final.ckpt"}, {"workers", a_.workers}})));
   p_.step("morl_a", {"train", "morl", "--config", ma, "--out", R_ + "/runs/morl_a", "--quiet"});
   for (std::string w : {"efficiency", "safety"})
     p_.step("morl_a_" + w, {"train", "morl", "--config", ma, "--weights", w, "--out", R_ + "/runs/morl_a_" + w, "--quiet"});
-  auto mb = p_.config("morl_b", "configs/morl_gain_on_shipped.json",
-                      seeded("configs/morl_gain_on_shipped.json", quick_morl({{"init", shipped_}, {"workers", a_.workers}})));
+  auto mb = p_.config("morl_b", "configs/morl_es_motion_on_shipped.json",
+                      seeded("configs/morl_es_motion_on_shipped.json", quick_morl({{"init", shipped_}, {"workers", a_.workers}})));
   p_.step("morl_b", {"train", "morl", "--config", mb, "--out", R_ + "/runs/morl_b", "--quiet"});
 }
 

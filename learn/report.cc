@@ -427,7 +427,7 @@ std::string preference_tables(const std::string& dir) {
                             {"preference_shipped", "shipped (the validation gate's choice)"},
                             {"front_single_objective", "single-objective baselines, fronts joined"},
                             {"preference_a_stage1", "setting A: stage I, preference-blind BC on one style"},
-                            {"preference_a_morl", "setting A: stage II from it (preference-only gain)"},
+                            {"preference_a_morl", "setting A: stage II from it (preference-only gain, episodic search)"},
                             {"front_a_single_objective", "setting A: single-objective baselines, fronts joined"},
                             {"preference_b_morl", "setting B: stage II from the shipped policy"}});
   std::string md = rows.size() >= 2 ? preference_comparison(rows) : "";
