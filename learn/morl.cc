@@ -507,6 +507,7 @@ class MorlTrainer {
   void actor_step(const Batch& b, UpdateScratch& s, UpdateStats& st);
   void awr_step(const Batch& b, UpdateScratch& s, UpdateStats& st, double beta);
   double es_step(const std::vector<EpisodeJob>& jobs, const std::vector<EpisodeOut>& outs);
+  policy::HeadCache<float> gain_forward(const std::vector<float>& w) const;
   nlohmann::json gains() const;
   double bc_term(const Batch& b, const float* w, UpdateScratch& s, double beta, std::vector<float>& dmean) const;
   nlohmann::json evaluate();
@@ -1046,9 +1047,7 @@ double MorlTrainer::es_step(const std::vector<EpisodeJob>& jobs, const std::vect
   }
   const double rms = std::sqrt(ms);
   if (!(rms > 1e-9)) return 0;
-  policy::HeadCache<float> hc;
-  const std::vector<float> z(static_cast<size_t>(P) * zd_, 0.f);  // the gain reads the preference alone
-  pol_.head_forward(z.data(), w.data(), P, hc);
+  const policy::HeadCache<float> hc = gain_forward(w);
   std::vector<float> dpre(static_cast<size_t>(P) * HA);
   for (int p = 0; p < P; ++p)
     for (int k = 0; k < HA; ++k)
@@ -1059,13 +1058,19 @@ double MorlTrainer::es_step(const std::vector<EpisodeJob>& jobs, const std::vect
   return rms;
 }
 
+// The head's forward at preferences w (B, K) on zero features: the gain reads the preference alone.
+policy::HeadCache<float> MorlTrainer::gain_forward(const std::vector<float>& w) const {
+  const int B = static_cast<int>(w.size() / K);
+  const std::vector<float> z(static_cast<size_t>(B) * zd_, 0.f);
+  policy::HeadCache<float> hc;
+  pol_.head_forward(z.data(), w.data(), B, hc);
+  return hc;
+}
+
 // The gain per action axis (first chunk step) at w_eff = 0, 0.5 and 1, for the metrics.
 nlohmann::json MorlTrainer::gains() const {
   if (!pc_.residual_gain) return nullptr;
-  const std::vector<float> w = {0.f, 1.f, 0.5f, 0.5f, 1.f, 0.f};
-  const std::vector<float> z(3 * static_cast<size_t>(zd_), 0.f);
-  policy::HeadCache<float> hc;
-  pol_.head_forward(z.data(), w.data(), 3, hc);
+  const policy::HeadCache<float> hc = gain_forward({0.f, 1.f, 0.5f, 0.5f, 1.f, 0.f});
   nlohmann::json j = nlohmann::json::array();
   for (int i = 0; i < 3; ++i) {
     std::vector<double> g;

@@ -319,16 +319,26 @@ TEST(PolicyHead, ResidualBranchStartsAsTheStageIHeadAndStaysBounded) {
   EXPECT_THROW(bad.validate(), std::invalid_argument);
 }
 
+// A full forward of a batch of B samples and the head-only forward on its features.
+struct HeadRun {
+  Activations<double> act;
+  PolicyOutput<double> o;
+  HeadCache<double> hc;
+};
+HeadRun head_run(const PolicyT<double>& pol, int B, uint64_t seed) {
+  HeadRun r;
+  PolicyBatch b = make_batch(pol.config(), B, seed);
+  r.o = pol.forward(b, r.act);
+  std::vector<double> w(b.pref.begin(), b.pref.end());
+  pol.head_forward(r.o.z.data(), w.data(), B, r.hc);
+  return r;
+}
+
 TEST(PolicyHead, HeadOnlyPathMatchesFullForwardAndBackward) {
   PolicyConfig c = tiny_config();
   PolicyT<double> pol(c, 1);
   randomise(pol, 2);
-  PolicyBatch b = make_batch(c, 2, 3);
-  Activations<double> act;
-  auto o = pol.forward(b, act);
-  HeadCache<double> hc;
-  std::vector<double> w(b.pref.begin(), b.pref.end());
-  pol.head_forward(o.z.data(), w.data(), 2, hc);
+  auto [act, o, hc] = head_run(pol, 2, 3);
   // equal up to roundoff: the full forward may split the batch across threads
   for (size_t i = 0; i < o.mean.size(); ++i) EXPECT_NEAR(hc.mean[i], o.mean[i], 1e-14);
   // head-only gradient = the head part of the full gradient
@@ -361,12 +371,8 @@ TEST(PolicyHead, ResidualPreTanhGradientEqualsTheSameGradientThroughMu) {
   c.residual_scale = 0.4;
   PolicyT<double> pol(c, 1);
   randomise(pol, 2);  // the branch's last layer away from zero
-  PolicyBatch b = make_batch(c, 3, 5);
-  Activations<double> act;
-  auto o = pol.forward(b, act);
-  HeadCache<double> hc;
-  std::vector<double> w(b.pref.begin(), b.pref.end());
-  pol.head_forward(o.z.data(), w.data(), 3, hc);
+  const HeadRun run = head_run(pol, 3, 5);
+  const HeadCache<double>& hc = run.hc;
   Rng rng(6);
   auto G = test::randn(hc.mu.size(), rng);
   std::vector<double> dmu(G.size());
@@ -384,9 +390,7 @@ TEST(PolicyHead, ResidualPreTanhGradientEqualsTheSameGradientThroughMu) {
   }
   EXPECT_EQ(branch, 4);  // res0.w, res0.b, res1.w, res1.b
   PolicyT<double> plain(tiny_config(), 1);
-  HeadCache<double> pc;
-  plain.head_forward(o.z.data(), w.data(), 3, pc);
-  EXPECT_THROW(plain.head_backward(pc, nullptr, nullptr, nullptr, G.data()), std::invalid_argument);
+  EXPECT_THROW(plain.head_backward(head_run(plain, 3, 5).hc, nullptr, nullptr, nullptr, G.data()), std::invalid_argument);
 }
 
 TEST(PolicyFastV, FullKeepEqualsLearnedFullKeepAndPrunesByAttention) {
