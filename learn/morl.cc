@@ -308,7 +308,7 @@ EpisodeOut read_collected(std::string reply, const std::string& name) {
 
 MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
   check_keys(j, {"stage", "init", "tasks", "variant", "head", "fresh_head", "actor", "residual_hidden", "residual_scale", "residual_gain",
-                 "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "es_success", "es_axes", "weights", "bc_reg", "warmup", "iterations",
+                 "residual_raw_w", "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "es_success", "es_axes", "weights", "bc_reg", "warmup", "iterations",
                  "episodes_per_iter",
                  "updates_per_iter", "batch", "gamma", "tau", "alpha", "lr_actor", "lr_critic", "warmup_updates",
                  "warmup_actor_every", "policy_delay", "bc_start", "bc_end", "keep_ratio", "init_log_std", "exec_steps", "buffer",
@@ -322,7 +322,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     GET(lr_actor); GET(lr_critic); GET(warmup_updates); GET(warmup_actor_every); GET(policy_delay);
     GET(bc_start); GET(bc_end); GET(keep_ratio); GET(init_log_std); GET(exec_steps); GET(buffer); GET(critic_hidden); GET(critics);
     GET(workers); GET(eval_episodes); GET(seed);
-    GET(actor); GET(residual_hidden); GET(residual_scale); GET(residual_gain); GET(relabel); GET(mc_updates); GET(clip_targets);
+    GET(actor); GET(residual_hidden); GET(residual_scale); GET(residual_gain); GET(residual_raw_w); GET(relabel); GET(mc_updates); GET(clip_targets);
     GET(bootstrap_gate); GET(actor_loss); GET(awr_beta); GET(awr_clip); GET(es_sigma); GET(es_success); GET(es_axes);
 #undef GET
   } catch (const nlohmann::json::exception& e) {
@@ -374,6 +374,7 @@ nlohmann::json MorlConfig::to_json() const {
     j["residual_hidden"] = residual_hidden;
     j["residual_scale"] = residual_scale;
     if (residual_gain) j["residual_gain"] = true;
+    if (residual_raw_w) j["residual_raw_w"] = true;
   }
   if (critics != 2) j["critics"] = critics;
   if (relabel > 0) j["relabel"] = relabel;
@@ -418,6 +419,7 @@ policy::PolicyConfig head_config(const MorlConfig& cfg, const Policy& prior) {
     pc.residual_hidden = cfg.residual_hidden;
     pc.residual_scale = cfg.residual_scale;
     pc.residual_gain = cfg.residual_gain;
+    pc.residual_raw_w = cfg.residual_raw_w;
   }
   return pc;
 }

@@ -35,6 +35,9 @@
 //           than residual_scale (ResFiT). Only the branch's parameters train. "residual_gain":
 //           the branch scales mu by 1 + residual_scale * tanh(r(e)), a gain that depends on the
 //           preference alone, so every state's update moves one speed knob per preference.
+//           "residual_raw_w": the branch reads the raw preference w beside the stage-I
+//           embedding e, so it can tell preferences apart where a preference-blind stage I
+//           maps every w to nearly the same e.
 //   "relabel": f — a fraction f of every batch gets a fresh w_eff ~ U(0, 1): every transition
 //           carries the vector reward, so it is a valid sample for every preference (for the
 //           critics and the gradient-following actor; the advantage-weighted actor imitates
@@ -94,6 +97,7 @@ struct MorlConfig {
   int residual_hidden = 256;
   double residual_scale = 0.2;
   bool residual_gain = false;      // the branch as a preference-only gain on mu (policy.h)
+  bool residual_raw_w = false;     // the branch also reads the raw preference w (policy.h)
   double relabel = 0.0;            // fraction of each batch relabelled with a fresh preference
   long mc_updates = 0;             // first critic updates on Monte-Carlo returns
   bool clip_targets = false;

@@ -63,6 +63,7 @@ std::vector<std::pair<std::string, double>> config_pairs(const PolicyConfig& c) 
     kv.emplace_back("residual_hidden", c.residual_hidden);
     kv.emplace_back("residual_scale", c.residual_scale);
     if (c.residual_gain) kv.emplace_back("residual_gain", 1);
+    if (c.residual_raw_w) kv.emplace_back("residual_raw_w", 1);
   }
   if (c.goal_head) kv.emplace_back("goal_head", 1);  // likewise
   return kv;
@@ -102,6 +103,7 @@ PolicyConfig config_from_pairs(const std::vector<std::pair<std::string, double>>
     if (k == "residual_hidden") c.residual_hidden = static_cast<int>(v);
     if (k == "residual_scale") c.residual_scale = v;
     if (k == "residual_gain") c.residual_gain = v != 0;
+    if (k == "residual_raw_w") c.residual_raw_w = v != 0;
     if (k == "goal_head") c.goal_head = v != 0;
   }
   try {

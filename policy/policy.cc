@@ -50,7 +50,8 @@ bool PolicyConfig::operator==(const PolicyConfig& o) const {
          pref_embed == o.pref_embed && head_hidden1 == o.head_hidden1 &&
          head_hidden2 == o.head_hidden2 && log_std_init == o.log_std_init &&
          fastv_layer == o.fastv_layer && residual_hidden == o.residual_hidden &&
-         (residual_hidden == 0 || (residual_scale == o.residual_scale && residual_gain == o.residual_gain)) &&
+         (residual_hidden == 0 || (residual_scale == o.residual_scale && residual_gain == o.residual_gain &&
+                                   residual_raw_w == o.residual_raw_w)) &&
          goal_head == o.goal_head;
 }
 
@@ -124,7 +125,7 @@ PolicyT<T>::PolicyT(const PolicyConfig& cfg, uint64_t seed) : cfg_(cfg) {
   }
   log_std_ = p_.add("head.log_std", {cfg_.act_dim()}, false);
   if (cfg_.residual_hidden > 0) {  // after every other slice: the rest initialise as without it
-    res0_ = add_lin("head.res0", (cfg_.residual_gain ? 0 : cfg_.z_dim()) + E, cfg_.residual_hidden);
+    res0_ = add_lin("head.res0", cfg_.residual_in(), cfg_.residual_hidden);
     res1_ = add_lin("head.res1", cfg_.residual_hidden, cfg_.act_dim());
   }
   if (cfg_.goal_head) goal_ = add_lin(kGoalPrefix, cfg_.z_dim(), PolicyConfig::kGoalDim);  // last: the rest as without it
@@ -444,7 +445,7 @@ void PolicyT<T>::forward_serial(const PolicyBatch& bt, Activations<T>& a) const 
                                      : cfg_.pref_embed * cfg_.head_hidden1) +
        cfg_.z_dim() * cfg_.head_hidden1 + cfg_.head_hidden1 * cfg_.head_hidden2 +
        cfg_.head_hidden2 * cfg_.act_dim() +
-       cfg_.residual_hidden * ((cfg_.residual_gain ? 0 : cfg_.z_dim()) + cfg_.pref_embed + cfg_.act_dim()));
+       cfg_.residual_hidden * (cfg_.residual_in() + cfg_.act_dim()));
 }
 
 template <typename T>
@@ -699,12 +700,14 @@ void PolicyT<T>::head_forward(const T* z, const T* w, int B, HeadCache<T>& c) co
   c.mean.resize(c.mu.size());
   linear_forward<T>(c.mu.data(), c.r1.data(), P(out_.w), P(out_.b), B, d2, A);
   if (const int R = cfg_.residual_hidden; R > 0) {  // mu += scale * tanh(res1(relu(res0([z, e]))))
-    const int I = (cfg_.residual_gain ? 0 : Z) + E;  // the branch's input: [z, e], or e for a gain
+    const int I = cfg_.residual_in();                // the branch's input: [z, e, w], less z for a gain
+    const int Zi = cfg_.residual_gain ? 0 : Z, Wi = cfg_.residual_raw_w ? K : 0;
     c.rin.resize(static_cast<size_t>(B) * I);
     for (int b = 0; b < B; ++b) {
       T* dst = c.rin.data() + static_cast<size_t>(b) * I;
-      if (!cfg_.residual_gain) std::memcpy(dst, c.z.data() + static_cast<size_t>(b) * Z, sizeof(T) * Z);
-      std::memcpy(dst + (I - E), c.e.data() + static_cast<size_t>(b) * E, sizeof(T) * E);
+      if (Zi) std::memcpy(dst, c.z.data() + static_cast<size_t>(b) * Z, sizeof(T) * Z);
+      std::memcpy(dst + Zi, c.e.data() + static_cast<size_t>(b) * E, sizeof(T) * E);
+      if (Wi) std::memcpy(dst + Zi + E, c.w.data() + static_cast<size_t>(b) * K, sizeof(T) * K);
     }
     c.rh_pre.resize(static_cast<size_t>(B) * R);
     c.rh.resize(c.rh_pre.size());
@@ -743,7 +746,7 @@ void PolicyT<T>::head_backward_impl(const HeadCache<T>& c, const T* d_mu, const 
   std::vector<T> de(static_cast<size_t>(B) * E, T(0));
   if (const int R = cfg_.residual_hidden; R > 0) {  // the residual branch first: it sets what the head's mu gets
     const T s = static_cast<T>(cfg_.residual_scale);
-    const int I = (cfg_.residual_gain ? 0 : Z) + E;
+    const int I = cfg_.residual_in(), Zi = cfg_.residual_gain ? 0 : Z;
     std::vector<T> dro(dmu.size()), drh(static_cast<size_t>(B) * R, T(0)), drh_pre(drh.size(), T(0));
     for (size_t i = 0; i < dmu.size(); ++i) {  // d ro = dmu * scale * (1 - ro^2) (times mu_head for a gain)
       dro[i] = dmu[i] * s * (T(1) - c.ro[i] * c.ro[i]) * (cfg_.residual_gain ? c.mub[i] : T(1));
@@ -757,9 +760,9 @@ void PolicyT<T>::head_backward_impl(const HeadCache<T>& c, const T* d_mu, const 
                        R);
     for (int b = 0; b < B; ++b) {
       const T* src = drin.data() + static_cast<size_t>(b) * I;
-      if (dz && !cfg_.residual_gain)
+      if (dz && Zi)
         for (int j = 0; j < Z; ++j) dz[static_cast<size_t>(b) * Z + j] += src[j];
-      for (int j = 0; j < E; ++j) de[static_cast<size_t>(b) * E + j] += src[I - E + j];
+      for (int j = 0; j < E; ++j) de[static_cast<size_t>(b) * E + j] += src[Zi + j];  // w is an input: no gradient
     }
   }
   std::vector<T> dr1(static_cast<size_t>(B) * d2, T(0)), dt1(dr1.size(), T(0));

@@ -14,6 +14,8 @@
 //     embedding; res1 starts at zero, so a residual policy starts as its stage-I head exactly.
 //     residual_gain: mu = mu_head * (1 + residual_scale * tanh(res1(relu(res0(e))))) instead, a
 //     gain per action dimension that depends on the preference alone (a speed knob, not a path).
+//     residual_raw_w: the branch also reads the raw preference w beside e ([z, e, w] or [e, w]),
+//     for a stage I whose embedding e barely moves with w (a preference-blind BC start).
 //   Optional goal head (goal_head; BC's aux_goal): goal = head.goal(z), the point (xyz) where the
 //     demonstration ends, regressed as an auxiliary target: it asks z where the instruction
 //     points on every step, not only where the action labels differ. Acting never reads it.
@@ -63,6 +65,7 @@ struct PolicyConfig {
   int residual_hidden = 0;      // > 0: the residual branch's width (0: none, the shipped model)
   double residual_scale = 0.2;  // bound on the residual's shift of the pre-tanh mean
   bool residual_gain = false;   // the branch scales mu by a preference-only gain instead
+  bool residual_raw_w = false;  // the branch's input ends with the raw preference w (pref_dim values)
   bool goal_head = false;       // the auxiliary goal head (a training signal; acting ignores it)
   int fastv_layer =
       1;  // FastV ranking: attention of layer fastv_layer-1 prunes the input of fastv_layer
@@ -73,6 +76,8 @@ struct PolicyConfig {
   int patch_dim() const { return patch_size * patch_size * 3; }
   int z_dim() const { return chunk * d_model; }
   int act_dim() const { return chunk * action_dim; }  // flattened action chunk
+  // The residual branch's input width: [z, e, w] less z for a gain, less w without residual_raw_w.
+  int residual_in() const { return (residual_gain ? 0 : z_dim()) + pref_embed + (residual_raw_w ? pref_dim : 0); }
   static constexpr int kGoalDim = 3;                   // the goal head's output: xyz
   // Throws std::invalid_argument naming the first inconsistent field.
   void validate() const;
@@ -110,7 +115,7 @@ template <typename T>
 struct HeadCache {
   int B = 0;
   std::vector<T> z, w, e1p, e1, e, f0, f1, in0, h0, t0, r0, h1, t1, r1, mu, mean;
-  std::vector<T> rin, rh_pre, rh, ro, mub;  // residual branch: [z, e] (or e), res0 out, relu, tanh(res1 out), head's mu
+  std::vector<T> rin, rh_pre, rh, ro, mub;  // residual branch: [z, e, w] (less z, w as configured), res0 out, relu, tanh(res1 out), head's mu
 };
 
 template <typename T>

@@ -413,6 +413,17 @@ TEST(Morl, EpisodicGainSearchMovesTheGainOnlyAndResumes) {
     bad[key] = value;
     EXPECT_THROW(MorlConfig::from_json(bad), std::invalid_argument) << key;
   }
+  // The gain that also reads the raw preference: its checkpoint says so, res0 is pref_dim wider,
+  // and the search still moves the branch alone.
+  cfg.residual_raw_w = true;
+  EXPECT_TRUE(MorlConfig::from_json(cfg.to_json()).residual_raw_w);
+  EXPECT_FALSE(MorlConfig::from_json(tiny_morl(init).to_json()).residual_raw_w);
+  const auto raw = policy::load_checkpoint(train_morl(cfg, fresh_dir("morl_es_raw_w"), true)).make_policy();
+  EXPECT_TRUE(raw.config().residual_raw_w);
+  EXPECT_EQ(raw.params().find("head.res0.w")->size,
+            static_cast<size_t>(pol.params().find("head.res0.w")->size / pol.config().pref_embed *
+                                (pol.config().pref_embed + pol.config().pref_dim)));
+  EXPECT_EQ(max_diff(raw, prior, false), 0.0);
 }
 
 // The gpi variant trains on the weights of the linear-support outer loop: the extrema first,

@@ -109,6 +109,14 @@ TEST(Checkpoint, KeepsTheResidualBranch) {
   EXPECT_EQ(ck.config.residual_hidden, 6);
   EXPECT_DOUBLE_EQ(ck.config.residual_scale, 0.15);
   EXPECT_EQ(ck.make_policy().params().values(), p.params().values());
+  EXPECT_FALSE(ck.config.residual_gain);
+  EXPECT_FALSE(ck.config.residual_raw_w);  // absent from the file: the branch reads [z, e]
+  c.residual_gain = c.residual_raw_w = true;
+  Policy pw(c, 6);
+  save_checkpoint(tmp_path("resw.ckpt"), pw, tok, "{}");
+  Checkpoint ckw = load_checkpoint(tmp_path("resw.ckpt"));
+  EXPECT_TRUE(ckw.config.residual_gain && ckw.config.residual_raw_w);
+  EXPECT_EQ(ckw.make_policy().params().values(), pw.params().values());
   Policy plain(small(), 5);
   save_checkpoint(tmp_path("plain.ckpt"), plain, tok, "{}");
   EXPECT_EQ(read_file(tmp_path("plain.ckpt")).find("residual"), std::string::npos);

@@ -71,10 +71,11 @@ struct Probe {
 };
 
 void check_model_fd(HeadKind head, std::vector<PruneConfig> prune, int residual = 0, bool gain = false,
-                    bool goal = false) {
+                    bool goal = false, bool raw_w = false) {
   PolicyConfig c = tiny_config(head);
   c.residual_hidden = residual;
   c.residual_gain = gain;
+  c.residual_raw_w = raw_w;
   c.goal_head = goal;
   PolicyT<double> pol(c, 3);
   randomise(pol, 4);
@@ -169,6 +170,10 @@ TEST(PolicyGrad, GoalHeadMatchesFiniteDifferencesWhenPruning) {
 
 TEST(PolicyGrad, ResidualGainMatchesFiniteDifferences) {
   check_model_fd(HeadKind::kFilm, {pc(1.0)}, 4, true);
+}
+TEST(PolicyGrad, ResidualGainReadingTheRawPreferenceMatchesFiniteDifferences) {
+  check_model_fd(HeadKind::kFilm, {pc(1.0)}, 4, true, false, true);
+  check_model_fd(HeadKind::kFilm, {pc(0.5, true, 16)}, 5, false, false, true);  // [z, e, w]
 }
 
 TEST(PolicyPrune, BudgetAndReplay) {
@@ -317,6 +322,46 @@ TEST(PolicyHead, ResidualBranchStartsAsTheStageIHeadAndStaysBounded) {
   PolicyConfig bad = rc;
   bad.residual_scale = 0;
   EXPECT_THROW(bad.validate(), std::invalid_argument);
+}
+
+// A preference encoder that maps every w to the same e (as a preference-blind stage I nearly
+// does) leaves a gain on e alone the same for every preference; the gain that also reads the
+// raw w differs between them, and it too starts as the stage-I head exactly.
+TEST(PolicyHead, GainReadingTheRawPreferenceTellsPreferencesApartWhereEDoesNot) {
+  auto gains = [](bool raw_w) -> double {
+    PolicyConfig c = tiny_config(HeadKind::kFilm);
+    c.residual_hidden = 6;
+    c.residual_gain = true;
+    c.residual_raw_w = raw_w;
+    PolicyT<double> pol(c, 3);
+    randomise(pol, 5, 0.3);
+    const ParamSlice* pw = pol.params().find("head.pref.fc1.w");  // e no longer depends on w
+    if (!pw) return ADD_FAILURE() << "no head.pref.fc1.w", -1.0;
+    std::fill_n(pol.params().data() + pw->offset, pw->size, 0.0);
+    std::vector<double> z(static_cast<size_t>(2) * c.z_dim(), 0.4), w = {1.0, 0.0, 0.0, 1.0};
+    HeadCache<double> hc;
+    pol.head_forward(z.data(), w.data(), 2, hc);
+    double diff = 0;
+    for (int i = 0; i < c.act_dim(); ++i) diff = std::max(diff, std::fabs(hc.ro[i] - hc.ro[c.act_dim() + i]));
+    EXPECT_EQ(hc.rin.size(), static_cast<size_t>(2) * c.residual_in());
+    return diff;
+  };
+  EXPECT_EQ(gains(false), 0.0);
+  EXPECT_GT(gains(true), 1e-3);
+  PolicyConfig c = tiny_config(HeadKind::kFilm);
+  c.residual_hidden = 6;
+  c.residual_gain = true;
+  PolicyConfig cw = c;
+  cw.residual_raw_w = true;
+  EXPECT_FALSE(c == cw);
+  EXPECT_EQ(cw.residual_in(), c.residual_in() + c.pref_dim);
+  PolicyT<double> base(tiny_config(HeadKind::kFilm), 1), res(cw, 1);
+  randomise(base, 9, 0.1);
+  for (const auto& s : base.params().slices())
+    std::copy_n(base.params().data() + s.offset, s.size, res.params().data() + res.params().find(s.name)->offset);
+  PolicyBatch b = make_batch(base.config(), 3, 4);
+  Activations<double> a1, a2;
+  EXPECT_EQ(base.forward(b, a1).mu, res.forward(b, a2).mu);  // res1 starts at zero: a gain of 1
 }
 
 // A full forward of a batch of B samples and the head-only forward on its features.

@@ -2,8 +2,9 @@
 """PyTorch reference of the Sieve policy (policy/policy.h), written independently of the C++.
 
 Run with Debian's interpreter, which sees python3-torch:  /usr/bin/python3 policy_ref.py
-It builds three tiny models (FiLM head, concatenation head, FiLM head with the residual
-branch of stage II) with random weights, runs a
+It builds five tiny models (FiLM head, concatenation head, FiLM head with stage II's residual
+branch, with its preference-only gain, and with that gain reading the raw preference too)
+with random weights, runs a
 batch that prunes at keep < 1 with recorded noise seeds, and writes golden.bin: weights,
 inputs, outputs (mean, mu, z, kept indices, scores), the loss, every parameter gradient,
 and a 10-step AdamW (+ grad clipping) loss trajectory, all in float64. The C++ test
@@ -89,7 +90,7 @@ def param_specs(c):
     s.append(("head.log_std", (A,), False))
     R = c.get("residual_hidden", 0)
     if R > 0:  # the residual branch, declared after every other parameter
-        lin("head.res0", (0 if c.get("residual_gain", 0) else Z) + E, R)
+        lin("head.res0", (0 if c.get("residual_gain", 0) else Z) + E + (c["pref_dim"] if c.get("residual_raw_w", 0) else 0), R)
         lin("head.res1", R, A)
     return s
 
@@ -153,6 +154,8 @@ def head(z, w, P, c):
     mu = linear(r1, P, "head.out")
     if c.get("residual_hidden", 0) > 0:  # mu + scale * tanh(res1(relu(res0([z, e]))))
         rin = e if c.get("residual_gain", 0) else torch.cat([z, e], dim=1)
+        if c.get("residual_raw_w", 0):  # the raw preference after e: an input, no gradient
+            rin = torch.cat([rin, w], dim=1)
         r = torch.tanh(linear(torch.relu(linear(rin, P, "head.res0")), P, "head.res1"))
         mu = mu * (1 + c["residual_scale"] * r) if c.get("residual_gain", 0) else mu + c["residual_scale"] * r
     return mu
@@ -329,6 +332,7 @@ def main():
     run_case("concat/", dict(TINY, head=1), 12, out)
     run_case("residual/", dict(TINY, head=0, residual_hidden=10, residual_scale=0.3), 13, out)
     run_case("gain/", dict(TINY, head=0, residual_hidden=7, residual_scale=0.4, residual_gain=1), 14, out)
+    run_case("gainw/", dict(TINY, head=0, residual_hidden=7, residual_scale=0.4, residual_gain=1, residual_raw_w=1), 15, out)
     path = sys.argv[1] if len(sys.argv) > 1 else os.path.join(os.path.dirname(os.path.abspath(__file__)), "golden.bin")
     write_golden(path, out)
     print("wrote %s (%d tensors, %d bytes), torch %s" % (path, len(out), os.path.getsize(path), torch.__version__))
