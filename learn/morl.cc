@@ -308,7 +308,7 @@ EpisodeOut read_collected(std::string reply, const std::string& name) {
 
 MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
   check_keys(j, {"stage", "init", "tasks", "variant", "head", "fresh_head", "actor", "residual_hidden", "residual_scale", "residual_gain",
-                 "residual_raw_w", "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "es_success", "es_axes", "weights", "bc_reg", "warmup", "iterations",
+                 "residual_raw_w", "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "es_success", "es_axes", "es_relabel", "weights", "bc_reg", "warmup", "iterations",
                  "episodes_per_iter",
                  "updates_per_iter", "batch", "gamma", "tau", "alpha", "lr_actor", "lr_critic", "warmup_updates",
                  "warmup_actor_every", "policy_delay", "bc_start", "bc_end", "keep_ratio", "init_log_std", "exec_steps", "buffer",
@@ -323,7 +323,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     GET(bc_start); GET(bc_end); GET(keep_ratio); GET(init_log_std); GET(exec_steps); GET(buffer); GET(critic_hidden); GET(critics);
     GET(workers); GET(eval_episodes); GET(seed);
     GET(actor); GET(residual_hidden); GET(residual_scale); GET(residual_gain); GET(residual_raw_w); GET(relabel); GET(mc_updates); GET(clip_targets);
-    GET(bootstrap_gate); GET(actor_loss); GET(awr_beta); GET(awr_clip); GET(es_sigma); GET(es_success); GET(es_axes);
+    GET(bootstrap_gate); GET(actor_loss); GET(awr_beta); GET(awr_clip); GET(es_sigma); GET(es_success); GET(es_axes); GET(es_relabel);
 #undef GET
   } catch (const nlohmann::json::exception& e) {
     throw std::invalid_argument(std::string("morl config: ") + e.what());
@@ -348,9 +348,10 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
   if (c.actor_loss != "q" && c.actor_loss != "awr" && c.actor_loss != "es")
     throw std::invalid_argument("morl config: actor_loss must be q, awr or es");
   if (c.actor_loss == "es" && (c.actor != "residual" || !c.residual_gain || c.episodes_per_iter % 2 != 0 || !(c.es_sigma > 0) ||
-                                !(c.es_success >= 0) || c.es_axes < 1))
+                                !(c.es_success >= 0) || c.es_axes < 1 || c.es_relabel < 1 || c.es_relabel > 64))
     throw std::invalid_argument(
-        "morl config: actor_loss es needs actor residual with residual_gain, an even episodes_per_iter, es_sigma > 0, es_success >= 0 and es_axes >= 1");
+        "morl config: actor_loss es needs actor residual with residual_gain, an even episodes_per_iter, es_sigma > 0, es_success >= 0, "
+        "es_axes >= 1 and es_relabel in [1, 64]");
   if (!(c.awr_beta > 0) || !(c.awr_clip >= 1)) throw std::invalid_argument("morl config: awr_beta > 0 and awr_clip >= 1");
   if (c.critics < 2 || c.critics > 16) throw std::invalid_argument("morl config: critics must lie in [2, 16]");
   if (!(c.relabel >= 0 && c.relabel <= 1) || c.mc_updates < 0)
@@ -390,6 +391,7 @@ nlohmann::json MorlConfig::to_json() const {
     j["es_sigma"] = es_sigma;
     if (es_success > 0) j["es_success"] = es_success;
     if (es_axes != 4) j["es_axes"] = es_axes;
+    if (es_relabel != 1) j["es_relabel"] = es_relabel;
   }
   return j;
 }
@@ -473,6 +475,7 @@ struct Collected {
   std::array<double, K> returns{};
   size_t train_weights = 0;
   double es_spread = 0;  // es: the root mean square of the pairs' scalarised return differences
+  double es_success_pairs = 0;  // es: the share of pairs whose two episodes differ in success
 };
 
 // Running sums of one iteration's losses, for its metrics row.
@@ -724,7 +727,10 @@ Collected MorlTrainer::collect(long it) {
       for (auto& item : o.items) rb_.push(item);
   }
   c.success /= outs.size();
-  if (es_) c.es_spread = es_step(jobs, outs);
+  if (es_) {
+    c.es_spread = es_step(jobs, outs);
+    for (size_t p = 0; p + 1 < outs.size(); p += 2) c.es_success_pairs += (outs[p].success != outs[p + 1].success) * 2.0 / outs.size();
+  }
   if (use_ls_) {  // each weight's mean return over this iteration's episodes joins the CCS
     for (size_t m = 0; m < support_set.size(); ++m) {
       const Vec2& w = support_set[m];
@@ -1034,26 +1040,33 @@ void MorlTrainer::actor_step(const Batch& b, UpdateScratch& s, UpdateStats& st) 
 // the directional derivative of J along eps_p, so d_p eps_p estimates J's gradient with respect
 // to the gain's pre-tanh output at w_p (the same on every chunk step). The loss
 // -sum_p d_p <pre(w_p), eps_p> / (P sigma) goes down that estimate at each pair's own
-// preference. Returns rms(d) (0, and no step, when every pair scored alike).
+// preference. With es_relabel M, row (p, m) scores pair p at w_pm (m = 0: w_p itself; the rest
+// w_p + m / M round [0, 1)) and the loss sums over the P M rows, each at its own w_pm.
+// Returns rms(d) (0, and no step, when every pair scored alike).
 double MorlTrainer::es_step(const std::vector<EpisodeJob>& jobs, const std::vector<EpisodeOut>& outs) {
   const int P = static_cast<int>(jobs.size() / 2), A = pc_.action_dim, HA = HA_;
-  std::vector<double> d(P);
-  std::vector<float> w(static_cast<size_t>(P) * K);
+  const int M = single_w_ >= 0 ? 1 : cfg_.es_relabel, R = P * M;
+  std::vector<double> d(R);
+  std::vector<float> w(static_cast<size_t>(R) * K);
   double ms = 0;
-  for (int p = 0; p < P; ++p) {
-    w[p * K + 0] = jobs[2 * p].w_eff;
-    w[p * K + 1] = 1.0f - jobs[2 * p].w_eff;
-    for (int k = 0; k < K; ++k) d[p] += w[p * K + k] * (outs[2 * p].returns[k] - outs[2 * p + 1].returns[k]);
-    d[p] += cfg_.es_success * (double(outs[2 * p].success) - double(outs[2 * p + 1].success));
-    ms += d[p] * d[p] / P;
-  }
+  for (int p = 0; p < P; ++p)
+    for (int m = 0; m < M; ++m) {
+      const int i = p * M + m;
+      float we = jobs[2 * p].w_eff + static_cast<float>(m) / M;
+      if (we > 1.0f) we -= 1.0f;
+      w[i * K + 0] = we;
+      w[i * K + 1] = 1.0f - we;
+      for (int k = 0; k < K; ++k) d[i] += w[i * K + k] * (outs[2 * p].returns[k] - outs[2 * p + 1].returns[k]);
+      d[i] += cfg_.es_success * (double(outs[2 * p].success) - double(outs[2 * p + 1].success));
+      ms += d[i] * d[i] / R;
+    }
   const double rms = std::sqrt(ms);
   if (!(rms > 1e-9)) return 0;
   const policy::HeadCache<float> hc = gain_forward(w);
-  std::vector<float> dpre(static_cast<size_t>(P) * HA);
-  for (int p = 0; p < P; ++p)
+  std::vector<float> dpre(static_cast<size_t>(R) * HA);
+  for (int i = 0; i < R; ++i)
     for (int k = 0; k < HA; ++k)
-      dpre[p * HA + k] = static_cast<float>(-d[p] / rms * jobs[2 * p].gain_shift[k % A] / (cfg_.es_sigma * P));
+      dpre[i * HA + k] = static_cast<float>(-d[i] / rms * jobs[2 * (i / M)].gain_shift[k % A] / (cfg_.es_sigma * R));
   pol_.zero_grad();
   pol_.head_backward(hc, nullptr, nullptr, nullptr, dpre.data());
   opt_.step(pol_.params(), cfg_.lr_actor, train_prefix_);
@@ -1131,6 +1144,7 @@ std::string MorlTrainer::train(long stop_at) {
                 {"train_weights", c.train_weights},
                 {"ccs_size", lsup_.ccs().size()},
                 {"es_spread", c.es_spread},
+                {"es_success_pairs", c.es_success_pairs},
                 {"gain_w0_half_w1", gains()}});
     bar.tick(1, "success " + std::to_string(static_cast<int>(100 * c.success)) + "%");
     if (it + 1 < cfg_.iterations && ((it + 1) % 5 == 0 || (stop_at > 0 && it + 1 == stop_at))) save(it + 1);

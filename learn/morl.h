@@ -72,7 +72,15 @@
 //           trade successes for gentleness, since the success bonus is part of the efficiency
 //           return alone and w weights it by w_eff. "es_axes": n shifts the first n action axes
 //           only (3: the hand's motion; the gripper's command keeps gain 1, as no shift of it
-//           is ever tried, so its part of the branch never moves).
+//           is ever tried, so its part of the branch never moves). "es_relabel": M scores
+//           each pair at M preferences, its own and M - 1 more spread evenly round [0, 1)
+//           from it: a pair's vector return difference and success difference hold for every
+//           w, so each w' gets the term w' . (R+ - R-) + c (S+ - S-) at the gain the branch
+//           gives w'. It assumes the returns' slope in the gain's output is the same at w'
+//           as at the gain the pair ran with, which holds while the gains of different
+//           preferences stay close and the policy under the gain barely depends on w (a
+//           preference-blind stage I); then every preference's step uses all P pairs, not
+//           the few near it. Single-objective runs ("weights") score at their own weight.
 //   "bootstrap_gate": true — the TD target bootstraps from whichever of the stage-I and the
 //           current head's next actions the target critics score higher for w (IBRL's choice,
 //           here at bootstrap only: the exported policy acts without critics).
@@ -107,6 +115,7 @@ struct MorlConfig {
   double es_sigma = 0.25;          // es: the pre-tanh gain shift's standard deviation
   double es_success = 0.0;         // es: the weight of a success in each pair's difference (see above)
   int es_axes = 4;                 // es: how many leading action axes are shifted (see above)
+  int es_relabel = 1;              // es: the preferences each pair is scored at (see above)
   std::string weights = "auto";    // auto | uniform | linear_support | efficiency | safety
   bool bc_reg = true, warmup = true;
   long iterations = 40;            // collect, then update

@@ -403,12 +403,15 @@ TEST(Morl, EpisodicGainSearchMovesTheGainOnlyAndResumes) {
     EXPECT_EQ(j.at("buffer").get<long>(), 0);
     EXPECT_EQ(j.at("updates").get<long>(), 0);
     EXPECT_GT(j.at("es_spread").get<double>(), 0.0);
+    const double sp = j.at("es_success_pairs").get<double>();
+    EXPECT_TRUE(sp == 0.0 || sp == 0.5 || sp == 1.0) << sp;  // two pairs per iteration
     ASSERT_EQ(j.at("gain_w0_half_w1").size(), 3u);
     EXPECT_EQ(j.at("gain_w0_half_w1")[0].size(), static_cast<size_t>(A));
   }
   EXPECT_EQ(lines, 3);
   for (auto [key, value] : std::vector<std::pair<std::string, nlohmann::json>>{
-           {"episodes_per_iter", 3}, {"residual_gain", false}, {"es_sigma", 0.0}, {"es_success", -1.0}, {"es_axes", 0}, {"actor", "head"}}) {
+           {"episodes_per_iter", 3}, {"residual_gain", false}, {"es_sigma", 0.0}, {"es_success", -1.0}, {"es_axes", 0}, {"es_relabel", 0},
+           {"es_relabel", 65}, {"actor", "head"}}) {
     nlohmann::json bad = cfg.to_json();
     bad[key] = value;
     EXPECT_THROW(MorlConfig::from_json(bad), std::invalid_argument) << key;
@@ -424,6 +427,24 @@ TEST(Morl, EpisodicGainSearchMovesTheGainOnlyAndResumes) {
             static_cast<size_t>(pol.params().find("head.res0.w")->size / pol.config().pref_embed *
                                 (pol.config().pref_embed + pol.config().pref_dim)));
   EXPECT_EQ(max_diff(raw, prior, false), 0.0);
+  // Each pair scored at four preferences: the same episodes (the first iteration's are those of
+  // the run above), another step, and still the branch alone. A single-objective run scores at
+  // its own weight only, so there the key changes nothing.
+  MorlConfig rl = cfg;
+  rl.es_relabel = 4;
+  EXPECT_EQ(MorlConfig::from_json(rl.to_json()).es_relabel, 4);
+  EXPECT_FALSE(cfg.to_json().contains("es_relabel"));
+  const auto relabelled = policy::load_checkpoint(train_morl(rl, fresh_dir("morl_es_relabel"), true)).make_policy();
+  EXPECT_GT(max_diff(relabelled, raw, true), 0.0);
+  EXPECT_EQ(max_diff(relabelled, prior, false), 0.0);
+  MorlConfig eff = cfg;
+  eff.weights = "efficiency";
+  MorlConfig eff_rl = eff;
+  eff_rl.es_relabel = 4;
+  const auto e1 = policy::load_checkpoint(train_morl(eff, fresh_dir("morl_es_eff"), true)).make_policy();
+  const auto e4 = policy::load_checkpoint(train_morl(eff_rl, fresh_dir("morl_es_eff_relabel"), true)).make_policy();
+  EXPECT_EQ(max_diff(e1, e4, true), 0.0);
+  EXPECT_GT(max_diff(e1, raw, true), 0.0);
 }
 
 // The gpi variant trains on the weights of the linear-support outer loop: the extrema first,
