@@ -24,9 +24,12 @@ struct FrontArgs {
 
 // MO-VLA's returns per preference: for each report, the mean efficiency and safety return over its
 // cells at each preference, against the preference's efficiency weight (0.1 "precisely" .. 0.9
-// "rapidly").
+// "rapidly"), efficiency above and safety below.
 void write_returns_png(const std::vector<std::pair<std::string, nlohmann::json>>& reports, const std::string& path) {
-  std::vector<learn::Series> series;
+  // one panel per objective, as their scales differ; a report has the same colour in both
+  std::vector<learn::Panel> panels = {
+      {"mean efficiency return per preference (0.1 precisely .. 0.9 rapidly)", "efficiency", "efficiency weight", {}, true},
+      {"mean safety return per preference", "safety", "efficiency weight", {}, true}};
   for (const auto& [name, rep] : reports) {
     std::map<double, std::array<double, 3>> by_w;  // w_eff -> sum R_eff, sum R_safe, cells
     for (const auto& c : rep.value("cells", nlohmann::json::array())) {
@@ -36,16 +39,15 @@ void write_returns_png(const std::vector<std::pair<std::string, nlohmann::json>>
       acc[1] += c["returns"]["safety"].get<double>();
       acc[2] += 1;
     }
-    learn::Series eff{name + " efficiency", {}, {}}, safe{name + " safety", {}, {}};
+    learn::Series eff{name, {}, {}}, safe{name, {}, {}};
     for (const auto& [w, acc] : by_w) {
       eff.x.push_back(w), eff.y.push_back(acc[0] / acc[2]);
       safe.x.push_back(w), safe.y.push_back(acc[1] / acc[2]);
     }
-    series.push_back(eff);
-    series.push_back(safe);
+    panels[0].series.push_back(eff);
+    panels[1].series.push_back(safe);
   }
-  learn::write_lines_png(series, "mean return per preference (0.1 precisely .. 0.9 rapidly)", "mean return", path,
-                         "efficiency weight", true);
+  learn::write_panels_png(panels, path);
 }
 
 // runs/X/eval.json is named X; anything else by its file name without the extension.

@@ -13,6 +13,12 @@ namespace sieve::learn {
 namespace {
 
 const cv::Scalar kColours[] = {{200, 80, 30}, {40, 140, 40}, {30, 30, 200}, {160, 40, 160}, {20, 150, 200}, {90, 90, 90}};
+// Line plots: twelve colours that stay apart on white (BGR).
+constexpr int kLineColours = 12;
+const cv::Scalar kLine[kLineColours] = {{180, 119, 31}, {14, 127, 255}, {44, 160, 44},  {40, 39, 214},
+                                        {189, 103, 148}, {75, 86, 140}, {194, 119, 227}, {127, 127, 127},
+                                        {34, 189, 188}, {207, 190, 23}, {0, 0, 0},     {120, 200, 160}};
+constexpr int kPanelW = 560, kPanelH = 360, kLegendW = 240;
 
 void save(const cv::Mat& bgr, const std::string& path) { image::write_png(path, bgr, image::PixelOrder::kBgr); }
 
@@ -82,10 +88,17 @@ void write_fronts_png(const eval::EvalReport& r, const std::string& path) {
   save(img, path);
 }
 
-void write_lines_png(const std::vector<Series>& series, const std::string& title, const std::string& ylabel,
-                     const std::string& path, const std::string& xlabel, bool markers) {
-  cv::Mat img(360, 560, CV_8UC3, cv::Scalar(255, 255, 255));
-  Axes a{{70, 50, 460, 250}, 1e9, -1e9, 1e9, -1e9};
+std::array<unsigned char, 3> series_colour(size_t k) {
+  const cv::Scalar& c = kLine[k % kLineColours];
+  return {static_cast<unsigned char>(c[0]), static_cast<unsigned char>(c[1]), static_cast<unsigned char>(c[2])};
+}
+
+namespace {
+
+// One line plot with its top-left corner at (ox, oy): axes 460 x 250, the legend to their right.
+void draw_panel(cv::Mat& img, int ox, int oy, const Panel& p) {
+  const auto& series = p.series;
+  Axes a{{ox + 70, oy + 50, 460, 250}, 1e9, -1e9, 1e9, -1e9};
   for (const auto& s : series)
     for (size_t i = 0; i < s.x.size(); ++i) {
       if (!std::isfinite(s.x[i]) || !std::isfinite(s.y[i])) continue;
@@ -99,17 +112,42 @@ void write_lines_png(const std::vector<Series>& series, const std::string& title
   if (a.x0 >= a.x1) a.x1 = a.x0 + 1;
   if (a.y0 >= a.y1) a.y1 = a.y0 + 1e-3;
   a.y0 = std::min(a.y0, 0.0);
-  draw_axes(img, a, xlabel, ylabel, title);
+  draw_axes(img, a, p.xlabel, p.ylabel, p.title);
   for (size_t k = 0; k < series.size(); ++k) {
     const auto& s = series[k];
-    for (size_t i = 1; i < s.x.size(); ++i)
-      cv::line(img, a.map(s.x[i - 1], s.y[i - 1]), a.map(s.x[i], s.y[i]), kColours[k % 6], 2, cv::LINE_AA);
-    if (markers)
-      for (size_t i = 0; i < s.x.size(); ++i) cv::circle(img, a.map(s.x[i], s.y[i]), 4, kColours[k % 6], -1, cv::LINE_AA);
-    cv::putText(img, s.name, {a.r.x + 10, a.r.y + 16 + 16 * static_cast<int>(k)}, cv::FONT_HERSHEY_SIMPLEX, 0.45,
-                kColours[k % 6], 1, cv::LINE_AA);
+    const cv::Scalar& col = kLine[k % kLineColours];
+    const bool square = (k / kLineColours) % 2 == 1;
+    auto mark = [&](cv::Point pt) {
+      if (square)
+        cv::rectangle(img, pt - cv::Point(4, 4), pt + cv::Point(4, 4), col, -1, cv::LINE_AA);
+      else
+        cv::circle(img, pt, 4, col, -1, cv::LINE_AA);
+    };
+    for (size_t i = 1; i < s.x.size(); ++i) cv::line(img, a.map(s.x[i - 1], s.y[i - 1]), a.map(s.x[i], s.y[i]), col, 2, cv::LINE_AA);
+    if (p.markers)
+      for (size_t i = 0; i < s.x.size(); ++i) mark(a.map(s.x[i], s.y[i]));
+    // the legend, right of the axes: a swatch and the name, cut to what fits
+    const int ly = a.r.y + 8 + 16 * static_cast<int>(k), lx = a.r.x + a.r.width + 12;
+    if (ly > oy + kPanelH - 8) continue;  // more series than lines of legend: the rest go unnamed
+    cv::line(img, {lx, ly - 4}, {lx + 16, ly - 4}, col, 2, cv::LINE_AA);
+    mark({lx + 8, ly - 4});
+    std::string name = s.name.size() > 30 ? s.name.substr(0, 29) + "~" : s.name;
+    cv::putText(img, name, {lx + 22, ly}, cv::FONT_HERSHEY_SIMPLEX, 0.4, col, 1, cv::LINE_AA);
   }
+}
+
+}  // namespace
+
+void write_panels_png(const std::vector<Panel>& panels, const std::string& path) {
+  const int n = std::max<int>(1, static_cast<int>(panels.size()));
+  cv::Mat img(n * kPanelH, kPanelW + kLegendW, CV_8UC3, cv::Scalar(255, 255, 255));
+  for (size_t i = 0; i < panels.size(); ++i) draw_panel(img, 0, static_cast<int>(i) * kPanelH, panels[i]);
   save(img, path);
+}
+
+void write_lines_png(const std::vector<Series>& series, const std::string& title, const std::string& ylabel,
+                     const std::string& path, const std::string& xlabel, bool markers) {
+  write_panels_png({Panel{title, ylabel, xlabel, series, markers}}, path);
 }
 
 }  // namespace sieve::learn

@@ -1,5 +1,6 @@
 // PNG plots of evaluation results and training curves, drawn with OpenCV.
 #pragma once
+#include <array>
 #include <string>
 #include <vector>
 
@@ -17,7 +18,21 @@ struct Series {
   std::vector<double> x, y;
 };
 // markers: a dot at every point too (series of a few points, such as returns per preference).
+// The legend sits right of the axes, so it never hides a line; the k-th series has the k-th of
+// twelve colours, and from the thirteenth on the colours repeat with square markers.
 void write_lines_png(const std::vector<Series>& series, const std::string& title, const std::string& ylabel,
                      const std::string& path, const std::string& xlabel = "iteration", bool markers = false);
+
+// Several such plots stacked in one PNG, each with its own axes (e.g. efficiency and safety
+// returns per preference, whose scales differ).
+struct Panel {
+  std::string title, ylabel, xlabel = "iteration";
+  std::vector<Series> series;
+  bool markers = false;
+};
+void write_panels_png(const std::vector<Panel>& panels, const std::string& path);
+
+// The colour (BGR) of the k-th series of a line plot.
+std::array<unsigned char, 3> series_colour(size_t k);
 
 }  // namespace sieve::learn

@@ -7,7 +7,10 @@
 #include <filesystem>
 #include <string>
 
+#include <opencv2/imgcodecs.hpp>
+
 #include "common/files.h"
+#include "learn/plot.h"
 #include "learn/report.h"
 
 namespace sieve::learn {
@@ -153,6 +156,34 @@ TEST(Report, PreferencesCountMonotoneReturnsAndListTheWords) {
   ASSERT_NE(b_words, std::string::npos) << ab;
   EXPECT_LT(a_words, b_words);
   EXPECT_NE(ab.find("| rapidly | (0.90, 0.10) | 80.0 (8/10) | 5.00 | -4.00 |", b_words), std::string::npos) << ab;
+}
+
+// Line plots keep the legend off the axes and give each of twelve series its own colour: every
+// series' colour shows right of the axes (the legend), and a two-panel plot is two plots high.
+TEST(Plot, LegendRightOfTheAxesAndTwelveColours) {
+  std::vector<Series> series;
+  for (int k = 0; k < 13; ++k) series.push_back({"run " + std::to_string(k), {0.1, 0.5, 0.9}, {double(k), k + 1.0, k + 0.5}});
+  const std::string dir = fresh_dir("plot"), one = dir + "/one.png", two = dir + "/two.png";
+  write_lines_png(series, "title", "y", one, "x", true);
+  const cv::Mat img = cv::imread(one, cv::IMREAD_COLOR);
+  ASSERT_FALSE(img.empty());
+  const int axes_right = 70 + 460;  // draw_panel's axes
+  auto shows = [&](const std::array<unsigned char, 3>& c, int x0, int x1) {
+    for (int y = 0; y < img.rows; ++y)
+      for (int x = x0; x < x1; ++x) {
+        const auto& p = img.at<cv::Vec3b>(y, x);
+        if (p[0] == c[0] && p[1] == c[1] && p[2] == c[2]) return true;
+      }
+    return false;
+  };
+  for (size_t k = 0; k < 12; ++k) {
+    EXPECT_TRUE(shows(series_colour(k), axes_right + 8, img.cols)) << "legend colour " << k;
+    for (size_t j = 0; j < k; ++j) EXPECT_NE(series_colour(k), series_colour(j));
+  }
+  write_panels_png({Panel{"a", "y", "x", series, true}, Panel{"b", "y", "x", series, false}}, two);
+  const cv::Mat both = cv::imread(two, cv::IMREAD_COLOR);
+  EXPECT_EQ(both.rows, 2 * img.rows);
+  EXPECT_EQ(both.cols, img.cols);
 }
 
 }  // namespace
