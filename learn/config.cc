@@ -11,7 +11,7 @@ namespace sieve::learn {
 
 namespace {
 nlohmann::json read_config_chain(const std::string& path, int depth) {
-  if (depth > 8) throw std::invalid_argument("config '" + path + "': more than 8 bases in a chain (a cycle?)");
+  if (depth > 16) throw std::invalid_argument("config '" + path + "': more than 16 bases in a chain (a cycle?)");
   nlohmann::json j;
   try {
     j = nlohmann::json::parse(read_file(path));

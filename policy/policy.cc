@@ -699,9 +699,10 @@ void PolicyT<T>::head_forward(const T* z, const T* w, int B, HeadCache<T>& c) co
   c.mu.resize(static_cast<size_t>(B) * A);
   c.mean.resize(c.mu.size());
   linear_forward<T>(c.mu.data(), c.r1.data(), P(out_.w), P(out_.b), B, d2, A);
-  if (const int R = cfg_.residual_hidden; R > 0) {  // mu += scale * tanh(res1(relu(res0([z, e]))))
-    const int I = cfg_.residual_in();                // the branch's input: [z, e, w], less z for a gain
-    const int Zi = cfg_.residual_gain ? 0 : Z, Wi = cfg_.residual_raw_w ? K : 0;
+  // The branch: r = tanh(res1(relu(res0(in)))) on in = [z, e] (a gain: [e]), with w appended when it
+  // reads the raw preference; then mu += scale * r, or for a gain mu *= 1 + scale * r.
+  if (const int R = cfg_.residual_hidden; R > 0) {
+    const int I = cfg_.residual_in(), Zi = cfg_.residual_z_in(), Wi = cfg_.residual_raw_w ? K : 0;
     c.rin.resize(static_cast<size_t>(B) * I);
     for (int b = 0; b < B; ++b) {
       T* dst = c.rin.data() + static_cast<size_t>(b) * I;
@@ -746,7 +747,7 @@ void PolicyT<T>::head_backward_impl(const HeadCache<T>& c, const T* d_mu, const 
   std::vector<T> de(static_cast<size_t>(B) * E, T(0));
   if (const int R = cfg_.residual_hidden; R > 0) {  // the residual branch first: it sets what the head's mu gets
     const T s = static_cast<T>(cfg_.residual_scale);
-    const int I = cfg_.residual_in(), Zi = cfg_.residual_gain ? 0 : Z;
+    const int I = cfg_.residual_in(), Zi = cfg_.residual_z_in();
     std::vector<T> dro(dmu.size()), drh(static_cast<size_t>(B) * R, T(0)), drh_pre(drh.size(), T(0));
     for (size_t i = 0; i < dmu.size(); ++i) {  // d ro = dmu * scale * (1 - ro^2) (times mu_head for a gain)
       dro[i] = dmu[i] * s * (T(1) - c.ro[i] * c.ro[i]) * (cfg_.residual_gain ? c.mub[i] : T(1));

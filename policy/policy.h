@@ -77,7 +77,8 @@ struct PolicyConfig {
   int z_dim() const { return chunk * d_model; }
   int act_dim() const { return chunk * action_dim; }  // flattened action chunk
   // The residual branch's input width: [z, e, w] less z for a gain, less w without residual_raw_w.
-  int residual_in() const { return (residual_gain ? 0 : z_dim()) + pref_embed + (residual_raw_w ? pref_dim : 0); }
+  int residual_z_in() const { return residual_gain ? 0 : z_dim(); }  // the features' share of the branch's input
+  int residual_in() const { return residual_z_in() + pref_embed + (residual_raw_w ? pref_dim : 0); }
   static constexpr int kGoalDim = 3;                   // the goal head's output: xyz
   // Throws std::invalid_argument naming the first inconsistent field.
   void validate() const;

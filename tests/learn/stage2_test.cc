@@ -548,6 +548,14 @@ TEST(Configs, BaseChainsResolveRelativeToEachFile) {
   write_file_atomic(d + "/bad.json", R"({"base": "sub/a.json",)");
   for (const char* f : {"loop.json", "num.json", "bad.json"})
     EXPECT_THROW(read_config_file(d + "/" + f), std::invalid_argument) << f;
+  // research configs stack one change on another: a chain of 14 bases resolves, the nearest key wins
+  for (int i = 1; i <= 14; ++i)
+    write_file_atomic(d + "/c" + std::to_string(i) + ".json",
+                      R"({"base": ")" + (i == 1 ? std::string("sub/a.json") : "c" + std::to_string(i - 1) + ".json") +
+                          R"(", "seed": )" + std::to_string(i) + "}");
+  const auto deep = read_config_file(d + "/c14.json");
+  EXPECT_EQ(deep.at("seed").get<int>(), 14);
+  EXPECT_DOUBLE_EQ(deep.at("gamma").get<double>(), 0.9);
   write_file_atomic(d + "/gone.json", R"({"base": "no-such.json"})");
   EXPECT_THROW(read_config_file(d + "/gone.json"), std::runtime_error);
 }

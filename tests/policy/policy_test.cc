@@ -62,6 +62,17 @@ void randomise(PolicyT<T>& p, uint64_t seed, double scale = 0.5) {
     p.params().data()[i] += static_cast<T>(scale * rng.normal());
 }
 
+// Copies each of stage I's parameters into the one of the same name in a policy with a
+// residual branch, whose branch keeps its own (zero-initialised output) weights.
+template <typename T>
+void copy_stage1(const PolicyT<T>& stage1, PolicyT<T>& to) {
+  for (const auto& s : stage1.params().slices()) {
+    const ParamSlice* d = to.params().find(s.name);
+    ASSERT_NE(d, nullptr) << s.name;
+    std::copy_n(stage1.params().data() + s.offset, s.size, to.params().data() + d->offset);
+  }
+}
+
 struct Probe {
   std::vector<double> r_mean, r_mu, r_ls, r_z, r_goal;
   double loss(const PolicyOutput<double>& o) const {
@@ -297,11 +308,7 @@ TEST(PolicyHead, ResidualBranchStartsAsTheStageIHeadAndStaysBounded) {
   rc.residual_hidden = 7;
   rc.residual_scale = 0.25;
   Policy res(rc, 2);
-  for (const auto& s : base.params().slices()) {
-    const ParamSlice* d = res.params().find(s.name);
-    ASSERT_NE(d, nullptr) << s.name;
-    std::copy_n(base.params().data() + s.offset, s.size, res.params().data() + d->offset);
-  }
+  copy_stage1(base, res);
   ASSERT_NE(res.params().find("head.res0.w"), nullptr);
   EXPECT_EQ(base.params().find("head.res0.w"), nullptr);
   PolicyBatch b = make_batch(c, 3, 4);
@@ -357,8 +364,7 @@ TEST(PolicyHead, GainReadingTheRawPreferenceTellsPreferencesApartWhereEDoesNot) 
   EXPECT_EQ(cw.residual_in(), c.residual_in() + c.pref_dim);
   PolicyT<double> base(tiny_config(HeadKind::kFilm), 1), res(cw, 1);
   randomise(base, 9, 0.1);
-  for (const auto& s : base.params().slices())
-    std::copy_n(base.params().data() + s.offset, s.size, res.params().data() + res.params().find(s.name)->offset);
+  copy_stage1(base, res);
   PolicyBatch b = make_batch(base.config(), 3, 4);
   Activations<double> a1, a2;
   EXPECT_EQ(base.forward(b, a1).mu, res.forward(b, a2).mu);  // res1 starts at zero: a gain of 1
