@@ -510,8 +510,9 @@ void Reproduction::stage2() {
 // on demonstrations of one style (the balanced expert) with the preference input drawn at
 // random, so it cannot know what a word asks; stage II (the preference-only gain on its frozen
 // head, reading the raw preference beside the frozen embedding, trained by the episodic gain
-// search with 56 episodes per iteration) from it, with the single-objective baselines
-// trained the same way. B: the same learner on top of the shipped policy.
+// search with 56 episodes per iteration, each pair scored at eight preferences, 160
+// iterations) from it, with the single-objective baselines trained the same way. B: the
+// episodic gain search on top of the shipped policy.
 void Reproduction::mo_vla_settings() {
   const std::string balanced = R_ + "/data/balanced";
   p_.step("demos_balanced", {"demos", "--suite", "all", "--episodes", sz(2, 100), "--seed", demo_seed(500000), "--speed",
@@ -520,8 +521,8 @@ void Reproduction::mo_vla_settings() {
   if (q_) bo["steps"] = 60;
   auto blind = p_.config("bc_blind", "configs/bc_blind.json", seeded("configs/bc_blind.json", bo));
   p_.step("bc_blind", {"train", "bc", "--config", blind, "--out", R_ + "/runs/bc_blind", "--quiet"});
-  auto ma = p_.config("morl_a", "configs/morl_es_blind_raw_w_pairs56.json",
-                      seeded("configs/morl_es_blind_raw_w_pairs56.json",
+  auto ma = p_.config("morl_a", "configs/morl_es_blind_relabel_long.json",
+                      seeded("configs/morl_es_blind_relabel_long.json",
                              quick_morl({{"init", R_ + "/runs/bc_blind/final.ckpt"}, {"workers", a_.workers}})));
   p_.step("morl_a", {"train", "morl", "--config", ma, "--out", R_ + "/runs/morl_a", "--quiet"});
   for (std::string w : {"efficiency", "safety"})
@@ -556,13 +557,14 @@ void Reproduction::grids_and_plots() {
   eval("single_safety", R + "/runs/morl_safety/final.ckpt", {"--keep", "0.5", "--preference", "0,1"});
   p_.step("front_single_objective", {"front", T_ + "single_efficiency.json", T_ + "single_safety.json", "--json",
                                      T_ + "front_single_objective.json", "--markdown", T_ + "front_single_objective.md"});
-  // MO-VLA's settings: A at 10 episodes per task and word (140 per word), B at the shipped
-  // policy's 50, beside preference_shipped above; the returns per word of all four as one figure.
+  // MO-VLA's settings, A and B at the shipped policy's 50 episodes per task and word (700 per
+  // word: at 140 a word's mean efficiency return moves by 0.07 per success, as much as the
+  // words differ), B beside preference_shipped above; the returns per word of all four as one figure.
   const std::vector<std::string> wk = {"--keep", "0.5", "--preference", words_};
-  eval("preference_a_stage1", R + "/runs/bc_blind/final.ckpt", wk, 10);
-  eval("preference_a_morl", R + "/runs/morl_a/final.ckpt", wk, 10);
-  eval("single_a_efficiency", R + "/runs/morl_a_efficiency/final.ckpt", {"--keep", "0.5", "--preference", "1,0"}, 10);
-  eval("single_a_safety", R + "/runs/morl_a_safety/final.ckpt", {"--keep", "0.5", "--preference", "0,1"}, 10);
+  eval("preference_a_stage1", R + "/runs/bc_blind/final.ckpt", wk);
+  eval("preference_a_morl", R + "/runs/morl_a/final.ckpt", wk);
+  eval("single_a_efficiency", R + "/runs/morl_a_efficiency/final.ckpt", {"--keep", "0.5", "--preference", "1,0"});
+  eval("single_a_safety", R + "/runs/morl_a_safety/final.ckpt", {"--keep", "0.5", "--preference", "0,1"});
   p_.step("front_a_single_objective", {"front", T_ + "single_a_efficiency.json", T_ + "single_a_safety.json", "--json",
                                        T_ + "front_a_single_objective.json", "--markdown", T_ + "front_a_single_objective.md"});
   eval("preference_b_morl", R + "/runs/morl_b/final.ckpt", wk);
