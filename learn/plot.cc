@@ -13,11 +13,11 @@ namespace sieve::learn {
 namespace {
 
 const cv::Scalar kColours[] = {{200, 80, 30}, {40, 140, 40}, {30, 30, 200}, {160, 40, 160}, {20, 150, 200}, {90, 90, 90}};
-// Line plots: twelve colours that stay apart on white (BGR).
+// Line plots: twelve colours that stay apart on white and from the black axes (BGR).
 constexpr int kLineColours = 12;
 const cv::Scalar kLine[kLineColours] = {{180, 119, 31}, {14, 127, 255}, {44, 160, 44},  {40, 39, 214},
                                         {189, 103, 148}, {75, 86, 140}, {194, 119, 227}, {127, 127, 127},
-                                        {34, 189, 188}, {207, 190, 23}, {0, 0, 0},     {120, 200, 160}};
+                                        {34, 189, 188}, {207, 190, 23}, {0, 128, 128},  {120, 200, 160}};
 constexpr int kPanelW = 560, kPanelH = 360, kLegendW = 240;
 
 void save(const cv::Mat& bgr, const std::string& path) { image::write_png(path, bgr, image::PixelOrder::kBgr); }

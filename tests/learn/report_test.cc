@@ -179,6 +179,7 @@ TEST(Plot, LegendRightOfTheAxesAndTwelveColours) {
   for (size_t k = 0; k < 12; ++k) {
     EXPECT_TRUE(shows(series_colour(k), axes_right + 8, img.cols)) << "legend colour " << k;
     for (size_t j = 0; j < k; ++j) EXPECT_NE(series_colour(k), series_colour(j));
+    EXPECT_NE(series_colour(k), (std::array<unsigned char, 3>{0, 0, 0}));  // the axes' and labels' colour
   }
   write_panels_png({Panel{"a", "y", "x", series, true}, Panel{"b", "y", "x", series, false}}, two);
   const cv::Mat both = cv::imread(two, cv::IMREAD_COLOR);
