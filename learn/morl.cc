@@ -308,7 +308,7 @@ EpisodeOut read_collected(std::string reply, const std::string& name) {
 
 MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
   check_keys(j, {"stage", "init", "tasks", "variant", "head", "fresh_head", "actor", "residual_hidden", "residual_scale", "residual_gain",
-                 "residual_raw_w", "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "es_success", "es_axes", "es_relabel", "weights", "bc_reg", "warmup", "iterations",
+                 "residual_raw_w", "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "es_success", "es_axes", "es_relabel", "es_relabel_radius", "weights", "bc_reg", "warmup", "iterations",
                  "episodes_per_iter",
                  "updates_per_iter", "batch", "gamma", "tau", "alpha", "lr_actor", "lr_critic", "warmup_updates",
                  "warmup_actor_every", "policy_delay", "bc_start", "bc_end", "keep_ratio", "init_log_std", "exec_steps", "buffer",
@@ -323,7 +323,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     GET(bc_start); GET(bc_end); GET(keep_ratio); GET(init_log_std); GET(exec_steps); GET(buffer); GET(critic_hidden); GET(critics);
     GET(workers); GET(eval_episodes); GET(seed);
     GET(actor); GET(residual_hidden); GET(residual_scale); GET(residual_gain); GET(residual_raw_w); GET(relabel); GET(mc_updates); GET(clip_targets);
-    GET(bootstrap_gate); GET(actor_loss); GET(awr_beta); GET(awr_clip); GET(es_sigma); GET(es_success); GET(es_axes); GET(es_relabel);
+    GET(bootstrap_gate); GET(actor_loss); GET(awr_beta); GET(awr_clip); GET(es_sigma); GET(es_success); GET(es_axes); GET(es_relabel); GET(es_relabel_radius);
 #undef GET
   } catch (const nlohmann::json::exception& e) {
     throw std::invalid_argument(std::string("morl config: ") + e.what());
@@ -348,16 +348,28 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
   if (c.actor_loss != "q" && c.actor_loss != "awr" && c.actor_loss != "es")
     throw std::invalid_argument("morl config: actor_loss must be q, awr or es");
   if (c.actor_loss == "es" && (c.actor != "residual" || !c.residual_gain || c.episodes_per_iter % 2 != 0 || !(c.es_sigma > 0) ||
-                                !(c.es_success >= 0) || c.es_axes < 1 || c.es_relabel < 1 || c.es_relabel > 64))
+                                !(c.es_success >= 0) || c.es_axes < 1 || c.es_relabel < 1 || c.es_relabel > 64 ||
+                                !(c.es_relabel_radius >= 0 && c.es_relabel_radius <= 1)))
     throw std::invalid_argument(
         "morl config: actor_loss es needs actor residual with residual_gain, an even episodes_per_iter, es_sigma > 0, es_success >= 0, "
-        "es_axes >= 1 and es_relabel in [1, 64]");
+        "es_axes >= 1, es_relabel in [1, 64] and es_relabel_radius in [0, 1]");
   if (!(c.awr_beta > 0) || !(c.awr_clip >= 1)) throw std::invalid_argument("morl config: awr_beta > 0 and awr_clip >= 1");
   if (c.critics < 2 || c.critics > 16) throw std::invalid_argument("morl config: critics must lie in [2, 16]");
   if (!(c.relabel >= 0 && c.relabel <= 1) || c.mc_updates < 0)
     throw std::invalid_argument("morl config: relabel must lie in [0, 1] and mc_updates be >= 0");
   for (const auto& t : c.tasks) sim::resolve_tasks(t);
   return c;
+}
+
+float es_relabel_weight(float w, int m, int M, double r) {
+  if (m == 0) return w;
+  if (r <= 0) {
+    const float we = w + static_cast<float>(m) / M;
+    return we > 1.0f ? we - 1.0f : we;
+  }
+  const int j = (m + 1) / 2;  // 1, 1, 2, 2, ...: +r j / J, then -r j / J
+  const double x = w + (m % 2 ? 1.0 : -1.0) * r * j / std::max(1, M / 2);
+  return static_cast<float>(x < 0 ? -x : (x > 1 ? 2 - x : x));  // r <= 1 keeps one reflection enough
 }
 
 nlohmann::json MorlConfig::to_json() const {
@@ -392,6 +404,7 @@ nlohmann::json MorlConfig::to_json() const {
     if (es_success > 0) j["es_success"] = es_success;
     if (es_axes != 4) j["es_axes"] = es_axes;
     if (es_relabel != 1) j["es_relabel"] = es_relabel;
+    if (es_relabel_radius > 0) j["es_relabel_radius"] = es_relabel_radius;
   }
   return j;
 }
@@ -1041,7 +1054,8 @@ void MorlTrainer::actor_step(const Batch& b, UpdateScratch& s, UpdateStats& st) 
 // to the gain's pre-tanh output at w_p (the same on every chunk step). The loss
 // -sum_p d_p <pre(w_p), eps_p> / (P sigma) goes down that estimate at each pair's own
 // preference. With es_relabel M, row (p, m) scores pair p at w_pm (m = 0: w_p itself; the rest
-// w_p + m / M round [0, 1)) and the loss sums over the P M rows, each at its own w_pm.
+// w_p + m / M round [0, 1), or within es_relabel_radius of w_p) and the loss sums over the P M
+// rows, each at its own w_pm.
 // Returns rms(d) (0, and no step, when every pair scored alike).
 double MorlTrainer::es_step(const std::vector<EpisodeJob>& jobs, const std::vector<EpisodeOut>& outs) {
   const int P = static_cast<int>(jobs.size() / 2), A = pc_.action_dim, HA = HA_;
@@ -1052,8 +1066,7 @@ double MorlTrainer::es_step(const std::vector<EpisodeJob>& jobs, const std::vect
   for (int p = 0; p < P; ++p)
     for (int m = 0; m < M; ++m) {
       const int i = p * M + m;
-      float we = jobs[2 * p].w_eff + static_cast<float>(m) / M;
-      if (we > 1.0f) we -= 1.0f;
+      const float we = es_relabel_weight(jobs[2 * p].w_eff, m, M, cfg_.es_relabel_radius);
       w[i * K + 0] = we;
       w[i * K + 1] = 1.0f - we;
       for (int k = 0; k < K; ++k) d[i] += w[i * K + k] * (outs[2 * p].returns[k] - outs[2 * p + 1].returns[k]);

@@ -81,6 +81,10 @@
 //           preferences stay close and the policy under the gain barely depends on w (a
 //           preference-blind stage I); then every preference's step uses all P pairs, not
 //           the few near it. Single-objective runs ("weights") score at their own weight.
+//           "es_relabel_radius": r > 0 keeps that assumption local: the M - 1 further
+//           preferences lie within r of the pair's own (w_p +- r j / (M / 2), j = 1 .. M / 2,
+//           reflected into [0, 1]), so no preference learns from pairs run at a gain far from
+//           its own. 0 (the default) spreads them round the whole of [0, 1).
 //   "bootstrap_gate": true — the TD target bootstraps from whichever of the stage-I and the
 //           current head's next actions the target critics score higher for w (IBRL's choice,
 //           here at bootstrap only: the exported policy acts without critics).
@@ -116,6 +120,7 @@ struct MorlConfig {
   double es_success = 0.0;         // es: the weight of a success in each pair's difference (see above)
   int es_axes = 4;                 // es: how many leading action axes are shifted (see above)
   int es_relabel = 1;              // es: the preferences each pair is scored at (see above)
+  double es_relabel_radius = 0.0;  // es: > 0, how far from the pair's own they may lie (see above)
   std::string weights = "auto";    // auto | uniform | linear_support | efficiency | safety
   bool bc_reg = true, warmup = true;
   long iterations = 40;            // collect, then update
@@ -144,5 +149,9 @@ struct MorlConfig {
 
 // Trains (or resumes) into run_dir; returns the final checkpoint's path. stop_at as train_bc.
 std::string train_morl(const MorlConfig& cfg, const std::string& run_dir, bool quiet = false, long stop_at = -1);
+
+// The efficiency weight at which the search scores row m (0 .. M - 1) of a pair run at w_eff w,
+// for es_relabel M and es_relabel_radius r (see MorlConfig): m = 0 is w itself.
+float es_relabel_weight(float w, int m, int M, double r);
 
 }  // namespace sieve::learn

@@ -381,7 +381,9 @@ TEST(Morl, EpisodicGainSearchMovesTheGainOnlyAndResumes) {
         for (int k = 0; k < HA; ++k) {
           moved = std::max(moved, double(std::fabs(pol.params().data()[sl.offset + k])));
           EXPECT_EQ(pol.params().data()[sl.offset + k], pol.params().data()[sl.offset + k % A]);  // one gain per axis
-          if (k % A == 3) EXPECT_EQ(pol.params().data()[sl.offset + k], 0.f);  // the gripper's, never shifted
+          if (k % A == 3) {
+            EXPECT_EQ(pol.params().data()[sl.offset + k], 0.f);  // the gripper's, never shifted
+          }
         }
       }
       continue;
@@ -411,7 +413,7 @@ TEST(Morl, EpisodicGainSearchMovesTheGainOnlyAndResumes) {
   EXPECT_EQ(lines, 3);
   for (auto [key, value] : std::vector<std::pair<std::string, nlohmann::json>>{
            {"episodes_per_iter", 3}, {"residual_gain", false}, {"es_sigma", 0.0}, {"es_success", -1.0}, {"es_axes", 0}, {"es_relabel", 0},
-           {"es_relabel", 65}, {"actor", "head"}}) {
+           {"es_relabel", 65}, {"es_relabel_radius", -0.1}, {"es_relabel_radius", 1.5}, {"actor", "head"}}) {
     nlohmann::json bad = cfg.to_json();
     bad[key] = value;
     EXPECT_THROW(MorlConfig::from_json(bad), std::invalid_argument) << key;
@@ -437,6 +439,14 @@ TEST(Morl, EpisodicGainSearchMovesTheGainOnlyAndResumes) {
   const auto relabelled = policy::load_checkpoint(train_morl(rl, fresh_dir("morl_es_relabel"), true)).make_policy();
   EXPECT_GT(max_diff(relabelled, raw, true), 0.0);
   EXPECT_EQ(max_diff(relabelled, prior, false), 0.0);
+  // Within a radius of each pair's own preference: other rows, so another step, the branch alone.
+  MorlConfig near = rl;
+  near.es_relabel_radius = 0.1;
+  EXPECT_EQ(MorlConfig::from_json(near.to_json()).es_relabel_radius, 0.1);
+  EXPECT_FALSE(rl.to_json().contains("es_relabel_radius"));
+  const auto local = policy::load_checkpoint(train_morl(near, fresh_dir("morl_es_relabel_near"), true)).make_policy();
+  EXPECT_GT(max_diff(local, relabelled, true), 0.0);
+  EXPECT_EQ(max_diff(local, prior, false), 0.0);
   MorlConfig eff = cfg;
   eff.weights = "efficiency";
   MorlConfig eff_rl = eff;
@@ -445,6 +455,26 @@ TEST(Morl, EpisodicGainSearchMovesTheGainOnlyAndResumes) {
   const auto e4 = policy::load_checkpoint(train_morl(eff_rl, fresh_dir("morl_es_eff_relabel"), true)).make_policy();
   EXPECT_EQ(max_diff(e1, e4, true), 0.0);
   EXPECT_GT(max_diff(e1, raw, true), 0.0);
+}
+
+// The preferences a pair is scored at: round the whole of [0, 1) by default; within the radius,
+// alternately above and below and reflected at the ends, otherwise.
+TEST(Morl, EsRelabelWeightsSpreadRoundOrNearThePairsOwn) {
+  EXPECT_FLOAT_EQ(es_relabel_weight(0.3f, 0, 4, 0.0), 0.3f);
+  EXPECT_NEAR(es_relabel_weight(0.3f, 1, 4, 0.0), 0.55f, 1e-6);
+  EXPECT_NEAR(es_relabel_weight(0.3f, 3, 4, 0.0), 0.05f, 1e-6);  // 1.05 wraps round
+  std::vector<float> got;
+  for (int m = 0; m < 5; ++m) got.push_back(es_relabel_weight(0.5f, m, 5, 0.2));
+  const std::vector<float> want = {0.5f, 0.6f, 0.4f, 0.7f, 0.3f};
+  for (int m = 0; m < 5; ++m) EXPECT_NEAR(got[m], want[m], 1e-6) << m;
+  EXPECT_NEAR(es_relabel_weight(0.05f, 4, 5, 0.2), 0.15f, 1e-6);  // 0.05 - 0.2 reflects at 0
+  EXPECT_NEAR(es_relabel_weight(0.9f, 3, 5, 0.2), 0.9f, 1e-6);    // 0.9 + 0.2 reflects at 1
+  for (int m = 0; m < 9; ++m)
+    for (float w : {0.0f, 0.01f, 0.5f, 0.99f, 1.0f}) {
+      const float we = es_relabel_weight(w, m, 9, 1.0);
+      EXPECT_GE(we, 0.0f);
+      EXPECT_LE(we, 1.0f);
+    }
 }
 
 // The gpi variant trains on the weights of the linear-support outer loop: the extrema first,
