@@ -272,8 +272,8 @@ class Reproduction {
   Reproduction(Pipeline& p, const ReproduceArgs& a)
       : p_(p), a_(a), q_(a.quick), R_(p.dir()), W_(std::to_string(a.workers)), T_(R_ + "/tables/"),
         suite_(q_ ? "drawer-close" : "all") {}
-  // The recipe up to GRPO's gate: demonstrations, stage I with two rounds of targeted extras,
-  // replay GRPO and the validation that picks the shipped policy.
+  // The recipe: demonstrations, stage I with two rounds of targeted extras, replay GRPO, the
+  // validation that picks stage II's start, and stage II (MO-VLA setting B) on it.
   void recipe();
   // The test evaluation of the shipped policy (models/default.json's protocol).
   void test_evaluation();
@@ -294,12 +294,14 @@ class Reproduction {
     return over;
   }
   std::string validate(const std::string& name, const std::string& model);
+  std::string validate_words(const std::string& name, const std::string& model);
   std::string targeted(const std::string& round, const std::string& report, const std::string& clean_seed,
                        const std::string& noisy_seed);
   void eval(const std::string& name, const std::string& model, std::vector<std::string> extra, long episodes = 50);
   void demonstrations();
   void stage1();
   void grpo_gate();
+  void stage2_shipped();
   void rl_comparisons();
   void stage1_ablations();
   void stage2();
@@ -314,7 +316,7 @@ class Reproduction {
   const std::string R_, W_, T_, suite_;
   const std::string perturb_ = "none;light:3;background:3;layout:3";
   const std::string words_ = "precisely;carefully;balanced;swiftly;rapidly";
-  std::string demos_, bc_, ft_, po_, stage1_, grpo_, grpo_final_, shipped_;
+  std::string demos_, bc_, ft_, po_, stage1_, grpo_, grpo_final_, gated_, shipped_;  // gated_: stage II's start
 };
 
 // A validation of `model` on the validation seeds (2000000.., held out from training and from
@@ -325,6 +327,24 @@ std::string Reproduction::validate(const std::string& name, const std::string& m
                                "--keep", "0.5", "--workers", W_, "--json", json});
   return json;
 }
+
+// The same over the five preference words, 10 episodes per task and word (140 per word).
+std::string Reproduction::validate_words(const std::string& name, const std::string& model) {
+  const std::string json = R_ + "/runs/" + name + "/validation_words.json";
+  p_.step("validate_words_" + name, {"eval", "--model", model, "--suite", "all", "--episodes", sz(1, 10), "--seed", "2000000",
+                                     "--keep", "0.5", "--preference", words_, "--workers", W_, "--json", json});
+  return json;
+}
+
+namespace {
+// A report's mean expected utility over its fronts (one per task).
+double mean_expected_utility(const std::string& path) {
+  const auto j = nlohmann::json::parse(read_file(path));
+  double s = 0;
+  for (const auto& f : j.at("fronts")) s += f.at("expected_utility").get<double>();
+  return j.at("fronts").empty() ? 0.0 : s / static_cast<double>(j.at("fronts").size());
+}
+}  // namespace
 
 // One round of targeted extras: clean and noise-injected (recovery) demonstrations of the tasks
 // `report` shows under 90 %; returns the two folders, comma-separated.
@@ -353,6 +373,7 @@ void Reproduction::recipe() {
   demonstrations();
   stage1();
   grpo_gate();
+  stage2_shipped();
 }
 
 // 1. Demonstrations, preference-labelled styles, training randomisation.
@@ -390,9 +411,9 @@ void Reproduction::stage1() {
   stage1_ = R_ + "/runs/bc_polish/final.ckpt";
 }
 
-// 3. Pruning-aware GRPO with replay. GRPO's policy is shipped only if it does at least as well
-// as its start on the validation seeds: on this benchmark 60 iterations gain or lose a few
-// points depending on the start. The choice goes to tables/shipped_choice.md.
+// 3. Pruning-aware GRPO with replay. GRPO's policy goes on to stage II only if it does at least
+// as well as its start on the validation seeds: on this benchmark 60 iterations gain or lose a
+// few points depending on the start. The choice goes to tables/shipped_choice.md.
 void Reproduction::grpo_gate() {
   nlohmann::json go = {{"init", stage1_}, {"workers", a_.workers}};
   if (q_) go.update({{"iterations", 2}, {"groups_per_iter", 2}, {"group_size", 2}, {"minibatch", 16}});
@@ -405,12 +426,42 @@ void Reproduction::grpo_gate() {
   const bool gated = std::filesystem::exists(rl_json) && std::filesystem::exists(bc_json);
   const long rl = gated || !p_.dry() ? eval::report_successes(rl_json) : 0;
   const long bc_only = gated || !p_.dry() ? eval::report_successes(bc_json) : 0;
-  shipped_ = rl >= bc_only ? grpo_final_ : stage1_;
+  gated_ = rl >= bc_only ? grpo_final_ : stage1_;
   if (!p_.dry())
     write_file_atomic(R_ + "/tables/shipped_choice.md",
                       "Validation seeds (" + sz(1, 30) + " episodes per task from seed 2000000, keep 0.5): GRPO " +
                           std::to_string(rl) + ", its start (the polished BC policy) " + std::to_string(bc_only) +
-                          " successes. Shipped: `" + shipped_ + "`.\n");
+                          " successes. Stage II starts from: `" + gated_ + "`.\n");
+}
+
+// 4. Stage II (MO-VLA setting B): the episodic search for the preference-only gain on the frozen
+// head of the gate's choice, each pair scored at nine preferences within 0.2 of its own
+// (configs/morl_es_near_on_shipped.json). It raised mean HV and EU over its start on every
+// training seed measured, and kept success within a point on every word on two seeds of three
+// (docs/learning.md), so a second gate ships it only if, over the five words on the validation
+// seeds, its mean expected utility is higher than its start's and its successes are no fewer.
+// The choice goes to tables/stage2_choice.md.
+void Reproduction::stage2_shipped() {
+  auto mb = p_.config("morl_b", "configs/morl_es_near_on_shipped.json",
+                      seeded("configs/morl_es_near_on_shipped.json", quick_morl({{"init", gated_}, {"workers", a_.workers}})));
+  p_.step("morl_b", {"train", "morl", "--config", mb, "--out", R_ + "/runs/morl_b", "--quiet"});
+  const std::string morl = R_ + "/runs/morl_b/final.ckpt";
+  const std::string mo_json = validate_words("morl_b", morl);
+  const std::string start_json = validate_words("stage2_start", gated_);
+  const bool gated = std::filesystem::exists(mo_json) && std::filesystem::exists(start_json);
+  if (!gated && p_.dry()) {  // a dry walk before the gate has run names the steps as if stage II were shipped
+    shipped_ = morl;
+    return;
+  }
+  const long ok_mo = eval::report_successes(mo_json), ok_start = eval::report_successes(start_json);
+  const double eu_mo = mean_expected_utility(mo_json), eu_start = mean_expected_utility(start_json);
+  shipped_ = eu_mo > eu_start && ok_mo >= ok_start ? morl : gated_;
+  char buf[256];
+  std::snprintf(buf, sizeof buf, "stage II %ld successes, mean EU %.3f; its start %ld, %.3f", ok_mo, eu_mo, ok_start, eu_start);
+  if (!p_.dry())
+    write_file_atomic(R_ + "/tables/stage2_choice.md",
+                      "Validation seeds (" + sz(1, 10) + " episodes per task and preference word from seed 2000000, keep 0.5): " +
+                          buf + ". Shipped: `" + shipped_ + "`.\n");
 }
 
 // The test protocol of models/default.json: every task, keep 0.5, the balanced preference.
@@ -511,8 +562,8 @@ void Reproduction::stage2() {
 // random, so it cannot know what a word asks; stage II (the preference-only gain on its frozen
 // head, reading the raw preference beside the frozen embedding, trained by the episodic gain
 // search with 56 episodes per iteration, each pair scored at eight preferences, 160
-// iterations) from it, with the single-objective baselines trained the same way. B: the
-// episodic gain search on top of the shipped policy.
+// iterations) from it, with the single-objective baselines trained the same way. B is the
+// recipe's own stage II (runs/morl_b), compared below with its start.
 void Reproduction::mo_vla_settings() {
   const std::string balanced = R_ + "/data/balanced";
   p_.step("demos_balanced", {"demos", "--suite", "all", "--episodes", sz(2, 100), "--seed", demo_seed(500000), "--speed",
@@ -527,16 +578,14 @@ void Reproduction::mo_vla_settings() {
   p_.step("morl_a", {"train", "morl", "--config", ma, "--out", R_ + "/runs/morl_a", "--quiet"});
   for (std::string w : {"efficiency", "safety"})
     p_.step("morl_a_" + w, {"train", "morl", "--config", ma, "--weights", w, "--out", R_ + "/runs/morl_a_" + w, "--quiet"});
-  auto mb = p_.config("morl_b", "configs/morl_es_motion_on_shipped.json",
-                      seeded("configs/morl_es_motion_on_shipped.json", quick_morl({{"init", shipped_}, {"workers", a_.workers}})));
-  p_.step("morl_b", {"train", "morl", "--config", mb, "--out", R_ + "/runs/morl_b", "--quiet"});
 }
 
 // 5. The remaining evaluation grids and the single-objective baselines' joined front;
 // 6. the stage-II training curves.
 void Reproduction::grids_and_plots() {
   const std::string& R = R_;
-  if (shipped_ != stage1_) eval("stage1", stage1_, {"--keep", "0.5"});  // else eval_shipped is this row
+  eval("stage1", stage1_, {"--keep", "0.5"});
+  if (gated_ != stage1_) eval("gated", gated_, {"--keep", "0.5"});  // GRPO's, when stage II started from it
   eval("stage1_before_finetune", R + "/runs/bc/final.ckpt", {"--keep", "0.5"});
   eval("stage1_before_polish", R + "/runs/bc_finetune/final.ckpt", {"--keep", "0.5"});
   eval("stage1_dagger", R + "/runs/dagger/final.ckpt", {"--keep", "0.5"});
@@ -548,8 +597,8 @@ void Reproduction::grids_and_plots() {
   eval("robust_fastv", grpo_final_, {"--keep", "0.5", "--ranking", "fastv", "--perturb", perturb_});
   for (std::string m : {"film", "concat", "film_fresh", "capql", "no_bc", "no_warmup"})
     eval("preference_" + m, R + "/runs/morl_" + m + "/final.ckpt", {"--keep", "0.5", "--preference", words_});
-  // the one of GRPO's policy and its start that is not shipped (the shipped one ran above)
-  if (shipped_ == stage1_)
+  // the one of GRPO's policy and its start that stage II did not start from (that one runs below)
+  if (gated_ == stage1_)
     eval("preference_grpo", grpo_final_, {"--keep", "0.5", "--preference", words_});
   else
     eval("preference_stage1", stage1_, {"--keep", "0.5", "--preference", words_});
@@ -559,7 +608,7 @@ void Reproduction::grids_and_plots() {
                                      T_ + "front_single_objective.json", "--markdown", T_ + "front_single_objective.md"});
   // MO-VLA's settings, A and B at the shipped policy's 50 episodes per task and word (700 per
   // word: at 140 a word's mean efficiency return moves by 0.07 per success, as much as the
-  // words differ), B beside preference_shipped above; the returns per word of all four as one figure.
+  // words differ), B's start beside preference_shipped above; the returns per word of all four.
   const std::vector<std::string> wk = {"--keep", "0.5", "--preference", words_};
   eval("preference_a_stage1", R + "/runs/bc_blind/final.ckpt", wk);
   eval("preference_a_morl", R + "/runs/morl_a/final.ckpt", wk);
@@ -567,9 +616,9 @@ void Reproduction::grids_and_plots() {
   eval("single_a_safety", R + "/runs/morl_a_safety/final.ckpt", {"--keep", "0.5", "--preference", "0,1"});
   p_.step("front_a_single_objective", {"front", T_ + "single_a_efficiency.json", T_ + "single_a_safety.json", "--json",
                                        T_ + "front_a_single_objective.json", "--markdown", T_ + "front_a_single_objective.md"});
-  eval("preference_b_morl", R + "/runs/morl_b/final.ckpt", wk);
+  eval("preference_b_start", gated_, wk);
   p_.step("plot_mo_vla_returns", {"front", T_ + "preference_a_stage1.json", T_ + "preference_a_morl.json",
-                                  T_ + "preference_shipped.json", T_ + "preference_b_morl.json", "--returns-png",
+                                  T_ + "preference_b_start.json", T_ + "preference_shipped.json", "--returns-png",
                                   R + "/plots/mo_vla_returns.png"});
   p_.step("plot_morl", {"plot", "--metric", "rollout_success", "--title", "stage II rollout success", "--out",
                         R + "/plots/morl_success.png", R + "/runs/morl_film", R + "/runs/morl_concat", R + "/runs/morl_capql",

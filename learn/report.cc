@@ -136,7 +136,8 @@ std::string stage_one_table(const std::string& dir) {
                             {"stage1_before_polish", "+ fine-tune on the first round of extras"},
                             {"stage1", "+ polish on the second round (stage I)"},
                             {"stage1_dagger", "BC + expert relabelling (DAgger rounds)"},
-                            {"shipped", "shipped (the validation gate's choice)"}});
+                            {"gated", "pruning-aware GRPO (the validation gate's choice)"},
+                            {"shipped", "shipped (the stage-II gate's choice)"}});
   if (rows.size() < 2) return "";
   std::vector<Pooled> by_suite;
   for (auto& [r, j] : rows) by_suite.push_back(pool(j, [](const json& c) { return c.value("suite", "?"); }));
@@ -424,12 +425,13 @@ std::string preference_tables(const std::string& dir) {
                             {"preference_no_warmup", "stage II, FiLM, no critic warm-up"},
                             {"preference_stage1", "stage I (polished BC), not shipped"},
                             {"preference_grpo", "pruning-aware GRPO, not shipped"},
-                            {"preference_shipped", "shipped (the validation gate's choice)"},
+                            {"preference_b_start", "setting B: stage II's start (the validation gate's choice)"},
+                            {"preference_shipped", "shipped (the stage-II gate's choice)"},
                             {"front_single_objective", "single-objective baselines, fronts joined"},
                             {"preference_a_stage1", "setting A: stage I, preference-blind BC on one style"},
                             {"preference_a_morl", "setting A: stage II from it (preference-only gain, episodic search)"},
                             {"front_a_single_objective", "setting A: single-objective baselines, fronts joined"},
-                            {"preference_b_morl", "setting B: stage II from the shipped policy"}});
+                           });
   std::string md = rows.size() >= 2 ? preference_comparison(rows) : "";
   // appends row `name`'s words table (under a heading when there is no comparison); false if absent
   auto words = [&](const char* name) {
@@ -443,7 +445,7 @@ std::string preference_tables(const std::string& dir) {
   if (!words("preference_shipped")) words("preference_film");
   // and MO-VLA's settings, each policy's words: does stage II make the policy steer (A), and
   // what does it change on top of the shipped one (B)
-  for (const char* name : {"preference_a_stage1", "preference_a_morl", "preference_b_morl"}) words(name);
+  for (const char* name : {"preference_a_stage1", "preference_a_morl", "preference_b_start"}) words(name);
   return md;
 }
 

@@ -24,7 +24,8 @@ markers=$(ls "$r"/steps/*.done | wc -l)
 grep -q '^wrote .*/report.md' "$tmp/first.log" || fail "no report written: $(tail -3 "$tmp/first.log")"
 
 for heading in "Stage I, step by step" "PARL-VLA Table 1" "PARL-VLA Table 3" "PARL-VLA Fig. 3" "MO-VLA Table 1" \
-               "choice), per word" "setting A: stage II from it" "setting B: stage II from the shipped policy, per word" \
+               "shipped (the stage-II gate's choice), per word" "setting A: stage II from it" \
+               "setting B: stage II's start (the validation gate's choice), per word" \
                "Step times"; do
   grep -qF "$heading" "$r/report.md" || fail "report.md lacks '$heading'"
 done
@@ -40,6 +41,13 @@ case "$choice" in
   *) fail "shipped_choice.md names '$choice'" ;;
 esac
 grep -q "(1 episodes per task" "$r/tables/shipped_choice.md" || fail "choice text: $(cat "$r/tables/shipped_choice.md")"
+# the second gate ships stage II or its start, whichever it names exists
+choice2=$(grep -o '`[^`]*\.ckpt`' "$r/tables/stage2_choice.md" | tr -d '`')
+case "$choice2" in
+  "$r/runs/morl_b/final.ckpt"|"$choice") [ -s "$choice2" ] || fail "$choice2 missing" ;;
+  *) fail "stage2_choice.md names '$choice2'" ;;
+esac
+grep -q "mean EU" "$r/tables/stage2_choice.md" || fail "stage II choice text: $(cat "$r/tables/stage2_choice.md")"
 
 # every evaluation report is JSON with cells or fronts; every plot is a PNG
 python3 - "$r/tables" <<'PY' || fails=$((fails+1))

@@ -75,6 +75,12 @@ const std::string& shipped() {
   return p;
 }
 
+// The shipped policy's stage I (the start of its stage II), where GRPO starts in the recipe.
+const std::string& stage1() {
+  static const std::string p = sieve_path("models/stage1.ckpt");
+  return p;
+}
+
 // 1. The renderer: both cameras of every task at 64x64, each task under one perturbation.
 TEST(Golden, AFrameOfEveryTask) {
   const std::vector<std::string> kinds = {"light:3", "background:3", "layout:3", "camera:3", "distractor:3"};
@@ -173,10 +179,10 @@ TEST(Golden, BcStepsAreTheSameOnOneAndThreeThreads) {
   }
 }
 
-// 4. Rollouts and the clipped update: 2 GRPO iterations from the shipped policy.
+// 4. Rollouts and the clipped update: 2 GRPO iterations from the shipped policy's stage I.
 TEST(Golden, TwoGrpoIterations) {
   const auto cfg = learn::GrpoConfig::from_json(config_with(
-      "configs/grpo_default.json", {{"init", shipped()}, {"iterations", 2}, {"groups_per_iter", 2}, {"group_size", 4},
+      "configs/grpo_default.json", {{"init", stage1()}, {"iterations", 2}, {"groups_per_iter", 2}, {"group_size", 4},
                                     {"minibatch", 16}, {"dynamic_filter", false}, {"tasks", {"hammer", "goal-press-blue"}},
                                     {"workers", 2}}));
   check_stage("grpo_2", trained("golden_grpo", [&](const std::string& run) { return learn::train_grpo(cfg, run, true); }));

@@ -145,13 +145,13 @@ TEST(Report, PreferencesCountMonotoneReturnsAndListTheWords) {
   // MO-VLA's settings join the comparison, and each of their policies gets its words table
   write_report(d, "preference_a_stage1", {cell("a", "none", 0.5, 6, 10, "precisely", 0.1, 2, -2),
                                           cell("a", "none", 0.5, 6, 10, "rapidly", 0.9, 2, -2)});
-  write_report(d, "preference_b_morl", {cell("a", "none", 0.5, 7, 10, "precisely", 0.1, 1, -1),
-                                        cell("a", "none", 0.5, 8, 10, "rapidly", 0.9, 5, -4)});
+  write_report(d, "preference_b_start", {cell("a", "none", 0.5, 7, 10, "precisely", 0.1, 1, -1),
+                                         cell("a", "none", 0.5, 8, 10, "rapidly", 0.9, 5, -4)});
   const std::string ab = comparison_markdown(d);
   EXPECT_NE(ab.find("| setting A: stage I, preference-blind BC on one style | 60.0 (12/20) |"), std::string::npos) << ab;
-  EXPECT_NE(ab.find("| setting B: stage II from the shipped policy | 75.0 (15/20) |"), std::string::npos) << ab;
+  EXPECT_NE(ab.find("| setting B: stage II's start (the validation gate's choice) | 75.0 (15/20) |"), std::string::npos) << ab;
   const size_t a_words = ab.find("setting A: stage I, preference-blind BC on one style, per word");
-  const size_t b_words = ab.find("setting B: stage II from the shipped policy, per word");
+  const size_t b_words = ab.find("setting B: stage II's start (the validation gate's choice), per word");
   ASSERT_NE(a_words, std::string::npos) << ab;
   ASSERT_NE(b_words, std::string::npos) << ab;
   EXPECT_LT(a_words, b_words);

@@ -272,7 +272,9 @@ TEST(Morl, ResidualActorTrainsItsBranchOnlyWithEveryRemedy) {
   for (std::string line; std::getline(in, line); ++lines) {
     auto j = nlohmann::json::parse(line);
     EXPECT_TRUE(std::isfinite(j.at("critic_loss").get<double>()));
-    if (lines == 0) EXPECT_EQ(j.at("actor_loss").get<double>(), 0.0);  // calibration: no actor step yet
+    if (lines == 0) {
+      EXPECT_EQ(j.at("actor_loss").get<double>(), 0.0);  // calibration: no actor step yet
+    }
   }
   EXPECT_EQ(lines, 3);
 
@@ -564,7 +566,7 @@ TEST(Configs, BaseChainsResolveRelativeToEachFile) {
   EXPECT_DOUBLE_EQ(ens.gamma, 0.995);      // from morl_gain_on_shipped.json
   EXPECT_EQ(ens.iterations, 160);
   EXPECT_TRUE(ens.residual_gain);          // from morl_gain.json, two bases up
-  EXPECT_EQ(ens.init, "models/default.ckpt");
+  EXPECT_EQ(ens.init, "models/stage1.ckpt");
   const std::string d = fresh_dir("config_bases");
   std::filesystem::create_directories(d + "/sub");
   write_file_atomic(d + "/sub/a.json", R"({"stage": "morl", "gamma": 0.9, "seed": 3})");
