@@ -54,8 +54,8 @@ def read_checkpoint(path, with_vocabulary=False):
         k = string()
         cfg[k] = struct.unpack_from("<d", data, pos)[0]
         pos += 8
-    for k in list(cfg):
-        if k not in ("prune_tau", "log_std_init"):
+    for k in list(cfg):  # policy/checkpoint.cc's config_pairs: these three are reals, the rest integers
+        if k not in ("prune_tau", "log_std_init", "residual_scale"):
             cfg[k] = int(cfg[k])
     vocabulary = [string() for _ in range(u32())]
     string()  # metadata
