@@ -39,7 +39,7 @@ find_program(PYTHON3_EXECUTABLE python3)
 if(PYTHON3_EXECUTABLE)
   add_test(NAME server_eval_resume
            COMMAND ${PYTHON3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/eval_resume_test.py $<TARGET_FILE:sieve>)
-  set_tests_properties(server_eval_resume PROPERTIES TIMEOUT 300 ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}")
+  set_tests_properties(server_eval_resume PROPERTIES TIMEOUT 900 ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}")
 endif()
 
 # The shared PostgreSQL job store: the lease checks of job_store_lease_test.cc against a

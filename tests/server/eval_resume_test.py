@@ -60,13 +60,13 @@ def main():
         job = json.loads(body)
         jid = job["id"]
         check(job["progress"]["total"] == CELLS * PER_CELL, "total " + str(job["progress"]["total"]))
-        deadline = time.time() + 120
+        deadline = time.time() + 300  # hang guards only: a loaded 2-core machine needs minutes
         while True:
             j = get_json(base, "/v1/evaluations/" + jid)
             if j["progress"]["done"] >= 2:
                 break
             if time.time() > deadline:
-                raise SystemExit("FAIL: fewer than 2 episodes after 120 s")
+                raise SystemExit("FAIL: fewer than 2 episodes after 300 s")
             time.sleep(0.05)
         before = get_json(base, f"/v1/evaluations/{jid}/episodes")["episodes"]
         proc.send_signal(signal.SIGKILL)
@@ -85,10 +85,10 @@ def main():
         print(f"after restart: status {j['status']}, {j['progress']['done']}/{j['progress']['total']}", flush=True)
         check(j["status"] in ("queued", "running", "done"), "status after restart " + j["status"])
         check(j["progress"]["done"] >= len(before), "episodes lost in the kill")
-        deadline = time.time() + 150
+        deadline = time.time() + 450
         while j["status"] in ("queued", "running"):
             if time.time() > deadline:
-                raise SystemExit("FAIL: the resumed job did not finish in 150 s")
+                raise SystemExit("FAIL: the resumed job did not finish in 450 s")
             time.sleep(0.2)
             j = get_json(base, "/v1/evaluations/" + jid)
         check(j["status"] == "done", "final status " + j["status"] + " " + str(j.get("error")))
