@@ -336,16 +336,6 @@ std::string Reproduction::validate_words(const std::string& name, const std::str
   return json;
 }
 
-namespace {
-// A report's mean expected utility over its fronts (one per task).
-double mean_expected_utility(const std::string& path) {
-  const auto j = nlohmann::json::parse(read_file(path));
-  double s = 0;
-  for (const auto& f : j.at("fronts")) s += f.at("expected_utility").get<double>();
-  return j.at("fronts").empty() ? 0.0 : s / static_cast<double>(j.at("fronts").size());
-}
-}  // namespace
-
 // One round of targeted extras: clean and noise-injected (recovery) demonstrations of the tasks
 // `report` shows under 90 %; returns the two folders, comma-separated.
 std::string Reproduction::targeted(const std::string& round, const std::string& report, const std::string& clean_seed,
@@ -437,7 +427,7 @@ void Reproduction::grpo_gate() {
 // 4. Stage II (MO-VLA setting B): the episodic search for the preference-only gain on the frozen
 // head of the gate's choice, each pair scored at nine preferences within 0.2 of its own
 // (configs/morl_es_near_on_shipped.json). It raised mean HV and EU over its start on every
-// training seed measured, and kept success within a point on every word on two seeds of three
+// training seed measured, and kept success within a point on every word on three seeds of four
 // (docs/learning.md), so a second gate ships it only if, over the five words on the validation
 // seeds, its mean expected utility is higher than its start's and its successes are no fewer.
 // The choice goes to tables/stage2_choice.md.
@@ -448,13 +438,14 @@ void Reproduction::stage2_shipped() {
   const std::string morl = R_ + "/runs/morl_b/final.ckpt";
   const std::string mo_json = validate_words("morl_b", morl);
   const std::string start_json = validate_words("stage2_start", gated_);
-  const bool gated = std::filesystem::exists(mo_json) && std::filesystem::exists(start_json);
-  if (!gated && p_.dry()) {  // a dry walk before the gate has run names the steps as if stage II were shipped
+  const bool validated = std::filesystem::exists(mo_json) && std::filesystem::exists(start_json);
+  if (!validated && p_.dry()) {  // a dry walk before the gate has run names the steps as if stage II were shipped
     shipped_ = morl;
     return;
   }
   const long ok_mo = eval::report_successes(mo_json), ok_start = eval::report_successes(start_json);
-  const double eu_mo = mean_expected_utility(mo_json), eu_start = mean_expected_utility(start_json);
+  const double eu_mo = learn::mean_of_fronts(nlohmann::json::parse(read_file(mo_json)), "expected_utility");
+  const double eu_start = learn::mean_of_fronts(nlohmann::json::parse(read_file(start_json)), "expected_utility");
   shipped_ = eu_mo > eu_start && ok_mo >= ok_start ? morl : gated_;
   char buf[256];
   std::snprintf(buf, sizeof buf, "stage II %ld successes, mean EU %.3f; its start %ld, %.3f", ok_mo, eu_mo, ok_start, eu_start);
@@ -562,8 +553,9 @@ void Reproduction::stage2() {
 // random, so it cannot know what a word asks; stage II (the preference-only gain on its frozen
 // head, reading the raw preference beside the frozen embedding, trained by the episodic gain
 // search with 56 episodes per iteration, each pair scored at nine preferences within 0.2 of
-// its own, a success weight of 5, 160 iterations: configs/morl_es_blind_near_c5_long.json) from it, with the single-objective baselines trained the same way. B is the
-// recipe's own stage II (runs/morl_b), compared below with its start.
+// its own, a success weight of 5, 160 iterations: configs/morl_es_blind_near_c5_long.json)
+// from it, with the single-objective baselines trained the same way. B is the recipe's own
+// stage II (runs/morl_b), compared below with its start.
 void Reproduction::mo_vla_settings() {
   const std::string balanced = R_ + "/data/balanced";
   p_.step("demos_balanced", {"demos", "--suite", "all", "--episodes", sz(2, 100), "--seed", demo_seed(500000), "--speed",

@@ -319,14 +319,6 @@ std::string update_table(const std::string& dir) {
          body;
 }
 
-double mean_of_fronts(const json& report, const char* key) {
-  const auto& fronts = report.value("fronts", json::array());
-  if (fronts.empty()) return 0;
-  double s = 0;
-  for (const auto& f : fronts) s += f.at(key).get<double>();
-  return s / double(fronts.size());
-}
-
 // Over each (task, perturbation, keep) group of cells, with the preferences ordered by their
 // weight on efficiency: how many groups' efficiency returns never fall and safety returns
 // never rise. Groups with one preference do not count.
@@ -430,8 +422,7 @@ std::string preference_tables(const std::string& dir) {
                             {"front_single_objective", "single-objective baselines, fronts joined"},
                             {"preference_a_stage1", "setting A: stage I, preference-blind BC on one style"},
                             {"preference_a_morl", "setting A: stage II from it (preference-only gain, episodic search)"},
-                            {"front_a_single_objective", "setting A: single-objective baselines, fronts joined"},
-                           });
+                            {"front_a_single_objective", "setting A: single-objective baselines, fronts joined"}});
   std::string md = rows.size() >= 2 ? preference_comparison(rows) : "";
   // appends row `name`'s words table (under a heading when there is no comparison); false if absent
   auto words = [&](const char* name) {
@@ -450,6 +441,14 @@ std::string preference_tables(const std::string& dir) {
 }
 
 }  // namespace
+
+double mean_of_fronts(const json& report, const char* key) {
+  const auto& fronts = report.value("fronts", json::array());
+  if (fronts.empty()) return 0;
+  double s = 0;
+  for (const auto& f : fronts) s += f.at(key).get<double>();
+  return s / double(fronts.size());
+}
 
 std::string comparison_markdown(const std::string& dir) {
   std::string md;

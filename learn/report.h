@@ -15,6 +15,7 @@
 //     preference words for every stage-II variant, whether the returns move monotonically
 //     with the words, and the shipped policy's returns per word.
 #pragma once
+#include <nlohmann/json.hpp>
 #include <string>
 
 namespace sieve::learn {
@@ -23,5 +24,9 @@ namespace sieve::learn {
 // "" when none has. Throws std::runtime_error naming the file when a report that exists
 // cannot be read.
 std::string comparison_markdown(const std::string& dir);
+
+// The mean of `key` ("hypervolume", "expected_utility") over an evaluation report's fronts
+// (one per task); 0 when it has none.
+double mean_of_fronts(const nlohmann::json& report, const char* key);
 
 }  // namespace sieve::learn
