@@ -131,6 +131,7 @@ struct EpisodeOut {
   std::vector<Replay::Item> items;
   bool success = false;
   std::array<double, K> returns{};
+  std::vector<int32_t> tokens;  // the episode's instruction (the training distribution draws one per seed)
 };
 
 // One stochastic episode with the current head; records a replay item per decision.
@@ -141,6 +142,7 @@ EpisodeOut run_episode(const Policy& pol, const policy::Tokenizer& tok, sim::Env
   EpisodeOut out;
   env.reset(job.seed, -1);
   auto tokens = tok.encode(env.instruction(), pc.max_instr_len);
+  out.tokens = tokens;
   std::array<float, 2> w{job.w_eff, 1.0f - job.w_eff};
   policy::PruneConfig prune;
   prune.keep_ratio = cfg.keep_ratio;
@@ -244,6 +246,7 @@ std::string collect_request(const std::string& policy_path, const EpisodeJob& jo
 void put_collected(BinaryWriter& w, const EpisodeOut& o) {
   w.put<uint8_t>(o.success ? 1 : 0);
   w.put(o.returns);
+  w.put_vector(o.tokens);
   w.put<uint64_t>(o.items.size());
   for (const auto& it : o.items) {
     w.put_vector(it.z);
@@ -271,7 +274,7 @@ std::string serve_collect(const std::string& request) {
   cfg.keep_ratio = r.get<double>();
   cfg.exec_steps = r.get<int32_t>();
   sim::Env& env = training_env(envs, job.task, wp.pol->config().image_size);
-  BinaryWriter w(kMorlOutMagic, 1);
+  BinaryWriter w(kMorlOutMagic, 2);
   put_collected(w, collect_episode(*wp.pol, wp.ck->tokenizer, env, job, cfg, act));
   return w.finish();
 }
@@ -283,6 +286,7 @@ EpisodeOut get_collected(BinaryReader& r) {
   EpisodeOut o;
   o.success = r.get<uint8_t>() != 0;
   o.returns = r.get<std::array<double, K>>();
+  o.tokens = r.get_vector<int32_t>();
   const uint64_t n = r.get<uint64_t>();
   if (n > r.remaining()) r.fail("more items than bytes");
   o.items.resize(n);
@@ -298,7 +302,7 @@ EpisodeOut get_collected(BinaryReader& r) {
 }
 
 EpisodeOut read_collected(std::string reply, const std::string& name) {
-  BinaryReader r(std::move(reply), kMorlOutMagic, 1, name);
+  BinaryReader r(std::move(reply), kMorlOutMagic, 2, name);
   EpisodeOut o = get_collected(r);
   if (!r.at_end()) r.fail("trailing bytes");
   return o;
@@ -308,7 +312,7 @@ EpisodeOut read_collected(std::string reply, const std::string& name) {
 
 MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
   check_keys(j, {"stage", "init", "tasks", "variant", "head", "fresh_head", "actor", "residual_hidden", "residual_scale", "residual_gain",
-                 "residual_raw_w", "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "es_success", "es_axes", "es_relabel", "es_relabel_radius", "weights", "bc_reg", "warmup", "iterations",
+                 "residual_raw_w", "residual_task", "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "es_success", "es_axes", "es_relabel", "es_relabel_radius", "weights", "bc_reg", "warmup", "iterations",
                  "episodes_per_iter",
                  "updates_per_iter", "batch", "gamma", "tau", "alpha", "lr_actor", "lr_critic", "warmup_updates",
                  "warmup_actor_every", "policy_delay", "bc_start", "bc_end", "keep_ratio", "init_log_std", "exec_steps", "buffer",
@@ -322,7 +326,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     GET(lr_actor); GET(lr_critic); GET(warmup_updates); GET(warmup_actor_every); GET(policy_delay);
     GET(bc_start); GET(bc_end); GET(keep_ratio); GET(init_log_std); GET(exec_steps); GET(buffer); GET(critic_hidden); GET(critics);
     GET(workers); GET(eval_episodes); GET(seed);
-    GET(actor); GET(residual_hidden); GET(residual_scale); GET(residual_gain); GET(residual_raw_w); GET(relabel); GET(mc_updates); GET(clip_targets);
+    GET(actor); GET(residual_hidden); GET(residual_scale); GET(residual_gain); GET(residual_raw_w); GET(residual_task); GET(relabel); GET(mc_updates); GET(clip_targets);
     GET(bootstrap_gate); GET(actor_loss); GET(awr_beta); GET(awr_clip); GET(es_sigma); GET(es_success); GET(es_axes); GET(es_relabel); GET(es_relabel_radius);
 #undef GET
   } catch (const nlohmann::json::exception& e) {
@@ -353,6 +357,8 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     throw std::invalid_argument(
         "morl config: actor_loss es needs actor residual with residual_gain, an even episodes_per_iter, es_sigma > 0, es_success >= 0, "
         "es_axes >= 1, es_relabel in [1, 64] and es_relabel_radius in [0, 1]");
+  if (c.residual_task && (c.actor != "residual" || c.actor_loss != "es"))
+    throw std::invalid_argument("morl config: residual_task needs actor residual with actor_loss es (the replay buffer keeps no instructions)");
   if (!(c.awr_beta > 0) || !(c.awr_clip >= 1)) throw std::invalid_argument("morl config: awr_beta > 0 and awr_clip >= 1");
   if (c.critics < 2 || c.critics > 16) throw std::invalid_argument("morl config: critics must lie in [2, 16]");
   if (!(c.relabel >= 0 && c.relabel <= 1) || c.mc_updates < 0)
@@ -388,6 +394,7 @@ nlohmann::json MorlConfig::to_json() const {
     j["residual_scale"] = residual_scale;
     if (residual_gain) j["residual_gain"] = true;
     if (residual_raw_w) j["residual_raw_w"] = true;
+    if (residual_task) j["residual_task"] = true;
   }
   if (critics != 2) j["critics"] = critics;
   if (relabel > 0) j["relabel"] = relabel;
@@ -435,6 +442,7 @@ policy::PolicyConfig head_config(const MorlConfig& cfg, const Policy& prior) {
     pc.residual_scale = cfg.residual_scale;
     pc.residual_gain = cfg.residual_gain;
     pc.residual_raw_w = cfg.residual_raw_w;
+    pc.residual_task = cfg.residual_task;
   }
   return pc;
 }
@@ -525,7 +533,7 @@ class MorlTrainer {
   void actor_step(const Batch& b, UpdateScratch& s, UpdateStats& st);
   void awr_step(const Batch& b, UpdateScratch& s, UpdateStats& st, double beta);
   double es_step(const std::vector<EpisodeJob>& jobs, const std::vector<EpisodeOut>& outs);
-  policy::HeadCache<float> gain_forward(const std::vector<float>& w) const;
+  policy::HeadCache<float> gain_forward(const std::vector<float>& w, const std::vector<float>& bags) const;
   nlohmann::json gains() const;
   double bc_term(const Batch& b, const float* w, UpdateScratch& s, double beta, std::vector<float>& dmean) const;
   nlohmann::json evaluate();
@@ -556,6 +564,7 @@ class MorlTrainer {
   Replay rb_;
   size_t ls_ = 0;  // offset of head.log_std (HA) in the policy's parameters
   long total_updates_ = 0;
+  std::vector<std::vector<float>> gain_bags_;  // residual_task: the last es step's distinct instruction bags
   policy::Rng urng_{0};
   // Collection on worker processes kept for the whole run (each keeps its Envs); none with
   // one worker or without worker processes.
@@ -1055,7 +1064,7 @@ void MorlTrainer::actor_step(const Batch& b, UpdateScratch& s, UpdateStats& st) 
 // -sum_p d_p <pre(w_p), eps_p> / (P sigma) goes down that estimate at each pair's own
 // preference. With es_relabel M, row (p, m) scores pair p at w_pm (m = 0: w_p itself; the rest
 // w_p + m / M round [0, 1), or within es_relabel_radius of w_p) and the loss sums over the P M
-// rows, each at its own w_pm.
+// rows, each at its own w_pm. With residual_task every row also reads its pair's instruction.
 // Returns rms(d) (0, and no step, when every pair scored alike).
 double MorlTrainer::es_step(const std::vector<EpisodeJob>& jobs, const std::vector<EpisodeOut>& outs) {
   const int P = static_cast<int>(jobs.size() / 2), A = pc_.action_dim, HA = HA_;
@@ -1073,9 +1082,18 @@ double MorlTrainer::es_step(const std::vector<EpisodeJob>& jobs, const std::vect
       d[i] += cfg_.es_success * (double(outs[2 * p].success) - double(outs[2 * p + 1].success));
       ms += d[i] * d[i] / R;
     }
+  std::vector<float> bags;  // (R, vocab_size) with residual_task, else empty
+  if (pc_.residual_task) {
+    gain_bags_.clear();
+    for (int p = 0; p < P; ++p) {
+      const std::vector<float> bag = policy::instruction_bag(outs[2 * p].tokens, pc_);
+      if (std::find(gain_bags_.begin(), gain_bags_.end(), bag) == gain_bags_.end()) gain_bags_.push_back(bag);
+      for (int m = 0; m < M; ++m) bags.insert(bags.end(), bag.begin(), bag.end());
+    }
+  }
   const double rms = std::sqrt(ms);
   if (!(rms > 1e-9)) return 0;
-  const policy::HeadCache<float> hc = gain_forward(w);
+  const policy::HeadCache<float> hc = gain_forward(w, bags);
   std::vector<float> dpre(static_cast<size_t>(R) * HA);
   for (int i = 0; i < R; ++i)
     for (int k = 0; k < HA; ++k)
@@ -1086,23 +1104,34 @@ double MorlTrainer::es_step(const std::vector<EpisodeJob>& jobs, const std::vect
   return rms;
 }
 
-// The head's forward at preferences w (B, K) on zero features: the gain reads the preference alone.
-policy::HeadCache<float> MorlTrainer::gain_forward(const std::vector<float>& w) const {
+// The head's forward at preferences w (B, K) on zero features: the gain reads the preference
+// alone, or with residual_task the preference and the instructions' bags (B, vocab_size).
+policy::HeadCache<float> MorlTrainer::gain_forward(const std::vector<float>& w, const std::vector<float>& bags) const {
   const int B = static_cast<int>(w.size() / K);
   const std::vector<float> z(static_cast<size_t>(B) * zd_, 0.f);
   policy::HeadCache<float> hc;
-  pol_.head_forward(z.data(), w.data(), B, hc);
+  pol_.head_forward(z.data(), w.data(), B, hc, bags.empty() ? nullptr : bags.data());
   return hc;
 }
 
-// The gain per action axis (first chunk step) at w_eff = 0, 0.5 and 1, for the metrics.
+// The gain per action axis (first chunk step) at w_eff = 0, 0.5 and 1, for the metrics; with
+// residual_task the mean over the last es step's instructions (null before the first).
 nlohmann::json MorlTrainer::gains() const {
-  if (!pc_.residual_gain) return nullptr;
-  const policy::HeadCache<float> hc = gain_forward({0.f, 1.f, 0.5f, 0.5f, 1.f, 0.f});
+  if (!pc_.residual_gain || (pc_.residual_task && gain_bags_.empty())) return nullptr;
+  const std::vector<float> w3 = {0.f, 1.f, 0.5f, 0.5f, 1.f, 0.f};
+  const size_t nb = pc_.residual_task ? gain_bags_.size() : 1;
+  std::vector<float> w, bags;
+  for (size_t t = 0; t < nb; ++t) {
+    w.insert(w.end(), w3.begin(), w3.end());
+    if (pc_.residual_task)
+      for (int i = 0; i < 3; ++i) bags.insert(bags.end(), gain_bags_[t].begin(), gain_bags_[t].end());
+  }
+  const policy::HeadCache<float> hc = gain_forward(w, bags);
   nlohmann::json j = nlohmann::json::array();
   for (int i = 0; i < 3; ++i) {
-    std::vector<double> g;
-    for (int a = 0; a < pc_.action_dim; ++a) g.push_back(1.0 + pc_.residual_scale * hc.ro[i * HA_ + a]);
+    std::vector<double> g(pc_.action_dim, 0.0);
+    for (size_t t = 0; t < nb; ++t)
+      for (int a = 0; a < pc_.action_dim; ++a) g[a] += (1.0 + pc_.residual_scale * hc.ro[(t * 3 + i) * HA_ + a]) / nb;
     j.push_back(g);
   }
   return j;

@@ -38,6 +38,11 @@
 //           "residual_raw_w": the branch reads the raw preference w beside the stage-I
 //           embedding e, so it can tell preferences apart where a preference-blind stage I
 //           maps every w to nearly the same e.
+//           "residual_task" (with actor_loss "es"): the gain also reads the instruction as a bag
+//           of its token ids, so each task gets its own speed per preference: a faster hand helps
+//           the easy tasks' efficiency return and costs the hard ones successes, and one gain for
+//           all can only trade the two off on average. Each pair's term backpropagates at its
+//           own instruction.
 //   "relabel": f — a fraction f of every batch gets a fresh w_eff ~ U(0, 1): every transition
 //           carries the vector reward, so it is a valid sample for every preference (for the
 //           critics and the gradient-following actor; the advantage-weighted actor imitates
@@ -110,6 +115,7 @@ struct MorlConfig {
   double residual_scale = 0.2;
   bool residual_gain = false;      // the branch as a preference-only gain on mu (policy.h)
   bool residual_raw_w = false;     // the branch also reads the raw preference w (policy.h)
+  bool residual_task = false;      // ... and the instruction's bag of token ids (es only)
   double relabel = 0.0;            // fraction of each batch relabelled with a fresh preference
   long mc_updates = 0;             // first critic updates on Monte-Carlo returns
   bool clip_targets = false;

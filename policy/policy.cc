@@ -51,7 +51,7 @@ bool PolicyConfig::operator==(const PolicyConfig& o) const {
          head_hidden2 == o.head_hidden2 && log_std_init == o.log_std_init &&
          fastv_layer == o.fastv_layer && residual_hidden == o.residual_hidden &&
          (residual_hidden == 0 || (residual_scale == o.residual_scale && residual_gain == o.residual_gain &&
-                                   residual_raw_w == o.residual_raw_w)) &&
+                                   residual_raw_w == o.residual_raw_w && residual_task == o.residual_task)) &&
          goal_head == o.goal_head;
 }
 
@@ -437,7 +437,14 @@ void PolicyT<T>::forward_serial(const PolicyBatch& bt, Activations<T>& a) const 
                        P(lnf_.g), P(lnf_.b), B * H, D);
   std::vector<T> w = a.head.w;  // head_forward overwrites the cache
   std::vector<T> z = a.head.z;
-  head_forward(z.data(), w.data(), B, a.head);
+  std::vector<T> task;  // the instructions' bags, for a branch that reads them
+  if (cfg_.residual_hidden > 0 && cfg_.residual_task) {
+    const int V = cfg_.vocab_size;
+    task.assign(static_cast<size_t>(B) * V, T(0));
+    for (int b = 0; b < B; ++b)
+      for (int r = a.instr_off[b]; r < a.instr_off[b + 1]; ++r) task[static_cast<size_t>(b) * V + a.tok[r]] = T(1);
+  }
+  head_forward(z.data(), w.data(), B, a.head, task.empty() ? nullptr : task.data());
   a.flops +=
       2.0 * B *
       (cfg_.pref_dim * cfg_.pref_embed + cfg_.pref_embed * cfg_.pref_embed +
@@ -502,6 +509,18 @@ PolicyBatch slice_batch(const PolicyBatch& bt, int b0, int b1) {
   else
     s.prune.assign(bt.prune.begin() + b0, bt.prune.begin() + b1);
   return s;
+}
+
+std::vector<float> instruction_bag(const std::vector<int32_t>& tokens, const PolicyConfig& c) {
+  std::vector<float> bag(c.vocab_size, 0.f);
+  const size_t L = std::min<size_t>(tokens.size(), static_cast<size_t>(std::max(0, c.max_instr_len)));
+  for (size_t l = 0; l < L; ++l) {
+    if (tokens[l] < 0 || tokens[l] >= c.vocab_size)
+      throw std::invalid_argument("instruction_bag: token id " + std::to_string(tokens[l]) + " outside the vocabulary of " +
+                                  std::to_string(c.vocab_size));
+    bag[tokens[l]] = 1.f;
+  }
+  return bag;
 }
 
 namespace {
@@ -642,7 +661,11 @@ void PolicyT<T>::backward(const Activations<T>& a, const OutputGrad<T>& g, bool 
 // Head: preference encoder, FiLM (or concatenation) MLP, tanh.
 
 template <typename T>
-void PolicyT<T>::head_forward(const T* z, const T* w, int B, HeadCache<T>& c) const {
+void PolicyT<T>::head_forward(const T* z, const T* w, int B, HeadCache<T>& c, const T* task) const {
+  const bool reads_task = cfg_.residual_hidden > 0 && cfg_.residual_task;
+  if (reads_task != (task != nullptr))
+    throw std::invalid_argument(reads_task ? "head_forward: this residual branch reads the instructions' bags; none given"
+                                           : "head_forward: instruction bags given to a head that does not read them");
   const int E = cfg_.pref_embed, d1 = cfg_.head_hidden1, d2 = cfg_.head_hidden2;
   const int Z = cfg_.z_dim(), A = cfg_.act_dim(), K = cfg_.pref_dim;
   const bool film = cfg_.head == HeadKind::kFilm;
@@ -700,15 +723,18 @@ void PolicyT<T>::head_forward(const T* z, const T* w, int B, HeadCache<T>& c) co
   c.mean.resize(c.mu.size());
   linear_forward<T>(c.mu.data(), c.r1.data(), P(out_.w), P(out_.b), B, d2, A);
   // The branch: r = tanh(res1(relu(res0(in)))) on in = [z, e] (a gain: [e]), with w appended when it
-  // reads the raw preference; then mu += scale * r, or for a gain mu *= 1 + scale * r.
+  // reads the raw preference and the instruction's bag after that when it reads the task; then
+  // mu += scale * r, or for a gain mu *= 1 + scale * r.
   if (const int R = cfg_.residual_hidden; R > 0) {
     const int I = cfg_.residual_in(), Zi = cfg_.residual_z_in(), Wi = cfg_.residual_raw_w ? K : 0;
+    const int Ti = cfg_.residual_task_in();
     c.rin.resize(static_cast<size_t>(B) * I);
     for (int b = 0; b < B; ++b) {
       T* dst = c.rin.data() + static_cast<size_t>(b) * I;
       if (Zi) std::memcpy(dst, c.z.data() + static_cast<size_t>(b) * Z, sizeof(T) * Z);
       std::memcpy(dst + Zi, c.e.data() + static_cast<size_t>(b) * E, sizeof(T) * E);
       if (Wi) std::memcpy(dst + Zi + E, c.w.data() + static_cast<size_t>(b) * K, sizeof(T) * K);
+      if (Ti) std::memcpy(dst + Zi + E + Wi, task + static_cast<size_t>(b) * Ti, sizeof(T) * Ti);
     }
     c.rh_pre.resize(static_cast<size_t>(B) * R);
     c.rh.resize(c.rh_pre.size());
@@ -763,7 +789,7 @@ void PolicyT<T>::head_backward_impl(const HeadCache<T>& c, const T* d_mu, const 
       const T* src = drin.data() + static_cast<size_t>(b) * I;
       if (dz && Zi)
         for (int j = 0; j < Z; ++j) dz[static_cast<size_t>(b) * Z + j] += src[j];
-      for (int j = 0; j < E; ++j) de[static_cast<size_t>(b) * E + j] += src[Zi + j];  // w is an input: no gradient
+      for (int j = 0; j < E; ++j) de[static_cast<size_t>(b) * E + j] += src[Zi + j];  // w and t are inputs: no gradient
     }
   }
   std::vector<T> dr1(static_cast<size_t>(B) * d2, T(0)), dt1(dr1.size(), T(0));

@@ -16,6 +16,9 @@
 //     gain per action dimension that depends on the preference alone (a speed knob, not a path).
 //     residual_raw_w: the branch also reads the raw preference w beside e ([z, e, w] or [e, w]),
 //     for a stage I whose embedding e barely moves with w (a preference-blind BC start).
+//     residual_task: the branch's input also ends with the instruction as a bag of its token ids
+//     (vocab_size values, 1 where the id occurs), so a gain can differ by task: one speed knob
+//     per preference and instruction, still constant over an episode.
 //   Optional goal head (goal_head; BC's aux_goal): goal = head.goal(z), the point (xyz) where the
 //     demonstration ends, regressed as an auxiliary target: it asks z where the instruction
 //     points on every step, not only where the action labels differ. Acting never reads it.
@@ -66,6 +69,7 @@ struct PolicyConfig {
   double residual_scale = 0.2;  // bound on the residual's shift of the pre-tanh mean
   bool residual_gain = false;   // the branch scales mu by a preference-only gain instead
   bool residual_raw_w = false;  // the branch's input ends with the raw preference w (pref_dim values)
+  bool residual_task = false;   // ... and then with the instruction's bag of token ids (vocab_size values)
   bool goal_head = false;       // the auxiliary goal head (a training signal; acting ignores it)
   int fastv_layer =
       1;  // FastV ranking: attention of layer fastv_layer-1 prunes the input of fastv_layer
@@ -76,9 +80,13 @@ struct PolicyConfig {
   int patch_dim() const { return patch_size * patch_size * 3; }
   int z_dim() const { return chunk * d_model; }
   int act_dim() const { return chunk * action_dim; }  // flattened action chunk
-  // The residual branch's input width: [z, e, w] less z for a gain, less w without residual_raw_w.
+  // The residual branch's input width: [z, e, w, t] less z for a gain, less w without residual_raw_w,
+  // less the instruction's bag t without residual_task.
   int residual_z_in() const { return residual_gain ? 0 : z_dim(); }  // the features' share of the branch's input
-  int residual_in() const { return residual_z_in() + pref_embed + (residual_raw_w ? pref_dim : 0); }
+  int residual_task_in() const { return residual_task ? vocab_size : 0; }
+  int residual_in() const {
+    return residual_z_in() + pref_embed + (residual_raw_w ? pref_dim : 0) + residual_task_in();
+  }
   static constexpr int kGoalDim = 3;                   // the goal head's output: xyz
   // Throws std::invalid_argument naming the first inconsistent field.
   void validate() const;
@@ -112,11 +120,16 @@ struct PolicyBatch {
 // Samples [b0, b1) of a batch (every per-sample field; a shared pruning config stays shared).
 PolicyBatch slice_batch(const PolicyBatch& bt, int b0, int b1);
 
+// An instruction's bag of token ids, as a residual_task branch reads it: vocab_size values, 1
+// where the id occurs among the first max_instr_len tokens, else 0. Ids outside the vocabulary
+// throw std::invalid_argument.
+std::vector<float> instruction_bag(const std::vector<int32_t>& tokens, const PolicyConfig& c);
+
 template <typename T>
 struct HeadCache {
   int B = 0;
   std::vector<T> z, w, e1p, e1, e, f0, f1, in0, h0, t0, r0, h1, t1, r1, mu, mean;
-  std::vector<T> rin, rh_pre, rh, ro, mub;  // residual branch: [z, e, w] (less z, w as configured), res0 out, relu, tanh(res1 out), head's mu
+  std::vector<T> rin, rh_pre, rh, ro, mub;  // residual branch: [z, e, w, t] (less z, w, t as configured), res0 out, relu, tanh(res1 out), head's mu
 };
 
 template <typename T>
@@ -214,7 +227,9 @@ class PolicyT {
 
   // The action head alone on backbone features (MO-VLA stage II, frozen backbone).
   //   z (B, H*d), w (B, pref_dim) -> mu (B, H*A) and mean = tanh(mu), in `cache`.
-  void head_forward(const T* z, const T* w, int B, HeadCache<T>& cache) const;
+  //   task (B, vocab_size): the instructions' bags (instruction_bag), required exactly when the
+  //   residual branch reads them (residual_task; std::invalid_argument otherwise).
+  void head_forward(const T* z, const T* w, int B, HeadCache<T>& cache, const T* task = nullptr) const;
   // d_mu (B, H*A) (may be null) and d_mean (may be null) -> head parameter grads (+=),
   // and dz (B, H*d, +=) if non-null. d_res_pre (B, H*A; may be null) is a gradient with
   // respect to the residual branch's pre-tanh output, res1(...), added to what d_mu sends

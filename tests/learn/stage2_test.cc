@@ -459,6 +459,65 @@ TEST(Morl, EpisodicGainSearchMovesTheGainOnlyAndResumes) {
   EXPECT_GT(max_diff(e1, raw, true), 0.0);
 }
 
+// The gain that also reads the instruction: on two tasks the search moves the branch alone, the
+// checkpoint says so, res0 is vocab_size wider, the resumed run ends where the straight one does,
+// and the two instructions get different gains at the same preference. Without an instruction
+// the head refuses to run; critic-trained actors cannot have one.
+TEST(Morl, TaskAwareGainDiffersByInstruction) {
+  auto init = tiny_checkpoint("morl_es_task_init");
+  const auto ck = policy::load_checkpoint(init);
+  const auto prior = ck.make_policy();
+  MorlConfig cfg = tiny_morl(init);
+  cfg.tasks = {"drawer-close", "button-press"};
+  cfg.actor = "residual";
+  cfg.residual_gain = cfg.residual_raw_w = cfg.residual_task = true;
+  cfg.residual_hidden = 8;
+  cfg.actor_loss = "es";
+  cfg.es_sigma = 0.5;
+  cfg.es_success = 10.0;
+  cfg.es_axes = 3;
+  cfg.episodes_per_iter = 4;  // one pair per task
+  cfg.lr_actor = 0.05;
+  EXPECT_TRUE(MorlConfig::from_json(cfg.to_json()).residual_task);
+  EXPECT_FALSE(MorlConfig::from_json(tiny_morl(init).to_json()).residual_task);
+  const std::string run = fresh_dir("morl_es_task");
+  EXPECT_THROW(train_morl(cfg, run, true, 2), TrainingStopped);
+  const auto pol = policy::load_checkpoint(train_morl(cfg, run, true)).make_policy();
+  const auto straight = policy::load_checkpoint(train_morl(cfg, fresh_dir("morl_es_task_whole"), true)).make_policy();
+  EXPECT_EQ(max_diff(pol, straight, true), 0.0);
+  EXPECT_EQ(max_diff(pol, prior, false), 0.0);
+  const auto& pc = pol.config();
+  ASSERT_TRUE(pc.residual_task);
+  EXPECT_EQ(pol.params().find("head.res0.w")->size,
+            static_cast<size_t>(cfg.residual_hidden * (pc.pref_embed + pc.pref_dim + pc.vocab_size)));
+  for (const auto& sl : pol.params().slices()) {
+    if (sl.name.rfind(policy::Policy::kResidualPrefix, 0) == 0 || sl.name == "head.log_std") continue;
+    const auto* o = prior.params().find(sl.name);
+    ASSERT_NE(o, nullptr) << sl.name;
+    for (size_t k = 0; k < sl.size; ++k)
+      ASSERT_EQ(pol.params().data()[sl.offset + k], prior.params().data()[o->offset + k]) << sl.name;
+  }
+  std::vector<float> bags;
+  for (const char* task : {"drawer-close", "button-press"}) {
+    sim::Env env(task, sim::EnvConfig{});
+    const auto bag = policy::instruction_bag(ck.tokenizer.encode(env.instruction(), pc.max_instr_len), pc);
+    bags.insert(bags.end(), bag.begin(), bag.end());
+  }
+  const std::vector<float> z(2 * static_cast<size_t>(pc.z_dim()), 0.f), w = {0.5f, 0.5f, 0.5f, 0.5f};
+  policy::HeadCache<float> hc;
+  pol.head_forward(z.data(), w.data(), 2, hc, bags.data());
+  double apart = 0;
+  for (int a = 0; a < 3; ++a) apart = std::max(apart, double(std::fabs(hc.ro[a] - hc.ro[pc.act_dim() + a])));
+  EXPECT_GT(apart, 0.0);
+  EXPECT_THROW(pol.head_forward(z.data(), w.data(), 2, hc), std::invalid_argument);
+  EXPECT_THROW(prior.head_forward(z.data(), w.data(), 2, hc, bags.data()), std::invalid_argument);
+  std::istringstream in(read_file(run + "/metrics.jsonl"));
+  for (std::string line; std::getline(in, line);) EXPECT_EQ(nlohmann::json::parse(line).at("gain_w0_half_w1").size(), 3u);
+  nlohmann::json bad = cfg.to_json();
+  bad["actor_loss"] = "q";
+  EXPECT_THROW(MorlConfig::from_json(bad), std::invalid_argument);
+}
+
 // The preferences a pair is scored at: round the whole of [0, 1) by default; within the radius,
 // alternately above and below and reflected at the ends, otherwise.
 TEST(Morl, EsRelabelWeightsSpreadRoundOrNearThePairsOwn) {

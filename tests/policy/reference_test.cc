@@ -80,6 +80,7 @@ PolicyConfig config_of(const std::string& pre) {
     c.residual_scale = S(pre + "cfg.residual_scale");
     if (golden().count(pre + "cfg.residual_gain")) c.residual_gain = S(pre + "cfg.residual_gain") != 0;
     if (golden().count(pre + "cfg.residual_raw_w")) c.residual_raw_w = S(pre + "cfg.residual_raw_w") != 0;
+    if (golden().count(pre + "cfg.residual_task")) c.residual_task = S(pre + "cfg.residual_task") != 0;
   }
   return c;
 }
@@ -265,6 +266,10 @@ TEST(Reference, ResidualGainModelMatchesPyTorchInDouble) {
 TEST(Reference, ResidualGainReadingTheRawPreferenceMatchesPyTorchInDouble) {
   ASSERT_TRUE(config_of("gainw/").residual_raw_w);
   check_case<double>("gainw/", 1e-9, 1e-11, 1e-8);
+}
+TEST(Reference, ResidualGainReadingTheInstructionMatchesPyTorchInDouble) {
+  ASSERT_TRUE(config_of("gaint/").residual_task);
+  check_case<double>("gaint/", 1e-9, 1e-11, 1e-8);
 }
 TEST(Reference, FloatBuildMatchesPyTorchToFloatPrecision) {
   check_case<float>("film/", 2e-4, 2e-5, 2e-3);

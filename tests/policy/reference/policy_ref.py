@@ -90,7 +90,8 @@ def param_specs(c):
     s.append(("head.log_std", (A,), False))
     R = c.get("residual_hidden", 0)
     if R > 0:  # the residual branch, declared after every other parameter
-        lin("head.res0", (0 if c.get("residual_gain", 0) else Z) + E + (c["pref_dim"] if c.get("residual_raw_w", 0) else 0), R)
+        lin("head.res0", (0 if c.get("residual_gain", 0) else Z) + E + (c["pref_dim"] if c.get("residual_raw_w", 0) else 0)
+            + (c["vocab_size"] if c.get("residual_task", 0) else 0), R)
         lin("head.res1", R, A)
     return s
 
@@ -136,8 +137,17 @@ def block(x, P, l, c):
     return x + linear(h, P, n + ".mlp.proj"), att
 
 
-def head(z, w, P, c):
-    """z (B, H*d), w (B, K) -> mu (B, H*A)."""
+def instruction_bags(tokens, c):
+    """tokens [list per sample] -> (B, vocab_size): 1 where an id occurs in the first max_instr_len."""
+    bags = torch.zeros(len(tokens), c["vocab_size"])
+    for b, ids in enumerate(tokens):
+        for i in ids[: c["max_instr_len"]]:
+            bags[b, i] = 1.0
+    return bags
+
+
+def head(z, w, P, c, bags=None):
+    """z (B, H*d), w (B, K), bags (B, vocab_size) for a branch that reads them -> mu (B, H*A)."""
     e = linear(torch.relu(linear(w, P, "head.pref.fc1")), P, "head.pref.fc2")
     film = c["head"] == 0
     d1, d2 = c["head_hidden1"], c["head_hidden2"]
@@ -156,6 +166,8 @@ def head(z, w, P, c):
         rin = e if c.get("residual_gain", 0) else torch.cat([z, e], dim=1)
         if c.get("residual_raw_w", 0):  # the raw preference after e: an input, no gradient
             rin = torch.cat([rin, w], dim=1)
+        if c.get("residual_task", 0):  # the instruction's bag of token ids last: an input too
+            rin = torch.cat([rin, bags.to(rin.dtype)], dim=1)
         r = torch.tanh(linear(torch.relu(linear(rin, P, "head.res0")), P, "head.res1"))
         mu = mu * (1 + c["residual_scale"] * r) if c.get("residual_gain", 0) else mu + c["residual_scale"] * r
     return mu
@@ -205,7 +217,7 @@ def forward(P, c, batch):
         kept_all.append(kept)
         scores_all.append(s)
     z = torch.stack(zs)
-    mu = head(z, batch["pref"], P, c)
+    mu = head(z, batch["pref"], P, c, instruction_bags(batch["tokens"], c))
     return torch.tanh(mu), mu, z, kept_all, torch.stack(scores_all)
 
 
@@ -333,6 +345,8 @@ def main():
     run_case("residual/", dict(TINY, head=0, residual_hidden=10, residual_scale=0.3), 13, out)
     run_case("gain/", dict(TINY, head=0, residual_hidden=7, residual_scale=0.4, residual_gain=1), 14, out)
     run_case("gainw/", dict(TINY, head=0, residual_hidden=7, residual_scale=0.4, residual_gain=1, residual_raw_w=1), 15, out)
+    run_case("gaint/", dict(TINY, head=0, residual_hidden=7, residual_scale=0.4, residual_gain=1, residual_raw_w=1,
+                            residual_task=1), 16, out)
     path = sys.argv[1] if len(sys.argv) > 1 else os.path.join(os.path.dirname(os.path.abspath(__file__)), "golden.bin")
     write_golden(path, out)
     print("wrote %s (%d tensors, %d bytes), torch %s" % (path, len(out), os.path.getsize(path), torch.__version__))
