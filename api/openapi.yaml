@@ -1526,6 +1526,16 @@ components:
             type: number
           minItems: 2
           maxItems: 2
+        returns_sd:
+          type: array
+          description: Sample standard deviations of the episode returns (efficiency, safety); 0 for
+            a cell of fewer than two episodes. A mean's standard error is its deviation over the
+            square root of `episodes`.
+          items:
+            type: number
+            minimum: 0
+          minItems: 2
+          maxItems: 2
         mean_length:
           type: number
         mean_kept_tokens:

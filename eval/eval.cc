@@ -98,6 +98,14 @@ EvalReport summarize(const EvalGrid& g, const std::vector<EvalEpisode>& eps_in) 
     c.ci95 = wilson95(c.successes, c.episodes);
     std::sort(c.failed_seeds.begin(), c.failed_seeds.end());
   }
+  for (const auto& e : eps)  // second pass: the spread about each cell's mean
+    if (!e.policy_error)
+      for (int k = 0; k < 2; ++k) {
+        const double d = e.returns[k] - r.cells[e.cell].returns[k];
+        r.cells[e.cell].returns_sd[k] += d * d;
+      }
+  for (auto& c : r.cells)
+    for (int k = 0; k < 2; ++k) c.returns_sd[k] = c.episodes > 1 ? std::sqrt(c.returns_sd[k] / (c.episodes - 1)) : 0.0;
   // Fronts: cells that differ only in preference.
   const size_t np = g.preferences.size();
   for (size_t i = 0; i < r.cells.size(); i += np) {
@@ -476,6 +484,7 @@ nlohmann::json EvalReport::to_json() const {
                           {"success_rate", c.success_rate},
                           {"ci95", {c.ci95.first, c.ci95.second}},
                           {"returns", {{"efficiency", c.returns[0]}, {"safety", c.returns[1]}}},
+                          {"returns_sd", {{"efficiency", c.returns_sd[0]}, {"safety", c.returns_sd[1]}}},
                           {"mean_length", c.mean_length},
                           {"mean_kept_tokens", c.mean_kept_tokens},
                           {"policy_errors", c.policy_errors},

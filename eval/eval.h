@@ -47,7 +47,8 @@ struct EvalCell {
   int episodes = 0, successes = 0;
   double success_rate = 0;
   std::pair<double, double> ci95{0, 1};
-  std::array<double, 2> returns{};  // mean efficiency, safety
+  std::array<double, 2> returns{};     // mean efficiency, safety
+  std::array<double, 2> returns_sd{};  // their sample standard deviations over the episodes (0 below 2)
   double mean_length = 0, mean_kept_tokens = 0;
   int policy_errors = 0;  // episodes whose (remote) policy call failed: not in episodes or successes
   std::vector<uint64_t> failed_seeds;  // episode seeds that failed, ascending: replay them one by one

@@ -95,10 +95,11 @@ std::array<unsigned char, 3> series_colour(size_t k) {
 
 namespace {
 
-// One line plot with its top-left corner at (ox, oy): axes 460 x 250, the legend to their right.
+// One line plot with its top-left corner at (ox, oy): axes kLineAxesWidth x kLineAxesHeight,
+// the legend to their right.
 void draw_panel(cv::Mat& img, int ox, int oy, const Panel& p) {
   const auto& series = p.series;
-  Axes a{{ox + 70, oy + 50, 460, 250}, 1e9, -1e9, 1e9, -1e9};
+  Axes a{{ox + kLineAxesLeft, oy + 50, kLineAxesWidth, kLineAxesHeight}, 1e9, -1e9, 1e9, -1e9};
   for (const auto& s : series)
     for (size_t i = 0; i < s.x.size(); ++i) {
       if (!std::isfinite(s.x[i]) || !std::isfinite(s.y[i])) continue;

@@ -35,4 +35,8 @@ void write_panels_png(const std::vector<Panel>& panels, const std::string& path)
 // The colour (BGR) of the k-th series of a line plot.
 std::array<unsigned char, 3> series_colour(size_t k);
 
+// A line plot's axes inside its panel: left edge, width and height in pixels; the legend lies
+// to their right.
+constexpr int kLineAxesLeft = 70, kLineAxesWidth = 460, kLineAxesHeight = 250;
+
 }  // namespace sieve::learn

@@ -2,6 +2,7 @@
 #include "learn/report.h"
 
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <map>
@@ -376,12 +377,16 @@ std::string preference_comparison(const Rows& rows) {
 }
 
 // One policy's success and mean returns per preference word (MO-VLA Fig. 2's shape), ordered
-// by the weight on efficiency.
+// by the weight on efficiency. Where every cell gives its returns' standard deviation, each mean
+// carries its standard error, sqrt(sum over cells of n sd^2) / N: two words whose means lie
+// closer than about twice it are not told apart by this many episodes.
 std::string words_table(const std::string& label, const json& report) {
   struct Word {
     std::string label;
-    double w = 0, eff = 0, safe = 0;
+    double w = 0, eff = 0, safe = 0, var_eff = 0, var_safe = 0;
     int cells = 0;
+    long episodes = 0;
+    bool spread = true;  // every cell carried returns_sd
     Tally t;
   };
   std::vector<Word> words;
@@ -395,16 +400,28 @@ std::string words_table(const std::string& label, const json& report) {
     }
     w->eff += c["returns"]["efficiency"].get<double>();
     w->safe += c["returns"]["safety"].get<double>();
+    const long n = c.value("episodes", 0L);
+    w->episodes += n;
+    if (c.contains("returns_sd")) {
+      w->var_eff += n * std::pow(c["returns_sd"]["efficiency"].get<double>(), 2);
+      w->var_safe += n * std::pow(c["returns_sd"]["safety"].get<double>(), 2);
+    } else {
+      w->spread = false;
+    }
     ++w->cells;
     w->t.add(c);
   }
   std::stable_sort(words.begin(), words.end(), [](auto& a, auto& b) { return a.w < b.w; });
-  std::string md = label + ", per word (means over the tasks' cells):\n\n" +
+  const bool se = !words.empty() && std::all_of(words.begin(), words.end(), [](auto& w) { return w.spread && w.episodes > 0; });
+  std::string md = label + ", per word (means over the tasks' cells" + (se ? ", ± one standard error" : "") + "):\n\n" +
                    table_head("", {"word", "weights (efficiency, safety)", "success (%)", "efficiency return",
                                    "safety return"});
+  auto mean = [&](double sum, double var, const Word& w) {
+    return fmt("%.2f", sum / w.cells) + (se ? " ± " + fmt("%.2f", std::sqrt(var) / w.episodes) : "");
+  };
   for (const auto& w : words)
     md += "| " + w.label + " | (" + fmt("%.2f", w.w) + ", " + fmt("%.2f", 1.0 - w.w) + ") | " + pct_count(w.t) + " | " +
-          fmt("%.2f", w.eff / w.cells) + " | " + fmt("%.2f", w.safe / w.cells) + " |\n";
+          mean(w.eff, w.var_eff, w) + " | " + mean(w.safe, w.var_safe, w) + " |\n";
   return md;
 }
 

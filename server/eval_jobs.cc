@@ -388,6 +388,7 @@ json results_json(const eval::EvalReport& r) {
                      {"success_rate", c.success_rate},
                      {"ci95", {c.ci95.first, c.ci95.second}},
                      {"returns", {c.returns[0], c.returns[1]}},
+                     {"returns_sd", {c.returns_sd[0], c.returns_sd[1]}},
                      {"mean_length", c.mean_length},
                      {"mean_kept_tokens", c.mean_kept_tokens},
                      {"policy_errors", c.policy_errors},

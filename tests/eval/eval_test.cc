@@ -5,6 +5,7 @@
 #include <signal.h>
 
 #include <algorithm>
+#include <cmath>
 
 #include "common/files.h"
 #include "common/worker_pool.h"
@@ -48,6 +49,10 @@ TEST(Eval, GridCellsAndAggregation) {
   EXPECT_EQ(r.cells[0].episodes, 2);
   EXPECT_EQ(r.cells[0].successes, 1);
   EXPECT_DOUBLE_EQ(r.cells[0].returns[0], 3.0);
+  EXPECT_DOUBLE_EQ(r.cells[0].returns_sd[0], std::sqrt(8.0));  // (5 - 3)^2 + (1 - 3)^2 over 2 - 1
+  EXPECT_DOUBLE_EQ(r.cells[0].returns_sd[1], std::sqrt(2.0));
+  EXPECT_EQ(r.cells[1].returns_sd[0], 0.0);  // one episode: no spread to give
+  EXPECT_DOUBLE_EQ(r.to_json()["cells"][0]["returns_sd"]["efficiency"].get<double>(), std::sqrt(8.0));
   EXPECT_DOUBLE_EQ(r.cells[0].mean_length, 15.0);
   EXPECT_EQ(r.cells[0].failed_seeds, std::vector<uint64_t>{g.seed + 1});  // episode 1 failed
   EXPECT_TRUE(r.cells[1].failed_seeds.empty());

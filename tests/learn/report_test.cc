@@ -158,6 +158,27 @@ TEST(Report, PreferencesCountMonotoneReturnsAndListTheWords) {
   EXPECT_NE(ab.find("| rapidly | (0.90, 0.10) | 80.0 (8/10) | 5.00 | -4.00 |", b_words), std::string::npos) << ab;
 }
 
+// Cells that give their returns' spread give each word's mean its standard error,
+// sqrt(sum n sd^2) / N; one cell without it drops the errors from the whole table.
+TEST(Report, WordsCarryStandardErrorsWhereCellsGiveTheirSpread) {
+  const std::string d = fresh_dir("report_pref_se");
+  auto with_sd = [](std::string c, double sd_eff, double sd_safe) {
+    c.pop_back();  // the cell's closing brace
+    return c + R"(, "returns_sd": {"efficiency": )" + std::to_string(sd_eff) + R"(, "safety": )" + std::to_string(sd_safe) + "}}";
+  };
+  write_report(d, "preference_shipped", {with_sd(cell("a", "none", 0.5, 9, 10, "precisely", 0.1, 1, -1), 2, 1),
+                                         with_sd(cell("b", "none", 0.5, 7, 10, "precisely", 0.1, 3, -1), 4, 1)});
+  const std::string md = comparison_markdown(d);
+  // sqrt(10 * 4 + 10 * 16) / 20 = 0.71 and sqrt(10 + 10) / 20 = 0.22
+  EXPECT_NE(md.find("| precisely | (0.10, 0.90) | 80.0 (16/20) | 2.00 ± 0.71 | -1.00 ± 0.22 |"), std::string::npos) << md;
+  EXPECT_NE(md.find("± one standard error"), std::string::npos) << md;
+  write_report(d, "preference_shipped", {with_sd(cell("a", "none", 0.5, 9, 10, "precisely", 0.1, 1, -1), 2, 1),
+                                         cell("b", "none", 0.5, 7, 10, "precisely", 0.1, 3, -1)});
+  const std::string plain = comparison_markdown(d);
+  EXPECT_NE(plain.find("| precisely | (0.10, 0.90) | 80.0 (16/20) | 2.00 | -1.00 |"), std::string::npos) << plain;
+  EXPECT_EQ(plain.find("±"), std::string::npos) << plain;
+}
+
 // Line plots keep the legend off the axes and give each of twelve series its own colour: every
 // series' colour shows right of the axes (the legend), and a two-panel plot is two plots high.
 TEST(Plot, LegendRightOfTheAxesAndTwelveColours) {
@@ -167,7 +188,7 @@ TEST(Plot, LegendRightOfTheAxesAndTwelveColours) {
   write_lines_png(series, "title", "y", one, "x", true);
   const cv::Mat img = cv::imread(one, cv::IMREAD_COLOR);
   ASSERT_FALSE(img.empty());
-  const int axes_right = 70 + 460;  // draw_panel's axes
+  const int axes_right = kLineAxesLeft + kLineAxesWidth;
   auto shows = [&](const std::array<unsigned char, 3>& c, int x0, int x1) {
     for (int y = 0; y < img.rows; ++y)
       for (int x = x0; x < x1; ++x) {

@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <filesystem>
 #include <thread>
 
@@ -137,6 +138,8 @@ TEST(JobResults, CsvAndJson) {
   EXPECT_EQ(r["policy_errors"], 1);
   EXPECT_NE(csv.find(",1\n"), std::string::npos) << csv;
   EXPECT_EQ(r["cells"][0]["returns"], json({-3.0, -2.0}));
+  EXPECT_DOUBLE_EQ(r["cells"][0]["returns_sd"][0].get<double>(), std::sqrt(2.0));
+  EXPECT_EQ(r["cells"][1]["returns_sd"], json({0.0, 0.0}));  // the policy error's episode is not in the spread
   EXPECT_EQ(r["cells"][0]["ci95"].size(), 2u);
   ASSERT_EQ(r["fronts"].size(), 1u);
   EXPECT_EQ(r["fronts"][0]["points"].size(), 2u);
