@@ -438,12 +438,11 @@ void PolicyT<T>::forward_serial(const PolicyBatch& bt, Activations<T>& a) const 
   std::vector<T> w = a.head.w;  // head_forward overwrites the cache
   std::vector<T> z = a.head.z;
   std::vector<T> task;  // the instructions' bags, for a branch that reads them
-  if (cfg_.residual_hidden > 0 && cfg_.residual_task) {
-    const int V = cfg_.vocab_size;
-    task.assign(static_cast<size_t>(B) * V, T(0));
-    for (int b = 0; b < B; ++b)
-      for (int r = a.instr_off[b]; r < a.instr_off[b + 1]; ++r) task[static_cast<size_t>(b) * V + a.tok[r]] = T(1);
-  }
+  if (cfg_.residual_hidden > 0 && cfg_.residual_task)
+    for (int b = 0; b < B; ++b) {
+      const std::vector<float> bag = instruction_bag(bt.tokens[b], cfg_);
+      task.insert(task.end(), bag.begin(), bag.end());
+    }
   head_forward(z.data(), w.data(), B, a.head, task.empty() ? nullptr : task.data());
   a.flops +=
       2.0 * B *
