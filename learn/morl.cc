@@ -312,7 +312,7 @@ EpisodeOut read_collected(std::string reply, const std::string& name) {
 
 MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
   check_keys(j, {"stage", "init", "tasks", "variant", "head", "fresh_head", "actor", "residual_hidden", "residual_scale", "residual_gain",
-                 "residual_raw_w", "residual_task", "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "es_success", "es_axes", "es_relabel", "es_relabel_radius", "weights", "bc_reg", "warmup", "iterations",
+                 "residual_raw_w", "residual_task", "residual_task_offset", "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "es_success", "es_axes", "es_relabel", "es_relabel_radius", "weights", "bc_reg", "warmup", "iterations",
                  "episodes_per_iter",
                  "updates_per_iter", "batch", "gamma", "tau", "alpha", "lr_actor", "lr_critic", "warmup_updates",
                  "warmup_actor_every", "policy_delay", "bc_start", "bc_end", "keep_ratio", "init_log_std", "exec_steps", "buffer",
@@ -326,7 +326,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     GET(lr_actor); GET(lr_critic); GET(warmup_updates); GET(warmup_actor_every); GET(policy_delay);
     GET(bc_start); GET(bc_end); GET(keep_ratio); GET(init_log_std); GET(exec_steps); GET(buffer); GET(critic_hidden); GET(critics);
     GET(workers); GET(eval_episodes); GET(seed);
-    GET(actor); GET(residual_hidden); GET(residual_scale); GET(residual_gain); GET(residual_raw_w); GET(residual_task); GET(relabel); GET(mc_updates); GET(clip_targets);
+    GET(actor); GET(residual_hidden); GET(residual_scale); GET(residual_gain); GET(residual_raw_w); GET(residual_task); GET(residual_task_offset); GET(relabel); GET(mc_updates); GET(clip_targets);
     GET(bootstrap_gate); GET(actor_loss); GET(awr_beta); GET(awr_clip); GET(es_sigma); GET(es_success); GET(es_axes); GET(es_relabel); GET(es_relabel_radius);
 #undef GET
   } catch (const nlohmann::json::exception& e) {
@@ -357,8 +357,10 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     throw std::invalid_argument(
         "morl config: actor_loss es needs actor residual with residual_gain, an even episodes_per_iter, es_sigma > 0, es_success >= 0, "
         "es_axes >= 1, es_relabel in [1, 64] and es_relabel_radius in [0, 1]");
-  if (c.residual_task && (c.actor != "residual" || c.actor_loss != "es"))
-    throw std::invalid_argument("morl config: residual_task needs actor residual with actor_loss es (the replay buffer keeps no instructions)");
+  if ((c.residual_task || c.residual_task_offset) && (c.actor != "residual" || c.actor_loss != "es"))
+    throw std::invalid_argument(
+        "morl config: residual_task and residual_task_offset need actor residual with actor_loss es (the replay buffer keeps no "
+        "instructions)");
   if (!(c.awr_beta > 0) || !(c.awr_clip >= 1)) throw std::invalid_argument("morl config: awr_beta > 0 and awr_clip >= 1");
   if (c.critics < 2 || c.critics > 16) throw std::invalid_argument("morl config: critics must lie in [2, 16]");
   if (!(c.relabel >= 0 && c.relabel <= 1) || c.mc_updates < 0)
@@ -395,6 +397,7 @@ nlohmann::json MorlConfig::to_json() const {
     if (residual_gain) j["residual_gain"] = true;
     if (residual_raw_w) j["residual_raw_w"] = true;
     if (residual_task) j["residual_task"] = true;
+    if (residual_task_offset) j["residual_task_offset"] = true;
   }
   if (critics != 2) j["critics"] = critics;
   if (relabel > 0) j["relabel"] = relabel;
@@ -443,6 +446,7 @@ policy::PolicyConfig head_config(const MorlConfig& cfg, const Policy& prior) {
     pc.residual_gain = cfg.residual_gain;
     pc.residual_raw_w = cfg.residual_raw_w;
     pc.residual_task = cfg.residual_task;
+    pc.residual_task_offset = cfg.residual_task_offset;
   }
   return pc;
 }
@@ -1082,8 +1086,8 @@ double MorlTrainer::es_step(const std::vector<EpisodeJob>& jobs, const std::vect
       d[i] += cfg_.es_success * (double(outs[2 * p].success) - double(outs[2 * p + 1].success));
       ms += d[i] * d[i] / R;
     }
-  std::vector<float> bags;  // (R, vocab_size) with residual_task, else empty
-  if (pc_.residual_task) {
+  std::vector<float> bags;  // (R, vocab_size) when the branch reads the task, else empty
+  if (pc_.reads_task()) {
     gain_bags_.clear();
     for (int p = 0; p < P; ++p) {
       const std::vector<float> bag = policy::instruction_bag(outs[2 * p].tokens, pc_);
@@ -1117,13 +1121,13 @@ policy::HeadCache<float> MorlTrainer::gain_forward(const std::vector<float>& w, 
 // The gain per action axis (first chunk step) at w_eff = 0, 0.5 and 1, for the metrics; with
 // residual_task the mean over the last es step's instructions (null before the first).
 nlohmann::json MorlTrainer::gains() const {
-  if (!pc_.residual_gain || (pc_.residual_task && gain_bags_.empty())) return nullptr;
+  if (!pc_.residual_gain || (pc_.reads_task() && gain_bags_.empty())) return nullptr;
   const std::vector<float> w3 = {0.f, 1.f, 0.5f, 0.5f, 1.f, 0.f};
-  const size_t nb = pc_.residual_task ? gain_bags_.size() : 1;
+  const size_t nb = pc_.reads_task() ? gain_bags_.size() : 1;
   std::vector<float> w, bags;
   for (size_t t = 0; t < nb; ++t) {
     w.insert(w.end(), w3.begin(), w3.end());
-    if (pc_.residual_task)
+    if (pc_.reads_task())
       for (int i = 0; i < 3; ++i) bags.insert(bags.end(), gain_bags_[t].begin(), gain_bags_[t].end());
   }
   const policy::HeadCache<float> hc = gain_forward(w, bags);

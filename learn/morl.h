@@ -43,6 +43,9 @@
 //           the easy tasks' efficiency return and costs the hard ones successes, and one gain for
 //           all can only trade the two off on average. Each pair's term backpropagates at its
 //           own instruction.
+//           "residual_task_offset" (with actor_loss "es"): the branch keeps its input [e, w] and a
+//           separate linear map of the bag, zero at start, adds a speed offset per task before the
+//           tanh; the preference's share of the gain stays its own.
 //   "relabel": f — a fraction f of every batch gets a fresh w_eff ~ U(0, 1): every transition
 //           carries the vector reward, so it is a valid sample for every preference (for the
 //           critics and the gradient-following actor; the advantage-weighted actor imitates
@@ -116,6 +119,7 @@ struct MorlConfig {
   bool residual_gain = false;      // the branch as a preference-only gain on mu (policy.h)
   bool residual_raw_w = false;     // the branch also reads the raw preference w (policy.h)
   bool residual_task = false;      // ... and the instruction's bag of token ids (es only)
+  bool residual_task_offset = false;  // ... or a per-task offset added to the gain's pre-tanh (es only)
   double relabel = 0.0;            // fraction of each batch relabelled with a fresh preference
   long mc_updates = 0;             // first critic updates on Monte-Carlo returns
   bool clip_targets = false;

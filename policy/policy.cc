@@ -51,7 +51,8 @@ bool PolicyConfig::operator==(const PolicyConfig& o) const {
          head_hidden2 == o.head_hidden2 && log_std_init == o.log_std_init &&
          fastv_layer == o.fastv_layer && residual_hidden == o.residual_hidden &&
          (residual_hidden == 0 || (residual_scale == o.residual_scale && residual_gain == o.residual_gain &&
-                                   residual_raw_w == o.residual_raw_w && residual_task == o.residual_task)) &&
+                                   residual_raw_w == o.residual_raw_w && residual_task == o.residual_task &&
+                                   residual_task_offset == o.residual_task_offset)) &&
          goal_head == o.goal_head;
 }
 
@@ -127,6 +128,7 @@ PolicyT<T>::PolicyT(const PolicyConfig& cfg, uint64_t seed) : cfg_(cfg) {
   if (cfg_.residual_hidden > 0) {  // after every other slice: the rest initialise as without it
     res0_ = add_lin("head.res0", cfg_.residual_in(), cfg_.residual_hidden);
     res1_ = add_lin("head.res1", cfg_.residual_hidden, cfg_.act_dim());
+    if (cfg_.residual_task_offset) rtask_ = add_lin("head.res_task", cfg_.vocab_size, cfg_.act_dim(), false);
   }
   if (cfg_.goal_head) goal_ = add_lin(kGoalPrefix, cfg_.z_dim(), PolicyConfig::kGoalDim);  // last: the rest as without it
   p_.finalize();
@@ -157,7 +159,7 @@ void PolicyT<T>::init(uint64_t seed) {
       fill_const(i, 0.0);
     } else if (n == "head.log_std") {
       fill_const(i, cfg_.log_std_init);
-    } else if (n.rfind("head.film", 0) == 0 || n == "head.res1.w") {
+    } else if (n.rfind("head.film", 0) == 0 || n == "head.res1.w" || n == "head.res_task.w") {
       fill_const(i, 0.0);  // FiLM generator zero: gamma = 1, beta = 0 exactly; residual zero
     } else if (n.rfind("head.", 0) == 0) {
       double fan_in = static_cast<double>(s.cols());
@@ -438,7 +440,7 @@ void PolicyT<T>::forward_serial(const PolicyBatch& bt, Activations<T>& a) const 
   std::vector<T> w = a.head.w;  // head_forward overwrites the cache
   std::vector<T> z = a.head.z;
   std::vector<T> task;  // the instructions' bags, for a branch that reads them
-  if (cfg_.residual_hidden > 0 && cfg_.residual_task)
+  if (cfg_.reads_task())
     for (int b = 0; b < B; ++b) {
       const std::vector<float> bag = instruction_bag(bt.tokens[b], cfg_);
       task.insert(task.end(), bag.begin(), bag.end());
@@ -661,7 +663,7 @@ void PolicyT<T>::backward(const Activations<T>& a, const OutputGrad<T>& g, bool 
 
 template <typename T>
 void PolicyT<T>::head_forward(const T* z, const T* w, int B, HeadCache<T>& c, const T* task) const {
-  const bool reads_task = cfg_.residual_hidden > 0 && cfg_.residual_task;
+  const bool reads_task = cfg_.reads_task();
   if (reads_task != (task != nullptr))
     throw std::invalid_argument(reads_task ? "head_forward: this residual branch reads the instructions' bags; none given"
                                            : "head_forward: instruction bags given to a head that does not read them");
@@ -741,6 +743,13 @@ void PolicyT<T>::head_forward(const T* z, const T* w, int B, HeadCache<T>& c, co
     linear_forward<T>(c.rh_pre.data(), c.rin.data(), P(res0_.w), P(res0_.b), B, I, R);
     relu_forward<T>(c.rh.data(), c.rh_pre.data(), c.rh.size());
     linear_forward<T>(c.ro.data(), c.rh.data(), P(res1_.w), P(res1_.b), B, R, A);
+    if (cfg_.residual_task_offset) {  // + rtask(t): the task's offset, before the tanh
+      const int V = cfg_.vocab_size;
+      c.tin.assign(task, task + static_cast<size_t>(B) * V);
+      std::vector<T> off(c.ro.size());
+      linear_forward<T>(off.data(), c.tin.data(), P(rtask_.w), nullptr, B, V, A);
+      for (size_t i = 0; i < off.size(); ++i) c.ro[i] += off[i];
+    }
     const T s = static_cast<T>(cfg_.residual_scale);
     c.mub = c.mu;
     for (size_t i = 0; i < c.mu.size(); ++i) {
@@ -780,6 +789,8 @@ void PolicyT<T>::head_backward_impl(const HeadCache<T>& c, const T* d_mu, const 
       if (d_res_pre) dro[i] += d_res_pre[i];
     }
     linear_backward<T>(drh.data(), G(gb, res1_.w), G(gb, res1_.b), dro.data(), c.rh.data(), P(res1_.w), B, R, A);
+    if (cfg_.residual_task_offset)  // the bags are inputs: rtask's weights alone get a gradient
+      linear_backward<T>(nullptr, G(gb, rtask_.w), nullptr, dro.data(), c.tin.data(), P(rtask_.w), B, cfg_.vocab_size, A);
     relu_backward<T>(drh_pre.data(), drh.data(), c.rh_pre.data(), drh.size());
     std::vector<T> drin(static_cast<size_t>(B) * I, T(0));
     linear_backward<T>(drin.data(), G(gb, res0_.w), G(gb, res0_.b), drh_pre.data(), c.rin.data(), P(res0_.w), B, I,

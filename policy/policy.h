@@ -19,6 +19,10 @@
 //     residual_task: the branch's input also ends with the instruction as a bag of its token ids
 //     (vocab_size values, 1 where the id occurs), so a gain can differ by task: one speed knob
 //     per preference and instruction, still constant over an episode.
+//     residual_task_offset: the branch's input stays [e, w]; instead a separate linear map of the
+//     bag, head.res_task (no bias, zero at start), is added to res1's output before the tanh: a
+//     speed offset per task on top of a gain the preference alone sets, so the task cannot
+//     crowd the preference out of the branch's hidden layer.
 //   Optional goal head (goal_head; BC's aux_goal): goal = head.goal(z), the point (xyz) where the
 //     demonstration ends, regressed as an auxiliary target: it asks z where the instruction
 //     points on every step, not only where the action labels differ. Acting never reads it.
@@ -70,6 +74,7 @@ struct PolicyConfig {
   bool residual_gain = false;   // the branch scales mu by a preference-only gain instead
   bool residual_raw_w = false;  // the branch's input ends with the raw preference w (pref_dim values)
   bool residual_task = false;   // ... and then with the instruction's bag of token ids (vocab_size values)
+  bool residual_task_offset = false;  // a gain branch adds a linear map of the bag to its pre-tanh output
   bool goal_head = false;       // the auxiliary goal head (a training signal; acting ignores it)
   int fastv_layer =
       1;  // FastV ranking: attention of layer fastv_layer-1 prunes the input of fastv_layer
@@ -84,6 +89,8 @@ struct PolicyConfig {
   // less the instruction's bag t without residual_task.
   int residual_z_in() const { return residual_gain ? 0 : z_dim(); }  // the features' share of the branch's input
   int residual_task_in() const { return residual_task ? vocab_size : 0; }
+  // Whether the residual branch reads the instruction's bag (as an input or through the offset).
+  bool reads_task() const { return residual_hidden > 0 && (residual_task || residual_task_offset); }
   int residual_in() const {
     return residual_z_in() + pref_embed + (residual_raw_w ? pref_dim : 0) + residual_task_in();
   }
@@ -130,6 +137,7 @@ struct HeadCache {
   int B = 0;
   std::vector<T> z, w, e1p, e1, e, f0, f1, in0, h0, t0, r0, h1, t1, r1, mu, mean;
   std::vector<T> rin, rh_pre, rh, ro, mub;  // residual branch: [z, e, w, t] (less z, w, t as configured), res0 out, relu, tanh(res1 out), head's mu
+  std::vector<T> tin;                       // residual_task_offset: the bags (B, vocab_size)
 };
 
 template <typename T>
@@ -228,7 +236,8 @@ class PolicyT {
   // The action head alone on backbone features (MO-VLA stage II, frozen backbone).
   //   z (B, H*d), w (B, pref_dim) -> mu (B, H*A) and mean = tanh(mu), in `cache`.
   //   task (B, vocab_size): the instructions' bags (instruction_bag), required exactly when the
-  //   residual branch reads them (residual_task; std::invalid_argument otherwise).
+  //   residual branch reads them (residual_task or residual_task_offset; std::invalid_argument
+  //   otherwise).
   void head_forward(const T* z, const T* w, int B, HeadCache<T>& cache, const T* task = nullptr) const;
   // d_mu (B, H*A) (may be null) and d_mean (may be null) -> head parameter grads (+=),
   // and dz (B, H*d, +=) if non-null. d_res_pre (B, H*A; may be null) is a gradient with
@@ -283,7 +292,7 @@ class PolicyT {
   size_t wq_ = 0, wk_ = 0, wg_ = 0, bg_ = 0;
   std::vector<Block> blocks_;
   LN lnf_;
-  Lin pe1_, pe2_, fc0_, fc1_, out_, film0_, film1_, res0_, res1_, goal_;
+  Lin pe1_, pe2_, fc0_, fc1_, out_, film0_, film1_, res0_, res1_, rtask_, goal_;
   size_t log_std_ = 0;
 };
 

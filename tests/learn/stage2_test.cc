@@ -518,6 +518,69 @@ TEST(Morl, TaskAwareGainDiffersByInstruction) {
   EXPECT_THROW(MorlConfig::from_json(bad), std::invalid_argument);
 }
 
+// The gain with a task offset: the branch's hidden layer reads [e, w] alone (res0 no wider than
+// without the task) and a separate map of the instruction's bag moves the pre-tanh output by a
+// constant per instruction. After training on two tasks that map has moved, the two
+// instructions' gains differ, and they differ by the same pre-tanh amount at every preference.
+TEST(Morl, TaskOffsetShiftsTheGainByTheSameAmountAtEveryPreference) {
+  auto init = tiny_checkpoint("morl_es_offset_init");
+  const auto ck = policy::load_checkpoint(init);
+  const auto prior = ck.make_policy();
+  MorlConfig cfg = tiny_morl(init);
+  cfg.tasks = {"drawer-close", "button-press"};
+  cfg.actor = "residual";
+  cfg.residual_gain = cfg.residual_raw_w = cfg.residual_task_offset = true;
+  cfg.residual_hidden = 8;
+  cfg.actor_loss = "es";
+  cfg.es_sigma = 0.5;
+  cfg.es_success = 10.0;
+  cfg.es_axes = 3;
+  cfg.episodes_per_iter = 4;  // one pair per task
+  cfg.lr_actor = 0.05;
+  const MorlConfig back = MorlConfig::from_json(cfg.to_json());
+  EXPECT_TRUE(back.residual_task_offset);
+  EXPECT_FALSE(back.residual_task);
+  EXPECT_FALSE(MorlConfig::from_json(tiny_morl(init).to_json()).residual_task_offset);
+  const auto pol = policy::load_checkpoint(train_morl(cfg, fresh_dir("morl_es_offset"), true)).make_policy();
+  EXPECT_EQ(max_diff(pol, prior, false), 0.0);
+  const auto& pc = pol.config();
+  ASSERT_TRUE(pc.residual_task_offset);
+  ASSERT_FALSE(pc.residual_task);
+  EXPECT_EQ(pol.params().find("head.res0.w")->size,
+            static_cast<size_t>(cfg.residual_hidden * (pc.pref_embed + pc.pref_dim)));
+  const auto* off = pol.params().find("head.res_task.w");
+  ASSERT_NE(off, nullptr);
+  ASSERT_EQ(off->size, static_cast<size_t>(pc.act_dim() * pc.vocab_size));
+  EXPECT_EQ(pol.params().find("head.res_task.b"), nullptr);
+  EXPECT_EQ(prior.params().find("head.res_task.w"), nullptr);
+  double moved = 0;
+  for (size_t k = 0; k < off->size; ++k) moved = std::max(moved, double(std::fabs(pol.params().data()[off->offset + k])));
+  EXPECT_GT(moved, 0.0);
+  std::vector<float> bags;  // (4, vocab): the two instructions, each at w_eff = 0 and 1
+  for (const char* task : {"drawer-close", "button-press"}) {
+    sim::Env env(task, sim::EnvConfig{});
+    const auto bag = policy::instruction_bag(ck.tokenizer.encode(env.instruction(), pc.max_instr_len), pc);
+    for (int i = 0; i < 2; ++i) bags.insert(bags.end(), bag.begin(), bag.end());
+  }
+  const std::vector<float> z(4 * static_cast<size_t>(pc.z_dim()), 0.f), w = {0.f, 1.f, 1.f, 0.f, 0.f, 1.f, 1.f, 0.f};
+  policy::HeadCache<float> hc;
+  pol.head_forward(z.data(), w.data(), 4, hc, bags.data());
+  const int A = pc.act_dim();
+  auto pre = [&](int row, int a) { return std::atanh(double(hc.ro[static_cast<size_t>(row) * A + a])); };
+  double apart = 0, between_w = 0;
+  for (int a = 0; a < A; ++a) {
+    apart = std::max(apart, std::fabs(pre(0, a) - pre(2, a)));
+    between_w = std::max(between_w, std::fabs(pre(0, a) - pre(1, a)));
+    EXPECT_NEAR(pre(0, a) - pre(2, a), pre(1, a) - pre(3, a), 1e-4) << a;  // the offset ignores w
+  }
+  EXPECT_GT(apart, 1e-3);
+  EXPECT_GT(between_w, 1e-3);  // and the preference still moves the gain
+  EXPECT_THROW(pol.head_forward(z.data(), w.data(), 4, hc), std::invalid_argument);
+  nlohmann::json bad = cfg.to_json();
+  bad["actor_loss"] = "q";
+  EXPECT_THROW(MorlConfig::from_json(bad), std::invalid_argument);
+}
+
 // The preferences a pair is scored at: round the whole of [0, 1) by default; within the radius,
 // alternately above and below and reflected at the ends, otherwise.
 TEST(Morl, EsRelabelWeightsSpreadRoundOrNearThePairsOwn) {

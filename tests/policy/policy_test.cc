@@ -370,6 +370,27 @@ TEST(PolicyHead, GainReadingTheRawPreferenceTellsPreferencesApartWhereEDoesNot) 
   EXPECT_EQ(base.forward(b, a1).mu, res.forward(b, a2).mu);  // res1 starts at zero: a gain of 1
 }
 
+// The task offset is a separate map of the instruction's bag: res0 keeps its width, the model
+// config tells it apart, and zero at start it leaves the full forward as the stage-I head's.
+TEST(PolicyHead, TaskOffsetStartsAtTheStageIHeadAndKeepsTheBranchInput) {
+  PolicyConfig c = tiny_config(HeadKind::kFilm);
+  c.residual_hidden = 6;
+  c.residual_gain = c.residual_raw_w = true;
+  PolicyConfig co = c;
+  co.residual_task_offset = true;
+  EXPECT_FALSE(c == co);
+  EXPECT_EQ(co.residual_in(), c.residual_in());
+  EXPECT_FALSE(c.reads_task());
+  EXPECT_TRUE(co.reads_task());
+  PolicyT<double> base(tiny_config(HeadKind::kFilm), 1), res(co, 1);
+  ASSERT_NE(res.params().find("head.res_task.w"), nullptr);
+  randomise(base, 9, 0.1);
+  copy_stage1(base, res);
+  PolicyBatch b = make_batch(base.config(), 3, 4);
+  Activations<double> a1, a2;
+  EXPECT_EQ(base.forward(b, a1).mu, res.forward(b, a2).mu);
+}
+
 // A full forward of a batch of B samples and the head-only forward on its features.
 struct HeadRun {
   Activations<double> act;

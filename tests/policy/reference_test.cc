@@ -81,6 +81,8 @@ PolicyConfig config_of(const std::string& pre) {
     if (golden().count(pre + "cfg.residual_gain")) c.residual_gain = S(pre + "cfg.residual_gain") != 0;
     if (golden().count(pre + "cfg.residual_raw_w")) c.residual_raw_w = S(pre + "cfg.residual_raw_w") != 0;
     if (golden().count(pre + "cfg.residual_task")) c.residual_task = S(pre + "cfg.residual_task") != 0;
+    if (golden().count(pre + "cfg.residual_task_offset"))
+      c.residual_task_offset = S(pre + "cfg.residual_task_offset") != 0;
   }
   return c;
 }
@@ -270,6 +272,12 @@ TEST(Reference, ResidualGainReadingTheRawPreferenceMatchesPyTorchInDouble) {
 TEST(Reference, ResidualGainReadingTheInstructionMatchesPyTorchInDouble) {
   ASSERT_TRUE(config_of("gaint/").residual_task);
   check_case<double>("gaint/", 1e-9, 1e-11, 1e-8);
+}
+TEST(Reference, ResidualGainWithATaskOffsetMatchesPyTorchInDouble) {
+  const PolicyConfig c = config_of("gainto/");
+  ASSERT_TRUE(c.residual_task_offset);
+  ASSERT_FALSE(c.residual_task);
+  check_case<double>("gainto/", 1e-9, 1e-11, 1e-8);
 }
 TEST(Reference, FloatBuildMatchesPyTorchToFloatPrecision) {
   check_case<float>("film/", 2e-4, 2e-5, 2e-3);

@@ -93,6 +93,8 @@ def param_specs(c):
         lin("head.res0", (0 if c.get("residual_gain", 0) else Z) + E + (c["pref_dim"] if c.get("residual_raw_w", 0) else 0)
             + (c["vocab_size"] if c.get("residual_task", 0) else 0), R)
         lin("head.res1", R, A)
+        if c.get("residual_task_offset", 0):  # the task's offset: a map of the bag, no bias
+            s.append(("head.res_task.w", (A, c["vocab_size"]), True))
     return s
 
 
@@ -168,7 +170,10 @@ def head(z, w, P, c, bags=None):
             rin = torch.cat([rin, w], dim=1)
         if c.get("residual_task", 0):  # the instruction's bag of token ids last: an input too
             rin = torch.cat([rin, bags.to(rin.dtype)], dim=1)
-        r = torch.tanh(linear(torch.relu(linear(rin, P, "head.res0")), P, "head.res1"))
+        pre = linear(torch.relu(linear(rin, P, "head.res0")), P, "head.res1")
+        if c.get("residual_task_offset", 0):  # + the task's offset, before the tanh
+            pre = pre + F.linear(bags.to(pre.dtype), P["head.res_task.w"])
+        r = torch.tanh(pre)
         mu = mu * (1 + c["residual_scale"] * r) if c.get("residual_gain", 0) else mu + c["residual_scale"] * r
     return mu
 
@@ -347,6 +352,8 @@ def main():
     run_case("gainw/", dict(TINY, head=0, residual_hidden=7, residual_scale=0.4, residual_gain=1, residual_raw_w=1), 15, out)
     run_case("gaint/", dict(TINY, head=0, residual_hidden=7, residual_scale=0.4, residual_gain=1, residual_raw_w=1,
                             residual_task=1), 16, out)
+    run_case("gainto/", dict(TINY, head=0, residual_hidden=7, residual_scale=0.4, residual_gain=1, residual_raw_w=1,
+                             residual_task_offset=1), 17, out)
     path = sys.argv[1] if len(sys.argv) > 1 else os.path.join(os.path.dirname(os.path.abspath(__file__)), "golden.bin")
     write_golden(path, out)
     print("wrote %s (%d tensors, %d bytes), torch %s" % (path, len(out), os.path.getsize(path), torch.__version__))
