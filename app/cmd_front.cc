@@ -5,6 +5,7 @@
 #include <nlohmann/json.hpp>
 
 #include <array>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <map>
@@ -24,25 +25,36 @@ struct FrontArgs {
 
 // MO-VLA's returns per preference: for each report, the mean efficiency and safety return over its
 // cells at each preference, against the preference's efficiency weight (0.1 "precisely" .. 0.9
-// "rapidly"), efficiency above and safety below.
+// "rapidly"), efficiency above and safety below. Where every cell of a report gives its returns'
+// spread (returns_sd), each mean carries a bar of one standard error, sqrt(sum sd^2 / n) / cells.
 void write_returns_png(const std::vector<std::pair<std::string, nlohmann::json>>& reports, const std::string& path) {
   // one panel per objective, as their scales differ; a report has the same colour in both
   std::vector<learn::Panel> panels = {
       {"mean efficiency return per preference (0.1 precisely .. 0.9 rapidly)", "efficiency", "efficiency weight", {}, true},
       {"mean safety return per preference", "safety", "efficiency weight", {}, true}};
   for (const auto& [name, rep] : reports) {
-    std::map<double, std::array<double, 3>> by_w;  // w_eff -> sum R_eff, sum R_safe, cells
+    // w_eff -> sum R_eff, sum R_safe, cells, sum sd_eff^2 / n, sum sd_safe^2 / n
+    std::map<double, std::array<double, 5>> by_w;
+    bool spread = true;
     for (const auto& c : rep.value("cells", nlohmann::json::array())) {
       if (!c.contains("returns") || !c.contains("preference") || c.value("episodes", 0) == 0) continue;
       auto& acc = by_w[c["preference"]["weights"][0].get<double>()];
       acc[0] += c["returns"]["efficiency"].get<double>();
       acc[1] += c["returns"]["safety"].get<double>();
       acc[2] += 1;
+      if (!c.contains("returns_sd")) {
+        spread = false;
+        continue;
+      }
+      const double n = c["episodes"].get<double>();
+      acc[3] += std::pow(c["returns_sd"]["efficiency"].get<double>(), 2) / n;
+      acc[4] += std::pow(c["returns_sd"]["safety"].get<double>(), 2) / n;
     }
-    learn::Series eff{name, {}, {}}, safe{name, {}, {}};
+    learn::Series eff{name, {}, {}, {}}, safe{name, {}, {}, {}};
     for (const auto& [w, acc] : by_w) {
       eff.x.push_back(w), eff.y.push_back(acc[0] / acc[2]);
       safe.x.push_back(w), safe.y.push_back(acc[1] / acc[2]);
+      if (spread) eff.err.push_back(std::sqrt(acc[3]) / acc[2]), safe.err.push_back(std::sqrt(acc[4]) / acc[2]);
     }
     panels[0].series.push_back(eff);
     panels[1].series.push_back(safe);

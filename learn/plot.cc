@@ -105,8 +105,9 @@ void draw_panel(cv::Mat& img, int ox, int oy, const Panel& p) {
       if (!std::isfinite(s.x[i]) || !std::isfinite(s.y[i])) continue;
       a.x0 = std::min(a.x0, s.x[i]);
       a.x1 = std::max(a.x1, s.x[i]);
-      a.y0 = std::min(a.y0, s.y[i]);
-      a.y1 = std::max(a.y1, s.y[i]);
+      const double e = i < s.err.size() && std::isfinite(s.err[i]) ? std::fabs(s.err[i]) : 0.0;
+      a.y0 = std::min(a.y0, s.y[i] - e);
+      a.y1 = std::max(a.y1, s.y[i] + e);
     }
   if (a.x0 > a.x1) a.x0 = a.x1 = 0;  // no finite point at all
   if (a.y0 > a.y1) a.y0 = a.y1 = 0;
@@ -125,6 +126,13 @@ void draw_panel(cv::Mat& img, int ox, int oy, const Panel& p) {
         cv::circle(img, pt, 4, col, -1, cv::LINE_AA);
     };
     for (size_t i = 1; i < s.x.size(); ++i) cv::line(img, a.map(s.x[i - 1], s.y[i - 1]), a.map(s.x[i], s.y[i]), col, 2, cv::LINE_AA);
+    for (size_t i = 0; i < s.x.size() && i < s.err.size(); ++i) {  // error bars, with caps
+      if (!std::isfinite(s.err[i]) || s.err[i] == 0) continue;
+      const cv::Point lo = a.map(s.x[i], s.y[i] - std::fabs(s.err[i])), hi = a.map(s.x[i], s.y[i] + std::fabs(s.err[i]));
+      cv::line(img, lo, hi, col, 1);
+      cv::line(img, lo - cv::Point(3, 0), lo + cv::Point(3, 0), col, 1);
+      cv::line(img, hi - cv::Point(3, 0), hi + cv::Point(3, 0), col, 1);
+    }
     if (p.markers)
       for (size_t i = 0; i < s.x.size(); ++i) mark(a.map(s.x[i], s.y[i]));
     // the legend, right of the axes: a swatch and the name, cut to what fits

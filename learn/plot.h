@@ -16,6 +16,7 @@ void write_fronts_png(const eval::EvalReport& r, const std::string& path);
 struct Series {
   std::string name;
   std::vector<double> x, y;
+  std::vector<double> err;  // empty, or one half-length per point: a bar from y - err to y + err
 };
 // markers: a dot at every point too (series of a few points, such as returns per preference).
 // The legend sits right of the axes, so it never hides a line; the k-th series has the k-th of

@@ -413,7 +413,7 @@ void PolicyT<T>::fastv_forward(const PolicyBatch& bt, Activations<T>& a,
 template <typename T>
 void PolicyT<T>::forward_serial(const PolicyBatch& bt, Activations<T>& a) const {
   embed(bt, a);
-  const int B = a.B, N = cfg_.num_visual(), D = cfg_.d_model, H = cfg_.chunk;
+  const int B = a.B, D = cfg_.d_model, H = cfg_.chunk;
   std::vector<PruneConfig> pc(B);
   for (int b = 0; b < B; ++b) pc[b] = bt.prune.size() == 1 ? bt.prune[0] : bt.prune[b];
   a.fastv = pc[0].ranking == Ranking::kFastV;

@@ -183,7 +183,7 @@ TEST(Report, WordsCarryStandardErrorsWhereCellsGiveTheirSpread) {
 // series' colour shows right of the axes (the legend), and a two-panel plot is two plots high.
 TEST(Plot, LegendRightOfTheAxesAndTwelveColours) {
   std::vector<Series> series;
-  for (int k = 0; k < 13; ++k) series.push_back({"run " + std::to_string(k), {0.1, 0.5, 0.9}, {double(k), k + 1.0, k + 0.5}});
+  for (int k = 0; k < 13; ++k) series.push_back({"run " + std::to_string(k), {0.1, 0.5, 0.9}, {double(k), k + 1.0, k + 0.5}, {}});
   const std::string dir = fresh_dir("plot"), one = dir + "/one.png", two = dir + "/two.png";
   write_lines_png(series, "title", "y", one, "x", true);
   const cv::Mat img = cv::imread(one, cv::IMREAD_COLOR);
@@ -206,6 +206,34 @@ TEST(Plot, LegendRightOfTheAxesAndTwelveColours) {
   const cv::Mat both = cv::imread(two, cv::IMREAD_COLOR);
   EXPECT_EQ(both.rows, 2 * img.rows);
   EXPECT_EQ(both.cols, img.cols);
+}
+
+// A series that gives errors draws a bar of y +- err at each point, and the axes make room
+// for it: the colour spans many rows at a point's column, where without errors only the line
+// and the marker show.
+TEST(Plot, ErrorBarsSpanTheirPointsColumn) {
+  const std::string dir = fresh_dir("plot_err");
+  auto rows_at_first_point = [&](const std::vector<double>& err) {
+    const std::string path = dir + "/p" + std::to_string(err.size()) + ".png";
+    write_panels_png({Panel{"a", "y", "x", {Series{"run", {0.0, 1.0}, {1.0, 1.0}, err}}, true}}, path);
+    const cv::Mat img = cv::imread(path, cv::IMREAD_COLOR);
+    if (img.empty()) return -1;
+    const auto c = series_colour(0);
+    int rows = 0;
+    for (int y = 0; y < img.rows; ++y) {
+      bool hit = false;
+      for (int x = kLineAxesLeft - 1; x <= kLineAxesLeft + 1 && !hit; ++x) {
+        const auto& p = img.at<cv::Vec3b>(y, x);
+        hit = p[0] == c[0] && p[1] == c[1] && p[2] == c[2];
+      }
+      rows += hit;
+    }
+    return rows;
+  };
+  const int plain = rows_at_first_point({}), barred = rows_at_first_point({0.5, 0.5});
+  EXPECT_GT(plain, 0);
+  EXPECT_LT(plain, 15);
+  EXPECT_GT(barred, kLineAxesHeight / 4);
 }
 
 }  // namespace

@@ -363,7 +363,9 @@ TEST(JobRunner, RecordsTheFailuresAndDropsTheSuccesses) {
     EXPECT_EQ(e.video, first || !e.episode.success) << "episode n=" << e.n << " success " << e.episode.success;
     const std::string path = dir + "/videos/" + id + "/" + std::to_string(e.n) + ".webm";
     EXPECT_EQ(fs::exists(path), e.video) << path;
-    if (e.video) EXPECT_EQ(count_webm_frames(path), e.episode.length) << path;
+    if (e.video) {
+      EXPECT_EQ(count_webm_frames(path), e.episode.length) << path;
+    }
     if (!first) (e.episode.success ? successes : failures)++;
   }
   EXPECT_GT(successes, 0) << "no success to drop a video of";
