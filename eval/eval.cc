@@ -62,6 +62,52 @@ std::vector<EvalCell> grid_cells(const EvalGrid& g) {
   return cells;
 }
 
+// The steps between neighbouring preferences, paired on episode index (the same seed); eps sorted
+// by (cell, episode), so the sums are the same bits for any schedule.
+static std::vector<PreferenceStep> paired_steps(const EvalGrid& g, const std::vector<EvalCell>& cells,
+                                                const std::vector<EvalEpisode>& eps) {
+  const size_t np = g.preferences.size();
+  if (np < 2 || cells.empty()) return {};
+  std::vector<std::vector<const EvalEpisode*>> by_cell(cells.size(), std::vector<const EvalEpisode*>(g.episodes, nullptr));
+  for (const auto& e : eps)
+    if (!e.policy_error && e.episode >= 0 && e.episode < g.episodes) by_cell.at(e.cell)[e.episode] = &e;
+  const size_t fronts_per_task = cells.size() / np / g.tasks.size();
+  std::vector<PreferenceStep> steps(fronts_per_task * (np - 1));
+  std::vector<std::array<double, 2>> var_sum(steps.size(), {0.0, 0.0});
+  for (size_t i = 0; i < cells.size(); i += np) {
+    const size_t f = (i / np) % fronts_per_task;
+    for (size_t j = 0; j + 1 < np; ++j) {
+      PreferenceStep& s = steps[f * (np - 1) + j];
+      s.perturbation = cells[i].perturbation;
+      s.keep_ratio = cells[i].keep_ratio;
+      s.from = cells[i + j].preference.label;
+      s.to = cells[i + j + 1].preference.label;
+      std::vector<std::array<double, 2>> d;
+      for (int k = 0; k < g.episodes; ++k)
+        if (const EvalEpisode *a = by_cell[i + j][k], *b = by_cell[i + j + 1][k]; a && b)
+          d.push_back({b->returns[0] - a->returns[0], b->returns[1] - a->returns[1]});
+      if (d.empty()) continue;
+      const double n = static_cast<double>(d.size());
+      for (int o = 0; o < 2; ++o) {
+        double m = 0, v = 0;
+        for (const auto& x : d) m += x[o] / n;
+        for (const auto& x : d) v += (x[o] - m) * (x[o] - m);
+        s.mean[o] += m;
+        var_sum[f * (np - 1) + j][o] += d.size() > 1 ? v / (n - 1) / n : 0.0;
+      }
+      s.pairs += static_cast<int>(d.size());
+      s.tasks++;
+    }
+  }
+  for (size_t k = 0; k < steps.size(); ++k)
+    for (int o = 0; o < 2; ++o)
+      if (steps[k].tasks > 0) {
+        steps[k].mean[o] /= steps[k].tasks;
+        steps[k].se[o] = std::sqrt(var_sum[k][o]) / steps[k].tasks;
+      }
+  return steps;
+}
+
 EvalReport summarize(const EvalGrid& g, const std::vector<EvalEpisode>& eps_in) {
   // Sum in (cell, episode) order, not in the order the workers finished, so that the means
   // are the same bits for any worker count and schedule.
@@ -108,6 +154,7 @@ EvalReport summarize(const EvalGrid& g, const std::vector<EvalEpisode>& eps_in) 
     for (int k = 0; k < 2; ++k) c.returns_sd[k] = c.episodes > 1 ? std::sqrt(c.returns_sd[k] / (c.episodes - 1)) : 0.0;
   // Fronts: cells that differ only in preference.
   const size_t np = g.preferences.size();
+  r.steps = paired_steps(g, r.cells, eps);
   for (size_t i = 0; i < r.cells.size(); i += np) {
     EvalFront f;
     f.task = r.cells[i].task;
@@ -501,6 +548,15 @@ nlohmann::json EvalReport::to_json() const {
                            {"hypervolume", f.hypervolume},
                            {"expected_utility", f.expected_utility}});
   }
+  for (const auto& s : steps)  // only with two preferences or more: one-preference reports keep their bytes
+    j["preference_steps"].push_back({{"perturbation", s.perturbation},
+                                     {"keep_ratio", s.keep_ratio},
+                                     {"from", s.from},
+                                     {"to", s.to},
+                                     {"pairs", s.pairs},
+                                     {"tasks", s.tasks},
+                                     {"efficiency", {{"mean", s.mean[0]}, {"se", s.se[0]}}},
+                                     {"safety", {{"mean", s.mean[1]}, {"se", s.se[1]}}}});
   j["policy_errors"] = policy_errors();
   if (!policy.is_null()) j["policy"] = policy;
   j["hypervolume_reference"] = kHvReference;
@@ -591,6 +647,16 @@ std::string EvalReport::markdown() const {
   for (const auto& f : fronts) {
     std::snprintf(buf, sizeof buf, " %.2f | %.1f | %.3f |", f.keep_ratio, f.hypervolume, f.expected_utility);
     o << "| " << f.task << " | " << f.perturbation << " |" << buf << "\n";
+  }
+  if (!steps.empty()) {
+    o << "\n### Steps between neighbouring preferences, paired on seeds (mean over tasks ± one standard error)\n\n"
+      << "| perturbation | ρ | from → to | pairs | ΔR_eff | ΔR_safe |\n|---|---|---|---|---|---|\n";
+    for (const auto& s : steps) {
+      char sb[96];
+      std::snprintf(sb, sizeof sb, " %d | %+.2f ± %.2f | %+.2f ± %.2f |", s.pairs, s.mean[0], s.se[0], s.mean[1], s.se[1]);
+      std::snprintf(buf, sizeof buf, " %.2f |", s.keep_ratio);
+      o << "| " << s.perturbation << " |" << buf << " " << s.from << " → " << s.to << " |" << sb << "\n";
+    }
   }
   return o.str();
 }

@@ -62,9 +62,24 @@ struct EvalFront {
   double hypervolume = 0, expected_utility = 0;
 };
 
+// The step from one preference to the next in the grid's order, for one perturbation and keep
+// ratio, over every task. Episode i of every preference runs on the same seed, so the step is
+// measured on pairs: each task's mean of R(to) - R(from) over the episodes both cells finished,
+// then the mean over tasks, with its standard error sqrt(sum_t var_t / n_t) / tasks. It is
+// narrower than two independent means' error wherever the two preferences' episodes agree.
+struct PreferenceStep {
+  std::string perturbation;
+  double keep_ratio = 1;
+  std::string from, to;           // the two preferences' labels
+  int pairs = 0, tasks = 0;       // episode pairs in all; tasks with at least one
+  std::array<double, 2> mean{};   // efficiency, safety: to minus from
+  std::array<double, 2> se{};     // one standard error of each
+};
+
 struct EvalReport {
   std::vector<EvalCell> cells;
   std::vector<EvalFront> fronts;
+  std::vector<PreferenceStep> steps;  // between neighbouring preferences (none with one preference)
   nlohmann::json policy;  // a remote policy's description and call counts; null for a local one
   int policy_errors() const;
   nlohmann::json to_json() const;

@@ -71,6 +71,46 @@ TEST(Eval, GridCellsAndAggregation) {
   EXPECT_THROW(bad.validate(), std::invalid_argument);
 }
 
+// Neighbouring preferences are compared on pairs of episodes that ran on the same seed: each
+// task's mean paired difference, then the mean over tasks with sqrt(sum var_t / n_t) / tasks.
+// An episode that one cell lacks, or that ended in a policy error, pairs with nothing.
+TEST(Eval, StepsBetweenPreferencesArePairedOnSeeds) {
+  EvalGrid g;
+  g.tasks = {"button-press", "hammer"};
+  g.keep_ratios = {0.5};
+  g.preferences = {{"a", {0.3f, 0.7f}}, {"b", {0.7f, 0.3f}}};
+  g.episodes = 3;
+  std::vector<EvalEpisode> eps = {ep(0, 0, true, 10, {1, -1}, 4), ep(0, 1, true, 10, {5, -2}, 4),
+                                  ep(0, 2, true, 10, {3, -3}, 4), ep(1, 0, true, 10, {2, -1}, 4),
+                                  ep(1, 1, true, 10, {7, -2}, 4),  // cell 1 lacks episode 2
+                                  ep(2, 0, false, 30, {0, 0}, 4), ep(2, 1, false, 30, {0, 0}, 4),
+                                  ep(2, 2, false, 30, {0, 0}, 4), ep(3, 0, true, 10, {3, -1}, 4),
+                                  ep(3, 1, true, 10, {5, -1}, 4), ep(3, 2, true, 10, {9, -9}, 4)};
+  eps.back().policy_error = true;
+  const auto r = summarize(g, eps);
+  ASSERT_EQ(r.steps.size(), 1u);
+  const auto& s = r.steps[0];
+  EXPECT_EQ(s.from, "a");
+  EXPECT_EQ(s.to, "b");
+  EXPECT_EQ(s.pairs, 4);
+  EXPECT_EQ(s.tasks, 2);
+  EXPECT_DOUBLE_EQ(s.mean[0], (1.5 + 4.0) / 2);        // button-press: 1, 2; hammer: 3, 5
+  EXPECT_DOUBLE_EQ(s.se[0], std::sqrt(0.5 / 2 + 2.0 / 2) / 2);
+  EXPECT_DOUBLE_EQ(s.mean[1], -0.5);                   // 0, 0 and -1, -1: no spread
+  EXPECT_DOUBLE_EQ(s.se[1], 0.0);
+  const auto j = r.to_json();
+  ASSERT_EQ(j["preference_steps"].size(), 1u);
+  EXPECT_DOUBLE_EQ(j["preference_steps"][0]["efficiency"]["mean"].get<double>(), 2.75);
+  EXPECT_EQ(j["preference_steps"][0]["pairs"], 4);
+  const std::string md = r.markdown();
+  EXPECT_NE(md.find("| " + s.perturbation + " | 0.50 | a → b | 4 | +2.75 ± 0.56 | -0.50 ± 0.00 |"), std::string::npos) << md;
+  g.preferences.resize(1);
+  const auto one = summarize(g, {ep(0, 0, true, 10, {1, -1}, 4)});
+  EXPECT_TRUE(one.steps.empty());
+  EXPECT_FALSE(one.to_json().contains("preference_steps"));
+  EXPECT_EQ(one.markdown().find("Steps between"), std::string::npos);
+}
+
 // Several reports' cells join into one front per (task, perturbation, keep ratio): two
 // single-point reports give the front of both points, with their hypervolume.
 TEST(Eval, PolicyErrorsAreCountedApartFromFailures) {
