@@ -443,9 +443,9 @@ void Reproduction::stage2_shipped() {
     shipped_ = morl;
     return;
   }
-  const long ok_mo = eval::report_successes(mo_json), ok_start = eval::report_successes(start_json);
-  const double eu_mo = learn::mean_of_fronts(nlohmann::json::parse(read_file(mo_json)), "expected_utility");
-  const double eu_start = learn::mean_of_fronts(nlohmann::json::parse(read_file(start_json)), "expected_utility");
+  const nlohmann::json mo = nlohmann::json::parse(read_file(mo_json)), start = nlohmann::json::parse(read_file(start_json));
+  const long ok_mo = eval::report_successes(mo), ok_start = eval::report_successes(start);
+  const double eu_mo = learn::mean_of_fronts(mo, "expected_utility"), eu_start = learn::mean_of_fronts(start, "expected_utility");
   shipped_ = eu_mo > eu_start && ok_mo >= ok_start ? morl : gated_;
   char buf[256];
   std::snprintf(buf, sizeof buf, "stage II %ld successes, mean EU %.3f; its start %ld, %.3f", ok_mo, eu_mo, ok_start, eu_start);

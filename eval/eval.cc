@@ -661,12 +661,15 @@ std::string EvalReport::markdown() const {
   return o.str();
 }
 
+long report_successes(const nlohmann::json& report) {
+  long n = 0;
+  for (const auto& c : report.at("cells")) n += c.at("successes").get<long>();
+  return n;
+}
+
 long report_successes(const std::string& path) {
   try {
-    const nlohmann::json j = nlohmann::json::parse(read_file(path));
-    long n = 0;
-    for (const auto& c : j.at("cells")) n += c.at("successes").get<long>();
-    return n;
+    return report_successes(nlohmann::json::parse(read_file(path)));
   } catch (const std::exception& e) {
     throw std::runtime_error("cannot read the evaluation report '" + path + "': " + e.what());
   }

@@ -184,6 +184,8 @@ void score_front(EvalFront& f);
 // Successes summed over the cells of an evaluation report (`sieve eval --json`);
 // std::runtime_error naming the file if it is not one.
 long report_successes(const std::string& path);
+// The same over a report already read (nlohmann::json's exceptions if it is not one).
+long report_successes(const nlohmann::json& report);
 
 // One front per (task, perturbation, keep ratio) from the cells of several evaluation reports
 // (EvalReport::to_json, as `sieve eval --json` writes them), each named for the labels
