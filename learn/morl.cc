@@ -312,7 +312,7 @@ EpisodeOut read_collected(std::string reply, const std::string& name) {
 
 MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
   check_keys(j, {"stage", "init", "tasks", "variant", "head", "fresh_head", "actor", "residual_hidden", "residual_scale", "residual_gain",
-                 "residual_raw_w", "residual_task", "residual_task_offset", "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "es_success", "es_axes", "es_relabel", "es_relabel_radius", "weights", "bc_reg", "warmup", "iterations",
+                 "residual_raw_w", "residual_task", "residual_task_offset", "residual_task_slope", "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "es_success", "es_axes", "es_relabel", "es_relabel_radius", "weights", "bc_reg", "warmup", "iterations",
                  "episodes_per_iter",
                  "updates_per_iter", "batch", "gamma", "tau", "alpha", "lr_actor", "lr_critic", "warmup_updates",
                  "warmup_actor_every", "policy_delay", "bc_start", "bc_end", "keep_ratio", "init_log_std", "exec_steps", "buffer",
@@ -326,7 +326,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     GET(lr_actor); GET(lr_critic); GET(warmup_updates); GET(warmup_actor_every); GET(policy_delay);
     GET(bc_start); GET(bc_end); GET(keep_ratio); GET(init_log_std); GET(exec_steps); GET(buffer); GET(critic_hidden); GET(critics);
     GET(workers); GET(eval_episodes); GET(seed);
-    GET(actor); GET(residual_hidden); GET(residual_scale); GET(residual_gain); GET(residual_raw_w); GET(residual_task); GET(residual_task_offset); GET(relabel); GET(mc_updates); GET(clip_targets);
+    GET(actor); GET(residual_hidden); GET(residual_scale); GET(residual_gain); GET(residual_raw_w); GET(residual_task); GET(residual_task_offset); GET(residual_task_slope); GET(relabel); GET(mc_updates); GET(clip_targets);
     GET(bootstrap_gate); GET(actor_loss); GET(awr_beta); GET(awr_clip); GET(es_sigma); GET(es_success); GET(es_axes); GET(es_relabel); GET(es_relabel_radius);
 #undef GET
   } catch (const nlohmann::json::exception& e) {
@@ -357,10 +357,10 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     throw std::invalid_argument(
         "morl config: actor_loss es needs actor residual with residual_gain, an even episodes_per_iter, es_sigma > 0, es_success >= 0, "
         "es_axes >= 1, es_relabel in [1, 64] and es_relabel_radius in [0, 1]");
-  if ((c.residual_task || c.residual_task_offset) && (c.actor != "residual" || c.actor_loss != "es"))
+  if ((c.residual_task || c.residual_task_offset || c.residual_task_slope) && (c.actor != "residual" || c.actor_loss != "es"))
     throw std::invalid_argument(
-        "morl config: residual_task and residual_task_offset need actor residual with actor_loss es (the replay buffer keeps no "
-        "instructions)");
+        "morl config: residual_task, residual_task_offset and residual_task_slope need actor residual with actor_loss es (the "
+        "replay buffer keeps no instructions)");
   if (!(c.awr_beta > 0) || !(c.awr_clip >= 1)) throw std::invalid_argument("morl config: awr_beta > 0 and awr_clip >= 1");
   if (c.critics < 2 || c.critics > 16) throw std::invalid_argument("morl config: critics must lie in [2, 16]");
   if (!(c.relabel >= 0 && c.relabel <= 1) || c.mc_updates < 0)
@@ -398,6 +398,7 @@ nlohmann::json MorlConfig::to_json() const {
     if (residual_raw_w) j["residual_raw_w"] = true;
     if (residual_task) j["residual_task"] = true;
     if (residual_task_offset) j["residual_task_offset"] = true;
+    if (residual_task_slope) j["residual_task_slope"] = true;
   }
   if (critics != 2) j["critics"] = critics;
   if (relabel > 0) j["relabel"] = relabel;
@@ -447,6 +448,7 @@ policy::PolicyConfig head_config(const MorlConfig& cfg, const Policy& prior) {
     pc.residual_raw_w = cfg.residual_raw_w;
     pc.residual_task = cfg.residual_task;
     pc.residual_task_offset = cfg.residual_task_offset;
+    pc.residual_task_slope = cfg.residual_task_slope;
   }
   return pc;
 }

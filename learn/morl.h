@@ -46,6 +46,9 @@
 //           "residual_task_offset" (with actor_loss "es"): the branch keeps its input [e, w] and a
 //           separate linear map of the bag, zero at start, adds a speed offset per task before the
 //           tanh; the preference's share of the gain stays its own.
+//           "residual_task_slope" (with actor_loss "es"): and that share, res1's weighted sum, is
+//           scaled per task by 1 + another zero-initialised map of the bag, so a task whose
+//           successes fall with speed can keep its speed at every preference.
 //   "relabel": f — a fraction f of every batch gets a fresh w_eff ~ U(0, 1): every transition
 //           carries the vector reward, so it is a valid sample for every preference (for the
 //           critics and the gradient-following actor; the advantage-weighted actor imitates
@@ -120,6 +123,7 @@ struct MorlConfig {
   bool residual_raw_w = false;     // the branch also reads the raw preference w (policy.h)
   bool residual_task = false;      // ... and the instruction's bag of token ids (es only)
   bool residual_task_offset = false;  // ... or a per-task offset added to the gain's pre-tanh (es only)
+  bool residual_task_slope = false;   // ... and a per-task scale of its preference part (es only)
   double relabel = 0.0;            // fraction of each batch relabelled with a fresh preference
   long mc_updates = 0;             // first critic updates on Monte-Carlo returns
   bool clip_targets = false;

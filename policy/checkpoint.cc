@@ -66,6 +66,7 @@ std::vector<std::pair<std::string, double>> config_pairs(const PolicyConfig& c) 
     if (c.residual_raw_w) kv.emplace_back("residual_raw_w", 1);
     if (c.residual_task) kv.emplace_back("residual_task", 1);
     if (c.residual_task_offset) kv.emplace_back("residual_task_offset", 1);
+    if (c.residual_task_slope) kv.emplace_back("residual_task_slope", 1);
   }
   if (c.goal_head) kv.emplace_back("goal_head", 1);  // likewise
   return kv;
@@ -108,6 +109,7 @@ PolicyConfig config_from_pairs(const std::vector<std::pair<std::string, double>>
     if (k == "residual_raw_w") c.residual_raw_w = v != 0;
     if (k == "residual_task") c.residual_task = v != 0;
     if (k == "residual_task_offset") c.residual_task_offset = v != 0;
+    if (k == "residual_task_slope") c.residual_task_slope = v != 0;
     if (k == "goal_head") c.goal_head = v != 0;
   }
   try {

@@ -52,7 +52,8 @@ bool PolicyConfig::operator==(const PolicyConfig& o) const {
          fastv_layer == o.fastv_layer && residual_hidden == o.residual_hidden &&
          (residual_hidden == 0 || (residual_scale == o.residual_scale && residual_gain == o.residual_gain &&
                                    residual_raw_w == o.residual_raw_w && residual_task == o.residual_task &&
-                                   residual_task_offset == o.residual_task_offset)) &&
+                                   residual_task_offset == o.residual_task_offset &&
+                                   residual_task_slope == o.residual_task_slope)) &&
          goal_head == o.goal_head;
 }
 
@@ -129,6 +130,7 @@ PolicyT<T>::PolicyT(const PolicyConfig& cfg, uint64_t seed) : cfg_(cfg) {
     res0_ = add_lin("head.res0", cfg_.residual_in(), cfg_.residual_hidden);
     res1_ = add_lin("head.res1", cfg_.residual_hidden, cfg_.act_dim());
     if (cfg_.residual_task_offset) rtask_ = add_lin("head.res_task", cfg_.vocab_size, cfg_.act_dim(), false);
+    if (cfg_.residual_task_slope) rslope_ = add_lin("head.res_slope", cfg_.vocab_size, cfg_.act_dim(), false);
   }
   if (cfg_.goal_head) goal_ = add_lin(kGoalPrefix, cfg_.z_dim(), PolicyConfig::kGoalDim);  // last: the rest as without it
   p_.finalize();
@@ -159,7 +161,8 @@ void PolicyT<T>::init(uint64_t seed) {
       fill_const(i, 0.0);
     } else if (n == "head.log_std") {
       fill_const(i, cfg_.log_std_init);
-    } else if (n.rfind("head.film", 0) == 0 || n == "head.res1.w" || n == "head.res_task.w") {
+    } else if (n.rfind("head.film", 0) == 0 || n == "head.res1.w" || n == "head.res_task.w" ||
+               n == "head.res_slope.w") {
       fill_const(i, 0.0);  // FiLM generator zero: gamma = 1, beta = 0 exactly; residual zero
     } else if (n.rfind("head.", 0) == 0) {
       double fan_in = static_cast<double>(s.cols());
@@ -742,10 +745,19 @@ void PolicyT<T>::head_forward(const T* z, const T* w, int B, HeadCache<T>& c, co
     c.ro.resize(c.mu.size());
     linear_forward<T>(c.rh_pre.data(), c.rin.data(), P(res0_.w), P(res0_.b), B, I, R);
     relu_forward<T>(c.rh.data(), c.rh_pre.data(), c.rh.size());
-    linear_forward<T>(c.ro.data(), c.rh.data(), P(res1_.w), P(res1_.b), B, R, A);
+    const int V = cfg_.vocab_size;
+    if (cfg_.residual_task_offset || cfg_.residual_task_slope) c.tin.assign(task, task + static_cast<size_t>(B) * V);
+    if (cfg_.residual_task_slope) {  // res1.w h scaled by 1 + res_slope(t), then res1's bias
+      c.ru.resize(c.ro.size());
+      c.rs.resize(c.ro.size());
+      linear_forward<T>(c.ru.data(), c.rh.data(), P(res1_.w), nullptr, B, R, A);
+      linear_forward<T>(c.rs.data(), c.tin.data(), P(rslope_.w), nullptr, B, V, A);
+      const T* bias = P(res1_.b);
+      for (size_t i = 0; i < c.ro.size(); ++i) c.ro[i] = c.ru[i] * (T(1) + c.rs[i]) + bias[i % A];
+    } else {
+      linear_forward<T>(c.ro.data(), c.rh.data(), P(res1_.w), P(res1_.b), B, R, A);
+    }
     if (cfg_.residual_task_offset) {  // + rtask(t): the task's offset, before the tanh
-      const int V = cfg_.vocab_size;
-      c.tin.assign(task, task + static_cast<size_t>(B) * V);
       std::vector<T> off(c.ro.size());
       linear_forward<T>(off.data(), c.tin.data(), P(rtask_.w), nullptr, B, V, A);
       for (size_t i = 0; i < off.size(); ++i) c.ro[i] += off[i];
@@ -788,7 +800,19 @@ void PolicyT<T>::head_backward_impl(const HeadCache<T>& c, const T* d_mu, const 
       if (cfg_.residual_gain) dmu[i] *= T(1) + s * c.ro[i];  // what reaches the head's own mu
       if (d_res_pre) dro[i] += d_res_pre[i];
     }
-    linear_backward<T>(drh.data(), G(gb, res1_.w), G(gb, res1_.b), dro.data(), c.rh.data(), P(res1_.w), B, R, A);
+    if (cfg_.residual_task_slope) {  // ro = ru (1 + rs) + b: du = dro (1 + rs), drs = dro ru
+      std::vector<T> du(dro.size()), ds(dro.size());
+      T* db = G(gb, res1_.b);
+      for (size_t i = 0; i < dro.size(); ++i) {
+        du[i] = dro[i] * (T(1) + c.rs[i]);
+        ds[i] = dro[i] * c.ru[i];
+        db[i % A] += dro[i];
+      }
+      linear_backward<T>(drh.data(), G(gb, res1_.w), nullptr, du.data(), c.rh.data(), P(res1_.w), B, R, A);
+      linear_backward<T>(nullptr, G(gb, rslope_.w), nullptr, ds.data(), c.tin.data(), P(rslope_.w), B, cfg_.vocab_size, A);
+    } else {
+      linear_backward<T>(drh.data(), G(gb, res1_.w), G(gb, res1_.b), dro.data(), c.rh.data(), P(res1_.w), B, R, A);
+    }
     if (cfg_.residual_task_offset)  // the bags are inputs: rtask's weights alone get a gradient
       linear_backward<T>(nullptr, G(gb, rtask_.w), nullptr, dro.data(), c.tin.data(), P(rtask_.w), B, cfg_.vocab_size, A);
     relu_backward<T>(drh_pre.data(), drh.data(), c.rh_pre.data(), drh.size());

@@ -23,6 +23,10 @@
 //     bag, head.res_task (no bias, zero at start), is added to res1's output before the tanh: a
 //     speed offset per task on top of a gain the preference alone sets, so the task cannot
 //     crowd the preference out of the branch's hidden layer.
+//     residual_task_slope: res1's weighted sum (the part that moves with the preference, before
+//     res1's bias) is scaled by 1 + head.res_slope(t), another zero-initialised map of the bag
+//     with no bias, so each task gets its own share of the preference's speed change too (at -1
+//     a task's gain no longer moves with w). The search's shifts of res1's bias stay exact.
 //   Optional goal head (goal_head; BC's aux_goal): goal = head.goal(z), the point (xyz) where the
 //     demonstration ends, regressed as an auxiliary target: it asks z where the instruction
 //     points on every step, not only where the action labels differ. Acting never reads it.
@@ -75,6 +79,7 @@ struct PolicyConfig {
   bool residual_raw_w = false;  // the branch's input ends with the raw preference w (pref_dim values)
   bool residual_task = false;   // ... and then with the instruction's bag of token ids (vocab_size values)
   bool residual_task_offset = false;  // a gain branch adds a linear map of the bag to its pre-tanh output
+  bool residual_task_slope = false;   // ... and scales res1's weighted sum by 1 + another map of the bag
   bool goal_head = false;       // the auxiliary goal head (a training signal; acting ignores it)
   int fastv_layer =
       1;  // FastV ranking: attention of layer fastv_layer-1 prunes the input of fastv_layer
@@ -90,7 +95,9 @@ struct PolicyConfig {
   int residual_z_in() const { return residual_gain ? 0 : z_dim(); }  // the features' share of the branch's input
   int residual_task_in() const { return residual_task ? vocab_size : 0; }
   // Whether the residual branch reads the instruction's bag (as an input or through the offset).
-  bool reads_task() const { return residual_hidden > 0 && (residual_task || residual_task_offset); }
+  bool reads_task() const {
+    return residual_hidden > 0 && (residual_task || residual_task_offset || residual_task_slope);
+  }
   int residual_in() const {
     return residual_z_in() + pref_embed + (residual_raw_w ? pref_dim : 0) + residual_task_in();
   }
@@ -137,7 +144,8 @@ struct HeadCache {
   int B = 0;
   std::vector<T> z, w, e1p, e1, e, f0, f1, in0, h0, t0, r0, h1, t1, r1, mu, mean;
   std::vector<T> rin, rh_pre, rh, ro, mub;  // residual branch: [z, e, w, t] (less z, w, t as configured), res0 out, relu, tanh(res1 out), head's mu
-  std::vector<T> tin;                       // residual_task_offset: the bags (B, vocab_size)
+  std::vector<T> tin;                       // residual_task_offset / _slope: the bags (B, vocab_size)
+  std::vector<T> ru, rs;                    // residual_task_slope: res1's weighted sum and the slope map's output
 };
 
 template <typename T>
@@ -236,7 +244,7 @@ class PolicyT {
   // The action head alone on backbone features (MO-VLA stage II, frozen backbone).
   //   z (B, H*d), w (B, pref_dim) -> mu (B, H*A) and mean = tanh(mu), in `cache`.
   //   task (B, vocab_size): the instructions' bags (instruction_bag), required exactly when the
-  //   residual branch reads them (residual_task or residual_task_offset; std::invalid_argument
+  //   residual branch reads them (residual_task, residual_task_offset or _slope; std::invalid_argument
   //   otherwise).
   void head_forward(const T* z, const T* w, int B, HeadCache<T>& cache, const T* task = nullptr) const;
   // d_mu (B, H*A) (may be null) and d_mean (may be null) -> head parameter grads (+=),
@@ -292,7 +300,7 @@ class PolicyT {
   size_t wq_ = 0, wk_ = 0, wg_ = 0, bg_ = 0;
   std::vector<Block> blocks_;
   LN lnf_;
-  Lin pe1_, pe2_, fc0_, fc1_, out_, film0_, film1_, res0_, res1_, rtask_, goal_;
+  Lin pe1_, pe2_, fc0_, fc1_, out_, film0_, film1_, res0_, res1_, rtask_, rslope_, goal_;
   size_t log_std_ = 0;
 };
 

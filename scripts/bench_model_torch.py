@@ -127,7 +127,7 @@ class BatchedPolicy:
             h = F.gelu(self.lin(self.ln(x, n + ".ln2"), n + ".mlp.fc"), approximate="tanh")
             x = x + self.lin(h, n + ".mlp.proj")
         z = self.ln(x[:, -H:], "lnf").reshape(B, H * D)
-        bags = policy_ref.instruction_bags(tokens.tolist(), c) if (c.get("residual_task", 0) or c.get("residual_task_offset", 0)) else None
+        bags = policy_ref.instruction_bags(tokens.tolist(), c) if any(c.get(k, 0) for k in ("residual_task", "residual_task_offset", "residual_task_slope")) else None
         return torch.tanh(policy_ref.head(z, pref, P, c, bags))
 
     _noise_cache = {}

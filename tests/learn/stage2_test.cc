@@ -581,6 +581,59 @@ TEST(Morl, TaskOffsetShiftsTheGainByTheSameAmountAtEveryPreference) {
   EXPECT_THROW(MorlConfig::from_json(bad), std::invalid_argument);
 }
 
+// The per-task slope scales the preference's share of the gain: the slope map moves in training,
+// and each instruction's change of the pre-tanh output from w_eff = 0 to 1 is the shared change
+// of res1's weighted sum times 1 + its own slope, so the two instructions' changes, each divided
+// by 1 + its slope, agree.
+TEST(Morl, TaskSlopeScalesThePreferencesShareOfTheGainPerInstruction) {
+  auto init = tiny_checkpoint("morl_es_slope_init");
+  const auto ck = policy::load_checkpoint(init);
+  MorlConfig cfg = tiny_morl(init);
+  cfg.tasks = {"drawer-close", "button-press"};
+  cfg.actor = "residual";
+  cfg.residual_gain = cfg.residual_raw_w = cfg.residual_task_offset = cfg.residual_task_slope = true;
+  cfg.residual_hidden = 8;
+  cfg.actor_loss = "es";
+  cfg.es_sigma = 0.5;
+  cfg.es_success = 10.0;
+  cfg.es_axes = 3;
+  cfg.episodes_per_iter = 4;
+  cfg.lr_actor = 0.05;
+  EXPECT_TRUE(MorlConfig::from_json(cfg.to_json()).residual_task_slope);
+  const auto pol = policy::load_checkpoint(train_morl(cfg, fresh_dir("morl_es_slope"), true)).make_policy();
+  const auto& pc = pol.config();
+  ASSERT_TRUE(pc.residual_task_slope);
+  const auto* sl = pol.params().find("head.res_slope.w");
+  ASSERT_NE(sl, nullptr);
+  const float* W = pol.params().data() + sl->offset;  // (act_dim, vocab_size)
+  double moved = 0;
+  for (size_t k = 0; k < sl->size; ++k) moved = std::max(moved, double(std::fabs(W[k])));
+  EXPECT_GT(moved, 0.0);
+  std::vector<std::vector<float>> bag;
+  std::vector<float> bags;  // (4, vocab): each instruction at w_eff = 0 and 1
+  for (const char* task : {"drawer-close", "button-press"}) {
+    sim::Env env(task, sim::EnvConfig{});
+    bag.push_back(policy::instruction_bag(ck.tokenizer.encode(env.instruction(), pc.max_instr_len), pc));
+    for (int i = 0; i < 2; ++i) bags.insert(bags.end(), bag.back().begin(), bag.back().end());
+  }
+  const std::vector<float> z(4 * static_cast<size_t>(pc.z_dim()), 0.f), w = {0.f, 1.f, 1.f, 0.f, 0.f, 1.f, 1.f, 0.f};
+  policy::HeadCache<float> hc;
+  pol.head_forward(z.data(), w.data(), 4, hc, bags.data());
+  const int A = pc.act_dim();
+  auto pre = [&](int row, int a) { return std::atanh(double(hc.ro[static_cast<size_t>(row) * A + a])); };
+  auto slope = [&](int t, int a) {
+    double s = 0;
+    for (int v = 0; v < pc.vocab_size; ++v) s += double(W[static_cast<size_t>(a) * pc.vocab_size + v]) * bag[t][v];
+    return 1.0 + s;
+  };
+  double slopes_apart = 0;
+  for (int a = 0; a < A; ++a) {
+    slopes_apart = std::max(slopes_apart, std::fabs(slope(0, a) - slope(1, a)));
+    EXPECT_NEAR((pre(1, a) - pre(0, a)) / slope(0, a), (pre(3, a) - pre(2, a)) / slope(1, a), 1e-3) << a;
+  }
+  EXPECT_GT(slopes_apart, 1e-4);
+}
+
 // The preferences a pair is scored at: round the whole of [0, 1) by default; within the radius,
 // alternately above and below and reflected at the ends, otherwise.
 TEST(Morl, EsRelabelWeightsSpreadRoundOrNearThePairsOwn) {

@@ -389,6 +389,14 @@ TEST(PolicyHead, TaskOffsetStartsAtTheStageIHeadAndKeepsTheBranchInput) {
   PolicyBatch b = make_batch(base.config(), 3, 4);
   Activations<double> a1, a2;
   EXPECT_EQ(base.forward(b, a1).mu, res.forward(b, a2).mu);
+  PolicyConfig cs = co;  // the per-task slope too: another map, zero at start as well
+  cs.residual_task_slope = true;
+  EXPECT_FALSE(cs == co);
+  PolicyT<double> sl(cs, 1);
+  ASSERT_NE(sl.params().find("head.res_slope.w"), nullptr);
+  copy_stage1(base, sl);
+  Activations<double> a3;
+  EXPECT_EQ(base.forward(b, a1).mu, sl.forward(b, a3).mu);
 }
 
 // A full forward of a batch of B samples and the head-only forward on its features.

@@ -83,6 +83,8 @@ PolicyConfig config_of(const std::string& pre) {
     if (golden().count(pre + "cfg.residual_task")) c.residual_task = S(pre + "cfg.residual_task") != 0;
     if (golden().count(pre + "cfg.residual_task_offset"))
       c.residual_task_offset = S(pre + "cfg.residual_task_offset") != 0;
+    if (golden().count(pre + "cfg.residual_task_slope"))
+      c.residual_task_slope = S(pre + "cfg.residual_task_slope") != 0;
   }
   return c;
 }
@@ -278,6 +280,11 @@ TEST(Reference, ResidualGainWithATaskOffsetMatchesPyTorchInDouble) {
   ASSERT_TRUE(c.residual_task_offset);
   ASSERT_FALSE(c.residual_task);
   check_case<double>("gainto/", 1e-9, 1e-11, 1e-8);
+}
+TEST(Reference, ResidualGainWithATaskOffsetAndSlopeMatchesPyTorchInDouble) {
+  const PolicyConfig c = config_of("gaints/");
+  ASSERT_TRUE(c.residual_task_offset && c.residual_task_slope);
+  check_case<double>("gaints/", 1e-9, 1e-11, 1e-8);
 }
 TEST(Reference, FloatBuildMatchesPyTorchToFloatPrecision) {
   check_case<float>("film/", 2e-4, 2e-5, 2e-3);

@@ -95,6 +95,8 @@ def param_specs(c):
         lin("head.res1", R, A)
         if c.get("residual_task_offset", 0):  # the task's offset: a map of the bag, no bias
             s.append(("head.res_task.w", (A, c["vocab_size"]), True))
+        if c.get("residual_task_slope", 0):  # the task's scale of res1's weighted sum, likewise
+            s.append(("head.res_slope.w", (A, c["vocab_size"]), True))
     return s
 
 
@@ -170,7 +172,11 @@ def head(z, w, P, c, bags=None):
             rin = torch.cat([rin, w], dim=1)
         if c.get("residual_task", 0):  # the instruction's bag of token ids last: an input too
             rin = torch.cat([rin, bags.to(rin.dtype)], dim=1)
-        pre = linear(torch.relu(linear(rin, P, "head.res0")), P, "head.res1")
+        h = torch.relu(linear(rin, P, "head.res0"))
+        if c.get("residual_task_slope", 0):  # (1 + slope(t)) * (res1.w h) + res1.b
+            pre = F.linear(h, P["head.res1.w"]) * (1 + F.linear(bags.to(h.dtype), P["head.res_slope.w"])) + P["head.res1.b"]
+        else:
+            pre = linear(h, P, "head.res1")
         if c.get("residual_task_offset", 0):  # + the task's offset, before the tanh
             pre = pre + F.linear(bags.to(pre.dtype), P["head.res_task.w"])
         r = torch.tanh(pre)
@@ -354,6 +360,8 @@ def main():
                             residual_task=1), 16, out)
     run_case("gainto/", dict(TINY, head=0, residual_hidden=7, residual_scale=0.4, residual_gain=1, residual_raw_w=1,
                              residual_task_offset=1), 17, out)
+    run_case("gaints/", dict(TINY, head=0, residual_hidden=7, residual_scale=0.4, residual_gain=1, residual_raw_w=1,
+                             residual_task_offset=1, residual_task_slope=1), 18, out)
     path = sys.argv[1] if len(sys.argv) > 1 else os.path.join(os.path.dirname(os.path.abspath(__file__)), "golden.bin")
     write_golden(path, out)
     print("wrote %s (%d tensors, %d bytes), torch %s" % (path, len(out), os.path.getsize(path), torch.__version__))
