@@ -459,18 +459,13 @@ TEST(Morl, EpisodicGainSearchMovesTheGainOnlyAndResumes) {
   EXPECT_GT(max_diff(e1, raw, true), 0.0);
 }
 
-// The gain that also reads the instruction: on two tasks the search moves the branch alone, the
-// checkpoint says so, res0 is vocab_size wider, the resumed run ends where the straight one does,
-// and the two instructions get different gains at the same preference. Without an instruction
-// the head refuses to run; critic-trained actors cannot have one.
-TEST(Morl, TaskAwareGainDiffersByInstruction) {
-  auto init = tiny_checkpoint("morl_es_task_init");
-  const auto ck = policy::load_checkpoint(init);
-  const auto prior = ck.make_policy();
+// The episodic gain search on two tasks, one antithetic pair each, reading the raw preference:
+// the start of the task-aware tests below, which each add how the gain reads the task.
+MorlConfig two_task_gain(const std::string& init) {
   MorlConfig cfg = tiny_morl(init);
   cfg.tasks = {"drawer-close", "button-press"};
   cfg.actor = "residual";
-  cfg.residual_gain = cfg.residual_raw_w = cfg.residual_task = true;
+  cfg.residual_gain = cfg.residual_raw_w = true;
   cfg.residual_hidden = 8;
   cfg.actor_loss = "es";
   cfg.es_sigma = 0.5;
@@ -478,6 +473,49 @@ TEST(Morl, TaskAwareGainDiffersByInstruction) {
   cfg.es_axes = 3;
   cfg.episodes_per_iter = 4;  // one pair per task
   cfg.lr_actor = 0.05;
+  return cfg;
+}
+
+// The gain of a policy trained by two_task_gain on zero features: the two tasks' instructions,
+// each at w_eff = 0 and 1 (rows 0-1: drawer-close, 2-3: button-press), and pre(row, a), the
+// branch's pre-tanh output there.
+struct TwoTaskGains {
+  std::vector<std::vector<float>> bag;  // per task
+  std::vector<float> z, w = {0.f, 1.f, 1.f, 0.f, 0.f, 1.f, 1.f, 0.f};
+  policy::HeadCache<float> hc;
+  int A = 0;
+  TwoTaskGains(const policy::Policy& pol, const policy::Tokenizer& tok) : A(pol.config().act_dim()) {
+    const auto& pc = pol.config();
+    std::vector<float> bags;
+    for (const char* task : {"drawer-close", "button-press"}) {
+      sim::Env env(task, sim::EnvConfig{});
+      bag.push_back(policy::instruction_bag(tok.encode(env.instruction(), pc.max_instr_len), pc));
+      for (int i = 0; i < 2; ++i) bags.insert(bags.end(), bag.back().begin(), bag.back().end());
+    }
+    z.assign(4 * static_cast<size_t>(pc.z_dim()), 0.f);
+    pol.head_forward(z.data(), w.data(), 4, hc, bags.data());
+  }
+  double pre(int row, int a) const { return std::atanh(double(hc.ro[static_cast<size_t>(row) * A + a])); }
+};
+
+// The largest |value| of a parameter slice (0 if the policy has none of that name).
+double largest_weight(const policy::Policy& pol, const char* name) {
+  const auto* sl = pol.params().find(name);
+  double m = 0;
+  for (size_t k = 0; sl && k < sl->size; ++k) m = std::max(m, double(std::fabs(pol.params().data()[sl->offset + k])));
+  return m;
+}
+
+// The gain that also reads the instruction: on two tasks the search moves the branch alone, the
+// checkpoint says so, res0 is vocab_size wider, the resumed run ends where the straight one does,
+// and the two instructions get different gains at the same preference. Without an instruction
+// the head refuses to run; critic-trained actors cannot have one, nor any other way of reading the task.
+TEST(Morl, TaskAwareGainDiffersByInstruction) {
+  auto init = tiny_checkpoint("morl_es_task_init");
+  const auto ck = policy::load_checkpoint(init);
+  const auto prior = ck.make_policy();
+  MorlConfig cfg = two_task_gain(init);
+  cfg.residual_task = true;
   EXPECT_TRUE(MorlConfig::from_json(cfg.to_json()).residual_task);
   EXPECT_FALSE(MorlConfig::from_json(tiny_morl(init).to_json()).residual_task);
   const std::string run = fresh_dir("morl_es_task");
@@ -513,9 +551,13 @@ TEST(Morl, TaskAwareGainDiffersByInstruction) {
   EXPECT_THROW(prior.head_forward(z.data(), w.data(), 2, hc, bags.data()), std::invalid_argument);
   std::istringstream in(read_file(run + "/metrics.jsonl"));
   for (std::string line; std::getline(in, line);) EXPECT_EQ(nlohmann::json::parse(line).at("gain_w0_half_w1").size(), 3u);
-  nlohmann::json bad = cfg.to_json();
-  bad["actor_loss"] = "q";
-  EXPECT_THROW(MorlConfig::from_json(bad), std::invalid_argument);
+  for (const char* reads : {"residual_task", "residual_task_offset", "residual_task_slope"}) {
+    nlohmann::json bad = two_task_gain(init).to_json();
+    bad[reads] = true;
+    EXPECT_NO_THROW(MorlConfig::from_json(bad)) << reads;
+    bad["actor_loss"] = "q";  // a critic-trained actor: the replay buffer keeps no instructions
+    EXPECT_THROW(MorlConfig::from_json(bad), std::invalid_argument) << reads;
+  }
 }
 
 // The gain with a task offset: the branch's hidden layer reads [e, w] alone (res0 no wider than
@@ -526,17 +568,8 @@ TEST(Morl, TaskOffsetShiftsTheGainByTheSameAmountAtEveryPreference) {
   auto init = tiny_checkpoint("morl_es_offset_init");
   const auto ck = policy::load_checkpoint(init);
   const auto prior = ck.make_policy();
-  MorlConfig cfg = tiny_morl(init);
-  cfg.tasks = {"drawer-close", "button-press"};
-  cfg.actor = "residual";
-  cfg.residual_gain = cfg.residual_raw_w = cfg.residual_task_offset = true;
-  cfg.residual_hidden = 8;
-  cfg.actor_loss = "es";
-  cfg.es_sigma = 0.5;
-  cfg.es_success = 10.0;
-  cfg.es_axes = 3;
-  cfg.episodes_per_iter = 4;  // one pair per task
-  cfg.lr_actor = 0.05;
+  MorlConfig cfg = two_task_gain(init);
+  cfg.residual_task_offset = true;
   const MorlConfig back = MorlConfig::from_json(cfg.to_json());
   EXPECT_TRUE(back.residual_task_offset);
   EXPECT_FALSE(back.residual_task);
@@ -553,20 +586,10 @@ TEST(Morl, TaskOffsetShiftsTheGainByTheSameAmountAtEveryPreference) {
   ASSERT_EQ(off->size, static_cast<size_t>(pc.act_dim() * pc.vocab_size));
   EXPECT_EQ(pol.params().find("head.res_task.b"), nullptr);
   EXPECT_EQ(prior.params().find("head.res_task.w"), nullptr);
-  double moved = 0;
-  for (size_t k = 0; k < off->size; ++k) moved = std::max(moved, double(std::fabs(pol.params().data()[off->offset + k])));
-  EXPECT_GT(moved, 0.0);
-  std::vector<float> bags;  // (4, vocab): the two instructions, each at w_eff = 0 and 1
-  for (const char* task : {"drawer-close", "button-press"}) {
-    sim::Env env(task, sim::EnvConfig{});
-    const auto bag = policy::instruction_bag(ck.tokenizer.encode(env.instruction(), pc.max_instr_len), pc);
-    for (int i = 0; i < 2; ++i) bags.insert(bags.end(), bag.begin(), bag.end());
-  }
-  const std::vector<float> z(4 * static_cast<size_t>(pc.z_dim()), 0.f), w = {0.f, 1.f, 1.f, 0.f, 0.f, 1.f, 1.f, 0.f};
-  policy::HeadCache<float> hc;
-  pol.head_forward(z.data(), w.data(), 4, hc, bags.data());
+  EXPECT_GT(largest_weight(pol, "head.res_task.w"), 0.0);
+  const TwoTaskGains g(pol, ck.tokenizer);
   const int A = pc.act_dim();
-  auto pre = [&](int row, int a) { return std::atanh(double(hc.ro[static_cast<size_t>(row) * A + a])); };
+  auto pre = [&](int row, int a) { return g.pre(row, a); };
   double apart = 0, between_w = 0;
   for (int a = 0; a < A; ++a) {
     apart = std::max(apart, std::fabs(pre(0, a) - pre(2, a)));
@@ -575,10 +598,8 @@ TEST(Morl, TaskOffsetShiftsTheGainByTheSameAmountAtEveryPreference) {
   }
   EXPECT_GT(apart, 1e-3);
   EXPECT_GT(between_w, 1e-3);  // and the preference still moves the gain
-  EXPECT_THROW(pol.head_forward(z.data(), w.data(), 4, hc), std::invalid_argument);
-  nlohmann::json bad = cfg.to_json();
-  bad["actor_loss"] = "q";
-  EXPECT_THROW(MorlConfig::from_json(bad), std::invalid_argument);
+  policy::HeadCache<float> hc;
+  EXPECT_THROW(pol.head_forward(g.z.data(), g.w.data(), 4, hc), std::invalid_argument);
 }
 
 // The per-task slope scales the preference's share of the gain: the slope map moves in training,
@@ -588,17 +609,8 @@ TEST(Morl, TaskOffsetShiftsTheGainByTheSameAmountAtEveryPreference) {
 TEST(Morl, TaskSlopeScalesThePreferencesShareOfTheGainPerInstruction) {
   auto init = tiny_checkpoint("morl_es_slope_init");
   const auto ck = policy::load_checkpoint(init);
-  MorlConfig cfg = tiny_morl(init);
-  cfg.tasks = {"drawer-close", "button-press"};
-  cfg.actor = "residual";
-  cfg.residual_gain = cfg.residual_raw_w = cfg.residual_task_offset = cfg.residual_task_slope = true;
-  cfg.residual_hidden = 8;
-  cfg.actor_loss = "es";
-  cfg.es_sigma = 0.5;
-  cfg.es_success = 10.0;
-  cfg.es_axes = 3;
-  cfg.episodes_per_iter = 4;
-  cfg.lr_actor = 0.05;
+  MorlConfig cfg = two_task_gain(init);
+  cfg.residual_task_offset = cfg.residual_task_slope = true;
   EXPECT_TRUE(MorlConfig::from_json(cfg.to_json()).residual_task_slope);
   const auto pol = policy::load_checkpoint(train_morl(cfg, fresh_dir("morl_es_slope"), true)).make_policy();
   const auto& pc = pol.config();
@@ -606,24 +618,13 @@ TEST(Morl, TaskSlopeScalesThePreferencesShareOfTheGainPerInstruction) {
   const auto* sl = pol.params().find("head.res_slope.w");
   ASSERT_NE(sl, nullptr);
   const float* W = pol.params().data() + sl->offset;  // (act_dim, vocab_size)
-  double moved = 0;
-  for (size_t k = 0; k < sl->size; ++k) moved = std::max(moved, double(std::fabs(W[k])));
-  EXPECT_GT(moved, 0.0);
-  std::vector<std::vector<float>> bag;
-  std::vector<float> bags;  // (4, vocab): each instruction at w_eff = 0 and 1
-  for (const char* task : {"drawer-close", "button-press"}) {
-    sim::Env env(task, sim::EnvConfig{});
-    bag.push_back(policy::instruction_bag(ck.tokenizer.encode(env.instruction(), pc.max_instr_len), pc));
-    for (int i = 0; i < 2; ++i) bags.insert(bags.end(), bag.back().begin(), bag.back().end());
-  }
-  const std::vector<float> z(4 * static_cast<size_t>(pc.z_dim()), 0.f), w = {0.f, 1.f, 1.f, 0.f, 0.f, 1.f, 1.f, 0.f};
-  policy::HeadCache<float> hc;
-  pol.head_forward(z.data(), w.data(), 4, hc, bags.data());
+  EXPECT_GT(largest_weight(pol, "head.res_slope.w"), 0.0);
+  const TwoTaskGains g(pol, ck.tokenizer);
   const int A = pc.act_dim();
-  auto pre = [&](int row, int a) { return std::atanh(double(hc.ro[static_cast<size_t>(row) * A + a])); };
+  auto pre = [&](int row, int a) { return g.pre(row, a); };
   auto slope = [&](int t, int a) {
     double s = 0;
-    for (int v = 0; v < pc.vocab_size; ++v) s += double(W[static_cast<size_t>(a) * pc.vocab_size + v]) * bag[t][v];
+    for (int v = 0; v < pc.vocab_size; ++v) s += double(W[static_cast<size_t>(a) * pc.vocab_size + v]) * g.bag[t][v];
     return 1.0 + s;
   };
   double slopes_apart = 0;
