@@ -33,31 +33,32 @@ void write_returns_png(const std::vector<std::pair<std::string, nlohmann::json>>
       {"mean efficiency return per preference (0.1 precisely .. 0.9 rapidly)", "efficiency", "efficiency weight", {}, true},
       {"mean safety return per preference", "safety", "efficiency weight", {}, true}};
   for (const auto& [name, rep] : reports) {
-    // w_eff -> sum R_eff, sum R_safe, cells, sum sd_eff^2 / n, sum sd_safe^2 / n
-    std::map<double, std::array<double, 5>> by_w;
+    struct Acc {
+      std::array<double, 2> sum{}, var_of_mean{};  // per objective: sum of cell means, sum of sd^2 / n
+      double cells = 0;
+    };
+    const std::array<const char*, 2> objectives = {"efficiency", "safety"};
+    std::map<double, Acc> by_w;  // by w_eff
     bool spread = true;
     for (const auto& c : rep.value("cells", nlohmann::json::array())) {
       if (!c.contains("returns") || !c.contains("preference") || c.value("episodes", 0) == 0) continue;
-      auto& acc = by_w[c["preference"]["weights"][0].get<double>()];
-      acc[0] += c["returns"]["efficiency"].get<double>();
-      acc[1] += c["returns"]["safety"].get<double>();
-      acc[2] += 1;
-      if (!c.contains("returns_sd")) {
-        spread = false;
-        continue;
+      Acc& acc = by_w[c["preference"]["weights"][0].get<double>()];
+      acc.cells += 1;
+      spread = spread && c.contains("returns_sd");
+      for (int k = 0; k < 2; ++k) {
+        acc.sum[k] += c["returns"][objectives[k]].get<double>();
+        if (spread) acc.var_of_mean[k] += std::pow(c["returns_sd"][objectives[k]].get<double>(), 2) / c["episodes"].get<double>();
       }
-      const double n = c["episodes"].get<double>();
-      acc[3] += std::pow(c["returns_sd"]["efficiency"].get<double>(), 2) / n;
-      acc[4] += std::pow(c["returns_sd"]["safety"].get<double>(), 2) / n;
     }
-    learn::Series eff{name, {}, {}, {}}, safe{name, {}, {}, {}};
-    for (const auto& [w, acc] : by_w) {
-      eff.x.push_back(w), eff.y.push_back(acc[0] / acc[2]);
-      safe.x.push_back(w), safe.y.push_back(acc[1] / acc[2]);
-      if (spread) eff.err.push_back(std::sqrt(acc[3]) / acc[2]), safe.err.push_back(std::sqrt(acc[4]) / acc[2]);
-    }
-    panels[0].series.push_back(eff);
-    panels[1].series.push_back(safe);
+    std::array<learn::Series, 2> s = {learn::Series{name, {}, {}, {}}, learn::Series{name, {}, {}, {}}};
+    for (const auto& [w, acc] : by_w)
+      for (int k = 0; k < 2; ++k) {
+        s[k].x.push_back(w);
+        s[k].y.push_back(acc.sum[k] / acc.cells);
+        if (spread) s[k].err.push_back(std::sqrt(acc.var_of_mean[k]) / acc.cells);
+      }
+    panels[0].series.push_back(s[0]);
+    panels[1].series.push_back(s[1]);
   }
   learn::write_panels_png(panels, path);
 }

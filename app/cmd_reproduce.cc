@@ -554,8 +554,9 @@ void Reproduction::stage2() {
 // head, reading the raw preference beside the frozen embedding, trained by the episodic gain
 // search with 56 episodes per iteration, each pair scored at nine preferences within 0.2 of
 // its own, a success weight of 5, 160 iterations, and a speed offset and a scale of the
-// preference's share per task: configs/morl_es_blind_slope_long.json) from it, with the single-objective baselines trained the same way. B is the recipe's own
-// stage II (runs/morl_b), compared below with its start.
+// preference's share per task: configs/morl_es_blind_slope_long.json) from it, with the
+// single-objective baselines trained the same way. B is the recipe's own stage II
+// (runs/morl_b), compared below with its start.
 void Reproduction::mo_vla_settings() {
   const std::string balanced = R_ + "/data/balanced";
   p_.step("demos_balanced", {"demos", "--suite", "all", "--episodes", sz(2, 100), "--seed", demo_seed(500000), "--speed",

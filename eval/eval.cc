@@ -651,11 +651,12 @@ std::string EvalReport::markdown() const {
   if (!steps.empty()) {
     o << "\n### Steps between neighbouring preferences, paired on seeds (mean over tasks ± one standard error)\n\n"
       << "| perturbation | ρ | from → to | pairs | ΔR_eff | ΔR_safe |\n|---|---|---|---|---|---|\n";
-    for (const auto& s : steps) {
-      char sb[96];
-      std::snprintf(sb, sizeof sb, " %d | %+.2f ± %.2f | %+.2f ± %.2f |", s.pairs, s.mean[0], s.se[0], s.mean[1], s.se[1]);
-      std::snprintf(buf, sizeof buf, " %.2f |", s.keep_ratio);
-      o << "| " << s.perturbation << " |" << buf << " " << s.from << " → " << s.to << " |" << sb << "\n";
+    for (const auto& s : steps) {  // the labels apart: a user's may be long
+      o << "| " << s.perturbation << " | ";
+      std::snprintf(buf, sizeof buf, "%.2f | ", s.keep_ratio);
+      o << buf << s.from << " → " << s.to << " |";
+      std::snprintf(buf, sizeof buf, " %d | %+.2f ± %.2f | %+.2f ± %.2f |\n", s.pairs, s.mean[0], s.se[0], s.mean[1], s.se[1]);
+      o << buf;
     }
   }
   return o.str();

@@ -570,7 +570,7 @@ class MorlTrainer {
   Replay rb_;
   size_t ls_ = 0;  // offset of head.log_std (HA) in the policy's parameters
   long total_updates_ = 0;
-  std::vector<std::vector<float>> gain_bags_;  // residual_task: the last es step's distinct instruction bags
+  std::vector<std::vector<float>> gain_bags_;  // a branch that reads the task: the last es step's distinct instruction bags
   policy::Rng urng_{0};
   // Collection on worker processes kept for the whole run (each keeps its Envs); none with
   // one worker or without worker processes.
@@ -1070,7 +1070,7 @@ void MorlTrainer::actor_step(const Batch& b, UpdateScratch& s, UpdateStats& st) 
 // -sum_p d_p <pre(w_p), eps_p> / (P sigma) goes down that estimate at each pair's own
 // preference. With es_relabel M, row (p, m) scores pair p at w_pm (m = 0: w_p itself; the rest
 // w_p + m / M round [0, 1), or within es_relabel_radius of w_p) and the loss sums over the P M
-// rows, each at its own w_pm. With residual_task every row also reads its pair's instruction.
+// rows, each at its own w_pm. A branch that reads the task reads each row's pair's instruction.
 // Returns rms(d) (0, and no step, when every pair scored alike).
 double MorlTrainer::es_step(const std::vector<EpisodeJob>& jobs, const std::vector<EpisodeOut>& outs) {
   const int P = static_cast<int>(jobs.size() / 2), A = pc_.action_dim, HA = HA_;
@@ -1111,7 +1111,7 @@ double MorlTrainer::es_step(const std::vector<EpisodeJob>& jobs, const std::vect
 }
 
 // The head's forward at preferences w (B, K) on zero features: the gain reads the preference
-// alone, or with residual_task the preference and the instructions' bags (B, vocab_size).
+// alone, or where the branch reads the task the preference and the instructions' bags (B, vocab_size).
 policy::HeadCache<float> MorlTrainer::gain_forward(const std::vector<float>& w, const std::vector<float>& bags) const {
   const int B = static_cast<int>(w.size() / K);
   const std::vector<float> z(static_cast<size_t>(B) * zd_, 0.f);
@@ -1121,7 +1121,7 @@ policy::HeadCache<float> MorlTrainer::gain_forward(const std::vector<float>& w, 
 }
 
 // The gain per action axis (first chunk step) at w_eff = 0, 0.5 and 1, for the metrics; with
-// residual_task the mean over the last es step's instructions (null before the first).
+// a branch that reads the task the mean over the last es step's instructions (null before the first).
 nlohmann::json MorlTrainer::gains() const {
   if (!pc_.residual_gain || (pc_.reads_task() && gain_bags_.empty())) return nullptr;
   const std::vector<float> w3 = {0.f, 1.f, 0.5f, 0.5f, 1.f, 0.f};

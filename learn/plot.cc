@@ -95,6 +95,11 @@ std::array<unsigned char, 3> series_colour(size_t k) {
 
 namespace {
 
+// A series' error bar at point i: its half-length, or 0 where it gives none (or no finite one).
+double err_at(const Series& s, size_t i) {
+  return i < s.err.size() && std::isfinite(s.err[i]) ? std::fabs(s.err[i]) : 0.0;
+}
+
 // One line plot with its top-left corner at (ox, oy): axes kLineAxesWidth x kLineAxesHeight,
 // the legend to their right.
 void draw_panel(cv::Mat& img, int ox, int oy, const Panel& p) {
@@ -105,7 +110,7 @@ void draw_panel(cv::Mat& img, int ox, int oy, const Panel& p) {
       if (!std::isfinite(s.x[i]) || !std::isfinite(s.y[i])) continue;
       a.x0 = std::min(a.x0, s.x[i]);
       a.x1 = std::max(a.x1, s.x[i]);
-      const double e = i < s.err.size() && std::isfinite(s.err[i]) ? std::fabs(s.err[i]) : 0.0;
+      const double e = err_at(s, i);
       a.y0 = std::min(a.y0, s.y[i] - e);
       a.y1 = std::max(a.y1, s.y[i] + e);
     }
@@ -126,9 +131,10 @@ void draw_panel(cv::Mat& img, int ox, int oy, const Panel& p) {
         cv::circle(img, pt, 4, col, -1, cv::LINE_AA);
     };
     for (size_t i = 1; i < s.x.size(); ++i) cv::line(img, a.map(s.x[i - 1], s.y[i - 1]), a.map(s.x[i], s.y[i]), col, 2, cv::LINE_AA);
-    for (size_t i = 0; i < s.x.size() && i < s.err.size(); ++i) {  // error bars, with caps
-      if (!std::isfinite(s.err[i]) || s.err[i] == 0) continue;
-      const cv::Point lo = a.map(s.x[i], s.y[i] - std::fabs(s.err[i])), hi = a.map(s.x[i], s.y[i] + std::fabs(s.err[i]));
+    for (size_t i = 0; i < s.x.size(); ++i) {  // error bars, with caps
+      const double e = err_at(s, i);
+      if (e == 0) continue;
+      const cv::Point lo = a.map(s.x[i], s.y[i] - e), hi = a.map(s.x[i], s.y[i] + e);
       cv::line(img, lo, hi, col, 1);
       cv::line(img, lo - cv::Point(3, 0), lo + cv::Point(3, 0), col, 1);
       cv::line(img, hi - cv::Point(3, 0), hi + cv::Point(3, 0), col, 1);
