@@ -314,7 +314,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
   check_keys(j, {"stage", "init", "tasks", "variant", "head", "fresh_head", "actor", "residual_hidden", "residual_scale", "residual_gain",
                  "residual_raw_w", "residual_task", "residual_task_offset", "residual_task_slope", "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "es_success", "es_axes", "es_relabel", "es_relabel_radius", "weights", "bc_reg", "warmup", "iterations",
                  "episodes_per_iter",
-                 "updates_per_iter", "batch", "gamma", "tau", "alpha", "lr_actor", "lr_critic", "warmup_updates",
+                 "updates_per_iter", "batch", "gamma", "tau", "alpha", "lr_actor", "lr_actor_end", "lr_critic", "warmup_updates",
                  "warmup_actor_every", "policy_delay", "bc_start", "bc_end", "keep_ratio", "init_log_std", "exec_steps", "buffer",
                  "critic_hidden", "critics", "workers", "eval_episodes", "seed"},
              "morl config");
@@ -323,7 +323,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
 #define GET(k) read_key(j, #k, c.k)
     GET(init); GET(tasks); GET(variant); GET(head); GET(fresh_head); GET(weights); GET(bc_reg); GET(warmup); GET(iterations);
     GET(episodes_per_iter); GET(updates_per_iter); GET(batch); GET(gamma); GET(tau); GET(alpha);
-    GET(lr_actor); GET(lr_critic); GET(warmup_updates); GET(warmup_actor_every); GET(policy_delay);
+    GET(lr_actor); GET(lr_actor_end); GET(lr_critic); GET(warmup_updates); GET(warmup_actor_every); GET(policy_delay);
     GET(bc_start); GET(bc_end); GET(keep_ratio); GET(init_log_std); GET(exec_steps); GET(buffer); GET(critic_hidden); GET(critics);
     GET(workers); GET(eval_episodes); GET(seed);
     GET(actor); GET(residual_hidden); GET(residual_scale); GET(residual_gain); GET(residual_raw_w); GET(residual_task); GET(residual_task_offset); GET(residual_task_slope); GET(relabel); GET(mc_updates); GET(clip_targets);
@@ -341,6 +341,8 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     throw std::invalid_argument("morl config: iterations, episodes_per_iter, batch >= 1, updates_per_iter >= 0");
   if (!(c.gamma > 0 && c.gamma < 1) || !(c.tau > 0 && c.tau <= 1) || c.alpha < 0)
     throw std::invalid_argument("morl config: need 0 < gamma < 1, 0 < tau <= 1, alpha >= 0");
+  if (!(c.lr_actor_end == -1 || (c.lr_actor_end >= 0 && c.lr_actor_end <= c.lr_actor)))
+    throw std::invalid_argument("morl config: lr_actor_end must be -1 (a constant rate) or lie in [0, lr_actor]");
   if (!(c.keep_ratio > 0 && c.keep_ratio <= 1)) throw std::invalid_argument("morl config: keep_ratio must lie in (0, 1]");
   if (c.buffer < c.batch || c.policy_delay < 1 || c.warmup_actor_every < 1)
     throw std::invalid_argument("morl config: buffer >= batch, policy_delay >= 1, warmup_actor_every >= 1");
@@ -401,6 +403,7 @@ nlohmann::json MorlConfig::to_json() const {
     if (residual_task_slope) j["residual_task_slope"] = true;
   }
   if (critics != 2) j["critics"] = critics;
+  if (lr_actor_end >= 0) j["lr_actor_end"] = lr_actor_end;
   if (relabel > 0) j["relabel"] = relabel;
   if (mc_updates > 0) j["mc_updates"] = mc_updates;
   if (clip_targets) j["clip_targets"] = true;
@@ -541,6 +544,7 @@ class MorlTrainer {
   double es_step(const std::vector<EpisodeJob>& jobs, const std::vector<EpisodeOut>& outs);
   policy::HeadCache<float> gain_forward(const std::vector<float>& w, const std::vector<float>& bags) const;
   nlohmann::json gains() const;
+  double actor_lr() const;
   double bc_term(const Batch& b, const float* w, UpdateScratch& s, double beta, std::vector<float>& dmean) const;
   nlohmann::json evaluate();
 
@@ -558,6 +562,7 @@ class MorlTrainer {
   const char* const train_prefix_;  // the parameters the actor step moves: the head, or its residual branch
   std::vector<VectorCritic> q_, t_;  // critics and their targets (cfg.critics of each)
   policy::AdamW opt_;
+  long it_ = 0;  // the iteration being run, for the actor's rate
   std::vector<policy::AdamW> oq_;  // one per critic
   RunState state_;
   long start_ = 0, updates_ = 0;
@@ -968,7 +973,7 @@ void MorlTrainer::awr_step(const Batch& b, UpdateScratch& s, UpdateStats& st, do
   pol_.zero_grad();
   pol_.head_backward(s.hc, nullptr, dmean.data(), nullptr);
   policy::clip_grad_norm(pol_.params(), 1.0, train_prefix_);
-  opt_.step(pol_.params(), cfg_.lr_actor, train_prefix_);
+  opt_.step(pol_.params(), actor_lr(), train_prefix_);
 }
 
 // One step of the head: reparameterised actions at = tanh(mu + exp(log_std) eps) (B, n),
@@ -1056,7 +1061,7 @@ void MorlTrainer::actor_step(const Batch& b, UpdateScratch& s, UpdateStats& st) 
   float* gls = pol_.params().grad() + ls_;
   for (int k = 0; k < HA; ++k) gls[k] += dls[k];
   policy::clip_grad_norm(pol_.params(), 1.0, train_prefix_);
-  opt_.step(pol_.params(), cfg_.lr_actor, train_prefix_);
+  opt_.step(pol_.params(), actor_lr(), train_prefix_);
   // keep the exploration noise in a sane range (CAPQL clamps log_std to [-20, 2])
   float* lsv = pol_.params().data() + ls_;
   for (int k = 0; k < HA; ++k) lsv[k] = std::clamp(lsv[k], -5.f, 0.f);
@@ -1106,8 +1111,15 @@ double MorlTrainer::es_step(const std::vector<EpisodeJob>& jobs, const std::vect
       dpre[i * HA + k] = static_cast<float>(-d[i] / rms * jobs[2 * (i / M)].gain_shift[k % A] / (cfg_.es_sigma * R));
   pol_.zero_grad();
   pol_.head_backward(hc, nullptr, nullptr, nullptr, dpre.data());
-  opt_.step(pol_.params(), cfg_.lr_actor, train_prefix_);
+  opt_.step(pol_.params(), actor_lr(), train_prefix_);
   return rms;
+}
+
+// The actor's rate in this iteration: lr_actor, or its cosine to lr_actor_end at the last one.
+double MorlTrainer::actor_lr() const {
+  if (cfg_.lr_actor_end < 0) return cfg_.lr_actor;
+  const policy::LrSchedule s{policy::LrShape::kCosine, cfg_.lr_actor, cfg_.lr_actor_end, 0, cfg_.iterations - 1};
+  return s.at(it_);
 }
 
 // The head's forward at preferences w (B, K) on zero features: the gain reads the preference
@@ -1171,6 +1183,7 @@ nlohmann::json MorlTrainer::evaluate() {
 std::string MorlTrainer::train(long stop_at) {
   Progress bar("morl", cfg_.iterations - start_, quiet_ || !ranks::root());
   for (long it = start_; it < cfg_.iterations; ++it) {
+    it_ = it;
     auto t0 = std::chrono::steady_clock::now();
     const Collected c = collect(it);
     auto t1c = std::chrono::steady_clock::now();
@@ -1193,7 +1206,8 @@ std::string MorlTrainer::train(long stop_at) {
                 {"ccs_size", lsup_.ccs().size()},
                 {"es_spread", c.es_spread},
                 {"es_success_pairs", c.es_success_pairs},
-                {"gain_w0_half_w1", gains()}});
+                {"gain_w0_half_w1", gains()},
+                {"lr_actor", actor_lr()}});
     bar.tick(1, "success " + std::to_string(static_cast<int>(100 * c.success)) + "%");
     if (it + 1 < cfg_.iterations && ((it + 1) % 5 == 0 || (stop_at > 0 && it + 1 == stop_at))) save(it + 1);
     if (stop_at > 0 && it + 1 == stop_at && it + 1 < cfg_.iterations) {

@@ -143,6 +143,9 @@ struct MorlConfig {
   int batch = 128;
   double gamma = 0.98, tau = 0.005, alpha = 0.01;
   double lr_actor = 1e-4, lr_critic = 3e-4;
+  // >= 0: the actor's rate falls on a cosine from lr_actor (first iteration) to lr_actor_end
+  // (last), so that the final iterate is not the noisiest; -1: constant lr_actor.
+  double lr_actor_end = -1;
   long warmup_updates = 3000;      // critic updates with rare actor updates
   int warmup_actor_every = 20;
   int policy_delay = 2;

@@ -459,6 +459,48 @@ TEST(Morl, EpisodicGainSearchMovesTheGainOnlyAndResumes) {
   EXPECT_GT(max_diff(e1, raw, true), 0.0);
 }
 
+// lr_actor_end: the actor's rate falls on a cosine to it at the last iteration, so with an end of
+// 0 the third of three iterations leaves the branch where the second put it; the rate each
+// iteration ran at is in the metrics, and a constant rate (the default) keeps moving.
+TEST(Morl, ActorRateFallsOnACosineToItsEnd) {
+  const auto init = tiny_checkpoint("morl_lr_init");
+  MorlConfig cfg = tiny_morl(init);
+  cfg.actor = "residual";
+  cfg.residual_gain = true;
+  cfg.residual_hidden = 8;
+  cfg.actor_loss = "es";
+  cfg.es_success = 10.0;
+  cfg.episodes_per_iter = 4;
+  cfg.lr_actor = 0.05;
+  ASSERT_EQ(cfg.iterations, 3);
+  EXPECT_FALSE(cfg.to_json().contains("lr_actor_end"));
+  MorlConfig cos = cfg;
+  cos.lr_actor_end = 0.0;
+  EXPECT_EQ(MorlConfig::from_json(cos.to_json()).lr_actor_end, 0.0);
+  const std::string run = fresh_dir("morl_lr_cosine");
+  EXPECT_THROW(train_morl(cos, run, true, 2), TrainingStopped);
+  const auto second = policy::load_checkpoint(run + "/last.ckpt").make_policy();
+  const auto third = policy::load_checkpoint(train_morl(cos, run, true)).make_policy();
+  EXPECT_EQ(max_diff(third, second, true), 0.0);
+  std::vector<double> rates;
+  std::istringstream in(read_file(run + "/metrics.jsonl"));
+  for (std::string line; std::getline(in, line);) rates.push_back(nlohmann::json::parse(line).at("lr_actor").get<double>());
+  ASSERT_EQ(rates.size(), 3u);
+  EXPECT_DOUBLE_EQ(rates[0], 0.05);
+  EXPECT_NEAR(rates[1], 0.025, 1e-12);
+  EXPECT_EQ(rates[2], 0.0);
+  const std::string flat = fresh_dir("morl_lr_flat");
+  EXPECT_THROW(train_morl(cfg, flat, true, 2), TrainingStopped);
+  const auto flat_second = policy::load_checkpoint(flat + "/last.ckpt").make_policy();
+  EXPECT_GT(max_diff(flat_second, second, true), 0.0);  // the second iteration ran at 0.05, not 0.025
+  EXPECT_GT(max_diff(policy::load_checkpoint(train_morl(cfg, flat, true)).make_policy(), flat_second, true), 0.0);
+  for (double bad : {-0.5, 0.06}) {
+    nlohmann::json j = cfg.to_json();
+    j["lr_actor_end"] = bad;
+    EXPECT_THROW(MorlConfig::from_json(j), std::invalid_argument) << bad;
+  }
+}
+
 // The episodic gain search on two tasks, one antithetic pair each, reading the raw preference:
 // the start of the task-aware tests below, which each add how the gain reads the task.
 MorlConfig two_task_gain(const std::string& init) {
