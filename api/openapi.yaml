@@ -369,7 +369,9 @@ paths:
         "200":
           description: |
             Header `task,perturbation,keep_ratio,preference,w_efficiency,w_safety,episodes,successes,
-            success_rate,ci95_low,ci95_high,return_efficiency,return_safety,mean_length,mean_kept_tokens`.
+            success_rate,ci95_low,ci95_high,return_efficiency,return_safety,mean_length,mean_kept_tokens,
+            policy_errors,return_efficiency_sd,return_safety_sd` (the two sample standard deviations
+            come last, after the columns older clients read).
           content:
             text/csv:
               schema:
@@ -1614,6 +1616,48 @@ components:
             type: number
         expected_utility_weights:
           type: string
+        preference_steps:
+          type: array
+          description: With two preferences or more, each neighbouring pair of the grid's preferences
+            (per perturbation and keep ratio) compared on the same seeds. Per task, the mean of
+            R(to) - R(from) over the episodes both cells finished; then the mean over tasks, with one
+            standard error, sqrt(sum of each task's variance of that mean) / tasks.
+          items:
+            $ref: "#/components/schemas/PreferenceStep"
+    PreferenceStep:
+      type: object
+      additionalProperties: false
+      required: [perturbation, keep_ratio, from, to, pairs, tasks, mean, se]
+      properties:
+        perturbation:
+          type: string
+        keep_ratio:
+          type: number
+        from:
+          type: string
+          description: The first preference's label.
+        to:
+          type: string
+        pairs:
+          type: integer
+          description: Episode pairs in all.
+        tasks:
+          type: integer
+          description: Tasks with at least one pair.
+        mean:
+          type: array
+          description: (efficiency, safety), to minus from.
+          items:
+            type: number
+          minItems: 2
+          maxItems: 2
+        se:
+          type: array
+          items:
+            type: number
+            minimum: 0
+          minItems: 2
+          maxItems: 2
     Evaluation:
       type: object
       additionalProperties: false

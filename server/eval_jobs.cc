@@ -405,18 +405,33 @@ json results_json(const eval::EvalReport& r) {
                       {"expected_utility", f.expected_utility},
                       {"reference", eval::kHvReference}});
   }
-  return {{"cells", cells},
+  json out = {{"cells", cells},
           {"fronts", fronts},
           {"policy_errors", r.policy_errors()},
           {"objectives", {"efficiency", "safety"}},
           {"hypervolume_reference", eval::kHvReference},
           {"expected_utility_weights", "50 equally spaced weights (1,0) .. (0,1)"}};
+  if (!r.steps.empty()) {  // two preferences or more: neighbours compared on the episodes both finished
+    json steps = json::array();
+    for (const auto& s : r.steps)
+      steps.push_back({{"perturbation", s.perturbation},
+                       {"keep_ratio", s.keep_ratio},
+                       {"from", s.from},
+                       {"to", s.to},
+                       {"pairs", s.pairs},
+                       {"tasks", s.tasks},
+                       {"mean", {s.mean[0], s.mean[1]}},
+                       {"se", {s.se[0], s.se[1]}}});
+    out["preference_steps"] = steps;
+  }
+  return out;
 }
 
 std::string results_csv(const eval::EvalReport& r) {
   std::ostringstream o;
   o << "task,perturbation,keep_ratio,preference,w_efficiency,w_safety,episodes,successes,success_rate,"
-       "ci95_low,ci95_high,return_efficiency,return_safety,mean_length,mean_kept_tokens,policy_errors\n";
+       "ci95_low,ci95_high,return_efficiency,return_safety,mean_length,mean_kept_tokens,policy_errors,return_efficiency_sd,"
+       "return_safety_sd\n";
   char buf[256];
   for (const auto& c : r.cells) {
     std::snprintf(buf, sizeof buf, "%g,%g,%g,%d,%d,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g", c.keep_ratio, c.preference.w[0],
@@ -426,7 +441,9 @@ std::string results_csv(const eval::EvalReport& r) {
     // keep_ratio goes before the preference label.
     size_t comma = s.find(',');
     o << csv_field(c.task) << ',' << csv_field(c.perturbation) << ',' << s.substr(0, comma) << ','
-      << csv_field(c.preference.label) << s.substr(comma) << ',' << c.policy_errors << '\n';
+      << csv_field(c.preference.label) << s.substr(comma) << ',' << c.policy_errors;
+    std::snprintf(buf, sizeof buf, ",%.6g,%.6g\n", c.returns_sd[0], c.returns_sd[1]);  // after the older columns
+    o << buf;
   }
   return o.str();
 }

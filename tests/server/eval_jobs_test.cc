@@ -127,7 +127,8 @@ TEST(JobResults, CsvAndJson) {
   std::string csv = results_csv(rep);
   EXPECT_EQ(csv.substr(0, csv.find('\n')),
             "task,perturbation,keep_ratio,preference,w_efficiency,w_safety,episodes,successes,success_rate,"
-            "ci95_low,ci95_high,return_efficiency,return_safety,mean_length,mean_kept_tokens,policy_errors");
+            "ci95_low,ci95_high,return_efficiency,return_safety,mean_length,mean_kept_tokens,policy_errors,"
+            "return_efficiency_sd,return_safety_sd");
   EXPECT_NE(csv.find("\nhammer,light:3+camera:2,0.5,\"0.3,0.7\",0.3,0.7,2,1,0.5,"), std::string::npos) << csv;
   EXPECT_NE(csv.find("\nhammer,light:3+camera:2,0.5,carefully,0.3,0.7,1,1,1,"), std::string::npos) << csv;
   json r = results_json(rep);
@@ -136,7 +137,8 @@ TEST(JobResults, CsvAndJson) {
   EXPECT_EQ(r["cells"][1]["policy_errors"], 1);
   EXPECT_EQ(r["cells"][1]["episodes"], 1);
   EXPECT_EQ(r["policy_errors"], 1);
-  EXPECT_NE(csv.find(",1\n"), std::string::npos) << csv;
+  EXPECT_NE(csv.find(",0,1.41421,1.41421\n"), std::string::npos) << csv;  // no policy error, both sd sqrt(2)
+  EXPECT_NE(csv.find(",1,0,0\n"), std::string::npos) << csv;        // one policy error, one episode: no spread
   EXPECT_EQ(r["cells"][0]["returns"], json({-3.0, -2.0}));
   EXPECT_DOUBLE_EQ(r["cells"][0]["returns_sd"][0].get<double>(), std::sqrt(2.0));
   EXPECT_EQ(r["cells"][1]["returns_sd"], json({0.0, 0.0}));  // the policy error's episode is not in the spread
@@ -145,6 +147,15 @@ TEST(JobResults, CsvAndJson) {
   EXPECT_EQ(r["fronts"][0]["points"].size(), 2u);
   EXPECT_EQ(r["fronts"][0]["labels"], json({"0.3,0.7", "carefully"}));
   EXPECT_GT(r["fronts"][0]["hypervolume"].get<double>(), 0);
+  // The step between the two preferences, on the one seed both finished: (-1, -1) - (-2, -1).
+  ASSERT_EQ(r["preference_steps"].size(), 1u);
+  EXPECT_EQ(r["preference_steps"][0]["from"], "0.3,0.7");
+  EXPECT_EQ(r["preference_steps"][0]["to"], "carefully");
+  EXPECT_EQ(r["preference_steps"][0]["pairs"], 1);
+  EXPECT_EQ(r["preference_steps"][0]["mean"], json({1.0, 0.0}));
+  EXPECT_EQ(r["preference_steps"][0]["se"], json({0.0, 0.0}));
+  s.grid.preferences.pop_back();
+  EXPECT_FALSE(results_json(eval::summarize(s.grid, {eps[0], eps[1]})).contains("preference_steps"));
 }
 
 std::string temp_dir() {

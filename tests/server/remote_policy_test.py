@@ -278,7 +278,7 @@ def main():
             check(got_auth and all(a == "Bearer h-secret-42" for a in got_auth), "the header reached the remote")
             check(all("token=q-secret-77" in path for path, _ in r.seen), "the URL query reached the remote")
             csv = call(base, "GET", f"/v1/evaluations/{job_id}/results.csv")[1].decode()
-            check(csv.splitlines()[0].endswith(",policy_errors"), "the CSV has a policy_errors column")
+            check(",policy_errors," in csv.splitlines()[0], "the CSV has a policy_errors column")
             print(f"    dying remote: job failed {time.time() - t0:.1f} s after submission")
         check(call(base, "GET", "/v1/health")[0] == 200, "the server answers after every job")
 

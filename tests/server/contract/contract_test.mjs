@@ -238,6 +238,9 @@ try {
     if (j && (j.status !== "done" || j.progress.done !== 4 || j.results.cells.length !== 2 ||
               j.results.cells.some((c) => c.episodes !== 2) || j.results.fronts[0].points.length !== 2))
       fail("evaluation results: " + JSON.stringify(j).slice(0, 600));
+    const st = j?.results?.preference_steps;
+    if (j && (st?.length !== 1 || st[0].from !== "rapidly" || st[0].pairs !== 2 || st[0].mean.length !== 2))
+      fail("evaluation results: the step between the two preferences " + JSON.stringify(st));
     const { data: eps } = await call("episodes", "GET", `/v1/evaluations/${job.id}/episodes`, { headers: auth, expect: 200, specPath: jp + "/episodes" });
     const withVideo = (eps?.episodes || []).filter((e) => e.video).map((e) => e.n);
     if (JSON.stringify(withVideo) !== "[0,2]") fail("episodes: videos for " + JSON.stringify(withVideo) + ", expected [0,2]");
