@@ -312,7 +312,7 @@ EpisodeOut read_collected(std::string reply, const std::string& name) {
 
 MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
   check_keys(j, {"stage", "init", "tasks", "variant", "head", "fresh_head", "actor", "residual_hidden", "residual_scale", "residual_gain",
-                 "residual_raw_w", "residual_task", "residual_task_offset", "residual_task_slope", "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "es_success", "es_axes", "es_relabel", "es_relabel_radius", "weights", "bc_reg", "warmup", "iterations",
+                 "residual_raw_w", "residual_task", "residual_task_offset", "residual_task_slope", "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "es_success", "es_axes", "es_relabel", "es_relabel_radius", "es_shuffle", "weights", "bc_reg", "warmup", "iterations",
                  "episodes_per_iter",
                  "updates_per_iter", "batch", "gamma", "tau", "alpha", "lr_actor", "lr_actor_end", "lr_critic", "warmup_updates",
                  "warmup_actor_every", "policy_delay", "bc_start", "bc_end", "keep_ratio", "init_log_std", "exec_steps", "buffer",
@@ -327,7 +327,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     GET(bc_start); GET(bc_end); GET(keep_ratio); GET(init_log_std); GET(exec_steps); GET(buffer); GET(critic_hidden); GET(critics);
     GET(workers); GET(eval_episodes); GET(seed);
     GET(actor); GET(residual_hidden); GET(residual_scale); GET(residual_gain); GET(residual_raw_w); GET(residual_task); GET(residual_task_offset); GET(residual_task_slope); GET(relabel); GET(mc_updates); GET(clip_targets);
-    GET(bootstrap_gate); GET(actor_loss); GET(awr_beta); GET(awr_clip); GET(es_sigma); GET(es_success); GET(es_axes); GET(es_relabel); GET(es_relabel_radius);
+    GET(bootstrap_gate); GET(actor_loss); GET(awr_beta); GET(awr_clip); GET(es_sigma); GET(es_success); GET(es_axes); GET(es_relabel); GET(es_relabel_radius); GET(es_shuffle);
 #undef GET
   } catch (const nlohmann::json::exception& e) {
     throw std::invalid_argument(std::string("morl config: ") + e.what());
@@ -363,6 +363,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     throw std::invalid_argument(
         "morl config: residual_task, residual_task_offset and residual_task_slope need actor residual with actor_loss es (the "
         "replay buffer keeps no instructions)");
+  if (c.es_shuffle && c.actor_loss != "es") throw std::invalid_argument("morl config: es_shuffle needs actor_loss es");
   if (!(c.awr_beta > 0) || !(c.awr_clip >= 1)) throw std::invalid_argument("morl config: awr_beta > 0 and awr_clip >= 1");
   if (c.critics < 2 || c.critics > 16) throw std::invalid_argument("morl config: critics must lie in [2, 16]");
   if (!(c.relabel >= 0 && c.relabel <= 1) || c.mc_updates < 0)
@@ -380,6 +381,15 @@ float es_relabel_weight(float w, int m, int M, double r) {
   const int j = (m + 1) / 2;  // 1, 1, 2, 2, ...: +r j / J, then -r j / J
   const double x = w + (m % 2 ? 1.0 : -1.0) * r * j / std::max(1, M / 2);
   return static_cast<float>(x < 0 ? -x : (x > 1 ? 2 - x : x));  // r <= 1 keeps one reflection enough
+}
+
+int es_stratum(uint64_t seed, long it, int p, int P, bool shuffle) {
+  if (!shuffle) return p;
+  std::vector<int> order(P);
+  for (int i = 0; i < P; ++i) order[i] = i;
+  policy::Rng r(mix_seed(mix_seed(seed, 0x5712A7Aull), static_cast<uint64_t>(it)));  // apart from the pairs' own seeds
+  for (int i = P; i > 1; --i) std::swap(order[i - 1], order[r.next_u64() % i]);
+  return order[p];
 }
 
 nlohmann::json MorlConfig::to_json() const {
@@ -419,6 +429,7 @@ nlohmann::json MorlConfig::to_json() const {
     if (es_axes != 4) j["es_axes"] = es_axes;
     if (es_relabel != 1) j["es_relabel"] = es_relabel;
     if (es_relabel_radius > 0) j["es_relabel_radius"] = es_relabel_radius;
+    if (es_shuffle) j["es_shuffle"] = true;
   }
   return j;
 }
@@ -690,7 +701,7 @@ std::vector<EpisodeJob> MorlTrainer::make_jobs(long it, std::vector<Vec2>& suppo
     for (int p = 0; p < P; ++p) {
       const uint64_t s = mix_seed(cfg_.seed, it * 1000 + p);
       policy::Rng r(s);
-      float w_eff = static_cast<float>((p + r.uniform()) / P);  // stratified over [0, 1]
+      float w_eff = static_cast<float>((es_stratum(cfg_.seed, it, p, P, cfg_.es_shuffle) + r.uniform()) / P);  // stratified
       if (single_w_ >= 0) w_eff = static_cast<float>(single_w_);
       std::vector<float> eps(A, 0.f);
       for (int a = 0; a < std::min(A, cfg_.es_axes); ++a) eps[a] = static_cast<float>(cfg_.es_sigma * r.normal());

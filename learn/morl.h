@@ -135,6 +135,11 @@ struct MorlConfig {
   int es_axes = 4;                 // es: how many leading action axes are shifted (see above)
   int es_relabel = 1;              // es: the preferences each pair is scored at (see above)
   double es_relabel_radius = 0.0;  // es: > 0, how far from the pair's own they may lie (see above)
+  // es: pair p of P runs at a preference drawn in stratum s of [0, 1] (s / P .. (s + 1) / P) and on
+  // task p mod tasks. false: s = p, so when P is a multiple of the task count each task meets the
+  // same strata in every iteration (two of 28 for 14 tasks and P 28); true: the strata are dealt
+  // to the pairs in a fresh order each iteration, so every task meets every preference.
+  bool es_shuffle = false;
   std::string weights = "auto";    // auto | uniform | linear_support | efficiency | safety
   bool bc_reg = true, warmup = true;
   long iterations = 40;            // collect, then update
@@ -170,5 +175,9 @@ std::string train_morl(const MorlConfig& cfg, const std::string& run_dir, bool q
 // The efficiency weight at which the search scores row m (0 .. M - 1) of a pair run at w_eff w,
 // for es_relabel M and es_relabel_radius r (see MorlConfig): m = 0 is w itself.
 float es_relabel_weight(float w, int m, int M, double r);
+
+// The stratum (0 .. P - 1) that pair p of iteration it runs in: p, or with shuffle p's place in
+// that iteration's own permutation of the strata (from seed and it).
+int es_stratum(uint64_t seed, long it, int p, int P, bool shuffle);
 
 }  // namespace sieve::learn

@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <set>
 
 #include "common/files.h"
 #include "common/worker_pool.h"
@@ -679,6 +680,47 @@ TEST(Morl, TaskSlopeScalesThePreferencesShareOfTheGainPerInstruction) {
 
 // The preferences a pair is scored at: round the whole of [0, 1) by default; within the radius,
 // alternately above and below and reflected at the ends, otherwise.
+// Pair p runs on task p mod tasks. Without the shuffle it always runs in stratum p, so with 28
+// pairs and 14 tasks task 1 meets only strata 1 and 15; shuffled, each iteration deals every
+// stratum once and task 1 meets all 28 over the 160 iterations of a long run.
+TEST(Morl, ShuffledStrataGiveEveryTaskEveryPreference) {
+  const int P = 28, T = 14;
+  std::set<int> fixed, dealt;
+  int moved = 0;
+  for (long it = 0; it < 160; ++it) {
+    std::vector<int> seen(P, 0);
+    for (int p = 0; p < P; ++p) {
+      EXPECT_EQ(es_stratum(7, it, p, P, false), p);
+      const int s = es_stratum(7, it, p, P, true);
+      ASSERT_GE(s, 0);
+      ASSERT_LT(s, P);
+      ++seen[s];
+      moved += s != p;
+      if (p % T == 1) {
+        fixed.insert(es_stratum(7, it, p, P, false));
+        dealt.insert(s);
+      }
+    }
+    EXPECT_EQ(seen, std::vector<int>(P, 1)) << it;
+  }
+  EXPECT_EQ(fixed, (std::set<int>{1, 15}));
+  EXPECT_EQ(dealt.size(), static_cast<size_t>(P));
+  EXPECT_GT(moved, 160 * P / 2);
+  EXPECT_NE(es_stratum(7, 3, 0, P, true) * 100 + es_stratum(7, 3, 1, P, true),
+            es_stratum(8, 3, 0, P, true) * 100 + es_stratum(8, 3, 1, P, true));  // the deal follows the seed
+  MorlConfig cfg;
+  EXPECT_FALSE(cfg.to_json().contains("es_shuffle"));
+  nlohmann::json j = cfg.to_json();
+  j["es_shuffle"] = true;
+  EXPECT_THROW(MorlConfig::from_json(j), std::invalid_argument);  // the default actor_loss q has no pairs
+  j["actor"] = "residual";
+  j["residual_gain"] = true;
+  j["actor_loss"] = "es";
+  j["episodes_per_iter"] = 28;
+  EXPECT_TRUE(MorlConfig::from_json(j).es_shuffle);
+  EXPECT_TRUE(MorlConfig::from_json(MorlConfig::from_json(j).to_json()).es_shuffle);
+}
+
 TEST(Morl, EsRelabelWeightsSpreadRoundOrNearThePairsOwn) {
   EXPECT_FLOAT_EQ(es_relabel_weight(0.3f, 0, 4, 0.0), 0.3f);
   EXPECT_NEAR(es_relabel_weight(0.3f, 1, 4, 0.0), 0.55f, 1e-6);
