@@ -352,19 +352,25 @@ TEST(Morl, CriticEnsembleSavesEveryCriticAndResumes) {
 // The episodic gain search: no critic trains and the replay buffer stays empty, only the gain
 // branch moves (the same shift for every chunk step), each iteration logs the spread of its
 // pairs' return differences and the gain, and a stopped run resumes to the same end.
-TEST(Morl, EpisodicGainSearchMovesTheGainOnlyAndResumes) {
-  auto init = tiny_checkpoint("morl_es_init");
-  auto prior = policy::load_checkpoint(init).make_policy();
+// The episodic gain search at toy size: two antithetic pairs per iteration, a fast rate.
+MorlConfig tiny_gain_search(const std::string& init) {
   MorlConfig cfg = tiny_morl(init);
   cfg.actor = "residual";
   cfg.residual_gain = true;
   cfg.residual_hidden = 8;
   cfg.actor_loss = "es";
-  cfg.es_sigma = 0.5;
   cfg.es_success = 10.0;
-  cfg.es_axes = 3;  // the gripper's gain stays 1
   cfg.episodes_per_iter = 4;
   cfg.lr_actor = 0.05;
+  return cfg;
+}
+
+TEST(Morl, EpisodicGainSearchMovesTheGainOnlyAndResumes) {
+  auto init = tiny_checkpoint("morl_es_init");
+  auto prior = policy::load_checkpoint(init).make_policy();
+  MorlConfig cfg = tiny_gain_search(init);
+  cfg.es_sigma = 0.5;
+  cfg.es_axes = 3;  // the gripper's gain stays 1
   EXPECT_DOUBLE_EQ(MorlConfig::from_json(cfg.to_json()).es_sigma, 0.5);
   EXPECT_DOUBLE_EQ(MorlConfig::from_json(cfg.to_json()).es_success, 10.0);
   const std::string run = fresh_dir("morl_es");
@@ -464,15 +470,7 @@ TEST(Morl, EpisodicGainSearchMovesTheGainOnlyAndResumes) {
 // 0 the third of three iterations leaves the branch where the second put it; the rate each
 // iteration ran at is in the metrics, and a constant rate (the default) keeps moving.
 TEST(Morl, ActorRateFallsOnACosineToItsEnd) {
-  const auto init = tiny_checkpoint("morl_lr_init");
-  MorlConfig cfg = tiny_morl(init);
-  cfg.actor = "residual";
-  cfg.residual_gain = true;
-  cfg.residual_hidden = 8;
-  cfg.actor_loss = "es";
-  cfg.es_success = 10.0;
-  cfg.episodes_per_iter = 4;
-  cfg.lr_actor = 0.05;
+  MorlConfig cfg = tiny_gain_search(tiny_checkpoint("morl_lr_init"));
   ASSERT_EQ(cfg.iterations, 3);
   EXPECT_FALSE(cfg.to_json().contains("lr_actor_end"));
   MorlConfig cos = cfg;
@@ -505,17 +503,11 @@ TEST(Morl, ActorRateFallsOnACosineToItsEnd) {
 // The episodic gain search on two tasks, one antithetic pair each, reading the raw preference:
 // the start of the task-aware tests below, which each add how the gain reads the task.
 MorlConfig two_task_gain(const std::string& init) {
-  MorlConfig cfg = tiny_morl(init);
-  cfg.tasks = {"drawer-close", "button-press"};
-  cfg.actor = "residual";
-  cfg.residual_gain = cfg.residual_raw_w = true;
-  cfg.residual_hidden = 8;
-  cfg.actor_loss = "es";
+  MorlConfig cfg = tiny_gain_search(init);
+  cfg.tasks = {"drawer-close", "button-press"};  // one pair per task
+  cfg.residual_raw_w = true;
   cfg.es_sigma = 0.5;
-  cfg.es_success = 10.0;
   cfg.es_axes = 3;
-  cfg.episodes_per_iter = 4;  // one pair per task
-  cfg.lr_actor = 0.05;
   return cfg;
 }
 
