@@ -383,13 +383,13 @@ float es_relabel_weight(float w, int m, int M, double r) {
   return static_cast<float>(x < 0 ? -x : (x > 1 ? 2 - x : x));  // r <= 1 keeps one reflection enough
 }
 
-int es_stratum(uint64_t seed, long it, int p, int P, bool shuffle) {
-  if (!shuffle) return p;
+std::vector<int> es_strata(uint64_t seed, long it, int P, bool shuffle) {
   std::vector<int> order(P);
   for (int i = 0; i < P; ++i) order[i] = i;
+  if (!shuffle) return order;
   policy::Rng r(mix_seed(mix_seed(seed, 0x5712A7Aull), static_cast<uint64_t>(it)));  // apart from the pairs' own seeds
   for (int i = P; i > 1; --i) std::swap(order[i - 1], order[r.next_u64() % i]);
-  return order[p];
+  return order;
 }
 
 nlohmann::json MorlConfig::to_json() const {
@@ -698,10 +698,11 @@ std::vector<EpisodeJob> MorlTrainer::make_jobs(long it, std::vector<Vec2>& suppo
   std::vector<EpisodeJob> jobs;
   if (es_) {  // antithetic pairs: one task, seed and preference, the gain shifted by +eps and -eps
     const int P = cfg_.episodes_per_iter / 2, A = pc_.action_dim;
+    const std::vector<int> strata = es_strata(cfg_.seed, it, P, cfg_.es_shuffle);
     for (int p = 0; p < P; ++p) {
       const uint64_t s = mix_seed(cfg_.seed, it * 1000 + p);
       policy::Rng r(s);
-      float w_eff = static_cast<float>((es_stratum(cfg_.seed, it, p, P, cfg_.es_shuffle) + r.uniform()) / P);  // stratified
+      float w_eff = static_cast<float>((strata[p] + r.uniform()) / P);  // stratified over [0, 1]
       if (single_w_ >= 0) w_eff = static_cast<float>(single_w_);
       std::vector<float> eps(A, 0.f);
       for (int a = 0; a < std::min(A, cfg_.es_axes); ++a) eps[a] = static_cast<float>(cfg_.es_sigma * r.normal());

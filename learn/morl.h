@@ -176,8 +176,8 @@ std::string train_morl(const MorlConfig& cfg, const std::string& run_dir, bool q
 // for es_relabel M and es_relabel_radius r (see MorlConfig): m = 0 is w itself.
 float es_relabel_weight(float w, int m, int M, double r);
 
-// The stratum (0 .. P - 1) that pair p of iteration it runs in: p, or with shuffle p's place in
-// that iteration's own permutation of the strata (from seed and it).
-int es_stratum(uint64_t seed, long it, int p, int P, bool shuffle);
+// The strata (0 .. P - 1) that pairs 0 .. P - 1 of iteration it run in: pair p in stratum p, or
+// with shuffle that iteration's own permutation of the strata (from seed and it).
+std::vector<int> es_strata(uint64_t seed, long it, int P, bool shuffle);
 
 }  // namespace sieve::learn

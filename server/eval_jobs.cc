@@ -406,11 +406,11 @@ json results_json(const eval::EvalReport& r) {
                       {"reference", eval::kHvReference}});
   }
   json out = {{"cells", cells},
-          {"fronts", fronts},
-          {"policy_errors", r.policy_errors()},
-          {"objectives", {"efficiency", "safety"}},
-          {"hypervolume_reference", eval::kHvReference},
-          {"expected_utility_weights", "50 equally spaced weights (1,0) .. (0,1)"}};
+              {"fronts", fronts},
+              {"policy_errors", r.policy_errors()},
+              {"objectives", {"efficiency", "safety"}},
+              {"hypervolume_reference", eval::kHvReference},
+              {"expected_utility_weights", "50 equally spaced weights (1,0) .. (0,1)"}};
   if (!r.steps.empty()) {  // two preferences or more: neighbours compared on the episodes both finished
     json steps = json::array();
     for (const auto& s : r.steps)

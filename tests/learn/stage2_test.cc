@@ -681,15 +681,18 @@ TEST(Morl, ShuffledStrataGiveEveryTaskEveryPreference) {
   int moved = 0;
   for (long it = 0; it < 160; ++it) {
     std::vector<int> seen(P, 0);
+    const std::vector<int> old_deal = es_strata(7, it, P, false), deal = es_strata(7, it, P, true);
+    ASSERT_EQ(old_deal.size(), static_cast<size_t>(P));
+    ASSERT_EQ(deal.size(), static_cast<size_t>(P));
     for (int p = 0; p < P; ++p) {
-      EXPECT_EQ(es_stratum(7, it, p, P, false), p);
-      const int s = es_stratum(7, it, p, P, true);
+      EXPECT_EQ(old_deal[p], p);
+      const int s = deal[p];
       ASSERT_GE(s, 0);
       ASSERT_LT(s, P);
       ++seen[s];
       moved += s != p;
       if (p % T == 1) {
-        fixed.insert(es_stratum(7, it, p, P, false));
+        fixed.insert(old_deal[p]);
         dealt.insert(s);
       }
     }
@@ -698,8 +701,8 @@ TEST(Morl, ShuffledStrataGiveEveryTaskEveryPreference) {
   EXPECT_EQ(fixed, (std::set<int>{1, 15}));
   EXPECT_EQ(dealt.size(), static_cast<size_t>(P));
   EXPECT_GT(moved, 160 * P / 2);
-  EXPECT_NE(es_stratum(7, 3, 0, P, true) * 100 + es_stratum(7, 3, 1, P, true),
-            es_stratum(8, 3, 0, P, true) * 100 + es_stratum(8, 3, 1, P, true));  // the deal follows the seed
+  const std::vector<int> d7 = es_strata(7, 3, P, true), d8 = es_strata(8, 3, P, true);
+  EXPECT_NE(d7[0] * 100 + d7[1], d8[0] * 100 + d8[1]);  // the deal follows the seed
   MorlConfig cfg;
   EXPECT_FALSE(cfg.to_json().contains("es_shuffle"));
   nlohmann::json j = cfg.to_json();
