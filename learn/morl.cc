@@ -312,7 +312,7 @@ EpisodeOut read_collected(std::string reply, const std::string& name) {
 
 MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
   check_keys(j, {"stage", "init", "tasks", "variant", "head", "fresh_head", "actor", "residual_hidden", "residual_scale", "residual_gain",
-                 "residual_raw_w", "residual_task", "residual_task_offset", "residual_task_slope", "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "es_success", "es_axes", "es_relabel", "es_relabel_radius", "es_shuffle", "weights", "bc_reg", "warmup", "iterations",
+                 "residual_raw_w", "residual_task", "residual_task_offset", "residual_task_slope", "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "es_success", "es_axes", "es_relabel", "es_relabel_radius", "es_relabel_radius_end", "es_shuffle", "weights", "bc_reg", "warmup", "iterations",
                  "episodes_per_iter",
                  "updates_per_iter", "batch", "gamma", "tau", "alpha", "lr_actor", "lr_actor_end", "lr_critic", "warmup_updates",
                  "warmup_actor_every", "policy_delay", "bc_start", "bc_end", "keep_ratio", "init_log_std", "exec_steps", "buffer",
@@ -327,7 +327,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     GET(bc_start); GET(bc_end); GET(keep_ratio); GET(init_log_std); GET(exec_steps); GET(buffer); GET(critic_hidden); GET(critics);
     GET(workers); GET(eval_episodes); GET(seed);
     GET(actor); GET(residual_hidden); GET(residual_scale); GET(residual_gain); GET(residual_raw_w); GET(residual_task); GET(residual_task_offset); GET(residual_task_slope); GET(relabel); GET(mc_updates); GET(clip_targets);
-    GET(bootstrap_gate); GET(actor_loss); GET(awr_beta); GET(awr_clip); GET(es_sigma); GET(es_success); GET(es_axes); GET(es_relabel); GET(es_relabel_radius); GET(es_shuffle);
+    GET(bootstrap_gate); GET(actor_loss); GET(awr_beta); GET(awr_clip); GET(es_sigma); GET(es_success); GET(es_axes); GET(es_relabel); GET(es_relabel_radius); GET(es_relabel_radius_end); GET(es_shuffle);
 #undef GET
   } catch (const nlohmann::json::exception& e) {
     throw std::invalid_argument(std::string("morl config: ") + e.what());
@@ -343,6 +343,11 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     throw std::invalid_argument("morl config: need 0 < gamma < 1, 0 < tau <= 1, alpha >= 0");
   if (!(c.lr_actor_end == -1 || (c.lr_actor_end >= 0 && c.lr_actor_end <= c.lr_actor)))
     throw std::invalid_argument("morl config: lr_actor_end must be -1 (a constant rate) or lie in [0, lr_actor]");
+  if (!(c.es_relabel_radius_end == -1 ||
+        (c.actor_loss == "es" && c.es_relabel_radius > 0 && c.es_relabel_radius_end > 0 && c.es_relabel_radius_end <= c.es_relabel_radius)))
+    throw std::invalid_argument(
+        "morl config: es_relabel_radius_end must be -1 (a constant radius) or, with actor_loss es and es_relabel_radius > 0, lie in "
+        "(0, es_relabel_radius]");
   if (!(c.keep_ratio > 0 && c.keep_ratio <= 1)) throw std::invalid_argument("morl config: keep_ratio must lie in (0, 1]");
   if (c.buffer < c.batch || c.policy_delay < 1 || c.warmup_actor_every < 1)
     throw std::invalid_argument("morl config: buffer >= batch, policy_delay >= 1, warmup_actor_every >= 1");
@@ -429,6 +434,7 @@ nlohmann::json MorlConfig::to_json() const {
     if (es_axes != 4) j["es_axes"] = es_axes;
     if (es_relabel != 1) j["es_relabel"] = es_relabel;
     if (es_relabel_radius > 0) j["es_relabel_radius"] = es_relabel_radius;
+    if (es_relabel_radius_end > 0) j["es_relabel_radius_end"] = es_relabel_radius_end;
     if (es_shuffle) j["es_shuffle"] = true;
   }
   return j;
@@ -556,6 +562,7 @@ class MorlTrainer {
   policy::HeadCache<float> gain_forward(const std::vector<float>& w, const std::vector<float>& bags) const;
   nlohmann::json gains() const;
   double actor_lr() const;
+  double relabel_radius() const;
   double bc_term(const Batch& b, const float* w, UpdateScratch& s, double beta, std::vector<float>& dmean) const;
   nlohmann::json evaluate();
 
@@ -1086,7 +1093,7 @@ void MorlTrainer::actor_step(const Batch& b, UpdateScratch& s, UpdateStats& st) 
 // to the gain's pre-tanh output at w_p (the same on every chunk step). The loss
 // -sum_p d_p <pre(w_p), eps_p> / (P sigma) goes down that estimate at each pair's own
 // preference. With es_relabel M, row (p, m) scores pair p at w_pm (m = 0: w_p itself; the rest
-// w_p + m / M round [0, 1), or within es_relabel_radius of w_p) and the loss sums over the P M
+// w_p + m / M round [0, 1), or within this iteration's relabel_radius() of w_p) and the loss sums over the P M
 // rows, each at its own w_pm. A branch that reads the task reads each row's pair's instruction.
 // Returns rms(d) (0, and no step, when every pair scored alike).
 double MorlTrainer::es_step(const std::vector<EpisodeJob>& jobs, const std::vector<EpisodeOut>& outs) {
@@ -1098,7 +1105,7 @@ double MorlTrainer::es_step(const std::vector<EpisodeJob>& jobs, const std::vect
   for (int p = 0; p < P; ++p)
     for (int m = 0; m < M; ++m) {
       const int i = p * M + m;
-      const float we = es_relabel_weight(jobs[2 * p].w_eff, m, M, cfg_.es_relabel_radius);
+      const float we = es_relabel_weight(jobs[2 * p].w_eff, m, M, relabel_radius());
       w[i * K + 0] = we;
       w[i * K + 1] = 1.0f - we;
       for (int k = 0; k < K; ++k) d[i] += w[i * K + k] * (outs[2 * p].returns[k] - outs[2 * p + 1].returns[k]);
@@ -1131,6 +1138,13 @@ double MorlTrainer::es_step(const std::vector<EpisodeJob>& jobs, const std::vect
 double MorlTrainer::actor_lr() const {
   if (cfg_.lr_actor_end < 0) return cfg_.lr_actor;
   const policy::LrSchedule s{policy::LrShape::kCosine, cfg_.lr_actor, cfg_.lr_actor_end, 0, cfg_.iterations - 1};
+  return s.at(it_);
+}
+
+// The relabelling radius in this iteration: es_relabel_radius, or its cosine to es_relabel_radius_end.
+double MorlTrainer::relabel_radius() const {
+  if (cfg_.es_relabel_radius_end < 0) return cfg_.es_relabel_radius;
+  const policy::LrSchedule s{policy::LrShape::kCosine, cfg_.es_relabel_radius, cfg_.es_relabel_radius_end, 0, cfg_.iterations - 1};
   return s.at(it_);
 }
 
@@ -1219,7 +1233,8 @@ std::string MorlTrainer::train(long stop_at) {
                 {"es_spread", c.es_spread},
                 {"es_success_pairs", c.es_success_pairs},
                 {"gain_w0_half_w1", gains()},
-                {"lr_actor", actor_lr()}});
+                {"lr_actor", actor_lr()},
+                {"es_relabel_radius", relabel_radius()}});
     bar.tick(1, "success " + std::to_string(static_cast<int>(100 * c.success)) + "%");
     if (it + 1 < cfg_.iterations && ((it + 1) % 5 == 0 || (stop_at > 0 && it + 1 == stop_at))) save(it + 1);
     if (stop_at > 0 && it + 1 == stop_at && it + 1 < cfg_.iterations) {

@@ -96,6 +96,7 @@
 //           preferences lie within r of the pair's own (w_p +- r j / (M / 2), j = 1 .. M / 2,
 //           reflected into [0, 1]), so no preference learns from pairs run at a gain far from
 //           its own. 0 (the default) spreads them round the whole of [0, 1).
+//           "es_relabel_radius_end": r_end shrinks r on a cosine to r_end by the last iteration.
 //   "bootstrap_gate": true — the TD target bootstraps from whichever of the stage-I and the
 //           current head's next actions the target critics score higher for w (IBRL's choice,
 //           here at bootstrap only: the exported policy acts without critics).
@@ -135,6 +136,12 @@ struct MorlConfig {
   int es_axes = 4;                 // es: how many leading action axes are shifted (see above)
   int es_relabel = 1;              // es: the preferences each pair is scored at (see above)
   double es_relabel_radius = 0.0;  // es: > 0, how far from the pair's own they may lie (see above)
+  // es, with es_relabel_radius > 0: in (0, es_relabel_radius], the radius falls on a cosine to it by
+  // the last iteration. A row at w' != w_p scores the slope measured at the gain of w_p; where the
+  // return bends (the fast end, where speed starts to cost successes), rows from slower pairs push
+  // the fast end's gain past its own optimum. Shrinking the radius leaves the last iterations
+  // scoring each pair near its own preference only. -1 (default): a constant radius.
+  double es_relabel_radius_end = -1;
   // es: pair p of P runs at a preference drawn in stratum s of [0, 1] (s / P .. (s + 1) / P) and on
   // task p mod tasks. false: s = p, so when P is a multiple of the task count each task meets the
   // same strata in every iteration (two of 28 for 14 tasks and P 28); true: the strata are dealt

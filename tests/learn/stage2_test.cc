@@ -500,6 +500,43 @@ TEST(Morl, ActorRateFallsOnACosineToItsEnd) {
   }
 }
 
+// es_relabel_radius_end: the radius falls on a cosine to it, logged per iteration. The first
+// iteration runs at the full radius, so it leaves the branch where a constant radius does; later
+// rows lie nearer their pairs' preferences, so the branch then moves elsewhere.
+TEST(Morl, RelabelRadiusFallsOnACosineToItsEnd) {
+  MorlConfig cfg = tiny_gain_search(tiny_checkpoint("morl_radius_init"));
+  ASSERT_EQ(cfg.iterations, 3);
+  cfg.es_relabel = 4;
+  cfg.es_relabel_radius = 0.5;
+  EXPECT_FALSE(cfg.to_json().contains("es_relabel_radius_end"));
+  MorlConfig cos = cfg;
+  cos.es_relabel_radius_end = 0.02;
+  EXPECT_EQ(MorlConfig::from_json(cos.to_json()).es_relabel_radius_end, 0.02);
+  const std::string run = fresh_dir("morl_radius_cosine"), flat = fresh_dir("morl_radius_flat");
+  EXPECT_THROW(train_morl(cos, run, true, 1), TrainingStopped);
+  EXPECT_THROW(train_morl(cfg, flat, true, 1), TrainingStopped);
+  EXPECT_EQ(max_diff(policy::load_checkpoint(run + "/last.ckpt").make_policy(),
+                     policy::load_checkpoint(flat + "/last.ckpt").make_policy(), true), 0.0);
+  const auto shrunk = policy::load_checkpoint(train_morl(cos, run, true)).make_policy();
+  const auto wide = policy::load_checkpoint(train_morl(cfg, flat, true)).make_policy();
+  EXPECT_GT(max_diff(shrunk, wide, true), 0.0);
+  std::vector<double> radii;
+  std::istringstream in(read_file(run + "/metrics.jsonl"));
+  for (std::string line; std::getline(in, line);) radii.push_back(nlohmann::json::parse(line).at("es_relabel_radius").get<double>());
+  ASSERT_EQ(radii.size(), 3u);
+  EXPECT_DOUBLE_EQ(radii[0], 0.5);
+  EXPECT_NEAR(radii[1], 0.26, 1e-12);
+  EXPECT_NEAR(radii[2], 0.02, 1e-12);
+  for (double bad : {0.0, 0.6, -0.5}) {
+    nlohmann::json j = cos.to_json();
+    j["es_relabel_radius_end"] = bad;
+    EXPECT_THROW(MorlConfig::from_json(j), std::invalid_argument) << bad;
+  }
+  nlohmann::json spread = cos.to_json();  // no radius: the rows spread round [0, 1), nothing to shrink
+  spread.erase("es_relabel_radius");
+  EXPECT_THROW(MorlConfig::from_json(spread), std::invalid_argument);
+}
+
 // The episodic gain search on two tasks, one antithetic pair each, reading the raw preference:
 // the start of the task-aware tests below, which each add how the gain reads the task.
 MorlConfig two_task_gain(const std::string& init) {
