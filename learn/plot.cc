@@ -25,6 +25,7 @@ void save(const cv::Mat& bgr, const std::string& path) { image::write_png(path, 
 struct Axes {
   cv::Rect r;
   double x0, x1, y0, y1;
+  double pad_x = 0, pad_y = 0;  // the room spared inside each end; the ticks span the rest
   // A value's place along the axis, 0..1 inside it, held to [-1, 2] so that extreme or
   // non-finite values (a diverged loss) never reach the drawing as wild integers.
   static double frac(double v, double lo, double hi) {
@@ -41,7 +42,8 @@ void draw_axes(cv::Mat& img, const Axes& a, const std::string& xl, const std::st
   cv::rectangle(img, a.r, {0, 0, 0}, 1);
   char buf[64];
   for (int i = 0; i <= 4; ++i) {
-    double x = a.x0 + (a.x1 - a.x0) * i / 4, y = a.y0 + (a.y1 - a.y0) * i / 4;
+    const double tx0 = a.x0 + a.pad_x, tx1 = a.x1 - a.pad_x, ty0 = a.y0 + a.pad_y, ty1 = a.y1 - a.pad_y;
+    double x = tx0 + (tx1 - tx0) * i / 4, y = ty0 + (ty1 - ty0) * i / 4;
     std::snprintf(buf, sizeof buf, "%.3g", x);
     cv::putText(img, buf, {a.map(x, a.y0).x - 10, a.r.y + a.r.height + 14}, cv::FONT_HERSHEY_SIMPLEX, 0.35, {0, 0, 0});
     std::snprintf(buf, sizeof buf, "%.3g", y);
@@ -119,6 +121,14 @@ void draw_panel(cv::Mat& img, int ox, int oy, const Panel& p) {
   if (a.x0 >= a.x1) a.x1 = a.x0 + 1;
   if (a.y0 >= a.y1) a.y1 = a.y0 + 1e-3;
   a.y0 = std::min(a.y0, 0.0);
+  // A twentieth of each span to spare, so that no bar's cap or marker lies on the frame; markers
+  // stand at the first and last x (a preference's ends), so their panels get it along x as well.
+  a.pad_y = (a.y1 - a.y0) / 20;
+  a.pad_x = p.markers ? (a.x1 - a.x0) / 20 : 0.0;
+  a.y0 -= a.pad_y;
+  a.y1 += a.pad_y;
+  a.x0 -= a.pad_x;
+  a.x1 += a.pad_x;
   draw_axes(img, a, p.xlabel, p.ylabel, p.title);
   for (size_t k = 0; k < series.size(); ++k) {
     const auto& s = series[k];

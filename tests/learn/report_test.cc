@@ -209,31 +209,42 @@ TEST(Plot, LegendRightOfTheAxesAndTwelveColours) {
 }
 
 // A series that gives errors draws a bar of y +- err at each point, and the axes make room
-// for it: the colour spans many rows at a point's column, where without errors only the line
-// and the marker show.
+// for it: the colour spans many rows at the first point's column, where without errors only the
+// line and the marker show; and neither bar nor marker reaches the frame (the axes' left
+// column, and the rows of their top and bottom edges).
 TEST(Plot, ErrorBarsSpanTheirPointsColumn) {
   const std::string dir = fresh_dir("plot_err");
-  auto rows_at_first_point = [&](const std::vector<double>& err) {
+  const int top = 50, bottom = 50 + kLineAxesHeight, first = kLineAxesLeft + kLineAxesWidth / 22;  // x0 + span / 20 of 1.1 spans
+  struct Hits {
+    int rows_at_first = 0, on_frame = 0;
+  };
+  auto hits = [&](const std::vector<double>& err) {
+    Hits h{-1, -1};
     const std::string path = dir + "/p" + std::to_string(err.size()) + ".png";
     write_panels_png({Panel{"a", "y", "x", {Series{"run", {0.0, 1.0}, {1.0, 1.0}, err}}, true}}, path);
     const cv::Mat img = cv::imread(path, cv::IMREAD_COLOR);
-    if (img.empty()) return -1;
+    if (img.empty()) return h;
+    h = {};
     const auto c = series_colour(0);
-    int rows = 0;
+    auto is = [&](int x, int y) {
+      const auto& p = img.at<cv::Vec3b>(y, x);
+      return p[0] == c[0] && p[1] == c[1] && p[2] == c[2];
+    };
     for (int y = 0; y < img.rows; ++y) {
       bool hit = false;
-      for (int x = kLineAxesLeft - 1; x <= kLineAxesLeft + 1 && !hit; ++x) {
-        const auto& p = img.at<cv::Vec3b>(y, x);
-        hit = p[0] == c[0] && p[1] == c[1] && p[2] == c[2];
-      }
-      rows += hit;
+      for (int x = first - 1; x <= first + 1 && !hit; ++x) hit = is(x, y);
+      h.rows_at_first += hit;
+      h.on_frame += is(kLineAxesLeft, y);
     }
-    return rows;
+    for (int x = kLineAxesLeft; x <= kLineAxesLeft + kLineAxesWidth; ++x) h.on_frame += is(x, top) + is(x, bottom);
+    return h;
   };
-  const int plain = rows_at_first_point({}), barred = rows_at_first_point({0.5, 0.5});
-  EXPECT_GT(plain, 0);
-  EXPECT_LT(plain, 15);
-  EXPECT_GT(barred, kLineAxesHeight / 4);
+  const Hits plain = hits({}), barred = hits({0.5, 0.5});
+  EXPECT_GT(plain.rows_at_first, 0);
+  EXPECT_LT(plain.rows_at_first, 15);
+  EXPECT_GT(barred.rows_at_first, kLineAxesHeight / 4);
+  EXPECT_EQ(plain.on_frame, 0);
+  EXPECT_EQ(barred.on_frame, 0);
 }
 
 }  // namespace
