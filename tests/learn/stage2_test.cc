@@ -349,9 +349,6 @@ TEST(Morl, CriticEnsembleSavesEveryCriticAndResumes) {
   EXPECT_THROW(MorlConfig::from_json(j), std::invalid_argument);
 }
 
-// The episodic gain search: no critic trains and the replay buffer stays empty, only the gain
-// branch moves (the same shift for every chunk step), each iteration logs the spread of its
-// pairs' return differences and the gain, and a stopped run resumes to the same end.
 // The episodic gain search at toy size: two antithetic pairs per iteration, a fast rate.
 MorlConfig tiny_gain_search(const std::string& init) {
   MorlConfig cfg = tiny_morl(init);
@@ -365,6 +362,17 @@ MorlConfig tiny_gain_search(const std::string& init) {
   return cfg;
 }
 
+// One number from every row of a run's metrics.jsonl, in order.
+std::vector<double> metrics_column(const std::string& run, const std::string& key) {
+  std::vector<double> v;
+  std::istringstream in(read_file(run + "/metrics.jsonl"));
+  for (std::string line; std::getline(in, line);) v.push_back(nlohmann::json::parse(line).at(key).get<double>());
+  return v;
+}
+
+// The episodic gain search: no critic trains and the replay buffer stays empty, only the gain
+// branch moves (the same shift for every chunk step), each iteration logs the spread of its
+// pairs' return differences and the gain, and a stopped run resumes to the same end.
 TEST(Morl, EpisodicGainSearchMovesTheGainOnlyAndResumes) {
   auto init = tiny_checkpoint("morl_es_init");
   auto prior = policy::load_checkpoint(init).make_policy();
@@ -481,9 +489,7 @@ TEST(Morl, ActorRateFallsOnACosineToItsEnd) {
   const auto second = policy::load_checkpoint(run + "/last.ckpt").make_policy();
   const auto third = policy::load_checkpoint(train_morl(cos, run, true)).make_policy();
   EXPECT_EQ(max_diff(third, second, true), 0.0);
-  std::vector<double> rates;
-  std::istringstream in(read_file(run + "/metrics.jsonl"));
-  for (std::string line; std::getline(in, line);) rates.push_back(nlohmann::json::parse(line).at("lr_actor").get<double>());
+  const std::vector<double> rates = metrics_column(run, "lr_actor");
   ASSERT_EQ(rates.size(), 3u);
   EXPECT_DOUBLE_EQ(rates[0], 0.05);
   EXPECT_NEAR(rates[1], 0.025, 1e-12);
@@ -520,9 +526,7 @@ TEST(Morl, RelabelRadiusFallsOnACosineToItsEnd) {
   const auto shrunk = policy::load_checkpoint(train_morl(cos, run, true)).make_policy();
   const auto wide = policy::load_checkpoint(train_morl(cfg, flat, true)).make_policy();
   EXPECT_GT(max_diff(shrunk, wide, true), 0.0);
-  std::vector<double> radii;
-  std::istringstream in(read_file(run + "/metrics.jsonl"));
-  for (std::string line; std::getline(in, line);) radii.push_back(nlohmann::json::parse(line).at("es_relabel_radius").get<double>());
+  const std::vector<double> radii = metrics_column(run, "es_relabel_radius");
   ASSERT_EQ(radii.size(), 3u);
   EXPECT_DOUBLE_EQ(radii[0], 0.5);
   EXPECT_NEAR(radii[1], 0.26, 1e-12);
