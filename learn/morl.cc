@@ -561,8 +561,9 @@ class MorlTrainer {
   double es_step(const std::vector<EpisodeJob>& jobs, const std::vector<EpisodeOut>& outs);
   policy::HeadCache<float> gain_forward(const std::vector<float>& w, const std::vector<float>& bags) const;
   nlohmann::json gains() const;
-  double actor_lr() const;
-  double relabel_radius() const;
+  double annealed(double start, double end) const;
+  double actor_lr() const { return annealed(cfg_.lr_actor, cfg_.lr_actor_end); }
+  double relabel_radius() const { return annealed(cfg_.es_relabel_radius, cfg_.es_relabel_radius_end); }
   double bc_term(const Batch& b, const float* w, UpdateScratch& s, double beta, std::vector<float>& dmean) const;
   nlohmann::json evaluate();
 
@@ -1102,10 +1103,11 @@ double MorlTrainer::es_step(const std::vector<EpisodeJob>& jobs, const std::vect
   std::vector<double> d(R);
   std::vector<float> w(static_cast<size_t>(R) * K);
   double ms = 0;
+  const double radius = relabel_radius();
   for (int p = 0; p < P; ++p)
     for (int m = 0; m < M; ++m) {
       const int i = p * M + m;
-      const float we = es_relabel_weight(jobs[2 * p].w_eff, m, M, relabel_radius());
+      const float we = es_relabel_weight(jobs[2 * p].w_eff, m, M, radius);
       w[i * K + 0] = we;
       w[i * K + 1] = 1.0f - we;
       for (int k = 0; k < K; ++k) d[i] += w[i * K + k] * (outs[2 * p].returns[k] - outs[2 * p + 1].returns[k]);
@@ -1134,17 +1136,11 @@ double MorlTrainer::es_step(const std::vector<EpisodeJob>& jobs, const std::vect
   return rms;
 }
 
-// The actor's rate in this iteration: lr_actor, or its cosine to lr_actor_end at the last one.
-double MorlTrainer::actor_lr() const {
-  if (cfg_.lr_actor_end < 0) return cfg_.lr_actor;
-  const policy::LrSchedule s{policy::LrShape::kCosine, cfg_.lr_actor, cfg_.lr_actor_end, 0, cfg_.iterations - 1};
-  return s.at(it_);
-}
-
-// The relabelling radius in this iteration: es_relabel_radius, or its cosine to es_relabel_radius_end.
-double MorlTrainer::relabel_radius() const {
-  if (cfg_.es_relabel_radius_end < 0) return cfg_.es_relabel_radius;
-  const policy::LrSchedule s{policy::LrShape::kCosine, cfg_.es_relabel_radius, cfg_.es_relabel_radius_end, 0, cfg_.iterations - 1};
+// A value in this iteration (the actor's rate, the relabelling radius): start, or with end >= 0
+// its cosine from start at the first iteration to end at the last.
+double MorlTrainer::annealed(double start, double end) const {
+  if (end < 0) return start;
+  const policy::LrSchedule s{policy::LrShape::kCosine, start, end, 0, cfg_.iterations - 1};
   return s.at(it_);
 }
 

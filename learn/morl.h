@@ -137,10 +137,9 @@ struct MorlConfig {
   int es_relabel = 1;              // es: the preferences each pair is scored at (see above)
   double es_relabel_radius = 0.0;  // es: > 0, how far from the pair's own they may lie (see above)
   // es, with es_relabel_radius > 0: in (0, es_relabel_radius], the radius falls on a cosine to it by
-  // the last iteration. A row at w' != w_p scores the slope measured at the gain of w_p; where the
-  // return bends (the fast end, where speed starts to cost successes), rows from slower pairs push
-  // the fast end's gain past its own optimum. Shrinking the radius leaves the last iterations
-  // scoring each pair near its own preference only. -1 (default): a constant radius.
+  // the last iteration, so the last iterations score each pair near its own preference only (a row
+  // at w' != w_p scores the slope measured at the gain of w_p). -1 (default): a constant radius.
+  // Measured in docs/learning.md (A28): it made both ends faster, not the fast end slower.
   double es_relabel_radius_end = -1;
   // es: pair p of P runs at a preference drawn in stratum s of [0, 1] (s / P .. (s + 1) / P) and on
   // task p mod tasks. false: s = p, so when P is a multiple of the task count each task meets the

@@ -41,8 +41,8 @@ struct Axes {
 void draw_axes(cv::Mat& img, const Axes& a, const std::string& xl, const std::string& yl, const std::string& title) {
   cv::rectangle(img, a.r, {0, 0, 0}, 1);
   char buf[64];
+  const double tx0 = a.x0 + a.pad_x, tx1 = a.x1 - a.pad_x, ty0 = a.y0 + a.pad_y, ty1 = a.y1 - a.pad_y;
   for (int i = 0; i <= 4; ++i) {
-    const double tx0 = a.x0 + a.pad_x, tx1 = a.x1 - a.pad_x, ty0 = a.y0 + a.pad_y, ty1 = a.y1 - a.pad_y;
     double x = tx0 + (tx1 - tx0) * i / 4, y = ty0 + (ty1 - ty0) * i / 4;
     std::snprintf(buf, sizeof buf, "%.3g", x);
     cv::putText(img, buf, {a.map(x, a.y0).x - 10, a.r.y + a.r.height + 14}, cv::FONT_HERSHEY_SIMPLEX, 0.35, {0, 0, 0});
