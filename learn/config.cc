@@ -45,7 +45,7 @@ void check_keys(const nlohmann::json& j, const std::vector<std::string>& allowed
   X(prune_tau) X(pref_embed) X(head_hidden1) X(head_hidden2) X(log_std_init) X(fastv_layer)
 
 policy::PolicyConfig policy_config_from_json(const nlohmann::json& j) {
-  std::vector<std::string> keys = {"head", "residual_hidden", "residual_scale", "residual_gain", "residual_raw_w", "residual_task", "residual_task_offset", "residual_task_slope", "goal_head"};
+  std::vector<std::string> keys = {"head", "residual_hidden", "residual_scale", "residual_gain", "residual_raw_w", "residual_task", "residual_task_offset", "residual_task_slope", "residual_linear", "goal_head"};
 #define X(f) keys.push_back(#f);
   SIEVE_POLICY_FIELDS(X)
 #undef X
@@ -62,6 +62,7 @@ policy::PolicyConfig policy_config_from_json(const nlohmann::json& j) {
     read_key(j, "residual_task", c.residual_task);
     read_key(j, "residual_task_offset", c.residual_task_offset);
     read_key(j, "residual_task_slope", c.residual_task_slope);
+    read_key(j, "residual_linear", c.residual_linear);
     read_key(j, "goal_head", c.goal_head);
     std::string head = j.value("head", std::string("film"));
     if (head == "film") c.head = policy::HeadKind::kFilm;
@@ -88,6 +89,7 @@ nlohmann::json policy_config_to_json(const policy::PolicyConfig& c) {
     if (c.residual_task) j["residual_task"] = true;
     if (c.residual_task_offset) j["residual_task_offset"] = true;
     if (c.residual_task_slope) j["residual_task_slope"] = true;
+    if (c.residual_linear) j["residual_linear"] = true;
   }
   if (c.goal_head) j["goal_head"] = true;  // likewise
   return j;

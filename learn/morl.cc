@@ -312,7 +312,7 @@ EpisodeOut read_collected(std::string reply, const std::string& name) {
 
 MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
   check_keys(j, {"stage", "init", "tasks", "variant", "head", "fresh_head", "actor", "residual_hidden", "residual_scale", "residual_gain",
-                 "residual_raw_w", "residual_task", "residual_task_offset", "residual_task_slope", "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "es_success", "es_axes", "es_relabel", "es_relabel_radius", "es_relabel_radius_end", "es_shuffle", "weights", "bc_reg", "warmup", "iterations",
+                 "residual_raw_w", "residual_task", "residual_task_offset", "residual_task_slope", "residual_linear", "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "es_success", "es_axes", "es_relabel", "es_relabel_radius", "es_relabel_radius_end", "es_shuffle", "weights", "bc_reg", "warmup", "iterations",
                  "episodes_per_iter",
                  "updates_per_iter", "batch", "gamma", "tau", "alpha", "lr_actor", "lr_actor_end", "lr_critic", "warmup_updates",
                  "warmup_actor_every", "policy_delay", "bc_start", "bc_end", "keep_ratio", "init_log_std", "exec_steps", "buffer",
@@ -326,7 +326,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     GET(lr_actor); GET(lr_actor_end); GET(lr_critic); GET(warmup_updates); GET(warmup_actor_every); GET(policy_delay);
     GET(bc_start); GET(bc_end); GET(keep_ratio); GET(init_log_std); GET(exec_steps); GET(buffer); GET(critic_hidden); GET(critics);
     GET(workers); GET(eval_episodes); GET(seed);
-    GET(actor); GET(residual_hidden); GET(residual_scale); GET(residual_gain); GET(residual_raw_w); GET(residual_task); GET(residual_task_offset); GET(residual_task_slope); GET(relabel); GET(mc_updates); GET(clip_targets);
+    GET(actor); GET(residual_hidden); GET(residual_scale); GET(residual_gain); GET(residual_raw_w); GET(residual_task); GET(residual_task_offset); GET(residual_task_slope); GET(residual_linear); GET(relabel); GET(mc_updates); GET(clip_targets);
     GET(bootstrap_gate); GET(actor_loss); GET(awr_beta); GET(awr_clip); GET(es_sigma); GET(es_success); GET(es_axes); GET(es_relabel); GET(es_relabel_radius); GET(es_relabel_radius_end); GET(es_shuffle);
 #undef GET
   } catch (const nlohmann::json::exception& e) {
@@ -368,6 +368,10 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     throw std::invalid_argument(
         "morl config: residual_task, residual_task_offset and residual_task_slope need actor residual with actor_loss es (the "
         "replay buffer keeps no instructions)");
+  if (c.residual_linear && (c.actor_loss != "es" || c.residual_task))
+    throw std::invalid_argument(
+        "morl config: residual_linear needs actor_loss es (a gain) and reads the task through residual_task_offset and "
+        "residual_task_slope, not residual_task");
   if (c.es_shuffle && c.actor_loss != "es") throw std::invalid_argument("morl config: es_shuffle needs actor_loss es");
   if (!(c.awr_beta > 0) || !(c.awr_clip >= 1)) throw std::invalid_argument("morl config: awr_beta > 0 and awr_clip >= 1");
   if (c.critics < 2 || c.critics > 16) throw std::invalid_argument("morl config: critics must lie in [2, 16]");
@@ -416,6 +420,7 @@ nlohmann::json MorlConfig::to_json() const {
     if (residual_task) j["residual_task"] = true;
     if (residual_task_offset) j["residual_task_offset"] = true;
     if (residual_task_slope) j["residual_task_slope"] = true;
+    if (residual_linear) j["residual_linear"] = true;
   }
   if (critics != 2) j["critics"] = critics;
   if (lr_actor_end >= 0) j["lr_actor_end"] = lr_actor_end;
@@ -469,6 +474,7 @@ policy::PolicyConfig head_config(const MorlConfig& cfg, const Policy& prior) {
     pc.residual_task = cfg.residual_task;
     pc.residual_task_offset = cfg.residual_task_offset;
     pc.residual_task_slope = cfg.residual_task_slope;
+    pc.residual_linear = cfg.residual_linear;
   }
   return pc;
 }

@@ -46,6 +46,10 @@
 //           "residual_task_offset" (with actor_loss "es"): the branch keeps its input [e, w] and a
 //           separate linear map of the bag, zero at start, adds a speed offset per task before the
 //           tanh; the preference's share of the gain stays its own.
+//           "residual_linear" (with actor_loss "es"): the gain has no hidden layer; res1 reads the raw
+//           preference w alone, so with the task offset and slope each task's pre-tanh gain is a
+//           line in w_eff (policy.h): monotone in the preference by construction, its two ends
+//           set by every pair of the task rather than by an MLP that the other preferences share.
 //           "residual_task_slope" (with actor_loss "es"): and that share, res1's weighted sum, is
 //           scaled per task by 1 + another zero-initialised map of the bag, so a task whose
 //           successes fall with speed can keep its speed at every preference.
@@ -125,6 +129,7 @@ struct MorlConfig {
   bool residual_task = false;      // ... and the instruction's bag of token ids (es only)
   bool residual_task_offset = false;  // ... or a per-task offset added to the gain's pre-tanh (es only)
   bool residual_task_slope = false;   // ... and a per-task scale of its preference part (es only)
+  bool residual_linear = false;       // the gain without a hidden layer: linear in w (es only)
   double relabel = 0.0;            // fraction of each batch relabelled with a fresh preference
   long mc_updates = 0;             // first critic updates on Monte-Carlo returns
   bool clip_targets = false;

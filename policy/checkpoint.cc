@@ -67,6 +67,7 @@ std::vector<std::pair<std::string, double>> config_pairs(const PolicyConfig& c) 
     if (c.residual_task) kv.emplace_back("residual_task", 1);
     if (c.residual_task_offset) kv.emplace_back("residual_task_offset", 1);
     if (c.residual_task_slope) kv.emplace_back("residual_task_slope", 1);
+    if (c.residual_linear) kv.emplace_back("residual_linear", 1);
   }
   if (c.goal_head) kv.emplace_back("goal_head", 1);  // likewise
   return kv;
@@ -110,6 +111,7 @@ PolicyConfig config_from_pairs(const std::vector<std::pair<std::string, double>>
     if (k == "residual_task") c.residual_task = v != 0;
     if (k == "residual_task_offset") c.residual_task_offset = v != 0;
     if (k == "residual_task_slope") c.residual_task_slope = v != 0;
+    if (k == "residual_linear") c.residual_linear = v != 0;
     if (k == "goal_head") c.goal_head = v != 0;
   }
   try {

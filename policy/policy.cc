@@ -36,6 +36,8 @@ void PolicyConfig::validate() const {
   need(head == HeadKind::kFilm || head == HeadKind::kConcat, "unknown head kind");
   need(residual_hidden >= 0 && residual_scale > 0 && residual_scale <= 10,
        "residual_hidden must be >= 0 and residual_scale in (0, 10]");
+  need(!residual_linear || (residual_hidden > 0 && residual_gain && !residual_task),
+       "residual_linear needs a residual gain branch that does not read the bag as an input");
   need(fastv_layer >= 1 && fastv_layer <= std::max(1, num_layers),
        "fastv_layer must be in [1, num_layers]");
 }
@@ -53,7 +55,8 @@ bool PolicyConfig::operator==(const PolicyConfig& o) const {
          (residual_hidden == 0 || (residual_scale == o.residual_scale && residual_gain == o.residual_gain &&
                                    residual_raw_w == o.residual_raw_w && residual_task == o.residual_task &&
                                    residual_task_offset == o.residual_task_offset &&
-                                   residual_task_slope == o.residual_task_slope)) &&
+                                   residual_task_slope == o.residual_task_slope &&
+                                   residual_linear == o.residual_linear)) &&
          goal_head == o.goal_head;
 }
 
@@ -127,8 +130,8 @@ PolicyT<T>::PolicyT(const PolicyConfig& cfg, uint64_t seed) : cfg_(cfg) {
   }
   log_std_ = p_.add("head.log_std", {cfg_.act_dim()}, false);
   if (cfg_.residual_hidden > 0) {  // after every other slice: the rest initialise as without it
-    res0_ = add_lin("head.res0", cfg_.residual_in(), cfg_.residual_hidden);
-    res1_ = add_lin("head.res1", cfg_.residual_hidden, cfg_.act_dim());
+    if (!cfg_.residual_linear) res0_ = add_lin("head.res0", cfg_.residual_in(), cfg_.residual_hidden);
+    res1_ = add_lin("head.res1", cfg_.residual_res1_in(), cfg_.act_dim());
     if (cfg_.residual_task_offset) rtask_ = add_lin("head.res_task", cfg_.vocab_size, cfg_.act_dim(), false);
     if (cfg_.residual_task_slope) rslope_ = add_lin("head.res_slope", cfg_.vocab_size, cfg_.act_dim(), false);
   }
@@ -456,7 +459,9 @@ void PolicyT<T>::forward_serial(const PolicyBatch& bt, Activations<T>& a) const 
                                      : cfg_.pref_embed * cfg_.head_hidden1) +
        cfg_.z_dim() * cfg_.head_hidden1 + cfg_.head_hidden1 * cfg_.head_hidden2 +
        cfg_.head_hidden2 * cfg_.act_dim() +
-       cfg_.residual_hidden * (cfg_.residual_in() + cfg_.act_dim()));
+       (cfg_.residual_hidden == 0 ? 0
+                                  : (cfg_.residual_linear ? 0 : cfg_.residual_hidden * cfg_.residual_in()) +
+                                        cfg_.residual_res1_in() * cfg_.act_dim()));
 }
 
 template <typename T>
@@ -728,23 +733,28 @@ void PolicyT<T>::head_forward(const T* z, const T* w, int B, HeadCache<T>& c, co
   linear_forward<T>(c.mu.data(), c.r1.data(), P(out_.w), P(out_.b), B, d2, A);
   // The branch: r = tanh(res1(relu(res0(in)))) on in = [z, e] (a gain: [e]), with w appended when it
   // reads the raw preference and the instruction's bag after that when it reads the task; then
-  // mu += scale * r, or for a gain mu *= 1 + scale * r.
-  if (const int R = cfg_.residual_hidden; R > 0) {
-    const int I = cfg_.residual_in(), Zi = cfg_.residual_z_in(), Wi = cfg_.residual_raw_w ? K : 0;
-    const int Ti = cfg_.residual_task_in();
-    c.rin.resize(static_cast<size_t>(B) * I);
-    for (int b = 0; b < B; ++b) {
-      T* dst = c.rin.data() + static_cast<size_t>(b) * I;
-      if (Zi) std::memcpy(dst, c.z.data() + static_cast<size_t>(b) * Z, sizeof(T) * Z);
-      std::memcpy(dst + Zi, c.e.data() + static_cast<size_t>(b) * E, sizeof(T) * E);
-      if (Wi) std::memcpy(dst + Zi + E, c.w.data() + static_cast<size_t>(b) * K, sizeof(T) * K);
-      if (Ti) std::memcpy(dst + Zi + E + Wi, task + static_cast<size_t>(b) * Ti, sizeof(T) * Ti);
-    }
-    c.rh_pre.resize(static_cast<size_t>(B) * R);
-    c.rh.resize(c.rh_pre.size());
+  // mu += scale * r, or for a gain mu *= 1 + scale * r. A linear branch has no res0: res1 reads w.
+  if (cfg_.residual_hidden > 0) {
+    const int R = cfg_.residual_res1_in();
     c.ro.resize(c.mu.size());
-    linear_forward<T>(c.rh_pre.data(), c.rin.data(), P(res0_.w), P(res0_.b), B, I, R);
-    relu_forward<T>(c.rh.data(), c.rh_pre.data(), c.rh.size());
+    if (cfg_.residual_linear) {
+      c.rh = c.w;
+    } else {
+      const int I = cfg_.residual_in(), Zi = cfg_.residual_z_in(), Wi = cfg_.residual_raw_w ? K : 0;
+      const int Ti = cfg_.residual_task_in();
+      c.rin.resize(static_cast<size_t>(B) * I);
+      for (int b = 0; b < B; ++b) {
+        T* dst = c.rin.data() + static_cast<size_t>(b) * I;
+        if (Zi) std::memcpy(dst, c.z.data() + static_cast<size_t>(b) * Z, sizeof(T) * Z);
+        std::memcpy(dst + Zi, c.e.data() + static_cast<size_t>(b) * E, sizeof(T) * E);
+        if (Wi) std::memcpy(dst + Zi + E, c.w.data() + static_cast<size_t>(b) * K, sizeof(T) * K);
+        if (Ti) std::memcpy(dst + Zi + E + Wi, task + static_cast<size_t>(b) * Ti, sizeof(T) * Ti);
+      }
+      c.rh_pre.resize(static_cast<size_t>(B) * R);
+      c.rh.resize(c.rh_pre.size());
+      linear_forward<T>(c.rh_pre.data(), c.rin.data(), P(res0_.w), P(res0_.b), B, I, R);
+      relu_forward<T>(c.rh.data(), c.rh_pre.data(), c.rh.size());
+    }
     const int V = cfg_.vocab_size;
     if (cfg_.residual_task_offset || cfg_.residual_task_slope) c.tin.assign(task, task + static_cast<size_t>(B) * V);
     if (cfg_.residual_task_slope) {  // res1.w h scaled by 1 + res_slope(t), then res1's bias
@@ -791,7 +801,8 @@ void PolicyT<T>::head_backward_impl(const HeadCache<T>& c, const T* d_mu, const 
     if (d_mean) dmu[i] += d_mean[i] * (T(1) - c.mean[i] * c.mean[i]);
   }
   std::vector<T> de(static_cast<size_t>(B) * E, T(0));
-  if (const int R = cfg_.residual_hidden; R > 0) {  // the residual branch first: it sets what the head's mu gets
+  if (cfg_.residual_hidden > 0) {  // the residual branch first: it sets what the head's mu gets
+    const int R = cfg_.residual_res1_in();
     const T s = static_cast<T>(cfg_.residual_scale);
     const int I = cfg_.residual_in(), Zi = cfg_.residual_z_in();
     std::vector<T> dro(dmu.size()), drh(static_cast<size_t>(B) * R, T(0)), drh_pre(drh.size(), T(0));
@@ -815,15 +826,17 @@ void PolicyT<T>::head_backward_impl(const HeadCache<T>& c, const T* d_mu, const 
     }
     if (cfg_.residual_task_offset)  // the bags are inputs: rtask's weights alone get a gradient
       linear_backward<T>(nullptr, G(gb, rtask_.w), nullptr, dro.data(), c.tin.data(), P(rtask_.w), B, cfg_.vocab_size, A);
-    relu_backward<T>(drh_pre.data(), drh.data(), c.rh_pre.data(), drh.size());
-    std::vector<T> drin(static_cast<size_t>(B) * I, T(0));
-    linear_backward<T>(drin.data(), G(gb, res0_.w), G(gb, res0_.b), drh_pre.data(), c.rin.data(), P(res0_.w), B, I,
-                       R);
-    for (int b = 0; b < B; ++b) {
-      const T* src = drin.data() + static_cast<size_t>(b) * I;
-      if (dz && Zi)
-        for (int j = 0; j < Z; ++j) dz[static_cast<size_t>(b) * Z + j] += src[j];
-      for (int j = 0; j < E; ++j) de[static_cast<size_t>(b) * E + j] += src[Zi + j];  // w and t are inputs: no gradient
+    if (!cfg_.residual_linear) {  // a linear branch's res1 read w, an input: no gradient past it
+      relu_backward<T>(drh_pre.data(), drh.data(), c.rh_pre.data(), drh.size());
+      std::vector<T> drin(static_cast<size_t>(B) * I, T(0));
+      linear_backward<T>(drin.data(), G(gb, res0_.w), G(gb, res0_.b), drh_pre.data(), c.rin.data(), P(res0_.w), B,
+                         I, R);
+      for (int b = 0; b < B; ++b) {
+        const T* src = drin.data() + static_cast<size_t>(b) * I;
+        if (dz && Zi)
+          for (int j = 0; j < Z; ++j) dz[static_cast<size_t>(b) * Z + j] += src[j];
+        for (int j = 0; j < E; ++j) de[static_cast<size_t>(b) * E + j] += src[Zi + j];  // w and t are inputs: no gradient
+      }
     }
   }
   std::vector<T> dr1(static_cast<size_t>(B) * d2, T(0)), dt1(dr1.size(), T(0));

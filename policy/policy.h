@@ -27,6 +27,10 @@
 //     res1's bias) is scaled by 1 + head.res_slope(t), another zero-initialised map of the bag
 //     with no bias, so each task gets its own share of the preference's speed change too (at -1
 //     a task's gain no longer moves with w). The search's shifts of res1's bias stay exact.
+//     residual_linear (a gain only): the branch has no hidden layer; res1 reads the raw preference
+//     w alone (head.res0 is absent, residual_hidden only marks the branch present), so its pre-tanh
+//     output is linear in w: with the task offset and slope, a line in w_eff per task and axis
+//     (offset and slope free per task), which no preference can bend for the others.
 //   Optional goal head (goal_head; BC's aux_goal): goal = head.goal(z), the point (xyz) where the
 //     demonstration ends, regressed as an auxiliary target: it asks z where the instruction
 //     points on every step, not only where the action labels differ. Acting never reads it.
@@ -80,6 +84,7 @@ struct PolicyConfig {
   bool residual_task = false;   // ... and then with the instruction's bag of token ids (vocab_size values)
   bool residual_task_offset = false;  // a gain branch adds a linear map of the bag to its pre-tanh output
   bool residual_task_slope = false;   // ... and scales res1's weighted sum by 1 + another map of the bag
+  bool residual_linear = false;       // a gain branch without a hidden layer: res1 reads w alone
   bool goal_head = false;       // the auxiliary goal head (a training signal; acting ignores it)
   int fastv_layer =
       1;  // FastV ranking: attention of layer fastv_layer-1 prunes the input of fastv_layer
@@ -98,7 +103,9 @@ struct PolicyConfig {
   bool reads_task() const {
     return residual_hidden > 0 && (residual_task || residual_task_offset || residual_task_slope);
   }
-  int residual_in() const {
+  // res1's input width: the hidden layer's, or pref_dim for a linear branch (which has no res0).
+  int residual_res1_in() const { return residual_linear ? pref_dim : residual_hidden; }
+  int residual_in() const {  // res0's input width
     return residual_z_in() + pref_embed + (residual_raw_w ? pref_dim : 0) + residual_task_in();
   }
   static constexpr int kGoalDim = 3;                   // the goal head's output: xyz

@@ -711,6 +711,57 @@ TEST(Morl, TaskSlopeScalesThePreferencesShareOfTheGainPerInstruction) {
   EXPECT_GT(slopes_apart, 1e-4);
 }
 
+// The linear gain has no hidden layer: res1 reads the raw preference, so with the task offset
+// and slope each instruction's pre-tanh gain is a line in w_eff. After training on two tasks the
+// search has moved it, the two lines differ, and the gain at w_eff = 0.25 lies a quarter of the
+// way along each. Critic-trained actors, a bag read as an input and a multiplicative branch are
+// refused.
+TEST(Morl, LinearGainIsALineInThePreferencePerInstruction) {
+  auto init = tiny_checkpoint("morl_es_linear_init");
+  const auto ck = policy::load_checkpoint(init);
+  MorlConfig cfg = two_task_gain(init);
+  cfg.residual_task_offset = cfg.residual_task_slope = cfg.residual_linear = true;
+  EXPECT_TRUE(MorlConfig::from_json(cfg.to_json()).residual_linear);
+  EXPECT_FALSE(MorlConfig::from_json(two_task_gain(init).to_json()).residual_linear);
+  const auto pol = policy::load_checkpoint(train_morl(cfg, fresh_dir("morl_es_linear"), true)).make_policy();
+  const auto& pc = pol.config();
+  ASSERT_TRUE(pc.residual_linear);
+  EXPECT_EQ(pol.params().find("head.res0.w"), nullptr);
+  ASSERT_NE(pol.params().find("head.res1.w"), nullptr);
+  EXPECT_EQ(pol.params().find("head.res1.w")->size, static_cast<size_t>(pc.act_dim() * pc.pref_dim));
+  EXPECT_GT(largest_weight(pol, "head.res1.w"), 0.0);
+  EXPECT_GT(largest_weight(pol, "head.res_task.w"), 0.0);
+  const TwoTaskGains g(pol, ck.tokenizer);
+  const int A = pc.act_dim();
+  std::vector<float> bags, w;
+  for (int t = 0; t < 2; ++t) {
+    bags.insert(bags.end(), g.bag[t].begin(), g.bag[t].end());
+    w.insert(w.end(), {0.25f, 0.75f});
+  }
+  policy::HeadCache<float> hc;
+  pol.head_forward(g.z.data(), w.data(), 2, hc, bags.data());
+  double apart = 0, moved = 0;
+  for (int a = 0; a < A; ++a) {
+    for (int t = 0; t < 2; ++t) {
+      const double at0 = g.pre(2 * t, a), at1 = g.pre(2 * t + 1, a);
+      EXPECT_NEAR(std::atanh(double(hc.ro[static_cast<size_t>(t) * A + a])), 0.75 * at0 + 0.25 * at1, 1e-4) << t << " " << a;
+      moved = std::max(moved, std::fabs(at1 - at0));
+    }
+    apart = std::max(apart, std::fabs(g.pre(0, a) - g.pre(2, a)));
+  }
+  EXPECT_GT(moved, 1e-3);
+  EXPECT_GT(apart, 1e-3);
+  nlohmann::json bad = cfg.to_json();
+  bad["actor_loss"] = "q";
+  EXPECT_THROW(MorlConfig::from_json(bad), std::invalid_argument);
+  bad = cfg.to_json();
+  bad["residual_task"] = true;
+  EXPECT_THROW(MorlConfig::from_json(bad), std::invalid_argument);
+  policy::PolicyConfig additive = pc;
+  additive.residual_gain = false;
+  EXPECT_THROW(additive.validate(), std::invalid_argument);
+}
+
 // The preferences a pair is scored at: round the whole of [0, 1) by default; within the radius,
 // alternately above and below and reflected at the ends, otherwise.
 // Pair p runs on task p mod tasks. Without the shuffle it always runs in stratum p, so with 28

@@ -85,6 +85,7 @@ PolicyConfig config_of(const std::string& pre) {
       c.residual_task_offset = S(pre + "cfg.residual_task_offset") != 0;
     if (golden().count(pre + "cfg.residual_task_slope"))
       c.residual_task_slope = S(pre + "cfg.residual_task_slope") != 0;
+    if (golden().count(pre + "cfg.residual_linear")) c.residual_linear = S(pre + "cfg.residual_linear") != 0;
   }
   return c;
 }
@@ -285,6 +286,11 @@ TEST(Reference, ResidualGainWithATaskOffsetAndSlopeMatchesPyTorchInDouble) {
   const PolicyConfig c = config_of("gaints/");
   ASSERT_TRUE(c.residual_task_offset && c.residual_task_slope);
   check_case<double>("gaints/", 1e-9, 1e-11, 1e-8);
+}
+TEST(Reference, LinearResidualGainWithATaskOffsetAndSlopeMatchesPyTorchInDouble) {
+  const PolicyConfig c = config_of("gainlin/");
+  ASSERT_TRUE(c.residual_linear && c.residual_task_offset && c.residual_task_slope);
+  check_case<double>("gainlin/", 1e-9, 1e-11, 1e-8);
 }
 TEST(Reference, FloatBuildMatchesPyTorchToFloatPrecision) {
   check_case<float>("film/", 2e-4, 2e-5, 2e-3);

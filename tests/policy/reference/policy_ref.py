@@ -90,9 +90,12 @@ def param_specs(c):
     s.append(("head.log_std", (A,), False))
     R = c.get("residual_hidden", 0)
     if R > 0:  # the residual branch, declared after every other parameter
-        lin("head.res0", (0 if c.get("residual_gain", 0) else Z) + E + (c["pref_dim"] if c.get("residual_raw_w", 0) else 0)
-            + (c["vocab_size"] if c.get("residual_task", 0) else 0), R)
-        lin("head.res1", R, A)
+        if c.get("residual_linear", 0):  # no hidden layer: res1 reads the raw preference
+            lin("head.res1", c["pref_dim"], A)
+        else:
+            lin("head.res0", (0 if c.get("residual_gain", 0) else Z) + E + (c["pref_dim"] if c.get("residual_raw_w", 0) else 0)
+                + (c["vocab_size"] if c.get("residual_task", 0) else 0), R)
+            lin("head.res1", R, A)
         if c.get("residual_task_offset", 0):  # the task's offset: a map of the bag, no bias
             s.append(("head.res_task.w", (A, c["vocab_size"]), True))
         if c.get("residual_task_slope", 0):  # the task's scale of res1's weighted sum, likewise
@@ -172,7 +175,7 @@ def head(z, w, P, c, bags=None):
             rin = torch.cat([rin, w], dim=1)
         if c.get("residual_task", 0):  # the instruction's bag of token ids last: an input too
             rin = torch.cat([rin, bags.to(rin.dtype)], dim=1)
-        h = torch.relu(linear(rin, P, "head.res0"))
+        h = w if c.get("residual_linear", 0) else torch.relu(linear(rin, P, "head.res0"))
         if c.get("residual_task_slope", 0):  # (1 + slope(t)) * (res1.w h) + res1.b
             pre = F.linear(h, P["head.res1.w"]) * (1 + F.linear(bags.to(h.dtype), P["head.res_slope.w"])) + P["head.res1.b"]
         else:
@@ -362,6 +365,8 @@ def main():
                              residual_task_offset=1), 17, out)
     run_case("gaints/", dict(TINY, head=0, residual_hidden=7, residual_scale=0.4, residual_gain=1, residual_raw_w=1,
                              residual_task_offset=1, residual_task_slope=1), 18, out)
+    run_case("gainlin/", dict(TINY, head=0, residual_hidden=1, residual_scale=0.4, residual_gain=1,
+                              residual_task_offset=1, residual_task_slope=1, residual_linear=1), 19, out)
     path = sys.argv[1] if len(sys.argv) > 1 else os.path.join(os.path.dirname(os.path.abspath(__file__)), "golden.bin")
     write_golden(path, out)
     print("wrote %s (%d tensors, %d bytes), torch %s" % (path, len(out), os.path.getsize(path), torch.__version__))
