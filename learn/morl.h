@@ -47,8 +47,9 @@
 //           separate linear map of the bag, zero at start, adds a speed offset per task before the
 //           tanh; the preference's share of the gain stays its own.
 //           "residual_linear" (with actor_loss "es"): the gain has no hidden layer; res1 reads the raw
-//           preference w alone, so with the task offset and slope each task's pre-tanh gain is a
-//           line in w_eff (policy.h): monotone in the preference by construction, its two ends
+//           preference w alone, so with the task offset and slope (which then adds w_eff times a
+//           map of the bag) each task's pre-tanh gain is a line in w_eff (policy.h): monotone in
+//           the preference by construction, its two ends
 //           set by every pair of the task rather than by an MLP that the other preferences share.
 //           "residual_task_slope" (with actor_loss "es"): and that share, res1's weighted sum, is
 //           scaled per task by 1 + another zero-initialised map of the bag, so a task whose

@@ -757,13 +757,14 @@ void PolicyT<T>::head_forward(const T* z, const T* w, int B, HeadCache<T>& c, co
     }
     const int V = cfg_.vocab_size;
     if (cfg_.residual_task_offset || cfg_.residual_task_slope) c.tin.assign(task, task + static_cast<size_t>(B) * V);
-    if (cfg_.residual_task_slope) {  // res1.w h scaled by 1 + res_slope(t), then res1's bias
+    if (cfg_.residual_task_slope) {  // res1.w h scaled by 1 + res_slope(t) (linear: + w_eff res_slope(t)), then res1's bias
       c.ru.resize(c.ro.size());
       c.rs.resize(c.ro.size());
       linear_forward<T>(c.ru.data(), c.rh.data(), P(res1_.w), nullptr, B, R, A);
       linear_forward<T>(c.rs.data(), c.tin.data(), P(rslope_.w), nullptr, B, V, A);
       const T* bias = P(res1_.b);
-      for (size_t i = 0; i < c.ro.size(); ++i) c.ro[i] = c.ru[i] * (T(1) + c.rs[i]) + bias[i % A];
+      for (size_t i = 0; i < c.ro.size(); ++i)
+        c.ro[i] = (cfg_.residual_linear ? c.ru[i] + c.w[i / A * K] * c.rs[i] : c.ru[i] * (T(1) + c.rs[i])) + bias[i % A];
     } else {
       linear_forward<T>(c.ro.data(), c.rh.data(), P(res1_.w), P(res1_.b), B, R, A);
     }
@@ -811,12 +812,12 @@ void PolicyT<T>::head_backward_impl(const HeadCache<T>& c, const T* d_mu, const 
       if (cfg_.residual_gain) dmu[i] *= T(1) + s * c.ro[i];  // what reaches the head's own mu
       if (d_res_pre) dro[i] += d_res_pre[i];
     }
-    if (cfg_.residual_task_slope) {  // ro = ru (1 + rs) + b: du = dro (1 + rs), drs = dro ru
+    if (cfg_.residual_task_slope) {  // ro = ru (1 + rs) + b: du = dro (1 + rs), drs = dro ru (linear: du = dro, drs = dro w_eff)
       std::vector<T> du(dro.size()), ds(dro.size());
       T* db = G(gb, res1_.b);
       for (size_t i = 0; i < dro.size(); ++i) {
-        du[i] = dro[i] * (T(1) + c.rs[i]);
-        ds[i] = dro[i] * c.ru[i];
+        du[i] = cfg_.residual_linear ? dro[i] : dro[i] * (T(1) + c.rs[i]);
+        ds[i] = dro[i] * (cfg_.residual_linear ? c.w[i / A * K] : c.ru[i]);
         db[i % A] += dro[i];
       }
       linear_backward<T>(drh.data(), G(gb, res1_.w), nullptr, du.data(), c.rh.data(), P(res1_.w), B, R, A);

@@ -29,8 +29,11 @@
 //     a task's gain no longer moves with w). The search's shifts of res1's bias stay exact.
 //     residual_linear (a gain only): the branch has no hidden layer; res1 reads the raw preference
 //     w alone (head.res0 is absent, residual_hidden only marks the branch present), so its pre-tanh
-//     output is linear in w: with the task offset and slope, a line in w_eff per task and axis
-//     (offset and slope free per task), which no preference can bend for the others.
+//     output is linear in w. With it residual_task_slope adds w_eff * res_slope(t) instead of
+//     scaling: with the task offset, res1.b + res_task(t) + res1.w w + w_eff res_slope(t) is a line
+//     in w_eff per task and axis whose offset and slope each move as fast as a bag's map can (a
+//     scale of res1.w w could not give a task a slope before res1.w had one), and which no
+//     preference can bend for the others.
 //   Optional goal head (goal_head; BC's aux_goal): goal = head.goal(z), the point (xyz) where the
 //     demonstration ends, regressed as an auxiliary target: it asks z where the instruction
 //     points on every step, not only where the action labels differ. Acting never reads it.

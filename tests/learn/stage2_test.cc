@@ -713,8 +713,9 @@ TEST(Morl, TaskSlopeScalesThePreferencesShareOfTheGainPerInstruction) {
 
 // The linear gain has no hidden layer: res1 reads the raw preference, so with the task offset
 // and slope each instruction's pre-tanh gain is a line in w_eff. After training on two tasks the
-// search has moved it, the two lines differ, and the gain at w_eff = 0.25 lies a quarter of the
-// way along each. Critic-trained actors, a bag read as an input and a multiplicative branch are
+// search has moved it, the two lines differ in offset and in slope (the slope map adds to the
+// shared slope, so it moves from the first step), and the gain at w_eff = 0.25 lies a quarter of
+// the way along each. Critic-trained actors, a bag read as an input and an additive branch are
 // refused.
 TEST(Morl, LinearGainIsALineInThePreferencePerInstruction) {
   auto init = tiny_checkpoint("morl_es_linear_init");
@@ -740,7 +741,7 @@ TEST(Morl, LinearGainIsALineInThePreferencePerInstruction) {
   }
   policy::HeadCache<float> hc;
   pol.head_forward(g.z.data(), w.data(), 2, hc, bags.data());
-  double apart = 0, moved = 0;
+  double apart = 0, moved = 0, slopes_apart = 0;
   for (int a = 0; a < A; ++a) {
     for (int t = 0; t < 2; ++t) {
       const double at0 = g.pre(2 * t, a), at1 = g.pre(2 * t + 1, a);
@@ -748,9 +749,11 @@ TEST(Morl, LinearGainIsALineInThePreferencePerInstruction) {
       moved = std::max(moved, std::fabs(at1 - at0));
     }
     apart = std::max(apart, std::fabs(g.pre(0, a) - g.pre(2, a)));
+    slopes_apart = std::max(slopes_apart, std::fabs((g.pre(1, a) - g.pre(0, a)) - (g.pre(3, a) - g.pre(2, a))));
   }
   EXPECT_GT(moved, 1e-3);
   EXPECT_GT(apart, 1e-3);
+  EXPECT_GT(slopes_apart, 1e-3);
   nlohmann::json bad = cfg.to_json();
   bad["actor_loss"] = "q";
   EXPECT_THROW(MorlConfig::from_json(bad), std::invalid_argument);

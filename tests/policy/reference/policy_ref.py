@@ -176,7 +176,9 @@ def head(z, w, P, c, bags=None):
         if c.get("residual_task", 0):  # the instruction's bag of token ids last: an input too
             rin = torch.cat([rin, bags.to(rin.dtype)], dim=1)
         h = w if c.get("residual_linear", 0) else torch.relu(linear(rin, P, "head.res0"))
-        if c.get("residual_task_slope", 0):  # (1 + slope(t)) * (res1.w h) + res1.b
+        if c.get("residual_task_slope", 0) and c.get("residual_linear", 0):  # res1.w w + w_eff slope(t) + res1.b
+            pre = F.linear(h, P["head.res1.w"]) + w[:, :1] * F.linear(bags.to(h.dtype), P["head.res_slope.w"]) + P["head.res1.b"]
+        elif c.get("residual_task_slope", 0):  # (1 + slope(t)) * (res1.w h) + res1.b
             pre = F.linear(h, P["head.res1.w"]) * (1 + F.linear(bags.to(h.dtype), P["head.res_slope.w"])) + P["head.res1.b"]
         else:
             pre = linear(h, P, "head.res1")
