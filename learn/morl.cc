@@ -312,7 +312,7 @@ EpisodeOut read_collected(std::string reply, const std::string& name) {
 
 MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
   check_keys(j, {"stage", "init", "tasks", "variant", "head", "fresh_head", "actor", "residual_hidden", "residual_scale", "residual_gain",
-                 "residual_raw_w", "residual_task", "residual_task_offset", "residual_task_slope", "residual_linear", "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "es_success", "es_axes", "es_relabel", "es_relabel_radius", "es_relabel_radius_end", "es_shuffle", "weights", "bc_reg", "warmup", "iterations",
+                 "residual_raw_w", "residual_task", "residual_task_offset", "residual_task_slope", "residual_linear", "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "es_success", "es_axes", "es_relabel", "es_relabel_radius", "es_relabel_radius_end", "es_shuffle", "es_norm_bins", "weights", "bc_reg", "warmup", "iterations",
                  "episodes_per_iter",
                  "updates_per_iter", "batch", "gamma", "tau", "alpha", "lr_actor", "lr_actor_end", "lr_critic", "warmup_updates",
                  "warmup_actor_every", "policy_delay", "bc_start", "bc_end", "keep_ratio", "init_log_std", "exec_steps", "buffer",
@@ -327,7 +327,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     GET(bc_start); GET(bc_end); GET(keep_ratio); GET(init_log_std); GET(exec_steps); GET(buffer); GET(critic_hidden); GET(critics);
     GET(workers); GET(eval_episodes); GET(seed);
     GET(actor); GET(residual_hidden); GET(residual_scale); GET(residual_gain); GET(residual_raw_w); GET(residual_task); GET(residual_task_offset); GET(residual_task_slope); GET(residual_linear); GET(relabel); GET(mc_updates); GET(clip_targets);
-    GET(bootstrap_gate); GET(actor_loss); GET(awr_beta); GET(awr_clip); GET(es_sigma); GET(es_success); GET(es_axes); GET(es_relabel); GET(es_relabel_radius); GET(es_relabel_radius_end); GET(es_shuffle);
+    GET(bootstrap_gate); GET(actor_loss); GET(awr_beta); GET(awr_clip); GET(es_sigma); GET(es_success); GET(es_axes); GET(es_relabel); GET(es_relabel_radius); GET(es_relabel_radius_end); GET(es_shuffle); GET(es_norm_bins);
 #undef GET
   } catch (const nlohmann::json::exception& e) {
     throw std::invalid_argument(std::string("morl config: ") + e.what());
@@ -373,12 +373,32 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
         "morl config: residual_linear needs actor_loss es (a gain) and reads the task through residual_task_offset and "
         "residual_task_slope, not residual_task");
   if (c.es_shuffle && c.actor_loss != "es") throw std::invalid_argument("morl config: es_shuffle needs actor_loss es");
+  if (c.es_norm_bins != 0 && (c.actor_loss != "es" || c.es_norm_bins < 1 || c.es_norm_bins > 64))
+    throw std::invalid_argument("morl config: es_norm_bins needs actor_loss es and lies in [1, 64] (0: one rms for all rows)");
   if (!(c.awr_beta > 0) || !(c.awr_clip >= 1)) throw std::invalid_argument("morl config: awr_beta > 0 and awr_clip >= 1");
   if (c.critics < 2 || c.critics > 16) throw std::invalid_argument("morl config: critics must lie in [2, 16]");
   if (!(c.relabel >= 0 && c.relabel <= 1) || c.mc_updates < 0)
     throw std::invalid_argument("morl config: relabel must lie in [0, 1] and mc_updates be >= 0");
   for (const auto& t : c.tasks) sim::resolve_tasks(t);
   return c;
+}
+
+std::vector<double> es_row_scales(const std::vector<float>& w, const std::vector<double>& d, int bins) {
+  if (w.size() != d.size() || bins < 0) throw std::invalid_argument("es_row_scales: one weight per row and bins >= 0");
+  const int n = std::max(1, bins);
+  auto bin = [n](float we) { return std::clamp(static_cast<int>(we * n), 0, n - 1); };
+  std::vector<double> ms(n, 0.0);
+  std::vector<int> count(n, 0);
+  for (size_t i = 0; i < d.size(); ++i) {
+    ms[bin(w[i])] += d[i] * d[i];
+    ++count[bin(w[i])];
+  }
+  std::vector<double> out(d.size());
+  for (size_t i = 0; i < d.size(); ++i) {
+    const int b = bin(w[i]);
+    out[i] = std::sqrt(ms[b] / count[b]);
+  }
+  return out;
 }
 
 float es_relabel_weight(float w, int m, int M, double r) {
@@ -441,6 +461,7 @@ nlohmann::json MorlConfig::to_json() const {
     if (es_relabel_radius > 0) j["es_relabel_radius"] = es_relabel_radius;
     if (es_relabel_radius_end > 0) j["es_relabel_radius_end"] = es_relabel_radius_end;
     if (es_shuffle) j["es_shuffle"] = true;
+    if (es_norm_bins != 0) j["es_norm_bins"] = es_norm_bins;
   }
   return j;
 }
@@ -1102,6 +1123,7 @@ void MorlTrainer::actor_step(const Batch& b, UpdateScratch& s, UpdateStats& st) 
 // preference. With es_relabel M, row (p, m) scores pair p at w_pm (m = 0: w_p itself; the rest
 // w_p + m / M round [0, 1), or within this iteration's relabel_radius() of w_p) and the loss sums over the P M
 // rows, each at its own w_pm. A branch that reads the task reads each row's pair's instruction.
+// With es_norm_bins n > 1 each row is divided by the rms of its own bin of w_pm instead.
 // Returns rms(d) (0, and no step, when every pair scored alike).
 double MorlTrainer::es_step(const std::vector<EpisodeJob>& jobs, const std::vector<EpisodeOut>& outs) {
   const int P = static_cast<int>(jobs.size() / 2), A = pc_.action_dim, HA = HA_;
@@ -1131,11 +1153,17 @@ double MorlTrainer::es_step(const std::vector<EpisodeJob>& jobs, const std::vect
   }
   const double rms = std::sqrt(ms);
   if (!(rms > 1e-9)) return 0;
+  std::vector<float> w_eff(R);
+  for (int i = 0; i < R; ++i) w_eff[i] = w[i * K];
+  const std::vector<double> scale = cfg_.es_norm_bins > 1 ? es_row_scales(w_eff, d, cfg_.es_norm_bins)
+                                                          : std::vector<double>(R, rms);
   const policy::HeadCache<float> hc = gain_forward(w, bags);
   std::vector<float> dpre(static_cast<size_t>(R) * HA);
   for (int i = 0; i < R; ++i)
     for (int k = 0; k < HA; ++k)
-      dpre[i * HA + k] = static_cast<float>(-d[i] / rms * jobs[2 * (i / M)].gain_shift[k % A] / (cfg_.es_sigma * R));
+      dpre[i * HA + k] = scale[i] > 1e-9 ? static_cast<float>(-d[i] / scale[i] * jobs[2 * (i / M)].gain_shift[k % A] /
+                                                              (cfg_.es_sigma * R))
+                                         : 0.f;
   pol_.zero_grad();
   pol_.head_backward(hc, nullptr, nullptr, nullptr, dpre.data());
   opt_.step(pol_.params(), actor_lr(), train_prefix_);

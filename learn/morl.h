@@ -152,6 +152,12 @@ struct MorlConfig {
   // same strata in every iteration (two of 28 for 14 tasks and P 28); true: the strata are dealt
   // to the pairs in a fresh order each iteration, so every task meets every preference.
   bool es_shuffle = false;
+  // es: 0 scales every row's return difference by one rms over all rows, so the rows whose
+  // differences are widest (the fast preferences, where the efficiency return and its success
+  // bonus swing most) set the step and a careful row's safety signal is a small part of it.
+  // n >= 1: rows are grouped by the preference they are scored at into n equal bins of [0, 1],
+  // each divided by its own bin's rms, so every part of [0, 1] has the same say (1: as 0).
+  int es_norm_bins = 0;
   std::string weights = "auto";    // auto | uniform | linear_support | efficiency | safety
   bool bc_reg = true, warmup = true;
   long iterations = 40;            // collect, then update
@@ -191,5 +197,10 @@ float es_relabel_weight(float w, int m, int M, double r);
 // The strata (0 .. P - 1) that pairs 0 .. P - 1 of iteration it run in: pair p in stratum p, or
 // with shuffle that iteration's own permutation of the strata (from seed and it).
 std::vector<int> es_strata(uint64_t seed, long it, int P, bool shuffle);
+
+// What each of the search's rows is divided by, for rows scored at w_eff w[i] with return
+// differences d[i] and es_norm_bins bins (see MorlConfig): the rms of d over all rows (bins 0) or
+// over the rows of w[i]'s bin. 0 where that rms is 0 (such rows take no step).
+std::vector<double> es_row_scales(const std::vector<float>& w, const std::vector<double>& d, int bins);
 
 }  // namespace sieve::learn

@@ -541,6 +541,49 @@ TEST(Morl, RelabelRadiusFallsOnACosineToItsEnd) {
   EXPECT_THROW(MorlConfig::from_json(spread), std::invalid_argument);
 }
 
+// Per-preference scales: with one bin (or none) every row is divided by the rms over all rows;
+// with bins, a quiet careful bin is divided by its own small rms, not by the loud fast bin's, so
+// its rows weigh as much; a bin whose rows all scored alike gets 0. A run with bins moves the
+// gain elsewhere than one without; one bin reruns to the same bytes as none; bad counts and
+// non-es configs are refused.
+TEST(Morl, PerPreferenceScalesGiveEveryPartOfThePreferencesTheSameSay) {
+  const std::vector<float> w = {0.05f, 0.1f, 0.9f, 0.95f, 0.5f};
+  const std::vector<double> d = {0.1, -0.1, 4.0, -2.0, 0.0};
+  const double all = std::sqrt((0.01 + 0.01 + 16.0 + 4.0) / 5);
+  for (int bins : {0, 1})
+    for (double s : es_row_scales(w, d, bins)) EXPECT_NEAR(s, all, 1e-12) << bins;
+  const std::vector<double> two = es_row_scales(w, d, 2);
+  EXPECT_NEAR(two[0], 0.1, 1e-12);
+  EXPECT_NEAR(two[1], 0.1, 1e-12);
+  const double fast = std::sqrt((16.0 + 4.0 + 0.0) / 3);  // 0.5 falls in the upper bin
+  for (int i : {2, 3, 4}) EXPECT_NEAR(two[i], fast, 1e-12) << i;
+  const std::vector<double> five = es_row_scales(w, d, 5);
+  EXPECT_EQ(five[4], 0.0);  // alone in its bin and scored alike: no step from it
+  EXPECT_NEAR(five[2], std::sqrt(10.0), 1e-12);
+  EXPECT_THROW(es_row_scales(w, {1.0}, 2), std::invalid_argument);
+
+  MorlConfig cfg = tiny_gain_search(tiny_checkpoint("morl_bins_init"));
+  cfg.es_relabel = 4;
+  EXPECT_FALSE(cfg.to_json().contains("es_norm_bins"));
+  MorlConfig binned = cfg, one = cfg;
+  binned.es_norm_bins = 4;
+  one.es_norm_bins = 1;
+  EXPECT_EQ(MorlConfig::from_json(binned.to_json()).es_norm_bins, 4);
+  const auto flat = policy::load_checkpoint(train_morl(cfg, fresh_dir("morl_bins_none"), true)).make_policy();
+  const auto by_bin = policy::load_checkpoint(train_morl(binned, fresh_dir("morl_bins_four"), true)).make_policy();
+  const auto by_one = policy::load_checkpoint(train_morl(one, fresh_dir("morl_bins_one"), true)).make_policy();
+  EXPECT_GT(max_diff(by_bin, flat, true), 0.0);
+  EXPECT_EQ(max_diff(by_one, flat, true), 0.0);
+  for (int bad : {-1, 65}) {
+    nlohmann::json j = cfg.to_json();
+    j["es_norm_bins"] = bad;
+    EXPECT_THROW(MorlConfig::from_json(j), std::invalid_argument) << bad;
+  }
+  nlohmann::json q = tiny_morl(tiny_checkpoint("morl_bins_init")).to_json();
+  q["es_norm_bins"] = 4;
+  EXPECT_THROW(MorlConfig::from_json(q), std::invalid_argument);
+}
+
 // The episodic gain search on two tasks, one antithetic pair each, reading the raw preference:
 // the start of the task-aware tests below, which each add how the gain reads the task.
 MorlConfig two_task_gain(const std::string& init) {
