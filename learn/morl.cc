@@ -1155,6 +1155,7 @@ double MorlTrainer::es_step(const std::vector<EpisodeJob>& jobs, const std::vect
   if (!(rms > 1e-9)) return 0;
   std::vector<float> w_eff(R);
   for (int i = 0; i < R; ++i) w_eff[i] = w[i * K];
+  // one bin keeps rms itself (not es_row_scales' own sum), so runs without bins rerun to the same bytes
   const std::vector<double> scale = cfg_.es_norm_bins > 1 ? es_row_scales(w_eff, d, cfg_.es_norm_bins)
                                                           : std::vector<double>(R, rms);
   const policy::HeadCache<float> hc = gain_forward(w, bags);

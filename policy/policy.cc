@@ -812,6 +812,7 @@ void PolicyT<T>::head_backward_impl(const HeadCache<T>& c, const T* d_mu, const 
       if (cfg_.residual_gain) dmu[i] *= T(1) + s * c.ro[i];  // what reaches the head's own mu
       if (d_res_pre) dro[i] += d_res_pre[i];
     }
+    T* drh_in = cfg_.residual_linear ? nullptr : drh.data();  // a linear branch's res1 reads w: nothing flows past it
     if (cfg_.residual_task_slope) {  // ro = ru (1 + rs) + b: du = dro (1 + rs), drs = dro ru (linear: du = dro, drs = dro w_eff)
       std::vector<T> du(dro.size()), ds(dro.size());
       T* db = G(gb, res1_.b);
@@ -820,10 +821,10 @@ void PolicyT<T>::head_backward_impl(const HeadCache<T>& c, const T* d_mu, const 
         ds[i] = dro[i] * (cfg_.residual_linear ? c.w[i / A * K] : c.ru[i]);
         db[i % A] += dro[i];
       }
-      linear_backward<T>(drh.data(), G(gb, res1_.w), nullptr, du.data(), c.rh.data(), P(res1_.w), B, R, A);
+      linear_backward<T>(drh_in, G(gb, res1_.w), nullptr, du.data(), c.rh.data(), P(res1_.w), B, R, A);
       linear_backward<T>(nullptr, G(gb, rslope_.w), nullptr, ds.data(), c.tin.data(), P(rslope_.w), B, cfg_.vocab_size, A);
     } else {
-      linear_backward<T>(drh.data(), G(gb, res1_.w), G(gb, res1_.b), dro.data(), c.rh.data(), P(res1_.w), B, R, A);
+      linear_backward<T>(drh_in, G(gb, res1_.w), G(gb, res1_.b), dro.data(), c.rh.data(), P(res1_.w), B, R, A);
     }
     if (cfg_.residual_task_offset)  // the bags are inputs: rtask's weights alone get a gradient
       linear_backward<T>(nullptr, G(gb, rtask_.w), nullptr, dro.data(), c.tin.data(), P(rtask_.w), B, cfg_.vocab_size, A);
