@@ -312,7 +312,7 @@ EpisodeOut read_collected(std::string reply, const std::string& name) {
 
 MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
   check_keys(j, {"stage", "init", "tasks", "variant", "head", "fresh_head", "actor", "residual_hidden", "residual_scale", "residual_gain",
-                 "residual_raw_w", "residual_task", "residual_task_offset", "residual_task_slope", "residual_linear", "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "es_success", "es_axes", "es_relabel", "es_relabel_radius", "es_relabel_radius_end", "es_shuffle", "es_norm_bins", "weights", "bc_reg", "warmup", "iterations",
+                 "residual_raw_w", "residual_task", "residual_task_offset", "residual_task_slope", "residual_linear", "relabel", "mc_updates", "clip_targets", "bootstrap_gate", "actor_loss", "awr_beta", "awr_clip", "es_sigma", "es_success", "es_axes", "es_relabel", "es_relabel_radius", "es_relabel_radius_end", "es_shuffle", "es_norm_bins", "es_pairs_by_spread", "weights", "bc_reg", "warmup", "iterations",
                  "episodes_per_iter",
                  "updates_per_iter", "batch", "gamma", "tau", "alpha", "lr_actor", "lr_actor_end", "lr_critic", "warmup_updates",
                  "warmup_actor_every", "policy_delay", "bc_start", "bc_end", "keep_ratio", "init_log_std", "exec_steps", "buffer",
@@ -327,7 +327,7 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
     GET(bc_start); GET(bc_end); GET(keep_ratio); GET(init_log_std); GET(exec_steps); GET(buffer); GET(critic_hidden); GET(critics);
     GET(workers); GET(eval_episodes); GET(seed);
     GET(actor); GET(residual_hidden); GET(residual_scale); GET(residual_gain); GET(residual_raw_w); GET(residual_task); GET(residual_task_offset); GET(residual_task_slope); GET(residual_linear); GET(relabel); GET(mc_updates); GET(clip_targets);
-    GET(bootstrap_gate); GET(actor_loss); GET(awr_beta); GET(awr_clip); GET(es_sigma); GET(es_success); GET(es_axes); GET(es_relabel); GET(es_relabel_radius); GET(es_relabel_radius_end); GET(es_shuffle); GET(es_norm_bins);
+    GET(bootstrap_gate); GET(actor_loss); GET(awr_beta); GET(awr_clip); GET(es_sigma); GET(es_success); GET(es_axes); GET(es_relabel); GET(es_relabel_radius); GET(es_relabel_radius_end); GET(es_shuffle); GET(es_norm_bins); GET(es_pairs_by_spread);
 #undef GET
   } catch (const nlohmann::json::exception& e) {
     throw std::invalid_argument(std::string("morl config: ") + e.what());
@@ -375,6 +375,9 @@ MorlConfig MorlConfig::from_json(const nlohmann::json& j) {
   if (c.es_shuffle && c.actor_loss != "es") throw std::invalid_argument("morl config: es_shuffle needs actor_loss es");
   if (c.es_norm_bins != 0 && (c.actor_loss != "es" || c.es_norm_bins < 1 || c.es_norm_bins > 64))
     throw std::invalid_argument("morl config: es_norm_bins needs actor_loss es and lies in [1, 64] (0: one rms for all rows)");
+  if (c.es_pairs_by_spread && (c.actor_loss != "es" || !c.es_shuffle))
+    throw std::invalid_argument(
+        "morl config: es_pairs_by_spread needs actor_loss es with es_shuffle (else a task's pairs take neighbouring strata)");
   if (!(c.awr_beta > 0) || !(c.awr_clip >= 1)) throw std::invalid_argument("morl config: awr_beta > 0 and awr_clip >= 1");
   if (c.critics < 2 || c.critics > 16) throw std::invalid_argument("morl config: critics must lie in [2, 16]");
   if (!(c.relabel >= 0 && c.relabel <= 1) || c.mc_updates < 0)
@@ -399,6 +402,31 @@ std::vector<double> es_row_scales(const std::vector<float>& w, const std::vector
     out[i] = std::sqrt(ms[b] / count[b]);
   }
   return out;
+}
+
+std::vector<int> es_task_pairs(const std::vector<double>& spread, int P) {
+  const int T = static_cast<int>(spread.size());
+  if (T < 1 || P < T) throw std::invalid_argument("es_task_pairs: at least one task and a pair for each");
+  double widest = 0;
+  for (double v : spread) widest = std::max(widest, v);
+  std::vector<double> s(T);
+  for (int t = 0; t < T; ++t) s[t] = widest > 0 ? (spread[t] > 0 ? spread[t] : widest) : 1.0;
+  // one pair each, then the rest in proportion to s by largest remainders (ties to the lower task)
+  double sum = 0;
+  for (double v : s) sum += v;
+  const int rest = P - T;
+  std::vector<int> n(T, 1);
+  std::vector<std::pair<double, int>> rem(T);
+  int dealt = 0;
+  for (int t = 0; t < T; ++t) {
+    const double q = rest * s[t] / sum;
+    n[t] += static_cast<int>(q);
+    dealt += static_cast<int>(q);
+    rem[t] = {q - static_cast<int>(q), t};
+  }
+  std::stable_sort(rem.begin(), rem.end(), [](const auto& a, const auto& b) { return a.first > b.first; });
+  for (int k = 0; k < rest - dealt; ++k) ++n[rem[k].second];
+  return n;
 }
 
 float es_relabel_weight(float w, int m, int M, double r) {
@@ -462,6 +490,7 @@ nlohmann::json MorlConfig::to_json() const {
     if (es_relabel_radius_end > 0) j["es_relabel_radius_end"] = es_relabel_radius_end;
     if (es_shuffle) j["es_shuffle"] = true;
     if (es_norm_bins != 0) j["es_norm_bins"] = es_norm_bins;
+    if (es_pairs_by_spread) j["es_pairs_by_spread"] = true;
   }
   return j;
 }
@@ -621,6 +650,10 @@ class MorlTrainer {
   Replay rb_;
   size_t ls_ = 0;  // offset of head.log_std (HA) in the policy's parameters
   long total_updates_ = 0;
+  // es_pairs_by_spread: per task, a running mean of its rows' squared scaled differences (0: unseen)
+  std::vector<double> task_ms_;
+  std::vector<int> last_task_pairs_;  // ... and the pairs each task got in the last es step, for the metrics
+  static constexpr double kTaskSpreadRate = 0.1;  // the running spread's weight on each new iteration
   std::vector<std::vector<float>> gain_bags_;  // a branch that reads the task: the last es step's distinct instruction bags
   policy::Rng urng_{0};
   // Collection on worker processes kept for the whole run (each keeps its Envs); none with
@@ -656,6 +689,11 @@ MorlTrainer::MorlTrainer(const MorlConfig& cfg, const std::string& run_dir, bool
     t_.back().params().copy_values_from(q_.back().params());
     oq_.emplace_back(q_.back().params(), no_weight_decay());
   }
+  if (cfg.es_pairs_by_spread) {
+    if (static_cast<int>(tasks_.size()) > cfg.episodes_per_iter / 2)
+      throw std::invalid_argument("morl config: es_pairs_by_spread needs a pair per task in every iteration (episodes_per_iter >= 2 x tasks)");
+    task_ms_.assign(tasks_.size(), 0.0);
+  }
   resume();
   ls_ = pol_.params().find("head.log_std")->offset;
   if (start_ == 0)
@@ -685,6 +723,11 @@ void MorlTrainer::resume() {
       restore_adamw(st, q + ".", oq_[i], what);
     }
     updates_ = static_cast<long>(find_tensor(st, "updates", what).data.at(0));
+    if (!task_ms_.empty()) {
+      const auto& ms = find_tensor(st, "task_ms", what).data;
+      if (ms.size() != task_ms_.size()) throw std::runtime_error(what + ": task_ms has " + std::to_string(ms.size()) + " tasks");
+      task_ms_.assign(ms.begin(), ms.end());
+    }
     spdlog::info("morl: resuming at iteration {} ({} updates; the replay buffer refills)", start_, updates_);
   }
   if (use_ls_ && start_ > 0) {
@@ -710,6 +753,8 @@ void MorlTrainer::save(long it) {
   }
   for (size_t i = 0; i < t_.size(); ++i) groups.push_back(policy::to_group(critic_name('t', i), t_[i].params()));
   st.tensors.push_back({"updates", {1}, {static_cast<float>(updates_)}});
+  if (!task_ms_.empty())
+    st.tensors.push_back({"task_ms", {static_cast<int64_t>(task_ms_.size())}, std::vector<float>(task_ms_.begin(), task_ms_.end())});
   groups.push_back(std::move(st));
   state_.save(pol_, opt_, tok_, it, groups);
   if (use_ls_ && ranks::root()) {
@@ -734,6 +779,13 @@ std::vector<EpisodeJob> MorlTrainer::make_jobs(long it, std::vector<Vec2>& suppo
   if (es_) {  // antithetic pairs: one task, seed and preference, the gain shifted by +eps and -eps
     const int P = cfg_.episodes_per_iter / 2, A = pc_.action_dim;
     const std::vector<int> strata = es_strata(cfg_.seed, it, P, cfg_.es_shuffle);
+    std::vector<size_t> slot;  // es_pairs_by_spread: pair p's task, each task's pairs together (the strata are shuffled)
+    if (!task_ms_.empty()) {
+      std::vector<double> spread(task_ms_.size());
+      for (size_t t = 0; t < spread.size(); ++t) spread[t] = std::sqrt(task_ms_[t]);
+      const std::vector<int> n = es_task_pairs(spread, P);
+      for (size_t t = 0; t < n.size(); ++t) slot.insert(slot.end(), n[t], t);
+    }
     for (int p = 0; p < P; ++p) {
       const uint64_t s = mix_seed(cfg_.seed, it * 1000 + p);
       policy::Rng r(s);
@@ -741,7 +793,7 @@ std::vector<EpisodeJob> MorlTrainer::make_jobs(long it, std::vector<Vec2>& suppo
       if (single_w_ >= 0) w_eff = static_cast<float>(single_w_);
       std::vector<float> eps(A, 0.f);
       for (int a = 0; a < std::min(A, cfg_.es_axes); ++a) eps[a] = static_cast<float>(cfg_.es_sigma * r.normal());
-      const std::string& task = tasks_[(it * P + p) % tasks_.size()];
+      const std::string& task = slot.empty() ? tasks_[(it * P + p) % tasks_.size()] : tasks_[slot[p]];
       jobs.push_back({task, s % 1000000, w_eff, eps});
       for (auto& e : eps) e = -e;
       jobs.push_back({task, s % 1000000, w_eff, eps});
@@ -1158,11 +1210,31 @@ double MorlTrainer::es_step(const std::vector<EpisodeJob>& jobs, const std::vect
   // one bin keeps rms itself (not es_row_scales' own sum), so runs without bins rerun to the same bytes
   const std::vector<double> scale = cfg_.es_norm_bins > 1 ? es_row_scales(w_eff, d, cfg_.es_norm_bins)
                                                           : std::vector<double>(R, rms);
+  // es_pairs_by_spread: a row of a task with n_t of the P pairs weighs (P / T) / n_t, and each task's
+  // running spread takes in this iteration's scaled rows
+  std::vector<double> u(R, 1.0);
+  if (!task_ms_.empty()) {
+    const size_t T = task_ms_.size();
+    std::vector<int> pairs(T, 0), task(P);
+    std::vector<double> ms(T, 0.0);
+    for (int p = 0; p < P; ++p) {
+      task[p] = static_cast<int>(std::find(tasks_.begin(), tasks_.end(), jobs[2 * p].task) - tasks_.begin());
+      ++pairs[task[p]];
+    }
+    for (int i = 0; i < R; ++i) {
+      const int t = task[i / M];
+      u[i] = double(P) / T / pairs[t];
+      if (scale[i] > 1e-9) ms[t] += (d[i] / scale[i]) * (d[i] / scale[i]) / (pairs[t] * M);
+    }
+    for (size_t t = 0; t < T; ++t)
+      if (pairs[t] > 0) task_ms_[t] = task_ms_[t] > 0 ? (1 - kTaskSpreadRate) * task_ms_[t] + kTaskSpreadRate * ms[t] : ms[t];
+    last_task_pairs_ = pairs;
+  }
   const policy::HeadCache<float> hc = gain_forward(w, bags);
   std::vector<float> dpre(static_cast<size_t>(R) * HA);
   for (int i = 0; i < R; ++i)
     for (int k = 0; k < HA; ++k)
-      dpre[i * HA + k] = scale[i] > 1e-9 ? static_cast<float>(-d[i] / scale[i] * jobs[2 * (i / M)].gain_shift[k % A] /
+      dpre[i * HA + k] = scale[i] > 1e-9 ? static_cast<float>(-u[i] * d[i] / scale[i] * jobs[2 * (i / M)].gain_shift[k % A] /
                                                               (cfg_.es_sigma * R))
                                          : 0.f;
   pol_.zero_grad();
@@ -1247,7 +1319,7 @@ std::string MorlTrainer::train(long stop_at) {
     const UpdateStats u = update();
     auto t2c = std::chrono::steady_clock::now();
     const int nq = u.critic_updates, npi = u.actor_updates;
-    state_.log({{"step", it + 1},
+    nlohmann::json row = {{"step", it + 1},
                 {"updates", updates_},
                 {"rollout_success", c.success},
                 {"return_efficiency", c.returns[0]},
@@ -1265,7 +1337,9 @@ std::string MorlTrainer::train(long stop_at) {
                 {"es_success_pairs", c.es_success_pairs},
                 {"gain_w0_half_w1", gains()},
                 {"lr_actor", actor_lr()},
-                {"es_relabel_radius", relabel_radius()}});
+                {"es_relabel_radius", relabel_radius()}};
+    if (!last_task_pairs_.empty()) row["es_task_pairs"] = last_task_pairs_;
+    state_.log(row);
     bar.tick(1, "success " + std::to_string(static_cast<int>(100 * c.success)) + "%");
     if (it + 1 < cfg_.iterations && ((it + 1) % 5 == 0 || (stop_at > 0 && it + 1 == stop_at))) save(it + 1);
     if (stop_at > 0 && it + 1 == stop_at && it + 1 < cfg_.iterations) {

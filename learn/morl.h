@@ -158,6 +158,12 @@ struct MorlConfig {
   // n >= 1: rows are grouped by the preference they are scored at into n equal bins of [0, 1],
   // each divided by its own bin's rms, so every part of [0, 1] has the same say (1: as 0).
   int es_norm_bins = 0;
+  // es, with es_shuffle: false deals every task the same number of pairs. true deals them in
+  // proportion to each task's spread of scaled row differences (a running mean over iterations,
+  // every task at least one pair; Neyman's allocation), and weights each row by the even share
+  // over its task's, so the step still estimates the mean over tasks: the tasks whose pairs
+  // differ most (success flips) get the pairs, those that barely move give theirs up.
+  bool es_pairs_by_spread = false;
   std::string weights = "auto";    // auto | uniform | linear_support | efficiency | safety
   bool bc_reg = true, warmup = true;
   long iterations = 40;            // collect, then update
@@ -202,5 +208,10 @@ std::vector<int> es_strata(uint64_t seed, long it, int P, bool shuffle);
 // differences d[i] and es_norm_bins bins (see MorlConfig): the rms of d over all rows (bins 0) or
 // over the rows of w[i]'s bin. 0 where that rms is 0 (such rows take no step).
 std::vector<double> es_row_scales(const std::vector<float>& w, const std::vector<double>& d, int bins);
+
+// es_pairs_by_spread: P pairs dealt over tasks in proportion to spread (largest remainders, every
+// task at least one; tasks whose spread is not yet known, <= 0, count as the widest known, or
+// all alike when none is). Needs P >= spread.size() >= 1.
+std::vector<int> es_task_pairs(const std::vector<double>& spread, int P);
 
 }  // namespace sieve::learn

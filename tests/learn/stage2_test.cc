@@ -584,6 +584,66 @@ TEST(Morl, PerPreferenceScalesGiveEveryPartOfThePreferencesTheSameSay) {
   EXPECT_THROW(MorlConfig::from_json(q), std::invalid_argument);
 }
 
+// Pairs dealt by each task's spread (Neyman's allocation): every task keeps one pair and the
+// rest follow the spread, an unseen task counts as the widest; a run starts even, logs each
+// iteration's deal, keeps the running spreads in last.ckpt so that a stopped run resumes to the
+// straight run's end, and the key is refused without the shuffled deal or with too few pairs.
+TEST(Morl, PairsFollowEachTasksSpreadAndTheRunResumesToTheSameEnd) {
+  EXPECT_EQ(es_task_pairs({1.0, 3.0, 0.0, 1.0}, 10), (std::vector<int>{2, 3, 3, 2}));
+  EXPECT_EQ(es_task_pairs({0.0, 0.0}, 4), (std::vector<int>{2, 2}));
+  EXPECT_EQ(es_task_pairs({1.0, 9.0}, 12), (std::vector<int>{2, 10}));
+  EXPECT_EQ(es_task_pairs({5.0, 0.001}, 2), (std::vector<int>{1, 1}));
+  EXPECT_THROW(es_task_pairs({1.0, 1.0, 1.0}, 2), std::invalid_argument);
+  EXPECT_THROW(es_task_pairs({}, 2), std::invalid_argument);
+
+  MorlConfig cfg = tiny_gain_search(tiny_checkpoint("morl_alloc_init"));
+  cfg.tasks = {"drawer-close", "button-press"};
+  cfg.episodes_per_iter = 10;  // five pairs over two tasks
+  cfg.iterations = 4;
+  cfg.es_shuffle = true;
+  EXPECT_FALSE(cfg.to_json().contains("es_pairs_by_spread"));
+  cfg.es_pairs_by_spread = true;
+  EXPECT_TRUE(MorlConfig::from_json(cfg.to_json()).es_pairs_by_spread);
+  const std::string run = fresh_dir("morl_alloc");
+  EXPECT_THROW(train_morl(cfg, run, true, 2), TrainingStopped);
+  const auto stopped = policy::load_checkpoint(run + "/last.ckpt");
+  const auto* ms = stopped.group("morl_state");
+  ASSERT_NE(ms, nullptr);
+  bool has = false;
+  for (const auto& t : ms->tensors)
+    if (t.name == "task_ms") {
+      has = true;
+      ASSERT_EQ(t.data.size(), 2u);
+      for (float v : t.data) EXPECT_GT(v, 0.f);  // both tasks were seen in two iterations
+    }
+  EXPECT_TRUE(has);
+  const auto pol = policy::load_checkpoint(train_morl(cfg, run, true)).make_policy();
+  const std::string whole = fresh_dir("morl_alloc_whole");
+  const auto straight = policy::load_checkpoint(train_morl(cfg, whole, true)).make_policy();
+  EXPECT_EQ(max_diff(pol, straight, true), 0.0);
+  std::istringstream in(read_file(whole + "/metrics.jsonl"));
+  int rows = 0;
+  for (std::string line; std::getline(in, line); ++rows) {
+    const auto n = nlohmann::json::parse(line).at("es_task_pairs").get<std::vector<int>>();
+    ASSERT_EQ(n.size(), 2u);
+    EXPECT_EQ(n[0] + n[1], 5);
+    EXPECT_GE(std::min(n[0], n[1]), 1);
+    if (rows == 0) {
+      EXPECT_EQ(std::max(n[0], n[1]), 3);  // unseen alike: as even as five pairs allow
+    }
+  }
+  EXPECT_EQ(rows, 4);
+  nlohmann::json j = cfg.to_json();
+  j["es_shuffle"] = false;
+  EXPECT_THROW(MorlConfig::from_json(j), std::invalid_argument);
+  nlohmann::json q = tiny_morl(tiny_checkpoint("morl_alloc_init")).to_json();
+  q["es_pairs_by_spread"] = true;
+  EXPECT_THROW(MorlConfig::from_json(q), std::invalid_argument);
+  MorlConfig few = cfg;
+  few.episodes_per_iter = 2;  // one pair for two tasks
+  EXPECT_THROW(train_morl(few, fresh_dir("morl_alloc_few"), true), std::invalid_argument);
+}
+
 // The episodic gain search on two tasks, one antithetic pair each, reading the raw preference:
 // the start of the task-aware tests below, which each add how the gain reads the task.
 MorlConfig two_task_gain(const std::string& init) {
