@@ -552,10 +552,12 @@ void Reproduction::stage2() {
 // on demonstrations of one style (the balanced expert) with the preference input drawn at
 // random, so it cannot know what a word asks; stage II (the preference-only gain on its frozen
 // head, reading the raw preference beside the frozen embedding, trained by the episodic gain
-// search with 56 episodes per iteration, each pair scored at nine preferences within 0.2 of
-// its own, a success weight of 5, 160 iterations, and a speed offset and a scale of the
-// preference's share per task: configs/morl_es_blind_slope_long.json) from it, with the
-// single-objective baselines trained the same way. B is the recipe's own stage II
+// search with 56 episodes per iteration, each pair scored at nine preferences within 0.3 of
+// its own, a success weight of 5, 160 iterations, a speed offset and a scale of the
+// preference's share per task, the strata dealt afresh each iteration, each fifth of the
+// preferences scaled by its own spread and each iteration's pairs dealt over the tasks by their
+// spread: configs/morl_es_blind_bins_spread_long.json, A39 in docs/learning.md) from it, with
+// the single-objective baselines trained the same way. B is the recipe's own stage II
 // (runs/morl_b), compared below with its start.
 void Reproduction::mo_vla_settings() {
   const std::string balanced = R_ + "/data/balanced";
@@ -565,8 +567,8 @@ void Reproduction::mo_vla_settings() {
   if (q_) bo["steps"] = 60;
   auto blind = p_.config("bc_blind", "configs/bc_blind.json", seeded("configs/bc_blind.json", bo));
   p_.step("bc_blind", {"train", "bc", "--config", blind, "--out", R_ + "/runs/bc_blind", "--quiet"});
-  auto ma = p_.config("morl_a", "configs/morl_es_blind_slope_long.json",
-                      seeded("configs/morl_es_blind_slope_long.json",
+  auto ma = p_.config("morl_a", "configs/morl_es_blind_bins_spread_long.json",
+                      seeded("configs/morl_es_blind_bins_spread_long.json",
                              quick_morl({{"init", R_ + "/runs/bc_blind/final.ckpt"}, {"workers", a_.workers}})));
   p_.step("morl_a", {"train", "morl", "--config", ma, "--out", R_ + "/runs/morl_a", "--quiet"});
   for (std::string w : {"efficiency", "safety"})
