@@ -723,10 +723,10 @@ void MorlTrainer::resume() {
       restore_adamw(st, q + ".", oq_[i], what);
     }
     updates_ = static_cast<long>(find_tensor(st, "updates", what).data.at(0));
-    if (!task_ms_.empty()) {
+    if (!task_ms_.empty()) {  // each double as three floats that sum to it exactly
       const auto& ms = find_tensor(st, "task_ms", what).data;
-      if (ms.size() != task_ms_.size()) throw std::runtime_error(what + ": task_ms has " + std::to_string(ms.size()) + " tasks");
-      task_ms_.assign(ms.begin(), ms.end());
+      if (ms.size() != 3 * task_ms_.size()) throw std::runtime_error(what + ": task_ms holds another number of tasks");
+      for (size_t t = 0; t < task_ms_.size(); ++t) task_ms_[t] = double(ms[3 * t]) + double(ms[3 * t + 1]) + double(ms[3 * t + 2]);
     }
     spdlog::info("morl: resuming at iteration {} ({} updates; the replay buffer refills)", start_, updates_);
   }
@@ -753,8 +753,14 @@ void MorlTrainer::save(long it) {
   }
   for (size_t i = 0; i < t_.size(); ++i) groups.push_back(policy::to_group(critic_name('t', i), t_[i].params()));
   st.tensors.push_back({"updates", {1}, {static_cast<float>(updates_)}});
-  if (!task_ms_.empty())
-    st.tensors.push_back({"task_ms", {static_cast<int64_t>(task_ms_.size())}, std::vector<float>(task_ms_.begin(), task_ms_.end())});
+  if (!task_ms_.empty()) {  // a double as three floats (24 + 24 + 5 bits), so that a resumed run deals the same pairs
+    std::vector<float> parts;
+    for (double x : task_ms_) {
+      const float hi = static_cast<float>(x), mid = static_cast<float>(x - hi);
+      parts.insert(parts.end(), {hi, mid, static_cast<float>(x - hi - mid)});
+    }
+    st.tensors.push_back({"task_ms", {static_cast<int64_t>(task_ms_.size()), 3}, parts});
+  }
   groups.push_back(std::move(st));
   state_.save(pol_, opt_, tok_, it, groups);
   if (use_ls_ && ranks::root()) {

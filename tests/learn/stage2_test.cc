@@ -613,8 +613,9 @@ TEST(Morl, PairsFollowEachTasksSpreadAndTheRunResumesToTheSameEnd) {
   for (const auto& t : ms->tensors)
     if (t.name == "task_ms") {
       has = true;
-      ASSERT_EQ(t.data.size(), 2u);
-      for (float v : t.data) EXPECT_GT(v, 0.f);  // both tasks were seen in two iterations
+      ASSERT_EQ(t.data.size(), 6u);  // per task a double as three floats
+      EXPECT_GT(t.data[0], 0.f);  // both tasks were seen in two iterations
+      EXPECT_GT(t.data[3], 0.f);
     }
   EXPECT_TRUE(has);
   const auto pol = policy::load_checkpoint(train_morl(cfg, run, true)).make_policy();
