@@ -10,8 +10,16 @@
 namespace sieve::learn {
 
 namespace {
-nlohmann::json read_config_chain(const std::string& path, int depth) {
-  if (depth > 16) throw std::invalid_argument("config '" + path + "': more than 16 bases in a chain (a cycle?)");
+// `seen` holds the files of the chain so far, so a base that names one of them is a cycle; a
+// research config stacks one change on another, so a chain may be long (up to 256 files).
+nlohmann::json read_config_chain(const std::string& path, std::vector<std::string>& seen) {
+  std::error_code ec;
+  std::string key = std::filesystem::weakly_canonical(path, ec).string();
+  if (ec) key = path;
+  if (std::find(seen.begin(), seen.end(), key) != seen.end())
+    throw std::invalid_argument("config '" + path + "': its chain of bases comes back to it (a cycle)");
+  if (seen.size() >= 256) throw std::invalid_argument("config '" + path + "': more than 256 files in a chain of bases");
+  seen.push_back(key);
   nlohmann::json j;
   try {
     j = nlohmann::json::parse(read_file(path));
@@ -22,7 +30,7 @@ nlohmann::json read_config_chain(const std::string& path, int depth) {
   if (!j["base"].is_string()) throw std::invalid_argument("config '" + path + "': \"base\" must be a file name");
   std::filesystem::path base(j["base"].get<std::string>());
   if (base.is_relative()) base = std::filesystem::path(path).parent_path() / base;
-  nlohmann::json merged = read_config_chain(base.string(), depth + 1);
+  nlohmann::json merged = read_config_chain(base.string(), seen);
   if (!merged.is_object()) throw std::invalid_argument("config '" + base.string() + "' must be a JSON object");
   for (auto it = j.begin(); it != j.end(); ++it)
     if (it.key() != "base") merged[it.key()] = it.value();
@@ -30,7 +38,10 @@ nlohmann::json read_config_chain(const std::string& path, int depth) {
 }
 }  // namespace
 
-nlohmann::json read_config_file(const std::string& path) { return read_config_chain(path, 0); }
+nlohmann::json read_config_file(const std::string& path) {
+  std::vector<std::string> seen;
+  return read_config_chain(path, seen);
+}
 
 void check_keys(const nlohmann::json& j, const std::vector<std::string>& allowed, const char* what) {
   if (!j.is_object()) throw std::invalid_argument(std::string(what) + " must be a JSON object");

@@ -1030,17 +1030,19 @@ TEST(Configs, BaseChainsResolveRelativeToEachFile) {
   EXPECT_DOUBLE_EQ(b.at("gamma").get<double>(), 0.9);
   EXPECT_FALSE(b.contains("base"));
   write_file_atomic(d + "/loop.json", R"({"base": "loop.json"})");
+  write_file_atomic(d + "/ring1.json", R"({"base": "sub/../ring2.json"})");  // a cycle through two files, one named twice
+  write_file_atomic(d + "/ring2.json", R"({"base": "ring1.json"})");
   write_file_atomic(d + "/num.json", R"({"base": 7})");
   write_file_atomic(d + "/bad.json", R"({"base": "sub/a.json",)");
-  for (const char* f : {"loop.json", "num.json", "bad.json"})
+  for (const char* f : {"loop.json", "ring1.json", "num.json", "bad.json"})
     EXPECT_THROW(read_config_file(d + "/" + f), std::invalid_argument) << f;
-  // research configs stack one change on another: a chain of 14 bases resolves, the nearest key wins
-  for (int i = 1; i <= 14; ++i)
+  // research configs stack one change on another: a chain of 40 bases resolves, the nearest key wins
+  for (int i = 1; i <= 40; ++i)
     write_file_atomic(d + "/c" + std::to_string(i) + ".json",
                       R"({"base": ")" + (i == 1 ? std::string("sub/a.json") : "c" + std::to_string(i - 1) + ".json") +
                           R"(", "seed": )" + std::to_string(i) + "}");
-  const auto deep = read_config_file(d + "/c14.json");
-  EXPECT_EQ(deep.at("seed").get<int>(), 14);
+  const auto deep = read_config_file(d + "/c40.json");
+  EXPECT_EQ(deep.at("seed").get<int>(), 40);
   EXPECT_DOUBLE_EQ(deep.at("gamma").get<double>(), 0.9);
   write_file_atomic(d + "/gone.json", R"({"base": "no-such.json"})");
   EXPECT_THROW(read_config_file(d + "/gone.json"), std::runtime_error);
