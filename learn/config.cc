@@ -10,15 +10,14 @@
 namespace sieve::learn {
 
 namespace {
-// `seen` holds the files of the chain so far, so a base that names one of them is a cycle; a
-// research config stacks one change on another, so a chain may be long (up to 256 files).
+// `seen` holds the files of the chain so far, so a base that names one of them is a cycle; any
+// chain without one ends (research configs stack one change on another, so chains grow long).
 nlohmann::json read_config_chain(const std::string& path, std::vector<std::string>& seen) {
   std::error_code ec;
   std::string key = std::filesystem::weakly_canonical(path, ec).string();
   if (ec) key = path;
   if (std::find(seen.begin(), seen.end(), key) != seen.end())
     throw std::invalid_argument("config '" + path + "': its chain of bases comes back to it (a cycle)");
-  if (seen.size() >= 256) throw std::invalid_argument("config '" + path + "': more than 256 files in a chain of bases");
   seen.push_back(key);
   nlohmann::json j;
   try {

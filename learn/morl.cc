@@ -652,7 +652,7 @@ class MorlTrainer {
   long total_updates_ = 0;
   // es_pairs_by_spread: per task, a running mean of its rows' squared scaled differences (0: unseen)
   std::vector<double> task_ms_;
-  std::vector<int> last_task_pairs_;  // ... and the pairs each task got in the last es step, for the metrics
+  std::vector<int> task_pairs_;  // ... and this iteration's deal: the pairs each task got
   static constexpr double kTaskSpreadRate = 0.1;  // the running spread's weight on each new iteration
   std::vector<std::vector<float>> gain_bags_;  // a branch that reads the task: the last es step's distinct instruction bags
   policy::Rng urng_{0};
@@ -789,8 +789,8 @@ std::vector<EpisodeJob> MorlTrainer::make_jobs(long it, std::vector<Vec2>& suppo
     if (!task_ms_.empty()) {
       std::vector<double> spread(task_ms_.size());
       for (size_t t = 0; t < spread.size(); ++t) spread[t] = std::sqrt(task_ms_[t]);
-      const std::vector<int> n = es_task_pairs(spread, P);
-      for (size_t t = 0; t < n.size(); ++t) slot.insert(slot.end(), n[t], t);
+      task_pairs_ = es_task_pairs(spread, P);
+      for (size_t t = 0; t < task_pairs_.size(); ++t) slot.insert(slot.end(), task_pairs_[t], t);
     }
     for (int p = 0; p < P; ++p) {
       const uint64_t s = mix_seed(cfg_.seed, it * 1000 + p);
@@ -1221,20 +1221,18 @@ double MorlTrainer::es_step(const std::vector<EpisodeJob>& jobs, const std::vect
   std::vector<double> u(R, 1.0);
   if (!task_ms_.empty()) {
     const size_t T = task_ms_.size();
-    std::vector<int> pairs(T, 0), task(P);
+    const std::vector<int>& pairs = task_pairs_;  // make_jobs' deal for these jobs
+    std::vector<int> task(P);
     std::vector<double> ms(T, 0.0);
-    for (int p = 0; p < P; ++p) {
+    for (int p = 0; p < P; ++p)
       task[p] = static_cast<int>(std::find(tasks_.begin(), tasks_.end(), jobs[2 * p].task) - tasks_.begin());
-      ++pairs[task[p]];
-    }
     for (int i = 0; i < R; ++i) {
       const int t = task[i / M];
       u[i] = double(P) / T / pairs[t];
       if (scale[i] > 1e-9) ms[t] += (d[i] / scale[i]) * (d[i] / scale[i]) / (pairs[t] * M);
     }
-    for (size_t t = 0; t < T; ++t)
-      if (pairs[t] > 0) task_ms_[t] = task_ms_[t] > 0 ? (1 - kTaskSpreadRate) * task_ms_[t] + kTaskSpreadRate * ms[t] : ms[t];
-    last_task_pairs_ = pairs;
+    for (size_t t = 0; t < T; ++t)  // every task ran at least one pair
+      task_ms_[t] = task_ms_[t] > 0 ? (1 - kTaskSpreadRate) * task_ms_[t] + kTaskSpreadRate * ms[t] : ms[t];
   }
   const policy::HeadCache<float> hc = gain_forward(w, bags);
   std::vector<float> dpre(static_cast<size_t>(R) * HA);
@@ -1344,7 +1342,7 @@ std::string MorlTrainer::train(long stop_at) {
                 {"gain_w0_half_w1", gains()},
                 {"lr_actor", actor_lr()},
                 {"es_relabel_radius", relabel_radius()}};
-    if (!last_task_pairs_.empty()) row["es_task_pairs"] = last_task_pairs_;
+    if (!task_pairs_.empty()) row["es_task_pairs"] = task_pairs_;
     state_.log(row);
     bar.tick(1, "success " + std::to_string(static_cast<int>(100 * c.success)) + "%");
     if (it + 1 < cfg_.iterations && ((it + 1) % 5 == 0 || (stop_at > 0 && it + 1 == stop_at))) save(it + 1);
