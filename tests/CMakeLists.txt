@@ -28,6 +28,10 @@ add_subdirectory(server)
 # The command line as a user drives it.
 add_test(NAME cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.sh $<TARGET_FILE:sieve>)
 set_tests_properties(cli_test PROPERTIES ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}" TIMEOUT 300)
+# docs/cli.md against every subcommand's --help (every flag there, no flag that is not).
+add_test(NAME cli_doc COMMAND python3 ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_doc_test.py $<TARGET_FILE:sieve>
+                              ${SIEVE_SOURCE_DIR}/docs/cli.md)
+set_tests_properties(cli_doc PROPERTIES TIMEOUT 60)
 add_test(NAME mpi_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/mpi/mpi_test.sh $<TARGET_FILE:sieve>)
 set_tests_properties(mpi_test PROPERTIES ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}" TIMEOUT 600)
 # Two ranks on two "hosts": network namespaces joined by a veth pair, TCP between them.
