@@ -20,8 +20,9 @@ nlohmann::json policy_config_to_json(const policy::PolicyConfig& c);
 // A training config file as JSON, with its "base" resolved: a config that names "base": F
 // (a path relative to the file's own folder, or absolute) is F's config with this file's keys
 // put over it, one key at a time, so a variant of a measured config states only what it changes.
-// Bases chain up to 8 deep. std::invalid_argument names the file on bad JSON, a "base" that is
-// not a string, or a chain too deep (a cycle); std::runtime_error when a file cannot be read.
+// Bases chain to any depth (the committed configs use at most one). std::invalid_argument names
+// the file on bad JSON, a "base" that is not a string, or a cycle (a file met twice in its chain);
+// std::runtime_error when a file cannot be read.
 nlohmann::json read_config_file(const std::string& path);
 
 // Throws std::invalid_argument naming the first key of j not in `allowed`.

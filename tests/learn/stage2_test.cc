@@ -992,10 +992,18 @@ TEST(Morl, SingleObjectiveBaselinesTrainAndEvaluateAtOneWeight) {
 }
 
 // Every committed config reads: the shipped ones and the measured stage-II and setting-A ones.
+// Every committed config reads and names its stage: the recipe's and the two stage-II settings'
+// at the top of configs/ are self-contained (a "base" at most one file deep), the experiments in
+// configs/experiments/ likewise.
 TEST(Configs, EveryCommittedConfigReads) {
   int n = 0;
-  for (const auto& f : std::filesystem::directory_iterator(std::string(SIEVE_SOURCE_DIR) + "/configs")) {
+  for (const auto& f : std::filesystem::recursive_directory_iterator(std::string(SIEVE_SOURCE_DIR) + "/configs")) {
     if (f.path().extension() != ".json") continue;
+    const auto raw = nlohmann::json::parse(read_file(f.path().string()));
+    if (raw.contains("base")) {
+      const auto base = f.path().parent_path() / raw.at("base").get<std::string>();
+      EXPECT_FALSE(nlohmann::json::parse(read_file(base.string())).contains("base")) << f.path() << ": a chain of bases";
+    }
     const auto j = read_config_file(f.path().string());
     const std::string stage = j.value("stage", "");
     if (stage == "bc") EXPECT_NO_THROW(BcConfig::from_json(j)) << f.path();
@@ -1004,7 +1012,7 @@ TEST(Configs, EveryCommittedConfigReads) {
     else ADD_FAILURE() << f.path() << ": no stage";
     ++n;
   }
-  EXPECT_GE(n, 9);
+  EXPECT_GE(n, 40);
   const auto gain = MorlConfig::from_json(nlohmann::json::parse(read_file(std::string(SIEVE_SOURCE_DIR) + "/configs/morl_gain.json")));
   EXPECT_TRUE(gain.residual_gain);
   EXPECT_EQ(gain.actor, "residual");
@@ -1014,12 +1022,12 @@ TEST(Configs, EveryCommittedConfigReads) {
 
 // A config names a base and states only what it changes; bases chain, relative to each file.
 TEST(Configs, BaseChainsResolveRelativeToEachFile) {
-  const std::string src = std::string(SIEVE_SOURCE_DIR) + "/configs/";
+  const std::string src = std::string(SIEVE_SOURCE_DIR) + "/configs/experiments/";
   const auto ens = MorlConfig::from_json(read_config_file(src + "morl_gain_ensemble.json"));
-  EXPECT_EQ(ens.critics, 5);               // its own key
-  EXPECT_DOUBLE_EQ(ens.gamma, 0.995);      // from morl_gain_on_shipped.json
+  EXPECT_EQ(ens.critics, 5);               // what the ensemble run changed
+  EXPECT_DOUBLE_EQ(ens.gamma, 0.995);      // as morl_gain_on_shipped.json
   EXPECT_EQ(ens.iterations, 160);
-  EXPECT_TRUE(ens.residual_gain);          // from morl_gain.json, two bases up
+  EXPECT_TRUE(ens.residual_gain);          // as morl_gain.json
   EXPECT_EQ(ens.init, "models/stage1.ckpt");
   const std::string d = fresh_dir("config_bases");
   std::filesystem::create_directories(d + "/sub");
