@@ -11,11 +11,11 @@ What counts as a token:
 - a number with its sign where the sign is one (+90.7, −3.12, -4.76; a dash between two numbers,
   as in 90.1–94.0, is a range, not a sign), decimals (92.3), thousands with commas (1,940), and
   fractions (650/700) as one token;
-- run names (A23, B3007), since the docs cite results by them.
+- run names (A23, B3007), since the docs cite results by them, and wall times (21:25) as one token.
 
 What is skipped, because it says nothing on its own or is not a figure:
 - bare integers 0–20 (list items, counts of words, steps, "seed 7"), which occur everywhere;
-- years and dates (2026, 2026-12-24) and clock times are not figures of a run;
+- years and dates (2026, 2026-12-24) are not figures of a run;
 - digits that are part of a word or an identifier (mw8, x86-64-v3, d8344ce, res1, A_stage1_50.json),
   and tokens inside links' targets and anchors.
 
@@ -38,7 +38,8 @@ NUM = re.compile(
     r"(?![\w]|\.\d)"                     # not followed by a letter, digit or more decimals
 )
 RUN = re.compile(r"(?<![\w/.-])([AB]\d{1,4})(?![\w])")
-DATE = re.compile(r"\b\d{4}-\d{2}-\d{2}\b|\b\d{1,2}:\d{2}(?::\d{2})?\b")
+DATE = re.compile(r"\b\d{4}-\d{2}-\d{2}\b")
+TIME = re.compile(r"(?<![\w:.])\d{1,2}:\d{2}(?::\d{2})?(?![\w:])")
 LINK_TARGET = re.compile(r"\]\([^)]*\)")
 
 
@@ -50,6 +51,9 @@ def strip(text):
 def tokens(text):
     out = set()
     text = strip(text)
+    for m in TIME.finditer(text):
+        out.add(m.group(0))          # wall times: 21:25, 47:05
+    text = TIME.sub(" ", text)
     for m in NUM.finditer(text):
         sign = (m.group("sign") or "").replace("-", "−")
         num, frac = m.group("num"), m.group("frac") or ""
