@@ -19,6 +19,7 @@ add_library(sieve_server
   eval_jobs.cc
   render_service.cc
   http.cc
+  options.cc
   routes.cc
   server.cc)
 target_include_directories(sieve_server PUBLIC ${CMAKE_SOURCE_DIR})

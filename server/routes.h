@@ -19,7 +19,7 @@
 #include "server/engine.h"
 #include "server/http.h"
 #include "server/metrics.h"
-#include "server/server.h"
+#include "server/options.h"
 
 namespace sieve::server {
 
