@@ -11,6 +11,7 @@
 #include <stdexcept>
 
 #include "common/files.h"
+#include "server/job_columns.h"
 
 namespace sieve::server {
 namespace {
@@ -168,10 +169,9 @@ class SqliteJobStore : public JobStore {
 
   void create(const JobRecord& j) override {
     transaction([&] {
-      Stmt s(db_, "INSERT INTO jobs (id, name, status, created, started, finished, error, grid, total, pinned) "
-                  "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
-      s.bind(1, j.id).bind(2, j.name).bind(3, j.status).bind(4, j.created).bind(5, j.started);
-      s.bind(6, j.finished).bind(7, j.error).bind(8, j.grid_json).bind(9, j.total).bind(10, j.pinned);
+      Stmt s(db_, job_columns::insert_sql([](int) { return "?"; }).c_str());
+      int c = 0;
+      job_columns::for_each(j, [&](const char*, const auto& v) { s.bind(++c, v); });
       s.step();
       insert_units(j.id, j.cells, j.per_cell);
     });
@@ -180,14 +180,14 @@ class SqliteJobStore : public JobStore {
   std::vector<JobRecord> list() override {
     std::lock_guard<std::mutex> lk(mu_);
     std::vector<JobRecord> out;
-    Stmt s(db_, (std::string(kSelectJob) + " ORDER BY j.seq DESC").c_str());
+    Stmt s(db_, (job_columns::select_sql() + " ORDER BY j.seq DESC").c_str());
     while (s.step()) out.push_back(row(s));
     return out;
   }
 
   std::optional<JobRecord> get(const std::string& id) override {
     std::lock_guard<std::mutex> lk(mu_);
-    Stmt s(db_, (std::string(kSelectJob) + " WHERE j.id = ?").c_str());
+    Stmt s(db_, (job_columns::select_sql() + " WHERE j.id = ?").c_str());
     s.bind(1, id);
     if (!s.step()) return std::nullopt;
     return row(s);
@@ -400,24 +400,8 @@ class SqliteJobStore : public JobStore {
   std::string describe() const override { return "sqlite:" + path_; }
 
  private:
-  static constexpr const char* kSelectJob =
-      "SELECT j.id, j.name, j.status, j.created, j.started, j.finished, j.error, j.grid, j.total, "
-      "(SELECT COUNT(*) FROM episodes e WHERE e.job = j.id), j.pinned FROM jobs j";
-
   static JobRecord row(const Stmt& s) {
-    JobRecord j;
-    j.id = s.text(0);
-    j.name = s.text(1);
-    j.status = s.text(2);
-    j.created = s.text(3);
-    j.started = s.text(4);
-    j.finished = s.text(5);
-    j.error = s.text(6);
-    j.grid_json = s.text(7);
-    j.total = s.integer(8);
-    j.done = s.integer(9);
-    j.pinned = s.text(10);
-    return j;
+    return job_columns::read_row([&](int c) { return s.text(c); }, [&](int c) { return s.integer(c); });
   }
 
   // Inside a transaction.

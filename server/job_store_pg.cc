@@ -11,6 +11,7 @@
 #include <regex>
 #include <stdexcept>
 
+#include "server/job_columns.h"
 #include "server/job_store.h"
 
 namespace sieve::server {
@@ -83,6 +84,10 @@ std::string num(double v) {
   return buf;
 }
 
+// A job column's value as a query parameter.
+const std::string& param(const std::string& v) { return v; }
+std::string param(int64_t v) { return std::to_string(v); }
+
 class Result {
  public:
   explicit Result(PGresult* r) : r_(r) {}
@@ -135,10 +140,9 @@ class PgJobStore : public JobStore {
 
   void create(const JobRecord& j) override {
     transaction([&] {
-      q("INSERT INTO jobs (id, name, status, created, started, finished, error, grid, total, pinned) "
-        "VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10)",
-        {j.id, j.name, j.status, j.created, j.started, j.finished, j.error, j.grid_json, std::to_string(j.total),
-         j.pinned});
+      std::vector<std::string> values;
+      job_columns::for_each(j, [&](const char*, const auto& v) { values.push_back(param(v)); });
+      q(job_columns::insert_sql([](int i) { return "$" + std::to_string(i); }), values);
       insert_units(j.id, j.cells, j.per_cell);
     });
   }
@@ -146,7 +150,7 @@ class PgJobStore : public JobStore {
   std::vector<JobRecord> list() override {
     std::vector<JobRecord> out;
     read([&] {
-      Result r = q(std::string(kSelectJob) + " ORDER BY j.seq DESC");
+      Result r = q(job_columns::select_sql() + " ORDER BY j.seq DESC");
       for (int i = 0; i < r.rows(); ++i) out.push_back(row(r, i));
     });
     return out;
@@ -155,7 +159,7 @@ class PgJobStore : public JobStore {
   std::optional<JobRecord> get(const std::string& id) override {
     std::optional<JobRecord> out;
     read([&] {
-      Result r = q(std::string(kSelectJob) + " WHERE j.id = $1", {id});
+      Result r = q(job_columns::select_sql() + " WHERE j.id = $1", {id});
       if (r.rows()) out = row(r, 0);
     });
     return out;
@@ -373,24 +377,8 @@ class PgJobStore : public JobStore {
   std::string describe() const override { return shown_; }
 
  private:
-  static constexpr const char* kSelectJob =
-      "SELECT j.id, j.name, j.status, j.created, j.started, j.finished, j.error, j.grid, j.total, "
-      "(SELECT COUNT(*) FROM episodes e WHERE e.job = j.id), j.pinned FROM jobs j";
-
   static JobRecord row(const Result& r, int i) {
-    JobRecord j;
-    j.id = r.text(i, 0);
-    j.name = r.text(i, 1);
-    j.status = r.text(i, 2);
-    j.created = r.text(i, 3);
-    j.started = r.text(i, 4);
-    j.finished = r.text(i, 5);
-    j.error = r.text(i, 6);
-    j.grid_json = r.text(i, 7);
-    j.total = r.integer(i, 8);
-    j.done = r.integer(i, 9);
-    j.pinned = r.text(i, 10);
-    return j;
+    return job_columns::read_row([&](int c) { return r.text(i, c); }, [&](int c) { return r.integer(i, c); });
   }
 
   void connect() {
