@@ -314,13 +314,11 @@ std::vector<double> PreferenceParser::normalize_weights(const std::vector<double
   return out;
 }
 
-ParsedCommand PreferenceParser::parse(const std::string& text,
-                                      const std::optional<std::vector<double>>& weights) const {
-  ParsedCommand r;
-  r.input = text;
+namespace {
 
-  // 1. Explicit overrides "[...]" in the text; their spans are blanked before tokenising.
-  std::string work = text;
+// Step 1 of parse(): the explicit override "[...]" in the text, if any, its span blanked in
+// `work` so that tokenising passes over it.
+std::optional<std::vector<double>> take_override(std::string& work) {
   std::optional<std::vector<double>> text_override;
   for (size_t i = 0; i < work.size(); ++i) {
     if (work[i] != '[') continue;
@@ -343,113 +341,20 @@ ParsedCommand PreferenceParser::parse(const std::string& text,
     }
     i = j;
   }
+  return text_override;
+}
 
-  // 2. Preference expressions over the tokens.
-  static const auto phrases = [] {
-    std::vector<std::pair<std::vector<std::string>, std::string>> p;  // words, vocab entry
-    for (auto& [w, c] : words()) p.push_back({split_words(w), w});
-    std::stable_sort(p.begin(), p.end(),
-                     [](auto& a, auto& b) { return a.first.size() > b.first.size(); });
-    return p;
-  }();
-  auto canonical_of = [](const std::string& w) {
-    for (auto& [v, c] : words())
-      if (w == v) return std::string(c);
-    return std::string();
-  };
+// What the steps of parse() share: the tokens, which of them a match (or its filler) has
+// taken, the token range of each match, and the matches found so far.
+struct Scan {
+  const std::string& text;  // the input, whose spans the matches quote
+  std::vector<Token> toks;
+  std::vector<bool> removed;
+  std::vector<std::pair<size_t, size_t>> spans;
+  std::vector<Match>& matches;
 
-  std::vector<Token> toks = tokenize(work);
-  std::vector<bool> removed(toks.size(), false);
-  std::vector<std::pair<size_t, size_t>> spans;  // token ranges of the matches
-  for (size_t i = 0; i < toks.size(); ++i) {
-    if (removed[i]) continue;
-    std::string entry;
-    size_t len = 0;
-    int dist = 0;
-    for (auto& [words, e] : phrases) {
-      if (i + words.size() > toks.size()) continue;
-      bool ok = true;
-      for (size_t k = 0; k < words.size() && ok; ++k) ok = toks[i + k].lower == words[k];
-      if (ok) {
-        entry = e;
-        len = words.size();
-        break;
-      }
-    }
-    if (entry.empty() && toks[i].lower.size() >= 5 && !protected_.count(toks[i].lower) &&
-        !kIntensifiers.count(toks[i].lower) && !kSofteners.count(toks[i].lower)) {
-      // One-edit typo of exactly one canonical word's family.
-      std::string found, found_canon;
-      bool ambiguous = false;
-      for (auto& [w, c] : words()) {
-        std::string ws(w);
-        if (ws.find(' ') != std::string::npos || ws.size() < 4) continue;
-        if (edit_distance(toks[i].lower, ws, 1) <= 1) {
-          if (!found.empty() && found_canon != c) ambiguous = true;
-          if (found.empty()) {
-            found = ws;
-            found_canon = c;
-          }
-        }
-      }
-      if (!found.empty() && !ambiguous) {
-        entry = found;
-        len = 1;
-        dist = 1;
-      }
-    }
-    if (entry.empty()) continue;
-
-    Match m;
-    m.word = entry;
-    m.canonical = canonical_of(entry);
-    m.edit_distance = dist;
-    double e = kCanonical.at(m.canonical);
-    // Modifiers immediately before the expression, nearest first.
-    size_t first = i;
-    while (first > 0 && !removed[first - 1]) {
-      const std::string& w = toks[first - 1].lower;
-      bool is_mod = kIntensifiers.count(w) || kSofteners.count(w) || contains(kNegations, w) ||
-                    (w == "a" && first < toks.size() &&
-                     (toks[first].lower == "bit" || toks[first].lower == "little") &&
-                     first != i) ||
-                    // "without any rush", "no need to hurry", "don't be hasty": bridge words between a
-                    // negation (at most three words back) and its word
-                    (contains(kNegationBridges, w) && [&] {
-                      for (size_t b = first - 1; b-- > 0 && first - 1 - b <= 3;) {
-                        if (removed[b]) return false;
-                        if (contains(kNegations, toks[b].lower)) return true;
-                        if (!contains(kNegationBridges, toks[b].lower)) return false;
-                      }
-                      return false;
-                    }());
-      if (!is_mod) break;
-      --first;
-    }
-    for (size_t k = i; k-- > first;) {  // nearest modifier first
-      const std::string& w = toks[k].lower;
-      if (auto it = kIntensifiers.find(w); it != kIntensifiers.end()) {
-        if (e != 0.5) e += it->second * ((e > 0.5 ? 1.0 : 0.0) - e);
-      } else if (auto it2 = kSofteners.find(w); it2 != kSofteners.end()) {
-        e = 0.5 + (1.0 - it2->second) * (e - 0.5);
-      } else if (contains(kNegations, w)) {
-        e = 0.5 - 0.5 * (e - 0.5);
-      }
-    }
-    for (size_t k = first; k < i; ++k) m.modifiers.push_back(toks[k].lower);
-    m.efficiency = e;
-    m.begin = toks[first].begin;
-    m.end = toks[i + len - 1].end;
-    m.text = text.substr(m.begin, m.end - m.begin);
-    for (size_t k = first; k < i + len; ++k) removed[k] = true;
-    spans.push_back({first, i + len - 1});
-    r.matches.push_back(std::move(m));
-    i += len - 1;
-  }
-
-  // 2a. An objective named by a noun ("with the utmost care", "speed first", "at top speed"), and
-  // even paces ("at a moderate pace", "neither fast nor slow").
-  auto add_match = [&](size_t first, size_t last, const std::string& word, const std::string& canon, double e) {
+  // Adds a match over tokens first..last and takes them.
+  Match& add_match(size_t first, size_t last, const std::string& word, const std::string& canon, double e) {
     Match m;
     m.word = word;
     m.canonical = canon;
@@ -459,8 +364,141 @@ ParsedCommand PreferenceParser::parse(const std::string& text,
     m.text = text.substr(m.begin, m.end - m.begin);
     for (size_t k = first; k <= last; ++k) removed[k] = true;
     spans.push_back({first, last});
-    r.matches.push_back(std::move(m));
-  };
+    matches.push_back(std::move(m));
+    return matches.back();
+  }
+  // Whether token k exists, is not taken, and reads w.
+  bool is(size_t k, const char* w) const { return k < toks.size() && !removed[k] && toks[k].lower == w; }
+};
+
+// The vocabulary's words and phrases as token lists, longest first (with their entries).
+const std::vector<std::pair<std::vector<std::string>, std::string>>& phrases() {
+  static const auto p = [] {
+    std::vector<std::pair<std::vector<std::string>, std::string>> p;  // words, vocab entry
+    for (auto& [w, c] : words()) p.push_back({split_words(w), w});
+    std::stable_sort(p.begin(), p.end(), [](auto& a, auto& b) { return a.first.size() > b.first.size(); });
+    return p;
+  }();
+  return p;
+}
+
+std::string canonical_of(const std::string& w) {
+  for (auto& [v, c] : words())
+    if (w == v) return std::string(c);
+  return std::string();
+}
+
+// A vocabulary entry read at token i: the longest phrase starting there, else a one-edit typo
+// of exactly one canonical word's family (dist 1). entry is empty when there is none.
+struct WordAt {
+  std::string entry;
+  size_t len = 0;
+  int dist = 0;
+};
+WordAt word_at(const Scan& sc, size_t i, const std::unordered_set<std::string>& protected_words) {
+  const auto& toks = sc.toks;
+  WordAt w;
+  for (auto& [words, e] : phrases()) {
+    if (i + words.size() > toks.size()) continue;
+    bool ok = true;
+    for (size_t k = 0; k < words.size() && ok; ++k) ok = toks[i + k].lower == words[k];
+    if (ok) {
+      w.entry = e;
+      w.len = words.size();
+      break;
+    }
+  }
+  if (w.entry.empty() && toks[i].lower.size() >= 5 && !protected_words.count(toks[i].lower) &&
+      !kIntensifiers.count(toks[i].lower) && !kSofteners.count(toks[i].lower)) {
+    // One-edit typo of exactly one canonical word's family.
+    std::string found, found_canon;
+    bool ambiguous = false;
+    for (auto& [wd, c] : words()) {
+      std::string ws(wd);
+      if (ws.find(' ') != std::string::npos || ws.size() < 4) continue;
+      if (edit_distance(toks[i].lower, ws, 1) <= 1) {
+        if (!found.empty() && found_canon != c) ambiguous = true;
+        if (found.empty()) {
+          found = ws;
+          found_canon = c;
+        }
+      }
+    }
+    if (!found.empty() && !ambiguous) {
+      w.entry = found;
+      w.len = 1;
+      w.dist = 1;
+    }
+  }
+  return w;
+}
+
+// The first of the modifiers that stand immediately before the expression at token i (i
+// itself when none).
+size_t modifiers_start(const Scan& sc, size_t i) {
+  const auto& toks = sc.toks;
+  const auto& removed = sc.removed;
+  size_t first = i;
+  while (first > 0 && !removed[first - 1]) {
+    const std::string& w = toks[first - 1].lower;
+    bool is_mod = kIntensifiers.count(w) || kSofteners.count(w) || contains(kNegations, w) ||
+                  (w == "a" && first < toks.size() &&
+                   (toks[first].lower == "bit" || toks[first].lower == "little") &&
+                   first != i) ||
+                  // "without any rush", "no need to hurry", "don't be hasty": bridge words between a
+                  // negation (at most three words back) and its word
+                  (contains(kNegationBridges, w) && [&] {
+                    for (size_t b = first - 1; b-- > 0 && first - 1 - b <= 3;) {
+                      if (removed[b]) return false;
+                      if (contains(kNegations, toks[b].lower)) return true;
+                      if (!contains(kNegationBridges, toks[b].lower)) return false;
+                    }
+                    return false;
+                  }());
+    if (!is_mod) break;
+    --first;
+  }
+  return first;
+}
+
+// e after the modifiers at tokens first..i-1, nearest first (the rules in the header).
+double apply_modifiers(const Scan& sc, size_t first, size_t i, double e) {
+  for (size_t k = i; k-- > first;) {  // nearest modifier first
+    const std::string& w = sc.toks[k].lower;
+    if (auto it = kIntensifiers.find(w); it != kIntensifiers.end()) {
+      if (e != 0.5) e += it->second * ((e > 0.5 ? 1.0 : 0.0) - e);
+    } else if (auto it2 = kSofteners.find(w); it2 != kSofteners.end()) {
+      e = 0.5 + (1.0 - it2->second) * (e - 0.5);
+    } else if (contains(kNegations, w)) {
+      e = 0.5 - 0.5 * (e - 0.5);
+    }
+  }
+  return e;
+}
+
+// Step 2: the vocabulary's words and phrases (typos corrected), each with its modifiers.
+void match_words(Scan& sc, const std::unordered_set<std::string>& protected_words) {
+  for (size_t i = 0; i < sc.toks.size(); ++i) {
+    if (sc.removed[i]) continue;
+    const WordAt w = word_at(sc, i, protected_words);
+    if (w.entry.empty()) continue;
+    const std::string canonical = canonical_of(w.entry);
+    const size_t first = modifiers_start(sc, i);
+    const double e = apply_modifiers(sc, first, i, kCanonical.at(canonical));
+    std::vector<std::string> modifiers;
+    for (size_t k = first; k < i; ++k) modifiers.push_back(sc.toks[k].lower);
+    Match& m = sc.add_match(first, i + w.len - 1, w.entry, canonical, e);
+    m.modifiers = std::move(modifiers);
+    m.edit_distance = w.dist;
+    i += w.len - 1;
+  }
+}
+
+// Step 2a: an objective named by a noun ("with the utmost care", "speed first", "at top
+// speed"), and even paces ("at a moderate pace").
+void match_nouns_and_paces(Scan& sc) {
+  const auto& toks = sc.toks;
+  const auto& removed = sc.removed;
   for (size_t i = 0; i < toks.size(); ++i) {
     if (removed[i]) continue;
     // at (a|an) <even pace word> <pace noun>
@@ -469,7 +507,7 @@ ParsedCommand PreferenceParser::parse(const std::string& text,
       if (k < toks.size() && (toks[k].lower == "a" || toks[k].lower == "an")) ++k;
       if (k + 1 < toks.size() && !removed[k] && !removed[k + 1] && contains(kEvenPaces, toks[k].lower) &&
           contains(kPaceNouns, toks[k + 1].lower)) {
-        add_match(i, k + 1, toks[k].lower + " " + toks[k + 1].lower, "balanced", kBalanced);
+        sc.add_match(i, k + 1, toks[k].lower + " " + toks[k + 1].lower, "balanced", kBalanced);
         i = k + 1;
         continue;
       }
@@ -486,28 +524,37 @@ ParsedCommand PreferenceParser::parse(const std::string& text,
                        (toks[i + 1].lower == "first" || toks[i + 1].lower == "matters" ||
                         (toks[i + 1].lower == "is" && i + 2 < toks.size() &&
                          (toks[i + 2].lower == "key" || toks[i + 2].lower == "everything")));
-    if (with) add_match(first - 1, last, noun->first, noun->second, e);
-    else if (without) add_match(first - 1, last, noun->first, noun->second, 0.5 - 0.5 * (e - 0.5));
-    else if (after) add_match(first, i + 1 + (toks[i + 1].lower == "is" ? 1 : 0), noun->first, noun->second, e);
+    if (with) sc.add_match(first - 1, last, noun->first, noun->second, e);
+    else if (without) sc.add_match(first - 1, last, noun->first, noun->second, 0.5 - 0.5 * (e - 0.5));
+    else if (after) sc.add_match(first, i + 1 + (toks[i + 1].lower == "is" ? 1 : 0), noun->first, noun->second, e);
   }
-  // "neither fast nor slow": two opposite expressions both denied ask for the balance.
+}
+
+// "neither fast nor slow": two opposite expressions both denied ask for the balance.
+void balance_neither_nor(Scan& sc) {
+  const auto& toks = sc.toks;
   for (size_t i = 0; i < toks.size(); ++i) {
-    if (toks[i].lower != "neither" || removed[i]) continue;
+    if (toks[i].lower != "neither" || sc.removed[i]) continue;
     size_t nor = i + 1;
     while (nor < toks.size() && toks[nor].lower != "nor") ++nor;
     if (nor >= toks.size()) continue;
     int seen = 0;
     const size_t limit = toks[std::min(nor + 3, toks.size() - 1)].end;
-    for (auto& m : r.matches)
+    for (auto& m : sc.matches)
       if (m.begin > toks[i].begin && m.begin < limit) {
         m.efficiency = kBalanced;
         ++seen;
       }
-    if (seen) removed[i] = removed[nor] = true;
+    if (seen) sc.removed[i] = sc.removed[nor] = true;
   }
+}
 
-  // 2b. Care stated as harm to avoid: a negation, then within three words a harm verb ("don't
-  // break anything", "without dropping it", "avoid bumping the handle") stands for "carefully".
+// Step 2b: care stated as harm to avoid: a negation, then within three words a harm verb
+// ("don't break anything", "without dropping it", "avoid bumping the handle") stands for
+// "carefully".
+void match_harm(Scan& sc) {
+  const auto& toks = sc.toks;
+  const auto& removed = sc.removed;
   for (size_t i = 0; i < toks.size(); ++i) {
     if (removed[i] || !(contains(kNegations, toks[i].lower) || toks[i].lower == "avoid")) continue;
     size_t h = i + 1;
@@ -516,47 +563,75 @@ ParsedCommand PreferenceParser::parse(const std::string& text,
     size_t first = i, last = h;
     if (first > 0 && toks[i].lower == "not" && toks[first - 1].lower == "do" && !removed[first - 1]) --first;
     if (last + 1 < toks.size() && !removed[last + 1] && contains(kHarmObjects, toks[last + 1].lower)) ++last;
-    add_match(first, last, "(" + toks[i].lower + " " + toks[h].lower + ")", "carefully", kCarefully);
+    sc.add_match(first, last, "(" + toks[i].lower + " " + toks[h].lower + ")", "carefully", kCarefully);
     i = last;
   }
-  std::sort(r.matches.begin(), r.matches.end(), [](const Match& a, const Match& b) { return a.begin < b.begin; });
+}
 
-  // 2c. The filler a matched expression leaves: "as fast as you can", "in a careful and slow
-  // way", "carefully and gently" lose their "as", "as you can", "in a", "way" and "and".
-  auto is = [&](size_t k, const char* w) { return k < toks.size() && !removed[k] && toks[k].lower == w; };
-  for (auto [first, last] : spans) {
-    if (first > 0 && is(first - 1, "as") && is(last + 1, "as")) {
+// Step 2c: the filler a matched expression leaves: "as fast as you can", "in a careful and
+// slow way", "carefully and gently" lose their "as", "as you can", "in a", "way" and "and".
+void remove_filler(Scan& sc) {
+  const auto& toks = sc.toks;
+  auto& removed = sc.removed;
+  for (auto [first, last] : sc.spans) {
+    if (first > 0 && sc.is(first - 1, "as") && sc.is(last + 1, "as")) {
       size_t k = last + 2;
       size_t end = 0;
-      if (is(k, "possible")) end = k;
-      else if ((is(k, "you") || is(k, "i") || is(k, "we")) && (is(k + 1, "can") || is(k + 1, "could"))) end = k + 1;
+      if (sc.is(k, "possible")) end = k;
+      else if ((sc.is(k, "you") || sc.is(k, "i") || sc.is(k, "we")) && (sc.is(k + 1, "can") || sc.is(k + 1, "could"))) end = k + 1;
       if (end) for (size_t j = first - 1; j <= end; ++j) if (j < first || j > last) removed[j] = true;
     }
-    if (first >= 2 && is(first - 2, "in") && (is(first - 1, "a") || is(first - 1, "an"))) {
+    if (first >= 2 && sc.is(first - 2, "in") && (sc.is(first - 1, "a") || sc.is(first - 1, "an"))) {
       size_t k = last + 1;
       // "in a careful and slow way": the way may follow the next match
       while (k < toks.size() && (removed[k] || (contains(kConnectors, toks[k].lower) && k + 1 < toks.size() && removed[k + 1]))) ++k;
-      if (k < toks.size() && (is(k, "way") || is(k, "manner") || is(k, "fashion"))) {
+      if (k < toks.size() && (sc.is(k, "way") || sc.is(k, "manner") || sc.is(k, "fashion"))) {
         removed[first - 2] = removed[first - 1] = removed[k] = true;
       }
     }
   }
   for (size_t k = 1; k + 1 < toks.size(); ++k)
     if (!removed[k] && removed[k - 1] && removed[k + 1] && contains(kConnectors, toks[k].lower)) removed[k] = true;
+}
 
-  // 3. The task instruction: the remaining words, dangling connectors trimmed at both ends.
+// Step 3: the task instruction: the words left, dangling connectors trimmed at both ends
+// when anything matched.
+std::string instruction_of(const Scan& sc) {
+  const auto& toks = sc.toks;
   std::vector<size_t> kept;
   for (size_t i = 0; i < toks.size(); ++i)
-    if (!removed[i]) kept.push_back(i);
-  if (!r.matches.empty()) {
+    if (!sc.removed[i]) kept.push_back(i);
+  if (!sc.matches.empty()) {
     while (!kept.empty() && contains(kConnectors, toks[kept.back()].lower)) kept.pop_back();
     while (!kept.empty() && contains(kConnectors, toks[kept.front()].lower))
       kept.erase(kept.begin());
   }
+  std::string instruction;
   for (size_t k : kept) {
-    if (!r.instruction.empty()) r.instruction += ' ';
-    r.instruction += toks[k].text;
+    if (!instruction.empty()) instruction += ' ';
+    instruction += toks[k].text;
   }
+  return instruction;
+}
+
+}  // namespace
+
+ParsedCommand PreferenceParser::parse(const std::string& text,
+                                      const std::optional<std::vector<double>>& weights) const {
+  ParsedCommand r;
+  r.input = text;
+  std::string work = text;
+  const std::optional<std::vector<double>> text_override = take_override(work);
+
+  Scan sc{text, tokenize(work), {}, {}, r.matches};
+  sc.removed.assign(sc.toks.size(), false);
+  match_words(sc, protected_);
+  match_nouns_and_paces(sc);
+  balance_neither_nor(sc);
+  match_harm(sc);
+  std::sort(r.matches.begin(), r.matches.end(), [](const Match& a, const Match& b) { return a.begin < b.begin; });
+  remove_filler(sc);
+  r.instruction = instruction_of(sc);
 
   // 4. Weights: caller's > text override > words > default.
   if (weights) {

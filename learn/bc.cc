@@ -268,55 +268,34 @@ std::string finish_bc(const BcConfig& cfg, const std::string& run_dir, bool quie
   return final_path;
 }
 
-}  // namespace
-
-std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool quiet, long stop_at) {
-  BcConfig cfg = cfg_in;
-  make_dirs(run_dir);
-  DemoSet data = DemoSet::load_dir(cfg.demos);
-  policy::Tokenizer tok = task_tokenizer();
-  std::unique_ptr<policy::Policy> pol_ptr = start_policy(cfg, data, tok);
-  policy::Policy& pol = *pol_ptr;
-  if (ranks::root())
-    spdlog::info("bc: {} episodes, {} steps of demonstrations, vocabulary {}{}", data.episodes.size(),
-                 data.samples.size(), tok.size(),
-                 ranks::size() > 1 ? ", each batch's parts dealt to " + std::to_string(ranks::size()) + " ranks" : "");
-  const long demo_eps = static_cast<long>(data.episodes.size()), demo_steps = static_cast<long>(data.samples.size());
-
-  policy::AdamWConfig ac;
-  ac.weight_decay = cfg.weight_decay;
-  policy::AdamW opt(pol.params(), ac);
-  RunState state(run_dir, cfg.to_json());
-  std::vector<policy::TensorGroup> extra;
-  long start = state.resume(pol, opt, &extra);
-  if (start > 0 && ranks::root()) spdlog::info("bc: resuming at step {}", start);
-  // The weight average starts at the starting weights, or continues from last.ckpt.
-  std::unique_ptr<policy::Policy> ema;
-  if (cfg.ema_decay > 0) {
-    ema = std::make_unique<policy::Policy>(pol);
-    if (start > 0) {
-      auto it = std::find_if(extra.begin(), extra.end(), [](const policy::TensorGroup& g) { return g.name == "ema"; });
-      if (it == extra.end()) throw std::runtime_error("bc: " + run_dir + "/last.ckpt has no weight average (ema)");
-      policy::from_group(*it, ema->params(), run_dir + "/last.ckpt ema");
-    }
+// The weight average (BcConfig::ema_decay; null when off): the starting weights, or on a
+// resumed run (start > 0) the average last.ckpt holds among its extra groups.
+std::unique_ptr<policy::Policy> start_ema(const BcConfig& cfg, const policy::Policy& pol, long start,
+                                          const std::vector<policy::TensorGroup>& extra, const std::string& run_dir) {
+  if (!(cfg.ema_decay > 0)) return nullptr;
+  auto ema = std::make_unique<policy::Policy>(pol);
+  if (start > 0) {
+    auto it = std::find_if(extra.begin(), extra.end(), [](const policy::TensorGroup& g) { return g.name == "ema"; });
+    if (it == extra.end()) throw std::runtime_error("bc: " + run_dir + "/last.ckpt has no weight average (ema)");
+    policy::from_group(*it, ema->params(), run_dir + "/last.ckpt ema");
   }
-  auto save_state = [&](long step) {
-    // Every rank holds the same weights (the same reduced gradient, the same update); a
-    // rank whose weights differ stops the run before a checkpoint mixes them.
-    if (ranks::size() > 1)
-      ranks::same_everywhere(crc32_of(pol.params().data(), pol.params().size() * sizeof(float)),
-                             "bc: the weights at step " + std::to_string(step));
-    std::vector<policy::TensorGroup> groups;
-    if (ema) groups.push_back(policy::to_group("ema", ema->params()));
-    state.save(pol, opt, tok, step, groups);
-  };
+  return ema;
+}
 
-  const long total = cfg.total_steps();
-  // Expert-relabelled rounds: round r's data is used from step steps + r * steps_per_round on.
-  const std::string dagger_dir = run_dir + "/dagger";
-  auto round_start = [&](int r) { return cfg.steps + r * cfg.dagger.steps_per_round; };
-  auto ensure_round = [&](int r) {
-    std::string path = dagger_dir + "/round_" + std::to_string(r) + ".demo";
+// Expert-relabelled rounds (BcConfig::dagger): round r's data is used from step start(r) on.
+// A round is collected with the policy as it then is and kept in RUN/dagger/round_<r>.demo,
+// which a resumed run reads back instead of collecting it again.
+struct DaggerRounds {
+  const BcConfig& cfg;
+  const std::string dir;
+  bool quiet;
+  RunState& state;
+
+  auto start(int r) const { return cfg.steps + r * cfg.dagger.steps_per_round; }
+
+  // Adds round r's episodes to data, collecting them first unless its file exists.
+  void ensure(int r, const policy::Policy& pol, const policy::Tokenizer& tok, DemoSet& data) const {
+    std::string path = dir + "/round_" + std::to_string(r) + ".demo";
     std::vector<sim::DemoEpisode> eps;
     if (std::filesystem::exists(path)) {
       eps = sim::read_demo_file(path);
@@ -340,16 +319,107 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
       // Under mpirun every rank collects the round itself (the same episodes: they depend
       // on the seeds and the weights alone) and rank 0 writes it.
       if (ranks::root()) {
-        make_dirs(dagger_dir);
+        make_dirs(dir);
         sim::write_demo_file(path, eps);
       }
-      state.log({{"step", round_start(r)}, {"dagger_round", r}, {"beta", dr.beta},
+      state.log({{"step", start(r)}, {"dagger_round", r}, {"beta", dr.beta},
                  {"rollout_success", eps.empty() ? 0.0 : double(ok) / eps.size()}, {"episodes", eps.size()}});
       if (ranks::root()) spdlog::info("dagger round {}: {}/{} rollouts succeeded (beta {:.2f})", r, ok, eps.size(), dr.beta);
     }
     data.add(std::move(eps));
+  }
+};
+
+// The batch of a step: it depends only on (seed, step), so a resumed run sees the same data.
+BcBatch draw_batch(const BcConfig& cfg, const DemoSet& data, const policy::Tokenizer& tok, long step,
+                   const BatchDraws& draws) {
+  sim::Rng rng(cfg.seed * 1000003ull + static_cast<uint64_t>(step));
+  std::vector<int> ids(cfg.batch);
+  for (auto& i : ids) i = static_cast<int>(rng() % data.samples.size());
+  return make_bc_batch(data, ids, tok, cfg.model, rng, draws);
+}
+
+// The sums over the steps since the last metrics row (BcConfig::log_every).
+struct LogWindow {
+  double loss = 0, goal = 0, gather_s = 0;
+  int n = 0;
+  std::chrono::steady_clock::time_point since = std::chrono::steady_clock::now();
+
+  // The metrics row of the window ending with step `step` (whose learning rate and gradient
+  // norm it shows), the ranks' shares of the losses summed first under mpirun; starts the
+  // next window.
+  nlohmann::json close(long step, double rate, double gnorm, const BcConfig& cfg) {
+    auto now = std::chrono::steady_clock::now();
+    double sec = std::chrono::duration<double>(now - since).count();
+    since = now;
+    if (ranks::size() > 1) {  // each rank summed its parts' share of the losses
+      const double mine[2] = {loss, goal};
+      double sum[2] = {0, 0};
+      for (const auto& part : ranks::all_gather(std::string(reinterpret_cast<const char*>(mine), sizeof mine))) {
+        double l[2] = {0, 0};
+        std::memcpy(l, part.data(), std::min(part.size(), sizeof l));
+        sum[0] += l[0];
+        sum[1] += l[1];
+      }
+      loss = sum[0];
+      goal = sum[1];
+    }
+    nlohmann::json row = {{"step", step + 1},
+                          {"loss", loss / n},
+                          {"lr", rate},
+                          {"grad_norm", gnorm},
+                          {"samples_per_s", n * cfg.batch / std::max(1e-9, sec)}};
+    if (cfg.aux_goal > 0) row["goal_loss"] = goal / n;  // dm^2, before the weight
+    if (ranks::size() > 1) {  // rank 0's wait in the gradients' all-gather, per step
+      row["gather_ms_per_step"] = 1000 * gather_s / n;
+      row["ranks"] = ranks::size();
+    }
+    gather_s = 0;
+    loss = 0;
+    goal = 0;
+    n = 0;
+    return row;
+  }
+};
+
+}  // namespace
+
+std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool quiet, long stop_at) {
+  BcConfig cfg = cfg_in;
+  make_dirs(run_dir);
+  DemoSet data = DemoSet::load_dir(cfg.demos);
+  policy::Tokenizer tok = task_tokenizer();
+  std::unique_ptr<policy::Policy> pol_ptr = start_policy(cfg, data, tok);
+  policy::Policy& pol = *pol_ptr;
+  if (ranks::root())
+    spdlog::info("bc: {} episodes, {} steps of demonstrations, vocabulary {}{}", data.episodes.size(),
+                 data.samples.size(), tok.size(),
+                 ranks::size() > 1 ? ", each batch's parts dealt to " + std::to_string(ranks::size()) + " ranks" : "");
+  const long demo_eps = static_cast<long>(data.episodes.size()), demo_steps = static_cast<long>(data.samples.size());
+
+  policy::AdamWConfig ac;
+  ac.weight_decay = cfg.weight_decay;
+  policy::AdamW opt(pol.params(), ac);
+  RunState state(run_dir, cfg.to_json());
+  std::vector<policy::TensorGroup> extra;
+  long start = state.resume(pol, opt, &extra);
+  if (start > 0 && ranks::root()) spdlog::info("bc: resuming at step {}", start);
+  // The weight average starts at the starting weights, or continues from last.ckpt.
+  std::unique_ptr<policy::Policy> ema = start_ema(cfg, pol, start, extra, run_dir);
+  auto save_state = [&](long step) {
+    // Every rank holds the same weights (the same reduced gradient, the same update); a
+    // rank whose weights differ stops the run before a checkpoint mixes them.
+    if (ranks::size() > 1)
+      ranks::same_everywhere(crc32_of(pol.params().data(), pol.params().size() * sizeof(float)),
+                             "bc: the weights at step " + std::to_string(step));
+    std::vector<policy::TensorGroup> groups;
+    if (ema) groups.push_back(policy::to_group("ema", ema->params()));
+    state.save(pol, opt, tok, step, groups);
   };
-  for (int r = 0; r < cfg.dagger.rounds && round_start(r) < start; ++r) ensure_round(r);
+
+  const long total = cfg.total_steps();
+  const DaggerRounds rounds{cfg, run_dir + "/dagger", quiet, state};
+  for (int r = 0; r < cfg.dagger.rounds && rounds.start(r) < start; ++r) rounds.ensure(r, pol, tok, data);
 
   policy::LrSchedule lr{policy::LrShape::kCosine, cfg.lr, cfg.min_lr, cfg.warmup, total};
   policy::Activations<float> act;
@@ -364,23 +434,17 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
   act.batch_parts = cfg.batch_parts;
   policy::Activations<float> part_act;
   std::vector<float> part_grads;
-  auto t_last = std::chrono::steady_clock::now();
-  double loss_acc = 0, goal_acc = 0, gather_s = 0;
-  int loss_n = 0;
+  LogWindow window;
   const BatchDraws draws{cfg.keep_lo,      cfg.keep_hi, cfg.noise_sigma, cfg.shift_pixels, cfg.preference == "random",
                          cfg.state_dropout};
   for (long step = start; step < total; ++step) {
     for (int r = 0; r < cfg.dagger.rounds; ++r)
-      if (step == round_start(r)) ensure_round(r);
-    // The batch of a step depends only on (seed, step): a resumed run sees the same data.
-    sim::Rng rng(cfg.seed * 1000003ull + static_cast<uint64_t>(step));
-    std::vector<int> ids(cfg.batch);
-    for (auto& i : ids) i = static_cast<int>(rng() % data.samples.size());
-    BcBatch b = make_bc_batch(data, ids, tok, cfg.model, rng, draws);
-    const GoalTerm goal{cfg.aux_goal, &goal_acc};
+      if (step == rounds.start(r)) rounds.ensure(r, pol, tok, data);
+    BcBatch b = draw_batch(cfg, data, tok, step, draws);
+    const GoalTerm goal{cfg.aux_goal, &window.goal};
     const double loss = ranks::size() == 1
                             ? bc_loss_and_grad(pol, b, act, 0, goal)
-                            : dealt_loss_and_grad(pol, b, cfg.batch_parts, part_act, part_grads, &gather_s, goal);
+                            : dealt_loss_and_grad(pol, b, cfg.batch_parts, part_act, part_grads, &window.gather_s, goal);
     double gnorm = policy::clip_grad_norm(pol.params(), cfg.grad_clip);
     double rate = lr.at(step);
     opt.step(pol.params(), rate);
@@ -389,41 +453,10 @@ std::string train_bc(const BcConfig& cfg_in, const std::string& run_dir, bool qu
       const double d = std::min(cfg.ema_decay, (1 + t) / (10 + t));
       pol.params().polyak_into(ema->params(), static_cast<float>(1 - d));
     }
-    loss_acc += loss;
-    ++loss_n;
+    window.loss += loss;
+    ++window.n;
     bar.tick(1, "loss " + std::to_string(loss).substr(0, 6));
-    if ((step + 1) % cfg.log_every == 0 || step + 1 == total) {
-      auto now = std::chrono::steady_clock::now();
-      double sec = std::chrono::duration<double>(now - t_last).count();
-      t_last = now;
-      if (ranks::size() > 1) {  // each rank summed its parts' share of the losses
-        const double mine[2] = {loss_acc, goal_acc};
-        double sum[2] = {0, 0};
-        for (const auto& part : ranks::all_gather(std::string(reinterpret_cast<const char*>(mine), sizeof mine))) {
-          double l[2] = {0, 0};
-          std::memcpy(l, part.data(), std::min(part.size(), sizeof l));
-          sum[0] += l[0];
-          sum[1] += l[1];
-        }
-        loss_acc = sum[0];
-        goal_acc = sum[1];
-      }
-      nlohmann::json row = {{"step", step + 1},
-                            {"loss", loss_acc / loss_n},
-                            {"lr", rate},
-                            {"grad_norm", gnorm},
-                            {"samples_per_s", loss_n * cfg.batch / std::max(1e-9, sec)}};
-      if (cfg.aux_goal > 0) row["goal_loss"] = goal_acc / loss_n;  // dm^2, before the weight
-      if (ranks::size() > 1) {  // rank 0's wait in the gradients' all-gather, per step
-        row["gather_ms_per_step"] = 1000 * gather_s / loss_n;
-        row["ranks"] = ranks::size();
-      }
-      state.log(row);
-      gather_s = 0;
-      loss_acc = 0;
-      goal_acc = 0;
-      loss_n = 0;
-    }
+    if ((step + 1) % cfg.log_every == 0 || step + 1 == total) state.log(window.close(step, rate, gnorm, cfg));
     if ((step + 1) % cfg.ckpt_every == 0 && step + 1 < total) save_state(step + 1);
     if (stop_at > 0 && step + 1 == stop_at && step + 1 < total) {
       save_state(step + 1);

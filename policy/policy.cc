@@ -899,11 +899,12 @@ void PolicyT<T>::head_backward_impl(const HeadCache<T>& c, const T* d_mu, const 
 // ---------------------------------------------------------------------------------------
 // Backward
 
+// The backward mirrors the forward's steps in reverse: the head and the final LN (here),
+// run_blocks_backward, select_and_assemble_backward, embed_backward.
 template <typename T>
 void PolicyT<T>::backward_serial(const Activations<T>& a, const OutputGrad<T>& g,
                                  bool straight_through, T* gb) const {
-  const int B = a.B, N = cfg_.num_visual(), D = cfg_.d_model, H = cfg_.chunk;
-  const int NH = cfg_.num_heads, F = cfg_.mlp_ratio * D, Pd = cfg_.prune_dim;
+  const int B = a.B, D = cfg_.d_model, H = cfg_.chunk;
   const int n = a.rows();
   // head -> dz (B*H, d)
   std::vector<T> dz(static_cast<size_t>(B) * H * D, T(0));
@@ -927,6 +928,22 @@ void PolicyT<T>::backward_serial(const Activations<T>& a, const OutputGrad<T>& g
       std::memcpy(dx.data() + static_cast<size_t>(a.seq_off[b + 1] - H) * D,
                   dzq.data() + static_cast<size_t>(b) * H * D, sizeof(T) * H * D);
   }
+  run_blocks_backward(a, dx, gb);
+  std::vector<T>& dvis = W.dvis;
+  std::vector<T> dinstr;
+  select_and_assemble_backward(a, dx, straight_through, dvis, dinstr, gb);
+  embed_backward(a, dvis, dinstr, gb);
+}
+
+// run_blocks(a, a.x0, 0, num_layers) backward, last block first: dx holds dL/d(the last
+// block's output) on entry and dL/d(x0) on return.
+template <typename T>
+void PolicyT<T>::run_blocks_backward(const Activations<T>& a, std::vector<T>& dx, T* gb) const {
+  const int B = a.B, D = cfg_.d_model, H = cfg_.chunk;
+  const int NH = cfg_.num_heads, F = cfg_.mlp_ratio * D;
+  const int n = a.rows();
+  const size_t nd = static_cast<size_t>(n) * D;
+  auto& W = a.work;
   std::vector<T>&dx1 = W.dx1, &dln = W.dln, &dfcg = W.dfcg, &dfc = W.dfc, &datty = W.datty,
   &dqkv = W.dqkv;
   int tmax = 0;
@@ -981,11 +998,19 @@ void PolicyT<T>::backward_serial(const Activations<T>& a, const OutputGrad<T>& g
     layernorm_backward<T>(dx.data(), G(gb, bk.ln1.g), G(gb, bk.ln1.b), dln.data(), xin,
                           la.ln1_mean.data(), la.ln1_rstd.data(), P(bk.ln1.g), n, D);
   }
+}
 
-  // scatter dx0 into the token sources
-  std::vector<T>& dvis = W.dvis;
+// select_and_assemble backward: dx (dL/d(x0)) scattered into the token sources — BOS, the
+// kept visual tokens (dvis, and dL/d(mask) for the straight-through top-k), the instruction
+// (dinstr), the state and the action queries — then the state projection, and with
+// straight_through the top-k and the scorer. dvis and dinstr are sized here.
+template <typename T>
+void PolicyT<T>::select_and_assemble_backward(const Activations<T>& a, const std::vector<T>& dx,
+                                              bool straight_through, std::vector<T>& dvis,
+                                              std::vector<T>& dinstr, T* gb) const {
+  const int B = a.B, N = cfg_.num_visual(), D = cfg_.d_model, H = cfg_.chunk, Pd = cfg_.prune_dim;
   dvis.assign(static_cast<size_t>(B) * N * D, T(0));
-  std::vector<T> dinstr(a.instr.size(), T(0));
+  dinstr.assign(a.instr.size(), T(0));
   std::vector<T> dst(static_cast<size_t>(B) * D, T(0));
   std::vector<T> dm(static_cast<size_t>(B) * N, T(0));
   for (int b = 0; b < B; ++b) {
@@ -1031,8 +1056,15 @@ void PolicyT<T>::backward_serial(const Activations<T>& a, const OutputGrad<T>& g
                          N, D, Pd);
     }
   }
+}
 
-  // embeddings
+// embed backward: the instruction rows' gradient (dinstr) into the token and position
+// embeddings, the visual tokens' (dvis) into the patch position and view embeddings and the
+// patch projection.
+template <typename T>
+void PolicyT<T>::embed_backward(const Activations<T>& a, const std::vector<T>& dvis,
+                                const std::vector<T>& dinstr, T* gb) const {
+  const int B = a.B, N = cfg_.num_visual(), D = cfg_.d_model;
   for (int i = 0; i < static_cast<int>(a.tok.size()); ++i) {
     T* gt = G(gb, tok_) + static_cast<size_t>(a.tok[i]) * D;
     int b = static_cast<int>(std::upper_bound(a.instr_off.begin(), a.instr_off.end(), i) -

@@ -289,6 +289,11 @@ class PolicyT {
   void forward_serial(const PolicyBatch& b, Activations<T>& a) const;
   void backward_serial(const Activations<T>& a, const OutputGrad<T>& g, bool straight_through,
                        T* grad_base) const;
+  void run_blocks_backward(const Activations<T>& a, std::vector<T>& dx, T* grad_base) const;
+  void select_and_assemble_backward(const Activations<T>& a, const std::vector<T>& dx, bool straight_through,
+                                    std::vector<T>& dvis, std::vector<T>& dinstr, T* grad_base) const;
+  void embed_backward(const Activations<T>& a, const std::vector<T>& dvis, const std::vector<T>& dinstr,
+                      T* grad_base) const;
   void head_backward_impl(const HeadCache<T>& c, const T* d_mu, const T* d_mean, T* dz,
                           T* grad_base, const T* d_res_pre = nullptr) const;
   void embed(const PolicyBatch& b, Activations<T>& a) const;
