@@ -43,3 +43,8 @@ add_test(NAME reproduce_quick_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/
 set_tests_properties(reproduce_quick_test PROPERTIES ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}" TIMEOUT 1200)
 # The dashboard as a person uses it, in headless Chromium.
 add_subdirectory(browser)
+# The image (Dockerfile) built with podman and serving /v1/ready. Label `container`: several
+# minutes of image build, so scripts/test.sh runs it on its own after the rest (ctest -L container).
+add_test(NAME container_image_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/container/image_test.sh)
+set_tests_properties(container_image_test PROPERTIES LABELS container TIMEOUT 2400 RUN_SERIAL TRUE
+                     SKIP_RETURN_CODE 77)
