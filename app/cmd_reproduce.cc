@@ -271,7 +271,7 @@ class Reproduction {
  public:
   Reproduction(Pipeline& p, const ReproduceArgs& a)
       : p_(p), a_(a), q_(a.quick), R_(p.dir()), W_(std::to_string(a.workers)), T_(R_ + "/tables/"),
-        suite_(q_ ? "drawer-close" : "all") {}
+        suite_(q_ ? "drawer-close" : "all"), train_suite_(q_ ? "drawer-close,button-press" : "all") {}
   // The recipe: demonstrations, stage I with two rounds of targeted extras, replay GRPO, the
   // validation that picks stage II's start, and stage II (MO-VLA setting B) on it.
   void recipe();
@@ -313,7 +313,9 @@ class Reproduction {
   Pipeline& p_;
   const ReproduceArgs& a_;
   const bool q_;
-  const std::string R_, W_, T_, suite_;
+  // suite_: the evaluation grids' tasks; train_suite_: the demonstrations' and the validations'
+  // (--quick: the two tasks its stage II trains on, so that no toy step runs all fourteen).
+  const std::string R_, W_, T_, suite_, train_suite_;
   const std::string perturb_ = "none;light:3;background:3;layout:3";
   const std::string words_ = "precisely;carefully;balanced;swiftly;rapidly";
   std::string demos_, bc_, ft_, po_, stage1_, grpo_, grpo_final_, gated_, shipped_;  // gated_: stage II's start
@@ -323,7 +325,7 @@ class Reproduction {
 // the test seeds) into runs/<name>/validation.json; returns that path.
 std::string Reproduction::validate(const std::string& name, const std::string& model) {
   const std::string json = R_ + "/runs/" + name + "/validation.json";
-  p_.step("validate_" + name, {"eval", "--model", model, "--suite", "all", "--episodes", sz(1, 30), "--seed", "2000000",
+  p_.step("validate_" + name, {"eval", "--model", model, "--suite", train_suite_, "--episodes", sz(1, 30), "--seed", "2000000",
                                "--keep", "0.5", "--workers", W_, "--json", json});
   return json;
 }
@@ -331,7 +333,7 @@ std::string Reproduction::validate(const std::string& name, const std::string& m
 // The same over the five preference words, 10 episodes per task and word (140 per word).
 std::string Reproduction::validate_words(const std::string& name, const std::string& model) {
   const std::string json = R_ + "/runs/" + name + "/validation_words.json";
-  p_.step("validate_words_" + name, {"eval", "--model", model, "--suite", "all", "--episodes", sz(1, 10), "--seed", "2000000",
+  p_.step("validate_words_" + name, {"eval", "--model", model, "--suite", train_suite_, "--episodes", sz(1, 10), "--seed", "2000000",
                                      "--keep", "0.5", "--preference", words_, "--workers", W_, "--json", json});
   return json;
 }
@@ -368,9 +370,9 @@ void Reproduction::recipe() {
 
 // 1. Demonstrations, preference-labelled styles, training randomisation.
 void Reproduction::demonstrations() {
-  p_.step("demos", {"demos", "--suite", "all", "--episodes", sz(2, 40), "--seed", demo_seed(100000), "--styles", "--randomize",
+  p_.step("demos", {"demos", "--suite", train_suite_, "--episodes", sz(2, 40), "--seed", demo_seed(100000), "--styles", "--randomize",
                     "--workers", W_, "--out", R_ + "/data/demos"});
-  p_.step("demos2", {"demos", "--suite", "all", "--episodes", sz(2, 60), "--seed", demo_seed(200000), "--styles", "--randomize",
+  p_.step("demos2", {"demos", "--suite", train_suite_, "--episodes", sz(2, 60), "--seed", demo_seed(200000), "--styles", "--randomize",
                      "--workers", W_, "--out", R_ + "/data/demos2"});
   demos_ = R_ + "/data/demos," + R_ + "/data/demos2";
 }
@@ -561,7 +563,7 @@ void Reproduction::stage2() {
 // (runs/morl_b), compared below with its start.
 void Reproduction::mo_vla_settings() {
   const std::string balanced = R_ + "/data/balanced";
-  p_.step("demos_balanced", {"demos", "--suite", "all", "--episodes", sz(2, 100), "--seed", demo_seed(500000), "--speed",
+  p_.step("demos_balanced", {"demos", "--suite", train_suite_, "--episodes", sz(2, 100), "--seed", demo_seed(500000), "--speed",
                              "0.675", "--smoothness", "0.3", "--randomize", "--workers", W_, "--out", balanced});
   nlohmann::json bo = {{"demos", balanced}, {"eval_episodes", 0}, {"workers", a_.workers}};
   if (q_) bo["steps"] = 60;
