@@ -17,7 +17,7 @@
 #include "eval/eval.h"
 #include "eval/grid_spec.h"
 #include "eval/remote_policy.h"
-#include "learn/plot.h"
+#include "image/plot.h"
 #include "policy/checkpoint.h"
 
 namespace sieve::app {
@@ -56,6 +56,19 @@ eval::RemotePolicy remote_of(const EvalArgs& a) {
     throw UsageError(e.what());
   }
   return p;
+}
+
+// The report's fronts as the plot draws them: a panel per front, titled with its task,
+// perturbation, keep ratio, hypervolume and expected utility.
+std::vector<image::FrontPlot> front_plots(const eval::EvalReport& r) {
+  std::vector<image::FrontPlot> out;
+  for (const auto& f : r.fronts) {
+    char title[160];
+    std::snprintf(title, sizeof title, "%s %s k=%.2f HV %.0f EU %.2f", f.task.c_str(), f.perturbation.c_str(),
+                  f.keep_ratio, f.hypervolume, f.expected_utility);
+    out.push_back({title, f.points, f.labels});
+  }
+  return out;
 }
 
 int run_eval(const EvalArgs& a) {
@@ -139,7 +152,7 @@ int run_eval(const EvalArgs& a) {
   if (!mdpath.empty()) write_file_atomic(mdpath, md);
   std::string plot = a.plot.empty() && !a.json.empty() ? stem + "_fronts.png" : a.plot;
   if (!plot.empty() && g.preferences.size() > 1) {
-    learn::write_fronts_png(rep, plot);
+    image::write_fronts_png(front_plots(rep), plot);
     std::printf("wrote %s\n", plot.c_str());
   } else if (!a.plot.empty()) {
     std::fprintf(stderr, "sieve eval: no Pareto-front plot written to %s: it needs two or more preferences\n",

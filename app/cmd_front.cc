@@ -13,7 +13,7 @@
 #include "app/cli.h"
 #include "common/files.h"
 #include "eval/eval.h"
-#include "learn/plot.h"
+#include "image/plot.h"
 
 namespace sieve::app {
 namespace {
@@ -29,7 +29,7 @@ struct FrontArgs {
 // spread (returns_sd), each mean carries a bar of one standard error, sqrt(sum sd^2 / n) / cells.
 void write_returns_png(const std::vector<std::pair<std::string, nlohmann::json>>& reports, const std::string& path) {
   // one panel per objective, as their scales differ; a report has the same colour in both
-  std::vector<learn::Panel> panels = {
+  std::vector<image::Panel> panels = {
       {"mean efficiency return per preference (0.1 precisely .. 0.9 rapidly)", "efficiency", "efficiency weight", {}, true},
       {"mean safety return per preference", "safety", "efficiency weight", {}, true}};
   for (const auto& [name, rep] : reports) {
@@ -50,7 +50,7 @@ void write_returns_png(const std::vector<std::pair<std::string, nlohmann::json>>
         if (spread) acc.var_of_mean[k] += std::pow(c["returns_sd"][objectives[k]].get<double>(), 2) / c["episodes"].get<double>();
       }
     }
-    std::array<learn::Series, 2> s = {learn::Series{name, {}, {}, {}}, learn::Series{name, {}, {}, {}}};
+    std::array<image::Series, 2> s = {image::Series{name, {}, {}, {}}, image::Series{name, {}, {}, {}}};
     for (const auto& [w, acc] : by_w)
       for (int k = 0; k < 2; ++k) {
         s[k].x.push_back(w);
@@ -60,7 +60,7 @@ void write_returns_png(const std::vector<std::pair<std::string, nlohmann::json>>
     panels[0].series.push_back(s[0]);
     panels[1].series.push_back(s[1]);
   }
-  learn::write_panels_png(panels, path);
+  image::write_panels_png(panels, path);
 }
 
 // runs/X/eval.json is named X; anything else by its file name without the extension.

@@ -11,7 +11,7 @@
 
 #include "app/cli.h"
 #include "common/files.h"
-#include "learn/plot.h"
+#include "image/plot.h"
 
 namespace sieve::app {
 namespace {
@@ -36,7 +36,7 @@ std::vector<double> trailing_mean(const std::vector<double>& y, int n) {
 
 int run_plot(const PlotArgs& a) {
   if (a.smooth < 1) throw UsageError("--smooth must be >= 1 (1 plots the values as logged)");
-  std::vector<learn::Series> series;
+  std::vector<image::Series> series;
   for (const auto& dir : a.runs) {
     std::string path = dir + "/metrics.jsonl";
     std::string text;
@@ -45,7 +45,7 @@ int run_plot(const PlotArgs& a) {
     } catch (const std::runtime_error& e) {
       throw UsageError(e.what());
     }
-    learn::Series s;
+    image::Series s;
     s.name = std::filesystem::path(dir).filename().string();
     std::istringstream in(text);
     std::string line;
@@ -62,7 +62,7 @@ int run_plot(const PlotArgs& a) {
     series.push_back(std::move(s));
   }
   std::string ylabel = a.smooth > 1 ? a.metric + " (mean of last " + std::to_string(a.smooth) + ")" : a.metric;
-  learn::write_lines_png(series, a.title.empty() ? a.metric : a.title, ylabel, a.out);
+  image::write_lines_png(series, a.title.empty() ? a.metric : a.title, ylabel, a.out);
   std::printf("wrote %s\n", a.out.c_str());
   return 0;
 }

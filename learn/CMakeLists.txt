@@ -1,6 +1,6 @@
 # sieve_learn: the learners — behaviour cloning (with DAgger rounds), pruning-aware GRPO,
-# multi-objective stage II — their datasets, configs and run folders, and the report and
-# plots of the reproduction pipeline. Runs its policies through sieve_eval.
+# multi-objective stage II — their datasets, configs and run folders, and the report of the
+# reproduction pipeline. Runs its policies through sieve_eval.
 add_library(sieve_learn
   config.cc
   dataset.cc
@@ -11,9 +11,8 @@ add_library(sieve_learn
   grpo.cc
   linear_support.cc
   morl.cc
-  plot.cc
   report.cc)
 target_include_directories(sieve_learn PUBLIC ${CMAKE_SOURCE_DIR})
-target_link_libraries(sieve_learn PUBLIC sieve_eval sieve_image sieve_policy sieve_sim sieve_lang sieve_common
+target_link_libraries(sieve_learn PUBLIC sieve_eval sieve_policy sieve_sim sieve_lang sieve_common
                                          nlohmann_json::nlohmann_json
-                      PRIVATE ${OpenCV_LIBS} spdlog::spdlog)
+                      PRIVATE spdlog::spdlog)

@@ -10,7 +10,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "common/files.h"
-#include "learn/plot.h"
+#include "image/plot.h"
 #include "learn/report.h"
 
 namespace sieve::learn {
@@ -178,6 +178,16 @@ TEST(Report, WordsCarryStandardErrorsWhereCellsGiveTheirSpread) {
   EXPECT_NE(plain.find("| precisely | (0.10, 0.90) | 80.0 (16/20) | 2.00 | -1.00 |"), std::string::npos) << plain;
   EXPECT_EQ(plain.find("±"), std::string::npos) << plain;
 }
+
+// The plots the report's commands draw (image/plot.h).
+using image::kLineAxesHeight;
+using image::kLineAxesLeft;
+using image::kLineAxesWidth;
+using image::Panel;
+using image::Series;
+using image::series_colour;
+using image::write_lines_png;
+using image::write_panels_png;
 
 // Line plots keep the legend off the axes and give each of twelve series its own colour: every
 // series' colour shows right of the axes (the legend), and a two-panel plot is two plots high.

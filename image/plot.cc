@@ -1,14 +1,15 @@
 // PNG plots of Pareto fronts and training curves, drawn with OpenCV. See plot.h.
-#include "learn/plot.h"
+#include "image/plot.h"
 
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 
 #include "image/png.h"
 
-namespace sieve::learn {
+namespace sieve::image {
 
 namespace {
 
@@ -20,7 +21,7 @@ const cv::Scalar kLine[kLineColours] = {{180, 119, 31}, {14, 127, 255}, {44, 160
                                         {34, 189, 188}, {207, 190, 23}, {0, 128, 128},  {120, 200, 160}};
 constexpr int kPanelW = 560, kPanelH = 360, kLegendW = 240;
 
-void save(const cv::Mat& bgr, const std::string& path) { image::write_png(path, bgr, image::PixelOrder::kBgr); }
+void save(const cv::Mat& bgr, const std::string& path) { write_png(path, bgr, PixelOrder::kBgr); }
 
 struct Axes {
   cv::Rect r;
@@ -56,13 +57,13 @@ void draw_axes(cv::Mat& img, const Axes& a, const std::string& xl, const std::st
 
 }  // namespace
 
-void write_fronts_png(const eval::EvalReport& r, const std::string& path) {
+void write_fronts_png(const std::vector<FrontPlot>& fronts, const std::string& path) {
   const int pw = 320, ph = 260, cols = 4;
-  int n = static_cast<int>(r.fronts.size());
+  int n = static_cast<int>(fronts.size());
   int rows = std::max(1, (n + cols - 1) / cols);
   cv::Mat img(rows * ph, std::min(n, cols) * pw + 1, CV_8UC3, cv::Scalar(255, 255, 255));
   for (int i = 0; i < n; ++i) {
-    const auto& f = r.fronts[i];
+    const auto& f = fronts[i];
     Axes a{{(i % cols) * pw + 50, (i / cols) * ph + 50, pw - 70, ph - 95}, 0, 0, 0, 0};
     double xmin = 1e9, xmax = -1e9, ymin = 1e9, ymax = -1e9;
     for (auto& p : f.points) {
@@ -76,10 +77,7 @@ void write_fronts_png(const eval::EvalReport& r, const std::string& path) {
     a.x1 = xmax + px;
     a.y0 = ymin - py;
     a.y1 = ymax + py;
-    char title[160];
-    std::snprintf(title, sizeof title, "%s %s k=%.2f HV %.0f EU %.2f", f.task.c_str(), f.perturbation.c_str(),
-                  f.keep_ratio, f.hypervolume, f.expected_utility);
-    draw_axes(img, a, "efficiency return", "safety return", title);
+    draw_axes(img, a, "efficiency return", "safety return", f.title);
     for (size_t j = 0; j < f.points.size(); ++j) {
       auto pt = a.map(f.points[j][0], f.points[j][1]);
       if (j > 0) cv::line(img, a.map(f.points[j - 1][0], f.points[j - 1][1]), pt, {180, 180, 180}, 1, cv::LINE_AA);
@@ -175,4 +173,4 @@ void write_lines_png(const std::vector<Series>& series, const std::string& title
   write_panels_png({Panel{title, ylabel, xlabel, series, markers}}, path);
 }
 
-}  // namespace sieve::learn
+}  // namespace sieve::image

@@ -1,16 +1,22 @@
-// PNG plots of evaluation results and training curves, drawn with OpenCV.
+// PNG plots of Pareto fronts and training curves, drawn with OpenCV and written by the PNG
+// encoder (png.h).
 #pragma once
 #include <array>
 #include <string>
 #include <vector>
 
-#include "eval/eval.h"
+namespace sieve::image {
 
-namespace sieve::learn {
-
-// One panel per front (task, perturbation, keep): efficiency vs safety, a point per
-// preference, labelled, with the front's hypervolume and expected utility.
-void write_fronts_png(const eval::EvalReport& r, const std::string& path);
+// One front's panel: its title (e.g. the task, perturbation, keep ratio, hypervolume and
+// expected utility), and a point (efficiency, safety) per preference with its label.
+struct FrontPlot {
+  std::string title;
+  std::vector<std::array<double, 2>> points;
+  std::vector<std::string> labels;  // one per point
+};
+// One panel per front, four to a row: efficiency vs safety, the points joined in order and
+// labelled.
+void write_fronts_png(const std::vector<FrontPlot>& fronts, const std::string& path);
 
 // Line plot of named series over x (e.g. approximate KL per iteration of several runs).
 struct Series {
@@ -40,4 +46,4 @@ std::array<unsigned char, 3> series_colour(size_t k);
 // to their right.
 constexpr int kLineAxesLeft = 70, kLineAxesWidth = 460, kLineAxesHeight = 250;
 
-}  // namespace sieve::learn
+}  // namespace sieve::image
