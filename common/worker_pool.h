@@ -22,7 +22,8 @@ namespace sieve {
 // the worker's only thread; a throw becomes the job's error in the parent.
 using WorkerHandler = std::function<std::string(const std::string& request)>;
 
-// Registers a job kind; one static object in the file that sends jobs of that kind.
+// Registers a job kind; one static object in the file that sends jobs of that kind. (Kinds
+// whose requests and replies are binio containers register through PoolJobKind, pool_kind.h.)
 struct WorkerKind {
   WorkerKind(const char* name, WorkerHandler handler);
 };

@@ -7,7 +7,6 @@
 
 #include "common/binio.h"
 #include "common/files.h"
-#include "common/worker_pool.h"
 #include "eval/eval.h"
 #include "eval/threads.h"
 
@@ -35,9 +34,8 @@ class RecordingController : public sim::Controller {
 constexpr char kJobMagic[9] = "SIEVEJOB";
 constexpr char kOutcomeMagic[9] = "SIEVEOUT";
 
-std::string job_request(const std::string& ckpt_path, const EpisodeJob& j) {
-  BinaryWriter w(kJobMagic, 1);
-  w.put_string(ckpt_path);
+// An episode job's request after the policy file's path.
+void put_job(BinaryWriter& w, const EpisodeJob& j) {
   w.put_string(j.task);
   w.put_string(j.perturbation);
   w.put<double>(j.keep_ratio);
@@ -46,7 +44,6 @@ std::string job_request(const std::string& ckpt_path, const EpisodeJob& j) {
   w.put<int32_t>(j.exec_steps);
   w.put<int32_t>(static_cast<int32_t>(j.ranking));
   w.put<uint64_t>(j.seed);
-  return w.finish();
 }
 
 std::string describe(const EpisodeJob& j) {
@@ -55,12 +52,9 @@ std::string describe(const EpisodeJob& j) {
 }
 
 // The worker's side: one evaluation episode with the policy the job names.
-std::string serve_episode(const std::string& request) {
-  static SingleThreadOmp one_thread;
+void serve_episode(const WorkerPolicy& wp, BinaryReader& r, BinaryWriter& w) {
   static std::unique_ptr<EpisodeRunner> runner;
   static long built_for = -1;
-  BinaryReader r(request, kJobMagic, 1, "an episode job");
-  const std::string path = r.get_string();
   EpisodeJob j;
   j.task = r.get_string();
   j.perturbation = r.get_string();
@@ -70,22 +64,19 @@ std::string serve_episode(const std::string& request) {
   j.exec_steps = r.get<int32_t>();
   j.ranking = static_cast<policy::Ranking>(r.get<int32_t>());
   j.seed = r.get<uint64_t>();
-  const WorkerPolicy& wp = worker_policy(path);
   if (!runner || built_for != wp.generation) {
     runner = std::make_unique<EpisodeRunner>(*wp.pol, wp.ck->tokenizer);
     built_for = wp.generation;
   }
   const EpisodeOutcome o = runner->run(j);
-  BinaryWriter w(kOutcomeMagic, 1);
   w.put<uint8_t>(o.success ? 1 : 0);
   w.put<int32_t>(o.length);
   w.put<double>(o.returns[0]);
   w.put<double>(o.returns[1]);
   w.put<double>(o.mean_kept);
-  return w.finish();
 }
 
-const WorkerKind episode_kind("episode", serve_episode);
+const PoolJobKind episode_kind("episode", kJobMagic, kOutcomeMagic, 1, on_worker_policy(serve_episode));
 
 }  // namespace
 
@@ -101,6 +92,24 @@ PolicyFile::PolicyFile(const policy::Policy& p, const policy::Tokenizer& tok) {
 }
 
 PolicyFile::~PolicyFile() { std::remove(path_.c_str()); }
+
+PoolJobKind::Serve on_worker_policy(PolicyServe serve) {
+  return [serve = std::move(serve)](BinaryReader& request, BinaryWriter& reply) {
+    static SingleThreadOmp one_thread;
+    const WorkerPolicy& wp = worker_policy(request.get_string());
+    serve(wp, request, reply);
+  };
+}
+
+PoolJob policy_job(const PoolJobKind& kind, const std::string& ckpt_path, const std::function<void(BinaryWriter&)>& put,
+                   std::string name) {
+  return kind.job(
+      [&](BinaryWriter& w) {
+        w.put_string(ckpt_path);
+        put(w);
+      },
+      std::move(name));
+}
 
 const WorkerPolicy& worker_policy(const std::string& path) {
   static WorkerPolicy wp;
@@ -218,9 +227,9 @@ void run_in_worker_processes(WorkerPool& pool, const std::string& ckpt_path, con
                              const std::function<bool()>& should_stop) {
   std::vector<PoolJob> pj;
   pj.reserve(jobs.size());
-  for (const auto& j : jobs) pj.push_back({"episode", job_request(ckpt_path, j), describe(j)});
-  pool.run(pj, [&](size_t i, std::string& reply) {
-    BinaryReader r(std::move(reply), kOutcomeMagic, 1, describe(jobs[i]) + "'s outcome");
+  for (const auto& j : jobs)
+    pj.push_back(policy_job(episode_kind, ckpt_path, [&](BinaryWriter& w) { put_job(w, j); }, describe(j)));
+  episode_kind.run(pool, pj, [&](size_t i, BinaryReader& r) {
     EpisodeOutcome o;
     o.success = r.get<uint8_t>() != 0;
     o.length = r.get<int32_t>();

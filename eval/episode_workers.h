@@ -15,16 +15,13 @@
 #include <string>
 #include <vector>
 
+#include "common/pool_kind.h"
 #include "eval/controller.h"
 #include "eval/remote_policy.h"
 #include "policy/checkpoint.h"
 #include "policy/policy.h"
 #include "policy/tokenizer.h"
 #include "sim/env.h"
-
-namespace sieve {
-class WorkerPool;
-}
 
 namespace sieve::eval {
 
@@ -101,6 +98,16 @@ struct WorkerPolicy {
   long generation = 0;
 };
 const WorkerPolicy& worker_policy(const std::string& path);
+
+// The worker's side of a job kind that runs on a policy (evaluation episodes, GRPO rollouts,
+// stage-II collection): the request starts with a checkpoint file's path, whose policy
+// (worker_policy) serve gets with the rest of the request; OpenMP is kept to one thread in the
+// worker. Jobs of such a kind are made by policy_job().
+using PolicyServe = std::function<void(const WorkerPolicy& wp, BinaryReader& request, BinaryWriter& reply)>;
+PoolJobKind::Serve on_worker_policy(PolicyServe serve);
+// A job of a kind served by on_worker_policy: the policy file's path, then the fields put writes.
+PoolJob policy_job(const PoolJobKind& kind, const std::string& ckpt_path, const std::function<void(BinaryWriter&)>& put,
+                   std::string name);
 
 // Runs jobs on `workers` worker processes (common/worker_pool.h) that load the policy and
 // tokenizer from the checkpoint at ckpt_path. on_done(i, outcome) runs on the calling thread,

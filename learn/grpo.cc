@@ -368,10 +368,8 @@ double rollout(const policy::Policy& pol, GrpoController& ctl, std::map<std::str
   return res.success ? 1.0 : 0.0;
 }
 
-std::string rollout_request(const std::string& policy_path, const RolloutJob& job, std::pair<double, double> keep,
-                            double sigma) {
-  BinaryWriter w(kRolloutMagic, 1);
-  w.put_string(policy_path);
+// A rollout job's request after the policy file's path.
+void put_rollout_job(BinaryWriter& w, const RolloutJob& job, std::pair<double, double> keep, double sigma) {
   w.put_string(job.task);
   w.put<int32_t>(job.group);
   w.put<int32_t>(job.member);
@@ -380,7 +378,6 @@ std::string rollout_request(const std::string& policy_path, const RolloutJob& jo
   w.put<double>(keep.first);
   w.put<double>(keep.second);
   w.put<double>(sigma);
-  return w.finish();
 }
 
 // One rollout's reward and decisions, into a container (a worker's reply, a rank's share).
@@ -409,11 +406,8 @@ void put_rollout(BinaryWriter& w, double reward, const std::vector<ChunkSample>&
 }
 
 // The worker's side of a rollout: its reward, then every decision.
-std::string serve_rollout(const std::string& request) {
-  static SingleThreadOmp one_thread;
+void serve_rollout(const eval::WorkerPolicy& wp, BinaryReader& r, BinaryWriter& w) {
   static std::map<std::string, std::unique_ptr<sim::Env>> envs;
-  BinaryReader r(request, kRolloutMagic, 1, "a rollout job");
-  const eval::WorkerPolicy& wp = eval::worker_policy(r.get_string());
   RolloutJob job;
   job.task = r.get_string();
   job.group = r.get<int32_t>();
@@ -427,12 +421,10 @@ std::string serve_rollout(const std::string& request) {
   GrpoController ctl(*wp.pol, wp.ck->tokenizer, sigma);
   std::vector<ChunkSample> out;
   const double reward = rollout(*wp.pol, ctl, envs, job, keep, out);
-  BinaryWriter w(kSamplesMagic, 1);
   put_rollout(w, reward, out);
-  return w.finish();
 }
 
-const WorkerKind rollout_kind("grpo_rollout", serve_rollout);
+const PoolJobKind rollout_kind("grpo_rollout", kRolloutMagic, kSamplesMagic, 1, eval::on_worker_policy(serve_rollout));
 
 // put_rollout's counterpart: the reward, and the decisions into out.
 double get_rollout(BinaryReader& r, std::vector<ChunkSample>& out) {
@@ -462,13 +454,6 @@ double get_rollout(BinaryReader& r, std::vector<ChunkSample>& out) {
   return reward;
 }
 
-double read_rollout(std::string reply, const std::string& name, std::vector<ChunkSample>& out) {
-  BinaryReader r(std::move(reply), kSamplesMagic, 1, name);
-  const double reward = get_rollout(r, out);
-  if (!r.at_end()) r.fail("trailing bytes");
-  return reward;
-}
-
 // Step 1: runs every job, recording each decision with its keep ratio drawn from `keep`: on
 // the pool's worker processes (which load this iteration's weights from a file), or on
 // cfg.workers threads without one.
@@ -490,10 +475,12 @@ Rollouts run_rollouts(const policy::Policy& pol, const policy::Tokenizer& tok, c
     eval::PolicyFile file(pol, tok);
     std::vector<PoolJob> pj;
     for (size_t j : local)
-      pj.push_back({"grpo_rollout", rollout_request(file.path(), r.jobs[j], keep, cfg.noise_sigma), name(j)});
-    pool->run(pj, [&](size_t k, std::string& reply) {
+      pj.push_back(eval::policy_job(
+          rollout_kind, file.path(), [&](BinaryWriter& w) { put_rollout_job(w, r.jobs[j], keep, cfg.noise_sigma); },
+          name(j)));
+    rollout_kind.run(*pool, pj, [&](size_t k, BinaryReader& reply) {
       const size_t j = local[k];
-      r.reward[j] = read_rollout(std::move(reply), name(j), r.per_job[j]);
+      r.reward[j] = get_rollout(reply, r.per_job[j]);
     });
   } else {
     std::atomic<size_t> next{0};

@@ -230,16 +230,14 @@ EpisodeOut collect_episode(const Policy& pol, const policy::Tokenizer& tok, sim:
   return run_episode(pol, tok, env, job, cfg, act, rng);
 }
 
-std::string collect_request(const std::string& policy_path, const EpisodeJob& job, const MorlConfig& cfg) {
-  BinaryWriter w(kMorlJobMagic, 2);
-  w.put_string(policy_path);
+// A collection job's request after the policy file's path.
+void put_collect_job(BinaryWriter& w, const EpisodeJob& job, const MorlConfig& cfg) {
   w.put_string(job.task);
   w.put<uint64_t>(job.seed);
   w.put<float>(job.w_eff);
   w.put_vector(job.gain_shift);
   w.put<double>(cfg.keep_ratio);
   w.put<int32_t>(cfg.exec_steps);
-  return w.finish();
 }
 
 // One collection episode's outcome and replay items, into a container.
@@ -259,12 +257,9 @@ void put_collected(BinaryWriter& w, const EpisodeOut& o) {
 }
 
 // The worker's side of a collection episode: success, returns, then every replay item.
-std::string serve_collect(const std::string& request) {
-  static SingleThreadOmp one_thread;
+void serve_collect(const eval::WorkerPolicy& wp, BinaryReader& r, BinaryWriter& w) {
   static std::map<std::string, std::unique_ptr<sim::Env>> envs;
   static policy::Activations<float> act;
-  BinaryReader r(request, kMorlJobMagic, 2, "a collection job");
-  const eval::WorkerPolicy& wp = eval::worker_policy(r.get_string());
   EpisodeJob job;
   job.task = r.get_string();
   job.seed = r.get<uint64_t>();
@@ -274,12 +269,10 @@ std::string serve_collect(const std::string& request) {
   cfg.keep_ratio = r.get<double>();
   cfg.exec_steps = r.get<int32_t>();
   sim::Env& env = training_env(envs, job.task, wp.pol->config().image_size);
-  BinaryWriter w(kMorlOutMagic, 2);
   put_collected(w, collect_episode(*wp.pol, wp.ck->tokenizer, env, job, cfg, act));
-  return w.finish();
 }
 
-const WorkerKind collect_kind("morl_collect", serve_collect);
+const PoolJobKind collect_kind("morl_collect", kMorlJobMagic, kMorlOutMagic, 2, eval::on_worker_policy(serve_collect));
 
 // put_collected's counterpart.
 EpisodeOut get_collected(BinaryReader& r) {
@@ -298,13 +291,6 @@ EpisodeOut get_collected(BinaryReader& r) {
     it.w = r.get<std::array<float, K>>();
     it.done = r.get<uint8_t>() != 0;
   }
-  return o;
-}
-
-EpisodeOut read_collected(std::string reply, const std::string& name) {
-  BinaryReader r(std::move(reply), kMorlOutMagic, 2, name);
-  EpisodeOut o = get_collected(r);
-  if (!r.at_end()) r.fail("trailing bytes");
   return o;
 }
 
@@ -832,8 +818,10 @@ Collected MorlTrainer::collect(long it) {
   if (pool_) {
     eval::PolicyFile file(pol_, tok_);
     std::vector<PoolJob> pj;
-    for (size_t j : local) pj.push_back({"morl_collect", collect_request(file.path(), jobs[j], cfg_), name(j)});
-    pool_->run(pj, [&](size_t k, std::string& reply) { outs[local[k]] = read_collected(std::move(reply), name(local[k])); });
+    for (size_t j : local)
+      pj.push_back(eval::policy_job(
+          collect_kind, file.path(), [&](BinaryWriter& w) { put_collect_job(w, jobs[j], cfg_); }, name(j)));
+    collect_kind.run(*pool_, pj, [&](size_t k, BinaryReader& reply) { outs[local[k]] = get_collected(reply); });
   } else {
     std::atomic<size_t> next{0};
     run_workers(cfg_.workers, [&] {

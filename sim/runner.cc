@@ -13,7 +13,7 @@
 #include <utility>
 
 #include "common/binio.h"
-#include "common/worker_pool.h"
+#include "common/pool_kind.h"
 #include "sim/render_process.h"
 
 namespace sieve::sim {
@@ -169,8 +169,8 @@ namespace {
 constexpr char kSpecMagic[9] = "SIEVEXPJ";
 constexpr char kResultMagic[9] = "SIEVEXPR";
 
-std::string expert_request(const EpisodeSpec& s, const RunOptions& opt) {
-  BinaryWriter w(kSpecMagic, 1);
+// An expert episode job's request: the episode and the Env's options.
+void put_expert_request(BinaryWriter& w, const EpisodeSpec& s, const RunOptions& opt) {
   w.put_string(s.task);
   w.put<uint64_t>(s.seed);
   w.put<int32_t>(s.instruction);
@@ -186,13 +186,11 @@ std::string expert_request(const EpisodeSpec& s, const RunOptions& opt) {
   w.put<uint8_t>(opt.render ? 1 : 0);
   w.put<uint8_t>(opt.lazy_images ? 1 : 0);
   w.put<uint8_t>(opt.record ? 1 : 0);
-  return w.finish();
 }
 
 // The worker's side: one expert episode; its outcome, then its trace when recorded.
-std::string serve_expert_episode(const std::string& request) {
+void serve_expert_episode(BinaryReader& r, BinaryWriter& w) {
   static std::map<std::string, std::unique_ptr<Env>> envs;
-  BinaryReader r(request, kSpecMagic, 1, "an expert episode job");
   EpisodeSpec s;
   s.task = r.get_string();
   s.seed = r.get<uint64_t>();
@@ -216,7 +214,6 @@ std::string serve_expert_episode(const std::string& request) {
   if (!env) env = std::make_unique<Env>(s.task, cfg);
   ExpertController ctl;
   const EpisodeResult res = run_episode(*env, ctl, s, record);
-  BinaryWriter w(kResultMagic, 1);
   w.put_string(res.instruction);
   w.put<uint8_t>(res.success ? 1 : 0);
   w.put<int32_t>(res.length);
@@ -224,10 +221,9 @@ std::string serve_expert_episode(const std::string& request) {
   w.put<double>(res.reward_sum);
   w.put<uint8_t>(record ? 1 : 0);
   if (record) put_demo_episode(w, res.trace);
-  return w.finish();
 }
 
-const WorkerKind expert_kind("expert_episode", serve_expert_episode);
+const PoolJobKind expert_kind("expert_episode", kSpecMagic, kResultMagic, 1, serve_expert_episode);
 
 }  // namespace
 
@@ -239,11 +235,11 @@ std::vector<EpisodeResult> run_expert_episodes(const std::vector<EpisodeSpec>& s
   std::vector<PoolJob> jobs;
   jobs.reserve(specs.size());
   for (const auto& s : specs)
-    jobs.push_back({"expert_episode", expert_request(s, opt), "expert episode " + s.task + " seed " + std::to_string(s.seed)});
+    jobs.push_back(expert_kind.job([&](BinaryWriter& w) { put_expert_request(w, s, opt); },
+                                   "expert episode " + s.task + " seed " + std::to_string(s.seed)));
   std::vector<EpisodeResult> results(specs.size());
   WorkerPool pool(n);
-  pool.run(jobs, [&](size_t i, std::string& reply) {
-    BinaryReader r(std::move(reply), kResultMagic, 1, jobs[i].name + "'s result");
+  expert_kind.run(pool, jobs, [&](size_t i, BinaryReader& r) {
     EpisodeResult& res = results[i];
     res.spec = specs[i];
     res.instruction = r.get_string();
@@ -252,7 +248,6 @@ std::vector<EpisodeResult> run_expert_episodes(const std::vector<EpisodeSpec>& s
     res.returns = r.get<std::array<double, kNumObjectives>>();
     res.reward_sum = r.get<double>();
     if (r.get<uint8_t>() != 0) res.trace = get_demo_episode(r);
-    if (!r.at_end()) r.fail("trailing bytes");
     if (opt.on_episode) opt.on_episode(res);
   });
   return results;
