@@ -89,7 +89,8 @@ int run_bench_model(const ModelArgs& a) {
                          {"forward_gflops", row.forward_gflops},
                          {"update_gflops", row.update_gflops}});
   }
-  // The headline ratios, where the needed rows were measured.
+  // The headline ratios: the forward at keep 0.45 against full tokens (batch 1) and the
+  // update likewise (batch 32), each where both rows were measured.
   nlohmann::json s;
   if (auto* f1 = row_of(1.0, 1), *f45 = row_of(0.45, 1); f1 && f45)
     s["forward_speedup_keep045_batch1"] = f1->forward_ms / f45->forward_ms;

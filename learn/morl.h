@@ -145,7 +145,8 @@ struct MorlConfig {
   // es, with es_relabel_radius > 0: in (0, es_relabel_radius], the radius falls on a cosine to it by
   // the last iteration, so the last iterations score each pair near its own preference only (a row
   // at w' != w_p scores the slope measured at the gain of w_p). -1 (default): a constant radius.
-  // Measured in docs/learning.md (A28): it made both ends faster, not the fast end slower.
+  // Measured (docs/learning.md, the falling relabel radius): it made both ends faster, not the
+  // fast end slower.
   double es_relabel_radius_end = -1;
   // es: pair p of P runs at a preference drawn in stratum s of [0, 1] (s / P .. (s + 1) / P) and on
   // task p mod tasks. false: s = p, so when P is a multiple of the task count each task meets the

@@ -182,8 +182,8 @@ std::string robustness_table(const std::string& dir) {
     for (const auto& k : kinds) md += " " + pct(pooled(by_kind[i], k)) + " |";
     md += " " + pct_count(perturbed[i]) + " |\n";
   }
-  // The comparisons: pruning-aware training at keep 0.5 against full-token training
-  // (goal: at least 3 points under perturbation) and against evaluation-only pruning.
+  // The robustness comparisons: pruning-aware training at keep 0.5 against full-token training
+  // (the aim: at least 3 points higher under perturbation) and against evaluation-only pruning.
   const std::vector<std::pair<std::string, std::string>> pairs = {{"robust_pruned", "robust_rl_full_tokens"},
                                                                   {"robust_pruned", "robust_rl_full_tokens_fastv"},
                                                                   {"robust_stage1", "robust_full_trained"},
