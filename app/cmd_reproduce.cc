@@ -558,7 +558,7 @@ void Reproduction::stage2() {
 // its own, a success weight of 5, 160 iterations, a speed offset and a scale of the
 // preference's share per task, the strata dealt afresh each iteration, each fifth of the
 // preferences scaled by its own spread and each iteration's pairs dealt over the tasks by their
-// spread: configs/morl_es_blind_bins_spread_long.json, A39 in docs/learning.md) from it, with
+// spread: configs/morl_es_blind_bins_spread_long.json, measured in docs/learning.md) from it, with
 // the single-objective baselines trained the same way. B is the recipe's own stage II
 // (runs/morl_b), compared below with its start.
 void Reproduction::mo_vla_settings() {
