@@ -10,7 +10,7 @@
 # - podman, runc and debootstrap from apt when missing;
 # - its own containers.conf and storage.conf: the runc runtime (crun refuses hybrid cgroup
 #   hierarchies), the cgroupfs manager, host networking, and no default ulimits (a sandbox
-#   may forbid raising RLIMIT_NPROC);
+#   may forbid raising RLIMIT_NPROC; podman then raises none);
 # - the debian:12 base image, made locally: `debootstrap --variant=minbase bookworm` from the
 #   host's apt mirror, then `podman import`; nothing is pulled from a registry (--pull=never).
 # Exits 77 with the reason where containers cannot run here (not root, podman not installable,
@@ -117,5 +117,10 @@ pm run --rm --network host "$base" true 2>"$state/smoke.log" ||
 
 log "building $tag"
 t0=$SECONDS
-pm build --pull=never --network host --format docker -t "$tag" -f "$root/Dockerfile" "$@" "$root"
+# A build step's open files at the host's hard limit: it would get 1024, too few for the
+# proxy's maxconn (HAProxy then refuses to start, and the replicas test with it).
+nofile="$(ulimit -Hn)"
+[ "$nofile" = unlimited ] && nofile=1048576
+pm build --pull=never --network host --format docker --ulimit "nofile=$nofile:$nofile" \
+  -t "$tag" -f "$root/Dockerfile" "$@" "$root"
 log "image $tag built in $((SECONDS - t0)) s"
