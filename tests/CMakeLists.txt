@@ -25,22 +25,23 @@ add_subdirectory(learn)
 add_subdirectory(golden)
 add_subdirectory(server)
 
-# The command line as a user drives it.
+# The command line as a user drives it. COST: the longest tests start first, so that a fresh
+# run (no timings recorded yet) does not end with one of them running alone.
 add_test(NAME cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.sh $<TARGET_FILE:sieve>)
-set_tests_properties(cli_test PROPERTIES ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}" TIMEOUT 300)
+set_tests_properties(cli_test PROPERTIES ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}" TIMEOUT 300 COST 150)
 # docs/cli.md against every subcommand's --help (every flag there, no flag that is not).
 add_test(NAME cli_doc COMMAND python3 ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_doc_test.py $<TARGET_FILE:sieve>
                               ${SIEVE_SOURCE_DIR}/docs/cli.md)
 set_tests_properties(cli_doc PROPERTIES TIMEOUT 60)
 add_test(NAME mpi_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/mpi/mpi_test.sh $<TARGET_FILE:sieve>)
-set_tests_properties(mpi_test PROPERTIES ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}" TIMEOUT 600)
+set_tests_properties(mpi_test PROPERTIES ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}" TIMEOUT 600 COST 300)
 # Two ranks on two "hosts": network namespaces joined by a veth pair, TCP between them.
 add_test(NAME mpi_two_hosts_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/mpi/two_hosts_test.sh $<TARGET_FILE:sieve>)
 set_tests_properties(mpi_two_hosts_test PROPERTIES ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}" TIMEOUT 300
                      SKIP_RETURN_CODE 77)
 # The whole learning pipeline at toy size, then resumed.
 add_test(NAME reproduce_quick_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/reproduce_quick_test.sh $<TARGET_FILE:sieve>)
-set_tests_properties(reproduce_quick_test PROPERTIES ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}" TIMEOUT 1200)
+set_tests_properties(reproduce_quick_test PROPERTIES ENVIRONMENT "SIEVE_HOME=${SIEVE_SOURCE_DIR}" TIMEOUT 1200 COST 1000)
 # The dashboard as a person uses it, in headless Chromium.
 add_subdirectory(browser)
 # The image (Dockerfile) built with podman and serving /v1/ready. Label `container`: several
