@@ -526,7 +526,7 @@ void Reproduction::stage1_ablations() {
 }
 
 nlohmann::json Reproduction::quick_morl(nlohmann::json over) const {
-  over["eval_episodes"] = q_ ? 1 : 0;
+  over["eval_episodes"] = 0;  // the grids below evaluate every run (the trainer's own is tested on its own)
   if (q_)
     over.update({{"iterations", 2}, {"episodes_per_iter", 4}, {"updates_per_iter", 20}, {"batch", 32},
                  {"warmup_updates", 20}, {"tasks", {"drawer-close", "button-press"}}});
