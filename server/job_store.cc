@@ -169,7 +169,8 @@ class SqliteJobStore : public JobStore {
 
   void create(const JobRecord& j) override {
     transaction([&] {
-      Stmt s(db_, job_columns::insert_sql([](int) { return "?"; }).c_str());
+      static const std::string insert = job_columns::insert_sql([](int) { return "?"; });
+      Stmt s(db_, insert.c_str());
       int c = 0;
       job_columns::for_each(j, [&](const char*, const auto& v) { s.bind(++c, v); });
       s.step();

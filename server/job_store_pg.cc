@@ -142,7 +142,8 @@ class PgJobStore : public JobStore {
     transaction([&] {
       std::vector<std::string> values;
       job_columns::for_each(j, [&](const char*, const auto& v) { values.push_back(param(v)); });
-      q(job_columns::insert_sql([](int i) { return "$" + std::to_string(i); }), values);
+      static const std::string insert = job_columns::insert_sql([](int i) { return "$" + std::to_string(i); });
+      q(insert, values);
       insert_units(j.id, j.cells, j.per_cell);
     });
   }
